@@ -1,0 +1,1 @@
+"""The corridor dilemma and the agents that play it."""

@@ -1,0 +1,72 @@
+"""Indexing of column histories, the part of the state each agent remembers (SPEC §2).
+
+At turn t (0..4, before moving) an agent's history is its last n + 1 columns, left-padded with
+the start column while the round is younger than n turns. Each reachable window gets a dense id
+per turn, so a Q-table is a dense array indexed by (turn, own id, opponent id, action).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from agents.rules import COLUMNS, TURNS, next_column
+
+MAX_HISTORY = TURNS  # n = 5 holds the whole path; longer windows add only padding
+
+
+@dataclass(frozen=True, eq=False)
+class HistoryIndex:
+    """Windows reachable at each turn for history length ``n``, and how they follow each other."""
+
+    n: int
+    windows: tuple[tuple[tuple[int, ...], ...], ...]  # windows[t][id] -> columns, oldest first
+    start: np.ndarray  # (COLUMNS,) id at t = 0 of a start column
+    successor: tuple[np.ndarray, ...]  # successor[t][id, column] -> id at t + 1, t = 0..3
+    lookup: tuple[dict[tuple[int, ...], int], ...]  # lookup[t][window] -> id
+
+    @property
+    def sizes(self) -> tuple[int, ...]:
+        """Number of reachable windows per turn (the m of SPEC §2's marginal)."""
+        return tuple(len(w) for w in self.windows)
+
+    def id_of(self, turn: int, columns: tuple[int, ...] | list[int]) -> int:
+        """Id of the window of a path given as the columns visited so far (start first)."""
+        path = tuple(columns)
+        if len(path) != turn + 1:
+            raise ValueError(f"at turn {turn} a path holds {turn + 1} columns, got {len(path)}")
+        try:
+            return self.lookup[turn][window_of(path, self.n)]
+        except KeyError:
+            raise ValueError(f"path {path} is not reachable under the rules") from None
+
+
+def window_of(path: tuple[int, ...], n: int) -> tuple[int, ...]:
+    """The last n + 1 columns of a path, left-padded with its start column."""
+    padded = (path[0],) * max(0, n + 1 - len(path)) + path
+    return padded[len(padded) - (n + 1) :]
+
+
+@cache
+def history_index(n: int = MAX_HISTORY) -> HistoryIndex:
+    if not 1 <= n <= MAX_HISTORY:
+        raise ValueError(f"history length must be 1..{MAX_HISTORY}, got {n}")
+    paths = [[(c,) for c in range(COLUMNS)]]
+    for _ in range(1, TURNS):
+        paths.append(
+            sorted({p + (next_column(p[-1], a),) for p in paths[-1] for a in range(3)})
+        )
+    windows = tuple(tuple(sorted({window_of(p, n) for p in ps})) for ps in paths)
+    lookup = [{w: i for i, w in enumerate(ws)} for ws in windows]
+    successor = []
+    for t in range(TURNS - 1):
+        table = np.full((len(windows[t]), COLUMNS), -1, dtype=np.int32)
+        for i, w in enumerate(windows[t]):
+            for a in range(3):
+                c = next_column(w[-1], a)
+                table[i, c] = lookup[t + 1][window_of(w + (c,), n)]
+        successor.append(table)
+    start = np.array([lookup[0][window_of((c,), n)] for c in range(COLUMNS)], dtype=np.int32)
+    return HistoryIndex(n, windows, start, tuple(successor), tuple(lookup))
