@@ -36,4 +36,3 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, f"corridor {args.command}: error: {error}\n")
     except KeyboardInterrupt:
         parser.exit(130, "interrupted\n")
-

@@ -55,9 +55,7 @@ def history_index(n: int = MAX_HISTORY) -> HistoryIndex:
         raise ValueError(f"history length must be 1..{MAX_HISTORY}, got {n}")
     paths = [[(c,) for c in range(COLUMNS)]]
     for _ in range(1, TURNS):
-        paths.append(
-            sorted({p + (next_column(p[-1], a),) for p in paths[-1] for a in range(3)})
-        )
+        paths.append(sorted({(*p, next_column(p[-1], a)) for p in paths[-1] for a in range(3)}))
     windows = tuple(tuple(sorted({window_of(p, n) for p in ps})) for ps in paths)
     lookup = [{w: i for i, w in enumerate(ws)} for ws in windows]
     successor = []
@@ -66,7 +64,7 @@ def history_index(n: int = MAX_HISTORY) -> HistoryIndex:
         for i, w in enumerate(windows[t]):
             for a in range(3):
                 c = next_column(w[-1], a)
-                table[i, c] = lookup[t + 1][window_of(w + (c,), n)]
+                table[i, c] = lookup[t + 1][window_of((*w, c), n)]
         successor.append(table)
     start = np.array([lookup[0][window_of((c,), n)] for c in range(COLUMNS)], dtype=np.int32)
     return HistoryIndex(n, windows, start, tuple(successor), tuple(lookup))
