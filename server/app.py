@@ -1,0 +1,55 @@
+"""The app factory: migrations first, then the API under /api and the participant UI at /."""
+
+from __future__ import annotations
+
+import secrets
+from datetime import UTC, datetime
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, RedirectResponse
+from fastapi.staticfiles import StaticFiles
+
+from server.db import make_engine, make_sessionmaker, migrate
+from server.errors import ServiceError
+from server.opponents import OpponentPool
+from server.routers import admin, exports, game, participants
+from server.settings import Settings, get_settings
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+    migrate(settings.database_url)
+    app = FastAPI(
+        title="Corridor study server",
+        description="Participants play the corridor dilemma against shipped opponents; "
+        "experimenters create studies, monitor them and export the data.",
+        version="1",
+    )
+    app.state.settings = settings
+    app.state.engine = make_engine(settings.database_url)
+    app.state.sessions = make_sessionmaker(app.state.engine)
+    app.state.pool = OpponentPool()
+    app.state.admin_token = settings.admin_token or secrets.token_urlsafe(18)
+    app.state.started_at = datetime.now(UTC)
+
+    @app.exception_handler(ServiceError)
+    def _service_error(_request: Request, error: ServiceError):
+        return JSONResponse({"detail": error.message}, status_code=error.status_code)
+
+    @app.exception_handler(RequestValidationError)
+    def _validation_error(_request: Request, error: RequestValidationError):
+        detail = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in error.errors()
+        )
+        return JSONResponse({"detail": detail or "invalid request"}, status_code=422)
+
+    for module in (participants, game, admin, exports):
+        app.include_router(module.router)
+
+    @app.get("/admin", include_in_schema=False)
+    def _admin_page():
+        return RedirectResponse("/admin.html")
+
+    app.mount("/", StaticFiles(directory=settings.static_dir, html=True), name="static")
+    return app

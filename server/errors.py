@@ -1,0 +1,23 @@
+"""Errors the services raise; the app turns each into a 4xx with its message."""
+
+
+class ServiceError(Exception):
+    status_code = 400
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.message = message
+
+
+class NotFound(ServiceError):
+    status_code = 404
+
+
+class Conflict(ServiceError):
+    """The request does not fit the participant's or study's current state."""
+
+    status_code = 409
+
+
+class Unauthorized(ServiceError):
+    status_code = 401

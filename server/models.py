@@ -1,0 +1,209 @@
+"""ORM models: what SPEC §4 says each study, participant, block, round, turn and survey holds.
+
+Times are UTC. A round's rows are written as it is played: a turn row is created when the turn
+opens (with its deadline) and completed when it resolves, so a restart loses nothing.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import ClassVar
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Integer,
+    String,
+    Text,
+    TypeDecorator,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+
+class UTCDateTime(TypeDecorator):
+    """Aware UTC datetimes in, aware UTC datetimes out, on every backend."""
+
+    impl = DateTime
+    cache_ok = True
+
+    def process_bind_param(self, value, dialect):
+        if value is not None:
+            if value.tzinfo is None:
+                raise ValueError("naive datetime given; use UTC-aware datetimes")
+            value = value.astimezone(UTC).replace(tzinfo=None)
+        return value
+
+    def process_result_value(self, value, dialect):
+        return value.replace(tzinfo=UTC) if value is not None else None
+
+
+class Base(DeclarativeBase):
+    type_annotation_map: ClassVar = {datetime: UTCDateTime, dict: JSON, list: JSON}
+
+
+class Study(Base):
+    __tablename__ = "studies"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    code: Mapped[str] = mapped_column(String(32), unique=True)  # in participant links
+    name: Mapped[str] = mapped_column(String(100))
+    protocol_json: Mapped[str] = mapped_column(Text)
+    protocol_sha256: Mapped[str] = mapped_column(String(64))
+    #: {opponent type: [{"sha256": ..., "path": ...}, ...]} as resolved when the study was made.
+    artefacts: Mapped[dict]
+    seed: Mapped[int] = mapped_column(Integer)
+    created_at: Mapped[datetime]
+
+    participants: Mapped[list[Participant]] = relationship(back_populates="study")
+
+
+class Participant(Base):
+    __tablename__ = "participants"
+    __table_args__ = (UniqueConstraint("study_id", "arrival_index"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    public_id: Mapped[str] = mapped_column(String(16), unique=True)  # the id in every export
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id"))
+    token_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    arrival_index: Mapped[int] = mapped_column(Integer)
+    seed: Mapped[int] = mapped_column(Integer)
+    #: consent, demographics, instructions, play, survey, debrief, complete
+    stage: Mapped[str] = mapped_column(String(16))
+    current_block: Mapped[int] = mapped_column(Integer, default=0)  # 0 = practice
+    #: The opponent types in the order this participant meets them.
+    block_order: Mapped[list]
+    #: Recruitment platform ids and other parameters the participant link carried.
+    url_params: Mapped[dict]
+    paused: Mapped[bool] = mapped_column(Boolean, default=False)
+    idle_rounds: Mapped[int] = mapped_column(Integer, default=0)  # consecutive all-timeout rounds
+    consent_at: Mapped[datetime]
+    age: Mapped[int | None] = mapped_column(Integer)
+    gender: Mapped[str | None] = mapped_column(String(64))
+    user_agent: Mapped[str | None] = mapped_column(String(300))
+    completed_at: Mapped[datetime | None]
+    protocol_sha256: Mapped[str] = mapped_column(String(64))
+
+    study: Mapped[Study] = relationship(back_populates="participants")
+    blocks: Mapped[list[Block]] = relationship(
+        back_populates="participant",
+        order_by="Block.position",
+        cascade="all, delete-orphan",
+        passive_deletes=True,
+    )
+
+
+class Block(Base):
+    __tablename__ = "blocks"
+    __table_args__ = (UniqueConstraint("participant_id", "position"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    participant_id: Mapped[int] = mapped_column(ForeignKey("participants.id", ondelete="CASCADE"))
+    position: Mapped[int] = mapped_column(Integer)  # 0 = practice, 1..3 = block order
+    opponent: Mapped[str] = mapped_column(String(16))  # random (practice), non_te, pos_te, neg_te
+    artefact_sha256: Mapped[str] = mapped_column(String(64))
+    rounds: Mapped[int] = mapped_column(Integer)
+    started_at: Mapped[datetime | None]
+    finished_at: Mapped[datetime | None]
+    participant_score: Mapped[int] = mapped_column(Integer, default=0)
+    opponent_score: Mapped[int] = mapped_column(Integer, default=0)
+
+    participant: Mapped[Participant] = relationship(back_populates="blocks")
+    round_rows: Mapped[list[Round]] = relationship(
+        back_populates="block",
+        order_by="Round.index",
+        cascade="all, delete-orphan",
+        passive_deletes=True,
+    )
+
+
+class Round(Base):
+    __tablename__ = "rounds"
+    __table_args__ = (UniqueConstraint("block_id", "index"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    block_id: Mapped[int] = mapped_column(ForeignKey("blocks.id", ondelete="CASCADE"))
+    index: Mapped[int] = mapped_column(Integer)  # 1..rounds
+    participant_objective: Mapped[str] = mapped_column(String(8))
+    opponent_objective: Mapped[str] = mapped_column(String(8))
+    condition: Mapped[str] = mapped_column(String(16))
+    participant_start: Mapped[int] = mapped_column(Integer)  # start columns
+    opponent_start: Mapped[int] = mapped_column(Integer)
+    started_at: Mapped[datetime]
+    ended_at: Mapped[datetime | None]
+    outcome: Mapped[str | None] = mapped_column(String(8))
+    participant_success: Mapped[bool | None] = mapped_column(Boolean)
+    opponent_success: Mapped[bool | None] = mapped_column(Boolean)
+    participant_score: Mapped[int | None] = mapped_column(Integer)  # block scores after it
+    opponent_score: Mapped[int | None] = mapped_column(Integer)
+    timed_out_turns: Mapped[int] = mapped_column(Integer, default=0)
+    #: One of a run of rounds with every turn timed out that paused the game.
+    inactive: Mapped[bool] = mapped_column(Boolean, default=False)
+
+    block: Mapped[Block] = relationship(back_populates="round_rows")
+    turns: Mapped[list[Turn]] = relationship(
+        back_populates="round",
+        order_by="Turn.index",
+        cascade="all, delete-orphan",
+        passive_deletes=True,
+    )
+
+
+class Turn(Base):
+    __tablename__ = "turns"
+    __table_args__ = (UniqueConstraint("round_id", "index"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    round_id: Mapped[int] = mapped_column(ForeignKey("rounds.id", ondelete="CASCADE"))
+    index: Mapped[int] = mapped_column(Integer)  # 1..5
+    opened_at: Mapped[datetime]
+    deadline: Mapped[datetime]
+    participant_x_before: Mapped[int] = mapped_column(Integer)
+    participant_y_before: Mapped[int] = mapped_column(Integer)
+    opponent_x_before: Mapped[int] = mapped_column(Integer)
+    opponent_y_before: Mapped[int] = mapped_column(Integer)
+    # Filled when the turn resolves:
+    resolved_at: Mapped[datetime | None]
+    participant_action: Mapped[str | None] = mapped_column(String(8))
+    opponent_action: Mapped[str | None] = mapped_column(String(8))
+    participant_x_after: Mapped[int | None] = mapped_column(Integer)
+    participant_y_after: Mapped[int | None] = mapped_column(Integer)
+    opponent_x_after: Mapped[int | None] = mapped_column(Integer)
+    opponent_y_after: Mapped[int | None] = mapped_column(Integer)
+    timed_out: Mapped[bool | None] = mapped_column(Boolean)
+    action_received_at: Mapped[datetime | None]
+    client_reaction_ms: Mapped[float | None] = mapped_column(Float)
+    opponent_p_left: Mapped[float | None] = mapped_column(Float)
+    opponent_p_straight: Mapped[float | None] = mapped_column(Float)
+    opponent_p_right: Mapped[float | None] = mapped_column(Float)
+    opponent_te: Mapped[float | None] = mapped_column(Float)
+
+    round: Mapped[Round] = relationship(back_populates="turns")
+
+
+class SurveyResponse(Base):
+    __tablename__ = "survey_responses"
+    __table_args__ = (UniqueConstraint("block_id", "item"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    participant_id: Mapped[int] = mapped_column(ForeignKey("participants.id", ondelete="CASCADE"))
+    block_id: Mapped[int] = mapped_column(ForeignKey("blocks.id", ondelete="CASCADE"))
+    item: Mapped[str] = mapped_column(String(40))
+    response: Mapped[int] = mapped_column(Integer)
+    submitted_at: Mapped[datetime]
+
+
+class Withdrawal(Base):
+    """The log of deletions: which participant's data went, when and why; nothing else of them."""
+
+    __tablename__ = "withdrawals"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id"))
+    participant_public_id: Mapped[str] = mapped_column(String(16))
+    withdrawn_at: Mapped[datetime]
+    reason: Mapped[str] = mapped_column(String(300))
+    rows_deleted: Mapped[dict]

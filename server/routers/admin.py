@@ -1,0 +1,71 @@
+"""The experimenter's area, behind the admin token: studies, links, monitor, withdrawals."""
+
+from fastapi import APIRouter, Request
+
+from server import schemas
+from server.deps import AdminDep, NowDep, PoolDep, SessionDep
+from server.errors import ServiceError
+from server.models import Study
+from server.services import admin, participants, studies
+from study_protocol import ProtocolError, parse_protocol
+
+router = APIRouter(prefix="/api/admin", tags=["admin"], dependencies=[AdminDep])
+
+
+def _study_admin(request: Request, study: Study) -> schemas.StudyAdmin:
+    return schemas.StudyAdmin(
+        code=study.code,
+        name=study.name,
+        protocol_sha256=study.protocol_sha256,
+        artefacts=study.artefacts,
+        created_at=study.created_at,
+        participant_link=f"{str(request.base_url).rstrip('/')}/?study={study.code}",
+        participants=len(study.participants),
+    )
+
+
+@router.get("/studies", response_model=list[schemas.StudyAdmin])
+def list_studies(request: Request, session: SessionDep):
+    return [_study_admin(request, s) for s in studies.list_studies(session)]
+
+
+@router.post("/studies", response_model=schemas.StudyAdmin, status_code=201)
+def create_study(request: Request, body: schemas.StudyCreate, session: SessionDep, now: NowDep):
+    try:
+        loaded = parse_protocol(body.protocol)
+    except ProtocolError as error:
+        raise ServiceError(str(error)) from None
+    return _study_admin(request, studies.create_study(session, loaded, now))
+
+
+@router.get("/studies/{code}", response_model=schemas.StudyAdmin)
+def read_study(request: Request, code: str, session: SessionDep):
+    return _study_admin(request, studies.study_by_code(session, code))
+
+
+@router.get("/studies/{code}/monitor", response_model=schemas.Monitor)
+def monitor(code: str, session: SessionDep, pool: PoolDep, now: NowDep):
+    study = studies.study_by_code(session, code)
+    admin.advance_study(session, pool, study, now)
+    return admin.monitor(session, study, now)
+
+
+@router.delete(
+    "/studies/{code}/participants/{participant_id}", response_model=schemas.WithdrawalPublic
+)
+def withdraw(
+    code: str,
+    participant_id: str,
+    session: SessionDep,
+    now: NowDep,
+    body: schemas.Withdraw | None = None,
+):
+    study = studies.study_by_code(session, code)
+    participant = participants.find(session, study, participant_id)
+    reason = (body or schemas.Withdraw()).reason
+    return admin.withdraw(session, participant, reason, now)
+
+
+@router.get("/studies/{code}/withdrawals", response_model=list[schemas.WithdrawalPublic])
+def withdrawals(code: str, session: SessionDep):
+    return admin.withdrawals(session, studies.study_by_code(session, code))

@@ -1,0 +1,218 @@
+"""API schemas, a family per entity: what the browser (or a bot) sends and gets back.
+
+Nothing here carries the opponent's objective of a round in play, nor its action probabilities
+or TE; its action appears only in resolved turns.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Action = Literal["left", "straight", "right"]
+Objective = Literal["pass", "meet"]
+Stage = Literal["demographics", "instructions", "play", "survey", "debrief", "complete"]
+
+
+class Message(BaseModel):
+    detail: str
+
+
+# --- Study, as a participant sees it ---------------------------------------------------------
+
+
+class SurveyItemPublic(BaseModel):
+    key: str
+    text: str
+
+
+class StudyPublic(BaseModel):
+    code: str
+    title: str
+    consent: str
+    instructions: str
+    practice_done: str
+    block_start: str
+    idle_prompt: str
+    debrief: str
+    survey_items: list[SurveyItemPublic]
+    scale_min_label: str
+    scale_max_label: str
+    genders: list[str]
+    min_age: int
+    max_age: int
+    turn_seconds: float
+    blocks: int
+    practice_rounds: int
+
+
+# --- Participant -------------------------------------------------------------------------------
+
+
+class ParticipantCreate(BaseModel):
+    consent: Literal[True] = Field(description="Only participants who agree are enrolled.")
+    url_params: Annotated[
+        dict[str, Annotated[str, Field(max_length=200)]], Field(max_length=20)
+    ] = {}
+
+
+class Demographics(BaseModel):
+    age: Annotated[int, Field(ge=0, le=130)]
+    gender: Annotated[str, Field(min_length=1, max_length=64)]
+
+
+class SurveySubmit(BaseModel):
+    block: int = Field(description="Position of the block the answers are about (1..3).")
+    responses: dict[str, Annotated[int, Field(ge=1, le=5)]]
+
+
+class Completion(BaseModel):
+    code: str | None
+    redirect_url: str | None
+
+
+class Position(BaseModel):
+    x: int
+    y: int
+
+
+class TurnPublic(BaseModel):
+    index: int
+    participant_action: Action
+    opponent_action: Action
+    participant_before: Position
+    opponent_before: Position
+    participant_after: Position
+    opponent_after: Position
+    timed_out: bool
+
+
+class RoundResult(BaseModel):
+    index: int
+    objective: Objective
+    opponent_objective: Objective
+    outcome: Objective
+    success: bool
+    opponent_success: bool
+    opponent_reaction: str
+    participant_score: int
+    opponent_score: int
+
+
+class RoundView(BaseModel):
+    index: int
+    objective: Objective
+    participant_path: list[Position]
+    opponent_path: list[Position]
+
+
+class GameView(BaseModel):
+    status: Literal["ready", "turn", "outcome", "paused"] = Field(
+        description="ready: block not started; turn: a turn is open; outcome: a round just "
+        "ended and the next opens in `opens_in` s; paused: waiting for the participant."
+    )
+    block: int
+    practice: bool
+    rounds: int
+    participant_score: int
+    opponent_score: int
+    turn_seconds: float
+    round: RoundView | None
+    turn: int | None
+    seconds_left: float | None
+    opens_in: float | None
+    last_turn: TurnPublic | None
+    last_round: RoundResult | None
+
+
+class ParticipantState(BaseModel):
+    participant_id: str
+    stage: Stage
+    block: int = Field(description="Current block position: 0 practice, 1..3 the study blocks.")
+    blocks: int
+    game: GameView | None
+    completion: Completion | None
+
+
+class ParticipantEnrolled(BaseModel):
+    token: str = Field(description="Send as `Authorization: Bearer <token>` from now on.")
+    state: ParticipantState
+
+
+class MoveCreate(BaseModel):
+    block: int
+    round: int
+    turn: Annotated[int, Field(ge=1, le=5)]
+    action: Action
+    client_reaction_ms: Annotated[float, Field(ge=0, le=600_000)] | None = None
+
+
+class MoveResult(BaseModel):
+    turn: TurnPublic
+    round_result: RoundResult | None
+    state: ParticipantState
+
+
+# --- Experimenter -----------------------------------------------------------------------------
+
+
+class StudyCreate(BaseModel):
+    protocol: dict = Field(description="Protocol content, as in a protocol file.")
+
+
+class StudyAdmin(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    code: str
+    name: str
+    protocol_sha256: str
+    artefacts: dict[str, list[dict[str, str]]]
+    created_at: datetime
+    participant_link: str
+    participants: int
+
+
+class BlockProgress(BaseModel):
+    position: int
+    opponent: str
+    artefact_sha256: str
+    rounds_played: int
+    rounds: int
+    success_rate: float | None
+    timed_out_turns: int
+    inactive_rounds: int
+
+
+class ParticipantProgress(BaseModel):
+    participant_id: str
+    arrival_index: int
+    stage: str
+    current_block: int
+    paused: bool
+    block_order: list[str]
+    consent_at: datetime
+    completed_at: datetime | None
+    last_activity: datetime | None
+    blocks: list[BlockProgress]
+
+
+class Monitor(BaseModel):
+    study: str
+    now: datetime
+    participants: list[ParticipantProgress]
+    success_by_opponent: dict[str, float | None]
+
+
+class WithdrawalPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    participant_public_id: str
+    withdrawn_at: datetime
+    reason: str
+    rows_deleted: dict[str, int]
+
+
+class Withdraw(BaseModel):
+    reason: Annotated[str, Field(min_length=1, max_length=300)] = "participant asked"

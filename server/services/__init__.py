@@ -1,0 +1,1 @@
+"""The logic routes call. Each function takes the session (and the time) explicitly."""

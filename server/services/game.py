@@ -1,0 +1,278 @@
+"""The turn state machine, with deadlines kept in the database (SPEC §3–4).
+
+A block, once started, runs on the server's clock. Each turn row is written when the turn opens,
+with its deadline; it resolves when the participant's move arrives, or, once the deadline plus
+the grace allowance has passed, as a timeout (the participant moves straight). Timeouts are
+resolved lazily: every read or write of a participant first calls :func:`advance`, which plays
+out whatever expired since (at the times it expired), so a closed tab does not stop the clock and
+a refresh resumes the same turn with the time that is left.
+
+When a round ends, the next round's first turn opens ``outcome_seconds`` later (the outcome is
+on screen meanwhile). After ``idle_rounds_before_pause`` consecutive rounds with every turn timed
+out, those rounds are flagged ``inactive`` and play pauses until the participant says they are
+still there.
+
+The opponent decides when the turn resolves, from a generator seeded by (participant seed,
+block, round, turn): resolving the same turn again gives the same decision.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+
+import numpy as np
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session
+
+from agents import rules
+from agents.rules import Position
+from server.errors import Conflict
+from server.models import Block, Participant, Round, Turn
+from server.opponents import OpponentPool
+from server.services.assignment import round_setup
+from server.services.studies import artefact_path, protocol_of
+from study_protocol import Protocol
+
+
+@dataclass(frozen=True)
+class Move:
+    block: int
+    round: int
+    turn: int
+    action: str
+    client_reaction_ms: float | None = None
+
+
+def _seconds(s: float) -> timedelta:
+    return timedelta(seconds=s)
+
+
+def current_block(participant: Participant) -> Block | None:
+    for block in participant.blocks:
+        if block.position == participant.current_block:
+            return block
+    return None
+
+
+def latest_round(session: Session, block: Block) -> Round | None:
+    return session.scalar(
+        select(Round).where(Round.block_id == block.id).order_by(Round.index.desc()).limit(1)
+    )
+
+
+def latest_ended_round(session: Session, block: Block) -> Round | None:
+    return session.scalar(
+        select(Round)
+        .where(Round.block_id == block.id, Round.ended_at.is_not(None))
+        .order_by(Round.index.desc())
+        .limit(1)
+    )
+
+
+def open_turn(round_: Round) -> Turn | None:
+    return next((t for t in round_.turns if t.resolved_at is None), None)
+
+
+def paths(round_: Round) -> tuple[list[int], list[int]]:
+    """Columns so far this round, start first: (participant's, opponent's)."""
+    mine, theirs = [round_.participant_start], [round_.opponent_start]
+    for turn in round_.turns:
+        if turn.resolved_at is not None:
+            mine.append(turn.participant_x_after)
+            theirs.append(turn.opponent_x_after)
+    return mine, theirs
+
+
+def _open_turn(round_: Round, index: int, at: datetime, p1: Position, p2: Position, p: Protocol):
+    round_.turns.append(
+        Turn(
+            index=index,
+            opened_at=at,
+            deadline=at + _seconds(p.timing.turn_seconds),
+            participant_x_before=p1.x,
+            participant_y_before=p1.y,
+            opponent_x_before=p2.x,
+            opponent_y_before=p2.y,
+        )
+    )
+
+
+def _open_round(session: Session, participant: Participant, block: Block, index: int, at, p):
+    mine, theirs, x1, x2 = round_setup(
+        participant.seed, block.position, index, p.blocks.objective_group
+    )
+    round_ = Round(
+        block_id=block.id,
+        index=index,
+        participant_objective=mine,
+        opponent_objective=theirs,
+        condition=rules.condition(mine, theirs),
+        participant_start=x1,
+        opponent_start=x2,
+        started_at=at,
+    )
+    session.add(round_)
+    _open_turn(round_, 1, at, rules.start_position("p1", x1), rules.start_position("p2", x2), p)
+    return round_
+
+
+def start_block(session: Session, participant: Participant, now: datetime) -> None:
+    if participant.stage != "play":
+        raise Conflict(f"there is no block to start: the participant is at {participant.stage}")
+    block = current_block(participant)
+    if block.started_at is not None:
+        raise Conflict(f"block {block.position} has already started")
+    block.started_at = now
+    participant.idle_rounds = 0
+    _open_round(session, participant, block, 1, now, protocol_of(participant.study))
+    session.commit()
+
+
+def resume(session: Session, participant: Participant, now: datetime) -> None:
+    """The participant is still there: play on with a new round."""
+    if not participant.paused:
+        raise Conflict("the game is not paused")
+    block = current_block(participant)
+    participant.paused = False
+    last = latest_round(session, block)
+    _open_round(session, participant, block, last.index + 1, now, protocol_of(participant.study))
+    session.commit()
+
+
+def _resolve(
+    session: Session,
+    pool: OpponentPool,
+    participant: Participant,
+    block: Block,
+    round_: Round,
+    turn: Turn,
+    action: str,
+    at: datetime,
+    move: Move | None,
+) -> None:
+    p = protocol_of(participant.study)
+    mine, theirs = paths(round_)
+    opponent = pool.get(
+        block.artefact_sha256,
+        artefact_path(participant.study, block.opponent, block.artefact_sha256),
+    )
+    rng = np.random.default_rng([participant.seed, block.position, round_.index, turn.index])
+    decision = opponent.decide(round_.opponent_objective, theirs, mine, rng)
+    p1 = rules.move("p1", Position(turn.participant_x_before, turn.participant_y_before), action)
+    p2 = rules.move("p2", Position(turn.opponent_x_before, turn.opponent_y_before), decision.action)
+    turn.resolved_at = at
+    turn.participant_action = action
+    turn.opponent_action = decision.action
+    turn.participant_x_after, turn.participant_y_after = p1.x, p1.y
+    turn.opponent_x_after, turn.opponent_y_after = p2.x, p2.y
+    turn.timed_out = move is None
+    if move is not None:
+        turn.action_received_at = at
+        turn.client_reaction_ms = move.client_reaction_ms
+    else:
+        round_.timed_out_turns += 1
+    (turn.opponent_p_left, turn.opponent_p_straight, turn.opponent_p_right) = decision.probabilities
+    turn.opponent_te = decision.te
+    if turn.index < rules.TURNS:
+        _open_turn(round_, turn.index + 1, at, p1, p2, p)
+    else:
+        _end_round(session, participant, block, round_, p1, p2, at, p)
+
+
+def _end_round(session, participant, block, round_, p1, p2, at, p: Protocol) -> None:
+    outcome = rules.outcome(p1, p2)
+    round_.outcome = outcome
+    round_.participant_success = rules.success(round_.participant_objective, outcome)
+    round_.opponent_success = rules.success(round_.opponent_objective, outcome)
+    block.participant_score += int(round_.participant_success)
+    block.opponent_score += int(round_.opponent_success)
+    round_.participant_score = block.participant_score
+    round_.opponent_score = block.opponent_score
+    round_.ended_at = at
+    if round_.timed_out_turns == rules.TURNS:
+        participant.idle_rounds += 1
+    else:
+        participant.idle_rounds = 0
+    if participant.idle_rounds >= p.timing.idle_rounds_before_pause:
+        session.flush()
+        session.execute(
+            update(Round)
+            .where(
+                Round.block_id == block.id,
+                Round.index > round_.index - participant.idle_rounds,
+                Round.index <= round_.index,
+            )
+            .values(inactive=True)
+        )
+        participant.idle_rounds = 0
+        participant.paused = True
+    if round_.index >= block.rounds:
+        block.finished_at = at
+        participant.paused = False
+        if block.position == 0:
+            participant.current_block = 1
+        else:
+            participant.stage = "survey"
+    elif not participant.paused:
+        _open_round(
+            session,
+            participant,
+            block,
+            round_.index + 1,
+            at + _seconds(p.timing.outcome_seconds),
+            p,
+        )
+
+
+def advance(session: Session, pool: OpponentPool, participant: Participant, now: datetime) -> None:
+    """Resolve as timeouts every turn whose deadline (plus grace) has passed by ``now``."""
+    grace = _seconds(protocol_of(participant.study).timing.grace_seconds)
+    changed = False
+    while participant.stage == "play" and not participant.paused:
+        block = current_block(participant)
+        if block is None or block.started_at is None:
+            break
+        round_ = latest_round(session, block)
+        turn = open_turn(round_) if round_ else None
+        if turn is None or now < turn.deadline + grace:
+            break
+        _resolve(
+            session, pool, participant, block, round_, turn, "straight", turn.deadline + grace, None
+        )
+        session.flush()
+        changed = True
+    if changed:
+        session.commit()
+
+
+def submit_move(
+    session: Session, pool: OpponentPool, participant: Participant, move: Move, now: datetime
+) -> Turn:
+    """Record the participant's move for an open turn; a repeat of a recorded move is a no-op."""
+    rules.action_index(move.action)
+    advance(session, pool, participant, now)
+    block = next((b for b in participant.blocks if b.position == move.block), None)
+    round_ = None
+    if block is not None:
+        round_ = session.scalar(
+            select(Round).where(Round.block_id == block.id, Round.index == move.round)
+        )
+    turn = next((t for t in round_.turns if t.index == move.turn), None) if round_ else None
+    where = f"turn {move.turn} of round {move.round} in block {move.block}"
+    if turn is None:
+        raise Conflict(f"{where} is not open")
+    if turn.resolved_at is not None:
+        if turn.timed_out:
+            raise Conflict(f"{where} timed out; the participant moved straight")
+        if turn.participant_action != move.action:
+            raise Conflict(f"{where} was already played as {turn.participant_action}")
+        return turn  # the same move again: idempotent
+    if participant.paused:
+        raise Conflict("the game is paused")
+    if now < turn.opened_at:
+        wait = (turn.opened_at - now).total_seconds()
+        raise Conflict(f"{where} opens in {wait:.2f} s")
+    _resolve(session, pool, participant, block, round_, turn, move.action, now, move)
+    session.commit()
+    return turn

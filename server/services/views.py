@@ -1,0 +1,141 @@
+"""What a participant may see of their own state, built from the rows (never the reverse)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from sqlalchemy.orm import Session
+
+from server import schemas
+from server.models import Participant, Round, Turn
+from server.services.game import current_block, latest_ended_round, latest_round, open_turn
+from server.services.studies import protocol_of
+
+
+def turn_public(turn: Turn) -> schemas.TurnPublic:
+    return schemas.TurnPublic(
+        index=turn.index,
+        participant_action=turn.participant_action,
+        opponent_action=turn.opponent_action,
+        participant_before=schemas.Position(
+            x=turn.participant_x_before, y=turn.participant_y_before
+        ),
+        opponent_before=schemas.Position(x=turn.opponent_x_before, y=turn.opponent_y_before),
+        participant_after=schemas.Position(x=turn.participant_x_after, y=turn.participant_y_after),
+        opponent_after=schemas.Position(x=turn.opponent_x_after, y=turn.opponent_y_after),
+        timed_out=turn.timed_out,
+    )
+
+
+def round_result(participant: Participant, round_: Round) -> schemas.RoundResult:
+    texts = protocol_of(participant.study).texts
+    return schemas.RoundResult(
+        index=round_.index,
+        objective=round_.participant_objective,
+        opponent_objective=round_.opponent_objective,
+        outcome=round_.outcome,
+        success=round_.participant_success,
+        opponent_success=round_.opponent_success,
+        opponent_reaction=texts.opponent_success
+        if round_.opponent_success
+        else texts.opponent_failure,
+        participant_score=round_.participant_score,
+        opponent_score=round_.opponent_score,
+    )
+
+
+def round_view(round_: Round) -> schemas.RoundView:
+    resolved = [t for t in round_.turns if t.resolved_at is not None]
+    first = round_.turns[0]
+    mine = [schemas.Position(x=first.participant_x_before, y=first.participant_y_before)]
+    theirs = [schemas.Position(x=first.opponent_x_before, y=first.opponent_y_before)]
+    for t in resolved:
+        mine.append(schemas.Position(x=t.participant_x_after, y=t.participant_y_after))
+        theirs.append(schemas.Position(x=t.opponent_x_after, y=t.opponent_y_after))
+    return schemas.RoundView(
+        index=round_.index,
+        objective=round_.participant_objective,
+        participant_path=mine,
+        opponent_path=theirs,
+    )
+
+
+def _last_resolved(round_: Round | None) -> Turn | None:
+    resolved = [t for t in round_.turns if t.resolved_at is not None] if round_ else []
+    return resolved[-1] if resolved else None
+
+
+def game_view(session: Session, participant: Participant, now: datetime) -> schemas.GameView:
+    p = protocol_of(participant.study)
+    block = current_block(participant)
+    current = latest_round(session, block) if block.started_at else None
+    ended = latest_ended_round(session, block) if block.started_at else None
+    turn = open_turn(current) if current else None
+    shown, status, seconds_left, opens_in = current, "turn", None, None
+    if block.started_at is None:
+        status = "ready"
+    elif participant.paused:
+        status, shown = "paused", ended
+    elif turn is not None and now < turn.opened_at:
+        status, shown = "outcome", ended
+        opens_in = (turn.opened_at - now).total_seconds()
+    elif turn is not None:
+        seconds_left = max(0.0, (turn.deadline - now).total_seconds())
+    last_turn = _last_resolved(shown)
+    return schemas.GameView(
+        status=status,
+        block=block.position,
+        practice=block.position == 0,
+        rounds=block.rounds,
+        participant_score=block.participant_score,
+        opponent_score=block.opponent_score,
+        turn_seconds=p.timing.turn_seconds,
+        round=round_view(shown) if shown else None,
+        turn=turn.index if status == "turn" else None,
+        seconds_left=seconds_left,
+        opens_in=opens_in,
+        last_turn=turn_public(last_turn) if last_turn else None,
+        last_round=round_result(participant, ended) if ended else None,
+    )
+
+
+def participant_state(
+    session: Session, participant: Participant, now: datetime
+) -> schemas.ParticipantState:
+    completion = None
+    if participant.stage == "complete":
+        c = protocol_of(participant.study).completion
+        completion = schemas.Completion(
+            code=c.code, redirect_url=str(c.redirect_url) if c.redirect_url else None
+        )
+    return schemas.ParticipantState(
+        participant_id=participant.public_id,
+        stage=participant.stage,
+        block=participant.current_block,
+        blocks=sum(1 for b in participant.blocks if b.position > 0),
+        game=game_view(session, participant, now) if participant.stage == "play" else None,
+        completion=completion,
+    )
+
+
+def study_public(study) -> schemas.StudyPublic:
+    p = protocol_of(study)
+    return schemas.StudyPublic(
+        code=study.code,
+        title=p.texts.title,
+        consent=p.texts.consent,
+        instructions=p.texts.instructions,
+        practice_done=p.texts.practice_done,
+        block_start=p.texts.block_start,
+        idle_prompt=p.texts.idle_prompt,
+        debrief=p.texts.debrief,
+        survey_items=[schemas.SurveyItemPublic(key=i.key, text=i.text) for i in p.survey.items],
+        scale_min_label=p.survey.scale_min_label,
+        scale_max_label=p.survey.scale_max_label,
+        genders=list(p.demographics.genders),
+        min_age=p.demographics.min_age,
+        max_age=p.demographics.max_age,
+        turn_seconds=p.timing.turn_seconds,
+        blocks=len(p.blocks.opponents),
+        practice_rounds=p.practice.rounds,
+    )

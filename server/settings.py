@@ -1,0 +1,29 @@
+"""The one place that reads the environment (variables prefixed ``CORRIDOR_``)."""
+
+from __future__ import annotations
+
+from functools import cache
+from pathlib import Path
+
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="CORRIDOR_", extra="ignore")
+
+    host: str = "127.0.0.1"
+    port: int = 8000
+    #: SQLite file in the working folder by default; any SQLAlchemy URL works (e.g. PostgreSQL).
+    database_url: str = "sqlite:///corridor.sqlite"
+    #: Protocol of the study created at start when the database holds none; None: the default.
+    protocol_file: Path | None = None
+    #: Experimenter token; generated (and printed) at start when not set.
+    admin_token: str | None = None
+    static_dir: Path = STATIC_DIR
+
+
+@cache
+def get_settings() -> Settings:
+    return Settings()

@@ -1,0 +1,27 @@
+"""The study as data: a validated, hashed protocol file (SPEC §3).
+
+``load_protocol(path)`` returns a :class:`LoadedProtocol`; the server never hard-codes a number
+the protocol holds.
+"""
+
+from study_protocol.loader import (
+    DEFAULT_PROTOCOL,
+    LoadedProtocol,
+    ProtocolError,
+    ResolvedArtefact,
+    load_protocol,
+    parse_protocol,
+)
+from study_protocol.schema import OPPONENT_TYPES, SURVEY_ITEMS, Protocol
+
+__all__ = [
+    "DEFAULT_PROTOCOL",
+    "OPPONENT_TYPES",
+    "SURVEY_ITEMS",
+    "LoadedProtocol",
+    "Protocol",
+    "ProtocolError",
+    "ResolvedArtefact",
+    "load_protocol",
+    "parse_protocol",
+]

@@ -1,0 +1,193 @@
+"""The protocol file's schema: every number and text a study needs, with SPEC §3's defaults.
+
+A protocol is JSON. Anything left out takes the default below, so ``{"name": "pilot"}`` is a
+complete study of three blocks of 100 rounds against the shipped opponents.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, HttpUrl, field_validator, model_validator
+
+OpponentType = Literal["non_te", "pos_te", "neg_te"]
+OPPONENT_TYPES: tuple[str, ...] = ("non_te", "pos_te", "neg_te")
+#: The survey items analysis reads (SPEC §3); a protocol may reword them but keeps these keys.
+SURVEY_ITEMS: tuple[str, ...] = (
+    "intent_clarity",
+    "predictability",
+    "strategy_understanding",
+    "enjoyment",
+    "humanness",
+)
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Timing(_Strict):
+    turn_seconds: Annotated[float, Field(gt=0, le=60)] = 5.0
+    #: Allowance for network delay: a move that arrives this late is still in time.
+    grace_seconds: Annotated[float, Field(ge=0, le=2)] = 0.3
+    #: How long a round's outcome stays on screen before the next round's first turn opens.
+    outcome_seconds: Annotated[float, Field(ge=0, le=30)] = 2.0
+    #: Consecutive rounds with every turn timed out after which play pauses (and they are flagged).
+    idle_rounds_before_pause: Annotated[int, Field(ge=1, le=100)] = 3
+
+
+class Blocks(_Strict):
+    rounds: Annotated[int, Field(ge=1, le=1000)] = 100
+    #: The opponent types, one block each; their order is counterbalanced over all permutations.
+    opponents: tuple[OpponentType, ...] = OPPONENT_TYPES
+    #: Every this many consecutive rounds hold each (participant, opponent) objective pair once.
+    objective_group: Literal[4] = 4
+
+    @field_validator("opponents")
+    @classmethod
+    def _distinct(cls, value):
+        if len(set(value)) != len(value) or not value:
+            raise ValueError("each opponent type may appear once, and at least one is needed")
+        return value
+
+
+class Practice(_Strict):
+    """Practice rounds against a uniformly random opponent; recorded but not analysed."""
+
+    rounds: Annotated[int, Field(ge=0, le=50)] = 4
+
+
+class OpponentSpec(_Strict):
+    #: ``"shipped"``: every shipped study opponent of this type from the agents' manifest.
+    #: Otherwise a list of sha256 hashes (looked up in the manifest) or artefact file paths
+    #: (relative to the protocol file). Each participant gets one, balanced across participants.
+    artefacts: Literal["shipped"] | tuple[str, ...] = "shipped"
+
+    @field_validator("artefacts")
+    @classmethod
+    def _not_empty(cls, value):
+        if value != "shipped" and not value:
+            raise ValueError("give at least one artefact, or 'shipped'")
+        return value
+
+
+class SurveyItem(_Strict):
+    key: Annotated[str, Field(pattern=r"^[a-z_]{1,40}$")]
+    text: Annotated[str, Field(min_length=1, max_length=400)]
+
+
+class Survey(_Strict):
+    scale_min_label: str = "Strongly disagree"
+    scale_max_label: str = "Strongly agree"
+    items: tuple[SurveyItem, ...] = (
+        SurveyItem(
+            key="intent_clarity",
+            text="It was clear to me whether this opponent was trying to meet me or to pass me.",
+        ),
+        SurveyItem(
+            key="predictability", text="I could usually anticipate this opponent's next move."
+        ),
+        SurveyItem(key="strategy_understanding", text="I understood this opponent's strategy."),
+        SurveyItem(key="enjoyment", text="I enjoyed playing against this opponent."),
+        SurveyItem(key="humanness", text="This opponent behaved like a human player."),
+    )
+
+    @field_validator("items")
+    @classmethod
+    def _unique_keys(cls, value):
+        keys = [i.key for i in value]
+        if len(set(keys)) != len(keys) or not keys:
+            raise ValueError("survey item keys must be unique, and at least one item is needed")
+        return value
+
+
+class Demographics(_Strict):
+    min_age: Annotated[int, Field(ge=0, le=120)] = 18
+    max_age: Annotated[int, Field(ge=0, le=120)] = 99
+    genders: tuple[str, ...] = (
+        "Female",
+        "Male",
+        "Non-binary",
+        "Prefer to self-describe",
+        "Prefer not to say",
+    )
+
+
+class Texts(_Strict):
+    """What the participant reads. Paragraphs are separated by blank lines; no HTML."""
+
+    title: str = "The corridor game"
+    consent: str = (
+        "You are invited to take part in a research study about how people coordinate with "
+        "others in a simple game. You will play about 300 short rounds of a grid game against "
+        "three opponents and answer a few questions after each opponent. It takes about 40 "
+        "minutes.\n\n"
+        "Taking part is voluntary. You may stop at any time by closing this page; you may ask "
+        "for your data to be withdrawn later. We record your moves, their timing, your answers, "
+        "your age and gender, and the participant id of the platform that sent you. Your data "
+        "are stored without your name and used only for research.\n\n"
+        'By choosing "I agree" you confirm that you are at least 18 years old, have read this '
+        "information, and agree to take part."
+    )
+    instructions: str = (
+        "You are the blue tile (▲) at the bottom of an 11 x 5 corridor; your opponent is the "
+        "purple tile (▼) at the top. In each round you both take five steps toward the marked "
+        "middle row, at the same time. In each step you choose left (←), straight (↑) or right "
+        "(→); you always move one row forward.\n\n"
+        "Each round you get an objective: MEET (end in the same column as your opponent) or "
+        "PASS (end in a different column). Your opponent has its own objective, which you do not "
+        "see. You score a point when the round ends as your objective says.\n\n"
+        "You have 5 seconds for each step. If you do not choose in time you move straight.\n\n"
+        "You will play against three opponents, one after another. One of them may be a real "
+        "human player taking part at the same time.\n\n"
+        "First, a few practice rounds that do not count."
+    )
+    practice_done: str = (
+        "That was the practice. Now the study begins: you will play three opponents, one after "
+        "another, and answer a few questions about each."
+    )
+    block_start: str = "A new opponent is waiting. Press Start when you are ready."
+    idle_prompt: str = (
+        "The game is paused because there was no input for a while. Are you still there?"
+    )
+    debrief: str = (
+        "Thank you for taking part.\n\n"
+        "We told you that one of your opponents might be a human player. That was not true: all "
+        "three opponents were computer agents trained in different ways — one to make its "
+        "intentions easy to read, one to hide them, and one with no such training. We did not "
+        "tell you this before, because knowing it could have changed how you played and judged "
+        "them.\n\n"
+        "If you would rather your data were not used now that you know this, contact the "
+        "researchers and quote your participant code; your data will be deleted."
+    )
+    opponent_success: str = "😊 That went the way I wanted."
+    opponent_failure: str = "😞 That is not what I wanted."
+
+
+class Completion(_Strict):
+    """What a participant gets at the end: a code to copy, a redirect, or both."""
+
+    code: Annotated[str, Field(max_length=64)] | None = None
+    redirect_url: HttpUrl | None = None
+
+
+class Protocol(_Strict):
+    format: Literal[1] = 1
+    name: Annotated[str, Field(min_length=1, max_length=100)]
+    blocks: Blocks = Blocks()
+    practice: Practice = Practice()
+    timing: Timing = Timing()
+    opponents: dict[OpponentType, OpponentSpec] = {t: OpponentSpec() for t in OPPONENT_TYPES}
+    survey: Survey = Survey()
+    demographics: Demographics = Demographics()
+    texts: Texts = Texts()
+    completion: Completion = Completion()
+
+    @model_validator(mode="after")
+    def _every_block_has_an_opponent(self):
+        missing = [t for t in self.blocks.opponents if t not in self.opponents]
+        if missing:
+            raise ValueError(f"blocks use opponent types with no artefacts given: {missing}")
+        if self.demographics.min_age > self.demographics.max_age:
+            raise ValueError("demographics.min_age is above max_age")
+        return self
