@@ -1,0 +1,106 @@
+// Game state and logic for the game screen. No DOM here: it takes the server's GameView and the
+// time, and gives the renderer a plain view object. The server is the authority; this module
+// only keeps the countdown display, refuses a second move for the same turn, and says when to
+// ask the server again (a turn's deadline or the next round's opening).
+
+export const ROWS = 11;
+export const COLUMNS = 5;
+export const MIDDLE_ROW = 5;
+export const ACTIONS = ["left", "straight", "right"];
+export const KEY_ACTIONS = { ArrowLeft: "left", ArrowUp: "straight", ArrowRight: "right" };
+
+export class Game {
+  constructor({ graceSeconds = 0.35 } = {}) {
+    this.graceSeconds = graceSeconds;
+    this.server = null; // the last GameView
+    this.receivedAt = 0; // ms, local clock, when it arrived
+    this.pending = null; // the move sent and not yet answered
+    this.sentTurn = null; // "block/round/turn" of the last move sent
+  }
+
+  load(view, now) {
+    this.server = view;
+    this.receivedAt = now;
+    this.pending = null;
+  }
+
+  turnKey() {
+    const v = this.server;
+    return v && v.status === "turn" ? `${v.block}/${v.round.index}/${v.turn}` : null;
+  }
+
+  secondsLeft(now) {
+    const v = this.server;
+    if (!v || v.status !== "turn") return null;
+    return Math.max(0, v.seconds_left - (now - this.receivedAt) / 1000);
+  }
+
+  canMove(now) {
+    const key = this.turnKey();
+    return key !== null && this.pending === null && this.sentTurn !== key && this.secondsLeft(now) > 0;
+  }
+
+  // The move to send for the open turn, or null when no move may be sent now.
+  beginMove(action, now) {
+    if (!ACTIONS.includes(action) || !this.canMove(now)) return null;
+    const v = this.server;
+    const shownFor = v.turn_seconds - v.seconds_left + (now - this.receivedAt) / 1000;
+    this.sentTurn = this.turnKey();
+    this.pending = {
+      block: v.block,
+      round: v.round.index,
+      turn: v.turn,
+      action,
+      client_reaction_ms: Math.round(Math.max(0, shownFor) * 1000),
+    };
+    return this.pending;
+  }
+
+  // After a move's answer: the next view comes with it (MoveResult.state.game).
+  applyResult(result, now) {
+    if (result.state.game) this.load(result.state.game, now);
+    else this.pending = null;
+  }
+
+  // Milliseconds until the server should be asked again, or null when nothing will change.
+  refreshIn(now) {
+    const v = this.server;
+    if (!v || this.pending) return null;
+    if (v.status === "turn") return (this.secondsLeft(now) + this.graceSeconds) * 1000;
+    if (v.status === "outcome") return Math.max(0, v.opens_in * 1000 - (now - this.receivedAt));
+    return null;
+  }
+
+  // Everything the renderer needs, as plain data.
+  view(now) {
+    const v = this.server;
+    if (!v) return null;
+    const path = (ps) => (ps && ps.length ? ps : []);
+    const round = v.round;
+    const mine = path(round?.participant_path);
+    const theirs = path(round?.opponent_path);
+    const left = this.secondsLeft(now);
+    const ended = v.status === "outcome" || v.status === "paused";
+    const result = ended ? v.last_round : null;
+    return {
+      status: v.status,
+      practice: v.practice,
+      block: v.block,
+      roundLabel: round ? `Round ${round.index} of ${v.rounds}` : `${v.rounds} rounds`,
+      objective: round ? round.objective : null,
+      participant: mine.at(-1) ?? null,
+      opponent: theirs.at(-1) ?? null,
+      participantTrail: mine.slice(0, -1),
+      opponentTrail: theirs.slice(0, -1),
+      scores: { participant: v.participant_score, opponent: v.opponent_score },
+      secondsLeft: left,
+      fractionLeft: left === null ? null : left / v.turn_seconds,
+      turn: v.turn,
+      waiting: this.pending !== null,
+      timedOut: Boolean(v.last_turn?.timed_out),
+      result,
+      reaction: v.last_round ? v.last_round.opponent_reaction : null,
+      reactionRound: v.last_round ? v.last_round.index : null,
+    };
+  }
+}

@@ -1,0 +1,111 @@
+// The study's pages around the game: consent, demographics, instructions, survey, debrief,
+// completion. Each renders into the page element and resolves with what the participant gave.
+
+function paragraphs(text) {
+  return text
+    .split(/\n\s*\n/)
+    .map((p) => `<p>${escape(p)}</p>`)
+    .join("");
+}
+
+export function escape(text) {
+  return String(text).replace(/[&<>"']/g, (c) =>
+    ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
+}
+
+function show(root, html) {
+  root.hidden = false;
+  root.innerHTML = html;
+  const first = root.querySelector("input, select, button");
+  if (first) first.focus();
+}
+
+function submitted(root) {
+  return new Promise((resolve) => {
+    const form = root.querySelector("form");
+    form.addEventListener("submit", (event) => {
+      event.preventDefault();
+      const button = form.querySelector("button[type=submit]");
+      if (button) button.disabled = true;
+      resolve(event.submitter?.value ?? "submit");
+    });
+  });
+}
+
+export async function consent(root, study) {
+  show(root, `<h1>${escape(study.title)}</h1><h2>Information and consent</h2>
+    ${paragraphs(study.consent)}
+    <form class="actions">
+      <button type="submit" value="agree" data-test="agree">I agree</button>
+      <button type="submit" value="decline" class="secondary">I do not agree</button>
+    </form>`);
+  return (await submitted(root)) === "agree";
+}
+
+export function declined(root) {
+  show(root, `<h2>Thank you</h2><p>You chose not to take part. Nothing was recorded.
+    You may close this page.</p>`);
+}
+
+export async function demographics(root, study) {
+  const options = study.genders.map((g) => `<option>${escape(g)}</option>`).join("");
+  show(root, `<h2>About you</h2>
+    <form class="fields">
+      <label>Age <input name="age" type="number" inputmode="numeric" required
+        min="${study.min_age}" max="${study.max_age}"></label>
+      <label>Gender <select name="gender" required><option value="">Choose…</option>
+        ${options}</select></label>
+      <div class="actions"><button type="submit">Continue</button></div>
+    </form>`);
+  await submitted(root);
+  const form = root.querySelector("form");
+  return { age: Number(form.age.value), gender: form.gender.value };
+}
+
+export async function instructions(root, study) {
+  show(root, `<h2>How to play</h2>${paragraphs(study.instructions)}
+    <div class="legend"><span class="tile you">▲<small>You</small></span> blue, bottom
+      <span class="tile opponent">▼<small>Opponent</small></span> purple, top</div>
+    <form class="actions"><button type="submit">Start the practice</button></form>`);
+  await submitted(root);
+}
+
+export async function survey(root, study, block) {
+  const scale = [1, 2, 3, 4, 5];
+  const items = study.survey_items.map((item) => `
+    <fieldset class="likert" data-item="${item.key}">
+      <legend>${escape(item.text)}</legend>
+      <div class="scale">
+        <span class="end">${escape(study.scale_min_label)}</span>
+        ${scale.map((v) => `<label><input type="radio" name="${item.key}" value="${v}"
+          required><span>${v}</span></label>`).join("")}
+        <span class="end">${escape(study.scale_max_label)}</span>
+      </div>
+    </fieldset>`).join("");
+  show(root, `<h2>About opponent ${block} of ${study.blocks}</h2>
+    <p>Please rate how much you agree with each statement about the opponent you just played.</p>
+    <form>${items}<div class="actions"><button type="submit">Continue</button></div></form>`);
+  await submitted(root);
+  const form = root.querySelector("form");
+  return Object.fromEntries(study.survey_items.map((i) => [i.key, Number(form[i.key].value)]));
+}
+
+export async function debrief(root, study) {
+  show(root, `<h2>Debrief</h2>${paragraphs(study.debrief)}
+    <form class="actions"><button type="submit">Finish</button></form>`);
+  await submitted(root);
+}
+
+export function complete(root, state) {
+  const { code, redirect_url: url } = state.completion ?? {};
+  show(root, `<h2>All done — thank you!</h2>
+    <p>Your participant code is <strong>${escape(state.participant_id)}</strong>.</p>
+    ${code ? `<p>Your completion code: <strong class="code" data-test="completion-code">${escape(code)}</strong></p>` : ""}
+    ${url ? `<p><a class="button" href="${escape(url)}">Return to the recruitment site</a></p>` : ""}
+    <p>You may close this page.</p>`);
+  if (url) setTimeout(() => window.location.assign(url), 5000);
+}
+
+export function message(root, title, text) {
+  show(root, `<h2>${escape(title)}</h2><p>${escape(text)}</p>`);
+}
