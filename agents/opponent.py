@@ -98,6 +98,7 @@ class ArtefactInfo:
 
     agent_type: str
     role: str  # "p2": a study opponent; "p1": its co-trained Non-TE partner (simulated participant)
+    pair: str  # the training pair, P1 first, e.g. "non_te-pos_te"
     phi: float
     history: int
     seed: int

@@ -73,6 +73,9 @@ def _npy_bytes(array: np.ndarray) -> bytes:
 def save_artefact(path: Path, q: np.ndarray, meta: dict) -> str:
     """Write a Q-table as sparse float32 in a deterministic zip; returns the file's sha256.
 
+    Non-zero entries are stored as gaps between their flat indices (small numbers that deflate
+    well) and their float32 values.
+
     Same table and metadata give the same bytes (fixed zip timestamps), so a regenerated
     artefact can be checked against the manifest hash.
     """
@@ -81,13 +84,15 @@ def save_artefact(path: Path, q: np.ndarray, meta: dict) -> str:
         "meta.npy": np.frombuffer(
             json.dumps({"format": ARTEFACT_FORMAT, **meta}, sort_keys=True).encode(), np.uint8
         ),
-        "index.npy": nonzero,
+        "index_gap.npy": np.diff(nonzero, prepend=np.uint32(0)),
         "value.npy": q[nonzero].astype(np.float32),
     }
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=9) as z:
         for name, array in members.items():
-            z.writestr(zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0)), _npy_bytes(array))
+            info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            z.writestr(info, _npy_bytes(array), compresslevel=9)
     data = buffer.getvalue()
     path.write_bytes(data)
     return hashlib.sha256(data).hexdigest()
@@ -100,7 +105,7 @@ def load_artefact(path: Path) -> tuple[np.ndarray, dict]:
         if meta.get("format") != ARTEFACT_FORMAT:
             raise ValueError(f"{path}: artefact format {meta.get('format')} is not supported")
         q = np.zeros(layout(meta["history"]).q_size)
-        q[z["index"]] = z["value"]
+        q[np.cumsum(z["index_gap"], dtype=np.int64)] = z["value"]
     return q, meta
 
 

@@ -1,0 +1,101 @@
+"""Sub-commands of the agents package: `train`, `reproduce`, `opponents`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from agents.experiments import EXPERIMENTS
+from agents.selfplay import AGENT_TYPES, AgentSpec, TrainConfig
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive whole number, got {value}")
+    return value
+
+
+def register(subparsers) -> None:
+    train = subparsers.add_parser(
+        "train", help="train seeds of one pair in self-play, evaluate, write agents + summary"
+    )
+    train.add_argument("--p1", required=True, choices=AGENT_TYPES, metavar="TYPE",
+                       help=f"P1's type: {', '.join(AGENT_TYPES)}")  # fmt: skip
+    train.add_argument("--p2", required=True, choices=AGENT_TYPES, metavar="TYPE",
+                       help="P2's type (same choices)")  # fmt: skip
+    train.add_argument("--episodes", type=_positive, default=30_000)
+    train.add_argument("--seeds", type=_positive, default=6, help="train seeds 0..K-1")
+    train.add_argument("--out", type=Path, required=True, help="folder for agents and summary")
+    train.add_argument("--history", type=int, default=5, choices=range(1, 6), metavar="N",
+                       help="history length n, 1..5 (default 5)")  # fmt: skip
+    train.add_argument("--phi1", type=float, help="override P1's TE scale φ")
+    train.add_argument("--phi2", type=float, help="override P2's TE scale φ")
+    train.add_argument("--eval-episodes", type=_positive, default=TrainConfig.eval_episodes)
+    train.set_defaults(run=_train)
+
+    reproduce = subparsers.add_parser("reproduce", help="reproduce a table or figure of the paper")
+    reproduce.add_argument("experiment", choices=EXPERIMENTS)
+    reproduce.add_argument("--seeds", type=_positive, default=6)
+    reproduce.add_argument("--episodes", type=_positive, default=30_000)
+    reproduce.add_argument("--out", type=Path, required=True)
+    reproduce.set_defaults(run=_reproduce)
+
+    opponents = subparsers.add_parser("opponents", help="the shipped study opponents")
+    action = opponents.add_subparsers(dest="action", required=True, metavar="ACTION")
+    build = action.add_parser("build", help="regenerate the shipped agents bit for bit")
+    build.add_argument("--out", type=Path, help="folder (default: agents/pretrained)")
+    build.set_defaults(run=_build_opponents)
+    verify = action.add_parser("verify", help="check the shipped files against their manifest")
+    verify.add_argument("--dir", type=Path, help="folder (default: agents/pretrained)")
+    verify.set_defaults(run=_verify_opponents)
+
+
+def _train(args) -> int:
+    from agents.training import train_command
+
+    config = TrainConfig(
+        episodes=args.episodes, eval_episodes=args.eval_episodes, history=args.history
+    )
+    p1 = AgentSpec(args.p1, phi=args.phi1)
+    p2 = AgentSpec(args.p2, phi=args.phi2)
+    summary = train_command(p1, p2, list(range(args.seeds)), config, args.out)
+    mean, std = summary["mean"], summary["std"]
+    print(f"{summary['pair']}: {args.seeds} seeds x {args.episodes} episodes -> {args.out}")
+    for key in ("srcp_p1", "srcp_p2", "srcl", "cps"):
+        print(f"  {key:8s} {mean[key]:.4f} ± {std[key]:.4f}")
+    return 0
+
+
+def _reproduce(args) -> int:
+    experiment = EXPERIMENTS[args.experiment]
+    result = experiment.run(seeds=args.seeds, config=TrainConfig(episodes=args.episodes))
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / f"{args.experiment}.json").write_text(json.dumps(result.to_json(), indent=2) + "\n")
+    markdown = result.to_markdown()
+    (args.out / f"{args.experiment}.md").write_text(markdown)
+    print(markdown)
+    return 0
+
+
+def _build_opponents(args) -> int:
+    from agents import shipped
+
+    manifest = shipped.build(args.out or shipped.PRETRAINED)
+    print(f"wrote {len(manifest['artefacts'])} artefacts and manifest.json")
+    return 0
+
+
+def _verify_opponents(args) -> int:
+    from agents import shipped
+    from corridor import CommandError
+
+    directory = args.dir or shipped.PRETRAINED
+    if not (directory / "manifest.json").exists():
+        raise CommandError(f"no manifest.json in {directory}")
+    problems = shipped.verify(directory)
+    if problems:
+        raise CommandError("; ".join(problems))
+    print(f"all artefacts in {directory} match their manifest hashes")
+    return 0
