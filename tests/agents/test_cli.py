@@ -1,0 +1,78 @@
+"""The real `corridor` entry point on tiny budgets, and its errors for bad input."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from agents.metrics import METRICS
+
+
+def corridor(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-c", "import corridor, sys; sys.exit(corridor.main())", *args],
+        capture_output=True, text=True, cwd=cwd,
+    )  # fmt: skip
+
+
+def test_train_writes_agents_and_a_summary(tmp_path):
+    out = tmp_path / "run"
+    result = corridor("train", "--p1", "non_te", "--p2", "pos_te", "--episodes", "400",
+                      "--seeds", "2", "--out", str(out), "--eval-episodes", "300")  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["pair"] == "non_te-pos_te"
+    assert [row["seed"] for row in summary["seeds"]] == [0, 1]
+    for stats in (summary["mean"], summary["std"]):
+        assert set(METRICS) <= set(stats)
+    assert summary["mean"]["srcp_p1"] + summary["mean"]["srcp_p2"] == pytest.approx(1.0)
+    assert sorted(p.name for p in out.glob("*.npz")) == [
+        "seed0_p1_non_te.npz", "seed0_p2_pos_te.npz", "seed1_p1_non_te.npz", "seed1_p2_pos_te.npz",
+    ]  # fmt: skip
+
+
+def test_train_against_a_baseline_writes_only_the_learner_and_null_te(tmp_path):
+    result = corridor("train", "--p1", "pos_te", "--p2", "pure_sf", "--episodes", "200",
+                      "--seeds", "1", "--out", str(tmp_path), "--phi1", "4")  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["p1"]["phi"] == 4.0
+    assert summary["mean"]["te_p2"] is None and summary["mean"]["te_p1"] is not None
+    assert [p.name for p in tmp_path.glob("*.npz")] == ["seed0_p1_pos_te.npz"]
+
+
+def test_reproduce_table1_writes_json_and_markdown(tmp_path):
+    result = corridor("reproduce", "table1", "--seeds", "2", "--episodes", "300",
+                      "--out", str(tmp_path))  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    table = json.loads((tmp_path / "table1.json").read_text())
+    assert [row["pair"] for row in table["rows"]] == [
+        "non_te-non_te", "non_te-pos_te", "non_te-neg_te",
+        "pos_te-pos_te", "pos_te-neg_te", "neg_te-neg_te",
+    ]  # fmt: skip
+    for row in table["rows"]:
+        assert {"srcp_p1", "srcp_p1_std", "srcp_p2", "srcp_p2_std", "srcl", "srcl_std"} <= set(row)
+        assert row["srcp_p1"] + row["srcp_p2"] == pytest.approx(100.0)
+    markdown = (tmp_path / "table1.md").read_text()
+    assert "63.50" in markdown  # the paper's Non-TE vs Non-TE SRCL beside ours
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["train", "--p1", "super_te", "--p2", "non_te", "--out", "x"], "invalid choice"),
+        (["train", "--p1", "non_te", "--p2", "non_te", "--out", "x", "--episodes", "0"],
+         "must be a positive"),
+        (["train", "--p1", "non_te", "--p2", "non_te", "--out", "x", "--history", "9"],
+         "invalid choice"),
+        (["train", "--p1", "non_te", "--p2", "non_te"], "--out"),
+        (["reproduce", "table9", "--out", "x"], "invalid choice"),
+        (["opponents", "verify", "--dir", "/nonexistent"], "no manifest.json"),
+    ],
+)  # fmt: skip
+def test_bad_input_is_a_one_line_error(args, message):
+    result = corridor(*args)
+    assert result.returncode == 2
+    assert message in result.stderr
+    assert "Traceback" not in result.stderr

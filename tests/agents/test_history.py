@@ -1,0 +1,37 @@
+"""History windows: sizes of SPEC §2, padding, successors."""
+
+import pytest
+
+from agents.history import history_index, window_of
+
+
+def test_whole_path_sizes_match_the_spec():
+    # SPEC §2: 259 x 259 x 3 per objective at t = 4 for n = 5.
+    assert history_index(5).sizes == (5, 13, 35, 95, 259)
+
+
+@pytest.mark.parametrize(("n", "sizes"), [(1, (5, 13, 13, 13, 13)), (2, (5, 13, 35, 35, 35))])
+def test_short_histories_keep_only_the_last_n_plus_one_columns(n, sizes):
+    assert history_index(n).sizes == sizes
+
+
+def test_young_rounds_are_left_padded_with_the_start_column():
+    assert window_of((3,), 2) == (3, 3, 3)
+    assert window_of((3, 4), 2) == (3, 3, 4)
+    assert window_of((3, 4, 4, 3), 2) == (4, 4, 3)
+
+
+def test_successor_follows_the_path():
+    index = history_index(5)
+    path = (0, 1, 1, 2, 3)
+    wid = index.start[path[0]]
+    for t, column in enumerate(path[1:]):
+        wid = index.successor[t][wid, column]
+        assert wid == index.id_of(t + 1, path[: t + 2])
+
+
+def test_unreachable_paths_are_refused():
+    with pytest.raises(ValueError, match="not reachable"):
+        history_index(5).id_of(1, (0, 2))  # a jump of two columns
+    with pytest.raises(ValueError, match="holds 2 columns"):
+        history_index(5).id_of(1, (0,))

@@ -1,0 +1,78 @@
+"""The compiled kernel against the plain reading of the method, and its determinism."""
+
+import numpy as np
+import pytest
+
+from agents import kernel
+from agents.qtable import layout
+from agents.selfplay import AgentSpec, TrainConfig, _stream_seed, evaluate, train_runs
+from tests.agents.reference import self_play
+
+
+def _dense(q_dict, history):
+    """A reference dict table laid out as the kernel's flat array."""
+    lay = layout(history)
+    flat = np.zeros(lay.q_size)
+    for (objective, t, own, other), values in q_dict.items():
+        lookup = lay.history.lookup[t]
+        lay.block(flat, objective, t)[lookup[own], lookup[other]] = values
+    return flat
+
+
+@pytest.mark.parametrize(
+    ("p1", "p2", "history"),
+    [
+        ("non_te", "pos_te", 5),
+        ("neg_te", "mixed_te", 2),
+        ("pos_h", "ipk_sf", 5),
+        ("pos_te", "pure_sf", 1),
+        ("random", "pk_sf", 3),
+    ],
+)
+def test_kernel_matches_the_reference_reading(p1, p2, history):
+    episodes = 600
+    config = TrainConfig(episodes=episodes, eval_episodes=1, history=history, epsilon_horizon=300)
+    seats = (AgentSpec(p1), AgentSpec(p2))
+    [run] = train_runs([seats], [3], config)
+    q_ref, log = self_play(
+        [s.kind for s in seats], [s.bonus for s in seats], [s.effective_phi for s in seats],
+        _stream_seed(3), episodes, horizon=300, history=history,
+    )  # fmt: skip
+    assert [tuple(o) for o in run.training.objective] == [o for o, _ in log]
+    assert list(run.training.met.astype(bool)) == [m for _, m in log]
+    for seat in range(2):
+        np.testing.assert_allclose(run.q[seat], _dense(q_ref[seat], history), rtol=0, atol=1e-9)
+        if seats[seat].kind == kernel.LEARNER:
+            assert np.count_nonzero(run.q[seat]) > 50  # it did learn something
+
+
+def test_results_do_not_depend_on_chunking_or_batch_company():
+    pair = (AgentSpec("non_te"), AgentSpec("pos_te"))
+    alone = train_runs([pair], [5], TrainConfig(episodes=3000, eval_episodes=200, chunk=3000))[0]
+    batch = train_runs(
+        [(AgentSpec("neg_te"), AgentSpec("neg_te")), pair],
+        [1, 5],
+        TrainConfig(episodes=3000, eval_episodes=200, chunk=128),
+    )[1]
+    np.testing.assert_array_equal(alone.q, batch.q)
+    np.testing.assert_array_equal(alone.evaluation.objective, batch.evaluation.objective)
+
+
+def test_different_seeds_learn_different_tables():
+    pair = (AgentSpec("non_te"), AgentSpec("non_te"))
+    a, b = train_runs([pair, pair], [0, 1], TrainConfig(episodes=500, eval_episodes=10))
+    assert not np.array_equal(a.q, b.q)
+
+
+def test_evaluation_does_not_learn():
+    pair = (AgentSpec("non_te"), AgentSpec("pos_te"))
+    [run] = train_runs([pair], [0], TrainConfig(episodes=500, eval_episodes=10))
+    tables = run.q[None].copy()
+    evaluate([pair], tables, [9], 300)
+    np.testing.assert_array_equal(tables[0], run.q)
+
+
+def test_random_play_in_the_kernel_meets_one_round_in_five():
+    pair = (AgentSpec("random"), AgentSpec("random"))
+    [logs] = evaluate([pair], np.zeros((1, 2, layout(5).q_size)), [0], 40_000)
+    assert logs.met.mean() == pytest.approx(0.2, abs=0.01)  # 5 SE

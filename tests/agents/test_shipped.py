@@ -1,0 +1,92 @@
+"""The shipped study opponents: hashes, bit-for-bit regeneration, the server's loader."""
+
+import json
+
+import numpy as np
+import pytest
+
+from agents import shipped
+from agents.opponent import MANIFEST, RandomOpponent, shipped_artefacts
+from agents.qtable import layout, load_artefact
+from agents.te import softmax, transfer_entropy
+
+
+def test_manifest_hashes_match_the_files():
+    assert shipped.verify() == []
+
+
+def test_manifest_lists_three_opponent_types_with_several_seeds_and_their_partners():
+    for agent_type in shipped.OPPONENT_TYPES:
+        opponents = shipped_artefacts(agent_type)
+        assert len(opponents) >= 2
+        assert {o.pair for o in opponents} == {f"non_te-{agent_type}"}
+        partners = [p for p in shipped_artefacts(role="p1") if p.pair == f"non_te-{agent_type}"]
+        assert {p.seed for p in partners} == {o.seed for o in opponents}
+        for o in opponents:
+            assert o.episodes == 30_000 and o.history == 5
+            assert o.metrics["srcl"] is not None
+
+
+def test_total_size_is_a_few_megabytes():
+    total = sum(p.stat().st_size for p in MANIFEST.parent.glob("*.npz"))
+    assert total < 4 * 2**20
+
+
+@pytest.mark.slow
+def test_regenerating_from_the_seeds_gives_the_same_bytes(tmp_path):
+    manifest = shipped.build(tmp_path)
+    shipped_manifest = json.loads(MANIFEST.read_text())
+    assert [e["sha256"] for e in manifest["artefacts"]] == [
+        e["sha256"] for e in shipped_manifest["artefacts"]
+    ]
+
+
+def test_verify_names_a_tampered_file(tmp_path):
+    for path in MANIFEST.parent.iterdir():
+        (tmp_path / path.name).write_bytes(path.read_bytes())
+    victim = shipped_artefacts("pos_te")[0].file
+    (tmp_path / victim).write_bytes(b"not an artefact")
+    assert shipped.verify(tmp_path) == [f"{victim}: sha256 differs from the manifest"]
+
+
+def test_opponent_decision_is_the_softmax_policy_of_its_table():
+    info = shipped_artefacts("pos_te")[0]
+    opponent = info.load()
+    assert opponent.sha256 == info.sha256
+    q, meta = load_artefact(info.path)
+    lay = layout(meta["history"])
+    own, other = (2, 2, 3), (1, 2, 2)  # the opponent's path and the participant's, at turn 2
+    h = lay.history
+    block = lay.block(q, 1, 2)
+    row = block[h.id_of(2, own), h.id_of(2, other)]
+    decision = opponent.decide("meet", own, other, np.random.default_rng(0))
+    np.testing.assert_allclose(decision.probabilities, softmax(row))
+    te, _, _ = transfer_entropy(row, block[h.id_of(2, own)].mean(axis=0))
+    assert decision.te == pytest.approx(te)
+    assert decision.action in ("left", "straight", "right")
+
+
+def test_opponent_samples_from_its_probabilities():
+    opponent = shipped_artefacts("non_te")[0].load()
+    own, other = (0, 1), (4, 3)
+    probabilities = opponent.decide("pass", own, other, np.random.default_rng(0)).probabilities
+    rng = np.random.default_rng(1)
+    actions = [opponent.decide("pass", own, other, rng).action for _ in range(6000)]
+    freq = [actions.count(a) / len(actions) for a in ("left", "straight", "right")]
+    np.testing.assert_allclose(freq, probabilities, atol=0.025)
+
+
+@pytest.mark.parametrize(
+    ("objective", "own", "other", "message"),
+    [
+        ("win", (1,), (1,), "unknown objective"),
+        ("meet", (1, 2), (1,), "same number of columns"),
+        ("meet", (1, 3), (1, 1), "not reachable"),
+    ],
+)
+def test_bad_states_are_refused_clearly(objective, own, other, message):
+    for opponent in (shipped_artefacts("neg_te")[0].load(), RandomOpponent()):
+        if message == "not reachable" and isinstance(opponent, RandomOpponent):
+            continue
+        with pytest.raises(ValueError, match=message):
+            opponent.decide(objective, own, other, np.random.default_rng(0))
