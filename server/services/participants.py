@@ -64,6 +64,7 @@ def enroll(
         user_agent=(user_agent or "")[:300],
         protocol_sha256=study.protocol_sha256,
     )
+    session.add(participant)
     if p.practice.rounds:
         participant.blocks.append(
             Block(position=0, opponent=PRACTICE, artefact_sha256=PRACTICE, rounds=p.practice.rounds)
@@ -77,8 +78,7 @@ def enroll(
                 rounds=p.blocks.rounds,
             )
         )
-        session.add(participant)
-        session.flush()  # the next type's choice counts this participant's blocks
+        session.flush()
     session.commit()
     return participant, token
 

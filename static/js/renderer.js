@@ -43,7 +43,7 @@ export class GameRenderer {
       c.innerHTML = '<span class="tile you">▲</span><span class="tile opponent">▼</span>';
     } else {
       if (view.participant) this.tile(view.participant, "you", "▲", "You");
-      if (view.opponent) this.tile(view.opponent, "opponent", "▼", "Opponent");
+      if (view.opponent) this.tile(view.opponent, "opponent", "▼", "Them");
     }
 
     this.field("block").textContent = view.practice ? "Practice" : `Opponent ${view.block}`;

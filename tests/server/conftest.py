@@ -1,15 +1,22 @@
-"""An app on a real SQLite file (migrated by Alembic), driven in-process by TestClient."""
+"""An app on a real SQLite file (migrated by Alembic), driven in-process by TestClient.
+
+The server's clock is a dependency; tests replace it with :class:`Clock` to move time on
+without sleeping, so deadlines are tested exactly.
+"""
 
 from __future__ import annotations
 
 import json
+from datetime import UTC, datetime, timedelta
 
 import pytest
 from fastapi.testclient import TestClient
 
 from server.app import create_app
+from server.deps import get_now
+from server.services.participants import token_hash
 from server.settings import Settings
-from study_protocol import load_protocol
+from study_protocol import SURVEY_ITEMS, load_protocol
 from tests.conftest import ADMIN_TOKEN, write_protocol
 
 SHORT = {
@@ -18,11 +25,23 @@ SHORT = {
     "timing": {"turn_seconds": 5.0, "grace_seconds": 0.3, "outcome_seconds": 1.0},
     "completion": {"code": "DONE-123"},
 }
+ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+
+
+class Clock:
+    def __init__(self):
+        self.now = datetime(2026, 12, 1, 12, 0, tzinfo=UTC)
+
+    def __call__(self) -> datetime:
+        return self.now
+
+    def advance(self, seconds: float) -> None:
+        self.now += timedelta(seconds=seconds)
 
 
 @pytest.fixture
-def protocol_file(tmp_path):
-    return write_protocol(tmp_path / "protocol", "short", **SHORT)
+def clock():
+    return Clock()
 
 
 @pytest.fixture
@@ -31,8 +50,10 @@ def db_url(tmp_path):
 
 
 @pytest.fixture
-def app(db_url):
-    return create_app(Settings(database_url=db_url, admin_token=ADMIN_TOKEN))
+def app(db_url, clock):
+    app = create_app(Settings(database_url=db_url, admin_token=ADMIN_TOKEN))
+    app.dependency_overrides[get_now] = clock
+    return app
 
 
 @pytest.fixture
@@ -41,25 +62,99 @@ def client(app):
         yield c
 
 
-@pytest.fixture
-def admin(client):
-    client.headers["Authorization"] = f"Bearer {ADMIN_TOKEN}"
-    return client
-
-
-@pytest.fixture
-def study(app, client, protocol_file):
-    """A study made through the admin API from the short protocol; returns its code."""
-    protocol = json.loads(protocol_file.read_text())
-    # The API takes protocol content; artefact paths must then be absolute.
-    loaded = load_protocol(protocol_file)
+def protocol_content(folder, **sections) -> dict:
+    """Protocol content for the admin API: artefact paths made absolute."""
+    path = write_protocol(folder, "short", **{**SHORT, **sections})
+    protocol = json.loads(path.read_text())
+    loaded = load_protocol(path)
     protocol["opponents"] = {
         k: {"artefacts": [str(a.path) for a in v]} for k, v in loaded.artefacts.items()
     }
-    r = client.post(
-        "/api/admin/studies",
-        json={"protocol": protocol},
-        headers={"Authorization": f"Bearer {ADMIN_TOKEN}"},
-    )
+    return protocol
+
+
+def create_study(client, protocol: dict) -> str:
+    r = client.post("/api/admin/studies", json={"protocol": protocol}, headers=ADMIN)
     assert r.status_code == 201, r.text
     return r.json()["code"]
+
+
+@pytest.fixture
+def study(client, tmp_path):
+    """Code of a study of the short protocol (4 rounds a block, 2 practice rounds)."""
+    return create_study(client, protocol_content(tmp_path / "protocol"))
+
+
+class Player:
+    """A participant driving the API as the browser does."""
+
+    def __init__(self, client, code, url_params=None):
+        self.client = client
+        r = client.post(
+            f"/api/studies/{code}/participants",
+            json={"consent": True, "url_params": url_params or {}},
+        )
+        assert r.status_code == 201, r.text
+        self.token = r.json()["token"]
+        self.headers = {"Authorization": f"Bearer {self.token}"}
+        self.state = r.json()["state"]
+
+    @property
+    def token_sha256(self):
+        return token_hash(self.token)
+
+    def post(self, path, body=None, expect=200):
+        r = self.client.post(path, json=body, headers=self.headers)
+        assert r.status_code == expect, r.text
+        return r.json()
+
+    def get(self, path, expect=200):
+        r = self.client.get(path, headers=self.headers)
+        assert r.status_code == expect, r.text
+        return r.json()
+
+    def to_play(self):
+        self.state = self.post("/api/participant/demographics", {"age": 30, "gender": "Female"})
+        self.state = self.post("/api/participant/instructions")
+        return self.state
+
+    def start(self):
+        self.state = self.post("/api/game/start")
+        return self.state["game"]
+
+    def move(self, action="left", expect=200, **fields):
+        game = self.state["game"]
+        body = {
+            "block": game["block"],
+            "round": game["round"]["index"],
+            "turn": game["turn"],
+            "action": action,
+            "client_reaction_ms": 420.0,
+            **fields,
+        }
+        result = self.post("/api/game/moves", body, expect=expect)
+        if expect == 200:
+            self.state = result["state"]
+        return result
+
+    def refresh(self):
+        self.state = self.get("/api/participant")
+        return self.state
+
+    def play_block(self, clock, action="left"):
+        """Moves every turn until the block ends, waiting out each round's outcome display."""
+        block = self.state["block"]
+        self.start()
+        while self.state["stage"] == "play" and self.state["block"] == block:
+            if self.state["game"]["status"] == "outcome":
+                clock.advance(self.state["game"]["opens_in"])
+                self.refresh()
+                continue
+            self.move(action)
+
+    def survey(self, value=3):
+        self.state = self.post(
+            "/api/participant/survey",
+            {"block": self.state["block"], "responses": dict.fromkeys(SURVEY_ITEMS, value)},
+        )
+        return self.state
