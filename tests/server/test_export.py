@@ -1,0 +1,70 @@
+"""Exports: the columns analysis reads, one row per analysed round, long-form surveys."""
+
+from __future__ import annotations
+
+import csv
+import io
+
+from study_protocol import SURVEY_ITEMS
+from tests.server.conftest import ADMIN, Player
+
+ANALYSED = (
+    "participant_id",
+    "opponent",
+    "condition",
+    "block_order",
+    "round_index",
+    "own_objective",
+    "success",
+)
+
+
+def table(client, study, kind):
+    r = client.get(f"/api/admin/studies/{study}/export/{kind}.csv", headers=ADMIN)
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
+    return list(csv.DictReader(io.StringIO(r.text)))
+
+
+def test_round_survey_and_participant_exports(client, study, clock):
+    player = Player(client, study, {"PROLIFIC_PID": "abc", "STUDY_ID": "st", "SESSION_ID": "se"})
+    player.to_play()
+    player.play_block(clock)
+    for value in (1, 2, 3):
+        player.play_block(clock, action="right")
+        player.survey(value)
+
+    rounds = table(client, study, "rounds")
+    assert len(rounds) == 12  # practice is not analysed
+    assert set(ANALYSED) <= set(rounds[0])
+    assert {r["opponent"] for r in rounds} == {"non_te", "pos_te", "neg_te"}
+    assert {r["block_order"] for r in rounds} == {"1", "2", "3"}
+    assert {r["round_index"] for r in rounds} == {"1", "2", "3", "4"}
+    assert {r["success"] for r in rounds} <= {"0", "1"}
+    assert {r["condition"] for r in rounds} == {"collaboration", "competition"}
+    for r in rounds:
+        mine, theirs = r["own_objective"], r["opponent_objective"]
+        assert r["condition"] == ("collaboration" if mine == theirs else "competition")
+        assert r["success"] == str(int(r["outcome"] == mine))
+
+    surveys = table(client, study, "surveys")
+    assert [s["item"] for s in surveys[:5]] == list(SURVEY_ITEMS)
+    assert {(s["block_order"], s["response"]) for s in surveys} == {
+        ("1", "1"),
+        ("2", "2"),
+        ("3", "3"),
+    }
+    assert {s["opponent"] for s in surveys} == {"non_te", "pos_te", "neg_te"}
+
+    (p,) = table(client, study, "participants")
+    assert (p["prolific_pid"], p["study_id"], p["session_id"]) == ("abc", "st", "se")
+    assert p["stage"] == "debrief" and len(p["artefact_pos_te"]) == 64
+
+    turns = table(client, study, "turns")
+    assert len(turns) == 14 * 5 and turns[0]["opponent"] == "random"
+    assert all(float(t["opponent_te"]) == 0.0 for t in turns[:10])
+    assert any(float(t["opponent_te"]) != 0.0 for t in turns[10:])
+
+
+def test_unknown_export_is_a_4xx(client, study):
+    r = client.get(f"/api/admin/studies/{study}/export/secrets.csv", headers=ADMIN)
+    assert r.status_code == 422
