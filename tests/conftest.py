@@ -53,3 +53,11 @@ def artefact_dir(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("artefacts")
     make_artefacts(folder)
     return folder
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--screenshots",
+        default=None,
+        help="folder to which the browser test also writes its screenshots (e.g. docs/screenshots)",
+    )

@@ -86,6 +86,7 @@ export class Game {
       status: v.status,
       practice: v.practice,
       block: v.block,
+      roundIndex: round ? round.index : null,
       roundLabel: round ? `Round ${round.index} of ${v.rounds}` : `${v.rounds} rounds`,
       objective: round ? round.objective : null,
       participant: mine.at(-1) ?? null,

@@ -30,6 +30,10 @@ export class GameRenderer {
   }
 
   render(view) {
+    // State as attributes too: for assistive tools, styling and browser tests.
+    this.root.dataset.status = view.status;
+    this.root.dataset.turn = view.status === "turn" ? `${view.block}/${view.roundIndex}/${view.turn}` : "";
+    this.root.dataset.waiting = String(view.waiting);
     for (const cell of this.cells) {
       cell.className = "cell" + (Number(cell.dataset.y) === MIDDLE_ROW ? " middle" : "");
       cell.textContent = "";

@@ -1,0 +1,90 @@
+"""A real server (``corridor serve`` under uvicorn) and Debian's Chromium through Playwright."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.conftest import ADMIN_TOKEN, write_protocol
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+@pytest.fixture(scope="session")
+def browser_type_launch_args():
+    return {"executable_path": CHROMIUM, "args": CHROMIUM_ARGS}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    def __init__(self, folder: Path, protocol: Path):
+        self.port = free_port()
+        self.db = folder / "study.sqlite"
+        self.base = f"http://127.0.0.1:{self.port}"
+        env = {**os.environ, "CORRIDOR_ADMIN_TOKEN": ADMIN_TOKEN}
+        self.log = open(folder / "server.log", "w")  # noqa: SIM115 - closed in stop()
+        self.process = subprocess.Popen(
+            [str(Path(sys.executable).parent / "corridor"), "serve", "--port", str(self.port)]
+            + ["--db", f"sqlite:///{self.db}", "--protocol", str(protocol)],
+            cwd=folder,
+            env=env,
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+        )
+        self.admin = httpx.Client(
+            base_url=self.base, headers={"Authorization": f"Bearer {ADMIN_TOKEN}"}
+        )
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                self.study = self.admin.get("/api/admin/studies").json()[-1]["code"]
+                break
+            except (httpx.HTTPError, IndexError, KeyError):
+                if self.process.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError((folder / "server.log").read_text()) from None
+                time.sleep(0.2)
+
+    def stop(self):
+        self.admin.close()
+        self.process.terminate()
+        self.process.wait(10)
+        self.log.close()
+
+
+def start_server(folder: Path, **sections) -> Server:
+    folder.mkdir(parents=True, exist_ok=True)
+    return Server(folder, write_protocol(folder, "browser", **sections))
+
+
+@pytest.fixture
+def short_server(tmp_path):
+    server = start_server(
+        tmp_path / "server",
+        blocks={"rounds": 4},
+        practice={"rounds": 2},
+        timing={"turn_seconds": 5.0, "outcome_seconds": 0.6},
+        completion={"code": "CORRIDOR-OK"},
+    )
+    yield server
+    server.stop()

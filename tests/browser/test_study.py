@@ -1,0 +1,163 @@
+"""A participant plays a short study through the real UI in Chromium, with the keyboard,
+from consent to completion, leaving one turn to time out; then the data are checked."""
+
+from __future__ import annotations
+
+import csv
+import io
+import shutil
+import sqlite3
+from pathlib import Path
+
+import pytest
+from playwright.sync_api import Page, expect
+
+from tests.conftest import ADMIN_TOKEN
+
+pytestmark = pytest.mark.browser
+
+KEYS = ["ArrowLeft", "ArrowUp", "ArrowRight"]
+
+
+class Shots:
+    def __init__(self, folder: Path, extra: str | None):
+        self.folder, self.extra = folder, Path(extra) if extra else None
+
+    def take(self, page: Page, name: str) -> Path:
+        path = self.folder / f"{name}.png"
+        page.screenshot(path=path, full_page=True)
+        if self.extra:
+            self.extra.mkdir(parents=True, exist_ok=True)
+            shutil.copy(path, self.extra / path.name)
+        return path
+
+
+@pytest.fixture
+def shots(tmp_path, request):
+    return Shots(tmp_path, request.config.getoption("--screenshots"))
+
+
+def play_block(page: Page, shots: Shots, *, time_out: str | None = None, shot: str | None = None):
+    """Answers the start prompt, then presses a key for each open turn until the block ends.
+
+    ``time_out``: the "block/round/turn" left without input.
+    """
+    game = page.locator("#game")
+    expect(page.locator("[data-test=overlay-button]")).to_be_visible()
+    page.keyboard.press("Enter")
+    done, k = set(), 0
+    while True:
+        page.wait_for_function(
+            """() => {
+                const g = document.querySelector('#game');
+                return g.hidden || g.querySelector('[data-overlay]').hidden === false ||
+                       (g.dataset.status === 'turn' && g.dataset.waiting === 'false');
+            }""",
+            timeout=15000,
+        )
+        if game.is_hidden() or page.locator("[data-overlay]").is_visible():
+            return
+        turn = game.get_attribute("data-turn")
+        if turn in done:
+            page.wait_for_timeout(200)
+            continue
+        done.add(turn)
+        if turn == time_out:
+            expect(game).not_to_have_attribute("data-turn", turn, timeout=8000)
+            expect(page.locator("[data-field=note]")).to_have_text(
+                "Time was up: you moved straight."
+            )
+            continue
+        if shot and turn.endswith("/2/3"):
+            shots.take(page, shot)
+        page.keyboard.press(KEYS[k % 3])
+        k += 1
+
+
+def test_a_participant_plays_the_whole_study(page: Page, short_server, shots):
+    s = short_server
+    errors = []
+    page.on("pageerror", errors.append)
+    page.goto(f"{s.base}/?study={s.study}&PROLIFIC_PID=pp-42&STUDY_ID=st-1&SESSION_ID=se-9")
+    page.click("[data-test=agree]")
+    page.fill("input[name=age]", "29")
+    page.select_option("select[name=gender]", "Non-binary")
+    page.keyboard.press("Enter")
+    expect(page.locator("h2")).to_have_text("How to play")
+    page.keyboard.press("Enter")
+
+    play_block(page, shots)  # practice
+    expect(page.locator("[data-overlay]")).to_contain_text("That was the practice")
+    play_block(page, shots, time_out="1/2/2", shot="game")
+    for block in (1, 2, 3):
+        expect(page.locator("h2")).to_have_text(f"About opponent {block} of 3")
+        for item in page.locator("fieldset.likert").all():
+            item.locator("label").nth(block).click()
+        if block == 1:
+            shots.take(page, "survey")
+        page.keyboard.press("Enter")
+        if block < 3:
+            play_block(page, shots)
+    expect(page.locator("h2")).to_have_text("Debrief")
+    page.keyboard.press("Enter")
+    expect(page.locator("[data-test=completion-code]")).to_have_text("CORRIDOR-OK")
+
+    with sqlite3.connect(s.db) as c:
+        ((pid, stage, params),) = c.execute("select public_id, stage, url_params from participants")
+        assert stage == "complete" and "pp-42" in params and "se-9" in params
+        assert c.execute("select count(*) from rounds where ended_at is not null").fetchone() == (
+            14,
+        )
+        timed_out = c.execute(
+            "select b.position, r.`index`, t.`index`, t.participant_action from turns t"
+            " join rounds r on t.round_id = r.id join blocks b on r.block_id = b.id"
+            " where t.timed_out = 1"
+        ).fetchall()
+        assert timed_out == [(1, 2, 2, "straight")]
+        reaction_times = [
+            r[0] for r in c.execute("select client_reaction_ms from turns where timed_out = 0")
+        ]
+        assert len(reaction_times) == 69 and all(0 <= ms < 5000 for ms in reaction_times)
+        surveys = c.execute("select response, count(*) from survey_responses group by 1").fetchall()
+        assert surveys == [(2, 5), (3, 5), (4, 5)]
+
+    rounds = list(
+        csv.DictReader(
+            io.StringIO(s.admin.get(f"/api/admin/studies/{s.study}/export/rounds.csv").text)
+        )
+    )
+    assert len(rounds) == 12 and {r["participant_id"] for r in rounds} == {pid}
+    assert [r["timed_out_turns"] for r in rounds if r["block_order"] == "1"] == ["0", "1", "0", "0"]
+
+    page.set_viewport_size({"width": 1200, "height": 800})
+    page.goto(f"{s.base}/admin.html#token={ADMIN_TOKEN}")
+    expect(page.locator("[data-monitor] tbody tr")).to_have_count(1)
+    expect(page.locator("[data-monitor] tbody")).to_contain_text("complete")
+    shots.take(page, "admin-monitor")
+    assert not errors
+
+
+def test_a_refresh_resumes_the_turn_and_a_phone_can_play(page: Page, short_server, shots):
+    s = short_server
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.goto(f"{s.base}/?study={s.study}")
+    page.click("[data-test=agree]")
+    page.fill("input[name=age]", "40")
+    page.select_option("select[name=gender]", "Female")
+    page.keyboard.press("Enter")
+    expect(page.locator("h2")).to_have_text("How to play")
+    page.keyboard.press("Enter")
+    expect(page.locator("[data-test=overlay-button]")).to_be_visible()
+    page.keyboard.press("Enter")  # start the practice
+    game = page.locator("#game")
+    expect(game).to_have_attribute("data-turn", "0/1/1")
+    page.locator("[data-action=left]").click()  # touch buttons work as the keys do
+    expect(game).to_have_attribute("data-turn", "0/1/2")
+    page.wait_for_timeout(1500)
+    page.reload()
+    expect(game).to_have_attribute("data-turn", "0/1/2")
+    left = float(page.locator("[data-test=countdown]").inner_text().split()[0])
+    assert left <= 4, "a refresh must not restart the 5 s"
+    for name in ("left", "straight", "right"):
+        expect(page.locator(f"[data-action={name}]")).to_be_in_viewport()
+    shots.take(page, "game-phone")
