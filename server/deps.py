@@ -1,31 +1,36 @@
-"""Dependencies routes declare through ``Annotated`` aliases."""
+"""Dependencies routes declare through ``Annotated`` aliases.
+
+Routes get a session *factory*, not a session, and open the session themselves
+(``with db() as session``). FastAPI runs a dependency and the route in separate worker-thread
+calls; a session yielded by a dependency would keep its SQLite write lock between those calls,
+and with enough concurrent requests every worker thread waits for a lock whose holder needs a
+thread to go on (found by the latency benchmark). Opening and closing the session inside the
+route keeps each transaction within one thread call.
+"""
 
 from __future__ import annotations
 
 import hmac
-from collections.abc import Iterator
 from datetime import UTC, datetime
 from typing import Annotated
 
 from fastapi import Depends, Header, Request
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
 from server.errors import Unauthorized
-from server.models import Participant
 from server.opponents import OpponentPool
-from server.services.participants import by_token
 
 
-def get_session(request: Request) -> Iterator[Session]:
-    with request.app.state.sessions() as session:
-        yield session
+# The dependencies are ``async`` so that they run on the event loop, not in a worker thread.
+async def get_sessions(request: Request) -> sessionmaker[Session]:
+    return request.app.state.sessions
 
 
-def get_pool(request: Request) -> OpponentPool:
+async def get_pool(request: Request) -> OpponentPool:
     return request.app.state.pool
 
 
-def get_now() -> datetime:
+async def get_now() -> datetime:
     return datetime.now(UTC)
 
 
@@ -35,22 +40,21 @@ def _bearer(authorization: str | None) -> str | None:
     return None
 
 
-SessionDep = Annotated[Session, Depends(get_session)]
+DatabaseDep = Annotated[sessionmaker[Session], Depends(get_sessions)]
 PoolDep = Annotated[OpponentPool, Depends(get_pool)]
 NowDep = Annotated[datetime, Depends(get_now)]
 
 
-def get_participant(
-    session: SessionDep, authorization: Annotated[str | None, Header()] = None
-) -> Participant:
-    return by_token(session, _bearer(authorization))
+async def get_token(authorization: Annotated[str | None, Header()] = None) -> str | None:
+    """The participant's bearer token; checked against the database inside the route."""
+    return _bearer(authorization)
 
 
-def require_admin(request: Request, authorization: Annotated[str | None, Header()] = None):
+async def require_admin(request: Request, authorization: Annotated[str | None, Header()] = None):
     token = _bearer(authorization)
     if not token or not hmac.compare_digest(token, request.app.state.admin_token):
         raise Unauthorized("experimenter token missing or wrong (Authorization: Bearer <token>)")
 
 
-ParticipantDep = Annotated[Participant, Depends(get_participant)]
+TokenDep = Annotated[str | None, Depends(get_token)]
 AdminDep = Depends(require_admin)

@@ -3,7 +3,7 @@
 from fastapi import APIRouter, Request
 
 from server import schemas
-from server.deps import AdminDep, NowDep, PoolDep, SessionDep
+from server.deps import AdminDep, DatabaseDep, NowDep, PoolDep
 from server.errors import ServiceError
 from server.models import Study
 from server.services import admin, participants, studies
@@ -25,29 +25,33 @@ def _study_admin(request: Request, study: Study) -> schemas.StudyAdmin:
 
 
 @router.get("/studies", response_model=list[schemas.StudyAdmin])
-def list_studies(request: Request, session: SessionDep):
-    return [_study_admin(request, s) for s in studies.list_studies(session)]
+def list_studies(request: Request, db: DatabaseDep):
+    with db() as session:
+        return [_study_admin(request, s) for s in studies.list_studies(session)]
 
 
 @router.post("/studies", response_model=schemas.StudyAdmin, status_code=201)
-def create_study(request: Request, body: schemas.StudyCreate, session: SessionDep, now: NowDep):
+def create_study(request: Request, body: schemas.StudyCreate, db: DatabaseDep, now: NowDep):
     try:
         loaded = parse_protocol(body.protocol)
     except ProtocolError as error:
         raise ServiceError(str(error)) from None
-    return _study_admin(request, studies.create_study(session, loaded, now))
+    with db() as session:
+        return _study_admin(request, studies.create_study(session, loaded, now))
 
 
 @router.get("/studies/{code}", response_model=schemas.StudyAdmin)
-def read_study(request: Request, code: str, session: SessionDep):
-    return _study_admin(request, studies.study_by_code(session, code))
+def read_study(request: Request, code: str, db: DatabaseDep):
+    with db() as session:
+        return _study_admin(request, studies.study_by_code(session, code))
 
 
 @router.get("/studies/{code}/monitor", response_model=schemas.Monitor)
-def monitor(code: str, session: SessionDep, pool: PoolDep, now: NowDep):
-    study = studies.study_by_code(session, code)
-    admin.advance_study(session, pool, study, now)
-    return admin.monitor(session, study, now)
+def monitor(code: str, db: DatabaseDep, pool: PoolDep, now: NowDep):
+    with db() as session:
+        study = studies.study_by_code(session, code)
+        admin.advance_study(session, pool, study, now)
+        return admin.monitor(session, study, now)
 
 
 @router.delete(
@@ -56,16 +60,21 @@ def monitor(code: str, session: SessionDep, pool: PoolDep, now: NowDep):
 def withdraw(
     code: str,
     participant_id: str,
-    session: SessionDep,
+    db: DatabaseDep,
     now: NowDep,
     body: schemas.Withdraw | None = None,
 ):
-    study = studies.study_by_code(session, code)
-    participant = participants.find(session, study, participant_id)
     reason = (body or schemas.Withdraw()).reason
-    return admin.withdraw(session, participant, reason, now)
+    with db() as session:
+        study = studies.study_by_code(session, code)
+        participant = participants.find(session, study, participant_id)
+        return admin.withdraw(session, participant, reason, now)
 
 
 @router.get("/studies/{code}/withdrawals", response_model=list[schemas.WithdrawalPublic])
-def withdrawals(code: str, session: SessionDep):
-    return admin.withdrawals(session, studies.study_by_code(session, code))
+def withdrawals(code: str, db: DatabaseDep):
+    with db() as session:
+        return [
+            schemas.WithdrawalPublic.model_validate(w)
+            for w in admin.withdrawals(session, studies.study_by_code(session, code))
+        ]

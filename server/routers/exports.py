@@ -5,7 +5,7 @@ from typing import Literal
 from fastapi import APIRouter
 from fastapi.responses import Response
 
-from server.deps import AdminDep, NowDep, PoolDep, SessionDep
+from server.deps import AdminDep, DatabaseDep, NowDep, PoolDep
 from server.services import admin, export, studies
 
 router = APIRouter(prefix="/api/admin/studies", tags=["export"], dependencies=[AdminDep])
@@ -20,14 +20,16 @@ router = APIRouter(prefix="/api/admin/studies", tags=["export"], dependencies=[A
 def export_csv(
     code: str,
     kind: Literal["rounds", "turns", "surveys", "participants"],
-    session: SessionDep,
+    db: DatabaseDep,
     pool: PoolDep,
     now: NowDep,
 ) -> Response:
-    study = studies.study_by_code(session, code)
-    admin.advance_study(session, pool, study, now)
+    with db() as session:
+        study = studies.study_by_code(session, code)
+        admin.advance_study(session, pool, study, now)
+        text = export.export_csv(session, study, kind)
     return Response(
-        export.export_csv(session, study, kind),
+        text,
         media_type="text/csv",
         headers={"Content-Disposition": f'attachment; filename="{study.code}-{kind}.csv"'},
     )

@@ -3,7 +3,7 @@
 from fastapi import APIRouter, Header
 
 from server import schemas
-from server.deps import NowDep, ParticipantDep, PoolDep, SessionDep
+from server.deps import DatabaseDep, NowDep, PoolDep, TokenDep
 from server.services import game, participants, views
 from server.services.studies import study_by_code
 
@@ -11,8 +11,9 @@ router = APIRouter(prefix="/api", tags=["participant"])
 
 
 @router.get("/studies/{code}", response_model=schemas.StudyPublic)
-def read_study(code: str, session: SessionDep):
-    return views.study_public(study_by_code(session, code))
+def read_study(code: str, db: DatabaseDep):
+    with db() as session:
+        return views.study_public(study_by_code(session, code))
 
 
 @router.post(
@@ -21,46 +22,53 @@ def read_study(code: str, session: SessionDep):
 def enroll(
     code: str,
     body: schemas.ParticipantCreate,
-    session: SessionDep,
+    db: DatabaseDep,
     now: NowDep,
     user_agent: str | None = Header(default=None),
 ):
-    study = study_by_code(session, code)
-    participant, token = participants.enroll(session, study, body.url_params, user_agent, now)
-    return schemas.ParticipantEnrolled(
-        token=token, state=views.participant_state(session, participant, now)
-    )
+    with db() as session:
+        study = study_by_code(session, code)
+        participant, token = participants.enroll(session, study, body.url_params, user_agent, now)
+        return schemas.ParticipantEnrolled(
+            token=token, state=views.participant_state(session, participant, now)
+        )
 
 
 @router.get("/participant", response_model=schemas.ParticipantState)
-def read_state(participant: ParticipantDep, session: SessionDep, pool: PoolDep, now: NowDep):
-    game.advance(session, pool, participant, now)
-    return views.participant_state(session, participant, now)
+def read_state(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
+    with db() as session:
+        participant = participants.by_token(session, token)
+        game.advance(session, pool, participant, now)
+        return views.participant_state(session, participant, now)
 
 
 @router.post("/participant/demographics", response_model=schemas.ParticipantState)
-def demographics(
-    body: schemas.Demographics, participant: ParticipantDep, session: SessionDep, now: NowDep
-):
-    participants.record_demographics(session, participant, body.age, body.gender)
-    return views.participant_state(session, participant, now)
+def demographics(body: schemas.Demographics, token: TokenDep, db: DatabaseDep, now: NowDep):
+    with db() as session:
+        participant = participants.by_token(session, token)
+        participants.record_demographics(session, participant, body.age, body.gender)
+        return views.participant_state(session, participant, now)
 
 
 @router.post("/participant/instructions", response_model=schemas.ParticipantState)
-def instructions(participant: ParticipantDep, session: SessionDep, now: NowDep):
-    participants.finish_instructions(session, participant)
-    return views.participant_state(session, participant, now)
+def instructions(token: TokenDep, db: DatabaseDep, now: NowDep):
+    with db() as session:
+        participant = participants.by_token(session, token)
+        participants.finish_instructions(session, participant)
+        return views.participant_state(session, participant, now)
 
 
 @router.post("/participant/survey", response_model=schemas.ParticipantState)
-def survey(
-    body: schemas.SurveySubmit, participant: ParticipantDep, session: SessionDep, now: NowDep
-):
-    participants.record_survey(session, participant, body.block, body.responses, now)
-    return views.participant_state(session, participant, now)
+def survey(body: schemas.SurveySubmit, token: TokenDep, db: DatabaseDep, now: NowDep):
+    with db() as session:
+        participant = participants.by_token(session, token)
+        participants.record_survey(session, participant, body.block, body.responses, now)
+        return views.participant_state(session, participant, now)
 
 
 @router.post("/participant/debrief", response_model=schemas.ParticipantState)
-def debrief(participant: ParticipantDep, session: SessionDep, now: NowDep):
-    participants.finish_debrief(session, participant, now)
-    return views.participant_state(session, participant, now)
+def debrief(token: TokenDep, db: DatabaseDep, now: NowDep):
+    with db() as session:
+        participant = participants.by_token(session, token)
+        participants.finish_debrief(session, participant, now)
+        return views.participant_state(session, participant, now)

@@ -45,8 +45,10 @@ class Server:
         env = {**os.environ, "CORRIDOR_ADMIN_TOKEN": ADMIN_TOKEN}
         self.log = open(folder / "server.log", "w")  # noqa: SIM115 - closed in stop()
         self.process = subprocess.Popen(
-            [str(Path(sys.executable).parent / "corridor"), "serve", "--port", str(self.port)]
-            + ["--db", f"sqlite:///{self.db}", "--protocol", str(protocol)],
+            [
+                *(str(Path(sys.executable).parent / "corridor"), "serve", "--port", str(self.port)),
+                *("--db", f"sqlite:///{self.db}", "--protocol", str(protocol)),
+            ],
             cwd=folder,
             env=env,
             stdout=self.log,
