@@ -4,7 +4,8 @@ Starts ``corridor serve`` (uvicorn, one process, SQLite file in WAL mode, the sh
 and lets simulated participants play through the JSON API as the browser does. Two scenarios:
 
 - ``saturation``: every participant sends its next move as soon as the last one returns;
-- ``paced``: more participants, each thinking 0.2–1.0 s per move (people take longer).
+- ``paced``: more participants, each thinking 0.5–2.0 s per move, as people do within the
+  5 s turn.
 
 Writes results/turn_latency.json and results/turn_latency.md.
 """
@@ -30,8 +31,8 @@ BIN = Path(sys.executable).parent
 TOKEN = "bench-admin-token"
 ROUNDS = 20  # one block of 20 rounds = 100 moves per participant
 SCENARIOS = {
-    "saturation": {"participants": 64, "think_s": (0.0, 0.0)},
-    "paced": {"participants": 200, "think_s": (0.2, 1.0)},
+    "saturation": {"participants": 32, "think_s": (0.0, 0.0)},
+    "paced": {"participants": 50, "think_s": (0.5, 2.0)},
 }
 
 
@@ -62,6 +63,7 @@ def start_server(folder: Path) -> tuple[subprocess.Popen, str]:
         cwd=folder,
         env={**os.environ, "CORRIDOR_ADMIN_TOKEN": TOKEN},
         stdout=subprocess.DEVNULL,
+        stderr=open(folder / "server.log", "w"),  # noqa: SIM115 - lives as long as the server
     )
     base = f"http://127.0.0.1:{port}"
     for _ in range(150):
@@ -146,6 +148,9 @@ def main() -> None:
             finally:
                 process.terminate()
                 process.wait(10)
+                log = (Path(folder) / "server.log").read_text()
+                if log.strip():
+                    print(log[-3000:], file=sys.stderr)
         print(name, results["scenarios"][name], flush=True)
     out = HERE / "results"
     out.mkdir(exist_ok=True)

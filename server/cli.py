@@ -68,5 +68,8 @@ def serve(args: argparse.Namespace) -> int:
     print(f"Study {study.name!r} (code {study.code}, protocol {loaded.sha256[:12]})", flush=True)
     print(f"Experimenter: {base}/admin.html#token={app.state.admin_token}", flush=True)
     print(f"Participants: {base}/?study={study.code}", flush=True)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning")
+    # Browsers and bots keep connections open between turns; do not drop them after 5 s idle.
+    uvicorn.run(
+        app, host=settings.host, port=settings.port, log_level="warning", timeout_keep_alive=30
+    )
     return 0
