@@ -14,12 +14,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# Migrates ./corridor.sqlite, makes a study of the default protocol (shipped opponents) if there
+# is none, prints the experimenter and participant links, and serves on 127.0.0.1:8000.
 serve: install
-	@if $(VENV)/bin/corridor serve --help >/dev/null 2>&1; then \
-		$(VENV)/bin/corridor serve; \
-	else \
-		echo "server not built yet"; \
-	fi
+	$(VENV)/bin/corridor serve
 
 # Debian's Chromium drives the browser tests (Playwright cannot download its own here).
 browser:

@@ -1,0 +1,101 @@
+"""static/js/game.js, the game logic without DOM, run in Chromium as the page runs it."""
+
+from __future__ import annotations
+
+import pytest
+from playwright.sync_api import Page
+
+pytestmark = pytest.mark.browser
+
+VIEW = {
+    "status": "turn",
+    "block": 1,
+    "practice": False,
+    "rounds": 100,
+    "participant_score": 3,
+    "opponent_score": 2,
+    "turn_seconds": 5,
+    "round": {
+        "index": 7,
+        "objective": "meet",
+        "participant_path": [{"x": 2, "y": 10}, {"x": 1, "y": 9}],
+        "opponent_path": [{"x": 4, "y": 0}, {"x": 4, "y": 1}],
+    },
+    "turn": 2,
+    "seconds_left": 4.0,
+    "opens_in": None,
+    "last_turn": None,
+    "last_round": None,
+}
+
+
+def run(page: Page, body: str, view=VIEW):
+    return page.evaluate(
+        f"""async (view) => {{
+            const {{ Game }} = await import('/js/game.js');
+            const game = new Game({{ graceSeconds: 0.35 }});
+            {body}
+        }}""",
+        view,
+    )
+
+
+@pytest.fixture
+def page_on_server(page: Page, short_server):
+    page.goto(f"{short_server.base}/")
+    return page
+
+
+def test_a_move_names_the_open_turn_and_only_one_is_sent(page_on_server):
+    move, again, waiting = run(
+        page_on_server,
+        """game.load(view, 1000);
+           const move = game.beginMove('right', 1500);
+           return [move, game.beginMove('left', 1600), game.view(1600).waiting];""",
+    )
+    assert move == {
+        "block": 1,
+        "round": 7,
+        "turn": 2,
+        "action": "right",
+        "client_reaction_ms": 1500,  # 1 s had passed before the view arrived, 0.5 s since
+    }
+    assert again is None and waiting is True
+
+
+def test_the_countdown_runs_from_the_time_the_server_gave(page_on_server):
+    left, refresh, expired, bad = run(
+        page_on_server,
+        """game.load(view, 1000);
+           return [game.secondsLeft(2500), game.refreshIn(2500),
+                   game.beginMove('left', 5001), game.beginMove('up', 1200)];""",
+    )
+    assert left == pytest.approx(2.5) and refresh == pytest.approx((2.5 + 0.35) * 1000)
+    assert expired is None and bad is None
+
+
+def test_the_view_holds_what_the_renderer_draws(page_on_server):
+    view = run(page_on_server, "game.load(view, 0); return game.view(1000);")
+    assert view["participant"] == {"x": 1, "y": 9} and view["opponent"] == {"x": 4, "y": 1}
+    assert view["participantTrail"] == [{"x": 2, "y": 10}]
+    assert view["roundLabel"] == "Round 7 of 100" and view["objective"] == "meet"
+    assert view["scores"] == {"participant": 3, "opponent": 2}
+    assert view["fractionLeft"] == pytest.approx(3 / 5) and view["result"] is None
+
+
+def test_between_rounds_it_waits_for_the_next_round_to_open(page_on_server):
+    outcome = {
+        **VIEW,
+        "status": "outcome",
+        "turn": None,
+        "seconds_left": None,
+        "opens_in": 2.0,
+        "last_round": {"index": 6, "success": True, "objective": "pass", "opponent_reaction": "ok"},
+    }
+    refresh, can, view = run(
+        page_on_server,
+        "game.load(view, 0); return [game.refreshIn(500), game.canMove(500), game.view(500)];",
+        outcome,
+    )
+    assert refresh == pytest.approx(1500) and can is False
+    assert view["result"]["success"] is True and view["reaction"] == "ok"
