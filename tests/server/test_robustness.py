@@ -1,0 +1,88 @@
+"""Bad input gets a clear 4xx, never a 500; the OpenAPI schema describes every route."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.server.conftest import ADMIN, Player
+
+JUNK = [
+    None,
+    "",
+    "not json",
+    [],
+    {},
+    {"block": "x", "round": None, "turn": 99, "action": "jump"},
+    {"age": -5, "gender": ""},
+    {"block": 1, "responses": {"enjoyment": "a lot"}},
+    {"consent": "yes", "url_params": {"a": {"b": 1}}},
+    {"protocol": "x"},
+    {"protocol": {"name": ""}},
+    {"reason": "x" * 1000},
+    {"block": 10**30, "round": -1, "turn": 1, "action": "left"},
+]
+
+
+def routes(app):
+    schema = app.openapi()
+    for path, methods in schema["paths"].items():
+        for method in methods:
+            yield method.upper(), path
+
+
+def test_every_api_route_is_described_with_a_response(app):
+    found = list(routes(app))
+    assert len(found) >= 17
+    for method, path in found:
+        assert path.startswith("/api/")
+        ok = app.openapi()["paths"][path][method.lower()]["responses"]
+        assert any(code.startswith("2") for code in ok), (method, path)
+
+
+@pytest.mark.parametrize("as_admin", [False, True])
+def test_junk_never_gets_a_500(app, client, study, clock, as_admin):
+    player = Player(client, study)
+    player.to_play()
+    player.start()
+    headers = ADMIN if as_admin else player.headers
+    rng = np.random.default_rng(0)
+    for method, path in routes(app):
+        for body in JUNK:
+            url = path.replace("{code}", study if rng.random() < 0.7 else "zz").replace(
+                "{participant_id}", "pnope"
+            )
+            url = url.replace("{kind}", str(rng.choice(["rounds", "x", "turns"])))
+            content = body if isinstance(body, str) else json.dumps(body)
+            r = client.request(
+                method,
+                url,
+                content=content,
+                headers={**headers, "Content-Type": "application/json"},
+            )
+            assert r.status_code < 500, (method, url, body, r.text)
+            if r.status_code >= 400:
+                assert r.json()["detail"], (method, url)
+    # ...and the participant can still play on, nothing recorded lost.
+    assert player.move("left")["turn"]["index"] == 1
+
+
+def test_a_missing_artefact_is_a_503_and_records_nothing(client, study, clock, db_url, tmp_path):
+    player = Player(client, study)
+    player.to_play()
+    player.play_block(clock)
+    with sqlite3.connect(db_url.removeprefix("sqlite:///")) as c:
+        (artefacts,) = c.execute("select artefacts from studies").fetchone()
+    for entries in json.loads(artefacts).values():
+        for entry in entries:
+            (tmp_path / "moved").mkdir(exist_ok=True)
+            Path(entry["path"]).rename(tmp_path / "moved" / Path(entry["path"]).name)
+    player.start()
+    r = player.move("left", expect=503)
+    assert "artefact file" in r["detail"]
+    with sqlite3.connect(db_url.removeprefix("sqlite:///")) as c:
+        assert c.execute("select count(*) from turns where resolved_at is null").fetchone() == (1,)
