@@ -1,0 +1,1 @@
+"""Analysis of corridor studies: the paper's binomial GLMM, contrasts, ANOVAs, figures, reports."""

@@ -1,0 +1,166 @@
+"""Loading study data: a CSV export (SPEC §4) or the study database, to one tidy validated frame.
+
+Everything downstream trusts these frames, so every problem a user can fix is caught here and named
+in a :class:`DataError` (the CLI turns it into a one-line message).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+# Levels in R's default (alphabetical) order, so treatment contrasts match lme4's.
+OPPONENTS = ("neg_te", "non_te", "pos_te")
+CONDITIONS = ("collaboration", "competition")
+OBJECTIVES = ("meet", "pass")
+SURVEY_ITEMS = (
+    "intent_clarity",
+    "predictability",
+    "strategy_understanding",
+    "enjoyment",
+    "humanness",
+)
+ROUND_COLUMNS = (
+    "participant_id",
+    "opponent",
+    "condition",
+    "block_order",
+    "round_index",
+    "own_objective",
+    "success",
+)
+SURVEY_COLUMNS = ("participant_id", "opponent", "block_order", "item", "response")
+# Tables the study database is expected to expose with exactly the CSV columns.
+DB_ROUNDS_TABLE = "round_export"
+DB_SURVEYS_TABLE = "survey_export"
+
+
+class DataError(ValueError):
+    """Input that the analysis cannot use, with a message naming the problem."""
+
+
+def load_rounds(path: str | Path) -> pd.DataFrame:
+    """Read a round-level CSV export and validate it."""
+    return validate_rounds(_read_csv(path, "rounds"), source=str(path))
+
+
+def load_surveys(path: str | Path) -> pd.DataFrame:
+    """Read a long-form survey CSV (one row per item answer) and validate it."""
+    return validate_surveys(_read_csv(path, "surveys"), source=str(path))
+
+
+def load_from_db(url: str) -> tuple[pd.DataFrame, pd.DataFrame | None]:
+    """Read rounds (and surveys, if present) from the study database's export tables.
+
+    The database schema belongs to the server; until it exposes ``round_export`` (and optionally
+    ``survey_export``) with the CSV columns, this says so instead of guessing at its tables.
+    """
+    try:
+        import sqlalchemy
+    except ImportError as error:  # pragma: no cover - sqlalchemy is a declared dependency
+        raise DataError("reading --db needs SQLAlchemy") from error
+    try:
+        engine = sqlalchemy.create_engine(url)
+        with engine.connect() as connection:
+            tables = set(sqlalchemy.inspect(connection).get_table_names())
+            if DB_ROUNDS_TABLE not in tables:
+                raise DataError(
+                    f"the database at {url} has no {DB_ROUNDS_TABLE!r} table: reading --db is not "
+                    "supported until the study database exists; export the rounds as CSV and "
+                    "use --rounds"
+                )
+            rounds = pd.read_sql_table(DB_ROUNDS_TABLE, connection)
+            surveys = (
+                pd.read_sql_table(DB_SURVEYS_TABLE, connection)
+                if DB_SURVEYS_TABLE in tables
+                else None
+            )
+    except sqlalchemy.exc.SQLAlchemyError as error:
+        raise DataError(f"cannot read the database at {url}: {error.__class__.__name__}") from error
+    finally:
+        if "engine" in locals():
+            engine.dispose()
+    source = f"{url} ({DB_ROUNDS_TABLE})"
+    return validate_rounds(rounds, source), (
+        None if surveys is None else validate_surveys(surveys, f"{url} ({DB_SURVEYS_TABLE})")
+    )
+
+
+def validate_rounds(frame: pd.DataFrame, source: str = "rounds") -> pd.DataFrame:
+    """Return the SPEC §4 columns, typed, with categorical levels in R's order."""
+    _require_columns(frame, ROUND_COLUMNS, source)
+    rounds = frame.loc[:, list(ROUND_COLUMNS)].copy()
+    _require_complete(rounds, source)
+    rounds["participant_id"] = rounds["participant_id"].astype(str)
+    rounds["opponent"] = _categorical(rounds["opponent"], OPPONENTS, "opponent", source)
+    rounds["condition"] = _categorical(rounds["condition"], CONDITIONS, "condition", source)
+    rounds["own_objective"] = _categorical(
+        rounds["own_objective"], OBJECTIVES, "own_objective", source
+    )
+    rounds["block_order"] = _integers(rounds["block_order"], "block_order", source, 1, 3)
+    rounds["round_index"] = _integers(rounds["round_index"], "round_index", source, 0, None)
+    rounds["success"] = _integers(rounds["success"], "success", source, 0, 1)
+    return rounds.reset_index(drop=True)
+
+
+def validate_surveys(frame: pd.DataFrame, source: str = "surveys") -> pd.DataFrame:
+    """Return the survey columns, typed; responses must be on the 5-point scale."""
+    _require_columns(frame, SURVEY_COLUMNS, source)
+    surveys = frame.loc[:, list(SURVEY_COLUMNS)].copy()
+    _require_complete(surveys, source)
+    surveys["participant_id"] = surveys["participant_id"].astype(str)
+    surveys["opponent"] = _categorical(surveys["opponent"], OPPONENTS, "opponent", source)
+    surveys["item"] = _categorical(surveys["item"], SURVEY_ITEMS, "item", source)
+    surveys["block_order"] = _integers(surveys["block_order"], "block_order", source, 1, 3)
+    surveys["response"] = _integers(surveys["response"], "response", source, 1, 5)
+    return surveys.reset_index(drop=True)
+
+
+def _read_csv(path: str | Path, what: str) -> pd.DataFrame:
+    try:
+        return pd.read_csv(path)
+    except FileNotFoundError as error:
+        raise DataError(f"{what} file not found: {path}") from error
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as error:
+        raise DataError(f"{what} file {path} is not a readable CSV: {error}") from error
+
+
+def _require_columns(frame: pd.DataFrame, columns: tuple[str, ...], source: str) -> None:
+    missing = [name for name in columns if name not in frame.columns]
+    if missing:
+        raise DataError(f"{source} lacks the column(s) {', '.join(missing)}")
+    if frame.empty:
+        raise DataError(f"{source} holds no rows")
+
+
+def _require_complete(frame: pd.DataFrame, source: str) -> None:
+    for name, count in frame.isna().sum().items():
+        if count:
+            raise DataError(f"{source} has {count} empty value(s) in column {name}")
+
+
+def _categorical(values: pd.Series, levels: tuple[str, ...], name: str, source: str) -> pd.Series:
+    text = values.astype(str).str.strip()
+    unknown = sorted(set(text) - set(levels))
+    if unknown:
+        raise DataError(
+            f"{source} has unknown {name} level(s) {', '.join(map(repr, unknown))}; "
+            f"expected {', '.join(levels)}"
+        )
+    return pd.Categorical(text, categories=levels)
+
+
+def _integers(
+    values: pd.Series, name: str, source: str, low: int, high: int | None
+) -> pd.Series:
+    numbers = pd.to_numeric(values, errors="coerce")
+    bad = numbers.isna() | (numbers != np.round(numbers)) | (numbers < low)
+    if high is not None:
+        bad |= numbers > high
+    if bad.any():
+        allowed = f"{low}..{high}" if high is not None else f"integers from {low}"
+        example = values[bad].iloc[0]
+        raise DataError(f"{source} column {name} must hold {allowed}; found {example!r}")
+    return numbers.astype(np.int64)

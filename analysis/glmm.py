@@ -1,0 +1,475 @@
+"""The paper's binomial GLMM, fitted as lme4's ``glmer`` fits it, without R.
+
+``success ~ opponent * condition + block_order + (1 | participant_id)``, logit link, maximum
+likelihood with the Laplace approximation (``nAGQ = 1``) or adaptive Gauss–Hermite quadrature.
+
+Why it is fast: every participant's rounds collapse into a handful of binomial cells (one per
+opponent x condition), the random intercept is scalar, so the conditional modes come from a
+vectorised 1-D Newton iteration; the Laplace deviance has an exact gradient (including the
+dependence of the modes on the parameters), so a quasi-Newton search and a few Newton steps reach
+the optimum far more precisely than lme4's derivative-free optimiser.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from scipy import optimize, special, stats
+
+from analysis.data import CONDITIONS, OPPONENTS, DataError
+
+FULL_TERMS = ("opponent", "condition", "block_order", "opponent:condition")
+FORMULA_RESPONSE = "success"
+GROUPING = "participant_id"
+# Newton steps on the conditional modes stop below this change (u is on the N(0, 1) scale).
+_MODE_TOLERANCE = 1e-12
+# The outer search is accepted once the largest gradient component of the deviance is below this.
+_GRADIENT_TOLERANCE = 1e-6
+
+
+def formula(terms: tuple[str, ...]) -> str:
+    """The R formula of a model with these fixed-effect terms."""
+    shown = list(terms)
+    if "opponent:condition" in shown and {"opponent", "condition"} <= set(shown):
+        shown = [t for t in shown if t not in ("condition", "opponent:condition")]
+        shown[shown.index("opponent")] = "opponent * condition"
+    fixed = " + ".join(shown) if shown else "1"
+    return f"{FORMULA_RESPONSE} ~ {fixed} + (1 | {GROUPING})"
+
+
+def relatives(term: str, terms: tuple[str, ...]) -> tuple[str, ...]:
+    """The other terms that contain ``term`` (car's "relatives"; marginality in Type II tests)."""
+    variables = set(term.split(":"))
+    return tuple(t for t in terms if t != term and variables <= set(t.split(":")))
+
+
+def design_matrix(
+    frame: pd.DataFrame, terms: tuple[str, ...], opponents: tuple[str, ...]
+) -> tuple[np.ndarray, list[str], list[int]]:
+    """R's treatment-contrast model matrix: columns, their names and the term each belongs to.
+
+    ``assign`` follows R: 0 for the intercept, i for the i-th term.
+    """
+    columns = [np.ones(len(frame))]
+    names = ["(Intercept)"]
+    assign = [0]
+    opponent_dummies = {
+        f"opponent{level}": (frame["opponent"].to_numpy() == level).astype(float)
+        for level in opponents[1:]
+    }
+    competition = {
+        f"condition{CONDITIONS[1]}": (frame["condition"].to_numpy() == CONDITIONS[1]).astype(float)
+    }
+    blocks = {"block_order": frame["block_order"].to_numpy(dtype=float)}
+    for index, term in enumerate(terms, start=1):
+        if term == "opponent":
+            parts = opponent_dummies
+        elif term == "condition":
+            parts = competition
+        elif term == "block_order":
+            parts = blocks
+        elif term == "opponent:condition":
+            parts = {
+                f"{a}:{b}": x * y
+                for a, x in opponent_dummies.items()
+                for b, y in competition.items()
+            }
+        else:
+            raise ValueError(f"unknown model term {term!r}")
+        for name, column in parts.items():
+            columns.append(column)
+            names.append(name)
+            assign.append(index)
+    return np.column_stack(columns), names, assign
+
+
+@dataclass(frozen=True)
+class _Cells:
+    """Binomial cells: rows with the same participant and design row, sorted by participant."""
+
+    x: np.ndarray  # design row of each cell
+    trials: np.ndarray
+    successes: np.ndarray
+    group: np.ndarray  # participant index of each cell
+    starts: np.ndarray  # first cell of each participant (for np.add.reduceat)
+
+
+def _cells(x: np.ndarray, group: np.ndarray, success: np.ndarray) -> _Cells:
+    _, pattern = np.unique(x, axis=0, return_inverse=True)
+    pattern = pattern.ravel()
+    key = group.astype(np.int64) * (pattern.max() + 1) + pattern
+    keys, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    cell_group = group[first]
+    return _Cells(
+        x=x[first],
+        trials=np.bincount(inverse, minlength=len(keys)).astype(float),
+        successes=np.bincount(inverse, weights=success, minlength=len(keys)),
+        group=cell_group,
+        starts=np.flatnonzero(np.r_[True, cell_group[1:] != cell_group[:-1]]),
+    )
+
+
+class _Deviance:
+    """Laplace / adaptive Gauss–Hermite deviance of the model, as lme4 defines it."""
+
+    def __init__(self, cells: _Cells, n_groups: int, nagq: int):
+        self.cells = cells
+        self.n_groups = n_groups
+        self.modes = np.zeros(n_groups)
+        self.nagq = nagq
+        if nagq > 1:
+            nodes, weights = np.polynomial.hermite_e.hermegauss(nagq)
+            self.nodes, self.log_weights = nodes, np.log(weights / np.sqrt(2 * np.pi))
+
+    def _sum(self, values: np.ndarray) -> np.ndarray:
+        return np.add.reduceat(values, self.cells.starts, axis=0)
+
+    def _conditional_loglik(self, offset: np.ndarray, theta: float, u: np.ndarray) -> np.ndarray:
+        """Per participant: -2 log p(y | u) + u², lme4's penalised deviance."""
+        c = self.cells
+        eta = offset + theta * u[c.group]
+        return self._sum(-2.0 * (c.successes * eta - c.trials * np.logaddexp(0.0, eta))) + u**2
+
+    def update_modes(self, beta: np.ndarray, theta: float) -> np.ndarray:
+        """Conditional modes of the spherical random effects (lme4's PIRLS, solved exactly)."""
+        c = self.cells
+        offset = c.x @ beta
+        u = self.modes.copy()
+        if theta == 0.0:
+            self.modes = np.zeros_like(u)
+            return self.modes
+        for _ in range(100):
+            mu = special.expit(offset + theta * u[c.group])
+            gradient = -theta * self._sum(c.successes - c.trials * mu) + u
+            curvature = theta**2 * self._sum(c.trials * mu * (1.0 - mu)) + 1.0
+            step = gradient / curvature
+            before = self._conditional_loglik(offset, theta, u)
+            # Halve steps that do not descend (rare: the objective is convex in u).
+            for _ in range(30):
+                trial = u - step
+                worse = self._conditional_loglik(offset, theta, trial) > before + 1e-12
+                if not worse.any():
+                    break
+                step = np.where(worse, step / 2.0, step)
+            u = trial
+            if np.max(np.abs(step)) < _MODE_TOLERANCE:
+                break
+        self.modes = u
+        return u
+
+    def value_and_gradient(self, params: np.ndarray) -> tuple[float, np.ndarray]:
+        """Laplace deviance and its exact gradient in (beta, theta)."""
+        beta, theta = params[:-1], params[-1]
+        c = self.cells
+        u = self.update_modes(beta, theta)
+        eta = c.x @ beta + theta * u[c.group]
+        mu = special.expit(eta)
+        residual = c.successes - c.trials * mu
+        weight = c.trials * mu * (1.0 - mu)
+        weight_slope = weight * (1.0 - 2.0 * mu)
+        s = self._sum(weight)
+        d = 1.0 + theta**2 * s
+        value = float(
+            np.sum(-2.0 * (c.successes * eta - c.trials * np.logaddexp(0.0, eta)))
+            + u @ u
+            + np.log(d).sum()
+        )
+        du_dbeta = -theta * self._sum(weight[:, None] * c.x) / d[:, None]
+        du_dtheta = (self._sum(residual) - theta * u * s) / d
+        slope = weight_slope * theta**2 / d[c.group]
+        grad_beta = -2.0 * (residual @ c.x) + slope @ c.x + slope @ (theta * du_dbeta[c.group])
+        grad_theta = (
+            -2.0 * residual @ u[c.group]
+            + np.sum(2.0 * theta * s / d)
+            + slope @ (u[c.group] + theta * du_dtheta[c.group])
+        )
+        return value, np.append(grad_beta, grad_theta)
+
+    def value(self, params: np.ndarray) -> float:
+        """The deviance for the chosen number of quadrature points."""
+        if self.nagq == 1:
+            return self.value_and_gradient(params)[0]
+        beta, theta = params[:-1], params[-1]
+        c = self.cells
+        offset = c.x @ beta
+        u = self.update_modes(beta, theta)
+        at_mode = self._conditional_loglik(offset, theta, u)
+        mu = special.expit(offset + theta * u[c.group])
+        d = 1.0 + theta**2 * self._sum(c.trials * mu * (1.0 - mu))
+        scale = 1.0 / np.sqrt(d)
+        terms = np.column_stack(
+            [
+                log_w
+                - 0.5 * (self._conditional_loglik(offset, theta, u + z * scale) - at_mode)
+                + 0.5 * z**2
+                for z, log_w in zip(self.nodes, self.log_weights, strict=True)
+            ]
+        )
+        return float(np.sum(at_mode + np.log(d) - 2.0 * special.logsumexp(terms, axis=1)))
+
+
+def _gradient_by_differences(deviance: _Deviance, params: np.ndarray, h: float = 1e-5):
+    grad = np.empty_like(params)
+    for i in range(len(params)):
+        up, down = params.copy(), params.copy()
+        up[i] += h
+        down[i] -= h
+        grad[i] = (deviance.value(up) - deviance.value(down)) / (2 * h)
+    return grad
+
+
+@dataclass
+class _Optimum:
+    params: np.ndarray
+    deviance: float
+    gradient: np.ndarray
+    hessian: np.ndarray
+    converged: bool
+    message: str
+
+
+class Model:
+    """The GLMM for a validated round-level frame (see :func:`analysis.data.load_rounds`)."""
+
+    def __init__(self, rounds: pd.DataFrame, terms: tuple[str, ...] = FULL_TERMS):
+        self.rounds = rounds
+        self.terms = tuple(terms)
+        self.opponents = tuple(o for o in OPPONENTS if (rounds["opponent"] == o).any())
+        _check_estimable(rounds, self.opponents)
+        self.exog, self.exog_names, self.assign = design_matrix(rounds, self.terms, self.opponents)
+        participants, self.group = np.unique(
+            rounds[GROUPING].to_numpy(dtype=str), return_inverse=True
+        )
+        self.participants = participants
+        self.endog = rounds["success"].to_numpy(dtype=float)
+        if np.linalg.matrix_rank(self.exog) < self.exog.shape[1]:
+            raise DataError(
+                "the design is rank deficient: some opponent x condition x block order combination "
+                "is confounded (for example block order constant); the model cannot be estimated"
+            )
+        self._cells = _cells(self.exog, self.group, self.endog)
+
+    @property
+    def formula(self) -> str:
+        return formula(self.terms)
+
+    def fit(self, nagq: int = 1) -> Results:
+        """Maximum likelihood; ``nagq`` > 1 uses that many adaptive Gauss–Hermite points."""
+        if nagq < 1:
+            raise ValueError("nagq must be at least 1")
+        deviance = _Deviance(self._cells, len(self.participants), nagq)
+        optimum = _maximise(deviance, self._start())
+        return Results(self, optimum, nagq)
+
+    def _start(self) -> np.ndarray:
+        """Ordinary logistic regression for beta and sd 1, like lme4's first stage."""
+        c = self._cells
+        beta = np.zeros(c.x.shape[1])
+        for _ in range(50):
+            mu = special.expit(c.x @ beta)
+            weight = c.trials * mu * (1 - mu)
+            step = np.linalg.solve(
+                c.x.T @ (weight[:, None] * c.x), c.x.T @ (c.successes - c.trials * mu)
+            )
+            beta += step
+            if np.max(np.abs(step)) < 1e-10:
+                break
+        return np.append(beta, 1.0)
+
+
+def _maximise(deviance: _Deviance, start: np.ndarray) -> _Optimum:
+    """Quasi-Newton to the neighbourhood of the optimum, then Newton steps to polish it."""
+    exact = deviance.nagq == 1
+
+    def objective(params):
+        if exact:
+            return deviance.value_and_gradient(params)
+        return deviance.value(params), _gradient_by_differences(deviance, params)
+
+    bounds = [(None, None)] * (len(start) - 1) + [(0.0, None)]
+    search = optimize.minimize(
+        objective,
+        start,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=bounds,
+        options={"maxiter": 2000, "ftol": 1e-15, "gtol": 1e-9},
+    )
+    params = search.x
+    value, gradient = objective(params)
+    hessian = _hessian(objective, params)
+    for _ in range(20):
+        if np.max(np.abs(gradient)) < 1e-9 or params[-1] == 0.0:
+            break
+        try:
+            step = np.linalg.solve(hessian, gradient)
+        except np.linalg.LinAlgError:
+            break
+        trial = params - step
+        trial[-1] = max(trial[-1], 0.0)
+        trial_value, trial_gradient = objective(trial)
+        if trial_value > value + 1e-9:
+            break
+        params, value, gradient = trial, trial_value, trial_gradient
+        hessian = _hessian(objective, params)
+    # At sd = 0 the boundary is the optimum when the deviance rises into the interior.
+    on_boundary = bool(params[-1] == 0.0 and gradient[-1] >= 0.0)
+    free = gradient[:-1] if on_boundary else gradient
+    finite = np.all(np.isfinite(params)) and np.isfinite(value)
+    positive = finite and np.all(np.linalg.eigvalsh((hessian + hessian.T) / 2)[:] > 0)
+    converged = bool(finite and np.max(np.abs(free)) < _GRADIENT_TOLERANCE * max(1.0, value / 1e4))
+    if not converged:
+        message = f"the largest gradient component is {np.max(np.abs(free)):.2g}"
+    elif not positive and not on_boundary:
+        message = "the Hessian is not positive definite"
+    else:
+        message = "converged (participant sd on its boundary 0: singular fit)" if on_boundary else "converged"
+    return _Optimum(params, value, gradient, hessian, converged, message)
+
+
+def _hessian(objective, params: np.ndarray, h: float = 1e-5) -> np.ndarray:
+    """Central differences of the gradient; symmetric by construction."""
+    n = len(params)
+    hessian = np.empty((n, n))
+    for i in range(n):
+        up, down = params.copy(), params.copy()
+        step = h * max(1.0, abs(params[i]))
+        up[i] += step
+        down[i] -= step
+        if i == n - 1 and down[i] < 0.0:  # one-sided at the sd's boundary
+            down[i] = params[i]
+            hessian[i] = (objective(up)[1] - objective(down)[1]) / (up[i] - down[i])
+        else:
+            hessian[i] = (objective(up)[1] - objective(down)[1]) / (2 * step)
+    return (hessian + hessian.T) / 2
+
+
+def _check_estimable(rounds: pd.DataFrame, opponents: tuple[str, ...]) -> None:
+    """Refuse data whose maximum likelihood estimate does not exist, saying why."""
+    if len(opponents) < 2:
+        raise DataError(
+            f"the rounds hold one opponent level only ({opponents[0]}); the model compares "
+            "opponents, so it needs at least two"
+        )
+    conditions = set(rounds["condition"].astype(str))
+    if len(conditions) < 2:
+        raise DataError(
+            f"the rounds hold one condition only ({conditions.pop()}); the model needs both "
+            "collaboration and competition rounds"
+        )
+    rates = rounds.groupby(["opponent", "condition"], observed=True)["success"].mean()
+    for (opponent, condition), rate in rates.items():
+        if rate in (0.0, 1.0):
+            outcome = "successes" if rate == 1.0 else "failures"
+            raise DataError(
+                f"every {condition} round against {opponent} is one of the {outcome}: complete "
+                "separation, the model cannot converge (its estimates run off to infinity)"
+            )
+    if rounds["participant_id"].nunique() < 2:
+        raise DataError("the rounds hold one participant only; a random intercept needs several")
+
+
+class Results:
+    """A fitted GLMM: estimates, their covariance, and lme4-style summaries."""
+
+    def __init__(self, model: Model, optimum: _Optimum, nagq: int):
+        self.model = model
+        self.nagq = nagq
+        names = model.exog_names
+        p = len(names)
+        self.params = pd.Series(optimum.params[:p], index=names, name="estimate")
+        self.sd_participant = float(optimum.params[-1])
+        self.deviance = optimum.deviance
+        self.llf = -optimum.deviance / 2.0
+        self.converged = optimum.converged
+        self.convergence_message = optimum.message
+        self.gradient = optimum.gradient
+        self.n_obs = len(model.endog)
+        self.n_groups = len(model.participants)
+        self._hessian = optimum.hessian
+        self._cov = self._fixed_effect_covariance(optimum, p)
+
+    def _fixed_effect_covariance(self, optimum: _Optimum, p: int) -> pd.DataFrame:
+        """lme4's ``vcov`` for glmer: the beta block of the inverse of half the Hessian of the
+        deviance in (theta, beta); at a singular fit theta is fixed at 0 (beta block only)."""
+        hessian = optimum.hessian
+        if self.sd_participant == 0.0:
+            cov = np.linalg.inv(hessian[:p, :p] / 2.0)
+        else:
+            cov = np.linalg.inv(hessian / 2.0)[:p, :p]
+        names = list(self.params.index)
+        return pd.DataFrame((cov + cov.T) / 2.0, index=names, columns=names)
+
+    def cov_params(self) -> pd.DataFrame:
+        return self._cov
+
+    @property
+    def bse(self) -> pd.Series:
+        return pd.Series(np.sqrt(np.diag(self._cov)), index=self.params.index, name="se")
+
+    @property
+    def tvalues(self) -> pd.Series:
+        return (self.params / self.bse).rename("z")
+
+    @property
+    def pvalues(self) -> pd.Series:
+        return pd.Series(2.0 * stats.norm.sf(np.abs(self.tvalues)), index=self.params.index)
+
+    @property
+    def aic(self) -> float:
+        return self.deviance + 2.0 * (len(self.params) + 1)
+
+    @property
+    def bic(self) -> float:
+        return self.deviance + np.log(self.n_obs) * (len(self.params) + 1)
+
+    @property
+    def random_effects(self) -> pd.Series:
+        """Conditional modes of each participant's intercept (lme4's ``ranef``)."""
+        deviance = _Deviance(self.model._cells, self.n_groups, 1)
+        u = deviance.update_modes(self.params.to_numpy(), self.sd_participant)
+        return pd.Series(self.sd_participant * u, index=self.model.participants)
+
+    def fixef_table(self) -> pd.DataFrame:
+        return pd.DataFrame(
+            {"estimate": self.params, "se": self.bse, "z": self.tvalues, "p": self.pvalues}
+        )
+
+    def summary(self) -> str:
+        """Text laid out like R's ``summary(glmer(...))``."""
+        method = (
+            "Laplace Approximation"
+            if self.nagq == 1
+            else f"Adaptive Gauss-Hermite Quadrature, nAGQ = {self.nagq}"
+        )
+        table = self.fixef_table()
+        width = max(len(name) for name in table.index)
+        lines = [
+            f"Generalized linear mixed model fit by maximum likelihood ({method})",
+            " Family: binomial  ( logit )",
+            f"Formula: {self.model.formula}",
+            "",
+            f"{'AIC':>10}{'BIC':>10}{'logLik':>10}{'deviance':>10}",
+            f"{self.aic:10.1f}{self.bic:10.1f}{self.llf:10.1f}{self.deviance:10.1f}",
+            "",
+            "Random effects:",
+            f" Groups         Name        Std.Dev.",
+            f" {GROUPING:<14} (Intercept) {self.sd_participant:.4f}",
+            f"Number of obs: {self.n_obs}, groups:  {GROUPING}, {self.n_groups}",
+            "",
+            "Fixed effects:",
+            f"{'':<{width}} {'Estimate':>10} {'Std. Error':>10} {'z value':>8} {'Pr(>|z|)':>10}",
+        ]
+        for name, row in table.iterrows():
+            lines.append(
+                f"{name:<{width}} {row.estimate:10.5f} {row.se:10.5f} {row.z:8.3f} "
+                f"{_format_p(row.p):>10}"
+            )
+        lines += ["", f"Convergence: {self.convergence_message}"]
+        return "\n".join(lines)
+
+
+def _format_p(p: float) -> str:
+    return "<2e-16" if p < 2e-16 else f"{p:.3g}"

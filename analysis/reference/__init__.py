@@ -1,0 +1,1 @@
+"""Reference numbers from R (lme4, emmeans, car) for the parity tests; see glmm_reference.R."""
