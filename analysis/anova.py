@@ -76,7 +76,9 @@ def survey_oneway(surveys: pd.DataFrame) -> pd.DataFrame:
     """One-way ANOVA of each item's responses across opponent types (the paper's test)."""
     rows = []
     for item, answers in surveys.groupby("item", observed=True):
-        groups = [g["response"].to_numpy(float) for _, g in answers.groupby("opponent", observed=True)]
+        groups = [
+            g["response"].to_numpy(float) for _, g in answers.groupby("opponent", observed=True)
+        ]
         f, p = stats.f_oneway(*groups)
         n = sum(len(g) for g in groups)
         rows.append((item, float(f), len(groups) - 1, n - len(groups), float(p)))
@@ -93,11 +95,21 @@ def survey_repeated(surveys: pd.DataFrame) -> pd.DataFrame:
         answers = answers.assign(opponent=opponents)
         complete = answers.groupby("participant_id")["opponent"].transform("nunique")
         answers = answers[complete == opponents.nunique()]
-        table = AnovaRM(
-            answers, "response", "participant_id", within=["opponent"], aggregate_func="mean"
-        ).fit().anova_table
+        table = (
+            AnovaRM(
+                answers, "response", "participant_id", within=["opponent"], aggregate_func="mean"
+            )
+            .fit()
+            .anova_table
+        )
         row = table.loc["opponent"]
         rows.append(
-            (item, float(row["F Value"]), int(row["Num DF"]), int(row["Den DF"]), float(row["Pr > F"]))
+            (
+                item,
+                float(row["F Value"]),
+                int(row["Num DF"]),
+                int(row["Den DF"]),
+                float(row["Pr > F"]),
+            )
         )
     return pd.DataFrame(rows, columns=["item", "f", "df_between", "df_within", "p"])

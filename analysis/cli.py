@@ -39,10 +39,9 @@ def _add_nagq(parser: argparse.ArgumentParser) -> None:
 
 
 def _analyse(rounds, surveys, nagq: int):
-    from corridor import CommandError
-
     from analysis.data import DataError
     from analysis.pipeline import analyse
+    from corridor import CommandError
 
     if nagq < 1:
         raise CommandError(f"--nagq must be at least 1, not {nagq}")
@@ -51,16 +50,13 @@ def _analyse(rounds, surveys, nagq: int):
     except DataError as error:
         raise CommandError(str(error)) from error
     if not analysis.results.converged:
-        raise CommandError(
-            f"the GLMM did not converge: {analysis.results.convergence_message}"
-        )
+        raise CommandError(f"the GLMM did not converge: {analysis.results.convergence_message}")
     return analysis
 
 
 def _load(loader, path):
-    from corridor import CommandError
-
     from analysis.data import DataError
+    from corridor import CommandError
 
     try:
         return loader(path)
@@ -81,10 +77,9 @@ def run_glmm(args) -> int:
 
 
 def run_report(args) -> int:
-    from corridor import CommandError
-
     from analysis.data import load_from_db, load_rounds, load_surveys
     from analysis.report import write_report
+    from corridor import CommandError
 
     if args.db:
         if args.surveys:

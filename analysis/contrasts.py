@@ -52,7 +52,9 @@ def opponent_contrasts(results: Results) -> pd.DataFrame:
     rows = []
     for condition in CONDITIONS:
         in_condition = (grid["condition"] == condition).to_numpy()
-        rows_of = {o: x[in_condition & (grid["opponent"] == o).to_numpy()][0] for o in model.opponents}
+        rows_of = {
+            o: x[in_condition & (grid["opponent"] == o).to_numpy()][0] for o in model.opponents
+        }
         for first, second in itertools.combinations(model.opponents, 2):
             weights = rows_of[first] - rows_of[second]
             estimate = float(weights @ beta)

@@ -152,9 +152,7 @@ def _categorical(values: pd.Series, levels: tuple[str, ...], name: str, source: 
     return pd.Categorical(text, categories=levels)
 
 
-def _integers(
-    values: pd.Series, name: str, source: str, low: int, high: int | None
-) -> pd.Series:
+def _integers(values: pd.Series, name: str, source: str, low: int, high: int | None) -> pd.Series:
     numbers = pd.to_numeric(values, errors="coerce")
     bad = numbers.isna() | (numbers != np.round(numbers)) | (numbers < low)
     if high is not None:

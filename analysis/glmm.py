@@ -325,7 +325,11 @@ def _maximise(deviance: _Deviance, start: np.ndarray) -> _Optimum:
     elif not positive and not on_boundary:
         message = "the Hessian is not positive definite"
     else:
-        message = "converged (participant sd on its boundary 0: singular fit)" if on_boundary else "converged"
+        message = (
+            "converged (participant sd on its boundary 0: singular fit)"
+            if on_boundary
+            else "converged"
+        )
     return _Optimum(params, value, gradient, hessian, converged, message)
 
 
@@ -455,7 +459,7 @@ class Results:
             f"{self.aic:10.1f}{self.bic:10.1f}{self.llf:10.1f}{self.deviance:10.1f}",
             "",
             "Random effects:",
-            f" Groups         Name        Std.Dev.",
+            " Groups         Name        Std.Dev.",
             f" {GROUPING:<14} (Intercept) {self.sd_participant:.4f}",
             f"Number of obs: {self.n_obs}, groups:  {GROUPING}, {self.n_groups}",
             "",

@@ -47,7 +47,7 @@ NULL_EFFECTS = StudyEffects(
 def synthetic_rounds(
     n_participants: int,
     rounds_per_block: int,
-    effects: StudyEffects = StudyEffects(),  # noqa: B008 - frozen, so sharing it is safe
+    effects: StudyEffects = StudyEffects(),
     seed: int = 0,
 ) -> pd.DataFrame:
     """One row per round, columns as the server exports them (SPEC §4)."""

@@ -1,7 +1,7 @@
 """Write the parity datasets that glmm_reference.R and the tests read (tests/analysis/fixtures/).
 
-Run from the repository root: ``python -m analysis.reference.make_datasets``. Seeded, so rerunning it
-reproduces the committed files byte for byte.
+Run from the repository root: ``python -m analysis.reference.make_datasets``. Seeded, so rerunning
+it reproduces the committed files byte for byte.
 """
 
 from __future__ import annotations
@@ -23,18 +23,18 @@ DATASETS = {
 }
 
 
-def main() -> None:
-    FIXTURES.mkdir(parents=True, exist_ok=True)
+def write_datasets(directory: Path = FIXTURES) -> None:
+    directory.mkdir(parents=True, exist_ok=True)
     for name, (participants, rounds, effects, seed, surveys) in DATASETS.items():
         frame = synthetic_rounds(participants, rounds, effects, seed)
         # mtime=0 keeps the gzip bytes identical across runs.
         options = {"method": "gzip", "mtime": 0}
-        frame.to_csv(FIXTURES / f"{name}.csv.gz", index=False, compression=options)
+        frame.to_csv(directory / f"{name}.csv.gz", index=False, compression=options)
         if surveys:
             synthetic_surveys(frame, seed).to_csv(
-                FIXTURES / f"{name}_surveys.csv.gz", index=False, compression=options
+                directory / f"{name}_surveys.csv.gz", index=False, compression=options
             )
 
 
 if __name__ == "__main__":
-    main()
+    write_datasets()

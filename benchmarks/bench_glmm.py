@@ -1,0 +1,106 @@
+"""Fit time of the GLMM: ours against lme4's glmer, same data, same machine, one run.
+
+Writes benchmarks/results/glmm.json and glmm.md. Run from the repository root:
+``.venv/bin/python benchmarks/bench_glmm.py``. Without Rscript (with lme4) the R side is skipped and
+the results say so. Each side times the model fit alone (data already in memory), median of repeats.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import shutil
+import statistics
+import subprocess
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+from analysis.data import load_rounds
+from analysis.glmm import Model
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+FIXTURES = ROOT / "tests" / "analysis" / "fixtures"
+# The issue's two sizes: the paper's 26 participants and a large study, 300 rounds each.
+CASES = {"26 x 300": FIXTURES / "paper.csv.gz", "200 x 300": FIXTURES / "large.csv.gz"}
+PYTHON_REPEATS = 10
+R_REPEATS = 3
+
+
+def time_python(path: Path) -> list[float]:
+    rounds = load_rounds(path)
+    Model(rounds).fit()  # warm caches (imports, first allocation) as R's package load is excluded
+    times = []
+    for _ in range(PYTHON_REPEATS):
+        start = time.perf_counter()
+        results = Model(rounds).fit()
+        times.append(time.perf_counter() - start)
+        assert results.converged
+    return times
+
+
+def time_r(path: Path) -> list[float] | None:
+    if shutil.which("Rscript") is None:
+        return None
+    check = subprocess.run(
+        ["Rscript", "-e", "library(lme4)"], capture_output=True, text=True, check=False
+    )
+    if check.returncode != 0:
+        return None
+    script = ROOT / "benchmarks" / "bench_glmm.R"
+    run = subprocess.run(
+        ["Rscript", str(script), str(path), str(R_REPEATS)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return [float(line) for line in run.stdout.split()]
+
+
+def main() -> None:
+    rows = []
+    for label, path in CASES.items():
+        ours = time_python(path)
+        theirs = time_r(path)
+        row = {
+            "case": label,
+            "dataset": str(path.relative_to(ROOT)),
+            "python_median_s": statistics.median(ours),
+            "python_times_s": ours,
+            "lme4_median_s": statistics.median(theirs) if theirs else None,
+            "lme4_times_s": theirs,
+        }
+        row["speedup"] = row["lme4_median_s"] / row["python_median_s"] if theirs else None
+        rows.append(row)
+        print(
+            label, json.dumps({k: row[k] for k in ("python_median_s", "lme4_median_s", "speedup")})
+        )
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "measured": datetime.now(UTC).isoformat(timespec="seconds"),
+        "machine": f"{platform.machine()}, Python {platform.python_version()}",
+        "what": "one GLMM fit (Laplace), data in memory; median of repeats; both in this one run",
+        "r_note": None if rows[0]["lme4_times_s"] else "Rscript with lme4 not found: R skipped",
+        "cases": rows,
+    }
+    (RESULTS / "glmm.json").write_text(json.dumps(meta, indent=2) + "\n")
+    lines = [
+        "# GLMM fit time: ours vs lme4",
+        "",
+        f"Measured {meta['measured']} on {meta['machine']}; {meta['what']}.",
+        "",
+        "| case (participants x rounds) | ours (s) | lme4 glmer (s) | speed-up |",
+        "|---|---|---|---|",
+    ]
+    for row in rows:
+        r = f"{row['lme4_median_s']:.2f}" if row["lme4_median_s"] else "skipped"
+        s = f"{row['speedup']:.0f}x" if row["speedup"] else "-"
+        lines.append(f"| {row['case']} | {row['python_median_s']:.3f} | {r} | {s} |")
+    if meta["r_note"]:
+        lines += ["", meta["r_note"]]
+    (RESULTS / "glmm.md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,42 @@
+"""The committed R reference fixtures (analysis/reference/glmm_reference.R) and the tolerances the
+parity tests hold Python to (SPEC §5)."""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+from pathlib import Path
+
+from analysis.data import load_rounds, load_surveys
+from analysis.pipeline import StudyAnalysis, analyse
+
+FIXTURES = Path(__file__).parent / "fixtures"
+DATASETS = sorted(p.name.removesuffix(".json") for p in FIXTURES.glob("*.json"))
+
+ESTIMATE_TOL = 1e-4  # absolute, estimates and standard errors (SPEC §5)
+STATISTIC_RTOL = 1e-3  # relative, chi-square, z and p (SPEC §5)
+# Below this a p-value's relative error is its statistic's error times the statistic (d log p /
+# d chi2 = -1/2): lme4's optimum is only good to ~1e-6, so tiny p-values are compared on the log
+# scale instead.
+P_FLOOR = 1e-8
+
+
+@functools.cache
+def reference(name: str) -> dict:
+    return json.loads((FIXTURES / f"{name}.json").read_text())
+
+
+@functools.cache
+def python_analysis(name: str) -> StudyAnalysis:
+    surveys = FIXTURES / f"{name}_surveys.csv.gz"
+    return analyse(
+        load_rounds(FIXTURES / f"{name}.csv.gz"),
+        load_surveys(surveys) if surveys.exists() else None,
+    )
+
+
+def close_p(ours: float, theirs: float) -> bool:
+    if theirs >= P_FLOOR:
+        return math.isclose(ours, theirs, rel_tol=STATISTIC_RTOL)
+    return ours < P_FLOOR and math.isclose(math.log(ours), math.log(theirs), rel_tol=STATISTIC_RTOL)

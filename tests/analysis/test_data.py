@@ -1,0 +1,90 @@
+"""Loading and validating exports: every problem a user can fix is named."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from analysis.data import (
+    OPPONENTS,
+    DataError,
+    load_from_db,
+    load_rounds,
+    load_surveys,
+    validate_rounds,
+)
+from analysis.synthetic import synthetic_rounds, synthetic_surveys
+
+
+@pytest.fixture
+def rounds():
+    return synthetic_rounds(6, 8, seed=3)
+
+
+def test_valid_export_keeps_the_spec_columns_in_r_level_order(rounds, tmp_path):
+    rounds["opponent_artefact_sha256"] = "abc"  # extra export columns are ignored
+    path = tmp_path / "rounds.csv"
+    rounds.to_csv(path, index=False)
+    loaded = load_rounds(path)
+    assert "opponent_artefact_sha256" not in loaded.columns
+    assert tuple(loaded["opponent"].cat.categories) == OPPONENTS
+    assert loaded["success"].dtype == "int64"
+    assert len(loaded) == len(rounds)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda f: f.drop(columns=["success", "condition"]), "lacks the column"),
+        (lambda f: f.assign(opponent="human"), "unknown opponent level"),
+        (lambda f: f.assign(condition="coop"), "unknown condition level"),
+        (lambda f: f.assign(block_order=4), "block_order must hold 1..3"),
+        (lambda f: f.assign(success=2), "success must hold 0..1"),
+        (lambda f: f.assign(success=f["success"].where(f.index > 0)), "empty value"),
+        (lambda f: f.iloc[:0], "holds no rows"),
+    ],
+)
+def test_bad_rounds_are_named(rounds, change, message):
+    with pytest.raises(DataError, match=message):
+        validate_rounds(change(rounds))
+
+
+def test_missing_and_unreadable_files_are_named(tmp_path):
+    with pytest.raises(DataError, match="not found"):
+        load_rounds(tmp_path / "absent.csv")
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    with pytest.raises(DataError, match="not a readable CSV"):
+        load_rounds(empty)
+
+
+def test_survey_responses_must_be_on_the_five_point_scale(rounds, tmp_path):
+    surveys = synthetic_surveys(rounds, seed=1)
+    path = tmp_path / "surveys.csv"
+    surveys.assign(response=surveys["response"].where(surveys.index > 0, 6)).to_csv(
+        path, index=False
+    )
+    with pytest.raises(DataError, match=r"response must hold 1\.\.5"):
+        load_surveys(path)
+    surveys.assign(item="mood").to_csv(path, index=False)
+    with pytest.raises(DataError, match="unknown item level"):
+        load_surveys(path)
+
+
+def test_database_without_export_tables_says_it_is_not_supported_yet(tmp_path):
+    url = f"sqlite:///{tmp_path / 'study.sqlite'}"
+    with pytest.raises(DataError, match="not supported until the study database exists"):
+        load_from_db(url)
+
+
+def test_database_export_tables_are_read_and_validated(rounds, tmp_path):
+    import sqlalchemy
+
+    url = f"sqlite:///{tmp_path / 'study.sqlite'}"
+    engine = sqlalchemy.create_engine(url)
+    rounds.to_sql("round_export", engine, index=False)
+    synthetic_surveys(rounds, seed=2).to_sql("survey_export", engine, index=False)
+    engine.dispose()
+    loaded, surveys = load_from_db(url)
+    pd.testing.assert_frame_equal(loaded, validate_rounds(rounds))
+    assert len(surveys) == 5 * 3 * rounds["participant_id"].nunique()

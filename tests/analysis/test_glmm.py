@@ -1,0 +1,125 @@
+"""The GLMM against lme4 (committed fixtures), and its behaviour on data it must refuse."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis.data import DataError, load_rounds, validate_rounds
+from analysis.glmm import FULL_TERMS, Model, _Deviance, design_matrix, formula
+from analysis.synthetic import synthetic_rounds
+from tests.analysis.reference import (
+    DATASETS,
+    ESTIMATE_TOL,
+    FIXTURES,
+    python_analysis,
+    reference,
+)
+
+
+@pytest.mark.parametrize("name", DATASETS)
+def test_fixed_effects_match_lme4(name):
+    ref = reference(name)
+    ours = python_analysis(name).results.fixef_table()
+    assert list(ours.index) == list(ref["fixef"])
+    for term, expected in ref["fixef"].items():
+        assert ours.loc[term, "estimate"] == pytest.approx(expected["estimate"], abs=ESTIMATE_TOL)
+        assert ours.loc[term, "se"] == pytest.approx(expected["se"], abs=ESTIMATE_TOL)
+        assert ours.loc[term, "z"] == pytest.approx(expected["z"], rel=1e-3, abs=1e-4)
+
+
+@pytest.mark.parametrize("name", DATASETS)
+def test_standard_errors_match_what_lme4_reports_with_default_control(name):
+    """lme4's own finite-difference vcov is noisy (see glmm_reference.R) but still within 1e-3."""
+    ref = reference(name)["lme4_default"]["fixef"]
+    ours = python_analysis(name).results.bse
+    for term, expected in ref.items():
+        assert ours[term] == pytest.approx(expected["se"], abs=1e-3)
+
+
+@pytest.mark.parametrize("name", DATASETS)
+def test_model_summary_numbers_match_lme4(name):
+    ref = reference(name)
+    results = python_analysis(name).results
+    assert results.converged
+    assert results.n_obs == ref["n_obs"]
+    assert results.n_groups == ref["n_groups"]
+    assert results.sd_participant == pytest.approx(ref["sd_participant"], abs=ESTIMATE_TOL)
+    assert results.llf == pytest.approx(ref["loglik"], abs=ESTIMATE_TOL)
+    # lme4 stops at its optimiser's tolerance: ours may only be higher, never lower.
+    assert results.llf >= ref["loglik"] - 1e-9
+    # The R script checks its Laplace deviance against lme4's devfun; the fixture must say so.
+    assert abs(ref["laplace_check"]) < 1e-6
+
+
+@pytest.mark.parametrize("name", DATASETS)
+def test_adaptive_quadrature_matches_lme4_nagq5(name):
+    ref = reference(name)["nagq5"]
+    results = Model(python_analysis(name).rounds).fit(nagq=5)
+    assert results.llf == pytest.approx(ref["loglik"], abs=ESTIMATE_TOL)
+    assert results.sd_participant == pytest.approx(ref["sd_participant"], abs=ESTIMATE_TOL)
+    for term, expected in ref["fixef"].items():
+        assert results.params[term] == pytest.approx(expected["estimate"], abs=ESTIMATE_TOL)
+        # lme4's nAGQ > 1 SEs come from its noisy finite-difference Hessian only.
+        assert results.bse[term] == pytest.approx(expected["se"], abs=1e-3)
+
+
+def test_one_quadrature_point_is_the_laplace_fit():
+    rounds = load_rounds(FIXTURES / "small.csv.gz")
+    laplace = Model(rounds).fit()
+    deviance = _Deviance(laplace.model._cells, laplace.n_groups, 3)
+    params = np.append(laplace.params.to_numpy(), laplace.sd_participant)
+    # Three points change the deviance; the Laplace value is the one-point rule.
+    assert deviance.value(params) != pytest.approx(laplace.deviance, abs=1e-6)
+    deviance.nagq = 1
+    assert deviance.value(params) == pytest.approx(laplace.deviance, abs=1e-9)
+
+
+def test_design_matrix_uses_r_names_and_treatment_contrasts():
+    frame = pd.DataFrame(
+        {
+            "opponent": ["neg_te", "non_te", "pos_te", "pos_te"],
+            "condition": ["collaboration", "competition", "competition", "collaboration"],
+            "block_order": [1, 2, 3, 2],
+        }
+    )
+    x, names, assign = design_matrix(frame, FULL_TERMS, ("neg_te", "non_te", "pos_te"))
+    assert names == [
+        "(Intercept)",
+        "opponentnon_te",
+        "opponentpos_te",
+        "conditioncompetition",
+        "block_order",
+        "opponentnon_te:conditioncompetition",
+        "opponentpos_te:conditioncompetition",
+    ]
+    assert assign == [0, 1, 1, 2, 3, 4, 4]
+    np.testing.assert_array_equal(x[2], [1, 0, 1, 1, 3, 0, 1])
+    assert formula(FULL_TERMS) == (
+        "success ~ opponent * condition + block_order + (1 | participant_id)"
+    )
+
+
+def test_two_opponents_fit_with_one_contrast_per_condition():
+    """The human-robot study had two opponents only; the model must handle that design."""
+    rounds = synthetic_rounds(12, 40, seed=5)
+    rounds = rounds[rounds["opponent"] != "non_te"].copy()
+    rounds["block_order"] = rounds.groupby("participant_id")["block_order"].rank(method="dense")
+    results = Model(validate_rounds(rounds)).fit()
+    assert results.converged
+    assert "opponentpos_te" in results.params.index
+    assert "opponentnon_te" not in results.params.index
+
+
+def test_refuses_a_single_opponent():
+    rounds = validate_rounds(synthetic_rounds(6, 20, seed=1))
+    with pytest.raises(DataError, match="one opponent level only"):
+        Model(rounds[rounds["opponent"] == "pos_te"])
+
+
+def test_refuses_complete_separation():
+    rounds = validate_rounds(synthetic_rounds(6, 20, seed=1))
+    rounds.loc[rounds["opponent"] == "neg_te", "success"] = 1
+    with pytest.raises(DataError, match="complete separation"):
+        Model(rounds)
