@@ -22,6 +22,11 @@ STATISTIC_RTOL = 1e-3  # relative, chi-square, z and p (SPEC §5)
 P_FLOOR = 1e-8
 
 
+# R's ptukey(lower.tail = FALSE) is 1 minus the lower tail, so its tiny values are good to about
+# 1e-14 absolute and no better: Tukey p-values below P_FLOOR are compared on that absolute scale.
+TUKEY_P_ATOL = 1e-12
+
+
 @functools.cache
 def reference(name: str) -> dict:
     return json.loads((FIXTURES / f"{name}.json").read_text())
@@ -39,4 +44,12 @@ def python_analysis(name: str) -> StudyAnalysis:
 def close_p(ours: float, theirs: float) -> bool:
     if theirs >= P_FLOOR:
         return math.isclose(ours, theirs, rel_tol=STATISTIC_RTOL)
+    if min(ours, theirs) == 0.0:  # underflow on one side: both must be far below any threshold
+        return max(ours, theirs) < 1e-250
     return ours < P_FLOOR and math.isclose(math.log(ours), math.log(theirs), rel_tol=STATISTIC_RTOL)
+
+
+def close_tukey_p(ours: float, theirs: float) -> bool:
+    if theirs >= P_FLOOR:
+        return math.isclose(ours, theirs, rel_tol=STATISTIC_RTOL)
+    return abs(ours - theirs) < TUKEY_P_ATOL

@@ -11,7 +11,7 @@ from tests.analysis.reference import (
     DATASETS,
     ESTIMATE_TOL,
     STATISTIC_RTOL,
-    close_p,
+    close_tukey_p,
     python_analysis,
     reference,
 )
@@ -28,7 +28,7 @@ def test_contrasts_match_emmeans(name):
         assert row.estimate == pytest.approx(theirs["estimate"], abs=ESTIMATE_TOL)
         assert row.se == pytest.approx(theirs["se"], abs=ESTIMATE_TOL)
         assert row.z == pytest.approx(theirs["z"], rel=STATISTIC_RTOL, abs=1e-4)
-        assert close_p(row.p_tukey, theirs["p_tukey"]), (row.p_tukey, theirs["p_tukey"])
+        assert close_tukey_p(row.p_tukey, theirs["p_tukey"]), (row.p_tukey, theirs["p_tukey"])
         assert row.odds_ratio == pytest.approx(theirs["odds_ratio"], rel=STATISTIC_RTOL)
 
 
