@@ -96,16 +96,20 @@ class _Cells:
     starts: np.ndarray  # first cell of each participant (for np.add.reduceat)
 
 
-def _cells(x: np.ndarray, group: np.ndarray, success: np.ndarray) -> _Cells:
-    _, pattern = np.unique(x, axis=0, return_inverse=True)
-    pattern = pattern.ravel()
-    key = group.astype(np.int64) * (pattern.max() + 1) + pattern
-    keys, first, inverse = np.unique(key, return_index=True, return_inverse=True)
-    cell_group = group[first]
+def _cells(x: np.ndarray, pattern: np.ndarray, group: np.ndarray, success: np.ndarray) -> _Cells:
+    """Collapse rounds by participant and covariate pattern (counting sort: no row sorting)."""
+    n_patterns = int(pattern.max()) + 1
+    key = group.astype(np.int64) * n_patterns + pattern
+    size = (int(group.max()) + 1) * n_patterns
+    trials = np.bincount(key, minlength=size)
+    keys = np.flatnonzero(trials)
+    first = np.full(size, len(key), dtype=np.int64)
+    np.minimum.at(first, key, np.arange(len(key)))
+    cell_group = keys // n_patterns
     return _Cells(
-        x=x[first],
-        trials=np.bincount(inverse, minlength=len(keys)).astype(float),
-        successes=np.bincount(inverse, weights=success, minlength=len(keys)),
+        x=x[first[keys]],
+        trials=trials[keys].astype(float),
+        successes=np.bincount(key, weights=success, minlength=size)[keys],
         group=cell_group,
         starts=np.flatnonzero(np.r_[True, cell_group[1:] != cell_group[:-1]]),
     )
@@ -239,17 +243,21 @@ class Model:
         self.opponents = tuple(o for o in OPPONENTS if (rounds["opponent"] == o).any())
         _check_estimable(rounds, self.opponents)
         self.exog, self.exog_names, self.assign = design_matrix(rounds, self.terms, self.opponents)
-        participants, self.group = np.unique(
-            rounds[GROUPING].to_numpy(dtype=str), return_inverse=True
-        )
-        self.participants = participants
+        participants = pd.Categorical(rounds[GROUPING].astype(str))
+        self.participants = np.asarray(participants.categories)
+        self.group = participants.codes.astype(np.int64)
         self.endog = rounds["success"].to_numpy(dtype=float)
         if np.linalg.matrix_rank(self.exog) < self.exog.shape[1]:
             raise DataError(
                 "the design is rank deficient: some opponent x condition x block order combination "
                 "is confounded (for example block order constant); the model cannot be estimated"
             )
-        self._cells = _cells(self.exog, self.group, self.endog)
+        # Every design row is a function of opponent, condition and block order.
+        pattern = (
+            np.asarray(pd.Categorical(rounds["opponent"], categories=OPPONENTS).codes) * 2
+            + np.asarray(pd.Categorical(rounds["condition"], categories=CONDITIONS).codes)
+        ) * 3 + (rounds["block_order"].to_numpy() - 1)
+        self._cells = _cells(self.exog, pattern.astype(np.int64), self.group, self.endog)
 
     @property
     def formula(self) -> str:
@@ -280,7 +288,11 @@ class Model:
 
 
 def _maximise(deviance: _Deviance, start: np.ndarray) -> _Optimum:
-    """Quasi-Newton to the neighbourhood of the optimum, then Newton steps to polish it."""
+    """Quasi-Newton to the neighbourhood of the optimum, then Newton steps to polish it.
+
+    The deviance is even in the sd (theta and -theta give the same fit with the modes negated), so
+    the search runs unconstrained and reports |theta|; an optimum at 0 is a singular fit.
+    """
     exact = deviance.nagq == 1
 
     def objective(params):
@@ -288,34 +300,35 @@ def _maximise(deviance: _Deviance, start: np.ndarray) -> _Optimum:
             return deviance.value_and_gradient(params)
         return deviance.value(params), _gradient_by_differences(deviance, params)
 
-    bounds = [(None, None)] * (len(start) - 1) + [(0.0, None)]
     search = optimize.minimize(
-        objective,
-        start,
-        jac=True,
-        method="L-BFGS-B",
-        bounds=bounds,
-        options={"maxiter": 2000, "ftol": 1e-15, "gtol": 1e-9},
+        objective, start, jac=True, method="BFGS", options={"maxiter": 2000, "gtol": 1e-8}
     )
     params = search.x
+    params[-1] = abs(params[-1])
     value, gradient = objective(params)
     hessian = _hessian(objective, params)
     for _ in range(20):
-        if np.max(np.abs(gradient)) < 1e-9 or params[-1] == 0.0:
+        if np.max(np.abs(gradient)) < 1e-9:
             break
         try:
             step = np.linalg.solve(hessian, gradient)
         except np.linalg.LinAlgError:
             break
         trial = params - step
-        trial[-1] = max(trial[-1], 0.0)
+        trial[-1] = abs(trial[-1])
         trial_value, trial_gradient = objective(trial)
         if trial_value > value + 1e-9:
             break
         params, value, gradient = trial, trial_value, trial_gradient
         hessian = _hessian(objective, params)
+    if params[-1] < 1e-6:  # snap a vanishing sd onto the boundary if that is no worse
+        at_zero = np.append(params[:-1], 0.0)
+        zero_value, zero_gradient = objective(at_zero)
+        if zero_value <= value + 1e-9:
+            params, value, gradient = at_zero, zero_value, zero_gradient
+            hessian = _hessian(objective, params)
     # At sd = 0 the boundary is the optimum when the deviance rises into the interior.
-    on_boundary = bool(params[-1] == 0.0 and gradient[-1] >= 0.0)
+    on_boundary = bool(params[-1] == 0.0)
     free = gradient[:-1] if on_boundary else gradient
     finite = np.all(np.isfinite(params)) and np.isfinite(value)
     positive = finite and np.all(np.linalg.eigvalsh((hessian + hessian.T) / 2)[:] > 0)
@@ -334,7 +347,8 @@ def _maximise(deviance: _Deviance, start: np.ndarray) -> _Optimum:
 
 
 def _hessian(objective, params: np.ndarray, h: float = 1e-5) -> np.ndarray:
-    """Central differences of the gradient; symmetric by construction."""
+    """Central differences of the gradient (the deviance is even in the sd, so they are valid at
+    sd = 0 too); symmetrised."""
     n = len(params)
     hessian = np.empty((n, n))
     for i in range(n):
@@ -342,11 +356,7 @@ def _hessian(objective, params: np.ndarray, h: float = 1e-5) -> np.ndarray:
         step = h * max(1.0, abs(params[i]))
         up[i] += step
         down[i] -= step
-        if i == n - 1 and down[i] < 0.0:  # one-sided at the sd's boundary
-            down[i] = params[i]
-            hessian[i] = (objective(up)[1] - objective(down)[1]) / (up[i] - down[i])
-        else:
-            hessian[i] = (objective(up)[1] - objective(down)[1]) / (2 * step)
+        hessian[i] = (objective(up)[1] - objective(down)[1]) / (2 * step)
     return (hessian + hessian.T) / 2
 
 
@@ -357,16 +367,21 @@ def _check_estimable(rounds: pd.DataFrame, opponents: tuple[str, ...]) -> None:
             f"the rounds hold one opponent level only ({opponents[0]}); the model compares "
             "opponents, so it needs at least two"
         )
-    conditions = set(rounds["condition"].astype(str))
+    conditions = [c for c in CONDITIONS if (rounds["condition"] == c).any()]
     if len(conditions) < 2:
         raise DataError(
-            f"the rounds hold one condition only ({conditions.pop()}); the model needs both "
+            f"the rounds hold one condition only ({conditions[0]}); the model needs both "
             "collaboration and competition rounds"
         )
-    rates = rounds.groupby(["opponent", "condition"], observed=True)["success"].mean()
-    for (opponent, condition), rate in rates.items():
-        if rate in (0.0, 1.0):
-            outcome = "successes" if rate == 1.0 else "failures"
+    cell = np.asarray(
+        pd.Categorical(rounds["opponent"], categories=OPPONENTS).codes
+    ) * 2 + np.asarray(pd.Categorical(rounds["condition"], categories=CONDITIONS).codes)
+    trials = np.bincount(cell, minlength=6)
+    successes = np.bincount(cell, weights=rounds["success"].to_numpy(float), minlength=6)
+    for index in np.flatnonzero(trials):
+        if successes[index] in (0, trials[index]):
+            outcome = "successes" if successes[index] else "failures"
+            opponent, condition = OPPONENTS[index // 2], CONDITIONS[index % 2]
             raise DataError(
                 f"every {condition} round against {opponent} is one of the {outcome}: complete "
                 "separation, the model cannot converge (its estimates run off to infinity)"
