@@ -20,6 +20,8 @@ DATASETS = {
     "large": (200, 100, StudyEffects(), 2, False),
     "null_effect": (26, 100, NULL_EFFECTS, 3, False),
     "high_variance": (26, 100, replace(StudyEffects(), participant_sd=1.5), 4, False),
+    # No participant variance at all: the ML sd is 0, lme4's "boundary (singular) fit".
+    "singular": (12, 30, replace(StudyEffects(), participant_sd=0.0), 12, False),
 }
 
 
