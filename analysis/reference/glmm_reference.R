@@ -3,6 +3,7 @@
 # Rerun (from the repository root) after changing the datasets or the analyses:
 #   .venv/bin/python -m analysis.reference.make_datasets      # writes tests/analysis/fixtures/*.csv.gz
 #   Rscript analysis/reference/glmm_reference.R                # writes tests/analysis/fixtures/*.json
+# (about 5 minutes on the 2-core machine, most of it the 200-participant dataset).
 #
 # Every dataset tests/analysis/fixtures/<name>.csv.gz (round level, SPEC section 4) gets
 # <name>.json with: the fit of success ~ opponent * condition + block_order + (1 | participant_id),

@@ -113,3 +113,29 @@ def test_report_writes_html_markdown_figures_and_tables(tmp_path, capsys):
         assert table.replace("_", " ") in markdown.lower() or table in markdown
     for heading in ("Type II Wald", "Pairwise contrasts", "one-way ANOVA", "repeated-measures"):
         assert heading in html and heading in markdown
+
+
+def test_glmm_with_adaptive_quadrature_matches_lme4_nagq5(tmp_path, capsys):
+    out = tmp_path / "glmm.json"
+    argv = ["analyze", "glmm", "--rounds", str(FIXTURES / "small.csv.gz"), "--nagq", "5"]
+    assert main([*argv, "--json", str(out)]) == 0
+    assert "Adaptive Gauss-Hermite Quadrature, nAGQ = 5" in capsys.readouterr().out
+    written = json.loads(out.read_text())
+    assert written["nagq"] == 5
+    assert written["loglik"] == pytest.approx(
+        reference("small")["nagq5"]["loglik"], abs=ESTIMATE_TOL
+    )
+
+
+def test_report_reads_the_study_database_export_tables(tmp_path, capsys):
+    import sqlalchemy
+
+    url = f"sqlite:///{tmp_path / 'study.sqlite'}"
+    engine = sqlalchemy.create_engine(url)
+    pd.read_csv(FIXTURES / "small.csv.gz").to_sql("round_export", engine, index=False)
+    engine.dispose()
+    assert main(["analyze", "report", "--db", url, "--out", str(tmp_path / "r")]) == 0
+    contrasts = pd.read_csv(tmp_path / "r" / "contrasts.csv")
+    expected = [row["estimate"] for row in reference("small")["contrasts"]]
+    assert contrasts["estimate"].to_numpy() == pytest.approx(expected, abs=ESTIMATE_TOL)
+    assert not (tmp_path / "r" / "fig_survey.png").exists()  # no survey table, no survey figure
