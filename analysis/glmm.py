@@ -268,7 +268,7 @@ class Model:
         if nagq < 1:
             raise ValueError("nagq must be at least 1")
         deviance = _Deviance(self._cells, len(self.participants), nagq)
-        optimum = _maximise(deviance, self._start())
+        optimum = _minimise_deviance(deviance, self._start())
         return Results(self, optimum, nagq)
 
     def _start(self) -> np.ndarray:
@@ -287,7 +287,7 @@ class Model:
         return np.append(beta, 1.0)
 
 
-def _maximise(deviance: _Deviance, start: np.ndarray) -> _Optimum:
+def _minimise_deviance(deviance: _Deviance, start: np.ndarray) -> _Optimum:
     """Quasi-Newton to the neighbourhood of the optimum, then Newton steps to polish it.
 
     The deviance is even in the sd (theta and -theta give the same fit with the modes negated), so
@@ -327,15 +327,20 @@ def _maximise(deviance: _Deviance, start: np.ndarray) -> _Optimum:
         if zero_value <= value + 1e-9:
             params, value, gradient = at_zero, zero_value, zero_gradient
             hessian = _hessian(objective, params)
-    # At sd = 0 the boundary is the optimum when the deviance rises into the interior.
     on_boundary = bool(params[-1] == 0.0)
-    free = gradient[:-1] if on_boundary else gradient
-    finite = np.all(np.isfinite(params)) and np.isfinite(value)
-    positive = finite and np.all(np.linalg.eigvalsh((hessian + hessian.T) / 2)[:] > 0)
-    converged = bool(finite and np.max(np.abs(free)) < _GRADIENT_TOLERANCE * max(1.0, value / 1e4))
-    if not converged:
-        message = f"the largest gradient component is {np.max(np.abs(free)):.2g}"
-    elif not positive and not on_boundary:
+    finite = bool(np.all(np.isfinite(params)) and np.isfinite(value))
+    # At sd = 0 only the fixed effects' curvature must be positive (the sd cannot go below 0).
+    curvature = hessian[:-1, :-1] if on_boundary else hessian
+    positive = finite and bool(np.all(np.linalg.eigvalsh(curvature) > 0))
+    small_gradient = finite and np.max(np.abs(gradient)) < _GRADIENT_TOLERANCE * max(
+        1.0, value / 1e4
+    )
+    converged = bool(small_gradient and positive)
+    if not finite:
+        message = "the estimates diverged (quasi-complete separation?)"
+    elif not small_gradient:
+        message = f"the largest gradient component is {np.max(np.abs(gradient)):.2g}"
+    elif not positive:
         message = "the Hessian is not positive definite"
     else:
         message = (
