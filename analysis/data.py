@@ -61,6 +61,7 @@ def load_from_db(url: str) -> tuple[pd.DataFrame, pd.DataFrame | None]:
         import sqlalchemy
     except ImportError as error:  # pragma: no cover - sqlalchemy is a declared dependency
         raise DataError("reading --db needs SQLAlchemy") from error
+    engine = None
     try:
         engine = sqlalchemy.create_engine(url)
         with engine.connect() as connection:
@@ -79,8 +80,10 @@ def load_from_db(url: str) -> tuple[pd.DataFrame, pd.DataFrame | None]:
             )
     except sqlalchemy.exc.SQLAlchemyError as error:
         raise DataError(f"cannot read the database at {url}: {error.__class__.__name__}") from error
+    except ImportError as error:  # the URL names a dialect whose driver is not installed
+        raise DataError(f"cannot read the database at {url}: {error}") from error
     finally:
-        if "engine" in locals():
+        if engine is not None:
             engine.dispose()
     source = f"{url} ({DB_ROUNDS_TABLE})"
     return validate_rounds(rounds, source), (

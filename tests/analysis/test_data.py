@@ -77,6 +77,15 @@ def test_database_without_export_tables_says_it_is_not_supported_yet(tmp_path):
         load_from_db(url)
 
 
+@pytest.mark.parametrize(
+    ("url", "message"),
+    [("notaurl", "ArgumentError"), ("postgresql+nosuchdriver://u@127.0.0.1:1/x", "cannot read")],
+)
+def test_unusable_database_urls_are_named(url, message):
+    with pytest.raises(DataError, match=message):
+        load_from_db(url)
+
+
 def test_database_export_tables_are_read_and_validated(rounds, tmp_path):
     import sqlalchemy
 
