@@ -8,6 +8,7 @@ the results say so. Each side times the model fit alone (data already in memory)
 from __future__ import annotations
 
 import json
+import os
 import platform
 import shutil
 import statistics
@@ -40,14 +41,20 @@ def time_python(path: Path) -> list[float]:
     return times
 
 
-def time_r(path: Path) -> list[float] | None:
+def r_version() -> str | None:
+    """R and lme4 versions, or None where Rscript or lme4 is missing (the R side is skipped)."""
     if shutil.which("Rscript") is None:
         return None
     check = subprocess.run(
-        ["Rscript", "-e", "library(lme4)"], capture_output=True, text=True, check=False
+        ["Rscript", "-e", 'cat(R.version.string, "lme4", format(packageVersion("lme4")))'],
+        capture_output=True,
+        text=True,
+        check=False,
     )
-    if check.returncode != 0:
-        return None
+    return check.stdout.strip() if check.returncode == 0 else None
+
+
+def time_r(path: Path) -> list[float]:
     script = ROOT / "benchmarks" / "bench_glmm.R"
     run = subprocess.run(
         ["Rscript", str(script), str(path), str(R_REPEATS)],
@@ -59,10 +66,11 @@ def time_r(path: Path) -> list[float] | None:
 
 
 def main() -> None:
+    r = r_version()
     rows = []
     for label, path in CASES.items():
         ours = time_python(path)
-        theirs = time_r(path)
+        theirs = time_r(path) if r else None
         row = {
             "case": label,
             "dataset": str(path.relative_to(ROOT)),
@@ -79,16 +87,19 @@ def main() -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     meta = {
         "measured": datetime.now(UTC).isoformat(timespec="seconds"),
-        "machine": f"{platform.machine()}, Python {platform.python_version()}",
+        "machine": f"{platform.machine()} x{os.cpu_count()}, Python {platform.python_version()}",
+        "r": r,
+        # Other work on the machine slows both sides; the load says how quiet the run was.
+        "load_average_1min_at_end": round(os.getloadavg()[0], 2),
         "what": "one GLMM fit (Laplace), data in memory; median of repeats; both in this one run",
-        "r_note": None if rows[0]["lme4_times_s"] else "Rscript with lme4 not found: R skipped",
+        "r_note": None if r else "Rscript with lme4 not found: R skipped",
         "cases": rows,
     }
     (RESULTS / "glmm.json").write_text(json.dumps(meta, indent=2) + "\n")
     lines = [
         "# GLMM fit time: ours vs lme4",
         "",
-        f"Measured {meta['measured']} on {meta['machine']}; {meta['what']}.",
+        f"Measured {meta['measured']} on {meta['machine']}, {r or 'no R'}; {meta['what']}.",
         "",
         "| case (participants x rounds) | ours (s) | lme4 glmer (s) | speed-up |",
         "|---|---|---|---|",
@@ -97,6 +108,10 @@ def main() -> None:
         r = f"{row['lme4_median_s']:.2f}" if row["lme4_median_s"] else "skipped"
         s = f"{row['speedup']:.0f}x" if row["speedup"] else "-"
         lines.append(f"| {row['case']} | {row['python_median_s']:.3f} | {r} | {s} |")
+    lines += [
+        "",
+        f"Load average (1 min) at the end of the run: {meta['load_average_1min_at_end']}.",
+    ]
     if meta["r_note"]:
         lines += ["", meta["r_note"]]
     (RESULTS / "glmm.md").write_text("\n".join(lines) + "\n")
