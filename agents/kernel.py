@@ -1,9 +1,11 @@
 """The compiled inner loop: many independent self-play runs of the corridor dilemma at once.
 
-One call plays ``n_episodes`` episodes of every run (a run = one (P1, P2) pair and one seed),
-threads spreading the runs over the cores. All state a run needs between calls lives in the
-arrays it is given (Q-tables, marginal sums, RNG state), so the driver can call it in chunks,
-report progress between them and get bit-identical results whatever the chunking.
+One call plays ``n_episodes`` episodes of every run it is given (a run = one (P1, P2) pair and
+one seed). It releases the GIL, so the driver spreads runs over the cores with threads (a
+plain function compiles in half the time of a ``prange`` one). All state a run needs between
+calls lives in the arrays it is given (Q-tables, marginal sums, RNG state), so the driver can
+call it in chunks, report progress between them and get bit-identical results whatever the
+chunking.
 
 Learning follows SPEC §2: softmax policy with ε-greedy on top during training, Q-learning with
 α and γ, game reward ±10 on turn 5, plus φ·TE/log2(3) (or −φ·H(P+)/log2(3) for the entropy-only
@@ -13,7 +15,7 @@ ablation) for every action.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 from numba.extending import register_jitable
 
 from agents.baselines import IPK_KNOWLEDGE, informed_sf, pure_sf
@@ -54,7 +56,7 @@ def _sample(p, u):
     return 2
 
 
-@njit(parallel=True, cache=True)
+@njit(nogil=True, cache=True)
 def play(
     q, msum, rng, kind, bonus, phi, learns,
     first_episode, n_episodes, horizon, alpha, gamma,
@@ -68,7 +70,7 @@ def play(
     ε for episode e is max(1 − e / horizon, 0); horizon 0 means ε = 0 (evaluation).
     """
     n_runs = q.shape[0]
-    for r in prange(n_runs):
+    for r in range(n_runs):
         window = np.zeros(2, np.int64)
         column = np.zeros(2, np.int64)
         objective = np.zeros(2, np.int64)

@@ -6,7 +6,10 @@ evaluates the trained policies with ε = 0 and learning off, and returns per-run
 
 from __future__ import annotations
 
+import itertools
+import os
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,6 +30,8 @@ AGENT_TYPES = {
     "ipk_sf": (kernel.IPK_SF, kernel.TE_BONUS, 0.0),
     "pk_sf": (kernel.PK_SF, kernel.TE_BONUS, 0.0),
 }
+#: Threads that share the runs of a batch (the kernel releases the GIL).
+WORKERS = os.cpu_count() or 1
 LEARNING_TYPES = tuple(name for name, spec in AGENT_TYPES.items() if spec[0] == kernel.LEARNER)
 
 
@@ -133,22 +138,30 @@ class _Batch:
     def play(self, first: int, episodes: int, horizon: int, config: TrainConfig,
              logs: Logs, learns: bool, progress: Callable[[int], None] | None) -> None:  # fmt: skip
         learns_now = self.learns if learns else np.zeros_like(self.learns)
-        done = 0
-        while done < episodes:
-            n = min(config.chunk, episodes - done)
-            part = _empty_logs(self.q.shape[0], n)
+        runs = self.q.shape[0]
+        bounds = np.linspace(0, runs, min(WORKERS, runs) + 1).astype(int)
+        groups = [slice(a, b) for a, b in itertools.pairwise(bounds)]
+
+        def play_group(g: slice, start: int, part: Logs) -> None:
             kernel.play(
-                self.q, self.msum, self.rng, self.kind, self.bonus, self.phi, learns_now,
-                first + done, n, horizon, config.alpha, config.gamma,
+                self.q[g], self.msum[g], self.rng[g], self.kind[g], self.bonus[g], self.phi[g],
+                learns_now[g], start, part.objective.shape[1], horizon, config.alpha, config.gamma,
                 self.lay.q_offset, self.lay.m_offset, self.sizes,
                 self.successor, self.successor_offset, self.start_id,
-                part.objective, part.met, part.te, part.h_plus, part.h_minus,
+                part.objective[g], part.met[g], part.te[g], part.h_plus[g], part.h_minus[g],
             )  # fmt: skip
-            for name in ("objective", "met", "te", "h_plus", "h_minus"):
-                getattr(logs, name)[:, done : done + n] = getattr(part, name)
-            done += n
-            if progress:
-                progress(n)
+
+        done = 0
+        with ThreadPoolExecutor(len(groups)) as pool:
+            while done < episodes:
+                n = min(config.chunk, episodes - done)
+                part = _empty_logs(runs, n)
+                list(pool.map(lambda g, s=first + done, p=part: play_group(g, s, p), groups))
+                for name in ("objective", "met", "te", "h_plus", "h_minus"):
+                    getattr(logs, name)[:, done : done + n] = getattr(part, name)
+                done += n
+                if progress:
+                    progress(n)
 
 
 def _stream_seed(seed: int) -> int:
