@@ -70,6 +70,12 @@ class Result:
             f"Largest gap to the paper in a mean: {worst:.2f} points. "
             f"Wall time: {self.wall_seconds:.1f} s.",
             "",
+            "Our std is across seeds of the evaluated policies; with ~2500 rounds per condition "
+            "and seed its sampling part is about 1 point. The paper's stds (4–11 points) are "
+            "the size of the binomial spread of a window of ~100 rounds (50 per condition: "
+            "sd ≈ 7 points at 50 %), so they may have been taken over such windows; the paper "
+            "does not say.",
+            "",
         ]
         return "\n".join(lines)
 
