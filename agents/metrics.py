@@ -51,13 +51,13 @@ def pair_metrics(logs: Logs, learners: tuple[bool, bool] = (True, True)) -> dict
 
 
 def mean_std(rows: list[dict[str, float]]) -> tuple[dict[str, float], dict[str, float]]:
-    """Mean and (population) std across seeds, key by key; NaN-only keys stay NaN."""
-    keys = rows[0].keys()
-    values = {k: np.array([r[k] for r in rows], dtype=float) for k in keys}
-    mean = {
-        k: float(np.mean(v)) if not np.isnan(v).all() else float("nan") for k, v in values.items()
-    }
-    std = {
-        k: float(np.std(v)) if not np.isnan(v).all() else float("nan") for k, v in values.items()
-    }
+    """Mean and sample std (ddof = 1; 0 for a single seed) across seeds, key by key."""
+    mean, std = {}, {}
+    for key in rows[0]:
+        v = np.array([r[key] for r in rows], dtype=float)
+        if np.isnan(v).all():
+            mean[key] = std[key] = float("nan")
+            continue
+        mean[key] = float(v.mean())
+        std[key] = float(v.std(ddof=1)) if len(v) > 1 else 0.0
     return mean, std

@@ -1,0 +1,55 @@
+"""SRCP, SRCL, SRP, SRM and CPS on hand-built logs and on random play."""
+
+import numpy as np
+import pytest
+
+from agents.metrics import collective_performance, mean_std, pair_metrics
+from agents.qtable import layout
+from agents.rules import MEET, PASS
+from agents.selfplay import AgentSpec, Logs, evaluate
+
+
+def _logs(rounds):
+    """rounds: (objective P1, objective P2, met) triples."""
+    objective = np.array([(a, b) for a, b, _ in rounds], np.int8)
+    met = np.array([m for *_, m in rounds], np.int8)
+    zeros = np.zeros(objective.shape, np.float32)
+    return Logs(objective, met, zeros + 0.5, zeros, zeros)
+
+
+def test_metrics_of_a_hand_built_log():
+    logs = _logs(
+        [
+            (MEET, MEET, 1),  # collaboration, both succeed
+            (PASS, PASS, 1),  # collaboration, both fail
+            (MEET, PASS, 1),  # competition, P1 wins
+            (MEET, PASS, 0),  # competition, P2 wins
+            (PASS, MEET, 0),  # competition, P1 wins
+        ]
+    )
+    m = pair_metrics(logs, learners=(True, False))
+    assert m["srcl"] == pytest.approx(1 / 2)
+    assert m["srcp_p1"] == pytest.approx(2 / 3)
+    assert m["srcp_p2"] == pytest.approx(1 / 3)
+    assert m["srm_p1"] == pytest.approx(2 / 3)  # meets in rounds 1, 3; not 4
+    assert m["srp_p1"] == pytest.approx(1 / 2)  # fails round 2, wins round 5
+    assert m["te_p1"] == pytest.approx(0.5)
+    assert np.isnan(m["te_p2"])
+
+
+def test_cps_of_random_play_is_0_32():
+    assert collective_performance((0.8, 0.8), (0.2, 0.2)) == pytest.approx(0.32)
+    pair = (AgentSpec("random"), AgentSpec("random"))
+    [logs] = evaluate([pair], np.zeros((1, 2, layout(5).q_size)), [4], 40_000)
+    m = pair_metrics(logs, learners=(False, False))
+    assert m["cps"] == pytest.approx(0.32, abs=0.01)
+    assert m["srcl"] == pytest.approx(0.5, abs=0.01)
+    assert m["srcp_p1"] == pytest.approx(0.5, abs=0.01)
+    assert m["srm_p1"] == pytest.approx(0.2, abs=0.01)
+
+
+def test_mean_and_sample_std_across_seeds():
+    mean, std = mean_std([{"a": 1.0, "b": float("nan")}, {"a": 3.0, "b": float("nan")}])
+    assert mean["a"] == 2.0
+    assert std["a"] == pytest.approx(np.sqrt(2.0))
+    assert np.isnan(mean["b"])
