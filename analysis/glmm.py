@@ -163,65 +163,69 @@ class _Deviance:
         self.modes = u
         return u
 
-    def value_and_gradient(self, params: np.ndarray) -> tuple[float, np.ndarray]:
-        """Laplace deviance and its exact gradient in (beta, theta)."""
-        beta, theta = params[:-1], params[-1]
+    def _score(self, offset: np.ndarray, theta: float, u: np.ndarray):
+        """At random effects ``u``: per participant, the partial derivatives of the penalised
+        deviance with respect to beta, theta and u (the modes held fixed)."""
         c = self.cells
-        u = self.update_modes(beta, theta)
-        eta = c.x @ beta + theta * u[c.group]
-        mu = special.expit(eta)
-        residual = c.successes - c.trials * mu
-        weight = c.trials * mu * (1.0 - mu)
-        weight_slope = weight * (1.0 - 2.0 * mu)
-        s = self._sum(weight)
-        d = 1.0 + theta**2 * s
-        value = float(
-            np.sum(-2.0 * (c.successes * eta - c.trials * np.logaddexp(0.0, eta)))
-            + u @ u
-            + np.log(d).sum()
+        residual = c.successes - c.trials * special.expit(offset + theta * u[c.group])
+        total = self._sum(residual)
+        return (
+            -2.0 * self._sum(residual[:, None] * c.x),
+            -2.0 * total * u,
+            -2.0 * theta * total + 2 * u,
         )
-        du_dbeta = -theta * self._sum(weight[:, None] * c.x) / d[:, None]
-        du_dtheta = (self._sum(residual) - theta * u * s) / d
-        slope = weight_slope * theta**2 / d[c.group]
-        grad_beta = -2.0 * (residual @ c.x) + slope @ c.x + slope @ (theta * du_dbeta[c.group])
-        grad_theta = (
-            -2.0 * residual @ u[c.group]
-            + np.sum(2.0 * theta * s / d)
-            + slope @ (u[c.group] + theta * du_dtheta[c.group])
-        )
-        return value, np.append(grad_beta, grad_theta)
 
-    def value(self, params: np.ndarray) -> float:
-        """The deviance for the chosen number of quadrature points."""
-        if self.nagq == 1:
-            return self.value_and_gradient(params)[0]
+    def value_and_gradient(self, params: np.ndarray) -> tuple[float, np.ndarray]:
+        """The deviance and its exact gradient in (beta, theta), counting how the conditional
+        modes and their curvature move with the parameters (implicit differentiation)."""
         beta, theta = params[:-1], params[-1]
         c = self.cells
         offset = c.x @ beta
         u = self.update_modes(beta, theta)
-        at_mode = self._conditional_loglik(offset, theta, u)
         mu = special.expit(offset + theta * u[c.group])
-        d = 1.0 + theta**2 * self._sum(c.trials * mu * (1.0 - mu))
-        scale = 1.0 / np.sqrt(d)
-        terms = np.column_stack(
-            [
-                log_w
-                - 0.5 * (self._conditional_loglik(offset, theta, u + z * scale) - at_mode)
-                + 0.5 * z**2
-                for z, log_w in zip(self.nodes, self.log_weights, strict=True)
-            ]
-        )
-        return float(np.sum(at_mode + np.log(d) - 2.0 * special.logsumexp(terms, axis=1)))
+        weight = c.trials * mu * (1.0 - mu)
+        weight_slope = weight * (1.0 - 2.0 * mu)
+        s = self._sum(weight)
+        d = 1.0 + theta**2 * s
+        at_mode = self._conditional_loglik(offset, theta, u)
+        g_beta, g_theta, _ = self._score(offset, theta, u)
+        # Modes: g_u(u*) = 0, so du*/dphi = -g_u,phi / g_uu with g_uu = 2 d.
+        du_dbeta = -theta * self._sum(weight[:, None] * c.x) / d[:, None]
+        du_dtheta = (self._sum(c.successes - c.trials * mu) - theta * u * s) / d
+        slope = weight_slope * theta**2
+        dd_dbeta = self._sum(slope[:, None] * (c.x + theta * du_dbeta[c.group]))
+        dd_dtheta = 2.0 * theta * s + self._sum(slope * (u + theta * du_dtheta)[c.group])
+        value = at_mode + np.log(d)
+        grad_beta = g_beta + dd_dbeta / d[:, None]
+        grad_theta = g_theta + dd_dtheta / d
+        if self.nagq > 1:
+            # u_k = u* + z_k / sqrt(d): the nodes move with the mode and with the curvature.
+            scale = 1.0 / np.sqrt(d)
+            ds_dbeta = -0.5 * scale[:, None] * dd_dbeta / d[:, None]
+            ds_dtheta = -0.5 * scale * dd_dtheta / d
+            terms, node_beta, node_theta = [], [], []
+            for z, log_w in zip(self.nodes, self.log_weights, strict=True):
+                node = u + z * scale
+                k_beta, k_theta, k_u = self._score(offset, theta, node)
+                terms.append(
+                    log_w
+                    - 0.5 * (self._conditional_loglik(offset, theta, node) - at_mode)
+                    + 0.5 * z**2
+                )
+                node_beta.append(
+                    -0.5 * (k_beta + k_u[:, None] * (du_dbeta + z * ds_dbeta) - g_beta)
+                )
+                node_theta.append(-0.5 * (k_theta + k_u * (du_dtheta + z * ds_dtheta) - g_theta))
+            terms = np.column_stack(terms)
+            log_total = special.logsumexp(terms, axis=1)
+            share = np.exp(terms - log_total[:, None])  # each node's part of the integral
+            value = value - 2.0 * log_total
+            grad_beta = grad_beta - 2.0 * np.einsum("gk,kgp->gp", share, np.array(node_beta))
+            grad_theta = grad_theta - 2.0 * np.einsum("gk,kg->g", share, np.array(node_theta))
+        return float(value.sum()), np.append(grad_beta.sum(axis=0), grad_theta.sum())
 
-
-def _gradient_by_differences(deviance: _Deviance, params: np.ndarray, h: float = 1e-5):
-    grad = np.empty_like(params)
-    for i in range(len(params)):
-        up, down = params.copy(), params.copy()
-        up[i] += h
-        down[i] -= h
-        grad[i] = (deviance.value(up) - deviance.value(down)) / (2 * h)
-    return grad
+    def value(self, params: np.ndarray) -> float:
+        return self.value_and_gradient(params)[0]
 
 
 @dataclass
@@ -293,12 +297,7 @@ def _minimise_deviance(deviance: _Deviance, start: np.ndarray) -> _Optimum:
     The deviance is even in the sd (theta and -theta give the same fit with the modes negated), so
     the search runs unconstrained and reports |theta|; an optimum at 0 is a singular fit.
     """
-    exact = deviance.nagq == 1
-
-    def objective(params):
-        if exact:
-            return deviance.value_and_gradient(params)
-        return deviance.value(params), _gradient_by_differences(deviance, params)
+    objective = deviance.value_and_gradient
 
     search = optimize.minimize(
         objective, start, jac=True, method="BFGS", options={"maxiter": 2000, "gtol": 1e-8}

@@ -123,3 +123,18 @@ def test_refuses_complete_separation():
     rounds.loc[rounds["opponent"] == "neg_te", "success"] = 1
     with pytest.raises(DataError, match="complete separation"):
         Model(rounds)
+
+
+@pytest.mark.parametrize("nagq", [1, 7])
+def test_deviance_gradient_matches_central_differences(nagq):
+    """The exact gradient (modes depend on the parameters too) is what the optimiser trusts."""
+    laplace = Model(load_rounds(FIXTURES / "high_variance.csv.gz")).fit()
+    deviance = _Deviance(laplace.model._cells, laplace.n_groups, nagq)
+    params = np.append(laplace.params.to_numpy(), laplace.sd_participant) + 0.05
+    _, gradient = deviance.value_and_gradient(params)
+    h = 1e-5
+    for i in range(len(params)):
+        step = np.zeros_like(params)
+        step[i] = h
+        numeric = (deviance.value(params + step) - deviance.value(params - step)) / (2 * h)
+        assert gradient[i] == pytest.approx(numeric, rel=1e-5, abs=1e-4)
