@@ -4,10 +4,11 @@
 likelihood with the Laplace approximation (``nAGQ = 1``) or adaptive Gauss–Hermite quadrature.
 
 Why it is fast: every participant's rounds collapse into a handful of binomial cells (one per
-opponent x condition), the random intercept is scalar, so the conditional modes come from a
-vectorised 1-D Newton iteration; the Laplace deviance has an exact gradient (including the
-dependence of the modes on the parameters), so a quasi-Newton search and a few Newton steps reach
-the optimum far more precisely than lme4's derivative-free optimiser.
+opponent x condition x block order), the random intercept is scalar, so the conditional modes come
+from a vectorised 1-D Newton iteration; the deviance (Laplace or quadrature) has an exact gradient
+(including how the modes move with the parameters), so a quasi-Newton search and a few Newton
+steps reach the optimum far more precisely than lme4's derivative-free optimiser. The fixed
+effects' covariance is lme4's: the beta block of the inverse of half the deviance's Hessian.
 """
 
 from __future__ import annotations
