@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from agents.experiments import EXPERIMENTS
@@ -36,10 +35,11 @@ def register(subparsers) -> None:
     train.set_defaults(run=_train)
 
     reproduce = subparsers.add_parser("reproduce", help="reproduce a table or figure of the paper")
-    reproduce.add_argument("experiment", choices=EXPERIMENTS)
+    reproduce.add_argument("experiment", choices=[*EXPERIMENTS, "all"])
     reproduce.add_argument("--seeds", type=_positive, default=6)
     reproduce.add_argument("--episodes", type=_positive, default=30_000)
-    reproduce.add_argument("--out", type=Path, required=True)
+    reproduce.add_argument("--eval-episodes", type=_positive, default=TrainConfig.eval_episodes)
+    reproduce.add_argument("--out", type=Path, required=True, help="folder for JSON, MD and PNG")
     reproduce.set_defaults(run=_reproduce)
 
     opponents = subparsers.add_parser("opponents", help="the shipped study opponents")
@@ -69,13 +69,16 @@ def _train(args) -> int:
 
 
 def _reproduce(args) -> int:
-    experiment = EXPERIMENTS[args.experiment]
-    result = experiment.run(seeds=args.seeds, config=TrainConfig(episodes=args.episodes))
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / f"{args.experiment}.json").write_text(json.dumps(result.to_json(), indent=2) + "\n")
-    markdown = result.to_markdown()
-    (args.out / f"{args.experiment}.md").write_text(markdown)
-    print(markdown)
+    config = TrainConfig(episodes=args.episodes, eval_episodes=args.eval_episodes)
+    if args.experiment == "all":
+        from agents.experiments.suite import index_markdown, run_all
+
+        print(index_markdown(run_all(args.seeds, config, args.out)))
+        return 0
+    result = EXPERIMENTS[args.experiment](seeds=args.seeds, config=config)
+    paths = result.write(args.out)
+    print(result.to_markdown())
+    print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
 

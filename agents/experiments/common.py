@@ -1,0 +1,378 @@
+"""What every reproduced experiment shares: training pairs once, tables beside the paper, output.
+
+Experiments ask ``selfplay`` for the pairs they need; runs already trained in this process with
+the same seats, seed and config are reused (``corridor reproduce all`` trains Table I's pairs once
+for Table I, the additional metrics, the baselines, the heat map and the learning curves).
+A ``Table`` renders our mean ± std across seeds beside the paper's numbers with the gap and a
+verdict; a ``Result`` bundles tables, checked claims of the paper's text and plots, and writes
+them as JSON, Markdown and PNG.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from agents.experiments.paper import paper_values
+from agents.kernel import LEARNER
+from agents.metrics import mean_std, pair_metrics
+from agents.qtable import layout
+from agents.selfplay import AgentSpec, Logs, Run, TrainConfig, evaluate
+from agents.training import json_safe, train_with_progress
+
+#: How the paper names each agent type.
+NAMES = {
+    "non_te": "Non-TE",
+    "pos_te": "Pos-TE",
+    "neg_te": "Neg-TE",
+    "mixed_te": "Mixed-TE",
+    "pos_h": "Pos-H",
+    "neg_h": "Neg-H",
+    "random": "Random",
+    "pure_sf": "Pure-SF",
+    "ipk_sf": "IPK-SF",
+    "pk_sf": "PK-SF",
+}
+
+#: The six self-play pairs of Table I (P1 type, P2 type), in the paper's order.
+SELFPLAY_PAIRS = (
+    ("non_te", "non_te"),
+    ("non_te", "pos_te"),
+    ("non_te", "neg_te"),
+    ("pos_te", "pos_te"),
+    ("pos_te", "neg_te"),
+    ("neg_te", "neg_te"),
+)
+RANDOM_PAIR = ("random", "random")
+
+Seats = tuple[AgentSpec, AgentSpec]
+_trained: dict[tuple[Seats, int, TrainConfig], Run] = {}
+
+
+def pair_id(seats: Seats) -> str:
+    return f"{seats[0].agent_type}-{seats[1].agent_type}"
+
+
+def seats_of(p1: str, p2: str) -> Seats:
+    return AgentSpec(p1), AgentSpec(p2)
+
+
+def selfplay(
+    pairs: Sequence[Seats], seeds: int, config: TrainConfig, description: str
+) -> list[list[Run]]:
+    """Runs of seeds 0..seeds-1 for every pair (one list per pair); trains only what is missing.
+
+    All missing runs go to the kernel in one batch, so a table's pairs train side by side.
+    """
+    wanted = [(seats, seed, config) for seats in pairs for seed in range(seeds)]
+    missing = list(dict.fromkeys(key for key in wanted if key not in _trained))
+    if missing:
+        runs = train_with_progress(
+            [key[0] for key in missing],
+            [key[1] for key in missing],
+            config,
+            f"{description} ({len(missing)} runs)",
+        )
+        _trained.update(zip(missing, runs, strict=True))
+    return [[_trained[(seats, seed, config)] for seed in range(seeds)] for seats in pairs]
+
+
+def forget_trained() -> None:
+    """Drop cached runs (they hold every Q-table) once nothing else will ask for them."""
+    _trained.clear()
+
+
+def learners(seats: Seats) -> tuple[bool, bool]:
+    """Which seats have a Q-table (TE and entropies mean nothing for the others)."""
+    return seats[0].kind == LEARNER, seats[1].kind == LEARNER
+
+
+def in_paper_units(metrics: dict[str, float]) -> dict[str, float]:
+    """Rates in % as the paper prints them; TE, entropies (bits) and CPS as they are."""
+    return {k: 100 * v if k.startswith("sr") else v for k, v in metrics.items()}
+
+
+@dataclass
+class PairRow:
+    """One pair of a table: per-seed metrics (paper units), their mean and std across seeds."""
+
+    pair: str
+    label: str
+    agents: tuple[str, str]
+    per_seed: list[dict[str, float]]
+    training: list[dict[str, float]] = field(default_factory=list)
+
+    @property
+    def mean(self) -> dict[str, float]:
+        return mean_std(self.per_seed)[0]
+
+    @property
+    def std(self) -> dict[str, float]:
+        return mean_std(self.per_seed)[1]
+
+    def to_json(self) -> dict:
+        out = {
+            "pair": self.pair,
+            "label": self.label,
+            "agents": list(self.agents),
+            "mean": self.mean,
+            "std": self.std,
+            "per_seed": self.per_seed,
+        }
+        if self.training:
+            out["training_mean"] = mean_std(self.training)[0]
+        return json_safe(out)
+
+
+def pair_row(
+    seats: Seats, logs: Sequence[Logs], training: Sequence[Logs] = (), names: dict | None = None
+) -> PairRow:
+    """Metrics of one pair from each seed's evaluation (and optionally training) logs."""
+    names = NAMES | (names or {})
+    agents = (names[seats[0].agent_type], names[seats[1].agent_type])
+    who = learners(seats)
+    return PairRow(
+        pair=pair_id(seats),
+        label=f"{agents[0]} vs. {agents[1]}",
+        agents=agents,
+        per_seed=[in_paper_units(pair_metrics(log, who)) for log in logs],
+        training=[in_paper_units(pair_metrics(log, who)) for log in training],
+    )
+
+
+def selfplay_rows(
+    pairs: Sequence[Seats], runs: Sequence[Sequence[Run]], names: dict | None = None
+) -> list[PairRow]:
+    return [
+        pair_row(seats, [r.evaluation for r in rs], [r.training for r in rs], names)
+        for seats, rs in zip(pairs, runs, strict=True)
+    ]
+
+
+def random_row(seeds: int, config: TrainConfig) -> PairRow:
+    """Random vs. Random, played (not assumed): the chance level every table starts from."""
+    seats = seats_of(*RANDOM_PAIR)
+    tables = np.zeros((seeds, 2, layout(config.history).q_size))  # never read by random seats
+    logs = evaluate(
+        [seats] * seeds, tables, list(range(seeds)), config.eval_episodes, config.history
+    )
+    return pair_row(seats, logs)
+
+
+@dataclass(frozen=True)
+class Metric:
+    """A column of a table: a metric per seat (``srcp`` -> srcp_p1, srcp_p2) or of the pair."""
+
+    key: str
+    header: str
+    per_seat: bool
+    tolerance: float  # allowed |ours − paper| where the paper gives no std
+    digits: int = 2
+
+
+SRCP = Metric("srcp", "SRCP (%)", True, 5.0)
+SRCL = Metric("srcl", "SRCL (%)", False, 5.0)
+SRP = Metric("srp", "SRP (%)", True, 5.0)
+SRM = Metric("srm", "SRM (%)", True, 5.0)
+TE = Metric("te", "TE (bits)", True, 0.2)
+H_PLUS = Metric("h_plus", "H(P+) (bits)", True, 0.2)
+CPS = Metric("cps", "CPS", False, 0.03)
+
+
+@dataclass
+class Table:
+    """Our numbers for a paper table (LaTeX ``label``), row by row beside the paper's."""
+
+    label: str
+    title: str
+    metrics: tuple[Metric, ...]
+    rows: list[PairRow]
+
+    def comparisons(self) -> list[dict]:
+        """Every cell the paper prints: ours, theirs, the gap, and whether it is within reach.
+
+        Within reach: |ours − paper| ≤ the paper's std across seeds, or the metric's tolerance
+        where the paper prints none (chance rows, CPS).
+        """
+        paper = paper_values(self.label)["rows"]
+        cells = []
+        for row in self.rows:
+            ref = paper.get(row.pair, {})
+            for metric in self.metrics:
+                for key in _keys(metric):
+                    if key not in ref or np.isnan(row.mean.get(key, np.nan)):
+                        continue
+                    delta = row.mean[key] - ref[key]
+                    reach = ref.get(key + "_std", metric.tolerance)
+                    cells.append(
+                        {
+                            "pair": row.pair,
+                            "metric": key,
+                            "ours": row.mean[key],
+                            "ours_std": row.std[key],
+                            "paper": ref[key],
+                            "paper_std": ref.get(key + "_std"),
+                            "delta": delta,
+                            "within": bool(abs(delta) <= reach),
+                        }
+                    )
+        return cells
+
+    def to_json(self) -> dict:
+        return {
+            "label": self.label,
+            "title": self.title,
+            "rows": [row.to_json() for row in self.rows],
+            "comparisons": self.comparisons(),
+        }
+
+    def to_markdown(self) -> str:
+        paper = paper_values(self.label)["rows"]
+        header = ["Experiment", "Agent"]
+        for metric in self.metrics:
+            header += [f"{metric.header} ours", "paper", "Δ"]
+        lines = [
+            f"### `{self.label}`: {self.title}",
+            "",
+            "| " + " | ".join(header) + " |",
+            "|" + "---|" * len(header),
+        ]
+        for row in self.rows:
+            ref = paper.get(row.pair, {})
+            for seat in (0, 1):
+                cells = [row.label if seat == 0 else "", f"P{seat + 1} ({row.agents[seat]})"]
+                for metric in self.metrics:
+                    if not metric.per_seat and seat == 1:
+                        cells += ["", "", ""]
+                        continue
+                    key = f"{metric.key}_p{seat + 1}" if metric.per_seat else metric.key
+                    cells += _cells(metric, row, ref, key)
+                lines.append("| " + " | ".join(cells) + " |")
+        cells = self.comparisons()
+        within = sum(c["within"] for c in cells)
+        lines += [
+            "",
+            f"{within} of {len(cells)} cells within reach of the paper (✓: |Δ| ≤ the paper's "
+            "std across seeds, or ±5 points / ±0.03 CPS / ±0.2 bits where it prints none).",
+            "",
+        ]
+        return "\n".join(lines)
+
+
+def _keys(metric: Metric) -> tuple[str, ...]:
+    return (f"{metric.key}_p1", f"{metric.key}_p2") if metric.per_seat else (metric.key,)
+
+
+def _cells(metric: Metric, row: PairRow, ref: dict, key: str) -> list[str]:
+    d = metric.digits
+    mean, std = row.mean.get(key, np.nan), row.std.get(key, np.nan)
+    ours = "–" if np.isnan(mean) else f"{mean:.{d}f} ± {std:.{d}f}"
+    if key not in ref or np.isnan(mean):
+        return [ours, "–", "–"]
+    theirs = f"{ref[key]:.{d}f}" + (f" ± {ref[key + '_std']:.{d}f}" if key + "_std" in ref else "")
+    delta = mean - ref[key]
+    reach = ref.get(key + "_std", metric.tolerance)
+    return [ours, theirs, f"{delta:+.{d}f} {'✓' if abs(delta) <= reach else '✗'}"]
+
+
+@dataclass
+class Claim:
+    """A statement of the paper's text (where it prints no numbers) checked on our runs."""
+
+    claim: str
+    holds: bool
+    evidence: str
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def claims_markdown(claims: Sequence[Claim]) -> str:
+    lines = ["| The paper says | Ours | Agrees |", "|---|---|---|"]
+    lines += [f"| {c.claim} | {c.evidence} | {'yes' if c.holds else 'no'} |" for c in claims]
+    return "\n".join(lines) + "\n"
+
+
+@dataclass
+class Result:
+    """One experiment's output: tables, checked claims, extra data and plots."""
+
+    name: str
+    title: str
+    seeds: int
+    config: TrainConfig
+    wall_seconds: float
+    tables: list[Table] = field(default_factory=list)
+    claims: list[Claim] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    data: dict = field(default_factory=dict)
+    plots: dict[str, Callable[[Path], None]] = field(default_factory=dict)  # file name -> draw
+
+    def to_json(self) -> dict:
+        return json_safe(
+            {
+                "experiment": self.name,
+                "title": self.title,
+                "seeds": self.seeds,
+                "config": asdict(self.config),
+                "wall_seconds": round(self.wall_seconds, 2),
+                "tables": [t.to_json() for t in self.tables],
+                "claims": [c.to_json() for c in self.claims],
+                "plots": list(self.plots),
+                **self.data,
+            }
+        )
+
+    def to_markdown(self) -> str:
+        c = self.config
+        lines = [
+            f"# {self.title}",
+            "",
+            f"{self.seeds} seeds x {c.episodes} training episodes (history n = {c.history}); "
+            f"trained policies evaluated for {c.eval_episodes} episodes with ε = 0. "
+            f"Mean ± std across seeds. Δ = ours − paper. Wall time: {self.wall_seconds:.1f} s.",
+            "",
+        ]
+        lines += [note + "\n" for note in self.notes]
+        lines += [table.to_markdown() for table in self.tables]
+        if self.claims:
+            lines += [claims_markdown(self.claims)]
+        lines += [f"![{self.name}]({name})\n" for name in self.plots]
+        return "\n".join(lines)
+
+    def write(self, out: Path) -> list[Path]:
+        """Write ``NAME.json``, ``NAME.md`` and every plot into ``out``; returns the paths."""
+        out.mkdir(parents=True, exist_ok=True)
+        paths = [out / f"{self.name}.json", out / f"{self.name}.md"]
+        paths[0].write_text(json.dumps(self.to_json(), indent=2, ensure_ascii=False) + "\n")
+        paths[1].write_text(self.to_markdown())
+        for name, draw in self.plots.items():
+            draw(out / name)
+            paths.append(out / name)
+        return paths
+
+
+class Stopwatch:
+    """Wall time of an experiment, training included (cached runs cost nothing)."""
+
+    def __enter__(self):
+        self.start = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        self.seconds = time.perf_counter() - self.start
+
+
+def figure():
+    """A fresh matplotlib figure module on the file-only Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
