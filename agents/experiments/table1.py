@@ -35,6 +35,11 @@ def run(seeds: int = 6, config: TrainConfig = TrainConfig()) -> Result:
         tables=[table],
         notes=[
             "Training-time averages (ε-greedy, still learning) are in the JSON as "
-            "`training_mean`; the paper's numbers match the trained policies, not these."
+            "`training_mean`; the paper's numbers match the trained policies, not these.",
+            "Our std is across seeds of the evaluated policies; with ~2500 rounds per condition "
+            "and seed its sampling part is about 1 point. The paper's stds (4–11 points) are "
+            "the size of the binomial spread of a window of ~100 rounds (50 per condition: "
+            "sd ≈ 7 points at 50 %), so they may have been taken over such windows; the paper "
+            "does not say.",
         ],
     )
