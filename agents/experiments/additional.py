@@ -8,6 +8,8 @@ from agents.experiments.common import (
     SRM,
     SRP,
     TE,
+    TE_FLAT,
+    TE_NOTE,
     Result,
     Stopwatch,
     Table,
@@ -27,7 +29,9 @@ def run(seeds: int = 6, config: TrainConfig = TrainConfig()) -> Result:
     with Stopwatch() as clock:
         runs = selfplay(pairs, seeds, config, "additional metrics")
         rows = [random_row(seeds, config), *selfplay_rows(pairs, runs)]
-    table = Table(LABEL, "SRP, SRM (%), averaged TE (bits) and CPS", (SRP, SRM, TE, CPS), rows)
+    table = Table(
+        LABEL, "SRP, SRM (%), averaged TE (bits) and CPS", (SRP, SRM, TE, TE_FLAT, CPS), rows
+    )
     return Result(
         "additional",
         "Additional metrics (Appendix C): SRP, SRM, TE, CPS",
@@ -35,5 +39,5 @@ def run(seeds: int = 6, config: TrainConfig = TrainConfig()) -> Result:
         config,
         clock.seconds,
         tables=[table],
-        notes=["TE is the mean over an episode's five turns of TE at the state the agent acts in."],
+        notes=[TE_NOTE],
     )

@@ -23,6 +23,7 @@ from agents.kernel import LEARNER
 from agents.metrics import mean_std, pair_metrics
 from agents.qtable import layout
 from agents.selfplay import AgentSpec, Logs, Run, TrainConfig, evaluate
+from agents.te import LOG2_3
 from agents.training import json_safe, train_with_progress
 
 #: How the paper names each agent type.
@@ -93,8 +94,14 @@ def learners(seats: Seats) -> tuple[bool, bool]:
 
 
 def in_paper_units(metrics: dict[str, float]) -> dict[str, float]:
-    """Rates in % as the paper prints them; TE, entropies (bits) and CPS as they are."""
-    return {k: 100 * v if k.startswith("sr") else v for k, v in metrics.items()}
+    """Rates in % as the paper prints them; TE, entropies (bits) and CPS as they are.
+
+    Adds ``te_flat_p*`` = log2 3 − H(P+): the TE one would read with a uniform P− (TE_FLAT).
+    """
+    out = {k: 100 * v if k.startswith("sr") else v for k, v in metrics.items()}
+    for seat in ("p1", "p2"):
+        out[f"te_flat_{seat}"] = LOG2_3 - out[f"h_plus_{seat}"]
+    return out
 
 
 @dataclass
@@ -173,6 +180,14 @@ class Metric:
     per_seat: bool
     tolerance: float  # allowed |ours − paper| where the paper gives no std
     digits: int = 2
+    paper_key: str | None = None  # the paper's column this one is compared with (default: key)
+
+    def cells(self) -> tuple[tuple[str, str], ...]:
+        """(our key, the paper's key) of each cell of a row: one per seat, or one."""
+        theirs = self.paper_key or self.key
+        if self.per_seat:
+            return tuple((f"{self.key}_{s}", f"{theirs}_{s}") for s in ("p1", "p2"))
+        return ((self.key, theirs),)
 
 
 SRCP = Metric("srcp", "SRCP (%)", True, 5.0)
@@ -181,6 +196,15 @@ SRP = Metric("srp", "SRP (%)", True, 5.0)
 SRM = Metric("srm", "SRM (%)", True, 5.0)
 TE = Metric("te", "TE (bits)", True, 0.2)
 H_PLUS = Metric("h_plus", "H(P+) (bits)", True, 0.2)
+#: TE as it would read were H(P−) pinned at its maximum log2 3, as the paper reports it was
+#: (Appendix E); compared with the paper's TE column.
+TE_FLAT = Metric("te_flat", "log2 3 − H(P+) (bits)", True, 0.2, paper_key="te")
+TE_NOTE = (
+    "TE (bits) is the mean over an episode's five turns of TE at the state the agent acts in, "
+    "with P− the policy averaged over every reachable opponent history (SPEC §2). The paper "
+    "reports H(P−) at its maximum log2 3 = 1.585 for every agent (Appendix E); the column "
+    "log2 3 − H(P+) is the TE that would give, beside the paper's TE."
+)
 CPS = Metric("cps", "CPS", False, 0.03)
 
 
@@ -204,19 +228,20 @@ class Table:
         for row in self.rows:
             ref = paper.get(row.pair, {})
             for metric in self.metrics:
-                for key in _keys(metric):
-                    if key not in ref or np.isnan(row.mean.get(key, np.nan)):
+                for key, theirs in metric.cells():
+                    if theirs not in ref or np.isnan(row.mean.get(key, np.nan)):
                         continue
-                    delta = row.mean[key] - ref[key]
-                    reach = ref.get(key + "_std", metric.tolerance)
+                    delta = row.mean[key] - ref[theirs]
+                    reach = ref.get(theirs + "_std", metric.tolerance)
                     cells.append(
                         {
                             "pair": row.pair,
                             "metric": key,
+                            "paper_metric": theirs,
                             "ours": row.mean[key],
                             "ours_std": row.std[key],
-                            "paper": ref[key],
-                            "paper_std": ref.get(key + "_std"),
+                            "paper": ref[theirs],
+                            "paper_std": ref.get(theirs + "_std"),
                             "delta": delta,
                             "within": bool(abs(delta) <= reach),
                         }
@@ -250,8 +275,7 @@ class Table:
                     if not metric.per_seat and seat == 1:
                         cells += ["", "", ""]
                         continue
-                    key = f"{metric.key}_p{seat + 1}" if metric.per_seat else metric.key
-                    cells += _cells(metric, row, ref, key)
+                    cells += _cells(metric, row, ref, *metric.cells()[seat])
                 lines.append("| " + " | ".join(cells) + " |")
         cells = self.comparisons()
         within = sum(c["within"] for c in cells)
@@ -264,19 +288,16 @@ class Table:
         return "\n".join(lines)
 
 
-def _keys(metric: Metric) -> tuple[str, ...]:
-    return (f"{metric.key}_p1", f"{metric.key}_p2") if metric.per_seat else (metric.key,)
-
-
-def _cells(metric: Metric, row: PairRow, ref: dict, key: str) -> list[str]:
+def _cells(metric: Metric, row: PairRow, ref: dict, key: str, paper_key: str) -> list[str]:
     d = metric.digits
     mean, std = row.mean.get(key, np.nan), row.std.get(key, np.nan)
     ours = "–" if np.isnan(mean) else f"{mean:.{d}f} ± {std:.{d}f}"
-    if key not in ref or np.isnan(mean):
+    if paper_key not in ref or np.isnan(mean):
         return [ours, "–", "–"]
-    theirs = f"{ref[key]:.{d}f}" + (f" ± {ref[key + '_std']:.{d}f}" if key + "_std" in ref else "")
-    delta = mean - ref[key]
-    reach = ref.get(key + "_std", metric.tolerance)
+    spread = ref.get(paper_key + "_std")
+    theirs = f"{ref[paper_key]:.{d}f}" + ("" if spread is None else f" ± {spread:.{d}f}")
+    delta = mean - ref[paper_key]
+    reach = metric.tolerance if spread is None else spread
     return [ours, theirs, f"{delta:+.{d}f} {'✓' if abs(delta) <= reach else '✗'}"]
 
 

@@ -79,11 +79,11 @@ def run(seeds: int = 6, config: TrainConfig = TrainConfig()) -> Result:
                     [config.episodes], [c[key]["evaluation"]], marker="o", color=line.get_color()
                 )
             ax.set_title(f"{label} during training (dot: trained policy, ε = 0)", fontsize=10)
-            ax.set_xlabel("training episode")
+            ax.set_xlabel(
+                f"training episode (bins of {config.episodes // bins}; band: ± std over seeds)"
+            )
             ax.grid(alpha=0.3)
-        axes[0].set_ylabel(
-            f"success rate (%), bins of {config.episodes // bins} episodes, ± std over seeds"
-        )
+        axes[0].set_ylabel("success rate (%)")
         axes[0].legend(fontsize=8)
         fig.tight_layout()
         fig.savefig(path)

@@ -7,6 +7,8 @@ from agents.experiments.common import (
     SRM,
     SRP,
     TE,
+    TE_FLAT,
+    TE_NOTE,
     Result,
     Stopwatch,
     Table,
@@ -33,11 +35,17 @@ def run(seeds: int = 6, config: TrainConfig = TrainConfig()) -> Result:
         config,
         clock.seconds,
         tables=[
-            Table(LABEL, "SRP, SRM (%), averaged TE (bits) and CPS", (SRP, SRM, TE, CPS), rows)
+            Table(
+                LABEL,
+                "SRP, SRM (%), averaged TE (bits) and CPS",
+                (SRP, SRM, TE, TE_FLAT, CPS),
+                rows,
+            )
         ],
         notes=[
             "A Mixed-TE agent's TE bonus uses the φ drawn for the episode; its logged TE is "
             "measured the same way as every other agent's. SRCP and SRCL of these runs are in "
-            "the JSON (`mean`)."
+            "the JSON (`mean`).",
+            TE_NOTE,
         ],
     )

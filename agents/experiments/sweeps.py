@@ -63,8 +63,14 @@ def run_history(seeds: int = 6, config: TrainConfig = TrainConfig()) -> Result:
                lambda m: m["srcp_p1"] - m["srcp_p2"], +1),
     ]  # fmt: skip
     title = "Sweep of the history length n (both agents)"
-    return _result("sweep-history", title, "history length n", HISTORIES, rows, seeds, config,
-                   clock.seconds, 5, checked)  # fmt: skip
+    result = _result("sweep-history", title, "history length n", HISTORIES, rows, seeds, config,
+                     clock.seconds, 5, checked)  # fmt: skip
+    result.notes.append(
+        "The state holds the last n + 1 columns of each path (SPEC §2) and a path has t + 1 ≤ 5 "
+        "columns at turn t, so n = 4 already sees whole paths: n = 4 and n = 5 are the same "
+        "agent (same table layout, same seeds), and their rows are identical."
+    )
+    return result
 
 
 def _trend(claim: str, xs, rows: list[PairRow], what: str, value, sign: int) -> Claim:

@@ -1,0 +1,215 @@
+"""The reproduced experiments on a tiny budget: shapes, invariants, chance levels, outputs.
+
+The numbers themselves are checked against the paper by `corridor reproduce all` (docs/); here
+we check what must hold whatever the budget.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.experiments import EXPERIMENTS, sweeps
+from agents.experiments.common import (
+    SRCL,
+    PairRow,
+    Table,
+    random_row,
+    seats_of,
+    selfplay,
+)
+from agents.experiments.paper import paper_values
+from agents.experiments.suite import run_all
+from agents.selfplay import TrainConfig
+from agents.te import LOG2_3
+
+TINY = TrainConfig(episodes=400, eval_episodes=300)
+SEEDS = 2
+PAPER_TABLES = (
+    "tab:cc", "tab:cc_baseline", "tab:additional", "tab:mixed_result",
+    "tab:entropy_albation_cc", "tab:entropy_ablation",
+)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def results():
+    return {name: run(seeds=SEEDS, config=TINY) for name, run in EXPERIMENTS.items()}
+
+
+# --- the paper's numbers, as transcribed -------------------------------------------------------
+
+
+@pytest.mark.parametrize("label", PAPER_TABLES)
+def test_transcribed_srcp_of_a_pair_sums_to_100(label):
+    """In competition exactly one player succeeds, so the paper's SRCP P1 + P2 is 100."""
+    for pair, row in paper_values(label)["rows"].items():
+        if "srcp_p1" in row:
+            assert row["srcp_p1"] + row["srcp_p2"] == pytest.approx(100, abs=0.011), pair
+            assert row.get("srcp_p1_std") == row.get("srcp_p2_std"), pair
+
+
+@pytest.mark.parametrize("label", ["tab:additional", "tab:mixed_result", "tab:entropy_ablation"])
+def test_transcribed_cps_follows_from_transcribed_srp_and_srm(label):
+    """CPS (eq. CPS) recomputed from the transcribed SRP/SRM matches its printed 2 decimals."""
+    for pair, row in paper_values(label)["rows"].items():
+        cps = sum(0.5 * (0.2 * row[f"srp_{s}"] + 0.8 * row[f"srm_{s}"]) / 100 for s in ("p1", "p2"))
+        assert cps == pytest.approx(row["cps"], abs=0.0051), pair
+
+
+# --- chance level --------------------------------------------------------------------------------
+
+
+def test_random_play_sits_at_the_chance_levels_of_the_paper():
+    row = random_row(seeds=2, config=TrainConfig(eval_episodes=40_000))
+    assert row.mean["cps"] == pytest.approx(0.32, abs=0.005)
+    assert row.mean["srcl"] == pytest.approx(50, abs=1)
+    assert row.mean["srcp_p1"] == pytest.approx(50, abs=1)
+    for seat in ("p1", "p2"):
+        assert row.mean[f"srm_{seat}"] == pytest.approx(20, abs=1)
+        assert row.mean[f"srp_{seat}"] == pytest.approx(80, abs=1)
+        assert np.isnan(row.mean[f"te_{seat}"])  # random players have no policy to measure
+
+
+# --- each experiment -----------------------------------------------------------------------------
+
+TABLE_ROWS = {
+    "table1": ["random-random", "non_te-non_te", "non_te-pos_te", "non_te-neg_te",
+               "pos_te-pos_te", "pos_te-neg_te", "neg_te-neg_te"],
+    "baselines": [f"{a}-{b}" for a in ("non_te", "pos_te", "neg_te")
+                  for b in ("pure_sf", "ipk_sf", "pk_sf")],
+    "additional": ["random-random", "non_te-non_te", "non_te-pos_te", "non_te-neg_te",
+                   "pos_te-pos_te", "pos_te-neg_te", "neg_te-neg_te"],
+    "mixed": ["random-random", "mixed_te-non_te", "mixed_te-pos_te", "mixed_te-neg_te"],
+    "entropy-ablation": ["random-random", "non_te-non_te", "non_te-pos_h", "non_te-neg_h",
+                         "pos_h-pos_h", "pos_h-neg_h", "neg_h-neg_h"],
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", TABLE_ROWS)
+def test_table_experiments_have_every_pair_and_seed(results, name):
+    result = results[name]
+    assert result.tables
+    for table in result.tables:
+        assert [row.pair for row in table.rows] == TABLE_ROWS[name]
+        paper_rows = paper_values(table.label)["rows"]
+        for row in table.rows:
+            assert len(row.per_seed) == SEEDS
+            assert row.pair in paper_rows  # every row we print has the paper's beside it
+            for seed in row.per_seed:
+                # competition: exactly one side wins; rates are rates
+                assert seed["srcp_p1"] + seed["srcp_p2"] == pytest.approx(100)
+                assert all(0 <= seed[k] <= 100 for k in seed if k.startswith("sr"))
+        cells = table.comparisons()
+        assert cells and all(c["delta"] == pytest.approx(c["ours"] - c["paper"]) for c in cells)
+
+
+def test_baselines_measure_te_of_the_trained_agent_only(results):
+    (table,) = results["baselines"].tables
+    for row in table.rows:
+        assert not np.isnan(row.mean["te_p1"])
+        assert np.isnan(row.mean["te_p2"])  # a social-force player has no Q-table
+        assert row.agents[1] in ("Pure-SF", "IPK-SF", "PK-SF")
+
+
+def test_entropy_ablation_calls_the_non_te_agent_non_h(results):
+    rows = results["entropy-ablation"].tables[0].rows
+    assert rows[1].label == "Non-H vs. Non-H" and rows[2].label == "Non-H vs. Pos-H"
+
+
+def test_te_is_the_gap_between_the_two_entropies(results):
+    """TE = H(P−) − H(P+) turn by turn, so also on average."""
+    rows = [PairRow(**{k: r[k] for k in ("pair", "label", "agents", "per_seed")})
+            for r in results["entropy-heatmap"].data["rows"]]  # fmt: skip
+    for row in rows:
+        for seed in row.per_seed:
+            for s in ("p1", "p2"):
+                assert 0 <= seed[f"h_plus_{s}"] <= LOG2_3 + 1e-9
+                assert 0 <= seed[f"h_minus_{s}"] <= LOG2_3 + 1e-9
+                gap = seed[f"h_minus_{s}"] - seed[f"h_plus_{s}"]
+                assert seed[f"te_{s}"] == pytest.approx(gap, abs=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("name", "xs"), [("sweep-phi", sweeps.PHIS), ("sweep-history", (1, 2, 3, 4, 5))]
+)
+def test_sweeps_cover_the_papers_range(results, name, xs):
+    points = results[name].data["points"]
+    assert [p["x"] for p in points] == list(xs)
+    assert xs[0] == (2 if name == "sweep-phi" else 1) and xs[-1] == (
+        20 if name == "sweep-phi" else 5
+    )
+    for p in points:
+        assert p["mean"]["srcp_p1"] + p["mean"]["srcp_p2"] == pytest.approx(100)
+    assert len(results[name].claims) == 2
+
+
+def test_learning_curves_bin_the_training_episodes(results):
+    data = results["learning-curves"].data
+    assert len(data["episodes"]) == 30
+    assert data["episodes"][0] == pytest.approx(TINY.episodes / 60)
+    for curve in data["curves"].values():
+        for series in curve.values():
+            assert len(series["mean"]) == 30
+            assert all(0 <= v <= 100 for v in series["mean"])
+
+
+# --- the machinery -------------------------------------------------------------------------------
+
+
+def test_pairs_shared_between_experiments_are_trained_once():
+    pair = [seats_of("non_te", "pos_te")]
+    first = selfplay(pair, SEEDS, TINY, "once")
+    again = selfplay(pair, SEEDS, TINY, "again")
+    assert all(a is b for a, b in zip(first[0], again[0], strict=True))
+
+
+def _row_with(srcl: float) -> PairRow:
+    return PairRow("non_te-non_te", "Non-TE vs. Non-TE", ("Non-TE", "Non-TE"),
+                   [{"srcl": srcl}, {"srcl": srcl}])  # fmt: skip
+
+
+def test_a_cell_is_within_reach_only_inside_the_papers_spread():
+    paper = paper_values("tab:cc")["rows"]["non_te-non_te"]  # SRCL 63.50 ± 10.76
+    near = Table("tab:cc", "t", (SRCL,), [_row_with(paper["srcl"] + 10)]).comparisons()
+    far = Table("tab:cc", "t", (SRCL,), [_row_with(paper["srcl"] + 11)]).comparisons()
+    assert near[0]["within"] and not far[0]["within"]
+    assert "✗" in Table("tab:cc", "t", (SRCL,), [_row_with(0.0)]).to_markdown()
+
+
+def test_a_sweep_claim_fails_on_a_flat_or_reversed_trend():
+    def rows(values):
+        return [
+            PairRow("p", "p", ("a", "b"), [{"srcl": v + d} for d in (-0.1, 0.1)]) for v in values
+        ]
+
+    rising = rows([50, 60, 70, 80])
+    assert sweeps._trend("c", (1, 2, 3, 4), rising, "SRCL", lambda m: m["srcl"], +1).holds
+    assert not sweeps._trend("c", (1, 2, 3, 4), rising, "SRCL", lambda m: m["srcl"], -1).holds
+    flat = rows([50, 50, 50, 50])
+    assert not sweeps._trend("c", (1, 2, 3, 4), flat, "SRCL", lambda m: m["srcl"], +1).holds
+
+
+def test_reproduce_all_writes_every_output_and_its_wall_time(tmp_path):
+    summary = run_all(SEEDS, TrainConfig(episodes=60, eval_episodes=60), tmp_path)
+    assert list(summary["experiments"]) == list(EXPERIMENTS)
+    assert summary["wall_seconds"] > 0
+    for name in EXPERIMENTS:
+        data = json.loads((tmp_path / f"{name}.json").read_text())
+        assert data["experiment"] == name
+        assert (tmp_path / f"{name}.md").read_text().startswith("# ")
+        for plot in data["plots"]:
+            assert (tmp_path / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    plotted = {
+        p
+        for name in EXPERIMENTS
+        for p in json.loads((tmp_path / f"{name}.json").read_text())["plots"]
+    }
+    assert plotted == {
+        "sweep-phi.png",
+        "sweep-history.png",
+        "entropy-heatmap.png",
+        "learning-curves.png",
+    }
+    assert "reproduce all" in (tmp_path / "all.md").read_text()
