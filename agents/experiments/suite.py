@@ -1,4 +1,4 @@
-"""`corridor reproduce all`: every experiment into one folder, with an index and the wall time."""
+"""`corridor reproduce all`: every experiment into one folder; all.md: an index, then each page."""
 
 from __future__ import annotations
 
@@ -19,10 +19,11 @@ def run_all(seeds: int, config: TrainConfig, out: Path) -> dict:
     Per-experiment wall times therefore depend on the order (the first to need a pair pays).
     """
     start = time.perf_counter()
-    entries = {}
+    entries, pages = {}, []
     for name, experiment in EXPERIMENTS.items():
         result: Result = experiment(seeds=seeds, config=config)
         result.write(out)
+        pages.append(result.to_markdown())
         cells = [c for t in result.tables for c in t.comparisons()]
         entries[name] = {
             "title": result.title,
@@ -41,8 +42,13 @@ def run_all(seeds: int, config: TrainConfig, out: Path) -> dict:
         "experiments": entries,
     }
     (out / "all.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False) + "\n")
-    (out / "all.md").write_text(index_markdown(summary))
+    (out / "all.md").write_text("\n".join([index_markdown(summary), *map(_demoted, pages)]))
     return summary
+
+
+def _demoted(page: str) -> str:
+    """An experiment's page as a section of all.md (its title one level down)."""
+    return page.replace("# ", "## ", 1) if page.startswith("# ") else page
 
 
 def index_markdown(summary: dict) -> str:

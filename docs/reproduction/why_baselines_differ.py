@@ -4,7 +4,8 @@ A one-off check behind docs/reproduction.md, in plain Python (slow, ~1 min): the
 Non-TE vs. {Non-TE, Pos-TE, Neg-TE} (6 seeds x 30000 episodes, as `corridor reproduce baselines`)
 play 1500 rounds per seed against Pure-SF as SPEC §2 defines it, against Pure-SF with the
 paper's formula read literally (no |·|: meet = always step left, pass = always right), and
-against Pure-SF acting for the opposite of its objective.
+against Pure-SF acting for the opposite of its objective; and the P1 Non-TE agent of
+Non-TE vs. Non-TE against SPEC's Pure-SF (the other reading of "the Non-TE agent of the pair").
 
     .venv/bin/python docs/reproduction/why_baselines_differ.py
 """
@@ -64,7 +65,10 @@ def main() -> None:
         for variant in VARIANTS:
             rates = [srcp_srcl(r.q[1], variant, np.random.default_rng(r.seed)) for r in agent_runs]
             srcp, srcl = np.mean(rates, axis=0)
-            print(f"| {agent} | {variant} | {srcp:.1f} | {srcl:.1f} |")
+            print(f"| {agent} (P2 of Non-TE vs. it) | {variant} | {srcp:.1f} | {srcl:.1f} |")
+    rates = [srcp_srcl(r.q[0], VARIANTS[0], np.random.default_rng(r.seed)) for r in runs[0]]
+    srcp, srcl = np.mean(rates, axis=0)
+    print(f"| non_te (P1 of Non-TE vs. Non-TE) | {VARIANTS[0]} | {srcp:.1f} | {srcl:.1f} |")
 
 
 if __name__ == "__main__":
