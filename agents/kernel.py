@@ -9,7 +9,8 @@ chunking.
 
 Learning follows SPEC §2: softmax policy with ε-greedy on top during training, Q-learning with
 α and γ, game reward ±10 on turn 5, plus φ·TE/log2(3) (or −φ·H(P+)/log2(3) for the entropy-only
-ablation) for every action.
+ablation, or φ·(log2(3) − H(P+))/log2(3), TE with P− held uniform, the paper's apparent reading)
+for every action.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from agents.te import LOG2_3, transfer_entropy
 # Agent kinds
 LEARNER, RANDOM, PURE_SF, IPK_SF, PK_SF = 0, 1, 2, 3, 4
 # Extra reward of a learner
-TE_BONUS, MIXED_TE_BONUS, ENTROPY_PENALTY = 0, 1, 2
+TE_BONUS, MIXED_TE_BONUS, ENTROPY_PENALTY, FLAT_TE_BONUS = 0, 1, 2, 3
 #: φ values a Mixed-TE agent draws from, one per episode (Appendix D).
 MIXED_PHIS = (0.0, 10.0, -10.0)
 #: Game reward on turn 5 for success (and its negative for failure).
@@ -121,6 +122,8 @@ def play(
                         m_start[i] = mstart
                         if bonus[r, i] == ENTROPY_PENALTY:
                             extra[i] = -episode_phi[i] * h_plus / LOG2_3
+                        elif bonus[r, i] == FLAT_TE_BONUS:  # TE with P− held uniform
+                            extra[i] = episode_phi[i] * (LOG2_3 - h_plus) / LOG2_3
                         else:
                             extra[i] = episode_phi[i] * te / LOG2_3
                         te_sum[i] += te

@@ -25,6 +25,9 @@ AGENT_TYPES = {
     "mixed_te": (kernel.LEARNER, kernel.MIXED_TE_BONUS, 0.0),
     "pos_h": (kernel.LEARNER, kernel.ENTROPY_PENALTY, 10.0),
     "neg_h": (kernel.LEARNER, kernel.ENTROPY_PENALTY, -10.0),
+    # TE with H(P−) held at log2 3, the paper's apparent reading (docs/reproduction.md)
+    "pos_te_flat": (kernel.LEARNER, kernel.FLAT_TE_BONUS, 10.0),
+    "neg_te_flat": (kernel.LEARNER, kernel.FLAT_TE_BONUS, -10.0),
     "random": (kernel.RANDOM, kernel.TE_BONUS, 0.0),
     "pure_sf": (kernel.PURE_SF, kernel.TE_BONUS, 0.0),
     "ipk_sf": (kernel.IPK_SF, kernel.TE_BONUS, 0.0),

@@ -34,6 +34,8 @@ NAMES = {
     "mixed_te": "Mixed-TE",
     "pos_h": "Pos-H",
     "neg_h": "Neg-H",
+    "pos_te_flat": "Pos-TE (flat P−)",
+    "neg_te_flat": "Neg-TE (flat P−)",
     "random": "Random",
     "pure_sf": "Pure-SF",
     "ipk_sf": "IPK-SF",

@@ -61,6 +61,8 @@ def self_play(kinds, bonuses, phis, seed_state, episodes, horizon, history=5, al
                             )
                         if bonuses[i] == kernel.ENTROPY_PENALTY:
                             extra[i] = -phi[i] * h_plus / LOG2_3
+                        elif bonuses[i] == kernel.FLAT_TE_BONUS:
+                            extra[i] = phi[i] * (LOG2_3 - h_plus) / LOG2_3
                         else:
                             extra[i] = phi[i] * (h_minus - h_plus) / LOG2_3
                     elif kinds[i] == kernel.RANDOM:

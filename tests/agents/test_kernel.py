@@ -27,6 +27,7 @@ def _dense(q_dict, history):
         ("pos_h", "ipk_sf", 5),
         ("pos_te", "pure_sf", 1),
         ("random", "pk_sf", 3),
+        ("pos_te_flat", "neg_te_flat", 3),
     ],
 )
 def test_kernel_matches_the_reference_reading(p1, p2, history):
