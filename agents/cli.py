@@ -35,10 +35,14 @@ def register(subparsers) -> None:
     train.set_defaults(run=_train)
 
     reproduce = subparsers.add_parser("reproduce", help="reproduce a table or figure of the paper")
-    reproduce.add_argument("experiment", choices=[*EXPERIMENTS, "all"])
-    reproduce.add_argument("--seeds", type=_positive, default=6)
-    reproduce.add_argument("--episodes", type=_positive, default=30_000)
-    reproduce.add_argument("--eval-episodes", type=_positive, default=TrainConfig.eval_episodes)
+    names = [*EXPERIMENTS, "all"]
+    reproduce.add_argument("experiment", choices=names, metavar="EXPERIMENT",
+                           help=f"one of: {', '.join(names)}")  # fmt: skip
+    reproduce.add_argument("--seeds", type=_positive, default=6, help="seeds 0..K-1 (default 6)")
+    reproduce.add_argument("--episodes", type=_positive, default=30_000,
+                           help="training episodes per run (default 30000)")  # fmt: skip
+    reproduce.add_argument("--eval-episodes", type=_positive, default=TrainConfig.eval_episodes,
+                           help="evaluation rounds per run, ε = 0 (default 5000)")  # fmt: skip
     reproduce.add_argument("--out", type=Path, required=True, help="folder for JSON, MD and PNG")
     reproduce.set_defaults(run=_reproduce)
 

@@ -356,8 +356,8 @@ class Result:
         lines = [
             f"# {self.title}",
             "",
-            f"{self.seeds} seeds x {c.episodes} training episodes (history n = {c.history}); "
-            f"trained policies evaluated for {c.eval_episodes} episodes with ε = 0. "
+            f"{self.seeds} seeds x {c.episodes} training episodes (history n = {c.history} "
+            f"unless swept); trained policies evaluated for {c.eval_episodes} episodes with ε = 0. "
             f"Mean ± std across seeds. Δ = ours − paper. Wall time: {self.wall_seconds:.1f} s.",
             "",
         ]
