@@ -46,14 +46,15 @@ def test_reproduce_table1_writes_json_and_markdown(tmp_path):
     result = corridor("reproduce", "table1", "--seeds", "2", "--episodes", "300",
                       "--out", str(tmp_path))  # fmt: skip
     assert result.returncode == 0, result.stderr
-    table = json.loads((tmp_path / "table1.json").read_text())
+    (table,) = json.loads((tmp_path / "table1.json").read_text())["tables"]
+    assert table["label"] == "tab:cc"
     assert [row["pair"] for row in table["rows"]] == [
-        "non_te-non_te", "non_te-pos_te", "non_te-neg_te",
+        "random-random", "non_te-non_te", "non_te-pos_te", "non_te-neg_te",
         "pos_te-pos_te", "pos_te-neg_te", "neg_te-neg_te",
     ]  # fmt: skip
     for row in table["rows"]:
-        assert {"srcp_p1", "srcp_p1_std", "srcp_p2", "srcp_p2_std", "srcl", "srcl_std"} <= set(row)
-        assert row["srcp_p1"] + row["srcp_p2"] == pytest.approx(100.0)
+        assert {"srcp_p1", "srcp_p2", "srcl"} <= set(row["mean"]) & set(row["std"])
+        assert row["mean"]["srcp_p1"] + row["mean"]["srcp_p2"] == pytest.approx(100.0)
     markdown = (tmp_path / "table1.md").read_text()
     assert "63.50" in markdown  # the paper's Non-TE vs Non-TE SRCL beside ours
 
