@@ -17,6 +17,22 @@ from agents.experiments.common import (
 from agents.selfplay import TrainConfig
 
 LABEL = "tab:cc"
+#: Columns of the flat ``rows`` other tools read from table1.json (in %, each with ``_std``).
+COLUMNS = ("srcp_p1", "srcp_p2", "srcl")
+
+
+def flat_rows(rows) -> list[dict]:
+    """The six self-play pairs as ``{"pair", "srcp_p1", "srcp_p1_std", ...}`` (the CLI contract)."""
+    out = []
+    for row in rows:
+        if row.pair == "random-random":
+            continue
+        flat = {"pair": row.pair}
+        for column in COLUMNS:
+            flat[column] = row.mean[column]
+            flat[column + "_std"] = row.std[column]
+        out.append(flat)
+    return out
 
 
 def run(seeds: int = 6, config: TrainConfig = TrainConfig()) -> Result:
@@ -33,6 +49,7 @@ def run(seeds: int = 6, config: TrainConfig = TrainConfig()) -> Result:
         config,
         clock.seconds,
         tables=[table],
+        data={"rows": flat_rows(rows)},
         notes=[
             "Training-time averages (ε-greedy, still learning) are in the JSON as "
             "`training_mean`; the paper's numbers match the trained policies, not these.",

@@ -46,7 +46,17 @@ def test_reproduce_table1_writes_json_and_markdown(tmp_path):
     result = corridor("reproduce", "table1", "--seeds", "2", "--episodes", "300",
                       "--out", str(tmp_path))  # fmt: skip
     assert result.returncode == 0, result.stderr
-    (table,) = json.loads((tmp_path / "table1.json").read_text())["tables"]
+    written = json.loads((tmp_path / "table1.json").read_text())
+    # The flat form other tools read: {"rows": [{"pair", "srcp_p1", "srcp_p1_std", ...}]}
+    assert [row["pair"] for row in written["rows"]] == [
+        "non_te-non_te", "non_te-pos_te", "non_te-neg_te",
+        "pos_te-pos_te", "pos_te-neg_te", "neg_te-neg_te",
+    ]  # fmt: skip
+    for row in written["rows"]:
+        for column in ("srcp_p1", "srcp_p2", "srcl"):
+            assert 0 <= row[column] <= 100 and row[column + "_std"] >= 0
+        assert row["srcp_p1"] + row["srcp_p2"] == pytest.approx(100.0)
+    (table,) = written["tables"]
     assert table["label"] == "tab:cc"
     assert [row["pair"] for row in table["rows"]] == [
         "random-random", "non_te-non_te", "non_te-pos_te", "non_te-neg_te",
