@@ -105,7 +105,8 @@ class ArtefactInfo:
     episodes: int
     sha256: str
     file: str
-    metrics: dict
+    metrics: dict  # the pair's metrics, evaluated from the stored tables with ε = 0
+    training_metrics: dict  # the same averaged over the training episodes
 
     @property
     def path(self) -> Path:

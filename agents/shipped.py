@@ -16,7 +16,7 @@ from agents.metrics import pair_metrics
 from agents.opponent import MANIFEST, PRETRAINED
 from agents.qtable import as_stored, save_artefact, sha256_of
 from agents.selfplay import AgentSpec, TrainConfig, evaluate
-from agents.training import agent_meta, json_safe, train_with_progress
+from agents.training import agent_meta, json_safe, train_with_progress, training_metrics
 
 OPPONENT_TYPES = ("non_te", "pos_te", "neg_te")
 SEEDS = (0, 1, 2)
@@ -34,15 +34,25 @@ def build(out: Path = PRETRAINED, seeds=SEEDS, config: TrainConfig = TrainConfig
     entries = []
     for run, check in zip(runs, checks, strict=True):
         metrics = json_safe(pair_metrics(check))
+        during_training = json_safe(training_metrics(run))
         for seat, role in enumerate(("p1", "p2")):
             meta = agent_meta(run, seat)
             name = f"{run.pair}_seed{run.seed}_{role}.npz"
             sha = save_artefact(out / name, run.q[seat], meta)
-            entries.append({**meta, "sha256": sha, "file": name, "metrics": metrics})
+            entries.append(
+                {
+                    **meta,
+                    "sha256": sha,
+                    "file": name,
+                    "metrics": metrics,
+                    "training_metrics": during_training,
+                }
+            )
     manifest = {
         "description": "P2 opponents of Non-TE(P1) vs {Non-TE, Pos-TE, Neg-TE}(P2) and their "
-        "P1 partners. Regenerate with `corridor opponents build`; metrics are of the stored "
-        f"tables over {CHECK_EPISODES} evaluation episodes (ε = 0).",
+        "P1 partners. Regenerate with `corridor opponents build`. `metrics` are of the stored "
+        f"tables over {CHECK_EPISODES} evaluation episodes (ε = 0); `training_metrics` "
+        "average the training episodes (ε-greedy, still learning).",
         "training": {
             "episodes": config.episodes,
             "history": config.history,
