@@ -1,19 +1,22 @@
 """The compiled inner loop: many independent self-play runs of the corridor dilemma at once.
 
-One call plays ``n_episodes`` episodes of every run (a run = one (P1, P2) pair and one seed),
-threads spreading the runs over the cores. All state a run needs between calls lives in the
-arrays it is given (Q-tables, marginal sums, RNG state), so the driver can call it in chunks,
-report progress between them and get bit-identical results whatever the chunking.
+One call plays ``n_episodes`` episodes of every run it is given (a run = one (P1, P2) pair and
+one seed). It releases the GIL, so the driver spreads runs over the cores with threads (a
+plain function compiles in half the time of a ``prange`` one). All state a run needs between
+calls lives in the arrays it is given (Q-tables, marginal sums, RNG state), so the driver can
+call it in chunks, report progress between them and get bit-identical results whatever the
+chunking.
 
 Learning follows SPEC §2: softmax policy with ε-greedy on top during training, Q-learning with
 α and γ, game reward ±10 on turn 5, plus φ·TE/log2(3) (or −φ·H(P+)/log2(3) for the entropy-only
-ablation) for every action.
+ablation, or φ·(log2(3) − H(P+))/log2(3), TE with P− held uniform, the paper's apparent reading)
+for every action.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 from numba.extending import register_jitable
 
 from agents.baselines import IPK_KNOWLEDGE, informed_sf, pure_sf
@@ -23,7 +26,7 @@ from agents.te import LOG2_3, transfer_entropy
 # Agent kinds
 LEARNER, RANDOM, PURE_SF, IPK_SF, PK_SF = 0, 1, 2, 3, 4
 # Extra reward of a learner
-TE_BONUS, MIXED_TE_BONUS, ENTROPY_PENALTY = 0, 1, 2
+TE_BONUS, MIXED_TE_BONUS, ENTROPY_PENALTY, FLAT_TE_BONUS = 0, 1, 2, 3
 #: φ values a Mixed-TE agent draws from, one per episode (Appendix D).
 MIXED_PHIS = (0.0, 10.0, -10.0)
 #: Game reward on turn 5 for success (and its negative for failure).
@@ -54,7 +57,7 @@ def _sample(p, u):
     return 2
 
 
-@njit(parallel=True, cache=True)
+@njit(nogil=True, cache=True)
 def play(
     q, msum, rng, kind, bonus, phi, learns,
     first_episode, n_episodes, horizon, alpha, gamma,
@@ -68,7 +71,7 @@ def play(
     ε for episode e is max(1 − e / horizon, 0); horizon 0 means ε = 0 (evaluation).
     """
     n_runs = q.shape[0]
-    for r in prange(n_runs):
+    for r in range(n_runs):
         window = np.zeros(2, np.int64)
         column = np.zeros(2, np.int64)
         objective = np.zeros(2, np.int64)
@@ -119,6 +122,8 @@ def play(
                         m_start[i] = mstart
                         if bonus[r, i] == ENTROPY_PENALTY:
                             extra[i] = -episode_phi[i] * h_plus / LOG2_3
+                        elif bonus[r, i] == FLAT_TE_BONUS:  # TE with P− held uniform
+                            extra[i] = episode_phi[i] * (LOG2_3 - h_plus) / LOG2_3
                         else:
                             extra[i] = episode_phi[i] * te / LOG2_3
                         te_sum[i] += te
