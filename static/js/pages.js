@@ -66,7 +66,7 @@ export async function instructions(root, study) {
   show(root, `<h2>How to play</h2>${paragraphs(study.instructions)}
     <div class="legend"><span class="tile you">▲<small>You</small></span> blue, bottom
       <span class="tile opponent">▼<small>Opponent</small></span> purple, top</div>
-    <form class="actions"><button type="submit">Start the practice</button></form>`);
+    <form class="actions"><button type="submit">${study.practice_rounds ? "Start the practice" : "Start"}</button></form>`);
   await submitted(root);
 }
 

@@ -37,7 +37,14 @@ def shots(tmp_path, request):
     return Shots(tmp_path, request.config.getoption("--screenshots"))
 
 
-def play_block(page: Page, shots: Shots, *, time_out: str | None = None, shot: str | None = None):
+def play_block(
+    page: Page,
+    shots: Shots,
+    *,
+    time_out: str | None = None,
+    shot: str | None = None,
+    outcome_shot: str | None = None,
+):
     """Answers the start prompt, then presses a key for each open turn until the block ends.
 
     ``time_out``: the "block/round/turn" left without input.
@@ -72,6 +79,9 @@ def play_block(page: Page, shots: Shots, *, time_out: str | None = None, shot: s
             shots.take(page, shot)
         page.keyboard.press(KEYS[k % 3])
         k += 1
+        if outcome_shot and turn.endswith("/1/5"):
+            expect(game).to_have_attribute("data-status", "outcome")
+            shots.take(page, outcome_shot)
 
 
 def test_a_participant_plays_the_whole_study(page: Page, short_server, shots):
@@ -88,7 +98,7 @@ def test_a_participant_plays_the_whole_study(page: Page, short_server, shots):
 
     play_block(page, shots)  # practice
     expect(page.locator("[data-overlay]")).to_contain_text("That was the practice")
-    play_block(page, shots, time_out="1/2/2", shot="game")
+    play_block(page, shots, time_out="1/2/2", shot="game", outcome_shot="game-outcome")
     for block in (1, 2, 3):
         expect(page.locator("h2")).to_have_text(f"About opponent {block} of 3")
         for item in page.locator("fieldset.likert").all():
@@ -161,3 +171,37 @@ def test_a_refresh_resumes_the_turn_and_a_phone_can_play(page: Page, short_serve
     for name in ("left", "straight", "right"):
         expect(page.locator(f"[data-action={name}]")).to_be_in_viewport()
     shots.take(page, "game-phone")
+
+
+def test_an_idle_participant_is_asked_whether_they_are_still_there(page: Page, tmp_path):
+    from tests.browser.conftest import start_server
+
+    s = start_server(
+        tmp_path / "idle",
+        practice={"rounds": 0},
+        blocks={"rounds": 3},
+        timing={"turn_seconds": 1.0, "outcome_seconds": 0.2, "idle_rounds_before_pause": 1},
+    )
+    try:
+        page.goto(f"{s.base}/?study={s.study}")
+        page.click("[data-test=agree]")
+        page.fill("input[name=age]", "33")
+        page.select_option("select[name=gender]", "Male")
+        page.keyboard.press("Enter")
+        expect(page.locator("h2")).to_have_text("How to play")
+        page.keyboard.press("Enter")
+        expect(page.locator("[data-test=overlay-button]")).to_be_visible()
+        page.keyboard.press("Enter")  # start block 1, then touch nothing for a whole round
+        overlay = page.locator("[data-overlay]")
+        expect(overlay).to_contain_text("Are you still there?", timeout=15000)
+        page.keyboard.press("Enter")
+        game = page.locator("#game")
+        expect(game).to_have_attribute("data-turn", "1/2/1")
+        page.keyboard.press("ArrowUp")
+        expect(game).to_have_attribute("data-turn", "1/2/2")
+    finally:
+        s.stop()
+    with sqlite3.connect(s.db) as c:
+        assert c.execute("select `index`, inactive from rounds order by 1").fetchall()[:1] == [
+            (1, 1)
+        ]
