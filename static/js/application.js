@@ -141,7 +141,7 @@ async function play(study, state) {
     try {
       await accept(await api.state());
     } catch (error) {
-      pages.message(page, "Connection problem", error.message);
+      game.problem = `${error.message} Trying again…`; // the server's clock runs on meanwhile
       timer = setTimeout(refresh, 2000);
     }
   };

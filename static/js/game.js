@@ -16,12 +16,14 @@ export class Game {
     this.receivedAt = 0; // ms, local clock, when it arrived
     this.pending = null; // the move sent and not yet answered
     this.sentTurn = null; // "block/round/turn" of the last move sent
+    this.problem = null; // e.g. the connection is lost; shown until the server answers again
   }
 
   load(view, now) {
     this.server = view;
     this.receivedAt = now;
     this.pending = null;
+    this.problem = null;
   }
 
   turnKey() {
@@ -99,6 +101,7 @@ export class Game {
       turn: v.turn,
       waiting: this.pending !== null,
       timedOut: Boolean(v.last_turn?.timed_out),
+      problem: this.problem,
       result,
       reaction: v.last_round ? v.last_round.opponent_reaction : null,
       reactionRound: v.last_round ? v.last_round.index : null,

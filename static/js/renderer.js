@@ -70,7 +70,9 @@ export class GameRenderer {
     }
 
     const note = this.field("note");
-    note.textContent = view.timedOut ? "Time was up: you moved straight." : "";
+    note.textContent = view.problem
+      ? view.problem
+      : view.timedOut ? "Time was up: you moved straight." : "";
 
     const outcome = this.field("outcome");
     if (view.result) {

@@ -43,3 +43,24 @@ def test_a_restart_resumes_the_same_turn(client, study, clock, db_url):
         game = again.get("/api/participant", headers=player.headers).json()["game"]
     assert game["turn"] == 2 and abs(game["seconds_left"] - 3.0) < 1e-6
     assert len(game["round"]["participant_path"]) == 2
+
+
+def test_alembic_upgrade_head_from_the_command_line(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {**os.environ, "CORRIDOR_DATABASE_URL": f"sqlite:///{tmp_path / 'cli.sqlite'}"}
+    alembic = Path(sys.executable).parent / "alembic"
+    ini = MIGRATIONS.parent / "alembic.ini"
+    done = subprocess.run(
+        [str(alembic), "-c", str(ini), "upgrade", "head"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    with sqlite3.connect(tmp_path / "cli.sqlite") as c:
+        assert c.execute("select count(*) from alembic_version").fetchone() == (1,)
