@@ -68,3 +68,24 @@ def test_round_survey_and_participant_exports(client, study, clock):
 def test_unknown_export_is_a_4xx(client, study):
     r = client.get(f"/api/admin/studies/{study}/export/secrets.csv", headers=ADMIN)
     assert r.status_code == 422
+
+
+def test_the_database_views_hold_the_same_rows_as_the_csv(client, study, clock, db_url):
+    import sqlite3
+
+    player = Player(client, study)
+    player.to_play()
+    player.play_block(clock)
+    player.play_block(clock)
+    player.survey(5)
+    player.start()
+    player.move("left")  # an unfinished round is in neither
+    csv_rows = {tuple(r[c] for c in ANALYSED) for r in table(client, study, "rounds")}
+    with sqlite3.connect(db_url.removeprefix("sqlite:///")) as c:
+        view_rows = {
+            tuple(str(v) for v in row)
+            for row in c.execute(f"select {', '.join(ANALYSED)} from round_export")
+        }
+        surveys = c.execute("select item, response from survey_export").fetchall()
+    assert view_rows == csv_rows and len(view_rows) == 4
+    assert sorted(surveys) == sorted((item, 5) for item in SURVEY_ITEMS)
