@@ -205,3 +205,31 @@ def test_an_idle_participant_is_asked_whether_they_are_still_there(page: Page, t
         assert c.execute("select `index`, inactive from rounds order by 1").fetchall()[:1] == [
             (1, 1)
         ]
+
+
+def test_the_experimenter_creates_a_study_and_withdraws_a_participant(page: Page, short_server):
+    s = short_server
+    enrolled = s.admin.post(f"/api/studies/{s.study}/participants", json={"consent": True}).json()
+    pid = enrolled["state"]["participant_id"]
+    page.goto(f"{s.base}/admin.html#token={ADMIN_TOKEN}")
+    monitor = page.locator("[data-monitor] tbody")
+    expect(monitor).to_contain_text(pid)
+
+    page.locator("summary").click()
+    page.fill("textarea[name=protocol]", '{"name": "second study", "blocks": {"rounds": 10}}')
+    page.click("button:has-text('Create study')")
+    expect(page.locator("[data-studies] tbody tr")).to_have_count(2)
+    expect(page.locator("[data-studies]")).to_contain_text("second study")
+
+    page.fill("textarea[name=protocol]", '{"name": "bad", "blocks": {"rounds": -1}}')
+    page.click("button:has-text('Create study')")
+    expect(page.locator("[data-create-error]")).to_contain_text("blocks.rounds")
+
+    page.locator(f"[data-open='{s.study}']").click()
+    page.once("dialog", lambda dialog: dialog.accept("asked by email"))
+    page.locator(f"[data-withdraw='{pid}']").click()
+    expect(monitor.locator("tr")).to_have_count(0)
+    expect(page.locator("[data-withdrawals]")).to_contain_text(f"{pid}")
+    expect(page.locator("[data-withdrawals]")).to_contain_text("asked by email")
+    with sqlite3.connect(s.db) as c:
+        assert c.execute("select count(*) from participants").fetchone() == (0,)
