@@ -116,6 +116,7 @@ async def run(base: str, code: str, participants: int, think) -> dict:
         wall = time.perf_counter() - start
     ms = np.array(latencies) * 1e3
     return {
+        "load_average_1min_after": round(os.getloadavg()[0], 2),
         "participants": participants,
         "think_s": list(think),
         "moves": len(ms),
@@ -136,6 +137,7 @@ def main() -> None:
         "rounds_per_participant": ROUNDS,
         "scenarios": {},
     }
+    results["load_average_1min_before"] = round(os.getloadavg()[0], 2)
     for name, scenario in SCENARIOS.items():
         with tempfile.TemporaryDirectory() as folder:
             process, base = start_server(Path(folder))
@@ -161,15 +163,19 @@ def main() -> None:
         f"{results['what']}; {results['server']}; {results['machine']}.",
         f"Each participant plays one block of {ROUNDS} rounds (100 moves).",
         "",
+        "The machine is shared: the 1-minute load average before the run was "
+        f"{results['load_average_1min_before']} (on {os.cpu_count()} CPUs); figures from a busy "
+        "machine are worse than the server alone would give.",
+        "",
         "| scenario | participants | think time (s) | moves | moves/s | p50 (ms) | p90 (ms) "
-        "| p99 (ms) | max (ms) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| p99 (ms) | max (ms) | load after |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, r in results["scenarios"].items():
         lines.append(
             f"| {name} | {r['participants']} | {r['think_s'][0]}–{r['think_s'][1]} | {r['moves']} "
             f"| {r['moves_per_s']} | {r['p50_ms']} | {r['p90_ms']} | {r['p99_ms']} "
-            f"| {r['max_ms']} |"
+            f"| {r['max_ms']} | {r['load_average_1min_after']} |"
         )
     (out / "turn_latency.md").write_text("\n".join(lines) + "\n")
 
