@@ -7,7 +7,9 @@ one participant from both reading the same open turn (the second waits, then see
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 
 from alembic import command
@@ -40,8 +42,30 @@ def make_engine(url: str) -> Engine:
     return engine
 
 
-def make_sessionmaker(engine: Engine) -> sessionmaker[Session]:
-    return sessionmaker(engine, expire_on_commit=False)
+#: What routes open a session with: ``with db() as session:``.
+Sessions = Callable[[], AbstractContextManager[Session]]
+
+
+def make_sessions(engine: Engine) -> Sessions:
+    """Session factory; for SQLite, sessions of one process also take turns on a Python lock.
+
+    SQLite has one writer at a time, and its busy handler makes waiters sleep and retry, so
+    under load a request can wait long while newer ones barge ahead. Queueing on a lock in the
+    process hands the database over at once instead. Each route opens and closes its session
+    within one worker-thread call (see ``deps``), so the lock is never held across threads.
+    Other processes on the same file still wait through SQLite's busy timeout.
+    """
+    factory = sessionmaker(engine, expire_on_commit=False)
+    if engine.dialect.name != "sqlite":
+        return factory
+    lock = threading.Lock()
+
+    @contextmanager
+    def serial() -> Iterator[Session]:
+        with lock, factory() as session:
+            yield session
+
+    return serial
 
 
 def alembic_config(url: str) -> Config:
@@ -54,8 +78,3 @@ def alembic_config(url: str) -> Config:
 def migrate(url: str) -> None:
     """Bring the database to the newest schema (``alembic upgrade head``)."""
     command.upgrade(alembic_config(url), "head")
-
-
-def session_scope(factory: sessionmaker[Session]) -> Iterator[Session]:
-    with factory() as session:
-        yield session

@@ -15,14 +15,14 @@ from datetime import UTC, datetime
 from typing import Annotated
 
 from fastapi import Depends, Header, Request
-from sqlalchemy.orm import Session, sessionmaker
 
+from server.db import Sessions
 from server.errors import Unauthorized
 from server.opponents import OpponentPool
 
 
 # The dependencies are ``async`` so that they run on the event loop, not in a worker thread.
-async def get_sessions(request: Request) -> sessionmaker[Session]:
+async def get_sessions(request: Request) -> Sessions:
     return request.app.state.sessions
 
 
@@ -40,7 +40,7 @@ def _bearer(authorization: str | None) -> str | None:
     return None
 
 
-DatabaseDep = Annotated[sessionmaker[Session], Depends(get_sessions)]
+DatabaseDep = Annotated[Sessions, Depends(get_sessions)]
 PoolDep = Annotated[OpponentPool, Depends(get_pool)]
 NowDep = Annotated[datetime, Depends(get_now)]
 
