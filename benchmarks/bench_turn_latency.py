@@ -33,6 +33,7 @@ ROUNDS = 20  # one block of 20 rounds = 100 moves per participant
 SCENARIOS = {
     "saturation": {"participants": 32, "think_s": (0.0, 0.0)},
     "paced": {"participants": 50, "think_s": (0.5, 2.0)},
+    "paced-20": {"participants": 20, "think_s": (0.5, 2.0)},  # a typical recruitment wave
 }
 
 
