@@ -54,8 +54,8 @@ def load_surveys(path: str | Path) -> pd.DataFrame:
 def load_from_db(url: str) -> tuple[pd.DataFrame, pd.DataFrame | None]:
     """Read rounds (and surveys, if present) from the study database's export tables.
 
-    The database schema belongs to the server; until it exposes ``round_export`` (and optionally
-    ``survey_export``) with the CSV columns, this says so instead of guessing at its tables.
+    The database schema belongs to the server; its migrations define the views ``round_export``
+    and ``survey_export`` with the CSV columns. A database without them gets a clear error.
     """
     try:
         import sqlalchemy
@@ -65,7 +65,9 @@ def load_from_db(url: str) -> tuple[pd.DataFrame, pd.DataFrame | None]:
     try:
         engine = sqlalchemy.create_engine(url)
         with engine.connect() as connection:
-            tables = set(sqlalchemy.inspect(connection).get_table_names())
+            inspector = sqlalchemy.inspect(connection)
+            # The server exposes the export rows as views (migration 0002), so look at both.
+            tables = set(inspector.get_table_names()) | set(inspector.get_view_names())
             if DB_ROUNDS_TABLE not in tables:
                 raise DataError(
                     f"the database at {url} has no {DB_ROUNDS_TABLE!r} table: reading --db is not "
