@@ -1,0 +1,160 @@
+"""An app on a real SQLite file (migrated by Alembic), driven in-process by TestClient.
+
+The server's clock is a dependency; tests replace it with :class:`Clock` to move time on
+without sleeping, so deadlines are tested exactly.
+"""
+
+from __future__ import annotations
+
+import json
+from datetime import UTC, datetime, timedelta
+
+import pytest
+from fastapi.testclient import TestClient
+
+from server.app import create_app
+from server.deps import get_now
+from server.services.participants import token_hash
+from server.settings import Settings
+from study_protocol import SURVEY_ITEMS, load_protocol
+from tests.conftest import ADMIN_TOKEN, write_protocol
+
+SHORT = {
+    "blocks": {"rounds": 4},
+    "practice": {"rounds": 2},
+    "timing": {"turn_seconds": 5.0, "grace_seconds": 0.3, "outcome_seconds": 1.0},
+    "completion": {"code": "DONE-123"},
+}
+ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+
+
+class Clock:
+    def __init__(self):
+        self.now = datetime(2026, 12, 1, 12, 0, tzinfo=UTC)
+
+    def __call__(self) -> datetime:
+        return self.now
+
+    def advance(self, seconds: float) -> None:
+        self.now += timedelta(seconds=seconds)
+
+
+@pytest.fixture
+def clock():
+    return Clock()
+
+
+@pytest.fixture
+def db_url(tmp_path):
+    return f"sqlite:///{tmp_path / 'study.sqlite'}"
+
+
+@pytest.fixture
+def app(db_url, clock):
+    app = create_app(Settings(database_url=db_url, admin_token=ADMIN_TOKEN))
+    app.dependency_overrides[get_now] = clock
+    return app
+
+
+@pytest.fixture
+def client(app):
+    with TestClient(app) as c:
+        yield c
+
+
+def protocol_content(folder, **sections) -> dict:
+    """Protocol content for the admin API: artefact paths made absolute."""
+    path = write_protocol(folder, "short", **{**SHORT, **sections})
+    protocol = json.loads(path.read_text())
+    loaded = load_protocol(path)
+    protocol["opponents"] = {
+        k: {"artefacts": [str(a.path) for a in v]} for k, v in loaded.artefacts.items()
+    }
+    return protocol
+
+
+def create_study(client, protocol: dict) -> str:
+    r = client.post("/api/admin/studies", json={"protocol": protocol}, headers=ADMIN)
+    assert r.status_code == 201, r.text
+    return r.json()["code"]
+
+
+@pytest.fixture
+def study(client, tmp_path):
+    """Code of a study of the short protocol (4 rounds a block, 2 practice rounds)."""
+    return create_study(client, protocol_content(tmp_path / "protocol"))
+
+
+class Player:
+    """A participant driving the API as the browser does."""
+
+    def __init__(self, client, code, url_params=None):
+        self.client = client
+        r = client.post(
+            f"/api/studies/{code}/participants",
+            json={"consent": True, "url_params": url_params or {}},
+        )
+        assert r.status_code == 201, r.text
+        self.token = r.json()["token"]
+        self.headers = {"Authorization": f"Bearer {self.token}"}
+        self.state = r.json()["state"]
+
+    @property
+    def token_sha256(self):
+        return token_hash(self.token)
+
+    def post(self, path, body=None, expect=200):
+        r = self.client.post(path, json=body, headers=self.headers)
+        assert r.status_code == expect, r.text
+        return r.json()
+
+    def get(self, path, expect=200):
+        r = self.client.get(path, headers=self.headers)
+        assert r.status_code == expect, r.text
+        return r.json()
+
+    def to_play(self):
+        self.state = self.post("/api/participant/demographics", {"age": 30, "gender": "Female"})
+        self.state = self.post("/api/participant/instructions")
+        return self.state
+
+    def start(self):
+        self.state = self.post("/api/game/start")
+        return self.state["game"]
+
+    def move(self, action="left", expect=200, **fields):
+        game = self.state["game"]
+        body = {
+            "block": game["block"],
+            "round": game["round"]["index"],
+            "turn": game["turn"],
+            "action": action,
+            "client_reaction_ms": 420.0,
+            **fields,
+        }
+        result = self.post("/api/game/moves", body, expect=expect)
+        if expect == 200:
+            self.state = result["state"]
+        return result
+
+    def refresh(self):
+        self.state = self.get("/api/participant")
+        return self.state
+
+    def play_block(self, clock, action="left"):
+        """Moves every turn until the block ends, waiting out each round's outcome display."""
+        block = self.state["block"]
+        self.start()
+        while self.state["stage"] == "play" and self.state["block"] == block:
+            if self.state["game"]["status"] == "outcome":
+                clock.advance(self.state["game"]["opens_in"])
+                self.refresh()
+                continue
+            self.move(action)
+
+    def survey(self, value=3):
+        self.state = self.post(
+            "/api/participant/survey",
+            {"block": self.state["block"], "responses": dict.fromkeys(SURVEY_ITEMS, value)},
+        )
+        return self.state
