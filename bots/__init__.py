@@ -1,0 +1,1 @@
+"""Simulated participants that play a study through its HTTP API."""

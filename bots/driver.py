@@ -1,0 +1,355 @@
+"""Simulated participants over real HTTP: each goes through the whole protocol (consent,
+demographics, instructions, practice, blocks, surveys, debrief) with the JSON API the browser
+uses, and keeps its own record of what it did, to be checked against the server's export.
+
+The experimenter's API (admin token) is used only to find the study, to tell the matched Non-TE
+policy which artefact each block plays, and to export.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from urllib.parse import parse_qs, urlsplit
+
+import httpx
+import numpy as np
+
+from agents.participants import POLICIES, Policy, Turn, survey_answers
+
+
+class SimulationError(Exception):
+    """The simulation cannot start or go on (unreachable server, unknown study, ...)."""
+
+
+@dataclass
+class TurnRecord:
+    action: str | None  # what the participant sent and the server accepted; None: timed out
+    late: bool = False  # the participant sent it after the deadline (the server moved straight)
+    reaction_ms: float | None = None
+
+
+@dataclass
+class RoundRecord:
+    block: int
+    index: int
+    objective: str
+    turns: dict[int, TurnRecord] = field(default_factory=dict)
+    success: bool | None = None  # as the server reported it, when the participant saw it
+
+
+@dataclass
+class ParticipantRecord:
+    index: int
+    participant_id: str | None = None
+    finished: bool = False
+    rounds: dict[tuple[int, int], RoundRecord] = field(default_factory=dict)
+    surveys: dict[int, dict[str, int]] = field(default_factory=dict)
+    errors: list[str] = field(default_factory=list)
+
+    @property
+    def timeouts(self) -> int:
+        return sum(t.action is None for r in self.rounds.values() for t in r.turns.values())
+
+
+@dataclass
+class Tally:
+    """Running counts for the progress display and the summary; turn latencies in seconds."""
+
+    participants: int = 0
+    finished: int = 0
+    rounds: int = 0
+    turns: int = 0
+    timeouts: int = 0
+    errors: int = 0
+    requests: int = 0
+    latencies: list[float] = field(default_factory=list)
+    started: float = field(default_factory=time.perf_counter)
+
+    def summary(self) -> dict:
+        wall = time.perf_counter() - self.started
+        q = np.percentile(self.latencies, [50, 95, 99]) * 1000 if self.latencies else [np.nan] * 3
+        return {
+            "participants": self.participants,
+            "finished": self.finished,
+            "rounds": self.rounds,
+            "turns": self.turns,
+            "timeouts": self.timeouts,
+            "errors": self.errors,
+            "requests": self.requests,
+            "wall_seconds": wall,
+            "turns_per_second": self.turns / wall if wall else 0.0,
+            "requests_per_second": self.requests / wall if wall else 0.0,
+            "turn_latency_ms": {"p50": q[0], "p95": q[1], "p99": q[2]},
+        }
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Who plays: the server, the study, how many, how, and how fast."""
+
+    base_url: str
+    study: str
+    participants: int
+    policy: Policy
+    concurrency: int = 10
+    seed: int = 0
+    #: Reaction times are slept for this share of their drawn length (0: answer at once).
+    time_scale: float = 1.0
+    admin_token: str | None = None
+    #: Stop (participants unfinished) after this many seconds; None: run to the end.
+    max_seconds: float | None = None
+
+
+def study_from_link(url: str) -> tuple[str, str | None]:
+    """Base URL and study code from a participant link (``http://host:port/?study=CODE``)."""
+    parts = urlsplit(url)
+    if parts.scheme not in ("http", "https") or not parts.netloc:
+        raise SimulationError(f"not an http(s) URL: {url!r}")
+    code = parse_qs(parts.query).get("study", [None])[0]
+    return f"{parts.scheme}://{parts.netloc}", code
+
+
+class _Api:
+    """One participant's (or the experimenter's) calls, counted, with server errors named."""
+
+    def __init__(self, client: httpx.AsyncClient, tally: Tally, token: str | None = None):
+        self.client, self.tally, self.token = client, tally, token
+
+    async def call(self, method: str, path: str, json=None, ok=(200, 201)) -> httpx.Response:
+        headers = {"Authorization": f"Bearer {self.token}"} if self.token else {}
+        self.tally.requests += 1
+        try:
+            r = await self.client.request(method, path, json=json, headers=headers)
+        except httpx.HTTPError as error:
+            raise SimulationError(f"{method} {path}: {type(error).__name__}: {error}") from None
+        if r.status_code not in ok:
+            raise SimulationError(f"{method} {path}: HTTP {r.status_code}: {r.text[:200]}")
+        return r
+
+
+async def _block_artefacts(admin: _Api, study: str, participant_id: str) -> dict[int, str]:
+    monitor = (await admin.call("GET", f"/api/admin/studies/{study}/monitor")).json()
+    me = next(p for p in monitor["participants"] if p["participant_id"] == participant_id)
+    return {b["position"]: b["artefact_sha256"] for b in me["blocks"]}
+
+
+#: A participant gives up after this many unexpected answers from the server.
+MAX_ERRORS = 20
+
+
+class _Participant:
+    def __init__(self, sim: Simulation, index: int, client, admin: _Api | None, tally: Tally):
+        self.sim, self.tally, self.admin = sim, tally, admin
+        self.api = _Api(client, tally)
+        self.rng = np.random.default_rng([sim.seed, index])
+        self.record = ParticipantRecord(index)
+        self.leaning = float(self.rng.normal(0.0, 0.5))  # this participant's survey leaning
+        self.artefacts: dict[int, str] = {}
+        self.abandoned: tuple[int, int, int] | None = None  # the turn left to time out
+
+    async def sleep(self, seconds: float) -> None:
+        if seconds > 0:
+            await asyncio.sleep(seconds)
+
+    async def run(self, info: dict) -> ParticipantRecord:
+        url_params = {"PROLIFIC_PID": f"bot-{self.sim.seed}-{self.record.index}"}
+        r = await self.api.call(
+            "POST",
+            f"/api/studies/{self.sim.study}/participants",
+            json={"consent": True, "url_params": url_params},
+        )
+        body = r.json()
+        self.api.token = body["token"]
+        state = body["state"]
+        self.record.participant_id = state["participant_id"]
+        if self.sim.policy.needs_opponent:
+            self.artefacts = await _block_artefacts(
+                self.admin, self.sim.study, self.record.participant_id
+            )
+        while state["stage"] != "complete":
+            try:
+                state = await self.step(state, info)
+            except SimulationError as error:
+                self.record.errors.append(str(error))
+                self.tally.errors += 1
+                if len(self.record.errors) >= MAX_ERRORS:
+                    raise
+                state = (await self.api.call("GET", "/api/participant")).json()
+        self.record.finished = True
+        return self.record
+
+    async def step(self, state: dict, info: dict) -> dict:
+        stage = state["stage"]
+        if stage == "demographics":
+            age = int(self.rng.integers(max(info["min_age"], 18), min(info["max_age"], 40) + 1))
+            gender = str(self.rng.choice(info["genders"]))
+            body = {"age": age, "gender": gender}
+            return (await self.api.call("POST", "/api/participant/demographics", body)).json()
+        if stage == "instructions":
+            return (await self.api.call("POST", "/api/participant/instructions")).json()
+        if stage == "survey":
+            return await self.answer_survey(state, info)
+        if stage == "debrief":
+            return (await self.api.call("POST", "/api/participant/debrief")).json()
+        return await self.play(state, info)
+
+    async def answer_survey(self, state: dict, info: dict) -> dict:
+        block = state["block"]
+        played = [
+            r for r in self.record.rounds.values() if r.block == block and r.success is not None
+        ]
+        rate = np.mean([r.success for r in played]) if played else 0.5
+        items = [i["key"] for i in info["survey_items"]]
+        answers = survey_answers(items, float(rate), self.leaning, self.rng)
+        r = await self.api.call(
+            "POST", "/api/participant/survey", {"block": block, "responses": answers}
+        )
+        self.record.surveys[block] = answers
+        return r.json()
+
+    def note_round(self, result: dict | None, block: int) -> None:
+        if result is None:
+            return
+        round_ = self.record.rounds.get((block, result["index"]))
+        if round_ is not None and round_.success is None:
+            round_.success = bool(result["success"])
+            self.tally.rounds += 1
+
+    async def play(self, state: dict, info: dict) -> dict:
+        game = state["game"]
+        self.note_round(game["last_round"], game["block"])
+        status = game["status"]
+        if status == "ready":
+            return (await self.api.call("POST", "/api/game/start")).json()
+        if status == "paused":
+            return (await self.api.call("POST", "/api/game/resume")).json()
+        if status == "outcome":
+            await self.sleep(game["opens_in"])
+            return (await self.api.call("GET", "/api/participant")).json()
+        return await self.take_turn(game)
+
+    async def take_turn(self, game: dict) -> dict:
+        block, round_view, turn = game["block"], game["round"], game["turn"]
+        key = (block, round_view["index"], turn)
+        if key == self.abandoned:  # still open: the server's grace allowance has not run out
+            await self.sleep(0.05)
+            return (await self.api.call("GET", "/api/participant")).json()
+        round_ = self.record.rounds.setdefault(
+            key[:2], RoundRecord(block, round_view["index"], round_view["objective"])
+        )
+        mind = self.sim.policy
+        seen = Turn(
+            objective=round_view["objective"],
+            own_path=[p["x"] for p in round_view["participant_path"]],
+            other_path=[p["x"] for p in round_view["opponent_path"]],
+            opponent_sha256=self.artefacts.get(block),
+        )
+        action = mind.choose(seen, self.rng)
+        reaction_ms = mind.timing.reaction_ms(self.rng)
+        self.tally.turns += 1
+        if self.rng.random() < mind.timing.timeout_share:
+            late_action = action if mind.timing.late_press else None
+            return await self.let_time_out(game, key, round_, late_action)
+        await self.sleep(reaction_ms / 1000 * self.sim.time_scale)
+        move = {"block": block, "round": key[1], "turn": turn, "action": action}
+        move["client_reaction_ms"] = round(reaction_ms, 1)
+        start = time.perf_counter()
+        r = await self.api.call("POST", "/api/game/moves", move, ok=(200, 409))
+        if r.status_code == 409:  # slept past the deadline (or the game moved on): timed out
+            round_.turns[turn] = TurnRecord(None, late=True, reaction_ms=reaction_ms)
+            self.tally.timeouts += 1
+            return (await self.api.call("GET", "/api/participant")).json()
+        self.tally.latencies.append(time.perf_counter() - start)
+        body = r.json()
+        round_.turns[turn] = TurnRecord(action, reaction_ms=reaction_ms)
+        self.note_round(body["round_result"], block)
+        return body["state"]
+
+    async def let_time_out(self, game, key, round_: RoundRecord, late_action: str | None):
+        """Wait out the turn; a late participant then presses its key anyway (and is refused)."""
+        self.abandoned = key
+        round_.turns[key[2]] = TurnRecord(None, late=late_action is not None)
+        self.tally.timeouts += 1
+        await self.sleep(game["seconds_left"])
+        if late_action is not None:
+            move = {"block": key[0], "round": key[1], "turn": key[2], "action": late_action}
+            await self.api.call("POST", "/api/game/moves", move, ok=(409,))
+        return (await self.api.call("GET", "/api/participant")).json()
+
+
+async def _check_server(client: httpx.AsyncClient, sim: Simulation, tally: Tally) -> dict:
+    api = _Api(client, tally)
+    try:
+        r = await client.get(f"/api/studies/{sim.study}")
+    except httpx.HTTPError as error:
+        raise SimulationError(f"cannot reach {sim.base_url}: {error}") from None
+    if r.status_code == 404:
+        raise SimulationError(f"the server at {sim.base_url} has no study {sim.study!r}")
+    if r.status_code != 200:
+        raise SimulationError(f"GET /api/studies/{sim.study}: HTTP {r.status_code}")
+    if sim.policy.needs_opponent:
+        if not sim.admin_token:
+            raise SimulationError(
+                f"policy {sim.policy.name!r} must be told each block's opponent: give the "
+                "experimenter token (--admin-token or CORRIDOR_ADMIN_TOKEN), or use non_te_one"
+            )
+        api.token = sim.admin_token
+        await api.call("GET", f"/api/admin/studies/{sim.study}")
+    return r.json()
+
+
+async def simulate_async(
+    sim: Simulation, on_progress: Callable[[Tally], None] | None = None
+) -> tuple[list[ParticipantRecord], Tally]:
+    """Run every participant, at most ``concurrency`` at once; records in arrival order."""
+    tally = Tally()
+    limits = httpx.Limits(max_connections=sim.concurrency + 2, max_keepalive_connections=None)
+    timeout = httpx.Timeout(30.0)
+    async with httpx.AsyncClient(base_url=sim.base_url, limits=limits, timeout=timeout) as client:
+        info = await _check_server(client, sim, tally)
+        admin = _Api(client, tally, sim.admin_token) if sim.admin_token else None
+        gate = asyncio.Semaphore(sim.concurrency)
+        records: list[ParticipantRecord] = []
+
+        async def one(index: int) -> None:
+            async with gate:
+                participant = _Participant(sim, index, client, admin, tally)
+                records.append(participant.record)
+                tally.participants += 1
+                try:
+                    await participant.run(info)
+                    tally.finished += 1
+                except SimulationError as error:
+                    if error.args[0] not in participant.record.errors:
+                        participant.record.errors.append(str(error))
+                        tally.errors += 1
+                if on_progress:
+                    on_progress(tally)
+
+        async def ticker() -> None:
+            while on_progress:
+                on_progress(tally)
+                await asyncio.sleep(0.5)
+
+        tick = asyncio.create_task(ticker())
+        tasks = [asyncio.create_task(one(i)) for i in range(sim.participants)]
+        _, pending = await asyncio.wait(tasks, timeout=sim.max_seconds)
+        for task in pending:
+            task.cancel()
+        await asyncio.gather(*pending, return_exceptions=True)
+        tick.cancel()
+    records.sort(key=lambda r: r.index)
+    return records, tally
+
+
+def simulate(sim: Simulation, on_progress=None) -> tuple[list[ParticipantRecord], Tally]:
+    return asyncio.run(simulate_async(sim, on_progress))
+
+
+def policy_named(name: str) -> Policy:
+    if name not in POLICIES:
+        raise SimulationError(f"no policy {name!r}; choose one of {', '.join(POLICIES)}")
+    return POLICIES[name]
