@@ -35,7 +35,7 @@ def register(subparsers) -> None:
     train.set_defaults(run=_train)
 
     reproduce = subparsers.add_parser("reproduce", help="reproduce a table or figure of the paper")
-    names = [*EXPERIMENTS, "all"]
+    names = [*EXPERIMENTS, "sim-study", "all"]
     reproduce.add_argument("experiment", choices=names, metavar="EXPERIMENT",
                            help=f"one of: {', '.join(names)}")  # fmt: skip
     reproduce.add_argument("--seeds", type=_positive, default=6, help="seeds 0..K-1 (default 6)")
@@ -44,6 +44,10 @@ def register(subparsers) -> None:
     reproduce.add_argument("--eval-episodes", type=_positive, default=TrainConfig.eval_episodes,
                            help="evaluation rounds per run, ε = 0 (default 5000)")  # fmt: skip
     reproduce.add_argument("--out", type=Path, required=True, help="folder for JSON, MD and PNG")
+    reproduce.add_argument("--participants", type=_positive, default=26,
+                           help="sim-study: participants per variant (default 26)")  # fmt: skip
+    reproduce.add_argument("--rounds", type=_positive, default=100,
+                           help="sim-study: rounds per block (default 100)")  # fmt: skip
     reproduce.set_defaults(run=_reproduce)
 
     opponents = subparsers.add_parser("opponents", help="the shipped study opponents")
@@ -73,6 +77,8 @@ def _train(args) -> int:
 
 
 def _reproduce(args) -> int:
+    if args.experiment == "sim-study":
+        return _reproduce_sim_study(args)
     config = TrainConfig(episodes=args.episodes, eval_episodes=args.eval_episodes)
     if args.experiment == "all":
         from agents.experiments.suite import index_markdown, run_all
@@ -80,6 +86,26 @@ def _reproduce(args) -> int:
         print(index_markdown(run_all(args.seeds, config, args.out)))
         return 0
     result = EXPERIMENTS[args.experiment](seeds=args.seeds, config=config)
+    paths = result.write(args.out)
+    print(result.to_markdown())
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def _reproduce_sim_study(args) -> int:
+    """Not among EXPERIMENTS (and `all`): it starts servers and plays them over HTTP."""
+    from bots import sim_study
+    from bots.cli import progress_bar
+    from bots.driver import SimulationError
+    from corridor import CommandError
+
+    def progress(total, description):
+        return progress_bar(total, description)[1]
+
+    try:
+        result = sim_study.run(args.participants, args.rounds, progress=progress)
+    except SimulationError as error:
+        raise CommandError(str(error)) from None
     paths = result.write(args.out)
     print(result.to_markdown())
     print("wrote " + ", ".join(str(p) for p in paths))
