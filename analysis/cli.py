@@ -1,4 +1,4 @@
-"""`corridor analyze`: the paper's analysis from the command line (sub-commands glmm and report)."""
+"""`corridor analyze`: the paper's analysis from the command line (glmm, report, power)."""
 
 from __future__ import annotations
 
@@ -27,6 +27,35 @@ def register(subparsers) -> None:
     report.add_argument("--out", required=True, type=Path, help="directory for the report")
     _add_nagq(report)
     report.set_defaults(run=run_report)
+
+    power = commands.add_parser(
+        "power", help="simulation-based power of the opponent contrasts per sample size"
+    )
+    power.add_argument("--participants", required=True, type=_sizes,
+                       help="sample sizes to simulate, e.g. 12,18,24,30")  # fmt: skip
+    power.add_argument("--sims", type=int, default=200, help="studies per size (default 200)")
+    assumed = power.add_mutually_exclusive_group()
+    assumed.add_argument("--effects", type=Path,
+                         help="JSON of assumed effects (fields of analysis.synthetic.StudyEffects;"
+                         " default: near the paper's human study)")  # fmt: skip
+    assumed.add_argument("--pilot", type=Path, help="pilot round-level CSV to fit effects from")
+    power.add_argument("--rounds", type=int, default=100, help="rounds per block (default 100)")
+    power.add_argument("--alpha", type=float, default=0.05)
+    power.add_argument("--seed", type=int, default=0)
+    power.add_argument("--out", type=Path, help="write power.json, power.md and power.png here")
+    power.set_defaults(run=run_power)
+
+
+def _sizes(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"not a comma-separated list of counts: {text!r}"
+        ) from None
+    if any(n < 2 for n in sizes):
+        raise argparse.ArgumentTypeError(f"each size must be at least 2 participants: {text!r}")
+    return tuple(sorted(set(sizes)))
 
 
 def _add_nagq(parser: argparse.ArgumentParser) -> None:
@@ -91,4 +120,42 @@ def run_report(args) -> int:
     analysis = _analyse(rounds, surveys, args.nagq)
     paths = write_report(analysis, args.out)
     print(f"wrote {paths['html']} and {paths['markdown']} ({len(paths) - 2} more files)")
+    return 0
+
+
+def run_power(args) -> int:
+    from tqdm import tqdm
+
+    from analysis.data import DataError, load_rounds
+    from analysis.power import effects_from_file, effects_from_fit, power_analysis
+    from corridor import CommandError
+
+    if args.sims < 1:
+        raise CommandError(f"--sims must be at least 1, not {args.sims}")
+    if args.rounds < 4:
+        raise CommandError(f"--rounds must be at least 4 (one objective group), not {args.rounds}")
+    if not 0 < args.alpha < 1:
+        raise CommandError(f"--alpha must be between 0 and 1, not {args.alpha}")
+    try:
+        if args.pilot:
+            effects = effects_from_fit(_analyse(load_rounds(args.pilot), None, 1).results)
+        elif args.effects:
+            effects = effects_from_file(args.effects)
+        else:
+            from analysis.synthetic import StudyEffects
+
+            effects = StudyEffects()
+    except (DataError, TypeError) as error:
+        raise CommandError(str(error)) from None
+    with tqdm(total=len(args.participants) * args.sims, desc="power", unit="fit") as bar:
+        result = power_analysis(
+            args.participants, args.sims, effects, args.rounds, args.alpha, args.seed, bar.update
+        )
+    print(result.to_markdown())
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "power.json").write_text(json.dumps(result.to_json(), indent=2) + "\n")
+        (args.out / "power.md").write_text(result.to_markdown())
+        result.plot(args.out / "power.png")
+        print(f"wrote power.json, power.md and power.png in {args.out}")
     return 0
