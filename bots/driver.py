@@ -148,7 +148,6 @@ class _Participant:
         self.record = ParticipantRecord(index)
         self.leaning = float(self.rng.normal(0.0, 0.5))  # this participant's survey leaning
         self.artefacts: dict[int, str] = {}
-        self.abandoned: tuple[int, int, int] | None = None  # the turn left to time out
 
     async def sleep(self, seconds: float) -> None:
         if seconds > 0:
@@ -214,8 +213,12 @@ class _Participant:
         if result is None:
             return
         round_ = self.record.rounds.get((block, result["index"]))
-        if round_ is not None and round_.success is None:
+        if round_ is not None:
             round_.success = bool(result["success"])
+
+    def record_turn(self, round_: RoundRecord, index: int, turn: TurnRecord) -> None:
+        round_.turns[index] = turn
+        if index == 5:
             self.tally.rounds += 1
 
     async def play(self, state: dict, info: dict) -> dict:
@@ -233,10 +236,7 @@ class _Participant:
 
     async def take_turn(self, game: dict) -> dict:
         block, round_view, turn = game["block"], game["round"], game["turn"]
-        key = (block, round_view["index"], turn)
-        if key == self.abandoned:  # still open: the server's grace allowance has not run out
-            await self.sleep(0.05)
-            return (await self.api.call("GET", "/api/participant")).json()
+        key = _turn_key(game)
         round_ = self.record.rounds.setdefault(
             key[:2], RoundRecord(block, round_view["index"], round_view["objective"])
         )
@@ -259,25 +259,41 @@ class _Participant:
         start = time.perf_counter()
         r = await self.api.call("POST", "/api/game/moves", move, ok=(200, 409))
         if r.status_code == 409:  # slept past the deadline (or the game moved on): timed out
-            round_.turns[turn] = TurnRecord(None, late=True, reaction_ms=reaction_ms)
+            self.record_turn(round_, turn, TurnRecord(None, late=True, reaction_ms=reaction_ms))
             self.tally.timeouts += 1
             return (await self.api.call("GET", "/api/participant")).json()
         self.tally.latencies.append(time.perf_counter() - start)
         body = r.json()
-        round_.turns[turn] = TurnRecord(action, reaction_ms=reaction_ms)
+        self.record_turn(round_, turn, TurnRecord(action, reaction_ms=reaction_ms))
         self.note_round(body["round_result"], block)
         return body["state"]
 
     async def let_time_out(self, game, key, round_: RoundRecord, late_action: str | None):
-        """Wait out the turn; a late participant then presses its key anyway (and is refused)."""
-        self.abandoned = key
-        round_.turns[key[2]] = TurnRecord(None, late=late_action is not None)
+        """Wait until the server has timed the turn out; a late participant then presses its key
+        anyway (and is refused)."""
+        self.record_turn(round_, key[2], TurnRecord(None, late=late_action is not None))
         self.tally.timeouts += 1
         await self.sleep(game["seconds_left"])
+        for _ in range(MAX_POLLS):  # the server's grace allowance is not public: poll past it
+            state = (await self.api.call("GET", "/api/participant")).json()
+            now = state["game"]
+            if now is None or now["status"] != "turn" or _turn_key(now) != key:
+                break
+            await self.sleep(0.05)
+        else:
+            raise SimulationError(f"turn {key} was not timed out by the server")
         if late_action is not None:
             move = {"block": key[0], "round": key[1], "turn": key[2], "action": late_action}
             await self.api.call("POST", "/api/game/moves", move, ok=(409,))
-        return (await self.api.call("GET", "/api/participant")).json()
+        return state
+
+
+#: Polls (every 50 ms) for the server to time out a turn after its deadline.
+MAX_POLLS = 200
+
+
+def _turn_key(game: dict) -> tuple[int, int, int]:
+    return game["block"], game["round"]["index"], game["turn"]
 
 
 async def _check_server(client: httpx.AsyncClient, sim: Simulation, tally: Tally) -> dict:

@@ -1,0 +1,147 @@
+"""Simulated participants through a real server process: uvicorn on a loopback port, a temp
+SQLite file, a short protocol. The export is checked row by row against what the bots did."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import corridor
+from analysis.data import validate_rounds, validate_surveys
+from analysis.pipeline import analyse
+from bots import sim_study
+from bots.check import check_export, read_csv
+from bots.driver import Simulation, policy_named, simulate
+from bots.local import LocalServer
+
+PARTICIPANTS, ROUNDS, PRACTICE = 6, 8, 2
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    protocol = sim_study.sim_protocol(ROUNDS, practice=PRACTICE)
+    with LocalServer(tmp_path_factory.mktemp("bots"), protocol) as running:
+        yield running
+
+
+@pytest.fixture(scope="module")
+def played(server):
+    sim = Simulation(
+        server.base_url, server.study, PARTICIPANTS, policy_named("non_te"),
+        concurrency=3, seed=7, time_scale=0.0, admin_token=server.admin_token,
+    )  # fmt: skip
+    records, tally = simulate(sim)
+    exports = {kind: read_csv(server.export(kind)) for kind in ("rounds", "turns", "surveys")}
+    return records, tally, exports
+
+
+def test_every_participant_finishes_the_whole_protocol(played):
+    records, tally, _ = played
+    assert [r.finished for r in records] == [True] * PARTICIPANTS
+    assert tally.errors == 0 and not any(r.errors for r in records)
+    assert tally.rounds == PARTICIPANTS * (PRACTICE + 3 * ROUNDS)
+    assert tally.turns == 5 * tally.rounds
+    assert all(sorted(r.surveys) == [1, 2, 3] for r in records)
+    assert len({r.participant_id for r in records}) == PARTICIPANTS
+
+
+def test_the_export_holds_every_turn_and_round_as_the_bots_played_them(played):
+    records, tally, exports = played
+    check = check_export(records, exports["rounds"], exports["turns"])
+    assert check.ok, check.to_json()
+    assert check.turns_checked == tally.turns
+    assert check.rounds_checked == PARTICIPANTS * 3 * ROUNDS == len(exports["rounds"])
+    timed_out = int(exports["turns"]["timed_out"].astype(int).sum())
+    assert timed_out == tally.timeouts == sum(r.timeouts for r in records)
+
+
+def test_the_check_notices_a_turn_played_otherwise(played):
+    records, _, exports = played
+    turns = exports["turns"].copy()
+    played_row = turns.index[turns["timed_out"].astype(int) == 0][0]
+    action = turns.loc[played_row, "participant_action"]
+    turns.loc[played_row, "participant_action"] = "left" if action != "left" else "right"
+    turns = turns.drop(index=turns.index[-1])
+    check = check_export(records, exports["rounds"], turns)
+    assert not check.ok
+    assert len(check.mismatches) == 1 and check.lost_turns == 1
+
+
+def test_survey_answers_are_exported_as_given(played):
+    records, _, exports = played
+    surveys = exports["surveys"]
+    for record in records:
+        mine = surveys[surveys["participant_id"] == record.participant_id]
+        for block, answers in record.surveys.items():
+            rows = mine[mine["block_order"] == block]
+            assert dict(zip(rows["item"], rows["response"].astype(int), strict=True)) == answers
+
+
+def test_the_glmm_fits_the_export(played):
+    _, _, exports = played
+    analysis = analyse(validate_rounds(exports["rounds"]), validate_surveys(exports["surveys"]))
+    assert analysis.results.converged
+    assert analysis.results.n_groups == PARTICIPANTS
+    assert len(analysis.contrasts) == 6
+
+
+def test_corridor_simulate_plays_as_a_human_and_summarises(server, tmp_path, capsys):
+    out = tmp_path / "summary.json"
+    code = corridor.main(
+        ["simulate", "--url", server.participant_link, "--participants", "2", "--policy",
+         "human", "--time-scale", "0", "--seed", "3", "--json", str(out)]
+    )  # fmt: skip
+    assert code == 0
+    summary = json.loads(out.read_text())
+    assert summary["finished"] == 2 and summary["errors"] == 0
+    assert summary["rounds"] == 2 * (PRACTICE + 3 * ROUNDS)
+    assert "2 of 2 participants finished" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--url", "http://127.0.0.1:9/?study=x", "--policy", "random"], "cannot reach"),
+        (["--url", "http://127.0.0.1:9/?study=x", "--policy", "sneaky"], "no policy 'sneaky'"),
+        (["--url", "http://127.0.0.1:9/"], "names no study"),
+        (["--url", "ftp://example"], "not an http(s) URL"),
+    ],
+)
+def test_bad_input_is_named_in_one_line(args, message, capsys):
+    with pytest.raises(SystemExit) as stop:
+        corridor.main(["simulate", "--participants", "1", *args])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_the_matched_policy_asks_for_the_experimenter_token(server, capsys, monkeypatch):
+    monkeypatch.delenv("CORRIDOR_ADMIN_TOKEN", raising=False)
+    with pytest.raises(SystemExit) as stop:
+        corridor.main(["simulate", "--url", server.participant_link, "--participants", "1"])
+    assert stop.value.code == 2
+    assert "experimenter token" in capsys.readouterr().err
+
+
+def test_unknown_study_is_named(server, capsys):
+    with pytest.raises(SystemExit):
+        corridor.main(
+            ["simulate", "--url", f"{server.base_url}/?study=nope", "--participants", "1",
+             "--policy", "random"]
+        )  # fmt: skip
+    assert "no study 'nope'" in capsys.readouterr().err
+
+
+def test_sim_study_small_runs_both_variants_beside_the_paper(tmp_path):
+    result = sim_study.run(participants=6, rounds=8, workdir=tmp_path)
+    assert [v.name for v in result.variants] == ["matched", "one agent"]
+    for variant in result.variants:
+        assert variant.check["ok"], variant.check
+        assert variant.summary["finished"] == 6
+        assert len(variant.contrasts) == 6
+    paths = result.write(tmp_path / "out")
+    page = paths[1].read_text()
+    assert "tab:sim-glmm" in page and "-14.62" in page  # the paper's column beside ours
+    data = json.loads(paths[0].read_text())
+    assert set(data["variants"]) == {"matched", "one agent"}
