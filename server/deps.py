@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import hmac
-from collections.abc import Iterator
+from collections.abc import AsyncIterator
 from datetime import UTC, datetime
 from typing import Annotated
 
@@ -16,9 +16,13 @@ from server.opponents import OpponentPool
 from server.services.participants import by_token
 
 
-def get_session(request: Request) -> Iterator[Session]:
-    with request.app.state.sessions() as session:
-        yield session
+async def get_session(request: Request) -> AsyncIterator[Session]:
+    """One session per request. On SQLite, where every transaction takes the write lock, requests
+    queue for the database here, in arrival order, rather than in SQLite's busy handler, whose
+    sleeps (up to 100 ms a retry) stretched the latency tail to seconds under load."""
+    async with request.app.state.database_queue:
+        with request.app.state.sessions() as session:
+            yield session
 
 
 def get_pool(request: Request) -> OpponentPool:
