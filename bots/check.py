@@ -6,6 +6,7 @@ import io
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
 import pandas as pd
 
 from bots.driver import ParticipantRecord
@@ -17,7 +18,9 @@ class ExportCheck:
     turns_checked: int = 0
     lost_turns: int = 0  # done by a participant, missing from the export
     duplicated_turns: int = 0  # exported more than once
-    unrecorded_turns: int = 0  # exported, never done by the bots (only timeouts may be)
+    unrecorded_turns: int = 0  # exported as played, never done by the bots
+    #: Timed out by the server before the participant saw the turn open (a slow response).
+    unseen_timeouts: int = 0
     mismatches: list[str] = field(default_factory=list)
 
     @property
@@ -74,6 +77,8 @@ def check_export(
                 check.mismatches.append(f"round {(pid, r.block, r.index)}: objective differs")
             if r.success is not None and int(row["success"]) != int(r.success):
                 check.mismatches.append(f"round {(pid, r.block, r.index)}: success differs")
-    extra = turn_rows[[k not in done for k in turn_rows.index]]
-    check.unrecorded_turns = int((extra["timed_out"].astype(int) == 0).sum())
+    unseen = np.array([k not in done for k in turn_rows.index], dtype=bool)
+    timed_out = turn_rows["timed_out"].astype(int).to_numpy() == 1
+    check.unrecorded_turns = int((unseen & ~timed_out).sum())
+    check.unseen_timeouts = int((unseen & timed_out).sum())
     return check

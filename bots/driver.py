@@ -271,8 +271,6 @@ class _Participant:
     async def let_time_out(self, game, key, round_: RoundRecord, late_action: str | None):
         """Wait until the server has timed the turn out; a late participant then presses its key
         anyway (and is refused)."""
-        self.record_turn(round_, key[2], TurnRecord(None, late=late_action is not None))
-        self.tally.timeouts += 1
         await self.sleep(game["seconds_left"])
         for _ in range(MAX_POLLS):  # the server's grace allowance is not public: poll past it
             state = (await self.api.call("GET", "/api/participant")).json()
@@ -282,6 +280,8 @@ class _Participant:
             await self.sleep(0.05)
         else:
             raise SimulationError(f"turn {key} was not timed out by the server")
+        self.record_turn(round_, key[2], TurnRecord(None, late=late_action is not None))
+        self.tally.timeouts += 1
         if late_action is not None:
             move = {"block": key[0], "round": key[1], "turn": key[2], "action": late_action}
             await self.api.call("POST", "/api/game/moves", move, ok=(409,))
