@@ -56,6 +56,7 @@ def _agent(sha256: str) -> QTableOpponent:
     return info.load()
 
 
+@cache
 def partner_of(opponent_sha256: str) -> ArtefactInfo:
     """The Non-TE P1 agent trained alongside a shipped opponent (same pair, same seed)."""
     opponent = next((i for i in shipped_artefacts() if i.sha256 == opponent_sha256), None)
@@ -68,6 +69,7 @@ def partner_of(opponent_sha256: str) -> ArtefactInfo:
     )
 
 
+@cache
 def _single_agent() -> ArtefactInfo:
     """The one Non-TE P1 agent that faces every opponent: seed 0 of the Non-TE pair."""
     return next(i for i in shipped_artefacts("non_te", role="p1") if i.pair == "non_te-non_te")
