@@ -17,10 +17,14 @@ from pathlib import Path
 
 import pandas as pd
 
+from analysis.anova import wald_tests
 from analysis.contrasts import opponent_contrasts
 from analysis.data import OPPONENTS, DataError
 from analysis.glmm import Model, Results
 from analysis.synthetic import StudyEffects, synthetic_rounds
+
+#: The omnibus test of opponent (Type II Wald χ², df 2), the paper's "opponent χ² = 9.624".
+OMNIBUS = ("any", "opponent (Wald χ²)")
 
 
 def effects_from_fit(results: Results) -> StudyEffects:
@@ -69,7 +73,7 @@ class PowerResult:
     sims: int
     rounds_per_block: int
     alpha: float
-    table: pd.DataFrame  # participants x (condition, contrast): detections / sims
+    table: pd.DataFrame  # participants x (condition, contrast) + OMNIBUS: detections / sims
     converged: dict[int, int]
     wall_seconds: float
     fit_seconds: float
@@ -95,7 +99,8 @@ class PowerResult:
         columns = list(self.table.columns)
         header = ["Participants", *[f"{c}: {k}" for c, k in columns], "converged"]
         lines = [
-            f"Power of the opponent contrasts (Tukey p < {self.alpha}), {self.sims} simulated "
+            f"Power of the opponent contrasts (Tukey p < {self.alpha}) and of the omnibus opponent "
+            f"test (Wald χ², p < {self.alpha}), {self.sims} simulated "
             f"studies per size, {self.rounds_per_block} rounds per block. Wall time "
             f"{self.wall_seconds:.1f} s ({self.fit_seconds:.1f} s fitting).",
             "",
@@ -116,7 +121,7 @@ class PowerResult:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
         for ax, condition in zip(axes, ("collaboration", "competition"), strict=True):
             for c, k in self.table.columns:
-                if c == condition:
+                if c in (condition, OMNIBUS[0]):
                     ax.plot(self.table.index, 100 * self.table[(c, k)], marker="o", label=k)
             ax.axhline(80, color="grey", linestyle="--", linewidth=1)
             ax.set(title=condition, xlabel="participants", ylim=(0, 100))
@@ -146,9 +151,11 @@ def power_analysis(
             rounds = synthetic_rounds(n, rounds_per_block, effects, seed=[seed, n, s])
             t = time.perf_counter()
             results = Model(rounds).fit()
-            table = opponent_contrasts(results).set_index(["condition", "contrast"])
+            p = opponent_contrasts(results).set_index(["condition", "contrast"])["p_tukey"]
+            wald = wald_tests(results).set_index("term")["p"]
+            p[OMNIBUS] = wald["opponent"]
             fitting += time.perf_counter() - t
-            significant = (table["p_tukey"] < alpha) & results.converged
+            significant = (p < alpha) & results.converged
             ok += bool(results.converged)
             hits = significant.astype(int) if hits is None else hits + significant.astype(int)
             if on_fit:

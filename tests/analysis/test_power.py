@@ -16,7 +16,7 @@ from analysis.synthetic import NULL_EFFECTS, StudyEffects, synthetic_rounds
 
 def test_without_opponent_effects_detections_stay_near_alpha():
     result = power_analysis([12], sims=40, effects=NULL_EFFECTS, rounds_per_block=40, seed=1)
-    assert result.table.shape == (1, 6)
+    assert result.table.shape == (1, 7)  # six contrasts and the omnibus test
     assert (result.table.to_numpy() <= 0.15).all()
     assert result.converged[12] == 40
 
@@ -50,7 +50,7 @@ def test_the_command_writes_table_plot_and_wall_time(tmp_path, capsys):
     assert code == 0
     data = json.loads((out / "power.json").read_text())
     assert data["sizes"] == [4, 8] and data["sims"] == 3 and data["wall_seconds"] > 0
-    assert len(data["power"]) == 2 * 6
+    assert len(data["power"]) == 2 * 7
     assert (out / "power.png").stat().st_size > 0
     assert "| 8 |" in (out / "power.md").read_text()
 
