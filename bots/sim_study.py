@@ -166,7 +166,8 @@ class SimStudy:
                 f"{v.summary['rounds']} rounds, {v.summary['timeouts']} timed-out turns, "
                 f"{v.summary['errors']} errors; export check: {check['turns_checked']} turns and "
                 f"{check['rounds_checked']} rounds against the bots' record, "
-                f"{'all equal' if check['ok'] else 'MISMATCHES: ' + str(check['mismatches'][:3])}."
+                f"{'all equal' if check['ok'] else 'MISMATCHES: ' + str(check['mismatches'][:3])}"
+                f"; {check['unseen_timeouts']} turns timed out before the participant saw them."
             )
         return "\n".join(lines) + "\n"
 
