@@ -30,6 +30,10 @@ export class GameRenderer {
   }
 
   render(view) {
+    // State as attributes too: for assistive tools, styling and browser tests.
+    this.root.dataset.status = view.status;
+    this.root.dataset.turn = view.status === "turn" ? `${view.block}/${view.roundIndex}/${view.turn}` : "";
+    this.root.dataset.waiting = String(view.waiting);
     for (const cell of this.cells) {
       cell.className = "cell" + (Number(cell.dataset.y) === MIDDLE_ROW ? " middle" : "");
       cell.textContent = "";
@@ -66,7 +70,9 @@ export class GameRenderer {
     }
 
     const note = this.field("note");
-    note.textContent = view.timedOut ? "Time was up: you moved straight." : "";
+    note.textContent = view.problem
+      ? view.problem
+      : view.timedOut ? "Time was up: you moved straight." : "";
 
     const outcome = this.field("outcome");
     if (view.result) {
