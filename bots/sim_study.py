@@ -24,12 +24,14 @@ from bots.driver import Simulation, SimulationError, policy_named, simulate
 from bots.local import LocalServer
 
 LABEL = "tab:sim-glmm"
+#: Participants playing at once: more only lengthens the queue at the SQLite write lock.
+CONCURRENCY = 10
 VARIANTS = {"matched": "non_te", "one agent": "non_te_one"}
 NAMES = {"neg_te": "Neg-TE", "non_te": "Non-TE", "pos_te": "Pos-TE"}
 
 
-def sim_protocol(rounds: int, practice: int = 4, turn_seconds: float = 2.0) -> dict:
-    """The default study with shorter waits: bots need no time to read an outcome."""
+def sim_protocol(rounds: int, practice: int = 4, turn_seconds: float = 5.0) -> dict:
+    """The default study (5 s turns), but bots need no time to read an outcome."""
     return {
         "name": "sim-study",
         "blocks": {"rounds": rounds},
@@ -198,7 +200,7 @@ def run(
         base = Path(workdir or tmp)
         for name, policy in VARIANTS.items():
             folder = base / name.replace(" ", "-")
-            size = concurrency or participants
+            size = concurrency or min(participants, CONCURRENCY)
             variant = run_variant(name, policy, participants, rounds, folder, seed, size, progress)
             study.variants.append(variant)
     study.wall_seconds = time.perf_counter() - start

@@ -20,7 +20,7 @@ PARTICIPANTS, ROUNDS, PRACTICE = 6, 8, 2
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    protocol = sim_study.sim_protocol(ROUNDS, practice=PRACTICE)
+    protocol = sim_study.sim_protocol(ROUNDS, practice=PRACTICE, turn_seconds=2.0)
     with LocalServer(tmp_path_factory.mktemp("bots"), protocol) as running:
         yield running
 
