@@ -124,7 +124,7 @@ class PowerResult:
                 if c in (condition, OMNIBUS[0]):
                     ax.plot(self.table.index, 100 * self.table[(c, k)], marker="o", label=k)
             ax.axhline(80, color="grey", linestyle="--", linewidth=1)
-            ax.set(title=condition, xlabel="participants", ylim=(0, 100))
+            ax.set(title=condition, xlabel="participants", ylim=(0, 100), xticks=self.table.index)
             ax.legend(fontsize=8)
         axes[0].set_ylabel(f"power (%), Tukey p < {self.alpha}")
         fig.tight_layout()
