@@ -29,6 +29,7 @@ GOAL_P99_MS = 50.0
 
 
 def run_level(concurrency: int, seconds: float, database_url: str | None) -> dict:
+    load_before = os.getloadavg()[0]
     with (
         tempfile.TemporaryDirectory(prefix="corridor-load-") as tmp,
         LocalServer(Path(tmp), {"name": "load"}, database_url) as server,
@@ -51,6 +52,7 @@ def run_level(concurrency: int, seconds: float, database_url: str | None) -> dic
     return {
         "concurrency": concurrency,
         "seconds": seconds,
+        "load_average_before": load_before,
         "backend": "sqlite" if database_url is None else database_url.split(":")[0],
         "moves": len(tally.latencies),
         "moves_per_second": len(tally.latencies) / summary["wall_seconds"],
@@ -75,8 +77,8 @@ def markdown(result: dict) -> str:
         f"{GOAL_P99_MS:.0f} ms at 100 participants.",
         "",
         "| participants | moves/s | requests/s | p50 (ms) | p95 (ms) | p99 (ms) | timeouts | "
-        "errors | lost turns | duplicated turns | turns checked |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "errors | lost turns | duplicated turns | turns checked | load avg before |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result["levels"]:
         q = r["turn_latency_ms"]
@@ -84,9 +86,15 @@ def markdown(result: dict) -> str:
             f"| {r['concurrency']} | {r['moves_per_second']:.1f} | "
             f"{r['requests_per_second']:.1f} | {q['p50']:.1f} | {q['p95']:.1f} | "
             f"{q['p99']:.1f} | {r['timeouts']} | {r['errors']} | {r['lost_turns']} | "
-            f"{r['duplicated_turns']} | {r['turns_checked']} |"
+            f"{r['duplicated_turns']} | {r['turns_checked']} | {r['load_average_before']:.1f} |"
         )
-    lines += ["", f"Load average (1 min) at the end: {result['load_average']:.2f}.", ""]
+    lines += [
+        "",
+        f"Load average (1 min) at the end: {result['load_average']:.2f}. The machine is shared: a "
+        "load average above 2 before a level means other work took the cores, and the figures "
+        "of that level say more about the machine than about the server.",
+        "",
+    ]
     return "\n".join(lines)
 
 
