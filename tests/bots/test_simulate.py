@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import json
 
+import pandas as pd
 import pytest
 
 import corridor
-from analysis.data import validate_rounds, validate_surveys
+from analysis.data import load_from_db, validate_rounds, validate_surveys
 from analysis.pipeline import analyse
 from bots import sim_study
 from bots.check import check_export, read_csv
@@ -84,6 +85,20 @@ def test_the_glmm_fits_the_export(played):
     assert analysis.results.converged
     assert analysis.results.n_groups == PARTICIPANTS
     assert len(analysis.contrasts) == 6
+
+
+def test_analysis_reads_the_live_study_database_like_the_export(server, played):
+    _, _, exports = played
+    rounds, surveys = load_from_db(server.database_url)
+    from_csv = validate_rounds(exports["rounds"])
+    columns = ["participant_id", "opponent", "condition", "block_order", "round_index", "success"]
+    key = ["participant_id", "block_order", "round_index"]
+    pd.testing.assert_frame_equal(
+        rounds[columns].sort_values(key).reset_index(drop=True),
+        from_csv[columns].sort_values(key).reset_index(drop=True),
+        check_dtype=False,
+    )
+    assert len(surveys) == len(validate_surveys(exports["surveys"]))
 
 
 def test_corridor_simulate_plays_as_a_human_and_summarises(server, tmp_path, capsys):
