@@ -13,6 +13,7 @@ $(STAMP): pyproject.toml $(wildcard */__init__.py)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m agents.kernel  # compile the training kernel once, into numba's cache
 	touch $(STAMP)
 
 # Migrates ./corridor.sqlite, makes a study of the default protocol (shipped opponents) if there

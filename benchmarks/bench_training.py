@@ -95,7 +95,8 @@ def main() -> None:
         f"| compiled kernel, 36 runs threaded over the cores | {batch:,.0f} episodes/s |",
         f"| `corridor reproduce table1 --seeds 6` (36 x 30000 episodes + evaluation), "
         f"numba cache warm | {warm:.2f} s |",
-        f"| the same with an empty numba cache (includes compiling) | {cold:.2f} s |",
+        f"| the same with an empty numba cache (compiles first; `make install` does that once) "
+        f"| {cold:.2f} s |",
         f"| speed-up of the 36-run batch over plain Python | {speedup:,}x |",
         "",
         "Goal: Table I in under 20 s of wall time.",
