@@ -14,7 +14,24 @@ from server.db import make_engine, make_sessionmaker, migrate
 from server.errors import ServiceError
 from server.opponents import OpponentPool
 from server.routers import admin, exports, game, participants
+from server.schemas import Message
+from server.security import SecurityMiddleware
 from server.settings import Settings, get_settings
+
+#: Every error an API route may answer with: a JSON body with a readable ``detail``.
+ERROR_RESPONSES = {
+    code: {"model": Message, "description": why}
+    for code, why in (
+        (400, "the request breaks a rule of the study"),
+        (401, "token missing or wrong"),
+        (404, "no such study or participant"),
+        (409, "the request does not fit the current state"),
+        (413, "body too large"),
+        (415, "body not JSON"),
+        (422, "body or parameters malformed"),
+        (429, "too many requests"),
+    )
+}
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -45,11 +62,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse({"detail": detail or "invalid request"}, status_code=422)
 
     for module in (participants, game, admin, exports):
-        app.include_router(module.router)
+        app.include_router(module.router, responses=ERROR_RESPONSES)
 
     @app.get("/admin", include_in_schema=False)
     def _admin_page():
         return RedirectResponse("/admin.html")
 
     app.mount("/", StaticFiles(directory=settings.static_dir, html=True), name="static")
+    app.add_middleware(SecurityMiddleware, max_body_bytes=settings.max_body_bytes)
     return app

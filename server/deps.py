@@ -14,6 +14,7 @@ from server.errors import Unauthorized
 from server.models import Participant
 from server.opponents import OpponentPool
 from server.services.participants import by_token
+from server.settings import Settings
 
 
 def get_session(request: Request) -> Iterator[Session]:
@@ -35,7 +36,12 @@ def _bearer(authorization: str | None) -> str | None:
     return None
 
 
+def get_app_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
 SessionDep = Annotated[Session, Depends(get_session)]
+SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 PoolDep = Annotated[OpponentPool, Depends(get_pool)]
 NowDep = Annotated[datetime, Depends(get_now)]
 

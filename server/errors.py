@@ -21,3 +21,7 @@ class Conflict(ServiceError):
 
 class Unauthorized(ServiceError):
     status_code = 401
+
+
+class TooManyRequests(ServiceError):
+    status_code = 429

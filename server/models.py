@@ -86,6 +86,9 @@ class Participant(Base):
     user_agent: Mapped[str | None] = mapped_column(String(300))
     completed_at: Mapped[datetime | None]
     protocol_sha256: Mapped[str] = mapped_column(String(64))
+    #: The move rate limit's window (see ``services.ratelimit``).
+    move_window_start: Mapped[datetime | None]
+    move_count: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
 
     study: Mapped[Study] = relationship(back_populates="participants")
     blocks: Mapped[list[Block]] = relationship(

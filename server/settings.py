@@ -22,6 +22,13 @@ class Settings(BaseSettings):
     #: Experimenter token; generated (and printed) at start when not set.
     admin_token: str | None = None
     static_dir: Path = STATIC_DIR
+    #: uvicorn worker processes; more than one needs a database server (PostgreSQL).
+    workers: int = 1
+    #: Largest request body accepted (a protocol upload is the largest, a few KiB).
+    max_body_bytes: int = 256 * 1024
+    #: Moves one participant may send per window; a person sends at most one a turn.
+    move_rate_limit: int = 300
+    move_rate_window_seconds: float = 60.0
 
 
 @cache

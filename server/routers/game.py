@@ -4,9 +4,9 @@ from fastapi import APIRouter
 
 from agents.rules import TURNS
 from server import schemas
-from server.deps import NowDep, ParticipantDep, PoolDep, SessionDep
+from server.deps import NowDep, ParticipantDep, PoolDep, SessionDep, SettingsDep
 from server.errors import Conflict
-from server.services import game, views
+from server.services import game, ratelimit, views
 
 router = APIRouter(prefix="/api/game", tags=["game"])
 
@@ -43,7 +43,11 @@ def move(
     session: SessionDep,
     pool: PoolDep,
     now: NowDep,
+    settings: SettingsDep,
 ):
+    ratelimit.spend_move(
+        session, participant, now, settings.move_rate_limit, settings.move_rate_window_seconds
+    )
     turn = game.submit_move(session, pool, participant, game.Move(**body.model_dump()), now)
     round_ = turn.round
     ended = turn.index == TURNS and round_.ended_at is not None

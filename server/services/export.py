@@ -5,7 +5,8 @@
 - turns: one row per resolved turn, practice included (``block_order`` 0, opponent ``random``).
 - surveys: long form, ``participant_id, opponent, block_order, item, response``.
 - participants: one row per participant, with recruitment ids and the artefacts played.
-Expired turns are resolved before exporting (see ``game.advance``).
+Expired turns are resolved before exporting (see ``game.advance``). Text cells that a
+spreadsheet would read as a formula are neutralised (see :func:`neutralise`).
 """
 
 from __future__ import annotations
@@ -216,10 +217,24 @@ _SOURCES = {
 }
 
 
+#: A cell starting with one of these is a formula to a spreadsheet (CSV injection).
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r", "\n", "|")
+
+
+def neutralise(value):
+    """Text a spreadsheet would run as a formula, prefixed with ``'`` so it stays text.
+
+    Only strings are touched: numbers (negative ones too) stay numbers.
+    """
+    if isinstance(value, str) and value.startswith(FORMULA_STARTS):
+        return "'" + value
+    return value
+
+
 def export_csv(session: Session, study: Study, kind: str) -> str:
     columns, rows = _SOURCES[kind]
     out = io.StringIO()
     writer = csv.DictWriter(out, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
-    writer.writerows(rows(session, study))
+    writer.writerows({k: neutralise(v) for k, v in row.items()} for row in rows(session, study))
     return out.getvalue()
