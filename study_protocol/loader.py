@@ -68,8 +68,10 @@ def load_protocol(path: Path | str | None = None) -> LoadedProtocol:
         data = json.loads(path.read_text())
     except FileNotFoundError:
         raise ProtocolError(f"protocol file {path} does not exist") from None
-    except json.JSONDecodeError as error:
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise ProtocolError(f"protocol file {path} is not valid JSON: {error}") from None
+    except OSError as error:
+        raise ProtocolError(f"protocol file {path} cannot be read: {error.strerror}") from None
     if not isinstance(data, dict):
         raise ProtocolError(f"protocol file {path} must hold a JSON object")
     return parse_protocol(data, base=path.parent)
