@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import json
+import os
 from datetime import UTC, datetime
+from pathlib import Path
 
 
 def register(subparsers) -> None:
@@ -19,7 +22,32 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--protocol", help="protocol file of the study to run (default: the shipped default)"
     )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        help="uvicorn worker processes (default 1; more need PostgreSQL, see docs/deployment.md)",
+    )
     parser.set_defaults(run=serve)
+
+    backup_parser = subparsers.add_parser(
+        "backup",
+        help="copy a live study database consistently",
+        description="Copy the database as of one moment while the server keeps running: SQLite "
+        "through its online backup API (then integrity-checked), PostgreSQL through pg_dump.",
+    )
+    backup_parser.add_argument("destination", help="new file to write")
+    backup_parser.add_argument("--db", help="database URL (default: CORRIDOR_DATABASE_URL)")
+    backup_parser.set_defaults(run=run_backup)
+
+    check_parser = subparsers.add_parser(
+        "check",
+        help="verify a study database's integrity",
+        description="Check every round has 5 turns that follow the rules, scores add up, and "
+        "blocks are complete or flagged. Exit status 1 when an error is found.",
+    )
+    check_parser.add_argument("--db", help="database URL (default: CORRIDOR_DATABASE_URL)")
+    check_parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    check_parser.set_defaults(run=run_check)
 
 
 def ensure_study(sessions, loaded):
@@ -54,6 +82,7 @@ def serve(args: argparse.Namespace) -> int:
             ("port", args.port),
             ("database_url", args.db),
             ("protocol_file", args.protocol),
+            ("workers", args.workers),
         )
         if value is not None
     }
@@ -68,5 +97,63 @@ def serve(args: argparse.Namespace) -> int:
     print(f"Study {study.name!r} (code {study.code}, protocol {loaded.sha256[:12]})", flush=True)
     print(f"Experimenter: {base}/admin.html#token={app.state.admin_token}", flush=True)
     print(f"Participants: {base}/?study={study.code}", flush=True)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning")
+    if settings.workers > 1:
+        # Each worker builds its own app from the same settings, handed over in the
+        # environment; the token is fixed here so that every worker accepts the same one.
+        settings = settings.model_copy(update={"admin_token": app.state.admin_token})
+        os.environ.update(settings.as_environment())
+        app.state.engine.dispose()
+        uvicorn.run(
+            "server.app:create_app",
+            factory=True,
+            host=settings.host,
+            port=settings.port,
+            workers=settings.workers,
+            log_level="warning",
+        )
+    else:
+        uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning")
     return 0
+
+
+def _database_url(args) -> str:
+    from server.settings import Settings
+
+    return args.db or Settings().database_url
+
+
+def run_backup(args: argparse.Namespace) -> int:
+    from corridor import CommandError
+    from server.services.backup import BackupError, backup
+
+    url = _database_url(args)
+    try:
+        written = backup(url, Path(args.destination))
+    except BackupError as error:
+        raise CommandError(str(error)) from None
+    print(f"backed up {url} to {written} ({written.stat().st_size} bytes)")
+    return 0
+
+
+def run_check(args: argparse.Namespace) -> int:
+    from sqlalchemy import inspect
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from corridor import CommandError
+    from server.db import make_engine, make_sessionmaker
+    from server.services.backup import BackupError, sqlite_path
+    from server.services.integrity import check
+
+    url = _database_url(args)
+    try:
+        if url.startswith("sqlite") and not sqlite_path(url).is_file():
+            raise CommandError(f"no database file {sqlite_path(url)}")
+        engine = make_engine(url)
+        if "turns" not in inspect(engine).get_table_names():
+            raise CommandError(f"{url} is not a Corridor database (no turns table)")
+        with make_sessionmaker(engine)() as session:
+            report = check(session)
+    except (BackupError, SQLAlchemyError) as error:
+        raise CommandError(f"cannot read {url}: {error}") from None
+    print(json.dumps(report.to_dict(), indent=2) if args.json else report.to_text())
+    return 0 if report.ok else 1

@@ -30,6 +30,14 @@ class Settings(BaseSettings):
     move_rate_limit: int = 300
     move_rate_window_seconds: float = 60.0
 
+    def as_environment(self) -> dict[str, str]:
+        """These settings as the ``CORRIDOR_*`` variables that give them back (for workers)."""
+        return {
+            f"CORRIDOR_{name.upper()}": str(value)
+            for name, value in self.model_dump().items()
+            if value is not None
+        }
+
 
 @cache
 def get_settings() -> Settings:
