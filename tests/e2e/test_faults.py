@@ -1,0 +1,262 @@
+"""Nothing lost: a real server process is killed with SIGKILL at random moments while simulated
+participants play, and restarted; they retry what went unanswered and finish.
+
+Afterwards every turn whose move was acknowledged is in the database exactly once, as sent; no
+turn is there twice or without having been sent; no participant's game ever went back; everyone
+completes; and ``corridor check`` finds nothing wrong.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+import corridor
+from bots.local import free_port
+from study_protocol import SURVEY_ITEMS
+from tests.conftest import write_protocol
+
+PARTICIPANTS = 6
+KILLS = 3
+PROTOCOL = {
+    "blocks": {"rounds": 5},
+    "practice": {"rounds": 2},
+    # Turns long enough to outlast a restart: a timeout would be the server's choice, not a loss.
+    "timing": {"turn_seconds": 30.0, "grace_seconds": 0.3, "outcome_seconds": 0.1},
+}
+ADMIN_TOKEN = "fault-test-admin-token"
+#: Every wait in this test is bounded by this many seconds.
+RUN_SECONDS = 180
+
+
+class Server:
+    """``corridor serve`` in a child process that can be killed and started again (same port)."""
+
+    def __init__(self, folder: Path, database_url: str, protocol: Path, workers: int = 1):
+        self.folder, self.database_url, self.protocol = folder, database_url, protocol
+        self.port = free_port()
+        self.base_url = f"http://127.0.0.1:{self.port}"
+        self.workers = workers
+        self.process: subprocess.Popen | None = None
+        self.starts = 0
+
+    def start(self) -> None:
+        env = {**os.environ, "CORRIDOR_ADMIN_TOKEN": ADMIN_TOKEN}
+        args = ["serve", "--host", "127.0.0.1", "--port", str(self.port), "--db"]
+        args += [self.database_url, "--protocol", str(self.protocol)]
+        args += ["--workers", str(self.workers)]
+        self.starts += 1
+        log = open(self.folder / f"server-{self.starts}.log", "w")  # noqa: SIM115 (child's)
+        self.process = subprocess.Popen(
+            [sys.executable, "-c", "import corridor, sys; sys.exit(corridor.main())", *args],
+            env=env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,  # its workers share its process group: killed together
+        )
+        stop = time.monotonic() + 60
+        while time.monotonic() < stop:
+            assert self.process.poll() is None, self.folder / f"server-{self.starts}.log"
+            try:
+                if httpx.get(f"{self.base_url}/api/admin/studies", headers=ADMIN, timeout=1):
+                    return
+            except httpx.HTTPError:
+                time.sleep(0.05)
+        raise AssertionError("the server did not come up")
+
+    def kill(self) -> None:
+        os.killpg(self.process.pid, signal.SIGKILL)
+        self.process.wait(10)
+
+    def stop(self) -> None:
+        if self.process and self.process.poll() is None:
+            os.killpg(self.process.pid, signal.SIGTERM)
+            try:
+                self.process.wait(10)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+    def study(self) -> str:
+        return httpx.get(f"{self.base_url}/api/admin/studies", headers=ADMIN).json()[-1]["code"]
+
+
+ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+
+
+@dataclass
+class Participant:
+    """Plays as a browser that retries: a request that got no answer is sent again, unchanged."""
+
+    base_url: str
+    token: str
+    participant_id: str
+    rng: np.random.Generator
+    acknowledged: dict[tuple[int, int, int], str] = field(default_factory=dict)
+    retries: int = 0
+    went_back: list[str] = field(default_factory=list)
+    finished: bool = False
+
+    def call(self, client: httpx.Client, method: str, path: str, body=None) -> httpx.Response:
+        headers = {"Authorization": f"Bearer {self.token}"}
+        stop = time.monotonic() + RUN_SECONDS
+        while time.monotonic() < stop:
+            try:
+                r = client.request(method, path, json=body, headers=headers, timeout=10)
+                if r.status_code < 500:
+                    return r
+            except httpx.TransportError:
+                pass
+            self.retries += 1
+            time.sleep(0.05)
+        raise AssertionError(f"{method} {path}: no answer within {RUN_SECONDS} s")
+
+    def play(self) -> None:
+        last = (0, 0, 0)
+        with httpx.Client(base_url=self.base_url) as client:
+            state = self.call(client, "GET", "/api/participant").json()
+            for _ in range(2000):  # far more steps than the protocol needs
+                stage = state["stage"]
+                if stage == "complete":
+                    self.finished = True
+                    return
+                path, body = {
+                    "demographics": (
+                        "/api/participant/demographics",
+                        {"age": 30, "gender": "Male"},
+                    ),
+                    "instructions": ("/api/participant/instructions", None),
+                    "debrief": ("/api/participant/debrief", None),
+                    "survey": (
+                        "/api/participant/survey",
+                        {"block": state["block"], "responses": dict.fromkeys(SURVEY_ITEMS, 4)},
+                    ),
+                }.get(stage, (None, None))
+                game = state["game"]
+                if path is None and game["status"] == "ready":
+                    path = "/api/game/start"
+                elif path is None and game["status"] == "outcome":
+                    time.sleep(game["opens_in"])
+                    state = self.call(client, "GET", "/api/participant").json()
+                    continue
+                elif path is None:
+                    key = (game["block"], game["round"]["index"], game["turn"])
+                    if key <= last:
+                        self.went_back.append(f"{key} after {last}")
+                    time.sleep(float(self.rng.uniform(0.0, 0.04)))  # thinking
+                    action = str(self.rng.choice(["left", "straight", "right"]))
+                    path = "/api/game/moves"
+                    body = dict(zip(("block", "round", "turn"), key, strict=True))
+                    body["action"] = action
+                r = self.call(client, "POST", path, body)
+                if r.status_code == 409:  # the first try went through before the answer was lost
+                    state = self.call(client, "GET", "/api/participant").json()
+                    continue
+                assert r.status_code == 200, r.text
+                if path == "/api/game/moves":
+                    self.acknowledged[key] = action
+                    last = key
+                    state = r.json()["state"]
+                else:
+                    state = r.json()
+        raise AssertionError("the participant did not finish")
+
+
+def _database_turns(path: Path) -> dict[str, list[tuple]]:
+    with sqlite3.connect(path) as db:
+        rows = db.execute(
+            'SELECT p.public_id, b.position, r."index", t."index", t.participant_action,'
+            " t.timed_out FROM turns t JOIN rounds r ON r.id = t.round_id"
+            " JOIN blocks b ON b.id = r.block_id JOIN participants p ON p.id = b.participant_id"
+            " WHERE t.resolved_at IS NOT NULL"
+        ).fetchall()
+    turns: dict[str, list[tuple]] = {}
+    for pid, *rest in rows:
+        turns.setdefault(pid, []).append(tuple(rest))
+    return turns
+
+
+def run_with_kills(folder: Path, database_url: str, seed: int, workers: int = 1) -> dict:
+    rng = np.random.default_rng(seed)
+    protocol = write_protocol(folder / "protocol", "faults", **PROTOCOL)
+    server = Server(folder, database_url, protocol, workers)
+    server.start()
+    try:
+        code = server.study()
+        players = []
+        for i in range(PARTICIPANTS):
+            r = httpx.post(f"{server.base_url}/api/studies/{code}/participants",
+                           json={"consent": True, "url_params": {}})  # fmt: skip
+            body = r.json()
+            players.append(
+                Participant(
+                    server.base_url,
+                    body["token"],
+                    body["state"]["participant_id"],
+                    np.random.default_rng([seed, i]),
+                )
+            )
+        threads = [threading.Thread(target=p.play, daemon=True) for p in players]
+        for t in threads:
+            t.start()
+        kills = []
+        for _ in range(KILLS):
+            time.sleep(float(rng.uniform(0.3, 2.5)))
+            if not any(t.is_alive() for t in threads):
+                break
+            moves_before = sum(len(p.acknowledged) for p in players)
+            server.kill()
+            kills.append(moves_before)
+            server.start()
+        for t in threads:
+            t.join(RUN_SECONDS)
+    finally:
+        server.stop()
+    return {"players": players, "kills": kills, "starts": server.starts}
+
+
+def assert_nothing_lost(outcome: dict, turns: dict[str, list[tuple]]) -> None:
+    players = outcome["players"]
+    assert all(p.finished for p in players), [len(p.acknowledged) for p in players]
+    assert not [p.went_back for p in players if p.went_back]
+    for p in players:
+        rows = turns[p.participant_id]
+        keys = [row[:3] for row in rows]
+        assert len(keys) == len(set(keys)), "a turn is in the database twice"
+        recorded = {row[:3]: (row[3], row[4]) for row in rows}
+        for key, action in p.acknowledged.items():
+            assert recorded[key] == (action, 0), (p.participant_id, key)
+        assert set(recorded) == set(p.acknowledged), "a turn nobody sent (or a timeout)"
+        assert len(rows) == 5 * (PROTOCOL["practice"]["rounds"] + 3 * PROTOCOL["blocks"]["rounds"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_sigkill_mid_block_loses_and_doubles_nothing(tmp_path, seed, capsys):
+    database = tmp_path / "study.sqlite"
+    outcome = run_with_kills(tmp_path, f"sqlite:///{database}", seed)
+    assert len(outcome["kills"]) == KILLS, "the participants finished before every kill"
+    assert all(k > 0 for k in outcome["kills"])  # killed mid-play, with turns acknowledged
+    assert_nothing_lost(outcome, _database_turns(database))
+    assert sum(p.retries for p in outcome["players"]) > 0  # requests were in fact cut off
+    assert corridor.main(["check", "--db", f"sqlite:///{database}", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["ok"] and not report["flags"]
+    with capsys.disabled():
+        acknowledged = sum(len(p.acknowledged) for p in outcome["players"])
+        retries = sum(p.retries for p in outcome["players"])
+        print(
+            f"\nseed {seed}: killed after {outcome['kills']} acknowledged turns; "
+            f"{acknowledged} turns, {retries} retried requests, all in the database once"
+        )
