@@ -97,22 +97,18 @@ def serve(args: argparse.Namespace) -> int:
     print(f"Study {study.name!r} (code {study.code}, protocol {loaded.sha256[:12]})", flush=True)
     print(f"Experimenter: {base}/admin.html#token={app.state.admin_token}", flush=True)
     print(f"Participants: {base}/?study={study.code}", flush=True)
+    # Browsers and bots keep connections open between turns; do not drop them after 5 s idle.
+    options = {"host": settings.host, "port": settings.port, "log_level": "warning"}
+    options["timeout_keep_alive"] = 30
     if settings.workers > 1:
         # Each worker builds its own app from the same settings, handed over in the
         # environment; the token is fixed here so that every worker accepts the same one.
         settings = settings.model_copy(update={"admin_token": app.state.admin_token})
         os.environ.update(settings.as_environment())
         app.state.engine.dispose()
-        uvicorn.run(
-            "server.app:create_app",
-            factory=True,
-            host=settings.host,
-            port=settings.port,
-            workers=settings.workers,
-            log_level="warning",
-        )
+        uvicorn.run("server.app:create_app", factory=True, workers=settings.workers, **options)
     else:
-        uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning")
+        uvicorn.run(app, **options)
     return 0
 
 

@@ -36,6 +36,7 @@ PROTOCOL = {
     # Turns long enough to outlast a restart: a timeout would be the server's choice, not a loss.
     "timing": {"turn_seconds": 30.0, "grace_seconds": 0.3, "outcome_seconds": 0.1},
 }
+TURNS_EACH = 5 * (PROTOCOL["practice"]["rounds"] + 3 * PROTOCOL["blocks"]["rounds"])
 ADMIN_TOKEN = "fault-test-admin-token"
 #: Every wait in this test is bounded by this many seconds.
 RUN_SECONDS = 180
@@ -211,13 +212,17 @@ def run_with_kills(folder: Path, database_url: str, seed: int, workers: int = 1)
         for t in threads:
             t.start()
         kills = []
-        for _ in range(KILLS):
-            time.sleep(float(rng.uniform(0.3, 2.5)))
-            if not any(t.is_alive() for t in threads):
-                break
-            moves_before = sum(len(p.acknowledged) for p in players)
+        total = PARTICIPANTS * TURNS_EACH
+        # Random moments, drawn as how far the participants have got (so they fall mid-play
+        # however fast the machine is), each plus a random fraction of a second.
+        for target in sorted(rng.integers(total // 20, total * 3 // 4, size=KILLS)):
+            stop = time.monotonic() + RUN_SECONDS
+            while sum(len(p.acknowledged) for p in players) < target:
+                assert time.monotonic() < stop and any(t.is_alive() for t in threads)
+                time.sleep(0.01)
+            time.sleep(float(rng.uniform(0.0, 0.3)))
+            kills.append(sum(len(p.acknowledged) for p in players))
             server.kill()
-            kills.append(moves_before)
             server.start()
         for t in threads:
             t.join(RUN_SECONDS)
@@ -238,7 +243,7 @@ def assert_nothing_lost(outcome: dict, turns: dict[str, list[tuple]]) -> None:
         for key, action in p.acknowledged.items():
             assert recorded[key] == (action, 0), (p.participant_id, key)
         assert set(recorded) == set(p.acknowledged), "a turn nobody sent (or a timeout)"
-        assert len(rows) == 5 * (PROTOCOL["practice"]["rounds"] + 3 * PROTOCOL["blocks"]["rounds"])
+        assert len(rows) == TURNS_EACH
 
 
 @pytest.mark.slow
@@ -246,8 +251,8 @@ def assert_nothing_lost(outcome: dict, turns: dict[str, list[tuple]]) -> None:
 def test_sigkill_mid_block_loses_and_doubles_nothing(tmp_path, seed, capsys):
     database = tmp_path / "study.sqlite"
     outcome = run_with_kills(tmp_path, f"sqlite:///{database}", seed)
-    assert len(outcome["kills"]) == KILLS, "the participants finished before every kill"
-    assert all(k > 0 for k in outcome["kills"])  # killed mid-play, with turns acknowledged
+    assert len(outcome["kills"]) == KILLS
+    assert all(0 < k < PARTICIPANTS * TURNS_EACH for k in outcome["kills"])  # mid-play
     assert_nothing_lost(outcome, _database_turns(database))
     assert sum(p.retries for p in outcome["players"]) > 0  # requests were in fact cut off
     assert corridor.main(["check", "--db", f"sqlite:///{database}", "--json"]) == 0
