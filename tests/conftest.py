@@ -61,3 +61,16 @@ def pytest_addoption(parser):
         default=None,
         help="folder to which the browser test also writes its screenshots (e.g. docs/screenshots)",
     )
+
+
+@pytest.fixture(scope="session")
+def postgres():
+    """A PostgreSQL server for the session (see tests/postgres.py)."""
+    from tests.postgres import PostgresCluster, binaries
+
+    bin_dir = binaries()
+    if bin_dir is None:
+        pytest.skip("PostgreSQL is not installed (`make test` installs Debian's postgresql)")
+    cluster = PostgresCluster(bin_dir).start()
+    yield cluster
+    cluster.stop()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import delete, func, select
+from sqlalchemy import case, delete, func, select
 from sqlalchemy.orm import Session
 
 from server import schemas
@@ -29,9 +29,9 @@ def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
             select(
                 Round.block_id,
                 func.count(Round.id),
-                func.sum(func.coalesce(Round.participant_success, 0)),
+                func.sum(case((Round.participant_success, 1), else_=0)),
                 func.sum(Round.timed_out_turns),
-                func.sum(Round.inactive),
+                func.sum(case((Round.inactive, 1), else_=0)),
                 func.max(Round.ended_at),
             )
             .join(Block)

@@ -29,8 +29,10 @@ def token_hash(token: str) -> str:
 def by_token(session: Session, token: str | None) -> Participant:
     if not token:
         raise Unauthorized("missing participant token (Authorization: Bearer <token>)")
+    # FOR UPDATE (PostgreSQL; SQLite's BEGIN IMMEDIATE already serialises writers): two requests
+    # of one participant, on any two workers, take turns instead of both reading the same turn.
     participant = session.scalar(
-        select(Participant).where(Participant.token_sha256 == token_hash(token))
+        select(Participant).where(Participant.token_sha256 == token_hash(token)).with_for_update()
     )
     if participant is None:
         raise Unauthorized("unknown participant token (withdrawn, or from another database)")
@@ -41,6 +43,9 @@ def enroll(
     session: Session, study: Study, url_params: dict, user_agent: str | None, now: datetime
 ) -> tuple[Participant, str]:
     p = protocol_of(study)
+    # Arrivals take turns (the study's row is the lock), so concurrent ones on several workers
+    # see each other's block orders and the counterbalancing holds.
+    session.execute(select(Study.id).where(Study.id == study.id).with_for_update())
     arrival = (
         session.scalar(
             select(func.max(Participant.arrival_index)).where(Participant.study_id == study.id)

@@ -1,4 +1,5 @@
-"""An app on a real SQLite file (migrated by Alembic), driven in-process by TestClient.
+"""An app on a real SQLite file or PostgreSQL database (migrated by Alembic), driven
+in-process by TestClient.
 
 The server's clock is a dependency; tests replace it with :class:`Clock` to move time on
 without sleeping, so deadlines are tested exactly.
@@ -44,8 +45,13 @@ def clock():
     return Clock()
 
 
-@pytest.fixture
-def db_url(tmp_path):
+@pytest.fixture(params=["sqlite", "postgresql"])
+def db_url(request, tmp_path):
+    """Every API test runs on a SQLite file and on a PostgreSQL database of its own."""
+    if request.param == "postgresql":
+        if request.node.get_closest_marker("sqlite_only"):
+            pytest.skip("reads the SQLite file directly")
+        return request.getfixturevalue("postgres").new_database()
     return f"sqlite:///{tmp_path / 'study.sqlite'}"
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sqlite3
 
+import pytest
+
 from tests.server.conftest import ADMIN, Player
 
 
@@ -67,6 +69,7 @@ def test_the_monitor_shows_progress_timeouts_and_success(client, study, clock):
     )
 
 
+@pytest.mark.sqlite_only
 def test_withdrawal_deletes_every_row_and_logs_it(client, study, clock, db_url):
     keep, gone = Player(client, study), Player(client, study)
     for player in (keep, gone):

@@ -13,6 +13,7 @@ from server.services.assignment import round_setup
 from tests.server.conftest import ADMIN, Player
 
 
+@pytest.mark.sqlite_only
 def test_the_six_block_orders_are_used_equally_over_arrivals(client, study, db_url):
     for _ in range(12):
         Player(client, study)

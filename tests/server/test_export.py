@@ -5,6 +5,8 @@ from __future__ import annotations
 import csv
 import io
 
+import pytest
+
 from study_protocol import SURVEY_ITEMS
 from tests.server.conftest import ADMIN, Player
 
@@ -70,6 +72,7 @@ def test_unknown_export_is_a_4xx(client, study):
     assert r.status_code == 422
 
 
+@pytest.mark.sqlite_only
 def test_the_database_views_hold_the_same_rows_as_the_csv(client, study, clock, db_url):
     import sqlite3
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sqlite3
 
+import pytest
+
 from agents import rules
 from tests.server.conftest import Player
 
@@ -13,6 +15,7 @@ def rows(db_url, sql, *args):
         return c.execute(sql, args).fetchall()
 
 
+@pytest.mark.sqlite_only
 def test_a_move_is_committed_with_everything_spec_4_lists(client, study, clock, db_url):
     player = Player(client, study)
     player.to_play()
@@ -76,6 +79,7 @@ def test_refresh_resumes_the_same_turn_with_the_time_left(client, study, clock):
     assert game["turn"] == 1 and abs(game["seconds_left"] - 1.75) < 1e-6
 
 
+@pytest.mark.sqlite_only
 def test_a_closed_tab_does_not_stop_the_clock(client, study, clock, db_url):
     player = Player(client, study)
     player.to_play()
@@ -86,6 +90,7 @@ def test_a_closed_tab_does_not_stop_the_clock(client, study, clock, db_url):
     assert rows(db_url, "select count(*) from turns where timed_out = 1") == [(2,)]
 
 
+@pytest.mark.sqlite_only
 def test_a_repeated_move_is_idempotent_and_a_different_one_refused(client, study, clock, db_url):
     player = Player(client, study)
     player.to_play()
@@ -137,6 +142,7 @@ def test_an_absent_participant_plays_out_practice_and_waits_at_the_next_block(cl
     assert state["game"]["status"] == "ready"
 
 
+@pytest.mark.sqlite_only
 def test_three_idle_rounds_pause_the_game_and_are_flagged(client, tmp_path, clock, db_url):
     from tests.server.conftest import create_study, protocol_content
 

@@ -16,6 +16,12 @@ from bots.local import LocalServer
 from tests.server.conftest import Player
 
 
+@pytest.fixture
+def db_url(tmp_path):
+    """SQLite only: the damage below is done with sqlite3 (the check itself is SQL-generic)."""
+    return f"sqlite:///{tmp_path / 'study.sqlite'}"
+
+
 def _check(capsys, url) -> tuple[int, dict]:
     status = corridor.main(["check", "--db", url, "--json"])
     return status, json.loads(capsys.readouterr().out)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sqlite3
 
+import pytest
+
 from agents.rules import OBJECTIVES
 from tests.server.conftest import Player
 
@@ -13,6 +15,7 @@ def query(db_url, sql, *args):
         return c.execute(sql, args).fetchall()
 
 
+@pytest.mark.sqlite_only
 def test_consent_to_completion(client, study, clock, db_url):
     player = Player(client, study, {"PROLIFIC_PID": "pp1", "STUDY_ID": "s1", "SESSION_ID": "x9"})
     assert player.state["stage"] == "demographics"
@@ -47,6 +50,7 @@ def test_consent_to_completion(client, study, clock, db_url):
         assert score == successes, block_id
 
 
+@pytest.mark.sqlite_only
 def test_each_group_of_4_rounds_holds_every_objective_pair_once(client, tmp_path, clock, db_url):
     from tests.server.conftest import create_study, protocol_content
 

@@ -71,6 +71,7 @@ def test_junk_never_gets_a_500(app, client, study, clock, as_admin):
     assert player.move("left")["turn"]["index"] == 1
 
 
+@pytest.mark.sqlite_only
 def test_a_missing_artefact_is_a_503_and_records_nothing(client, study, clock, db_url, tmp_path):
     player = Player(client, study)
     player.to_play()

@@ -12,14 +12,15 @@ import base64
 import csv
 import io
 import json
-import sqlite3
 
 import pytest
 from fastapi.testclient import TestClient
 
 import server.deps
 from server.app import create_app
+from server.db import make_engine
 from server.deps import get_now
+from server.models import Base
 from server.settings import Settings
 from tests.conftest import ADMIN_TOKEN
 from tests.server.conftest import ADMIN, Player
@@ -32,8 +33,13 @@ def test_participant_tokens_carry_at_least_128_random_bits(client, study, db_url
         raw = base64.urlsafe_b64decode(token + "=" * (-len(token) % 4))
         assert len(raw) * 8 >= 128
     # Only a hash is stored: a copy of the database does not hand out sessions.
-    with sqlite3.connect(db_url.removeprefix("sqlite:///")) as db:
-        dump = "\n".join(db.iterdump())
+    engine = make_engine(db_url)
+    with engine.connect() as db:
+        dump = "\n".join(
+            str(row) for table in Base.metadata.sorted_tables for row in db.execute(table.select())
+        )
+    engine.dispose()
+    assert len(dump) > 1000
     assert not any(token in dump for token in tokens)
 
 
