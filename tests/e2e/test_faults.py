@@ -1,5 +1,6 @@
 """Nothing lost: a real server process is killed with SIGKILL at random moments while simulated
-participants play, and restarted; they retry what went unanswered and finish.
+participants play, and restarted; they retry what went unanswered and finish. On SQLite with one
+worker, and on PostgreSQL with two (the whole process group is killed).
 
 Afterwards every turn whose move was acknowledged is in the database exactly once, as sent; no
 turn is there twice or without having been sent; no participant's game ever went back; everyone
@@ -11,7 +12,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import sqlite3
 import subprocess
 import sys
 import threading
@@ -22,9 +22,11 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from sqlalchemy import text
 
 import corridor
 from bots.local import free_port
+from server.db import make_engine
 from study_protocol import SURVEY_ITEMS
 from tests.conftest import write_protocol
 
@@ -174,17 +176,22 @@ class Participant:
         raise AssertionError("the participant did not finish")
 
 
-def _database_turns(path: Path) -> dict[str, list[tuple]]:
-    with sqlite3.connect(path) as db:
+def _database_turns(url: str) -> dict[str, list[tuple]]:
+    """(block, round, turn, action, timed out) of every resolved turn, by participant."""
+    engine = make_engine(url)
+    with engine.connect() as db:
         rows = db.execute(
-            'SELECT p.public_id, b.position, r."index", t."index", t.participant_action,'
-            " t.timed_out FROM turns t JOIN rounds r ON r.id = t.round_id"
-            " JOIN blocks b ON b.id = r.block_id JOIN participants p ON p.id = b.participant_id"
-            " WHERE t.resolved_at IS NOT NULL"
-        ).fetchall()
+            text(
+                'SELECT p.public_id, b.position, r."index", t."index", t.participant_action,'
+                " t.timed_out FROM turns t JOIN rounds r ON r.id = t.round_id"
+                " JOIN blocks b ON b.id = r.block_id JOIN participants p ON p.id = b.participant_id"
+                " WHERE t.resolved_at IS NOT NULL"
+            )
+        ).all()
+    engine.dispose()
     turns: dict[str, list[tuple]] = {}
-    for pid, *rest in rows:
-        turns.setdefault(pid, []).append(tuple(rest))
+    for pid, block, round_, turn, action, timed_out in rows:
+        turns.setdefault(pid, []).append((block, round_, turn, action, int(timed_out)))
     return turns
 
 
@@ -247,21 +254,28 @@ def assert_nothing_lost(outcome: dict, turns: dict[str, list[tuple]]) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [1, 2, 3])
-def test_sigkill_mid_block_loses_and_doubles_nothing(tmp_path, seed, capsys):
-    database = tmp_path / "study.sqlite"
-    outcome = run_with_kills(tmp_path, f"sqlite:///{database}", seed)
+@pytest.mark.parametrize(
+    ("backend", "seed"),
+    [("sqlite", 1), ("sqlite", 2), ("sqlite", 3), ("postgresql", 4)],  # 3 kills in each run
+)
+def test_sigkill_mid_block_loses_and_doubles_nothing(request, tmp_path, backend, seed, capsys):
+    if backend == "postgresql":
+        url, workers = request.getfixturevalue("postgres").new_database(), 2
+    else:
+        url, workers = f"sqlite:///{tmp_path / 'study.sqlite'}", 1
+    outcome = run_with_kills(tmp_path, url, seed, workers)
     assert len(outcome["kills"]) == KILLS
     assert all(0 < k < PARTICIPANTS * TURNS_EACH for k in outcome["kills"])  # mid-play
-    assert_nothing_lost(outcome, _database_turns(database))
+    assert_nothing_lost(outcome, _database_turns(url))
     assert sum(p.retries for p in outcome["players"]) > 0  # requests were in fact cut off
-    assert corridor.main(["check", "--db", f"sqlite:///{database}", "--json"]) == 0
+    assert corridor.main(["check", "--db", url, "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["ok"] and not report["flags"]
     with capsys.disabled():
         acknowledged = sum(len(p.acknowledged) for p in outcome["players"])
         retries = sum(p.retries for p in outcome["players"])
         print(
-            f"\nseed {seed}: killed after {outcome['kills']} acknowledged turns; "
-            f"{acknowledged} turns, {retries} retried requests, all in the database once"
+            f"\n{url.split(':')[0]} x{workers}, seed {seed}: killed after {outcome['kills']} "
+            f"acknowledged turns; {acknowledged} turns, {retries} retried requests, "
+            "all in the database once"
         )
