@@ -7,39 +7,72 @@ export class ApiError extends Error {
   }
 }
 
+// Answers that mean "the server is not there right now" (a restart, a proxy without upstream).
+const UNAVAILABLE = new Set([502, 503, 504]);
+const sleep = (ms) => new Promise((resolve) => { setTimeout(resolve, ms); });
+
+// Every request but enrolment is safe to send again: the server treats a repeated move as the
+// same move, and a repeated page answer as a conflict the caller resolves by reloading state.
+// So a request that gets no answer is retried, unchanged, with backoff, for up to `retryMs`,
+// and `onConnection(false)` / `onConnection(true)` tell the page it was lost and is back.
 export class Api {
-  constructor({ base = "", token = null, fetchFn = (...a) => fetch(...a) } = {}) {
+  constructor({
+    base = "", token = null, fetchFn = (...a) => fetch(...a), retryMs = 120000,
+    onConnection = () => {},
+  } = {}) {
     this.base = base;
     this.token = token;
     this.fetchFn = fetchFn;
+    this.retryMs = retryMs;
+    this.onConnection = onConnection;
+    this.lost = false;
   }
 
-  async request(method, path, body) {
+  setLost(lost) {
+    if (lost !== this.lost) {
+      this.lost = lost;
+      this.onConnection(!lost);
+    }
+  }
+
+  async request(method, path, body, { retry = true } = {}) {
     const headers = { Accept: "application/json" };
     if (body !== undefined) headers["Content-Type"] = "application/json";
     if (this.token) headers.Authorization = `Bearer ${this.token}`;
-    let response;
-    try {
-      response = await this.fetchFn(this.base + path, {
-        method,
-        headers,
-        body: body === undefined ? undefined : JSON.stringify(body),
-      });
-    } catch (error) {
-      throw new ApiError(0, "The connection to the server was lost.");
+    const init = { method, headers, body: body === undefined ? undefined : JSON.stringify(body) };
+    const giveUp = Date.now() + this.retryMs;
+    let response = null;
+    for (let attempt = 0; ; attempt += 1) {
+      try {
+        response = await this.fetchFn(this.base + path, init);
+      } catch (error) {
+        response = null;
+      }
+      const unanswered = response === null || UNAVAILABLE.has(response.status);
+      if (!unanswered || !retry || Date.now() > giveUp) break;
+      this.setLost(true);
+      await sleep(Math.min(250 * 2 ** attempt, 2000));
     }
+    if (response === null) throw new ApiError(0, "The connection to the server was lost.");
+    this.setLost(false);
     const text = await response.text();
-    const data = text ? JSON.parse(text) : null;
+    let data = null;
+    try {
+      data = text ? JSON.parse(text) : null;
+    } catch {
+      data = { detail: response.statusText };
+    }
     if (!response.ok) throw new ApiError(response.status, data?.detail ?? response.statusText);
     return data;
   }
 
   study(code) { return this.request("GET", `/api/studies/${encodeURIComponent(code)}`); }
   enroll(code, urlParams) {
+    // Not retried: a repeat would enrol the participant twice.
     return this.request("POST", `/api/studies/${encodeURIComponent(code)}/participants`, {
       consent: true,
       url_params: urlParams,
-    });
+    }, { retry: false });
   }
   state() { return this.request("GET", "/api/participant"); }
   demographics(age, gender) {

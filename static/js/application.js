@@ -13,7 +13,12 @@ const screen = document.querySelector("#game");
 const overlay = screen.querySelector("[data-overlay]");
 const params = new URLSearchParams(window.location.search);
 const code = params.get("study");
-const api = new Api();
+const connection = document.querySelector("[data-connection]");
+const api = new Api({
+  onConnection: (up) => {
+    connection.hidden = up;
+  },
+});
 const tokens = new TokenStore(window.localStorage, code);
 const now = () => performance.now();
 

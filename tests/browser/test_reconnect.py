@@ -1,0 +1,63 @@
+"""A lost connection in the browser: the move is sent again unchanged, the page says it is
+reconnecting, and the server counts the move once, whether the request or only its answer
+was lost."""
+
+from __future__ import annotations
+
+import csv
+import io
+
+import pytest
+from playwright.sync_api import Page, expect
+
+pytestmark = pytest.mark.browser
+
+
+def _to_first_turn(page: Page, s) -> None:
+    page.goto(f"{s.base}/?study={s.study}")
+    page.click("[data-test=agree]")
+    page.fill("input[name=age]", "40")
+    page.select_option("select[name=gender]", "Female")
+    page.keyboard.press("Enter")
+    expect(page.locator("h2")).to_have_text("How to play")
+    page.keyboard.press("Enter")
+    expect(page.locator("[data-test=overlay-button]")).to_be_visible()
+    page.keyboard.press("Enter")  # start the practice
+    expect(page.locator("#game")).to_have_attribute("data-turn", "0/1/1")
+
+
+def test_a_lost_connection_is_retried_shown_and_counted_once(page: Page, short_server):
+    s = short_server
+    _to_first_turn(page, s)
+    banner = page.locator("[data-connection]")
+    expect(banner).to_be_hidden()
+    lost = []
+
+    def flaky(route):
+        if len(lost) == 0:  # the move reaches the server, its answer is lost
+            route.fetch()
+            lost.append("answer")
+            route.abort("connectionreset")
+        elif len(lost) < 4:  # the next tries do not get through at all
+            lost.append("request")
+            route.abort("internetdisconnected")
+        else:
+            route.continue_()
+
+    page.route("**/api/game/moves", flaky)
+    page.keyboard.press("ArrowLeft")
+    expect(banner).to_be_visible(timeout=20000)  # after the first answer is lost
+    expect(banner).to_contain_text("Reconnecting")
+    expect(page.locator("#game")).to_have_attribute("data-turn", "0/1/2", timeout=30000)
+    expect(banner).to_be_hidden()
+    assert lost == ["answer", "request", "request", "request"]
+    page.unroute("**/api/game/moves")
+
+    turns = list(csv.DictReader(io.StringIO(
+        s.admin.get(f"/api/admin/studies/{s.study}/export/turns.csv").text
+    )))  # fmt: skip
+    first = [
+        t for t in turns if (t["block_order"], t["round_index"], t["turn_index"]) == ("0", "1", "1")
+    ]
+    assert len(first) == 1
+    assert first[0]["participant_action"] == "left" and first[0]["timed_out"] == "0"
