@@ -1,5 +1,6 @@
 // The experimenter's page: studies, participant links, the live monitor, exports, withdrawals.
 // Everything goes through the admin API with the token from the link (#token=...) or the form.
+// Every value from the server is escaped before it goes into markup, whoever typed it.
 
 import { Api } from "./api.js";
 import { escape } from "./pages.js";
@@ -27,8 +28,8 @@ async function showStudies() {
   $("#studies").hidden = false;
   $("[data-studies] tbody").innerHTML = studies.map((s) => `<tr>
       <td><code>${escape(s.code)}</code></td><td>${escape(s.name)}</td>
-      <td><code title="${s.protocol_sha256}">${s.protocol_sha256.slice(0, 12)}</code></td>
-      <td>${s.participants}</td>
+      <td><code title="${escape(s.protocol_sha256)}">${escape(s.protocol_sha256.slice(0, 12))}</code></td>
+      <td>${escape(s.participants)}</td>
       <td><a href="${escape(s.participant_link)}" data-test="participant-link">${escape(s.participant_link)}</a></td>
       <td><button type="button" data-open="${escape(s.code)}">Monitor</button></td></tr>`).join("");
   const wanted = new URLSearchParams(window.location.search).get("study") ?? studies.at(-1)?.code;
@@ -48,8 +49,8 @@ async function download(code, kind) {
 function progress(p) {
   return `<div class="block-progress">${p.blocks.map((b) => `<span
     class="${b.position === p.current_block && p.stage !== "complete" ? "current" : ""}"
-    title="artefact ${b.artefact_sha256}">${b.position === 0 ? "P" : b.position}
-    ${OPPONENT[b.opponent] ?? b.opponent}: ${b.rounds_played}/${b.rounds},
+    title="artefact ${escape(b.artefact_sha256)}">${b.position === 0 ? "P" : escape(b.position)}
+    ${escape(OPPONENT[b.opponent] ?? b.opponent)}: ${escape(b.rounds_played)}/${escape(b.rounds)},
     ${percent(b.success_rate)}, ${b.timed_out_turns} t/o${b.inactive_rounds ? `, ${b.inactive_rounds} idle` : ""}</span>`).join("")}</div>`;
 }
 
@@ -62,16 +63,16 @@ async function refreshMonitor(code) {
     "Success so far: " + Object.entries(m.success_by_opponent)
       .map(([k, v]) => `${OPPONENT[k] ?? k} ${percent(v)}`).join(", ");
   $("[data-monitor] tbody").innerHTML = m.participants.map((p) => `<tr>
-      <td><code>${p.participant_id}</code></td><td>${p.arrival_index}</td>
-      <td>${p.stage}${p.paused ? ' <span class="paused">paused</span>' : ""}</td>
-      <td>${p.block_order.map((o) => OPPONENT[o] ?? o).join(" → ")}</td>
+      <td><code>${escape(p.participant_id)}</code></td><td>${escape(p.arrival_index)}</td>
+      <td>${escape(p.stage)}${p.paused ? ' <span class="paused">paused</span>' : ""}</td>
+      <td>${escape(p.block_order.map((o) => OPPONENT[o] ?? o).join(" → "))}</td>
       <td>${progress(p)}</td>
       <td>${new Date(p.last_activity).toLocaleTimeString()}</td>
-      <td><button type="button" class="secondary" data-withdraw="${p.participant_id}">Withdraw</button></td>
+      <td><button type="button" class="secondary" data-withdraw="${escape(p.participant_id)}">Withdraw</button></td>
     </tr>`).join("");
   $("[data-withdrawals]").innerHTML = withdrawals.map((w) =>
-    `<li><code>${w.participant_public_id}</code> at ${new Date(w.withdrawn_at).toLocaleString()}:
-      ${escape(w.reason)} (${Object.entries(w.rows_deleted).map(([k, v]) => `${v} ${k}`).join(", ")})</li>`)
+    `<li><code>${escape(w.participant_public_id)}</code> at ${new Date(w.withdrawn_at).toLocaleString()}:
+      ${escape(w.reason)} (${escape(Object.entries(w.rows_deleted).map(([k, v]) => `${v} ${k}`).join(", "))})</li>`)
     .join("") || "<li>None.</li>";
 }
 
