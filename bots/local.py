@@ -46,6 +46,8 @@ class LocalServer:
 
     def __enter__(self) -> LocalServer:
         env = {**os.environ, "CORRIDOR_ADMIN_TOKEN": self.admin_token}
+        # Bots may play at machine speed, far past a person's one move a turn.
+        env.setdefault("CORRIDOR_MOVE_RATE_LIMIT", str(10**9))
         command = [sys.executable, "-c", "import corridor, sys; sys.exit(corridor.main())"]
         args = ["serve", "--host", LOOPBACK, "--port", str(self.port)]
         args += ["--db", self.database_url, "--protocol", str(self.protocol_file)]

@@ -26,8 +26,9 @@ class Settings(BaseSettings):
     workers: int = 1
     #: Largest request body accepted (a protocol upload is the largest, a few KiB).
     max_body_bytes: int = 256 * 1024
-    #: Moves one participant may send per window; a person sends at most one a turn.
-    move_rate_limit: int = 300
+    #: Moves one participant may send per window (10 a second on average); a person sends at
+    #: most one a turn. Simulated participants at machine speed need it raised.
+    move_rate_limit: int = 600
     move_rate_window_seconds: float = 60.0
 
     def as_environment(self) -> dict[str, str]:
