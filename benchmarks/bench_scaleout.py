@@ -99,6 +99,13 @@ def main() -> None:
             f"| {r['backend']} | {r['workers']} | {r['turns_per_second']:.0f} | "
             f"{r['requests_per_second']:.0f} | {q['p50']:.1f} | {q['p95']:.1f} | {q['p99']:.1f} |"
         )
+    if max(out["machine"]["load_average"]) > (os.cpu_count() or 1):
+        lines += [
+            "",
+            "The machine was busy with other work during this run (load average above its CPU "
+            "count), so these figures understate what each configuration does on its own; "
+            "compare the rows with one another, not with other runs.",
+        ]
     (HERE / "results" / "scaleout.md").write_text("\n".join(lines) + "\n")
 
 
