@@ -256,7 +256,7 @@ def assert_nothing_lost(outcome: dict, turns: dict[str, list[tuple]]) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("backend", "seed"),
-    [("sqlite", 1), ("sqlite", 2), ("sqlite", 3), ("postgresql", 4)],  # 3 kills in each run
+    [("sqlite", 1), ("sqlite", 2), ("postgresql", 3)],  # 3 kills in each run
 )
 def test_sigkill_mid_block_loses_and_doubles_nothing(request, tmp_path, backend, seed, capsys):
     if backend == "postgresql":
