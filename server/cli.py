@@ -136,7 +136,7 @@ def run_check(args: argparse.Namespace) -> int:
     from sqlalchemy.exc import SQLAlchemyError
 
     from corridor import CommandError
-    from server.db import make_engine, make_sessionmaker
+    from server.db import make_engine, make_sessions
     from server.services.backup import BackupError, sqlite_path
     from server.services.integrity import check
 
@@ -147,7 +147,7 @@ def run_check(args: argparse.Namespace) -> int:
         engine = make_engine(url)
         if "turns" not in inspect(engine).get_table_names():
             raise CommandError(f"{url} is not a Corridor database (no turns table)")
-        with make_sessionmaker(engine)() as session:
+        with make_sessions(engine)() as session:
             report = check(session)
     except (BackupError, SQLAlchemyError) as error:
         raise CommandError(f"cannot read {url}: {error}") from None
