@@ -19,6 +19,7 @@ from fastapi import Depends, Header, Request
 from server.db import Sessions
 from server.errors import Unauthorized
 from server.opponents import OpponentPool
+from server.settings import Settings
 
 
 # The dependencies are ``async`` so that they run on the event loop, not in a worker thread.
@@ -28,6 +29,10 @@ async def get_sessions(request: Request) -> Sessions:
 
 async def get_pool(request: Request) -> OpponentPool:
     return request.app.state.pool
+
+
+async def get_app_settings(request: Request) -> Settings:
+    return request.app.state.settings
 
 
 async def get_now() -> datetime:
@@ -43,6 +48,7 @@ def _bearer(authorization: str | None) -> str | None:
 DatabaseDep = Annotated[Sessions, Depends(get_sessions)]
 PoolDep = Annotated[OpponentPool, Depends(get_pool)]
 NowDep = Annotated[datetime, Depends(get_now)]
+SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 
 
 async def get_token(authorization: Annotated[str | None, Header()] = None) -> str | None:

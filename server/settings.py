@@ -22,6 +22,22 @@ class Settings(BaseSettings):
     #: Experimenter token; generated (and printed) at start when not set.
     admin_token: str | None = None
     static_dir: Path = STATIC_DIR
+    #: uvicorn worker processes; more than one needs a database server (PostgreSQL).
+    workers: int = 1
+    #: Largest request body accepted (a protocol upload is the largest, a few KiB).
+    max_body_bytes: int = 256 * 1024
+    #: Moves one participant may send per window (10 a second on average); a person sends at
+    #: most one a turn. Simulated participants at machine speed need it raised.
+    move_rate_limit: int = 600
+    move_rate_window_seconds: float = 60.0
+
+    def as_environment(self) -> dict[str, str]:
+        """These settings as the ``CORRIDOR_*`` variables that give them back (for workers)."""
+        return {
+            f"CORRIDOR_{name.upper()}": str(value)
+            for name, value in self.model_dump().items()
+            if value is not None
+        }
 
 
 @cache

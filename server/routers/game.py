@@ -4,9 +4,9 @@ from fastapi import APIRouter
 
 from agents.rules import TURNS
 from server import schemas
-from server.deps import DatabaseDep, NowDep, PoolDep, TokenDep
+from server.deps import DatabaseDep, NowDep, PoolDep, SettingsDep, TokenDep
 from server.errors import Conflict
-from server.services import game, views
+from server.services import game, ratelimit, views
 from server.services.participants import by_token
 
 router = APIRouter(prefix="/api/game", tags=["game"])
@@ -44,9 +44,19 @@ def resume(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
     response_model=schemas.MoveResult,
     responses={409: {"model": schemas.Message, "description": "the turn is not open"}},
 )
-def move(body: schemas.MoveCreate, token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
+def move(
+    body: schemas.MoveCreate,
+    token: TokenDep,
+    db: DatabaseDep,
+    pool: PoolDep,
+    now: NowDep,
+    settings: SettingsDep,
+):
     with db() as session:
         participant = by_token(session, token)
+        ratelimit.spend_move(
+            session, participant, now, settings.move_rate_limit, settings.move_rate_window_seconds
+        )
         turn = game.submit_move(session, pool, participant, game.Move(**body.model_dump()), now)
         round_ = turn.round
         ended = turn.index == TURNS and round_.ended_at is not None
