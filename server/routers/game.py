@@ -6,7 +6,7 @@ from agents.rules import TURNS
 from server import schemas
 from server.deps import DatabaseDep, NowDep, PoolDep, SettingsDep, TokenDep
 from server.errors import Conflict
-from server.services import game, ratelimit, views
+from server.services import game, views
 from server.services.participants import by_token
 
 router = APIRouter(prefix="/api/game", tags=["game"])
@@ -34,7 +34,7 @@ def start_block(token: TokenDep, db: DatabaseDep, now: NowDep):
 def resume(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
     with db() as session:
         participant = by_token(session, token)
-        game.advance(session, pool, participant, now)
+        game.advance(session, pool, participant, now, commit=False)  # resume commits both
         game.resume(session, participant, now)
         return views.participant_state(session, participant, now)
 
@@ -54,10 +54,10 @@ def move(
 ):
     with db() as session:
         participant = by_token(session, token)
-        ratelimit.spend_move(
-            session, participant, now, settings.move_rate_limit, settings.move_rate_window_seconds
-        )
-        turn = game.submit_move(session, pool, participant, game.Move(**body.model_dump()), now)
+        turn = game.play_move(
+            session, pool, participant, game.Move(**body.model_dump()), now,
+            settings.move_rate_limit, settings.move_rate_window_seconds,
+        )  # fmt: skip
         round_ = turn.round
         ended = turn.index == TURNS and round_.ended_at is not None
         return schemas.MoveResult(

@@ -27,9 +27,10 @@ from sqlalchemy.orm import Session
 
 from agents import rules
 from agents.rules import Position
-from server.errors import Conflict
+from server.errors import Conflict, ServiceError
 from server.models import Block, Participant, Round, Turn
 from server.opponents import OpponentPool
+from server.services import ratelimit
 from server.services.assignment import round_setup
 from server.services.studies import artefact_path, protocol_of
 from study_protocol import Protocol
@@ -225,8 +226,15 @@ def _end_round(session, participant, block, round_, p1, p2, at, p: Protocol) -> 
         )
 
 
-def advance(session: Session, pool: OpponentPool, participant: Participant, now: datetime) -> None:
-    """Resolve as timeouts every turn whose deadline (plus grace) has passed by ``now``."""
+def advance(
+    session: Session, pool: OpponentPool, participant: Participant, now: datetime, commit=True
+) -> None:
+    """Resolve as timeouts every turn whose deadline (plus grace) has passed by ``now``.
+
+    ``commit=False`` leaves the commit to a caller that goes on working in the same transaction:
+    committing ends it, and with it the participant's row lock that keeps a second request of
+    the same participant from resolving the same turn in between.
+    """
     grace = _seconds(protocol_of(participant.study).timing.grace_seconds)
     changed = False
     while participant.stage == "play" and not participant.paused:
@@ -242,8 +250,32 @@ def advance(session: Session, pool: OpponentPool, participant: Participant, now:
         )
         session.flush()
         changed = True
-    if changed:
+    if changed and commit:
         session.commit()
+
+
+def play_move(
+    session: Session,
+    pool: OpponentPool,
+    participant: Participant,
+    move: Move,
+    now: datetime,
+    limit: int,
+    window: float,
+) -> Turn:
+    """Count a move against the rate limit and record it in one transaction.
+
+    No commit falls between the participant's row lock (taken when the token was read) and
+    the move's result, so two requests of one participant cannot resolve the same turn.
+    """
+    try:
+        ratelimit.spend_move(session, participant, now, limit, window)
+        turn = submit_move(session, pool, participant, move, now)
+    except ServiceError:
+        session.commit()  # a refused move still counts; timeouts resolved on the way stay
+        raise
+    session.commit()  # a repeated move writes only its count
+    return turn
 
 
 def submit_move(
@@ -251,7 +283,7 @@ def submit_move(
 ) -> Turn:
     """Record the participant's move for an open turn; a repeat of a recorded move is a no-op."""
     rules.action_index(move.action)
-    advance(session, pool, participant, now)
+    advance(session, pool, participant, now, commit=False)
     block = next((b for b in participant.blocks if b.position == move.block), None)
     round_ = None
     if block is not None:

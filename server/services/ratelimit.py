@@ -1,8 +1,8 @@
 """The move endpoint's rate limit: a fixed window per participant, counted in the database.
 
 The count lives in the participant's row and is bumped by one atomic UPDATE, so it holds across
-worker processes and restarts, and it is committed before the move is looked at: refused and
-malformed moves count too.
+worker processes and restarts. It is part of the move's transaction; the move route commits it
+also when the move is refused, so refused moves count too.
 """
 
 from __future__ import annotations
@@ -36,7 +36,6 @@ def spend_move(
         .returning(Participant.move_count)
         .execution_options(synchronize_session=False)
     ).scalar_one()
-    session.commit()
     if count > limit:
         raise TooManyRequests(
             f"too many moves: at most {limit} in {window:g} s; wait and send the move again"
