@@ -11,6 +11,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+from playwright.sync_api import Page, expect
 
 from tests.conftest import ADMIN_TOKEN, write_protocol
 
@@ -90,3 +91,14 @@ def short_server(tmp_path):
     )
     yield server
     server.stop()
+
+
+def enter_study(page: Page, base: str, study: str, age: str, gender: str, query: str = "") -> None:
+    """Consent, demographics and instructions: what comes before the first block."""
+    page.goto(f"{base}/?study={study}{query}")
+    page.click("[data-test=agree]")
+    page.fill("input[name=age]", age)
+    page.select_option("select[name=gender]", gender)
+    page.keyboard.press("Enter")
+    expect(page.locator("h2")).to_have_text("How to play")
+    page.keyboard.press("Enter")

@@ -10,17 +10,13 @@ import io
 import pytest
 from playwright.sync_api import Page, expect
 
+from tests.browser.conftest import enter_study
+
 pytestmark = pytest.mark.browser
 
 
 def _to_first_turn(page: Page, s) -> None:
-    page.goto(f"{s.base}/?study={s.study}")
-    page.click("[data-test=agree]")
-    page.fill("input[name=age]", "40")
-    page.select_option("select[name=gender]", "Female")
-    page.keyboard.press("Enter")
-    expect(page.locator("h2")).to_have_text("How to play")
-    page.keyboard.press("Enter")
+    enter_study(page, s.base, s.study, "40", "Female")
     expect(page.locator("[data-test=overlay-button]")).to_be_visible()
     page.keyboard.press("Enter")  # start the practice
     expect(page.locator("#game")).to_have_attribute("data-turn", "0/1/1")

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import Page, expect
 
+from tests.browser.conftest import enter_study
 from tests.conftest import ADMIN_TOKEN
 
 pytestmark = pytest.mark.browser
@@ -88,13 +89,14 @@ def test_a_participant_plays_the_whole_study(page: Page, short_server, shots):
     s = short_server
     errors = []
     page.on("pageerror", errors.append)
-    page.goto(f"{s.base}/?study={s.study}&PROLIFIC_PID=pp-42&STUDY_ID=st-1&SESSION_ID=se-9")
-    page.click("[data-test=agree]")
-    page.fill("input[name=age]", "29")
-    page.select_option("select[name=gender]", "Non-binary")
-    page.keyboard.press("Enter")
-    expect(page.locator("h2")).to_have_text("How to play")
-    page.keyboard.press("Enter")
+    enter_study(
+        page,
+        s.base,
+        s.study,
+        "29",
+        "Non-binary",
+        query="&PROLIFIC_PID=pp-42&STUDY_ID=st-1&SESSION_ID=se-9",
+    )
 
     play_block(page, shots)  # practice
     expect(page.locator("[data-overlay]")).to_contain_text("That was the practice")
@@ -150,13 +152,7 @@ def test_a_participant_plays_the_whole_study(page: Page, short_server, shots):
 def test_a_refresh_resumes_the_turn_and_a_phone_can_play(page: Page, short_server, shots):
     s = short_server
     page.set_viewport_size({"width": 390, "height": 844})
-    page.goto(f"{s.base}/?study={s.study}")
-    page.click("[data-test=agree]")
-    page.fill("input[name=age]", "40")
-    page.select_option("select[name=gender]", "Female")
-    page.keyboard.press("Enter")
-    expect(page.locator("h2")).to_have_text("How to play")
-    page.keyboard.press("Enter")
+    enter_study(page, s.base, s.study, "40", "Female")
     expect(page.locator("[data-test=overlay-button]")).to_be_visible()
     page.keyboard.press("Enter")  # start the practice
     game = page.locator("#game")
@@ -183,13 +179,7 @@ def test_an_idle_participant_is_asked_whether_they_are_still_there(page: Page, t
         timing={"turn_seconds": 1.0, "outcome_seconds": 0.2, "idle_rounds_before_pause": 1},
     )
     try:
-        page.goto(f"{s.base}/?study={s.study}")
-        page.click("[data-test=agree]")
-        page.fill("input[name=age]", "33")
-        page.select_option("select[name=gender]", "Male")
-        page.keyboard.press("Enter")
-        expect(page.locator("h2")).to_have_text("How to play")
-        page.keyboard.press("Enter")
+        enter_study(page, s.base, s.study, "33", "Male")
         expect(page.locator("[data-test=overlay-button]")).to_be_visible()
         page.keyboard.press("Enter")  # start block 1, then touch nothing for a whole round
         overlay = page.locator("[data-overlay]")
