@@ -61,6 +61,11 @@ class AgentSpec:
         return AGENT_TYPES[self.agent_type][1]
 
     @property
+    def has_q_table(self) -> bool:
+        """A learner has a Q-table (and TE); baselines and random play do not."""
+        return self.kind == kernel.LEARNER
+
+    @property
     def effective_phi(self) -> float:
         return AGENT_TYPES[self.agent_type][2] if self.phi is None else float(self.phi)
 

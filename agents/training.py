@@ -11,7 +11,6 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from agents.kernel import LEARNER
 from agents.metrics import mean_std, pair_metrics
 from agents.qtable import save_artefact
 from agents.selfplay import AgentSpec, Run, TrainConfig, train_runs
@@ -37,16 +36,12 @@ def train_with_progress(
 
 def run_metrics(run: Run) -> dict[str, float]:
     """Metrics of the trained policies (evaluation phase), SPEC §2's reported figures."""
-    return pair_metrics(run.evaluation, learners=(_learns_table(run.p1), _learns_table(run.p2)))
+    return pair_metrics(run.evaluation, learners=(run.p1.has_q_table, run.p2.has_q_table))
 
 
 def training_metrics(run: Run) -> dict[str, float]:
     """The same metrics averaged over the training episodes (ε-greedy, still learning)."""
-    return pair_metrics(run.training, learners=(_learns_table(run.p1), _learns_table(run.p2)))
-
-
-def _learns_table(spec: AgentSpec) -> bool:
-    return spec.kind == LEARNER
+    return pair_metrics(run.training, learners=(run.p1.has_q_table, run.p2.has_q_table))
 
 
 def json_safe(value):
@@ -103,7 +98,7 @@ def train_command(
     )
     for run in runs:
         for seat, spec in enumerate((run.p1, run.p2)):
-            if _learns_table(spec):
+            if spec.has_q_table:
                 name = f"seed{run.seed}_{('p1', 'p2')[seat]}_{spec.agent_type}.npz"
                 save_artefact(out / name, run.q[seat], agent_meta(run, seat))
     summary = summarise(runs)

@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 
 from agents.experiments.paper import paper_values
-from agents.kernel import LEARNER
 from agents.metrics import mean_std, pair_metrics
 from agents.qtable import layout
 from agents.selfplay import AgentSpec, Logs, Run, TrainConfig, evaluate
@@ -92,7 +91,7 @@ def forget_trained() -> None:
 
 def learners(seats: Seats) -> tuple[bool, bool]:
     """Which seats have a Q-table (TE and entropies mean nothing for the others)."""
-    return seats[0].kind == LEARNER, seats[1].kind == LEARNER
+    return seats[0].has_q_table, seats[1].has_q_table
 
 
 def in_paper_units(metrics: dict[str, float]) -> dict[str, float]:
