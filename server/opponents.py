@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 from agents.opponent import MANIFEST, Opponent, QTableOpponent, RandomOpponent, shipped_artefacts
@@ -36,12 +37,14 @@ class OpponentPool:
         self._loaded: dict[str, Opponent] = {PRACTICE: RandomOpponent()}
         self._lock = threading.Lock()
 
-    def get(self, sha256: str, path: str | Path | None) -> Opponent:
+    def get(self, sha256: str, locate: Callable[[], str | Path | None]) -> Opponent:
+        """The opponent of artefact ``sha256``; ``locate()`` gives its file the first time."""
         opponent = self._loaded.get(sha256)
         if opponent is not None:
             return opponent
         with self._lock:
             if sha256 not in self._loaded:
+                path = locate()
                 if path is None or not Path(path).is_file():
                     path = _shipped_path(sha256)
                 if path is None:

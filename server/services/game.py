@@ -23,7 +23,7 @@ from datetime import datetime, timedelta
 
 import numpy as np
 from sqlalchemy import select, update
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, joinedload
 
 from agents import rules
 from agents.rules import Position
@@ -32,7 +32,7 @@ from server.models import Block, Participant, Round, Turn
 from server.opponents import OpponentPool
 from server.services import ratelimit
 from server.services.assignment import round_setup
-from server.services.studies import artefact_path, protocol_of
+from server.services.studies import artefact_path, participant_protocol
 from study_protocol import Protocol
 
 
@@ -56,19 +56,44 @@ def current_block(participant: Participant) -> Block | None:
     return None
 
 
+def recent_rounds(session: Session, block: Block) -> list[Round]:
+    """The block's latest two rounds, newest first, with their turns: read once per session.
+
+    The newest round is the one in play (or the last played) and the latest ended round is one
+    of the two. The session's identity map holds rows weakly, so a round one function read and
+    dropped would be read again, turns and all, by the next; this list keeps them for the
+    request, and rounds opened during it join the front.
+    """
+    cache = session.info.setdefault("recent_rounds", {})
+    rounds = cache.get(block.id)
+    if rounds is None:
+        rounds = cache[block.id] = list(
+            session.scalars(
+                select(Round)
+                .where(Round.block_id == block.id)
+                .order_by(Round.index.desc())
+                .limit(2)
+                .options(joinedload(Round.turns))
+            ).unique()
+        )
+    return rounds
+
+
 def latest_round(session: Session, block: Block) -> Round | None:
-    return session.scalar(
-        select(Round).where(Round.block_id == block.id).order_by(Round.index.desc()).limit(1)
-    )
+    rounds = recent_rounds(session, block)
+    return rounds[0] if rounds else None
 
 
 def latest_ended_round(session: Session, block: Block) -> Round | None:
-    return session.scalar(
-        select(Round)
-        .where(Round.block_id == block.id, Round.ended_at.is_not(None))
-        .order_by(Round.index.desc())
-        .limit(1)
-    )
+    return next((r for r in recent_rounds(session, block) if r.ended_at is not None), None)
+
+
+def round_of(session: Session, block: Block, index: int) -> Round | None:
+    """Round ``index`` of the block: one of the recent two, or (a stale move) read anew."""
+    for round_ in recent_rounds(session, block):
+        if round_.index == index:
+            return round_
+    return session.scalar(select(Round).where(Round.block_id == block.id, Round.index == index))
 
 
 def open_turn(round_: Round) -> Turn | None:
@@ -112,8 +137,12 @@ def _open_round(session: Session, participant: Participant, block: Block, index:
         participant_start=x1,
         opponent_start=x2,
         started_at=at,
+        timed_out_turns=0,  # set now, not at INSERT: the round is used before it is flushed
+        inactive=False,
     )
     session.add(round_)
+    rounds = recent_rounds(session, block)
+    rounds[:] = [round_, *rounds[:1]]
     _open_turn(round_, 1, at, rules.start_position("p1", x1), rules.start_position("p2", x2), p)
     return round_
 
@@ -126,7 +155,7 @@ def start_block(session: Session, participant: Participant, now: datetime) -> No
         raise Conflict(f"block {block.position} has already started")
     block.started_at = now
     participant.idle_rounds = 0
-    _open_round(session, participant, block, 1, now, protocol_of(participant.study))
+    _open_round(session, participant, block, 1, now, participant_protocol(participant))
     session.commit()
 
 
@@ -137,7 +166,7 @@ def resume(session: Session, participant: Participant, now: datetime) -> None:
     block = current_block(participant)
     participant.paused = False
     last = latest_round(session, block)
-    _open_round(session, participant, block, last.index + 1, now, protocol_of(participant.study))
+    _open_round(session, participant, block, last.index + 1, now, participant_protocol(participant))
     session.commit()
 
 
@@ -152,11 +181,11 @@ def _resolve(
     at: datetime,
     move: Move | None,
 ) -> None:
-    p = protocol_of(participant.study)
+    p = participant_protocol(participant)
     mine, theirs = paths(round_)
     opponent = pool.get(
         block.artefact_sha256,
-        artefact_path(participant.study, block.opponent, block.artefact_sha256),
+        lambda: artefact_path(participant.study, block.opponent, block.artefact_sha256),
     )
     rng = np.random.default_rng([participant.seed, block.position, round_.index, turn.index])
     decision = opponent.decide(round_.opponent_objective, theirs, mine, rng)
@@ -235,7 +264,7 @@ def advance(
     committing ends it, and with it the participant's row lock that keeps a second request of
     the same participant from resolving the same turn in between.
     """
-    grace = _seconds(protocol_of(participant.study).timing.grace_seconds)
+    grace = _seconds(participant_protocol(participant).timing.grace_seconds)
     changed = False
     while participant.stage == "play" and not participant.paused:
         block = current_block(participant)
@@ -248,7 +277,6 @@ def advance(
         _resolve(
             session, pool, participant, block, round_, turn, "straight", turn.deadline + grace, None
         )
-        session.flush()
         changed = True
     if changed and commit:
         session.commit()
@@ -269,27 +297,24 @@ def play_move(
     the move's result, so two requests of one participant cannot resolve the same turn.
     """
     try:
-        ratelimit.spend_move(session, participant, now, limit, window)
-        turn = submit_move(session, pool, participant, move, now)
+        with session.no_autoflush:  # the count is written with the move, in the one flush
+            ratelimit.spend_move(participant, now, limit, window)
+            turn = submit_move(session, pool, participant, move, now)
     except ServiceError:
         session.commit()  # a refused move still counts; timeouts resolved on the way stay
         raise
-    session.commit()  # a repeated move writes only its count
+    session.commit()
     return turn
 
 
 def submit_move(
     session: Session, pool: OpponentPool, participant: Participant, move: Move, now: datetime
 ) -> Turn:
-    """Record the participant's move for an open turn; a repeat of a recorded move is a no-op."""
+    """Record the participant's move for an open turn (uncommitted); a repeat is a no-op."""
     rules.action_index(move.action)
     advance(session, pool, participant, now, commit=False)
     block = next((b for b in participant.blocks if b.position == move.block), None)
-    round_ = None
-    if block is not None:
-        round_ = session.scalar(
-            select(Round).where(Round.block_id == block.id, Round.index == move.round)
-        )
+    round_ = round_of(session, block, move.round) if block is not None else None
     turn = next((t for t in round_.turns if t.index == move.turn), None) if round_ else None
     where = f"turn {move.turn} of round {move.round} in block {move.block}"
     if turn is None:
@@ -306,5 +331,4 @@ def submit_move(
         wait = (turn.opened_at - now).total_seconds()
         raise Conflict(f"{where} opens in {wait:.2f} s")
     _resolve(session, pool, participant, block, round_, turn, move.action, now, move)
-    session.commit()
     return turn

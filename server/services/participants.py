@@ -13,13 +13,13 @@ from datetime import datetime
 
 import numpy as np
 from sqlalchemy import func, select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, selectinload
 
 from server.errors import Conflict, NotFound, ServiceError, Unauthorized
 from server.models import Block, Participant, Study, SurveyResponse
 from server.opponents import PRACTICE
 from server.services.assignment import choose_artefact, choose_block_order
-from server.services.studies import protocol_of
+from server.services.studies import participant_protocol, protocol_of
 
 
 def token_hash(token: str) -> str:
@@ -31,8 +31,13 @@ def by_token(session: Session, token: str | None) -> Participant:
         raise Unauthorized("missing participant token (Authorization: Bearer <token>)")
     # FOR UPDATE (PostgreSQL; SQLite's BEGIN IMMEDIATE already serialises writers): two requests
     # of one participant, on any two workers, take turns instead of both reading the same turn.
+    # The blocks come with the participant (nearly every route needs them), before the route
+    # changes anything that a lazy load would first have to flush.
     participant = session.scalar(
-        select(Participant).where(Participant.token_sha256 == token_hash(token)).with_for_update()
+        select(Participant)
+        .where(Participant.token_sha256 == token_hash(token))
+        .options(selectinload(Participant.blocks))
+        .with_for_update()
     )
     if participant is None:
         raise Unauthorized("unknown participant token (withdrawn, or from another database)")
@@ -95,7 +100,7 @@ def _expect(participant: Participant, stage: str) -> None:
 
 def record_demographics(session: Session, participant: Participant, age: int, gender: str):
     _expect(participant, "demographics")
-    d = protocol_of(participant.study).demographics
+    d = participant_protocol(participant).demographics
     if not d.min_age <= age <= d.max_age:
         raise ServiceError(f"age must be between {d.min_age} and {d.max_age}")
     if gender not in d.genders:
@@ -117,7 +122,7 @@ def record_survey(
     _expect(participant, "survey")
     if block != participant.current_block:
         raise Conflict(f"the survey open is about block {participant.current_block}, not {block}")
-    items = [i.key for i in protocol_of(participant.study).survey.items]
+    items = [i.key for i in participant_protocol(participant).survey.items]
     if sorted(responses) != sorted(items):
         raise ServiceError(f"answer exactly these items: {items}")
     row = next(b for b in participant.blocks if b.position == block)

@@ -10,7 +10,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.errors import NotFound
-from server.models import Study
+from server.models import Participant, Study
 from study_protocol import LoadedProtocol, Protocol
 
 
@@ -50,6 +50,23 @@ def _parse(protocol_json: str) -> Protocol:
 
 def protocol_of(study: Study) -> Protocol:
     return _parse(study.protocol_json)
+
+
+_BY_SHA256: dict[str, Protocol] = {}
+
+
+def participant_protocol(participant: Participant) -> Protocol:
+    """The protocol the participant enrolled under, found by the hash recorded at enrolment.
+
+    A hash names one canonical protocol text, so the parsed protocol is kept per process and
+    the study's row is read only the first time: a move need not load the study at all.
+    """
+    protocol = _BY_SHA256.get(participant.protocol_sha256)
+    if protocol is None:
+        protocol = _BY_SHA256.setdefault(
+            participant.protocol_sha256, protocol_of(participant.study)
+        )
+    return protocol
 
 
 def artefact_path(study: Study, opponent: str, sha256: str) -> str | None:

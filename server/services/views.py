@@ -9,7 +9,7 @@ from sqlalchemy.orm import Session
 from server import schemas
 from server.models import Participant, Round, Turn
 from server.services.game import current_block, latest_ended_round, latest_round, open_turn
-from server.services.studies import protocol_of
+from server.services.studies import participant_protocol, protocol_of
 
 
 def turn_public(turn: Turn) -> schemas.TurnPublic:
@@ -28,7 +28,7 @@ def turn_public(turn: Turn) -> schemas.TurnPublic:
 
 
 def round_result(participant: Participant, round_: Round) -> schemas.RoundResult:
-    texts = protocol_of(participant.study).texts
+    texts = participant_protocol(participant).texts
     return schemas.RoundResult(
         index=round_.index,
         objective=round_.participant_objective,
@@ -66,7 +66,7 @@ def _last_resolved(round_: Round | None) -> Turn | None:
 
 
 def game_view(session: Session, participant: Participant, now: datetime) -> schemas.GameView:
-    p = protocol_of(participant.study)
+    p = participant_protocol(participant)
     block = current_block(participant)
     current = latest_round(session, block) if block.started_at else None
     ended = latest_ended_round(session, block) if block.started_at else None
@@ -104,7 +104,7 @@ def participant_state(
 ) -> schemas.ParticipantState:
     completion = None
     if participant.stage == "complete":
-        c = protocol_of(participant.study).completion
+        c = participant_protocol(participant).completion
         completion = schemas.Completion(
             code=c.code, redirect_url=str(c.redirect_url) if c.redirect_url else None
         )
