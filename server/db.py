@@ -9,13 +9,17 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Iterator
-from contextlib import AbstractContextManager, contextmanager
+from contextlib import contextmanager
 from pathlib import Path
+from typing import TypeVar
 
 from alembic import command
 from alembic.config import Config
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
+from starlette.concurrency import run_in_threadpool
+
+T = TypeVar("T")
 
 MIGRATIONS = Path(__file__).resolve().parent.parent / "migrations"
 
@@ -53,30 +57,47 @@ def make_engine(url: str) -> Engine:
     return engine
 
 
-#: What routes open a session with: ``with db() as session:``.
-Sessions = Callable[[], AbstractContextManager[Session]]
+class Sessions:
+    """Where routes get their sessions: ``with db() as session``, or ``await db.run(work)``.
+
+    SQLite has one writer at a time, and its busy handler makes waiters sleep and retry, so
+    under load a request can wait long while newer ones barge ahead. Sessions of one process
+    therefore take turns on a Python lock, which hands the database over at once instead;
+    other processes on the same file still wait through SQLite's busy timeout.
+
+    ``run`` does a route's work in one session and commits nothing itself. For SQLite the work
+    runs on the event loop: it is serial anyway, and handing every request to a worker thread
+    and back (a GIL hand-over each way) doubled the turn latency under load. For PostgreSQL,
+    whose sessions work in parallel, it runs in the thread pool. Long work (exports) stays in
+    sync routes, which FastAPI runs in the thread pool, under the same lock.
+    """
+
+    def __init__(self, engine: Engine):
+        self._factory = sessionmaker(engine, expire_on_commit=False)
+        self.serial = engine.dialect.name == "sqlite"
+        self._lock = threading.Lock()
+
+    @contextmanager
+    def __call__(self) -> Iterator[Session]:
+        if not self.serial:
+            with self._factory() as session:
+                yield session
+            return
+        with self._lock, self._factory() as session:
+            yield session
+
+    async def run(self, work: Callable[[Session], T]) -> T:
+        if self.serial:
+            return self._work(work)
+        return await run_in_threadpool(self._work, work)
+
+    def _work(self, work: Callable[[Session], T]) -> T:
+        with self() as session:
+            return work(session)
 
 
 def make_sessions(engine: Engine) -> Sessions:
-    """Session factory; for SQLite, sessions of one process also take turns on a Python lock.
-
-    SQLite has one writer at a time, and its busy handler makes waiters sleep and retry, so
-    under load a request can wait long while newer ones barge ahead. Queueing on a lock in the
-    process hands the database over at once instead. Each route opens and closes its session
-    within one worker-thread call (see ``deps``), so the lock is never held across threads.
-    Other processes on the same file still wait through SQLite's busy timeout.
-    """
-    factory = sessionmaker(engine, expire_on_commit=False)
-    if engine.dialect.name != "sqlite":
-        return factory
-    lock = threading.Lock()
-
-    @contextmanager
-    def serial() -> Iterator[Session]:
-        with lock, factory() as session:
-            yield session
-
-    return serial
+    return Sessions(engine)
 
 
 def alembic_config(url: str) -> Config:

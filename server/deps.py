@@ -1,11 +1,11 @@
 """Dependencies routes declare through ``Annotated`` aliases.
 
-Routes get a session *factory*, not a session, and open the session themselves
-(``with db() as session``). FastAPI runs a dependency and the route in separate worker-thread
-calls; a session yielded by a dependency would keep its SQLite write lock between those calls,
-and with enough concurrent requests every worker thread waits for a lock whose holder needs a
-thread to go on (found by the latency benchmark). Opening and closing the session inside the
-route keeps each transaction within one thread call.
+Routes get a session *factory* (:class:`server.db.Sessions`), not a session, and open the
+session themselves: participant routes with ``await db.run(work)``, the experimenter's with
+``with db() as session``. A session yielded by a dependency would live across separate calls
+(FastAPI runs a dependency and a sync route in different worker-thread calls) and keep its
+SQLite write lock in between; with enough concurrent requests every worker thread then waits
+for a lock whose holder needs a thread to go on (found by the latency benchmark).
 """
 
 from __future__ import annotations

@@ -13,30 +13,36 @@ router = APIRouter(prefix="/api/game", tags=["game"])
 
 
 @router.get("", response_model=schemas.GameView)
-def read_game(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
-    with db() as session:
+async def read_game(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
+    def work(session):
         participant = by_token(session, token)
         game.advance(session, pool, participant, now)
         if participant.stage != "play":
             raise Conflict(f"the participant is at {participant.stage}, not playing")
         return views.game_view(session, participant, now)
 
+    return await db.run(work)
+
 
 @router.post("/start", response_model=schemas.ParticipantState)
-def start_block(token: TokenDep, db: DatabaseDep, now: NowDep):
-    with db() as session:
+async def start_block(token: TokenDep, db: DatabaseDep, now: NowDep):
+    def work(session):
         participant = by_token(session, token)
         game.start_block(session, participant, now)
         return views.participant_state(session, participant, now)
 
+    return await db.run(work)
+
 
 @router.post("/resume", response_model=schemas.ParticipantState)
-def resume(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
-    with db() as session:
+async def resume(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
+    def work(session):
         participant = by_token(session, token)
         game.advance(session, pool, participant, now, commit=False)  # resume commits both
         game.resume(session, participant, now)
         return views.participant_state(session, participant, now)
+
+    return await db.run(work)
 
 
 @router.post(
@@ -44,7 +50,7 @@ def resume(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
     response_model=schemas.MoveResult,
     responses={409: {"model": schemas.Message, "description": "the turn is not open"}},
 )
-def move(
+async def move(
     body: schemas.MoveCreate,
     token: TokenDep,
     db: DatabaseDep,
@@ -52,7 +58,7 @@ def move(
     now: NowDep,
     settings: SettingsDep,
 ):
-    with db() as session:
+    def work(session):
         participant = by_token(session, token)
         turn = game.play_move(
             session, pool, participant, game.Move(**body.model_dump()), now,
@@ -65,3 +71,5 @@ def move(
             round_result=views.round_result(participant, round_) if ended else None,
             state=views.participant_state(session, participant, now),
         )
+
+    return await db.run(work)
