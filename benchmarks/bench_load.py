@@ -28,7 +28,9 @@ RESULTS = ROOT / "benchmarks" / "results"
 GOAL_P99_MS = 50.0
 
 
-def run_level(concurrency: int, seconds: float, database_url: str | None) -> dict:
+def run_level(
+    concurrency: int, seconds: float, database_url: str | None, arrival_seconds: float
+) -> dict:
     load_before = os.getloadavg()[0]
     with (
         tempfile.TemporaryDirectory(prefix="corridor-load-") as tmp,
@@ -43,6 +45,7 @@ def run_level(concurrency: int, seconds: float, database_url: str | None) -> dic
             seed=concurrency,
             time_scale=1.0,
             max_seconds=seconds,
+            arrival_seconds=arrival_seconds,
         )
         records, tally = simulate(sim)
         check = check_export(
@@ -52,6 +55,7 @@ def run_level(concurrency: int, seconds: float, database_url: str | None) -> dic
     return {
         "concurrency": concurrency,
         "seconds": seconds,
+        "arrival_seconds": arrival_seconds,
         "load_average_before": load_before,
         "backend": "sqlite" if database_url is None else database_url.split(":")[0],
         "moves": len(tally.latencies),
@@ -103,6 +107,8 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--concurrency", default="25,100,250")
     parser.add_argument("--db", help="database URL (default: a SQLite file per level)")
+    parser.add_argument("--arrival-seconds", type=float, default=30.0,
+                        help="arrivals spread evenly over this long (default 30)")  # fmt: skip
     args = parser.parse_args()
     levels = [int(c) for c in args.concurrency.split(",")]
     if args.seconds <= 0 or args.seconds > 600 or any(not 1 <= c <= 1000 for c in levels):
@@ -111,11 +117,12 @@ def main() -> None:
         "measured_at": datetime.now(UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()} x{os.cpu_count()}, Python {platform.python_version()}",
         "seconds": args.seconds,
+        "arrival_seconds": args.arrival_seconds,
         "levels": [],
     }
     for c in levels:
         print(f"== {c} participants for {args.seconds:.0f} s", flush=True)
-        level = run_level(c, args.seconds, args.db)
+        level = run_level(c, args.seconds, args.db, args.arrival_seconds)
         print(json.dumps(level, default=float), flush=True)
         result["levels"].append(level)
     result["load_average"] = os.getloadavg()[0]

@@ -49,6 +49,9 @@ def register(subparsers) -> None:
     simulate.add_argument("--time-scale", type=_non_negative, default=1.0,
                           help="sleep this share of each drawn reaction time "
                           "(1: real time, 0: answer at once; default 1)")  # fmt: skip
+    simulate.add_argument("--arrival-seconds", type=_non_negative, default=0.0,
+                          help="spread the arrivals evenly over this many seconds "
+                          "(default 0: all at once)")  # fmt: skip
     simulate.add_argument("--max-seconds", type=_non_negative,
                           help="stop after this long, participants unfinished")  # fmt: skip
     simulate.add_argument("--admin-token",
@@ -105,6 +108,7 @@ def run_simulate(args) -> int:
         time_scale=args.time_scale,
         admin_token=args.admin_token or os.environ.get("CORRIDOR_ADMIN_TOKEN"),
         max_seconds=args.max_seconds,
+        arrival_seconds=args.arrival_seconds,
     )
     bar, update = progress_bar(args.participants, f"{policy.name} participants")
     try:

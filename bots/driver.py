@@ -101,6 +101,8 @@ class Simulation:
     admin_token: str | None = None
     #: Stop (participants unfinished) after this many seconds; None: run to the end.
     max_seconds: float | None = None
+    #: Arrivals are spread evenly over this many seconds (0: everyone clicks the link at once).
+    arrival_seconds: float = 0.0
 
 
 def study_from_link(url: str) -> tuple[str, str | None]:
@@ -331,6 +333,7 @@ async def simulate_async(
         records: list[ParticipantRecord] = []
 
         async def one(index: int) -> None:
+            await asyncio.sleep(index * sim.arrival_seconds / sim.participants)
             async with gate:
                 participant = _Participant(sim, index, client, admin, tally)
                 records.append(participant.record)
