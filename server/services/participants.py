@@ -13,7 +13,7 @@ from datetime import datetime
 
 import numpy as np
 from sqlalchemy import func, select
-from sqlalchemy.orm import Session, selectinload
+from sqlalchemy.orm import Session, joinedload
 
 from server.errors import Conflict, NotFound, ServiceError, Unauthorized
 from server.models import Block, Participant, Study, SurveyResponse
@@ -36,8 +36,8 @@ def by_token(session: Session, token: str | None) -> Participant:
     participant = session.scalar(
         select(Participant)
         .where(Participant.token_sha256 == token_hash(token))
-        .options(selectinload(Participant.blocks))
-        .with_for_update()
+        .options(joinedload(Participant.blocks))
+        .with_for_update(of=Participant)
     )
     if participant is None:
         raise Unauthorized("unknown participant token (withdrawn, or from another database)")
