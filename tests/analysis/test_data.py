@@ -97,3 +97,11 @@ def test_database_export_tables_are_read_and_validated(rounds, tmp_path):
     loaded, surveys = load_from_db(url)
     pd.testing.assert_frame_equal(loaded, validate_rounds(rounds))
     assert len(surveys) == 5 * 3 * rounds["participant_id"].nunique()
+
+
+def test_the_server_exports_every_round_column_the_analysis_reads():
+    """One contract, stated on both sides: the export leads with the analysis's columns."""
+    from analysis.data import ROUND_COLUMNS as READ
+    from server.services.export import ROUND_COLUMNS as WRITTEN
+
+    assert WRITTEN[: len(READ)] == READ
