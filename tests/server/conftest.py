@@ -12,6 +12,7 @@ from datetime import UTC, datetime, timedelta
 
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import text
 
 from server.app import create_app
 from server.deps import get_now
@@ -49,8 +50,6 @@ def clock():
 def db_url(request, tmp_path):
     """Every API test runs on a SQLite file and on a PostgreSQL database of its own."""
     if request.param == "postgresql":
-        if request.node.get_closest_marker("sqlite_only"):
-            pytest.skip("reads the SQLite file directly")
         return request.getfixturevalue("postgres").new_database()
     return f"sqlite:///{tmp_path / 'study.sqlite'}"
 
@@ -60,6 +59,20 @@ def app(db_url, clock):
     app = create_app(Settings(database_url=db_url, admin_token=ADMIN_TOKEN))
     app.dependency_overrides[get_now] = clock
     return app
+
+
+@pytest.fixture
+def rows(app):
+    """``rows(query, **params)``: what a query (SQL text or a SQLAlchemy select) reads through
+    the app's own engine, as tuples; the same on SQLite and PostgreSQL."""
+
+    def query(statement, **params) -> list[tuple]:
+        if isinstance(statement, str):
+            statement = text(statement)
+        with app.state.engine.connect() as connection:
+            return [tuple(row) for row in connection.execute(statement, params)]
+
+    return query
 
 
 @pytest.fixture

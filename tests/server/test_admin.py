@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import sqlite3
-
-import pytest
-
 from tests.server.conftest import ADMIN, Player
 
 
@@ -69,8 +65,7 @@ def test_the_monitor_shows_progress_timeouts_and_success(client, study, clock):
     )
 
 
-@pytest.mark.sqlite_only
-def test_withdrawal_deletes_every_row_and_logs_it(client, study, clock, db_url):
+def test_withdrawal_deletes_every_row_and_logs_it(client, study, clock, rows):
     keep, gone = Player(client, study), Player(client, study)
     for player in (keep, gone):
         player.to_play()
@@ -90,10 +85,9 @@ def test_withdrawal_deletes_every_row_and_logs_it(client, study, clock, db_url):
         "blocks": 4,
         "participants": 1,
     }
-    with sqlite3.connect(db_url.removeprefix("sqlite:///")) as c:
-        assert c.execute("select count(*) from participants").fetchone() == (1,)
-        assert c.execute("select count(*) from blocks").fetchone() == (4,)
-        assert c.execute("select count(*) from turns").fetchone() == (10,)  # keep's practice
+    assert rows("select count(*) from participants") == [(1,)]
+    assert rows("select count(*) from blocks") == [(4,)]
+    assert rows("select count(*) from turns") == [(10,)]  # keep's practice
     log = client.get(f"/api/admin/studies/{study}/withdrawals", headers=ADMIN).json()
     assert [w["participant_public_id"] for w in log] == [pid] and log[0][
         "reason"

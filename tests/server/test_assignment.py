@@ -3,26 +3,24 @@
 from __future__ import annotations
 
 import itertools
-import sqlite3
 from collections import Counter
 
 import pytest
+from sqlalchemy import select
 
 from agents.rules import OBJECTIVES
+from server.models import Block, Participant
 from server.services.assignment import round_setup
 from tests.server.conftest import ADMIN, Player
 
 
-@pytest.mark.sqlite_only
-def test_the_six_block_orders_are_used_equally_over_arrivals(client, study, db_url):
+def test_the_six_block_orders_are_used_equally_over_arrivals(client, study, rows):
     for _ in range(12):
         Player(client, study)
-    with sqlite3.connect(db_url.removeprefix("sqlite:///")) as c:
-        orders = [r[0] for r in c.execute("select block_order from participants")]
-        artefacts = Counter(
-            c.execute("select opponent, artefact_sha256 from blocks where position > 0").fetchall()
-        )
-    counts = Counter(orders)
+    counts = Counter(tuple(order) for (order,) in rows(select(Participant.block_order)))
+    artefacts = Counter(
+        rows(select(Block.opponent, Block.artefact_sha256).where(Block.position > 0))
+    )
     assert len(counts) == 6 and set(counts.values()) == {2}
     # Two artefacts per type: each serves half of the participants.
     assert len(artefacts) == 6 and set(artefacts.values()) == {6}

@@ -5,8 +5,6 @@ from __future__ import annotations
 import csv
 import io
 
-import pytest
-
 from study_protocol import SURVEY_ITEMS
 from tests.server.conftest import ADMIN, Player
 
@@ -72,10 +70,7 @@ def test_unknown_export_is_a_4xx(client, study):
     assert r.status_code == 422
 
 
-@pytest.mark.sqlite_only
-def test_the_database_views_hold_the_same_rows_as_the_csv(client, study, clock, db_url):
-    import sqlite3
-
+def test_the_database_views_hold_the_same_rows_as_the_csv(client, study, clock, rows):
     player = Player(client, study)
     player.to_play()
     player.play_block(clock)
@@ -84,11 +79,8 @@ def test_the_database_views_hold_the_same_rows_as_the_csv(client, study, clock, 
     player.start()
     player.move("left")  # an unfinished round is in neither
     csv_rows = {tuple(r[c] for c in ANALYSED) for r in table(client, study, "rounds")}
-    with sqlite3.connect(db_url.removeprefix("sqlite:///")) as c:
-        view_rows = {
-            tuple(str(v) for v in row)
-            for row in c.execute(f"select {', '.join(ANALYSED)} from round_export")
-        }
-        surveys = c.execute("select item, response from survey_export").fetchall()
+    view = rows(f"select {', '.join(ANALYSED)} from round_export")
+    view_rows = {tuple(str(v) for v in row) for row in view}
+    surveys = rows("select item, response from survey_export")
     assert view_rows == csv_rows and len(view_rows) == 4
     assert sorted(surveys) == sorted((item, 5) for item in SURVEY_ITEMS)

@@ -2,21 +2,14 @@
 
 from __future__ import annotations
 
-import sqlite3
-
-import pytest
+from sqlalchemy import select
 
 from agents import rules
+from server.models import Turn
 from tests.server.conftest import Player
 
 
-def rows(db_url, sql, *args):
-    with sqlite3.connect(db_url.removeprefix("sqlite:///")) as c:
-        return c.execute(sql, args).fetchall()
-
-
-@pytest.mark.sqlite_only
-def test_a_move_is_committed_with_everything_spec_4_lists(client, study, clock, db_url):
+def test_a_move_is_committed_with_everything_spec_4_lists(client, study, clock, rows):
     player = Player(client, study)
     player.to_play()
     game = player.start()
@@ -31,12 +24,19 @@ def test_a_move_is_committed_with_everything_spec_4_lists(client, study, clock, 
         "y": start["y"] - 1,
     }
     (row,) = rows(
-        db_url,
-        "select participant_action, opponent_action, timed_out, client_reaction_ms,"
-        " opponent_p_left + opponent_p_straight + opponent_p_right, opponent_te,"
-        " opened_at, action_received_at, deadline from turns where resolved_at is not null",
+        select(
+            Turn.participant_action,
+            Turn.opponent_action,
+            Turn.timed_out,
+            Turn.client_reaction_ms,
+            Turn.opponent_p_left + Turn.opponent_p_straight + Turn.opponent_p_right,
+            Turn.opponent_te,
+            Turn.opened_at,
+            Turn.action_received_at,
+            Turn.deadline,
+        ).where(Turn.resolved_at.is_not(None))
     )
-    assert row[0] == "right" and row[1] == turn["opponent_action"] and row[2] == 0
+    assert row[0] == "right" and row[1] == turn["opponent_action"] and row[2] is False
     assert row[3] == 420.0 and abs(row[4] - 1) < 1e-9 and row[5] == 0.0  # practice: random
     assert row[6] < row[7] < row[8]
 
@@ -79,19 +79,17 @@ def test_refresh_resumes_the_same_turn_with_the_time_left(client, study, clock):
     assert game["turn"] == 1 and abs(game["seconds_left"] - 1.75) < 1e-6
 
 
-@pytest.mark.sqlite_only
-def test_a_closed_tab_does_not_stop_the_clock(client, study, clock, db_url):
+def test_a_closed_tab_does_not_stop_the_clock(client, study, clock, rows):
     player = Player(client, study)
     player.to_play()
     player.start()
     clock.advance(2 * 5.3 + 1.0)  # two turns expire while nobody asks
     game = player.refresh()["game"]
     assert game["turn"] == 3
-    assert rows(db_url, "select count(*) from turns where timed_out = 1") == [(2,)]
+    assert rows("select count(*) from turns where timed_out") == [(2,)]
 
 
-@pytest.mark.sqlite_only
-def test_a_repeated_move_is_idempotent_and_a_different_one_refused(client, study, clock, db_url):
+def test_a_repeated_move_is_idempotent_and_a_different_one_refused(client, study, clock, rows):
     player = Player(client, study)
     player.to_play()
     player.start()
@@ -102,7 +100,7 @@ def test_a_repeated_move_is_idempotent_and_a_different_one_refused(client, study
     assert second["turn"] == first["turn"]
     player.state = stale
     assert "already played" in player.move("right", expect=409)["detail"]
-    assert rows(db_url, "select count(*) from turns where resolved_at is not null") == [(1,)]
+    assert rows("select count(*) from turns where resolved_at is not null") == [(1,)]
 
 
 def test_a_move_for_a_turn_that_is_not_open_is_refused(client, study, clock):
@@ -142,8 +140,7 @@ def test_an_absent_participant_plays_out_practice_and_waits_at_the_next_block(cl
     assert state["game"]["status"] == "ready"
 
 
-@pytest.mark.sqlite_only
-def test_three_idle_rounds_pause_the_game_and_are_flagged(client, tmp_path, clock, db_url):
+def test_three_idle_rounds_pause_the_game_and_are_flagged(client, tmp_path, clock, rows):
     from tests.server.conftest import create_study, protocol_content
 
     code = create_study(
@@ -156,11 +153,9 @@ def test_three_idle_rounds_pause_the_game_and_are_flagged(client, tmp_path, cloc
     clock.advance(3600)
     game = player.refresh()["game"]
     assert game["status"] == "paused"
-    flagged = rows(
-        db_url, "select `index`, timed_out_turns from rounds where inactive = 1 order by 1"
-    )
+    flagged = rows('select "index", timed_out_turns from rounds where inactive order by 1')
     assert flagged == [(2, 5), (3, 5), (4, 5)]
-    assert rows(db_url, "select count(*) from rounds") == [(4,)]  # nothing played while paused
+    assert rows("select count(*) from rounds") == [(4,)]  # nothing played while paused
     assert player.move(expect=409, round=5, turn=1)["detail"]
     state = player.post("/api/game/resume")
     assert state["game"]["status"] == "turn" and state["game"]["round"]["index"] == 5

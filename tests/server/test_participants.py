@@ -2,21 +2,14 @@
 
 from __future__ import annotations
 
-import sqlite3
-
-import pytest
+from sqlalchemy import select
 
 from agents.rules import OBJECTIVES
+from server.models import Participant
 from tests.server.conftest import Player
 
 
-def query(db_url, sql, *args):
-    with sqlite3.connect(db_url.removeprefix("sqlite:///")) as c:
-        return c.execute(sql, args).fetchall()
-
-
-@pytest.mark.sqlite_only
-def test_consent_to_completion(client, study, clock, db_url):
+def test_consent_to_completion(client, study, clock, rows):
     player = Player(client, study, {"PROLIFIC_PID": "pp1", "STUDY_ID": "s1", "SESSION_ID": "x9"})
     assert player.state["stage"] == "demographics"
     assert player.to_play()["stage"] == "play" and player.state["block"] == 0
@@ -31,27 +24,33 @@ def test_consent_to_completion(client, study, clock, db_url):
     assert final["stage"] == "complete"
     assert final["completion"] == {"code": "DONE-123", "redirect_url": None}
 
-    ((params, age, gender, order, completed),) = query(
-        db_url, "select url_params, age, gender, block_order, completed_at from participants"
+    ((params, age, gender, order, completed),) = rows(
+        select(
+            Participant.url_params,
+            Participant.age,
+            Participant.gender,
+            Participant.block_order,
+            Participant.completed_at,
+        )
     )
-    assert '"PROLIFIC_PID": "pp1"' in params and age == 30 and gender == "Female"
-    assert completed is not None and sorted(eval(order)) == ["neg_te", "non_te", "pos_te"]
-    assert query(db_url, "select count(*) from rounds where ended_at is not null") == [(14,)]
-    assert query(db_url, "select count(*) from turns where resolved_at is not null") == [(70,)]
-    assert query(db_url, "select count(*), min(response), max(response) from survey_responses") == [
+    assert params == {"PROLIFIC_PID": "pp1", "STUDY_ID": "s1", "SESSION_ID": "x9"}
+    assert age == 30 and gender == "Female"
+    assert completed is not None and sorted(order) == ["neg_te", "non_te", "pos_te"]
+    assert rows("select count(*) from rounds where ended_at is not null") == [(14,)]
+    assert rows("select count(*) from turns where resolved_at is not null") == [(70,)]
+    assert rows("select count(*), min(response), max(response) from survey_responses") == [
         (15, 4, 4)
     ]
     # Scores are the block's running counts of successes.
-    for block_id, score, successes in query(
-        db_url,
-        "select b.id, b.participant_score, sum(r.participant_success) from blocks b"
+    for block_id, score, successes in rows(
+        "select b.id, b.participant_score,"
+        " sum(case when r.participant_success then 1 else 0 end) from blocks b"
         " join rounds r on r.block_id = b.id group by b.id",
     ):
         assert score == successes, block_id
 
 
-@pytest.mark.sqlite_only
-def test_each_group_of_4_rounds_holds_every_objective_pair_once(client, tmp_path, clock, db_url):
+def test_each_group_of_4_rounds_holds_every_objective_pair_once(client, tmp_path, clock, rows):
     from tests.server.conftest import create_study, protocol_content
 
     code = create_study(
@@ -60,9 +59,8 @@ def test_each_group_of_4_rounds_holds_every_objective_pair_once(client, tmp_path
     player = Player(client, code)
     player.to_play()
     player.play_block(clock)
-    pairs = query(
-        db_url,
-        "select participant_objective, opponent_objective, condition from rounds order by `index`",
+    pairs = rows(
+        'select participant_objective, opponent_objective, condition from rounds order by "index"'
     )
     expected = sorted((a, b) for a in OBJECTIVES for b in OBJECTIVES)
     for g in (0, 4):

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
-import sqlite3
 from pathlib import Path
 
 import numpy as np
 import pytest
+from sqlalchemy import select
 
+from server.models import Study
 from tests.server.conftest import ADMIN, Player
 
 JUNK = [
@@ -71,19 +72,16 @@ def test_junk_never_gets_a_500(app, client, study, clock, as_admin):
     assert player.move("left")["turn"]["index"] == 1
 
 
-@pytest.mark.sqlite_only
-def test_a_missing_artefact_is_a_503_and_records_nothing(client, study, clock, db_url, tmp_path):
+def test_a_missing_artefact_is_a_503_and_records_nothing(client, study, clock, rows, tmp_path):
     player = Player(client, study)
     player.to_play()
     player.play_block(clock)
-    with sqlite3.connect(db_url.removeprefix("sqlite:///")) as c:
-        (artefacts,) = c.execute("select artefacts from studies").fetchone()
-    for entries in json.loads(artefacts).values():
+    ((artefacts,),) = rows(select(Study.artefacts))
+    for entries in artefacts.values():
         for entry in entries:
             (tmp_path / "moved").mkdir(exist_ok=True)
             Path(entry["path"]).rename(tmp_path / "moved" / Path(entry["path"]).name)
     player.start()
     r = player.move("left", expect=503)
     assert "artefact file" in r["detail"]
-    with sqlite3.connect(db_url.removeprefix("sqlite:///")) as c:
-        assert c.execute("select count(*) from turns where resolved_at is null").fetchone() == (1,)
+    assert rows("select count(*) from turns where resolved_at is null") == [(1,)]
