@@ -1,6 +1,6 @@
-"""The whole OpenAPI fuzzed with schemathesis, on a real SQLite file: whatever arrives (data that
-fits the schema and data that breaks it), no 5xx, and every answer matches the schema, status
-codes and content type the API documents.
+"""The whole OpenAPI fuzzed with schemathesis, on a real SQLite file and on PostgreSQL: whatever
+arrives (data that fits the schema and data that breaks it), no 5xx, and every answer matches
+the schema, status codes and content type the API documents.
 
 Requests carry a real participant's token on the participant routes and the admin token on the
 experimenter's, so the fuzz reaches past authentication; the study's code is the real one too.
@@ -29,8 +29,9 @@ from server.settings import Settings
 from tests.conftest import ADMIN_TOKEN
 from tests.server.conftest import Player, create_study, protocol_content
 
-#: Examples per operation: enough to find the edges, few enough for a short suite.
-EXAMPLES = 40
+#: Examples per operation: enough to find the edges, few enough for a short suite. PostgreSQL
+#: runs the same routes; fewer examples there catch what its stricter types and limits refuse.
+EXAMPLES = {"sqlite": 40, "postgresql": 20}
 CHECKS = [
     not_a_server_error,
     response_schema_conformance,
@@ -39,18 +40,20 @@ CHECKS = [
 ]
 
 
-@pytest.fixture(scope="module")
-def fuzzed(tmp_path_factory):
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def fuzzed(request, tmp_path_factory):
     folder = tmp_path_factory.mktemp("fuzz")
-    app = create_app(
-        Settings(database_url=f"sqlite:///{folder / 'fuzz.sqlite'}", admin_token=ADMIN_TOKEN)
-    )
+    if request.param == "postgresql":
+        url = request.getfixturevalue("postgres").new_database()
+    else:
+        url = f"sqlite:///{folder / 'fuzz.sqlite'}"
+    app = create_app(Settings(database_url=url, admin_token=ADMIN_TOKEN))
     with TestClient(app) as client:
         code = create_study(client, protocol_content(folder / "protocol"))
         player = Player(client, code)
         player.to_play()
         player.start()
-    return app, code, player.token
+    return app, code, player.token, EXAMPLES[request.param]
 
 
 def operations(app):
@@ -60,7 +63,7 @@ def operations(app):
 
 @pytest.mark.slow
 def test_no_input_breaks_the_api(fuzzed):
-    app, code, token = fuzzed
+    app, code, token, examples = fuzzed
     ops = operations(app)
     assert len(ops) >= 15
     for op, mode in itertools.product(ops, GenerationMode):
@@ -68,7 +71,7 @@ def test_no_input_breaks_the_api(fuzzed):
         auth = {"Authorization": f"Bearer {ADMIN_TOKEN if admin else token}"}
 
         @given(case=op.as_strategy(mode), real_code=st.booleans())
-        @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
+        @settings(max_examples=examples, deadline=None, suppress_health_check=list(HealthCheck))
         def fuzz(case, real_code):
             if real_code and "code" in (case.path_parameters or {}):
                 case.path_parameters["code"] = code  # a study that exists
