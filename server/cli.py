@@ -120,14 +120,14 @@ def _database_url(args) -> str:
 
 def run_backup(args: argparse.Namespace) -> int:
     from corridor import CommandError
-    from server.services.backup import BackupError, backup
+    from server.services.backup import BackupError, backup, display
 
     url = _database_url(args)
     try:
         written = backup(url, Path(args.destination))
     except BackupError as error:
         raise CommandError(str(error)) from None
-    print(f"backed up {url} to {written} ({written.stat().st_size} bytes)")
+    print(f"backed up {display(url)} to {written} ({written.stat().st_size} bytes)")
     return 0
 
 

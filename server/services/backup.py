@@ -7,20 +7,40 @@ copy is then checked with ``PRAGMA integrity_check``. PostgreSQL: ``pg_dump`` (o
 
 from __future__ import annotations
 
+import os
 import shutil
 import sqlite3
 import subprocess
 from pathlib import Path
 
-from sqlalchemy.engine import make_url
+from sqlalchemy.engine import URL, make_url
+from sqlalchemy.exc import ArgumentError
+
+from server.db import driver_url
 
 
 class BackupError(Exception):
     pass
 
 
+def parse(url: str) -> URL:
+    """The URL as SQLAlchemy reads it (``postgres://`` too); a clear error if it is none."""
+    try:
+        return make_url(driver_url(url))
+    except (ArgumentError, ValueError, TypeError) as error:
+        raise BackupError(f"not a database URL: {url!r} ({error})") from None
+
+
+def display(url: str) -> str:
+    """The URL for messages: its password masked."""
+    try:
+        return parse(url).render_as_string(hide_password=True)
+    except BackupError:
+        return url
+
+
 def sqlite_path(url: str) -> Path:
-    database = make_url(url).database
+    database = parse(url).database
     if not database or database == ":memory:":
         raise BackupError(f"{url} is not a SQLite file")
     return Path(database)
@@ -30,7 +50,7 @@ def backup(url: str, destination: Path) -> Path:
     destination = Path(destination)
     if destination.exists():
         raise BackupError(f"{destination} exists already; choose a new file")
-    kind = make_url(url).get_backend_name()
+    kind = parse(url).get_backend_name()
     if kind == "sqlite":
         return _backup_sqlite(sqlite_path(url), destination)
     if kind == "postgresql":
@@ -70,14 +90,25 @@ def _backup_postgresql(url: str, destination: Path) -> Path:
     pg_dump = shutil.which("pg_dump")
     if pg_dump is None:
         raise BackupError("pg_dump is not installed (Debian: postgresql-client)")
-    plain = make_url(url).set(drivername="postgresql").render_as_string(hide_password=False)
-    done = subprocess.run(
-        [pg_dump, "--format=custom", "--file", str(destination), plain],
-        capture_output=True,
-        text=True,
-        timeout=3600,
-    )
+    parsed = parse(url)
+    # The password goes in the environment, not on a command line other users can read.
+    env = dict(os.environ)
+    if parsed.password is not None:
+        env["PGPASSWORD"] = str(parsed.password)
+    plain = parsed.set(drivername="postgresql", password=None).render_as_string()
+    try:
+        done = subprocess.run(
+            [pg_dump, "--format=custom", "--file", str(destination), "--dbname", plain],
+            capture_output=True,
+            text=True,
+            timeout=3600,
+            env=env,
+        )
+    except subprocess.TimeoutExpired:
+        destination.unlink(missing_ok=True)
+        raise BackupError("pg_dump took more than an hour; stopped") from None
     if done.returncode != 0:
         destination.unlink(missing_ok=True)
-        raise BackupError(f"pg_dump failed: {done.stderr.strip()}")
+        reason = " ".join((done.stderr or done.stdout).split())  # one line
+        raise BackupError(f"pg_dump failed: {reason}")
     return destination

@@ -4,16 +4,25 @@ from __future__ import annotations
 
 import json
 import sqlite3
+import subprocess
 import threading
 import time
 
 import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import text
 
 import corridor
 from bots import sim_study
 from bots.driver import Simulation, policy_named, simulate
-from bots.local import LocalServer
-from tests.server.conftest import Player
+from bots.local import LocalServer, free_port
+from server.app import create_app
+from server.db import make_engine
+from server.deps import get_now
+from server.settings import Settings
+from study_protocol import SURVEY_ITEMS
+from tests.conftest import ADMIN_TOKEN
+from tests.server.conftest import ADMIN, Clock, Player, create_study, protocol_content
 
 
 @pytest.fixture
@@ -126,3 +135,91 @@ def test_backup_copies_a_live_database_consistently(tmp_path, capsys):
         assert status == 0, report["errors"]
         turns.append(report["turns"])
     assert turns == sorted(turns) and turns[-1] > turns[0]  # taken while it grew
+
+
+TABLES = ("studies", "participants", "blocks", "rounds", "turns", "survey_responses", "withdrawals")
+
+
+def _contents(url: str) -> dict[str, list[tuple]]:
+    """Every row of every table (and of the round export view), in primary-key order."""
+    engine = make_engine(url)
+    with engine.connect() as db:
+        found = {t: [tuple(r) for r in db.execute(text(f"SELECT * FROM {t} ORDER BY id"))]
+                 for t in TABLES}  # fmt: skip
+        found["round_export"] = sorted(db.execute(text("SELECT * FROM round_export")).all())
+        found["alembic_version"] = db.execute(text("SELECT * FROM alembic_version")).all()
+    engine.dispose()
+    return found
+
+
+@pytest.mark.slow
+def test_backup_of_a_live_postgresql_database_restores_to_the_same_rows(postgres, tmp_path, capsys):
+    """pg_dump while the app holds connections and participants' rows are locked mid-write;
+    pg_restore into a new database gives every committed row back, and the check passes."""
+    url = postgres.new_database()
+    clock = Clock()
+    app = create_app(Settings(database_url=url, admin_token=ADMIN_TOKEN))
+    app.dependency_overrides[get_now] = clock
+    with TestClient(app) as client:
+        code = create_study(client, protocol_content(tmp_path / "protocol"))
+        done, stopped, gone = (Player(client, code) for _ in range(3))
+        for player in (done, stopped, gone):
+            player.to_play()
+            player.play_block(clock)
+        done.play_block(clock)
+        done.survey(2)
+        stopped.start()
+        stopped.move("right")
+        pid = gone.state["participant_id"]
+        r = client.delete(f"/api/admin/studies/{code}/participants/{pid}", headers=ADMIN)
+        assert r.status_code == 200
+        before = _contents(url)
+        with app.state.engine.connect() as busy:  # uncommitted: not in the dump
+            busy.execute(text("UPDATE participants SET age = 99"))
+            dump = tmp_path / "study.dump"
+            # The postgres:// spelling the server accepts, and a password never printed.
+            with_password = url.replace("postgresql://postgres@", "postgres://postgres:secret@")
+            assert corridor.main(["backup", str(dump), "--db", with_password]) == 0
+            busy.rollback()
+    out = capsys.readouterr().out
+    assert f"to {dump}" in out and "secret" not in out and dump.stat().st_size > 0
+    restored = postgres.new_database()
+    done_restore = subprocess.run(
+        [str(postgres.bin / "pg_restore"), "--no-owner", "--exit-on-error", "--dbname", restored,
+         str(dump)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done_restore.returncode == 0, done_restore.stderr
+    after = _contents(restored)
+    assert after == before
+    assert len(after["turns"]) == 3 * 10 + 20 + 2 - 10 and len(after["withdrawals"]) == 1
+    assert len(after["survey_responses"]) == len(SURVEY_ITEMS)
+    status, report = _check(capsys, restored)
+    assert status == 0, report
+    assert report == _check(capsys, url)[1]  # as of the source database
+
+
+def test_backup_to_postgresql_names_what_is_wrong_in_one_line(
+    postgres, tmp_path, capsys, monkeypatch
+):
+    """No pg_dump, no server, no such database, not a URL: exit status 2, one line each."""
+    dump = tmp_path / "study.dump"
+    cases = [
+        (postgres.url(), "pg_dump is not installed"),
+        (f"postgresql://postgres:secret@127.0.0.1:{free_port()}/x", "Connection refused"),
+        (postgres.url("no_such_database"), 'database "no_such_database" does not exist'),
+        ("postgresql://postgres@127.0.0.1:notaport/x", "not a database URL"),
+        ("nonsense", "not a database URL"),
+    ]
+    for i, (url, message) in enumerate(cases):
+        if i == 0:
+            monkeypatch.setenv("PATH", str(tmp_path / "empty"))
+        with pytest.raises(SystemExit) as stop:
+            corridor.main(["backup", str(dump), "--db", url])
+        if i == 0:
+            monkeypatch.undo()
+        err = capsys.readouterr().err
+        assert stop.value.code == 2, err
+        assert message in err and "Traceback" not in err, err
+        assert err.count("\n") == 1 and "secret" not in err, err
+        assert not dump.exists()
