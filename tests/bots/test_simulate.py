@@ -1,5 +1,6 @@
 """Simulated participants through a real server process: uvicorn on a loopback port, a temp
-SQLite file, a short protocol. The export is checked row by row against what the bots did."""
+SQLite file or a PostgreSQL database, a short protocol. The export is checked row by row against
+what the bots did."""
 
 from __future__ import annotations
 
@@ -19,10 +20,13 @@ from bots.local import LocalServer
 PARTICIPANTS, ROUNDS, PRACTICE = 6, 8, 2
 
 
-@pytest.fixture(scope="module")
-def server(tmp_path_factory):
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def server(request, tmp_path_factory):
     protocol = sim_study.sim_protocol(ROUNDS, practice=PRACTICE, turn_seconds=2.0)
-    with LocalServer(tmp_path_factory.mktemp("bots"), protocol) as running:
+    url = None  # LocalServer's own SQLite file
+    if request.param == "postgresql":
+        url = request.getfixturevalue("postgres").new_database()
+    with LocalServer(tmp_path_factory.mktemp("bots"), protocol, database_url=url) as running:
         yield running
 
 
@@ -101,6 +105,8 @@ def test_analysis_reads_the_live_study_database_like_the_export(server, played):
     assert len(surveys) == len(validate_surveys(exports["surveys"]))
 
 
+# The command's human policy, not the back end, is under test here: SQLite only (13 s).
+@pytest.mark.parametrize("server", ["sqlite"], indirect=True)
 def test_corridor_simulate_plays_as_a_human_and_summarises(server, tmp_path, capsys):
     out = tmp_path / "summary.json"
     code = corridor.main(
