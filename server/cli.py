@@ -137,11 +137,12 @@ def run_check(args: argparse.Namespace) -> int:
 
     from corridor import CommandError
     from server.db import make_engine, make_sessions
-    from server.services.backup import BackupError, sqlite_path
+    from server.services.backup import BackupError, display, parse, sqlite_path
     from server.services.integrity import check
 
     url = _database_url(args)
     try:
+        parse(url)
         if url.startswith("sqlite") and not sqlite_path(url).is_file():
             raise CommandError(f"no database file {sqlite_path(url)}")
         engine = make_engine(url)
@@ -150,6 +151,7 @@ def run_check(args: argparse.Namespace) -> int:
         with make_sessions(engine)() as session:
             report = check(session)
     except (BackupError, SQLAlchemyError) as error:
-        raise CommandError(f"cannot read {url}: {error}") from None
+        reason = " ".join(str(error).split())  # one line
+        raise CommandError(f"cannot read {display(url)}: {reason}") from None
     print(json.dumps(report.to_dict(), indent=2) if args.json else report.to_text())
     return 0 if report.ok else 1

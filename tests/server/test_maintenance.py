@@ -202,7 +202,8 @@ def test_backup_of_a_live_postgresql_database_restores_to_the_same_rows(postgres
 def test_backup_to_postgresql_names_what_is_wrong_in_one_line(
     postgres, tmp_path, capsys, monkeypatch
 ):
-    """No pg_dump, no server, no such database, not a URL: exit status 2, one line each."""
+    """No pg_dump, no server, no such database, not a URL: exit status 2 and one line each,
+    from ``corridor backup`` and from ``corridor check``."""
     dump = tmp_path / "study.dump"
     cases = [
         (postgres.url(), "pg_dump is not installed"),
@@ -214,12 +215,14 @@ def test_backup_to_postgresql_names_what_is_wrong_in_one_line(
     for i, (url, message) in enumerate(cases):
         if i == 0:
             monkeypatch.setenv("PATH", str(tmp_path / "empty"))
-        with pytest.raises(SystemExit) as stop:
-            corridor.main(["backup", str(dump), "--db", url])
+        for command in (["backup", str(dump)], ["check"]):
+            with pytest.raises(SystemExit) as stop:
+                corridor.main([*command, "--db", url])
+            err = capsys.readouterr().err
+            assert stop.value.code == 2, err
+            if command[0] == "backup" or i > 0:  # check needs no pg_dump
+                assert message in err, err
+            assert err.count("\n") == 1 and "secret" not in err, err
         if i == 0:
             monkeypatch.undo()
-        err = capsys.readouterr().err
-        assert stop.value.code == 2, err
-        assert message in err and "Traceback" not in err, err
-        assert err.count("\n") == 1 and "secret" not in err, err
         assert not dump.exists()
