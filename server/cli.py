@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -67,6 +68,22 @@ def ensure_study(sessions, loaded):
         return study or create_study(session, loaded, datetime.now(UTC))
 
 
+@contextmanager
+def database_errors(url: str, verb: str):
+    """A database URL that does not parse or a database that cannot be reached: one line."""
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from corridor import CommandError
+    from server.services.backup import BackupError, display, parse
+
+    try:
+        parse(url)
+        yield
+    except (BackupError, SQLAlchemyError) as error:
+        reason = " ".join(str(error).split())
+        raise CommandError(f"cannot {verb} {display(url)}: {reason}") from None
+
+
 def serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -91,8 +108,9 @@ def serve(args: argparse.Namespace) -> int:
         loaded = load_protocol(settings.protocol_file)
     except ProtocolError as error:
         raise CommandError(str(error)) from None
-    app = create_app(settings)
-    study = ensure_study(app.state.sessions, loaded)
+    with database_errors(settings.database_url, "open"):
+        app = create_app(settings)
+        study = ensure_study(app.state.sessions, loaded)
     base = f"http://{settings.host}:{settings.port}"
     print(f"Study {study.name!r} (code {study.code}, protocol {loaded.sha256[:12]})", flush=True)
     print(f"Experimenter: {base}/admin.html#token={app.state.admin_token}", flush=True)
@@ -133,16 +151,14 @@ def run_backup(args: argparse.Namespace) -> int:
 
 def run_check(args: argparse.Namespace) -> int:
     from sqlalchemy import inspect
-    from sqlalchemy.exc import SQLAlchemyError
 
     from corridor import CommandError
     from server.db import make_engine, make_sessions
-    from server.services.backup import BackupError, display, parse, sqlite_path
+    from server.services.backup import sqlite_path
     from server.services.integrity import check
 
     url = _database_url(args)
-    try:
-        parse(url)
+    with database_errors(url, "read"):
         if url.startswith("sqlite") and not sqlite_path(url).is_file():
             raise CommandError(f"no database file {sqlite_path(url)}")
         engine = make_engine(url)
@@ -150,8 +166,5 @@ def run_check(args: argparse.Namespace) -> int:
             raise CommandError(f"{url} is not a Corridor database (no turns table)")
         with make_sessions(engine)() as session:
             report = check(session)
-    except (BackupError, SQLAlchemyError) as error:
-        reason = " ".join(str(error).split())  # one line
-        raise CommandError(f"cannot read {display(url)}: {reason}") from None
     print(json.dumps(report.to_dict(), indent=2) if args.json else report.to_text())
     return 0 if report.ok else 1
