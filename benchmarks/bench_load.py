@@ -1,11 +1,13 @@
 """Load on one study server: C simulated participants at once, for a bounded time, on loopback.
 
 Writes benchmarks/results/load.json and load.md. Run from the repository root:
-``.venv/bin/python benchmarks/bench_load.py [--seconds 60] [--concurrency 25,100,250]``.
-Each level gets a fresh server (SQLite file) with the default protocol (5 s turns, 2 s outcome);
-participants keep real-time reaction times (ex-Gaussian, mean ~0.7 s) and play from consent on.
-The bots run in one process beside the server on the same cores. Afterwards the export is checked
-against the bots' record: lost and duplicated turns must be 0.
+``.venv/bin/python benchmarks/bench_load.py [--seconds 90] [--arrival-seconds 30]
+[--concurrency 25,100,250]``. The participants of a level arrive evenly over the first
+``--arrival-seconds`` (as a recruitment wave does, not all in one second), then all play.
+Each level gets a fresh server (SQLite file) with the default protocol (5 s turns, 2 s
+outcome); participants keep real-time reaction times (ex-Gaussian, mean ~0.7 s) and play from
+consent on. The bots run in one process beside the server on the same cores. Afterwards the
+export is checked against the bots' record: lost and duplicated turns must be 0.
 """
 
 from __future__ import annotations
@@ -76,7 +78,8 @@ def markdown(result: dict) -> str:
         "# Load: simulated participants against one server",
         "",
         f"Measured {result['measured_at']} on {result['machine']}; each level "
-        f"{result['seconds']:.0f} s on loopback, fresh SQLite database, default protocol, "
+        f"{result['seconds']:.0f} s on loopback (arrivals spread over the first "
+        f"{result['arrival_seconds']:.0f} s), fresh SQLite database, default protocol, "
         "real-time reaction times; bots and server share the cores. Goal: p99 < "
         f"{GOAL_P99_MS:.0f} ms at 100 participants.",
         "",
@@ -104,7 +107,7 @@ def markdown(result: dict) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--seconds", type=float, default=90.0)
     parser.add_argument("--concurrency", default="25,100,250")
     parser.add_argument("--db", help="database URL (default: a SQLite file per level)")
     parser.add_argument("--arrival-seconds", type=float, default=30.0,

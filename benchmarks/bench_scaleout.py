@@ -29,7 +29,7 @@ from tests.postgres import PostgresCluster, binaries  # noqa: E402
 
 PARTICIPANTS = 24
 ROUNDS = 10  # per block; 3 blocks, no practice: 150 moves per participant
-CONFIGS = (("sqlite", 1), ("postgresql", 1), ("postgresql", 4))
+CONFIGS = (("sqlite", 1), ("postgresql", 1), ("postgresql", 2))  # 2 cores: 2 workers
 
 
 def run_one(folder: Path, url: str | None, workers: int) -> dict:
