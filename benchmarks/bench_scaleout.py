@@ -17,11 +17,13 @@ import platform
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE.parent))
 
+from agents.participants import Timing  # noqa: E402
 from bots import sim_study  # noqa: E402
 from bots.driver import Simulation, policy_named, simulate  # noqa: E402
 from bots.local import LocalServer  # noqa: E402
@@ -29,6 +31,9 @@ from tests.postgres import PostgresCluster, binaries  # noqa: E402
 
 PARTICIPANTS = 24
 ROUNDS = 10  # per block; 3 blocks, no practice: 150 moves per participant
+#: Leaves no turn to time out: a deliberate timeout waits out the 30 s turn and measured the
+#: wait, not the server (the first runs' few turns/s).
+EAGER = replace(policy_named("non_te_one"), timing=Timing(timeout_share=0.0))
 CONFIGS = (("sqlite", 1), ("postgresql", 1), ("postgresql", 2))  # 2 cores: 2 workers
 
 
@@ -37,7 +42,7 @@ def run_one(folder: Path, url: str | None, workers: int) -> dict:
     protocol = sim_study.sim_protocol(ROUNDS, practice=0, turn_seconds=30.0)
     with LocalServer(folder, protocol, database_url=url) as server:
         sim = Simulation(
-            server.base_url, server.study, PARTICIPANTS, policy_named("non_te_one"),
+            server.base_url, server.study, PARTICIPANTS, EAGER,
             concurrency=PARTICIPANTS, seed=1, time_scale=0.0, admin_token=server.admin_token,
         )  # fmt: skip
         _records, tally = simulate(sim)
