@@ -64,6 +64,7 @@ def run_level(
         "moves_per_second": len(tally.latencies) / summary["wall_seconds"],
         "requests_per_second": summary["requests_per_second"],
         "turn_latency_ms": summary["turn_latency_ms"],
+        "server_time_ms": summary["server_time_ms"],
         "timeouts": summary["timeouts"],
         "errors": summary["errors"],
         "lost_turns": check.lost_turns,
@@ -83,19 +84,26 @@ def markdown(result: dict) -> str:
         "real-time reaction times; bots and server share the cores. Goal: p99 < "
         f"{GOAL_P99_MS:.0f} ms at 100 participants.",
         "",
-        "| participants | moves/s | requests/s | p50 (ms) | p95 (ms) | p99 (ms) | timeouts | "
-        "errors | lost turns | duplicated turns | turns checked | load avg before |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| participants | moves/s | requests/s | p50 (ms) | p95 (ms) | p99 (ms) | server p50 "
+        "| server p99 | timeouts | errors | lost turns | duplicated turns | turns checked "
+        "| load avg before |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result["levels"]:
-        q = r["turn_latency_ms"]
+        q, server = r["turn_latency_ms"], r["server_time_ms"]
         lines.append(
             f"| {r['concurrency']} | {r['moves_per_second']:.1f} | "
             f"{r['requests_per_second']:.1f} | {q['p50']:.1f} | {q['p95']:.1f} | "
-            f"{q['p99']:.1f} | {r['timeouts']} | {r['errors']} | {r['lost_turns']} | "
+            f"{q['p99']:.1f} | {server['p50']:.1f} | {server['p99']:.1f} | "
+            f"{r['timeouts']} | {r['errors']} | {r['lost_turns']} | "
             f"{r['duplicated_turns']} | {r['turns_checked']} | {r['load_average_before']:.1f} |"
         )
     lines += [
+        "",
+        "p50–p99: a move's latency as the bots see it (sent → answer read). Server p50/p99: "
+        "the server's own time for the move (its Server-Timing header: from the request "
+        "reaching the app to the answer), which leaves out queueing before the app, the "
+        "network and the bots' own event loop.",
         "",
         f"Load average (1 min) at the end: {result['load_average']:.2f}. The machine is shared: a "
         "load average above 2 before a level means other work took the cores, and the figures "

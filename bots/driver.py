@@ -9,6 +9,7 @@ policy which artefact each block plays, and to export.
 from __future__ import annotations
 
 import asyncio
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -66,11 +67,19 @@ class Tally:
     errors: int = 0
     requests: int = 0
     latencies: list[float] = field(default_factory=list)
+    #: The server's own time for each move (its Server-Timing header), in seconds.
+    server_latencies: list[float] = field(default_factory=list)
     started: float = field(default_factory=time.perf_counter)
+
+    def note_server_time(self, header: str | None) -> None:
+        match = re.search(r"\bdur=([0-9.]+)", header or "")
+        if match:
+            self.server_latencies.append(float(match.group(1)) / 1000)
 
     def summary(self) -> dict:
         wall = time.perf_counter() - self.started
-        q = np.percentile(self.latencies, [50, 95, 99]) * 1000 if self.latencies else [np.nan] * 3
+        q = _percentiles_ms(self.latencies)
+        server = _percentiles_ms(self.server_latencies)
         return {
             "participants": self.participants,
             "finished": self.finished,
@@ -83,7 +92,12 @@ class Tally:
             "turns_per_second": self.turns / wall if wall else 0.0,
             "requests_per_second": self.requests / wall if wall else 0.0,
             "turn_latency_ms": {"p50": q[0], "p95": q[1], "p99": q[2]},
+            "server_time_ms": {"p50": server[0], "p95": server[1], "p99": server[2]},
         }
+
+
+def _percentiles_ms(seconds: list[float]) -> list[float]:
+    return list(np.percentile(seconds, [50, 95, 99]) * 1000) if seconds else [np.nan] * 3
 
 
 @dataclass(frozen=True)
@@ -265,6 +279,7 @@ class _Participant:
             self.tally.timeouts += 1
             return (await self.api.call("GET", "/api/participant")).json()
         self.tally.latencies.append(time.perf_counter() - start)
+        self.tally.note_server_time(r.headers.get("server-timing"))
         body = r.json()
         self.record_turn(round_, turn, TurnRecord(action, reaction_ms=reaction_ms))
         self.note_round(body["round_result"], block)

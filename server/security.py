@@ -3,6 +3,8 @@
 - Security headers: a Content-Security-Policy that allows only the server's own scripts, styles
   and connections (so injected markup cannot run), no framing, no MIME sniffing, no referrer,
   and ``Cache-Control: no-store`` on the API (a shared computer keeps no participant's answers).
+  API responses also say how long the server took (``Server-Timing: app;dur=<ms>``, from the
+  request's arrival at the app to its answer), so a client can tell server time from network.
 - A closed CORS policy: no ``Access-Control-Allow-*`` header is ever sent, so a browser refuses
   to let another origin's page read the API; a preflight from elsewhere gets 403.
 - Bodies: at most ``max_body_bytes`` (413 otherwise, counted as it is read, so a missing or
@@ -14,6 +16,7 @@ One pure ASGI middleware does all three: it holds no state between requests.
 from __future__ import annotations
 
 import json
+import time
 
 SECURITY_HEADERS = (
     (
@@ -50,6 +53,7 @@ class SecurityMiddleware:
             return await self.app(scope, receive, send)
         path: str = scope["path"]
         api = path.startswith("/api/")
+        arrived = time.perf_counter()
 
         async def send_with_headers(message):
             if message["type"] == "http.response.start":
@@ -59,6 +63,8 @@ class SecurityMiddleware:
                 headers += SECURITY_HEADERS
                 if api:
                     headers.append(NO_STORE)
+                    took = (time.perf_counter() - arrived) * 1000
+                    headers.append((b"server-timing", b"app;dur=%.2f" % took))
                 message = {**message, "headers": headers}
             await send(message)
 

@@ -47,6 +47,9 @@ def test_every_participant_finishes_the_whole_protocol(played):
     assert tally.errors == 0 and not any(r.errors for r in records)
     assert tally.rounds == PARTICIPANTS * (PRACTICE + 3 * ROUNDS)
     assert tally.turns == 5 * tally.rounds
+    # every move answered says how long the server took, and that is within what the bot waited
+    assert len(tally.server_latencies) == len(tally.latencies) > 0
+    assert all(0 < s <= c for s, c in zip(tally.server_latencies, tally.latencies, strict=True))
     assert all(sorted(r.surveys) == [1, 2, 3] for r in records)
     assert len({r.participant_id for r in records}) == PARTICIPANTS
 

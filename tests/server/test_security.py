@@ -12,6 +12,7 @@ import base64
 import csv
 import io
 import json
+import re
 
 import pytest
 from fastapi.testclient import TestClient
@@ -183,6 +184,7 @@ def test_security_headers_on_pages_and_api(client, study):
         assert headers["referrer-policy"] == "no-referrer"
         if path.startswith("/api"):
             assert headers["cache-control"] == "no-store"
+            assert re.fullmatch(r"app;dur=\d+\.\d\d", headers["server-timing"])
 
 
 def test_cors_is_closed(client, study):
