@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import secrets
 from datetime import UTC, datetime
 
@@ -70,4 +71,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.mount("/", StaticFiles(directory=settings.static_dir, html=True), name="static")
     app.add_middleware(SecurityMiddleware, max_body_bytes=settings.max_body_bytes)
+    return app
+
+
+def freeze_startup_heap() -> None:
+    """Keep what start-up made (modules, the ORM's mappers, caches) out of full collections.
+
+    A full garbage collection walks every tracked object; under load on the test machine one
+    such walk of the start-up heap (~200k objects) stopped the event loop for 90–160 ms every
+    half minute or so, and the moves caught behind it made the p99. Frozen objects are skipped.
+    """
+    gc.collect()
+    gc.freeze()
+
+
+def create_served_app() -> FastAPI:
+    """The app of a uvicorn worker process: :func:`create_app`, its start-up heap frozen."""
+    app = create_app()
+    freeze_startup_heap()
     return app

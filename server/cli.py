@@ -88,7 +88,7 @@ def serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from corridor import CommandError
-    from server.app import create_app
+    from server.app import create_app, freeze_startup_heap
     from server.settings import Settings
     from study_protocol import ProtocolError, load_protocol
 
@@ -124,8 +124,11 @@ def serve(args: argparse.Namespace) -> int:
         settings = settings.model_copy(update={"admin_token": app.state.admin_token})
         os.environ.update(settings.as_environment())
         app.state.engine.dispose()
-        uvicorn.run("server.app:create_app", factory=True, workers=settings.workers, **options)
+        uvicorn.run(
+            "server.app:create_served_app", factory=True, workers=settings.workers, **options
+        )
     else:
+        freeze_startup_heap()
         uvicorn.run(app, **options)
     return 0
 
