@@ -55,6 +55,7 @@ def main() -> None:
     bin_dir = binaries()
     if bin_dir is None:
         sys.exit("PostgreSQL is not installed (make postgres)")
+    load_before = os.getloadavg()
     cluster = PostgresCluster(bin_dir).start()
     results = []
     try:
@@ -82,6 +83,7 @@ def main() -> None:
         "machine": {
             "cpus": os.cpu_count(),
             "python": platform.python_version(),
+            "load_average_before": load_before,
             "load_average": os.getloadavg(),
         },
         "results": results,
@@ -92,8 +94,8 @@ def main() -> None:
         "",
         f"{PARTICIPANTS} simulated participants at once, each playing 3 blocks of {ROUNDS} "
         "rounds as fast as the server answers (benchmarks/bench_scaleout.py, one run). "
-        f"Machine: {os.cpu_count()} CPUs, load average "
-        f"{', '.join(f'{x:.1f}' for x in out['machine']['load_average'])} at the end.",
+        f"Machine: {os.cpu_count()} CPUs; load average {load_before[0]:.1f} before the run "
+        f"(1 min), {out['machine']['load_average'][0]:.1f} at the end (the run's own work).",
         "",
         "| back end | workers | turns/s | requests/s | move p50 ms | move p95 ms | move p99 ms |",
         "|---|---:|---:|---:|---:|---:|---:|",
@@ -104,12 +106,12 @@ def main() -> None:
             f"| {r['backend']} | {r['workers']} | {r['turns_per_second']:.0f} | "
             f"{r['requests_per_second']:.0f} | {q['p50']:.1f} | {q['p95']:.1f} | {q['p99']:.1f} |"
         )
-    if max(out["machine"]["load_average"]) > (os.cpu_count() or 1):
+    if load_before[0] > 1:
         lines += [
             "",
-            "The machine was busy with other work during this run (load average above its CPU "
-            "count), so these figures understate what each configuration does on its own; "
-            "compare the rows with one another, not with other runs.",
+            "The machine was busy with other work when this run began (load average above 1), "
+            "so these figures understate what each configuration does on its own; compare the "
+            "rows with one another, not with other runs.",
         ]
     (HERE / "results" / "scaleout.md").write_text("\n".join(lines) + "\n")
 
