@@ -10,9 +10,20 @@ import io
 import pytest
 from playwright.sync_api import Page, expect
 
-from tests.browser.conftest import enter_study
+from tests.browser.conftest import enter_study, start_server
 
 pytestmark = pytest.mark.browser
+
+
+@pytest.fixture
+def patient_server(tmp_path):
+    """Turns of 30 s: the retries, not the turn timer, are under test (5 s timed out once on a
+    busy machine before the first press counted)."""
+    server = start_server(
+        tmp_path / "server", practice={"rounds": 2}, timing={"turn_seconds": 30.0}
+    )
+    yield server
+    server.stop()
 
 
 def _to_first_turn(page: Page, s) -> None:
@@ -22,8 +33,8 @@ def _to_first_turn(page: Page, s) -> None:
     expect(page.locator("#game")).to_have_attribute("data-turn", "0/1/1")
 
 
-def test_a_lost_connection_is_retried_shown_and_counted_once(page: Page, short_server):
-    s = short_server
+def test_a_lost_connection_is_retried_shown_and_counted_once(page: Page, patient_server):
+    s = patient_server
     _to_first_turn(page, s)
     banner = page.locator("[data-connection]")
     expect(banner).to_be_hidden()
