@@ -8,6 +8,7 @@ copy is then checked with ``PRAGMA integrity_check``. PostgreSQL: ``pg_dump`` (o
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import sqlite3
 import subprocess
@@ -23,12 +24,20 @@ class BackupError(Exception):
     pass
 
 
+#: ``scheme://user:PASSWORD@``: what to mask in a URL that does not parse.
+_PASSWORD = re.compile(r"(://[^:/@]*:)[^@]*@")
+
+
 def parse(url: str) -> URL:
     """The URL as SQLAlchemy reads it (``postgres://`` too); a clear error if it is none."""
     try:
         return make_url(driver_url(url))
     except (ArgumentError, ValueError, TypeError) as error:
-        raise BackupError(f"not a database URL: {url!r} ({error})") from None
+        raise BackupError(f"not a database URL: {_masked(url)!r} ({error})") from None
+
+
+def _masked(url: str) -> str:
+    return _PASSWORD.sub(r"\1***@", url)
 
 
 def display(url: str) -> str:
@@ -36,7 +45,7 @@ def display(url: str) -> str:
     try:
         return parse(url).render_as_string(hide_password=True)
     except BackupError:
-        return url
+        return _masked(url)
 
 
 def sqlite_path(url: str) -> Path:

@@ -25,6 +25,7 @@ def test_serve_is_registered():
     [
         ("nonsense", "not a database URL"),
         ("postgresql://postgres@127.0.0.1:notaport/x", "not a database URL"),
+        ("postgresql://postgres:secret@127.0.0.1:notaport/x", "postgres:***@"),
         ("postgresql://postgres:secret@127.0.0.1:1/x", "Connection refused"),
         ("sqlite:////no/such/folder/study.sqlite", "unable to open database file"),
     ],
