@@ -11,7 +11,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
-from server.db import make_engine, make_sessions, migrate
+from server.db import Sessions, make_engine, migrate
 from server.errors import ServiceError
 from server.opponents import OpponentPool
 from server.routers import admin, exports, game, participants
@@ -46,7 +46,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     app.state.engine = make_engine(settings.database_url)
-    app.state.sessions = make_sessions(app.state.engine)
+    app.state.sessions = Sessions(app.state.engine)
     app.state.pool = OpponentPool()
     app.state.admin_token = settings.admin_token or secrets.token_urlsafe(18)
     app.state.started_at = datetime.now(UTC)

@@ -156,7 +156,7 @@ def run_check(args: argparse.Namespace) -> int:
     from sqlalchemy import inspect
 
     from corridor import CommandError
-    from server.db import make_engine, make_sessions
+    from server.db import Sessions, make_engine
     from server.services.backup import sqlite_path
     from server.services.integrity import check
 
@@ -167,7 +167,7 @@ def run_check(args: argparse.Namespace) -> int:
         engine = make_engine(url)
         if "turns" not in inspect(engine).get_table_names():
             raise CommandError(f"{url} is not a Corridor database (no turns table)")
-        with make_sessions(engine)() as session:
+        with Sessions(engine)() as session:
             report = check(session)
     print(json.dumps(report.to_dict(), indent=2) if args.json else report.to_text())
     return 0 if report.ok else 1

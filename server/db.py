@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import TypeVar
 
@@ -79,11 +79,7 @@ class Sessions:
 
     @contextmanager
     def __call__(self) -> Iterator[Session]:
-        if not self.serial:
-            with self._factory() as session:
-                yield session
-            return
-        with self._lock, self._factory() as session:
+        with self._lock if self.serial else nullcontext(), self._factory() as session:
             yield session
 
     async def run(self, work: Callable[[Session], T]) -> T:
@@ -94,10 +90,6 @@ class Sessions:
     def _work(self, work: Callable[[Session], T]) -> T:
         with self() as session:
             return work(session)
-
-
-def make_sessions(engine: Engine) -> Sessions:
-    return Sessions(engine)
 
 
 def alembic_config(url: str) -> Config:
