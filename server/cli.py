@@ -157,7 +157,7 @@ def run_check(args: argparse.Namespace) -> int:
 
     from corridor import CommandError
     from server.db import Sessions, make_engine
-    from server.services.backup import sqlite_path
+    from server.services.backup import display, sqlite_path
     from server.services.integrity import check
 
     url = _database_url(args)
@@ -166,7 +166,7 @@ def run_check(args: argparse.Namespace) -> int:
             raise CommandError(f"no database file {sqlite_path(url)}")
         engine = make_engine(url)
         if "turns" not in inspect(engine).get_table_names():
-            raise CommandError(f"{url} is not a Corridor database (no turns table)")
+            raise CommandError(f"{display(url)} is not a Corridor database (no turns table)")
         with Sessions(engine)() as session:
             report = check(session)
     print(json.dumps(report.to_dict(), indent=2) if args.json else report.to_text())

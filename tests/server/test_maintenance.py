@@ -226,3 +226,13 @@ def test_backup_to_postgresql_names_what_is_wrong_in_one_line(
         if i == 0:
             monkeypatch.undo()
         assert not dump.exists()
+
+
+def test_check_of_a_database_without_the_schema_masks_the_password(postgres, capsys):
+    """Trust authentication lets the password through; the message must not show it."""
+    url = postgres.new_database().replace("postgres@", "postgres:secret@", 1)
+    with pytest.raises(SystemExit) as stop:
+        corridor.main(["check", "--db", url])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and "is not a Corridor database" in err, err
+    assert "secret" not in err and "postgres:***@" in err, err
