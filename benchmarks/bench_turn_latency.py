@@ -62,7 +62,7 @@ def start_server(folder: Path) -> tuple[subprocess.Popen, str]:
             *("--db", f"sqlite:///{folder / 'bench.sqlite'}"),
         ],
         cwd=folder,
-        env={**os.environ, "CORRIDOR_ADMIN_TOKEN": TOKEN},
+        env={**os.environ, "CORRIDOR_ADMIN_TOKEN": TOKEN, "CORRIDOR_ENROL_RATE_LIMIT": "100000"},
         stdout=subprocess.DEVNULL,
         stderr=open(folder / "server.log", "w"),  # noqa: SIM115 - lives as long as the server
     )

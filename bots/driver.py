@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import re
+import secrets
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -170,12 +171,12 @@ class _Participant:
             await asyncio.sleep(seconds)
 
     async def run(self, info: dict) -> ParticipantRecord:
-        url_params = {"PROLIFIC_PID": f"bot-{self.sim.seed}-{self.record.index}"}
-        r = await self.api.call(
-            "POST",
-            f"/api/studies/{self.sim.study}/participants",
-            json={"consent": True, "url_params": url_params},
-        )
+        # One person each: a recruitment id of their own (a rerun against the same study
+        # brings new people), and a request id, as the browser sends, for retries.
+        person = f"bot-{self.sim.seed}-{self.record.index}-{info['run']}"
+        body = {"consent": True, "url_params": {"PROLIFIC_PID": person}}
+        body["request_id"] = secrets.token_hex(8)
+        r = await self.api.call("POST", f"/api/studies/{self.sim.study}/participants", json=body)
         body = r.json()
         self.api.token = body["token"]
         state = body["state"]
@@ -331,7 +332,7 @@ async def _check_server(client: httpx.AsyncClient, sim: Simulation, tally: Tally
             )
         api.token = sim.admin_token
         await api.call("GET", f"/api/admin/studies/{sim.study}")
-    return r.json()
+    return {**r.json(), "run": secrets.token_hex(3)}
 
 
 async def simulate_async(

@@ -48,6 +48,7 @@ class LocalServer:
         env = {**os.environ, "CORRIDOR_ADMIN_TOKEN": self.admin_token}
         # Bots may play at machine speed, far past a person's one move a turn.
         env.setdefault("CORRIDOR_MOVE_RATE_LIMIT", str(10**9))
+        env.setdefault("CORRIDOR_ENROL_RATE_LIMIT", str(10**9))  # all arrive from loopback
         command = [sys.executable, "-c", "import corridor, sys; sys.exit(corridor.main())"]
         args = ["serve", "--host", LOOPBACK, "--port", str(self.port)]
         args += ["--db", self.database_url, "--protocol", str(self.protocol_file)]

@@ -15,11 +15,14 @@ from sqlalchemy import (
     DateTime,
     Float,
     ForeignKey,
+    Index,
     Integer,
     String,
     Text,
     TypeDecorator,
     UniqueConstraint,
+    false,
+    text,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
@@ -57,13 +60,20 @@ class Study(Base):
     artefacts: Mapped[dict]
     seed: Mapped[int] = mapped_column(Integer)
     created_at: Mapped[datetime]
+    #: Participant tokens are derived from it (see ``participants.derive_token``).
+    token_key: Mapped[str] = mapped_column(String(64))
 
     participants: Mapped[list[Participant]] = relationship(back_populates="study")
 
 
 class Participant(Base):
     __tablename__ = "participants"
-    __table_args__ = (UniqueConstraint("study_id", "arrival_index"),)
+    __table_args__ = (
+        UniqueConstraint("study_id", "arrival_index"),
+        # NULLs never collide: participants without the id (or the request id) are not matched.
+        Index("uq_participants_recruitment", "study_id", "recruitment_id", unique=True),
+        Index("uq_participants_request", "study_id", "request_id", unique=True),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     public_id: Mapped[str] = mapped_column(String(16), unique=True)  # the id in every export
@@ -78,6 +88,13 @@ class Participant(Base):
     block_order: Mapped[list]
     #: Recruitment platform ids and other parameters the participant link carried.
     url_params: Mapped[dict]
+    #: The recruitment platform's id of the person (the protocol names its URL parameter).
+    recruitment_id: Mapped[str | None] = mapped_column(String(200))
+    #: The browser's id of the enrolment request, so that a retried request is the same one.
+    request_id: Mapped[str | None] = mapped_column(String(64))
+    #: The participant's last request; no request for the protocol's abandonment time before
+    #: finishing makes them abandoned (see ``services.assignment``).
+    last_seen_at: Mapped[datetime | None]
     paused: Mapped[bool] = mapped_column(Boolean, default=False)
     idle_rounds: Mapped[int] = mapped_column(Integer, default=0)  # consecutive all-timeout rounds
     consent_at: Mapped[datetime]
@@ -113,6 +130,10 @@ class Block(Base):
     finished_at: Mapped[datetime | None]
     participant_score: Mapped[int] = mapped_column(Integer, default=0)
     opponent_score: Mapped[int] = mapped_column(Integer, default=0)
+    # Counters kept with the scores, for the monitor (no scan of the rounds per poll):
+    rounds_played: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    timed_out_turns: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    inactive_rounds: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
 
     participant: Mapped[Participant] = relationship(back_populates="blocks")
     round_rows: Mapped[list[Round]] = relationship(
@@ -157,7 +178,16 @@ class Round(Base):
 
 class Turn(Base):
     __tablename__ = "turns"
-    __table_args__ = (UniqueConstraint("round_id", "index"),)
+    __table_args__ = (
+        UniqueConstraint("round_id", "index"),
+        # At most one open turn per playing participant: found at once after a restart.
+        Index(
+            "ix_turns_open",
+            "round_id",
+            sqlite_where=text("resolved_at IS NULL"),
+            postgresql_where=text("resolved_at IS NULL"),
+        ),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     round_id: Mapped[int] = mapped_column(ForeignKey("rounds.id", ondelete="CASCADE"))
@@ -183,6 +213,10 @@ class Turn(Base):
     opponent_p_straight: Mapped[float | None] = mapped_column(Float)
     opponent_p_right: Mapped[float | None] = mapped_column(Float)
     opponent_te: Mapped[float | None] = mapped_column(Float)
+    #: The turn was open when the server stopped, and opened again in full when it came back.
+    reopened_after_restart: Mapped[bool] = mapped_column(
+        Boolean, default=False, server_default=false()
+    )
 
     round: Mapped[Round] = relationship(back_populates="turns")
 
@@ -210,3 +244,27 @@ class Withdrawal(Base):
     withdrawn_at: Mapped[datetime]
     reason: Mapped[str] = mapped_column(String(300))
     rows_deleted: Mapped[dict]
+    #: A keyed hash of the person's recruitment id: the same person is not enrolled again.
+    recruitment_sha256: Mapped[str | None] = mapped_column(String(64))
+
+
+class EnrolmentLimit(Base):
+    """Enrolments per client address (a keyed hash of it) in the current window, per study."""
+
+    __tablename__ = "enrolment_limits"
+
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id"), primary_key=True)
+    address_sha256: Mapped[str] = mapped_column(String(64), primary_key=True)
+    window_start: Mapped[datetime]
+    count: Mapped[int] = mapped_column(Integer)
+
+
+class ServerHeartbeat(Base):
+    """When a server last said it was up (one row): turns open then were cut off by a stop."""
+
+    __tablename__ = "server_heartbeat"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    alive_at: Mapped[datetime]
+    #: The start (of ``corridor serve``) whose first worker reopened the interrupted turns.
+    start_id: Mapped[str | None] = mapped_column(String(32))

@@ -56,6 +56,11 @@ class ParticipantCreate(BaseModel):
     url_params: Annotated[
         dict[str, Annotated[str, Field(max_length=200)]], Field(max_length=20)
     ] = {}
+    request_id: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")] | None = Field(
+        default=None,
+        description="Made once per consent by the browser and sent again with every retry: "
+        "a retried enrolment returns the participant the first one made.",
+    )
 
 
 class Demographics(BaseModel):
@@ -189,6 +194,9 @@ class ParticipantProgress(BaseModel):
     participant_id: str
     arrival_index: int
     stage: str
+    status: Literal["active", "finished", "abandoned"] = Field(
+        description="abandoned: no request for the protocol's abandonment time, not finished"
+    )
     current_block: int
     paused: bool
     block_order: list[str]
@@ -198,11 +206,24 @@ class ParticipantProgress(BaseModel):
     blocks: list[BlockProgress]
 
 
+class Balance(BaseModel):
+    """Counterbalancing over the participants who finished."""
+
+    block_orders: dict[str, int] = Field(description="finished participants per block order")
+    artefacts: dict[str, dict[str, int]] = Field(
+        description="per opponent type, finished participants per artefact (sha256)"
+    )
+
+
 class Monitor(BaseModel):
     study: str
     now: datetime
     participants: list[ParticipantProgress]
     success_by_opponent: dict[str, float | None]
+    statuses: dict[str, int] = Field(
+        description="how many participants are active, finished, abandoned, withdrawn"
+    )
+    balance: Balance
 
 
 class WithdrawalPublic(BaseModel):

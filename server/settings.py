@@ -30,6 +30,18 @@ class Settings(BaseSettings):
     #: most one a turn. Simulated participants at machine speed need it raised.
     move_rate_limit: int = 600
     move_rate_window_seconds: float = 60.0
+    #: Enrolments per client address and study per window: stops a script from filling a
+    #: study (or skewing its balance). A lab whose computers share one address behind NAT,
+    #: or simulated participants, need it raised. Behind a reverse proxy, run uvicorn with
+    #: the proxy's address trusted, so that the client's own address is the one counted.
+    enrol_rate_limit: int = 30
+    enrol_rate_window_seconds: float = 60.0
+    #: Set by ``corridor serve`` for its workers: the first to serve of this start reopens the
+    #: turns a stop cut off (``services.restarts``). None (the app in tests): it does not.
+    start_id: str | None = None
+    #: Tests only: after committing this many moves, the server kills its own process group
+    #: before answering, so that a lost answer is tested every time (tests/e2e/test_faults.py).
+    test_crash_after_moves: int | None = None
 
     def as_environment(self) -> dict[str, str]:
         """These settings as the ``CORRIDOR_*`` variables that give them back (for workers)."""

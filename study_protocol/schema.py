@@ -171,6 +171,20 @@ class Completion(_Strict):
     redirect_url: HttpUrl | None = None
 
 
+class Participation(_Strict):
+    """Who takes part once, and when a participant who stopped coming counts as gone."""
+
+    #: The link's parameter carrying the recruitment platform's id of the person (Prolific:
+    #: ``PROLIFIC_PID``): the same id in one study is the same participant, who resumes where
+    #: they were. ``null`` for a study with no such id (a lab study).
+    id_parameter: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]{1,40}$")] | None = "PROLIFIC_PID"
+    #: Refuse a link that lacks the id (somebody who did not come through the platform).
+    id_required: bool = False
+    #: A participant with no request for this long before finishing is abandoned: flagged, and
+    #: their block order and artefacts go back to the pool for the next arrival.
+    abandon_after_minutes: Annotated[float, Field(gt=0, le=24 * 60)] = 15.0
+
+
 class Protocol(_Strict):
     format: Literal[1] = 1
     name: Annotated[str, Field(min_length=1, max_length=100)]
@@ -182,6 +196,7 @@ class Protocol(_Strict):
     demographics: Demographics = Demographics()
     texts: Texts = Texts()
     completion: Completion = Completion()
+    participation: Participation = Participation()
 
     @model_validator(mode="after")
     def _every_block_has_an_opponent(self):

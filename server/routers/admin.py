@@ -48,9 +48,12 @@ def read_study(request: Request, code: str, db: DatabaseDep):
 
 @router.get("/studies/{code}/monitor", response_model=schemas.Monitor)
 def monitor(code: str, db: DatabaseDep, pool: PoolDep, now: NowDep):
-    with db() as session:
+    """Progress as of now: timeouts that fell due are resolved first (one participant per short
+    transaction), then read from a snapshot without the write lock."""
+    with db.read() as session:
         study = studies.study_by_code(session, code)
-        admin.advance_study(session, pool, study, now)
+    admin.resolve_overdue(db, pool, study, now)
+    with db.read() as session:
         return admin.monitor(session, study, now)
 
 

@@ -1,5 +1,10 @@
 """Play: start a block, send the move for turn k, resume after a pause."""
 
+import itertools
+import os
+import signal
+import sys
+
 from fastapi import APIRouter
 
 from agents.rules import TURNS
@@ -10,13 +15,15 @@ from server.services import game, views
 from server.services.participants import by_token
 
 router = APIRouter(prefix="/api/game", tags=["game"])
+_committed_moves = itertools.count(1)
 
 
 @router.get("", response_model=schemas.GameView)
 async def read_game(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
     def work(session):
-        participant = by_token(session, token)
-        game.advance(session, pool, participant, now)
+        participant = by_token(session, token, now)
+        game.advance(session, pool, participant, now, commit=False)
+        session.commit()  # the timeouts resolved and the participant's activity
         if participant.stage != "play":
             raise Conflict(f"the participant is at {participant.stage}, not playing")
         return views.game_view(session, participant, now)
@@ -27,7 +34,7 @@ async def read_game(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep
 @router.post("/start", response_model=schemas.ParticipantState)
 async def start_block(token: TokenDep, db: DatabaseDep, now: NowDep):
     def work(session):
-        participant = by_token(session, token)
+        participant = by_token(session, token, now)
         game.start_block(session, participant, now)
         return views.participant_state(session, participant, now)
 
@@ -37,7 +44,7 @@ async def start_block(token: TokenDep, db: DatabaseDep, now: NowDep):
 @router.post("/resume", response_model=schemas.ParticipantState)
 async def resume(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
     def work(session):
-        participant = by_token(session, token)
+        participant = by_token(session, token, now)
         game.advance(session, pool, participant, now, commit=False)  # resume commits both
         game.resume(session, participant, now)
         return views.participant_state(session, participant, now)
@@ -59,7 +66,7 @@ async def move(
     settings: SettingsDep,
 ):
     def work(session):
-        participant = by_token(session, token)
+        participant = by_token(session, token, now)
         turn = game.play_move(
             session, pool, participant, game.Move(**body.model_dump()), now,
             settings.move_rate_limit, settings.move_rate_window_seconds,
@@ -72,4 +79,15 @@ async def move(
             state=views.participant_state(session, participant, now),
         )
 
-    return await db.run(work)
+    result = await db.run(work)
+    if settings.test_crash_after_moves == next(_committed_moves):
+        _crash_before_answering(result, body)
+    return result
+
+
+def _crash_before_answering(result: schemas.MoveResult, move: schemas.MoveCreate) -> None:
+    """The test hook of ``Settings.test_crash_after_moves``: the move is committed, its answer
+    is lost. Says which move on stderr, for the test to check."""
+    key = f"{move.block} {move.round} {move.turn} {move.action}"
+    print(f"crash-after-commit {result.state.participant_id} {key}", file=sys.stderr, flush=True)
+    os.killpg(os.getpgrp(), signal.SIGKILL)

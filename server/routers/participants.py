@@ -1,10 +1,11 @@
 """Enrolment and the participant's pages: demographics, instructions, survey, debrief."""
 
-from fastapi import APIRouter, Header
+from fastapi import APIRouter, Header, Request, Response
 
 from server import schemas
-from server.deps import DatabaseDep, NowDep, PoolDep, TokenDep
-from server.services import game, participants, views
+from server.deps import DatabaseDep, NowDep, PoolDep, SettingsDep, TokenDep
+from server.errors import ServiceError
+from server.services import game, participants, ratelimit, views
 from server.services.studies import study_by_code
 
 router = APIRouter(prefix="/api", tags=["participant"])
@@ -19,20 +20,44 @@ async def read_study(code: str, db: DatabaseDep):
 
 
 @router.post(
-    "/studies/{code}/participants", response_model=schemas.ParticipantEnrolled, status_code=201
+    "/studies/{code}/participants",
+    response_model=schemas.ParticipantEnrolled,
+    status_code=201,
+    responses={200: {"model": schemas.ParticipantEnrolled, "description": "already enrolled"}},
 )
 async def enroll(
     code: str,
     body: schemas.ParticipantCreate,
+    request: Request,
+    response: Response,
     db: DatabaseDep,
     now: NowDep,
+    settings: SettingsDep,
     user_agent: str | None = Header(default=None),
 ):
+    """Enrol on consent; the same recruitment id, or a retried request, is the same participant
+    (200, same token), unless that participant finished or withdrew (409)."""
+    address = request.client.host if request.client else "unknown"
+
     def work(session):
         study = study_by_code(session, code)
-        participant, token = participants.enroll(session, study, body.url_params, user_agent, now)
+        participants.lock_study(session, study)
+        try:
+            ratelimit.spend_enrolment(
+                session, study, participants.keyed_hash(study, "address", address), now,
+                settings.enrol_rate_limit, settings.enrol_rate_window_seconds,
+            )  # fmt: skip
+            enrolment = participants.enroll(
+                session, study, body.url_params, body.request_id, user_agent, now
+            )
+        except ServiceError:
+            session.commit()  # refused enrolments count against the limit too
+            raise
+        if not enrolment.new:
+            response.status_code = 200
         return schemas.ParticipantEnrolled(
-            token=token, state=views.participant_state(session, participant, now)
+            token=enrolment.token,
+            state=views.participant_state(session, enrolment.participant, now),
         )
 
     return await db.run(work)
@@ -41,8 +66,9 @@ async def enroll(
 @router.get("/participant", response_model=schemas.ParticipantState)
 async def read_state(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
     def work(session):
-        participant = participants.by_token(session, token)
-        game.advance(session, pool, participant, now)
+        participant = participants.by_token(session, token, now)
+        game.advance(session, pool, participant, now, commit=False)
+        session.commit()  # the timeouts resolved and the participant's activity
         return views.participant_state(session, participant, now)
 
     return await db.run(work)
@@ -51,7 +77,7 @@ async def read_state(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDe
 @router.post("/participant/demographics", response_model=schemas.ParticipantState)
 async def demographics(body: schemas.Demographics, token: TokenDep, db: DatabaseDep, now: NowDep):
     def work(session):
-        participant = participants.by_token(session, token)
+        participant = participants.by_token(session, token, now)
         participants.record_demographics(session, participant, body.age, body.gender)
         return views.participant_state(session, participant, now)
 
@@ -61,7 +87,7 @@ async def demographics(body: schemas.Demographics, token: TokenDep, db: Database
 @router.post("/participant/instructions", response_model=schemas.ParticipantState)
 async def instructions(token: TokenDep, db: DatabaseDep, now: NowDep):
     def work(session):
-        participant = participants.by_token(session, token)
+        participant = participants.by_token(session, token, now)
         participants.finish_instructions(session, participant)
         return views.participant_state(session, participant, now)
 
@@ -71,7 +97,7 @@ async def instructions(token: TokenDep, db: DatabaseDep, now: NowDep):
 @router.post("/participant/survey", response_model=schemas.ParticipantState)
 async def survey(body: schemas.SurveySubmit, token: TokenDep, db: DatabaseDep, now: NowDep):
     def work(session):
-        participant = participants.by_token(session, token)
+        participant = participants.by_token(session, token, now)
         participants.record_survey(session, participant, body.block, body.responses, now)
         return views.participant_state(session, participant, now)
 
@@ -81,7 +107,7 @@ async def survey(body: schemas.SurveySubmit, token: TokenDep, db: DatabaseDep, n
 @router.post("/participant/debrief", response_model=schemas.ParticipantState)
 async def debrief(token: TokenDep, db: DatabaseDep, now: NowDep):
     def work(session):
-        participant = participants.by_token(session, token)
+        participant = participants.by_token(session, token, now)
         participants.finish_debrief(session, participant, now)
         return views.participant_state(session, participant, now)
 

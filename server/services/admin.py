@@ -1,71 +1,103 @@
-"""The experimenter's side: the live monitor and withdrawals."""
+"""The experimenter's side: the live monitor, the overdue-turn sweep and withdrawals.
+
+The monitor reads from a snapshot without the write lock (``Sessions.read``), and its cost does
+not grow with the rounds played: each block row carries its own counters (rounds played,
+successes, timeouts, inactive rounds), kept by the turn state machine as rounds end.
+"""
 
 from __future__ import annotations
 
+from collections import Counter
 from datetime import datetime
 
-from sqlalchemy import case, delete, func, select
-from sqlalchemy.orm import Session
+from sqlalchemy import delete, func, select
+from sqlalchemy.orm import Session, joinedload
 
 from server import schemas
+from server.db import Sessions
 from server.models import Block, Participant, Round, Study, SurveyResponse, Turn, Withdrawal
 from server.opponents import OpponentPool
-from server.services.game import advance
+from server.services.assignment import abandoned_before, is_abandoned
+from server.services.game import advance, with_open_turn
+from server.services.participants import keyed_hash
 
 
-def advance_study(session: Session, pool: OpponentPool, study: Study, now: datetime) -> None:
-    """Resolve every participant's expired turns, so what the experimenter sees is current."""
-    playing = session.scalars(
-        select(Participant).where(Participant.study_id == study.id, Participant.stage == "play")
+def overdue(session: Session, study: Study, now: datetime) -> list[int]:
+    """Playing participants whose open turn's deadline has passed (their timeouts are due)."""
+    return list(
+        session.scalars(
+            select(Participant.id).where(
+                Participant.id.in_(with_open_turn(Turn.deadline < now)),
+                Participant.study_id == study.id,
+                Participant.stage == "play",
+                Participant.paused.is_(False),
+            )
+        )
     )
-    for participant in list(playing):
-        advance(session, pool, participant, now)
+
+
+def resolve_overdue(db: Sessions, pool: OpponentPool, study: Study, now: datetime) -> int:
+    """Resolve the timeouts that fell due, one participant per short transaction, so that what
+    the experimenter sees or exports is current without holding up anybody's move for long.
+    Returns how many participants had any."""
+    with db.read() as session:
+        due = overdue(session, study, now)
+    for participant_id in due:
+        with db() as session:
+            participant = session.scalar(
+                select(Participant)
+                .where(Participant.id == participant_id)
+                .options(joinedload(Participant.blocks))
+                .with_for_update(of=Participant)
+            )
+            if participant is not None:  # withdrawn meanwhile
+                advance(session, pool, participant, now)
+    return len(due)
+
+
+def status(participant: Participant, cutoff: datetime) -> str:
+    if participant.stage == "complete":
+        return "finished"
+    return "abandoned" if is_abandoned(participant, cutoff) else "active"
 
 
 def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
-    stats = {
-        block_id: row
-        for block_id, *row in session.execute(
-            select(
-                Round.block_id,
-                func.count(Round.id),
-                func.sum(case((Round.participant_success, 1), else_=0)),
-                func.sum(Round.timed_out_turns),
-                func.sum(case((Round.inactive, 1), else_=0)),
-                func.max(Round.ended_at),
-            )
-            .join(Block)
-            .join(Participant)
-            .where(Participant.study_id == study.id, Round.ended_at.is_not(None))
-            .group_by(Round.block_id)
-        )
-    }
+    cutoff = abandoned_before(study, now)
     totals: dict[str, list[int]] = {}
+    orders: Counter[str] = Counter()
+    artefacts: dict[str, Counter[str]] = {}
+    statuses: Counter[str] = Counter()
     people = []
     for p in session.scalars(
         select(Participant)
         .where(Participant.study_id == study.id)
+        .options(joinedload(Participant.blocks))
         .order_by(Participant.arrival_index)
-    ):
-        blocks, last = [], p.consent_at
+    ).unique():
+        state = status(p, cutoff)
+        statuses[state] += 1
+        if state == "finished":
+            orders["|".join(p.block_order)] += 1
+        blocks = []
         for b in p.blocks:
-            played, wins, timeouts, inactive, ended = stats.get(b.id, (0, 0, 0, 0, None))
-            if ended and ended > last:
-                last = ended
             if b.position > 0:
                 t = totals.setdefault(b.opponent, [0, 0])
-                t[0] += played
-                t[1] += wins or 0
+                t[0] += b.rounds_played
+                t[1] += b.participant_score
+                if state == "finished":
+                    artefacts.setdefault(b.opponent, Counter())[b.artefact_sha256] += 1
             blocks.append(
                 schemas.BlockProgress(
                     position=b.position,
                     opponent=b.opponent,
                     artefact_sha256=b.artefact_sha256,
-                    rounds_played=played,
+                    rounds_played=b.rounds_played,
                     rounds=b.rounds,
-                    success_rate=(wins / played) if played else None,
-                    timed_out_turns=timeouts or 0,
-                    inactive_rounds=inactive or 0,
+                    success_rate=(b.participant_score / b.rounds_played)
+                    if b.rounds_played
+                    else None,
+                    timed_out_turns=b.timed_out_turns,
+                    inactive_rounds=b.inactive_rounds,
                 )
             )
         people.append(
@@ -73,20 +105,29 @@ def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
                 participant_id=p.public_id,
                 arrival_index=p.arrival_index,
                 stage=p.stage,
+                status=state,
                 current_block=p.current_block,
                 paused=p.paused,
                 block_order=p.block_order,
                 consent_at=p.consent_at,
                 completed_at=p.completed_at,
-                last_activity=p.completed_at or last,
+                last_activity=p.completed_at or p.last_seen_at or p.consent_at,
                 blocks=blocks,
             )
         )
+    statuses["withdrawn"] = session.scalar(
+        select(func.count()).select_from(Withdrawal).where(Withdrawal.study_id == study.id)
+    )
     return schemas.Monitor(
         study=study.code,
         now=now,
         participants=people,
         success_by_opponent={k: (w / n if n else None) for k, (n, w) in sorted(totals.items())},
+        statuses={k: statuses[k] for k in ("active", "finished", "abandoned", "withdrawn")},
+        balance=schemas.Balance(
+            block_orders=dict(sorted(orders.items())),
+            artefacts={k: dict(sorted(v.items())) for k, v in sorted(artefacts.items())},
+        ),
     )
 
 
@@ -107,12 +148,16 @@ def withdraw(session: Session, participant: Participant, reason: str, now: datet
         counts[name] = session.execute(
             statement.execution_options(synchronize_session=False)
         ).rowcount
+    recruitment = participant.recruitment_id
     log = Withdrawal(
         study_id=participant.study_id,
         participant_public_id=participant.public_id,
         withdrawn_at=now,
         reason=reason,
         rows_deleted={**counts, "participants": 1},
+        recruitment_sha256=keyed_hash(participant.study, "recruitment", recruitment)
+        if recruitment
+        else None,
     )
     session.add(log)
     session.execute(delete(Participant).where(Participant.id == participant.id))

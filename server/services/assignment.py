@@ -1,8 +1,10 @@
 """Counterbalancing: block orders, artefacts, objectives and start columns (SPEC §3).
 
 - Block order: each arriving participant gets the permutation of the protocol's opponent types
-  used least often among the study's participants (withdrawn ones no longer count), ties broken
-  in a per-study shuffled order, so the 6 orders stay equally used even when people drop out.
+  used least often among the participants who count — those who finished or are still active;
+  withdrawn and abandoned ones (no request for the protocol's ``abandon_after_minutes`` before
+  finishing) give theirs back — ties broken in a per-study shuffled order, so the finishers'
+  6 orders stay balanced even when people drop out.
 - Artefact: for each opponent type, the shipped seed used least often so far, same rule.
 - Objectives: every ``objective_group`` (4) consecutive rounds of a block hold each
   (participant, opponent) objective pair once, in a shuffled order; a last, shorter group takes
@@ -14,13 +16,15 @@ from __future__ import annotations
 
 import itertools
 from collections import Counter
+from datetime import datetime, timedelta
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import ColumnElement, func, or_, select
 from sqlalchemy.orm import Session
 
 from agents.rules import COLUMNS, OBJECTIVES
 from server.models import Block, Participant, Study
+from server.services.studies import protocol_of
 
 OBJECTIVE_PAIRS = tuple(itertools.product(OBJECTIVES, OBJECTIVES))  # (participant, opponent)
 
@@ -30,23 +34,41 @@ def _least_used(candidates: list, counts: Counter, tie_rng: np.random.Generator)
     return min((candidates[i] for i in order), key=lambda c: counts[c])
 
 
-def choose_block_order(session: Session, study: Study, opponents: tuple[str, ...]) -> list[str]:
+def abandoned_before(study: Study, now: datetime) -> datetime:
+    """A participant not seen since this time, and not finished, is abandoned."""
+    minutes = protocol_of(study).participation.abandon_after_minutes
+    return now - timedelta(minutes=minutes)
+
+
+def is_abandoned(participant: Participant, cutoff: datetime) -> bool:
+    seen = participant.last_seen_at or participant.consent_at
+    return participant.stage != "complete" and seen < cutoff
+
+
+def counted(study: Study, now: datetime) -> ColumnElement[bool]:
+    """The study's participants who count for balance: finished, or still active."""
+    return (Participant.study_id == study.id) & or_(
+        Participant.stage == "complete", Participant.last_seen_at >= abandoned_before(study, now)
+    )
+
+
+def choose_block_order(
+    session: Session, study: Study, opponents: tuple[str, ...], now: datetime
+) -> list[str]:
     orders = list(itertools.permutations(opponents))
     used = Counter(
         tuple(order)
-        for order in session.scalars(
-            select(Participant.block_order).where(Participant.study_id == study.id)
-        )
+        for order in session.scalars(select(Participant.block_order).where(counted(study, now)))
     )
     return list(_least_used(orders, used, np.random.default_rng([study.seed, 1])))
 
 
-def choose_artefact(session: Session, study: Study, opponent: str) -> str:
+def choose_artefact(session: Session, study: Study, opponent: str, now: datetime) -> str:
     hashes = [a["sha256"] for a in study.artefacts[opponent]]
     rows = session.execute(
         select(Block.artefact_sha256, func.count())
         .join(Participant)
-        .where(Participant.study_id == study.id, Block.opponent == opponent)
+        .where(counted(study, now), Block.opponent == opponent)
         .group_by(Block.artefact_sha256)
     )
     used = Counter(dict(rows.all()))

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 
 import numpy as np
-from sqlalchemy import select, update
+from sqlalchemy import Select, select, update
 from sqlalchemy.orm import Session, joinedload
 
 from agents import rules
@@ -94,6 +94,17 @@ def round_of(session: Session, block: Block, index: int) -> Round | None:
         if round_.index == index:
             return round_
     return session.scalar(select(Round).where(Round.block_id == block.id, Round.index == index))
+
+
+def with_open_turn(*conditions) -> Select:
+    """Ids of the participants with an open turn (meeting ``conditions``): read from the index
+    of open turns, at most one per playing participant, however many rounds were played."""
+    open_rounds = select(Turn.round_id).where(Turn.resolved_at.is_(None), *conditions)
+    return (
+        select(Block.participant_id)
+        .join(Round, Round.block_id == Block.id)
+        .where(Round.id.in_(open_rounds))
+    )
 
 
 def open_turn(round_: Round) -> Turn | None:
@@ -217,6 +228,8 @@ def _end_round(session, participant, block, round_, p1, p2, at, p: Protocol) -> 
     round_.opponent_success = rules.success(round_.opponent_objective, outcome)
     block.participant_score += int(round_.participant_success)
     block.opponent_score += int(round_.opponent_success)
+    block.rounds_played += 1
+    block.timed_out_turns += round_.timed_out_turns
     round_.participant_score = block.participant_score
     round_.opponent_score = block.opponent_score
     round_.ended_at = at
@@ -225,6 +238,7 @@ def _end_round(session, participant, block, round_, p1, p2, at, p: Protocol) -> 
     else:
         participant.idle_rounds = 0
     if participant.idle_rounds >= p.timing.idle_rounds_before_pause:
+        block.inactive_rounds += participant.idle_rounds
         session.flush()
         session.execute(
             update(Round)

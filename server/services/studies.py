@@ -26,6 +26,7 @@ def create_study(session: Session, loaded: LoadedProtocol, now: datetime) -> Stu
         },
         seed=secrets.randbits(31),
         created_at=now,
+        token_key=secrets.token_hex(32),
     )
     session.add(study)
     session.commit()

@@ -1,0 +1,119 @@
+"""One person, one participation: the recruitment id and the retried request name the same
+participant; a finished or withdrawn person is refused; enrolment is rate-limited per address."""
+
+from __future__ import annotations
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import func, select
+
+from server.app import create_app
+from server.deps import get_now
+from server.models import EnrolmentLimit, Participant
+from server.settings import Settings
+from tests.conftest import ADMIN_TOKEN
+from tests.server.conftest import ADMIN, Player, create_study, protocol_content
+
+
+def enrol(client, code, expect, **body):
+    r = client.post(f"/api/studies/{code}/participants", json={"consent": True, **body})
+    assert r.status_code == expect, r.text
+    return r.json()
+
+
+def count(rows) -> int:
+    return rows(select(func.count()).select_from(Participant))[0][0]
+
+
+def test_the_same_recruitment_id_resumes_the_same_participant(client, study, rows):
+    player = Player(client, study, {"PROLIFIC_PID": "pid-1"})
+    player.to_play()
+    again = enrol(client, study, 200, url_params={"PROLIFIC_PID": "pid-1"})
+    assert again["token"] == player.token
+    assert again["state"]["participant_id"] == player.state["participant_id"]
+    assert again["state"]["stage"] == "play"
+    other = enrol(client, study, 201, url_params={"PROLIFIC_PID": "pid-2"})
+    assert other["state"]["participant_id"] != player.state["participant_id"]
+    assert count(rows) == 2
+
+
+def test_a_retried_enrolment_is_the_same_one(client, study, rows):
+    first = enrol(client, study, 201, request_id="req-1")
+    again = enrol(client, study, 200, request_id="req-1")
+    assert again["token"] == first["token"]
+    enrol(client, study, 201, request_id="req-2")
+    enrol(client, study, 201)  # no ids: a new participant every time
+    enrol(client, study, 201)
+    assert count(rows) == 4
+
+
+def test_a_finished_participant_is_refused(client, study, clock):
+    player = Player(client, study, {"PROLIFIC_PID": "done"})
+    player.to_play()
+    for _ in range(4):  # practice and three blocks
+        player.play_block(clock)
+        if player.state["stage"] == "survey":
+            player.survey()
+    player.post("/api/participant/debrief")
+    refused = enrol(client, study, 409, url_params={"PROLIFIC_PID": "done"})
+    assert "already completed" in refused["detail"]
+
+
+def test_a_withdrawn_participant_is_refused_and_the_id_is_kept_only_hashed(client, study, rows):
+    player = Player(client, study, {"PROLIFIC_PID": "gone-pid"})
+    r = client.delete(
+        f"/api/admin/studies/{study}/participants/{player.state['participant_id']}", headers=ADMIN
+    )
+    assert r.status_code == 200
+    refused = enrol(client, study, 409, url_params={"PROLIFIC_PID": "gone-pid"})
+    assert "withdrawn" in refused["detail"]
+    (kept,) = rows("select recruitment_sha256 from withdrawals")
+    assert kept[0] and "gone-pid" not in kept[0]
+    enrol(client, study, 201, url_params={"PROLIFIC_PID": "someone-else"})
+
+
+def test_a_lab_study_without_an_id_parameter_enrols_everyone(client, tmp_path, rows):
+    code = create_study(
+        client, protocol_content(tmp_path / "lab", participation={"id_parameter": None})
+    )
+    enrol(client, code, 201, url_params={"PROLIFIC_PID": "same"})
+    enrol(client, code, 201, url_params={"PROLIFIC_PID": "same"})
+    assert count(rows) == 2
+
+
+def test_a_study_that_requires_the_id_refuses_a_link_without_it(client, tmp_path):
+    protocol = protocol_content(
+        tmp_path / "req", participation={"id_parameter": "PID", "id_required": True}
+    )
+    code = create_study(client, protocol)
+    refused = enrol(client, code, 400, url_params={"PROLIFIC_PID": "not-the-named-one"})
+    assert "PID" in refused["detail"]
+    enrol(client, code, 201, url_params={"PID": "x"})
+
+
+@pytest.fixture
+def limited(db_url, clock):
+    """Two app instances (as two workers) on one database, 3 enrolments a minute allowed."""
+    settings = Settings(
+        database_url=db_url, admin_token=ADMIN_TOKEN, enrol_rate_limit=3,
+        enrol_rate_window_seconds=60,
+    )  # fmt: skip
+    apps = [create_app(settings), create_app(settings)]
+    for app in apps:
+        app.dependency_overrides[get_now] = clock
+    with TestClient(apps[0]) as a, TestClient(apps[1]) as b:
+        yield a, b
+
+
+def test_enrolment_is_rate_limited_per_address_across_workers(limited, study, clock, rows):
+    first, second = limited
+    for i, client in enumerate((first, second, first)):
+        enrol(client, study, 201, url_params={"PROLIFIC_PID": f"x{i}"})
+    refused = enrol(second, study, 429, url_params={"PROLIFIC_PID": "x3"})
+    assert "too many" in refused["detail"]
+    enrol(first, study, 429, request_id="again")  # refused ones count too
+    assert count(rows) == 3
+    (limit,) = rows(select(EnrolmentLimit.address_sha256, EnrolmentLimit.count))
+    assert limit[1] == 5 and "testclient" not in limit[0]  # the address is kept only hashed
+    clock.advance(61)
+    enrol(second, study, 201, url_params={"PROLIFIC_PID": "x3"})
