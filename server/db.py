@@ -3,6 +3,9 @@
 SQLite runs in WAL mode, and every transaction starts with ``BEGIN IMMEDIATE``: a participant's
 turn is a read-then-write, and taking the write lock up front keeps two concurrent requests of
 one participant from both reading the same open turn (the second waits, then sees it resolved).
+What only reads (the monitor, exports) uses a read-only engine instead: a plain ``BEGIN`` in
+WAL mode is a snapshot that neither takes nor waits for the write lock; on PostgreSQL a
+``REPEATABLE READ, READ ONLY`` transaction is the same.
 """
 
 from __future__ import annotations
@@ -32,12 +35,20 @@ def driver_url(url: str) -> str:
     return url
 
 
-def make_engine(url: str) -> Engine:
+def make_engine(url: str, read_only: bool = False) -> Engine:
+    """The engine of the database at ``url``; ``read_only``: one whose transactions are
+    snapshots that never take the write lock."""
     url = driver_url(url)
     if not url.startswith("sqlite"):
         # Each worker process has its own pool; 5 + 10 connections each stays far below
         # PostgreSQL's default limit of 100 for a few workers.
-        return create_engine(url, pool_pre_ping=True, pool_size=5, max_overflow=10)
+        options = {"pool_pre_ping": True, "pool_size": 5, "max_overflow": 10}
+        if read_only:
+            options["execution_options"] = {
+                "isolation_level": "REPEATABLE READ",
+                "postgresql_readonly": True,
+            }
+        return create_engine(url, **options)
     engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30})
 
     @event.listens_for(engine, "connect")
@@ -48,11 +59,13 @@ def make_engine(url: str) -> Engine:
         cursor.execute("PRAGMA synchronous=NORMAL")  # durable across process crashes in WAL
         cursor.execute("PRAGMA foreign_keys=ON")
         cursor.execute("PRAGMA busy_timeout=30000")
+        if read_only:
+            cursor.execute("PRAGMA query_only=ON")
         cursor.close()
 
     @event.listens_for(engine, "begin")
-    def _begin_immediate(connection):
-        connection.exec_driver_sql("BEGIN IMMEDIATE")
+    def _begin(connection):
+        connection.exec_driver_sql("BEGIN" if read_only else "BEGIN IMMEDIATE")
 
     return engine
 
@@ -70,16 +83,25 @@ class Sessions:
     and back (a GIL hand-over each way) doubled the turn latency under load. For PostgreSQL,
     whose sessions work in parallel, it runs in the thread pool. Long work (exports) stays in
     sync routes, which FastAPI runs in the thread pool, under the same lock.
+
+    ``read()`` is a session for work that only reads (the monitor): a snapshot on the read-only
+    engine, outside the lock, so it never holds up a move.
     """
 
-    def __init__(self, engine: Engine):
+    def __init__(self, engine: Engine, read_engine: Engine | None = None):
         self._factory = sessionmaker(engine, expire_on_commit=False)
+        self._read_factory = sessionmaker(read_engine or engine)
         self.serial = engine.dialect.name == "sqlite"
         self._lock = threading.Lock()
 
     @contextmanager
     def __call__(self) -> Iterator[Session]:
         with self._lock if self.serial else nullcontext(), self._factory() as session:
+            yield session
+
+    @contextmanager
+    def read(self) -> Iterator[Session]:
+        with self._read_factory() as session:
             yield session
 
     async def run(self, work: Callable[[Session], T]) -> T:

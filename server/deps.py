@@ -18,6 +18,7 @@ from fastapi import Depends, Header, Request
 
 from server.db import Sessions
 from server.errors import Unauthorized
+from server.offload import Jobs
 from server.opponents import OpponentPool
 from server.settings import Settings
 
@@ -29,6 +30,10 @@ async def get_sessions(request: Request) -> Sessions:
 
 async def get_pool(request: Request) -> OpponentPool:
     return request.app.state.pool
+
+
+async def get_jobs(request: Request) -> Jobs:
+    return request.app.state.jobs
 
 
 async def get_app_settings(request: Request) -> Settings:
@@ -49,6 +54,7 @@ DatabaseDep = Annotated[Sessions, Depends(get_sessions)]
 PoolDep = Annotated[OpponentPool, Depends(get_pool)]
 NowDep = Annotated[datetime, Depends(get_now)]
 SettingsDep = Annotated[Settings, Depends(get_app_settings)]
+JobsDep = Annotated[Jobs, Depends(get_jobs)]
 
 
 async def get_token(authorization: Annotated[str | None, Header()] = None) -> str | None:

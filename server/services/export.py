@@ -5,20 +5,31 @@
 - turns: one row per resolved turn, practice included (``block_order`` 0, opponent ``random``).
 - surveys: long form, ``participant_id, opponent, block_order, item, response``.
 - participants: one row per participant, with recruitment ids and the artefacts played.
-Expired turns are resolved before exporting (see ``game.advance``). Text cells that a
-spreadsheet would read as a formula are neutralised (see :func:`neutralise`).
+
+An export reads one snapshot through the read-only engine (no write lock) with Core queries,
+row by row, and writes CSV as it goes: :func:`write_export` is what a route runs in a child
+process (``server.offload``), so that neither its lock nor its CPU holds up a move. Overdue
+timeouts are resolved before, by the route (``admin.resolve_overdue``). Text cells that a
+spreadsheet would read as a formula are neutralised (:func:`neutralise`) in the exports whose
+text can come from outside (participants: demographics, URL parameters, user agent; surveys:
+the protocol's item keys); the rounds and turns exports hold only what the server wrote.
 """
 
 from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Iterable
+import itertools
+from collections.abc import Iterable, Iterator
+from datetime import datetime, timedelta
+from typing import BinaryIO
 
-from sqlalchemy import select
+from sqlalchemy import Connection, String, case, select, type_coerce
 from sqlalchemy.orm import Session
 
+from server.db import make_engine
 from server.models import Block, Participant, Round, Study, SurveyResponse, Turn
+from server.services.studies import protocol_of
 
 ROUND_COLUMNS = (
     "participant_id",
@@ -38,6 +49,7 @@ ROUND_COLUMNS = (
     "artefact_sha256",
     "started_at",
     "ended_at",
+    "participant_status",
 )
 TURN_COLUMNS = (
     "participant_id",
@@ -65,6 +77,7 @@ TURN_COLUMNS = (
     "opponent_p_straight",
     "opponent_p_right",
     "opponent_te",
+    "reopened_after_restart",
 )
 SURVEY_COLUMNS = (
     "participant_id",
@@ -78,8 +91,10 @@ PARTICIPANT_COLUMNS = (
     "participant_id",
     "arrival_index",
     "stage",
+    "status",
     "consent_at",
     "completed_at",
+    "last_seen_at",
     "age",
     "gender",
     "block_order",
@@ -93,127 +108,164 @@ PARTICIPANT_COLUMNS = (
     "protocol_sha256",
     "user_agent",
 )
-_TURN_VALUES = (*TURN_COLUMNS[5:15], *TURN_COLUMNS[20:])
 EXPORTS = ("rounds", "turns", "surveys", "participants")
 
 
-def _iso(value):
-    return value.isoformat() if value is not None else ""
+def _iso(value: str | datetime | None) -> str:
+    """A stored UTC time as ISO 8601: SQLite's text (read as it is, see :func:`_stored`) or
+    PostgreSQL's naive UTC datetime."""
+    if value is None:
+        return ""
+    if isinstance(value, str):
+        return value.replace(" ", "T", 1) + "+00:00"
+    return value.isoformat(timespec="microseconds") + "+00:00"
 
 
-def _b(value):
+def _stored(column):
+    """A time column as the database gives it, without parsing it into a datetime and back
+    (the largest cost of a turns export)."""
+    return type_coerce(column, String)
+
+
+def _b(value) -> int | str:
     return "" if value is None else int(value)
 
 
-def round_rows(session: Session, study: Study) -> Iterable[dict]:
+def _status(study: Study, now: datetime):
+    """finished / active / abandoned, in SQL (see ``assignment.is_abandoned``)."""
+    minutes = protocol_of(study).participation.abandon_after_minutes
+    cutoff = now - timedelta(minutes=minutes)
+    return case(
+        (Participant.stage == "complete", "finished"),
+        (Participant.last_seen_at < cutoff, "abandoned"),
+        else_="active",
+    )
+
+
+# What each export selects, in the order of its columns (a few computed ones aside).
+_ROUNDS = (
+    Participant.public_id, Block.opponent, Round.condition, Block.position, Round.index,
+    Round.participant_objective, Round.participant_success, Round.opponent_objective,
+    Round.outcome, Round.opponent_success, Round.participant_score, Round.opponent_score,
+    Round.timed_out_turns, Round.inactive, Block.artefact_sha256, _stored(Round.started_at),
+    _stored(Round.ended_at),
+)  # fmt: skip
+_TURNS = (
+    Participant.public_id, Block.opponent, Block.position, Round.index, Turn.index,
+    Turn.participant_action, Turn.opponent_action,
+    Turn.participant_x_before, Turn.participant_y_before,
+    Turn.opponent_x_before, Turn.opponent_y_before,
+    Turn.participant_x_after, Turn.participant_y_after,
+    Turn.opponent_x_after, Turn.opponent_y_after, Turn.timed_out,
+    _stored(Turn.opened_at), _stored(Turn.deadline), _stored(Turn.action_received_at),
+    _stored(Turn.resolved_at),
+    Turn.client_reaction_ms, Turn.opponent_p_left, Turn.opponent_p_straight,
+    Turn.opponent_p_right, Turn.opponent_te, Turn.reopened_after_restart,
+)  # fmt: skip
+_SURVEYS = (
+    Participant.public_id, Block.opponent, Block.position, SurveyResponse.item,
+    SurveyResponse.response, _stored(SurveyResponse.submitted_at),
+)  # fmt: skip
+_PARTICIPANTS = (
+    Participant.id, Participant.public_id, Participant.arrival_index, Participant.stage,
+    _stored(Participant.consent_at), _stored(Participant.completed_at),
+    _stored(Participant.last_seen_at),
+    Participant.age, Participant.gender, Participant.block_order, Participant.url_params,
+    Participant.protocol_sha256, Participant.user_agent,
+)  # fmt: skip
+
+
+#: Rows fetched, and CSV written, at a time.
+BATCH = 5000
+
+
+def _batched(connection: Connection, query):
+    return connection.execution_options(yield_per=BATCH).execute(query)
+
+
+def round_rows(connection: Connection, study: Study, now: datetime) -> Iterator[tuple]:
     query = (
-        select(Participant.public_id, Block, Round)
+        select(*_ROUNDS, _status(study, now))
         .join(Block, Block.participant_id == Participant.id)
         .join(Round, Round.block_id == Block.id)
         .where(Participant.study_id == study.id, Block.position > 0, Round.ended_at.is_not(None))
         .order_by(Participant.arrival_index, Block.position, Round.index)
     )
-    for pid, block, r in session.execute(query):
-        yield {
-            "participant_id": pid,
-            "opponent": block.opponent,
-            "condition": r.condition,
-            "block_order": block.position,
-            "round_index": r.index,
-            "own_objective": r.participant_objective,
-            "success": _b(r.participant_success),
-            "opponent_objective": r.opponent_objective,
-            "outcome": r.outcome,
-            "opponent_success": _b(r.opponent_success),
-            "participant_score": r.participant_score,
-            "opponent_score": r.opponent_score,
-            "timed_out_turns": r.timed_out_turns,
-            "inactive": _b(r.inactive),
-            "artefact_sha256": block.artefact_sha256,
-            "started_at": _iso(r.started_at),
-            "ended_at": _iso(r.ended_at),
-        }
+    for row in _batched(connection, query):
+        (*first, success, theirs, outcome, their_success, p_score, o_score, timeouts,
+         inactive, artefact, started, ended, status) = row  # fmt: skip
+        yield (
+            *first, _b(success), theirs, outcome, _b(their_success), p_score, o_score,
+            timeouts, _b(inactive), artefact, _iso(started), _iso(ended), status,
+        )  # fmt: skip
 
 
-def turn_rows(session: Session, study: Study) -> Iterable[dict]:
+def turn_rows(connection: Connection, study: Study, now: datetime) -> Iterator[tuple]:
     query = (
-        select(Participant.public_id, Block.opponent, Block.position, Round.index, Turn)
+        select(*_TURNS)
         .join(Block, Block.participant_id == Participant.id)
         .join(Round, Round.block_id == Block.id)
         .join(Turn, Turn.round_id == Round.id)
         .where(Participant.study_id == study.id, Turn.resolved_at.is_not(None))
         .order_by(Participant.arrival_index, Block.position, Round.index, Turn.index)
     )
-    for pid, opponent, position, round_index, t in session.execute(query):
-        yield {
-            "participant_id": pid,
-            "opponent": opponent,
-            "block_order": position,
-            "round_index": round_index,
-            "turn_index": t.index,
-            **{c: getattr(t, c) for c in _TURN_VALUES},
-            "timed_out": _b(t.timed_out),
-            "opened_at": _iso(t.opened_at),
-            "deadline": _iso(t.deadline),
-            "action_received_at": _iso(t.action_received_at),
-            "resolved_at": _iso(t.resolved_at),
-        }
+    for row in _batched(connection, query):
+        yield (
+            *row[:15], _b(row[15]), _iso(row[16]), _iso(row[17]), _iso(row[18]),
+            _iso(row[19]), _none(row[20]), *row[21:25], _b(row[25]),
+        )  # fmt: skip
 
 
-def survey_rows(session: Session, study: Study) -> Iterable[dict]:
+def _none(value):
+    return "" if value is None else value
+
+
+def survey_rows(connection: Connection, study: Study, now: datetime) -> Iterator[tuple]:
     query = (
-        select(Participant.public_id, Block.opponent, Block.position, SurveyResponse)
+        select(*_SURVEYS)
         .join(Block, Block.participant_id == Participant.id)
         .join(SurveyResponse, SurveyResponse.block_id == Block.id)
         .where(Participant.study_id == study.id)
         .order_by(Participant.arrival_index, Block.position, SurveyResponse.id)
     )
-    for pid, opponent, position, s in session.execute(query):
-        yield {
-            "participant_id": pid,
-            "opponent": opponent,
-            "block_order": position,
-            "item": s.item,
-            "response": s.response,
-            "submitted_at": _iso(s.submitted_at),
-        }
+    for *row, submitted in _batched(connection, query):
+        yield (*row, _iso(submitted))
 
 
-def participant_rows(session: Session, study: Study) -> Iterable[dict]:
+def participant_rows(connection: Connection, study: Study, now: datetime) -> Iterator[tuple]:
+    artefacts: dict[int, dict[str, str]] = {}
+    for participant_id, opponent, sha256 in connection.execute(
+        select(Block.participant_id, Block.opponent, Block.artefact_sha256)
+        .join(Participant)
+        .where(Participant.study_id == study.id)
+    ):
+        artefacts.setdefault(participant_id, {})[opponent] = sha256
     query = (
-        select(Participant)
+        select(*_PARTICIPANTS, _status(study, now))
         .where(Participant.study_id == study.id)
         .order_by(Participant.arrival_index)
     )
-    for p in session.scalars(query):
-        artefacts = {b.opponent: b.artefact_sha256 for b in p.blocks}
-        params = p.url_params or {}
-        yield {
-            "participant_id": p.public_id,
-            "arrival_index": p.arrival_index,
-            "stage": p.stage,
-            "consent_at": _iso(p.consent_at),
-            "completed_at": _iso(p.completed_at),
-            "age": p.age if p.age is not None else "",
-            "gender": p.gender or "",
-            "block_order": "|".join(p.block_order),
-            "artefact_non_te": artefacts.get("non_te", ""),
-            "artefact_pos_te": artefacts.get("pos_te", ""),
-            "artefact_neg_te": artefacts.get("neg_te", ""),
-            "prolific_pid": params.get("PROLIFIC_PID", ""),
-            "study_id": params.get("STUDY_ID", ""),
-            "session_id": params.get("SESSION_ID", ""),
-            "url_params": "&".join(f"{k}={v}" for k, v in sorted(params.items())),
-            "protocol_sha256": p.protocol_sha256,
-            "user_agent": p.user_agent or "",
-        }
+    for row in _batched(connection, query):
+        (key, public_id, arrival, stage, consent, completed, seen, age, gender, order, params,
+         protocol, agent, status) = row  # fmt: skip
+        played = artefacts.get(key, {})
+        params = params or {}
+        yield (
+            public_id, arrival, stage, status, _iso(consent), _iso(completed), _iso(seen),
+            _none(age), gender or "", "|".join(order), played.get("non_te", ""),
+            played.get("pos_te", ""), played.get("neg_te", ""),
+            params.get("PROLIFIC_PID", ""), params.get("STUDY_ID", ""),
+            params.get("SESSION_ID", ""),
+            "&".join(f"{k}={v}" for k, v in sorted(params.items())), protocol, agent or "",
+        )  # fmt: skip
 
 
+#: kind: (columns, rows, whether text from outside may be in it)
 _SOURCES = {
-    "rounds": (ROUND_COLUMNS, round_rows),
-    "turns": (TURN_COLUMNS, turn_rows),
-    "surveys": (SURVEY_COLUMNS, survey_rows),
-    "participants": (PARTICIPANT_COLUMNS, participant_rows),
+    "rounds": (ROUND_COLUMNS, round_rows, False),
+    "turns": (TURN_COLUMNS, turn_rows, False),
+    "surveys": (SURVEY_COLUMNS, survey_rows, True),
+    "participants": (PARTICIPANT_COLUMNS, participant_rows, True),
 }
 
 
@@ -231,10 +283,36 @@ def neutralise(value):
     return value
 
 
-def export_csv(session: Session, study: Study, kind: str) -> str:
-    columns, rows = _SOURCES[kind]
-    out = io.StringIO()
-    writer = csv.DictWriter(out, fieldnames=columns, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows({k: neutralise(v) for k, v in row.items()} for row in rows(session, study))
-    return out.getvalue()
+def write_csv(connection: Connection, study: Study, kind: str, now: datetime, out: BinaryIO) -> int:
+    """One export as UTF-8 CSV into ``out``, a batch of rows at a time; returns the rows."""
+    columns, rows, outside_text = _SOURCES[kind]
+    records: Iterable[tuple] = rows(connection, study, now)
+    if outside_text:
+        records = (tuple(neutralise(v) for v in row) for row in records)
+    text = io.StringIO()
+    writer = csv.writer(text, lineterminator="\n")
+    writer.writerow(columns)
+    written = 0
+    records = iter(records)
+    while batch := list(itertools.islice(records, BATCH)):
+        writer.writerows(batch)
+        written += len(batch)
+        out.write(text.getvalue().encode())
+        text.seek(0)
+        text.truncate()
+    out.write(text.getvalue().encode())
+    return written
+
+
+def write_export(out: BinaryIO, database_url: str, code: str, kind: str, now: str) -> None:
+    """The child process's job: the export of study ``code`` as of ``now`` (ISO), to ``out``.
+
+    One read-only transaction (a snapshot), so the rows are consistent among themselves.
+    """
+    engine = make_engine(database_url, read_only=True)
+    try:
+        with engine.connect() as connection, connection.begin():
+            study = Session(connection).scalars(select(Study).where(Study.code == code)).one()
+            write_csv(connection, study, kind, datetime.fromisoformat(now), out)
+    finally:
+        engine.dispose()

@@ -2,7 +2,27 @@
 
 from __future__ import annotations
 
+import re
+from contextlib import contextmanager
+
+from sqlalchemy import Engine, event
+
 from tests.server.conftest import ADMIN, Player
+
+
+@contextmanager
+def statements():
+    """The SQL statements every engine runs meanwhile."""
+    seen: list[str] = []
+
+    def note(_conn, _cursor, statement, *_args):
+        seen.append(statement)
+
+    event.listen(Engine, "before_cursor_execute", note)
+    try:
+        yield seen
+    finally:
+        event.remove(Engine, "before_cursor_execute", note)
 
 
 def test_the_admin_area_needs_the_token(client, study):
@@ -63,6 +83,36 @@ def test_the_monitor_shows_progress_timeouts_and_success(client, study, clock):
         client.get(f"/api/admin/studies/{study}/export/turns.csv", headers=ADMIN).text.count("\n")
         == 1 + 10 + 5 + 1
     )
+
+
+def test_the_monitors_work_does_not_grow_with_the_rounds_played(client, study, clock):
+    """Block counters, not a scan of the rounds: the same statements after 1 round as after 3,
+    and the rounds and turns are read only through the index of open turns."""
+    player = Player(client, study)
+    player.to_play()
+    player.play_block(clock)  # practice
+    player.start()
+
+    def play_round():
+        for _ in range(5):
+            player.move("left")
+        clock.advance(player.state["game"]["opens_in"] or 0)
+        player.refresh()
+
+    def monitor():
+        with statements() as seen:
+            m = client.get(f"/api/admin/studies/{study}/monitor", headers=ADMIN).json()
+        return m["participants"][0]["blocks"][1]["rounds_played"], seen
+
+    play_round()
+    played, first = monitor()
+    for _ in range(2):
+        play_round()
+    later_played, later = monitor()
+    assert (played, later_played) == (1, 3)
+    assert later == first
+    scans = [s for s in later if re.search(r"\b(FROM|JOIN) (rounds|turns)\b", s)]
+    assert scans and all("turns.resolved_at IS NULL" in s for s in scans), scans
 
 
 def test_withdrawal_deletes_every_row_and_logs_it(client, study, clock, rows):
