@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import asyncio
 import gc
+import logging
 import secrets
+from contextlib import asynccontextmanager, suppress
 from datetime import UTC, datetime
 
 from fastapi import FastAPI, Request
@@ -13,11 +16,15 @@ from fastapi.staticfiles import StaticFiles
 
 from server.db import Sessions, make_engine, migrate
 from server.errors import ServiceError
+from server.offload import Jobs
 from server.opponents import OpponentPool
 from server.routers import admin, exports, game, participants
 from server.schemas import Message
 from server.security import SecurityMiddleware
+from server.services.restarts import HEARTBEAT_SECONDS, beat, reopen_interrupted_turns
 from server.settings import Settings, get_settings
+
+log = logging.getLogger("corridor")
 
 #: Every error an API route may answer with: a JSON body with a readable ``detail``.
 ERROR_RESPONSES = {
@@ -35,6 +42,45 @@ ERROR_RESPONSES = {
 }
 
 
+async def _beat(sessions: Sessions) -> None:
+    try:
+        await sessions.run(lambda session: beat(session, datetime.now(UTC)))
+    except Exception:  # a busy or lost database: the next beat will do
+        log.exception("heartbeat not written")
+
+
+@asynccontextmanager
+async def _heartbeat(app: FastAPI):
+    """Reopen the turns a stop cut off (the first worker of a start), then note every few
+    seconds while serving that the server is up (see services.restarts). Only for a server
+    that ``corridor serve`` started (it names the start); an app in a test does neither."""
+    start_id = app.state.settings.start_id
+    if start_id is None:
+        yield
+        return
+    reopened = await app.state.sessions.run(
+        lambda session: reopen_interrupted_turns(
+            session, app.state.pool, datetime.now(UTC), start_id
+        )
+    )
+    if reopened:
+        print(f"Reopened {reopened} turns left open when the server stopped", flush=True)
+
+    async def beating():
+        while True:
+            await _beat(app.state.sessions)
+            await asyncio.sleep(HEARTBEAT_SECONDS)
+
+    task = asyncio.create_task(beating())
+    try:
+        yield
+    finally:
+        task.cancel()
+        with suppress(asyncio.CancelledError):
+            await task
+        await _beat(app.state.sessions)  # a clean stop: up until now
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     migrate(settings.database_url)
@@ -43,11 +89,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description="Participants play the corridor dilemma against shipped opponents; "
         "experimenters create studies, monitor them and export the data.",
         version="1",
+        lifespan=_heartbeat,
     )
     app.state.settings = settings
     app.state.engine = make_engine(settings.database_url)
-    app.state.sessions = Sessions(app.state.engine)
+    app.state.sessions = Sessions(
+        app.state.engine, make_engine(settings.database_url, read_only=True)
+    )
     app.state.pool = OpponentPool()
+    app.state.jobs = Jobs()
     app.state.admin_token = settings.admin_token or secrets.token_urlsafe(18)
     app.state.started_at = datetime.now(UTC)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import secrets
 from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
@@ -108,6 +109,8 @@ def serve(args: argparse.Namespace) -> int:
         loaded = load_protocol(settings.protocol_file)
     except ProtocolError as error:
         raise CommandError(str(error)) from None
+    # This start's id: its first worker to serve reopens the turns a stop cut off.
+    settings = settings.model_copy(update={"start_id": secrets.token_hex(8)})
     with database_errors(settings.database_url, "open"):
         app = create_app(settings)
         study = ensure_study(app.state.sessions, loaded)

@@ -1,16 +1,23 @@
-"""Nothing lost: a real server process is killed with SIGKILL at random moments while simulated
-participants play, and restarted; they retry what went unanswered and finish. On SQLite with one
-worker, and on PostgreSQL with two (the whole process group is killed).
+"""Nothing lost: a real server process is killed with SIGKILL while simulated participants play,
+and restarted; they retry what went unanswered and finish. On SQLite with one worker, and on
+PostgreSQL with two (the whole process group is killed).
+
+Two kinds of kill each run: the server's own test hook (``CORRIDOR_TEST_CRASH_AFTER_MOVES``)
+kills it right after a move is committed and before it is answered, so the lost answer is
+tested every time; and a kill from outside at a random moment. Turns are 5 s long, shorter than
+the outage: a turn open when the server stopped must reopen in full, not time out.
 
 Afterwards every turn whose move was acknowledged is in the database exactly once, as sent; no
-turn is there twice or without having been sent; no participant's game ever went back; everyone
-completes; and ``corridor check`` finds nothing wrong.
+turn is there twice or without having been sent, and none timed out; the moves whose answers
+were lost are there; turns were reopened after the restarts; no participant's game ever went
+back; everyone completes; and ``corridor check`` finds nothing wrong.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -31,12 +38,14 @@ from study_protocol import SURVEY_ITEMS
 from tests.conftest import write_protocol
 
 PARTICIPANTS = 6
-KILLS = 3
+#: Kills by the server's hook after a commit, then kills from outside, in each run.
+HOOK_KILLS, OUTSIDE_KILLS = 2, 1
+KILLS = HOOK_KILLS + OUTSIDE_KILLS
 PROTOCOL = {
     "blocks": {"rounds": 5},
     "practice": {"rounds": 2},
-    # Turns long enough to outlast a restart: a timeout would be the server's choice, not a loss.
-    "timing": {"turn_seconds": 30.0, "grace_seconds": 0.3, "outcome_seconds": 0.1},
+    # 5 s turns, as in a study: shorter than a restart, so an open turn must be reopened.
+    "timing": {"turn_seconds": 5.0, "grace_seconds": 0.3, "outcome_seconds": 0.1},
 }
 TURNS_EACH = 5 * (PROTOCOL["practice"]["rounds"] + 3 * PROTOCOL["blocks"]["rounds"])
 ADMIN_TOKEN = "fault-test-admin-token"
@@ -49,6 +58,8 @@ class Server:
 
     def __init__(self, folder: Path, database_url: str, protocol: Path, workers: int = 1):
         self.folder, self.database_url, self.protocol = folder, database_url, protocol
+        #: ``CORRIDOR_TEST_CRASH_AFTER_MOVES`` of the next start (None: no hook).
+        self.crash_after_moves: int | None = None
         self.port = free_port()
         self.base_url = f"http://127.0.0.1:{self.port}"
         self.workers = workers
@@ -57,6 +68,11 @@ class Server:
 
     def start(self) -> None:
         env = {**os.environ, "CORRIDOR_ADMIN_TOKEN": ADMIN_TOKEN}
+        env["CORRIDOR_ENROL_RATE_LIMIT"] = str(10**6)  # every participant comes from loopback
+        env["CORRIDOR_MOVE_RATE_LIMIT"] = str(10**6)  # participants here move at machine speed
+        env.pop("CORRIDOR_TEST_CRASH_AFTER_MOVES", None)
+        if self.crash_after_moves is not None:
+            env["CORRIDOR_TEST_CRASH_AFTER_MOVES"] = str(self.crash_after_moves)
         args = ["serve", "--host", "127.0.0.1", "--port", str(self.port), "--db"]
         args += [self.database_url, "--protocol", str(self.protocol)]
         args += ["--workers", str(self.workers)]
@@ -71,7 +87,11 @@ class Server:
         )
         stop = time.monotonic() + 60
         while time.monotonic() < stop:
-            assert self.process.poll() is None, self.folder / f"server-{self.starts}.log"
+            if self.process.poll() is not None:
+                # The hook may fire before the server answers this loop (retries flood in).
+                log = self.log(self.starts)
+                assert CRASH.search(log), log
+                return
             try:
                 if httpx.get(f"{self.base_url}/api/admin/studies", headers=ADMIN, timeout=1):
                     return
@@ -82,6 +102,9 @@ class Server:
     def kill(self) -> None:
         os.killpg(self.process.pid, signal.SIGKILL)
         self.process.wait(10)
+
+    def log(self, start: int) -> str:
+        return (self.folder / f"server-{start}.log").read_text()
 
     def stop(self) -> None:
         if self.process and self.process.poll() is None:
@@ -117,7 +140,9 @@ class Participant:
         while time.monotonic() < stop:
             try:
                 r = client.request(method, path, json=body, headers=headers, timeout=10)
-                if r.status_code < 500:
+                # As the browser does: a proxy's 502–504 means "not there", any other answer
+                # (a 500 too) is the server's, and fails the test below.
+                if r.status_code not in (502, 503, 504):
                     return r
             except httpx.TransportError:
                 pass
@@ -177,28 +202,42 @@ class Participant:
 
 
 def _database_turns(url: str) -> dict[str, list[tuple]]:
-    """(block, round, turn, action, timed out) of every resolved turn, by participant."""
+    """(block, round, turn, action, timed out, reopened) of every resolved turn, by
+    participant."""
     engine = make_engine(url)
     with engine.connect() as db:
         rows = db.execute(
             text(
                 'SELECT p.public_id, b.position, r."index", t."index", t.participant_action,'
-                " t.timed_out FROM turns t JOIN rounds r ON r.id = t.round_id"
-                " JOIN blocks b ON b.id = r.block_id JOIN participants p ON p.id = b.participant_id"
-                " WHERE t.resolved_at IS NOT NULL"
+                " t.timed_out, t.reopened_after_restart FROM turns t"
+                " JOIN rounds r ON r.id = t.round_id JOIN blocks b ON b.id = r.block_id"
+                " JOIN participants p ON p.id = b.participant_id WHERE t.resolved_at IS NOT NULL"
             )
         ).all()
     engine.dispose()
     turns: dict[str, list[tuple]] = {}
-    for pid, block, round_, turn, action, timed_out in rows:
-        turns.setdefault(pid, []).append((block, round_, turn, action, int(timed_out)))
+    for pid, block, round_, turn, action, timed_out, reopened in rows:
+        row = (block, round_, turn, action, int(timed_out), int(reopened))
+        turns.setdefault(pid, []).append(row)
     return turns
+
+
+#: What the hook says on stderr: participant, block, round, turn, action.
+CRASH = re.compile(r"^crash-after-commit (\S+) (\d+) (\d+) (\d+) (\w+)$", re.MULTILINE)
 
 
 def run_with_kills(folder: Path, database_url: str, seed: int, workers: int = 1) -> dict:
     rng = np.random.default_rng(seed)
     protocol = write_protocol(folder / "protocol", "faults", **PROTOCOL)
     server = Server(folder, database_url, protocol, workers)
+    total = PARTICIPANTS * TURNS_EACH
+
+    def hook() -> int:
+        """The server dies after its k-th committed move, before answering it (k drawn so
+        that the kills fall mid-play however fast the machine is)."""
+        return int(rng.integers(10, total // (2 * KILLS)))
+
+    server.crash_after_moves = hook()
     server.start()
     try:
         code = server.study()
@@ -218,24 +257,36 @@ def run_with_kills(folder: Path, database_url: str, seed: int, workers: int = 1)
         threads = [threading.Thread(target=p.play, daemon=True) for p in players]
         for t in threads:
             t.start()
-        kills = []
-        total = PARTICIPANTS * TURNS_EACH
-        # Random moments, drawn as how far the participants have got (so they fall mid-play
-        # however fast the machine is), each plus a random fraction of a second.
-        for target in sorted(rng.integers(total // 20, total * 3 // 4, size=KILLS)):
+
+        def acknowledged() -> int:
+            return sum(len(p.acknowledged) for p in players)
+
+        def wait_until(done, what: str) -> None:
             stop = time.monotonic() + RUN_SECONDS
-            while sum(len(p.acknowledged) for p in players) < target:
-                assert time.monotonic() < stop and any(t.is_alive() for t in threads)
+            while not done():
+                assert time.monotonic() < stop and any(t.is_alive() for t in threads), what
                 time.sleep(0.01)
+
+        kills, crashed = [], []
+        for k in range(HOOK_KILLS):
+            wait_until(lambda: server.process.poll() is not None, "the hook did not fire")
+            crashed += [m.groups() for m in CRASH.finditer(server.log(server.starts))]
+            kills.append(acknowledged())
+            server.crash_after_moves = hook() if k + 1 < HOOK_KILLS else None
+            server.start()
+        # Then from outside, at random moments.
+        first = acknowledged() + 10
+        for target in sorted(rng.integers(first, total * 3 // 4, size=OUTSIDE_KILLS)):
+            wait_until(lambda target=target: acknowledged() >= target, "no progress")
             time.sleep(float(rng.uniform(0.0, 0.3)))
-            kills.append(sum(len(p.acknowledged) for p in players))
+            kills.append(acknowledged())
             server.kill()
             server.start()
         for t in threads:
             t.join(RUN_SECONDS)
     finally:
         server.stop()
-    return {"players": players, "kills": kills, "starts": server.starts}
+    return {"players": players, "kills": kills, "starts": server.starts, "crashed": crashed}
 
 
 def assert_nothing_lost(outcome: dict, turns: dict[str, list[tuple]]) -> None:
@@ -251,6 +302,14 @@ def assert_nothing_lost(outcome: dict, turns: dict[str, list[tuple]]) -> None:
             assert recorded[key] == (action, 0), (p.participant_id, key)
         assert set(recorded) == set(p.acknowledged), "a turn nobody sent (or a timeout)"
         assert len(rows) == TURNS_EACH
+    # The moves whose answers the hook cut off are in, as sent (the retry was acknowledged).
+    assert len(outcome["crashed"]) == HOOK_KILLS
+    by_id = {p.participant_id: p for p in players}
+    for participant_id, block, round_, turn, action in outcome["crashed"]:
+        key = (int(block), int(round_), int(turn))
+        assert by_id[participant_id].acknowledged[key] == action
+    # Turns open at a kill were reopened in full, not timed out.
+    assert sum(row[5] for rows in turns.values() for row in rows) > 0
 
 
 @pytest.mark.slow
