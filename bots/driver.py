@@ -65,9 +65,13 @@ class Tally:
     rounds: int = 0
     turns: int = 0
     timeouts: int = 0
+    #: Moves sent in time (not a planned timeout) that the server refused as timed out.
+    refused_late: int = 0
     errors: int = 0
     requests: int = 0
     latencies: list[float] = field(default_factory=list)
+    #: When each move of ``latencies`` was sent (``time.perf_counter``).
+    sent_at: list[float] = field(default_factory=list)
     #: The server's own time for each move (its Server-Timing header), in seconds.
     server_latencies: list[float] = field(default_factory=list)
     started: float = field(default_factory=time.perf_counter)
@@ -87,6 +91,7 @@ class Tally:
             "rounds": self.rounds,
             "turns": self.turns,
             "timeouts": self.timeouts,
+            "refused_late": self.refused_late,
             "errors": self.errors,
             "requests": self.requests,
             "wall_seconds": wall,
@@ -278,8 +283,10 @@ class _Participant:
         if r.status_code == 409:  # slept past the deadline (or the game moved on): timed out
             self.record_turn(round_, turn, TurnRecord(None, late=True, reaction_ms=reaction_ms))
             self.tally.timeouts += 1
+            self.tally.refused_late += 1
             return (await self.api.call("GET", "/api/participant")).json()
         self.tally.latencies.append(time.perf_counter() - start)
+        self.tally.sent_at.append(start)
         self.tally.note_server_time(r.headers.get("server-timing"))
         body = r.json()
         self.record_turn(round_, turn, TurnRecord(action, reaction_ms=reaction_ms))

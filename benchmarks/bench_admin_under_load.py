@@ -1,0 +1,211 @@
+"""Admin work under load: live participants' moves with and without an export and the monitor.
+
+Writes benchmarks/results/admin_under_load.json and .md. Run from the repository root:
+``.venv/bin/python benchmarks/bench_admin_under_load.py [--participants 100] [--seeded 300]
+[--seconds 90]``. Each phase gets a fresh server (SQLite file, default protocol: 5 s turns,
+100-round blocks) whose study already holds ``--seeded`` finished participants' data (300:
+about 456,000 turns, written by ``bots.seed``). Then ``--participants`` simulated participants
+arrive over 30 s and play in real time (non_te_one policy, ex-Gaussian reaction times), in
+one process beside the server on the same cores.
+
+- without: participants only;
+- with: the same, plus one turns.csv export (started 20 s in, read to the end) and the monitor
+  polled every 3 s throughout, as an experimenter's browser does.
+
+Goal: move p99 < 50 ms with the admin work, and no move sent in time refused as timed out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import threading
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from bots.driver import Simulation, policy_named, simulate
+from bots.local import LocalServer
+from bots.seed import seed_finished_participants
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+GOAL_P99_MS = 50.0
+EXPORT_AFTER_SECONDS = 20.0
+MONITOR_EVERY_SECONDS = 3.0
+
+
+class Experimenter(threading.Thread):
+    """Polls the monitor every 3 s and runs one turns export, timing each."""
+
+    def __init__(self, server: LocalServer, export: bool):
+        super().__init__(daemon=True)
+        self.server, self.export = server, export
+        self.stop = threading.Event()
+        self.monitor_ms: list[float] = []
+        self.export_window: tuple[float, float] | None = None
+        self.export_bytes = 0
+
+    def run(self) -> None:
+        headers = {"Authorization": f"Bearer {self.server.admin_token}"}
+        base = f"{self.server.base_url}/api/admin/studies/{self.server.study}"
+        started = time.perf_counter()
+        exporter = threading.Thread(target=self.run_export, args=(base, headers), daemon=True)
+        with httpx.Client(headers=headers, timeout=60) as client:
+            while not self.stop.wait(MONITOR_EVERY_SECONDS):
+                due = time.perf_counter() - started >= EXPORT_AFTER_SECONDS
+                if self.export and due and exporter.ident is None:
+                    exporter.start()
+                t = time.perf_counter()
+                client.get(f"{base}/monitor").raise_for_status()
+                self.monitor_ms.append((time.perf_counter() - t) * 1000)
+        if exporter.ident is not None:
+            exporter.join(600)
+
+    def run_export(self, base: str, headers: dict) -> None:
+        start = time.perf_counter()
+        with httpx.stream("GET", f"{base}/export/turns.csv", headers=headers, timeout=600) as r:
+            r.raise_for_status()
+            for chunk in r.iter_bytes():
+                self.export_bytes += len(chunk)
+        self.export_window = (start, time.perf_counter())
+
+
+def run_phase(args, with_admin: bool) -> dict:
+    load_before = os.getloadavg()[0]
+    with (
+        tempfile.TemporaryDirectory(prefix="corridor-admin-") as tmp,
+        LocalServer(Path(tmp), {"name": "admin-under-load"}) as server,
+    ):
+        t = time.perf_counter()
+        seeded = seed_finished_participants(server.database_url, server.study, args.seeded)
+        seed_seconds = time.perf_counter() - t
+        experimenter = Experimenter(server, export=with_admin)
+        if with_admin:
+            experimenter.start()
+        sim = Simulation(
+            server.base_url,
+            server.study,
+            participants=args.participants,
+            policy=policy_named("non_te_one"),
+            concurrency=args.participants,
+            seed=1,
+            time_scale=1.0,
+            max_seconds=args.seconds,
+            arrival_seconds=30.0,
+        )
+        _records, tally = simulate(sim)
+        experimenter.stop.set()
+        if with_admin:
+            experimenter.join(600)
+    summary = tally.summary()
+    latencies, sent = np.array(tally.latencies), np.array(tally.sent_at)
+    during = None
+    if experimenter.export_window is not None:
+        start, end = experimenter.export_window
+        inside = latencies[(sent >= start) & (sent <= end)] * 1000
+        during = {
+            "seconds": end - start,
+            "bytes": experimenter.export_bytes,
+            "moves": int(inside.size),
+            "p50": float(np.percentile(inside, 50)) if inside.size else None,
+            "p99": float(np.percentile(inside, 99)) if inside.size else None,
+        }
+    return {
+        "with_admin": with_admin,
+        "load_average_before": load_before,
+        "seeded_turns": seeded,
+        "seed_seconds": seed_seconds,
+        "moves": len(tally.latencies),
+        "turn_latency_ms": summary["turn_latency_ms"],
+        "server_time_ms": summary["server_time_ms"],
+        "timeouts": summary["timeouts"],
+        "refused_late": summary["refused_late"],
+        "errors": summary["errors"],
+        "monitor_ms": {
+            "polls": len(experimenter.monitor_ms),
+            "p50": float(np.percentile(experimenter.monitor_ms, 50))
+            if experimenter.monitor_ms
+            else None,
+            "max": max(experimenter.monitor_ms, default=None),
+        },
+        "export": during,
+    }
+
+
+def markdown(result: dict) -> str:
+    lines = [
+        "# Admin work under load",
+        "",
+        f"Measured {result['measured_at']} on {result['machine']}. {result['participants']} live "
+        f"participants (arrivals over 30 s, real-time reaction times, {result['seconds']:.0f} s "
+        f"per phase) against a study already holding {result['seeded']} finished participants' "
+        "data; fresh SQLite server per phase; bots and server share the cores. Goal: move p99 < "
+        f"{GOAL_P99_MS:.0f} ms with the admin work, and no move sent in time refused as late.",
+        "",
+        "| phase | moves | p50 (ms) | p95 (ms) | p99 (ms) | server p50 | server p99 "
+        "| refused as late | timeouts | errors | monitor p50 / max (ms) | load avg before |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in result["phases"]:
+        q, s, m = r["turn_latency_ms"], r["server_time_ms"], r["monitor_ms"]
+        monitor = f"{m['p50']:.0f} / {m['max']:.0f}" if m["polls"] else "–"
+        lines.append(
+            f"| {'with export + monitor' if r['with_admin'] else 'without'} | {r['moves']} | "
+            f"{q['p50']:.1f} | {q['p95']:.1f} | {q['p99']:.1f} | {s['p50']:.1f} | "
+            f"{s['p99']:.1f} | {r['refused_late']} | {r['timeouts']} | {r['errors']} | "
+            f"{monitor} | {r['load_average_before']:.1f} |"
+        )
+    export = next((r["export"] for r in result["phases"] if r["export"]), None)
+    if export:
+        lines += [
+            "",
+            f"The export: {export['bytes'] / 1e6:.0f} MB of turns.csv in "
+            f"{export['seconds']:.1f} s (its child process is niced below the server); "
+            f"{export['moves']} moves were sent while it ran, p50 {export['p50']:.1f} ms, "
+            f"p99 {export['p99']:.1f} ms.",
+        ]
+    lines += [
+        "",
+        "Timeouts: turns the bots chose to leave (1 % of turns) plus any refused as late. "
+        "Refused as late: moves the bots sent in time that the server had already timed out.",
+        f"Load average (1 min) at the end: {result['load_average']:.2f}.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--participants", type=int, default=100)
+    parser.add_argument("--seeded", type=int, default=300)
+    parser.add_argument("--seconds", type=float, default=90.0)
+    args = parser.parse_args()
+    result = {
+        "measured_at": datetime.now(UTC).isoformat(timespec="seconds"),
+        "machine": f"{platform.machine()} x{os.cpu_count()}, Python {platform.python_version()}",
+        "participants": args.participants,
+        "seeded": args.seeded,
+        "seconds": args.seconds,
+        "phases": [],
+    }
+    for with_admin in (False, True):
+        print(f"== {'with' if with_admin else 'without'} the export and monitor", flush=True)
+        phase = run_phase(args, with_admin)
+        print(json.dumps(phase, default=float), flush=True)
+        result["phases"].append(phase)
+    result["load_average"] = os.getloadavg()[0]
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "admin_under_load.json").write_text(json.dumps(result, indent=2) + "\n")
+    (RESULTS / "admin_under_load.md").write_text(markdown(result))
+    print(markdown(result))
+
+
+if __name__ == "__main__":
+    main()
