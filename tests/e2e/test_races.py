@@ -210,3 +210,42 @@ def test_two_moves_at_once_after_a_timeout_store_the_turn_once(request, tmp_path
         for (round_, turn), action in theirs.items():
             assert stored[(round_, turn)] == (action, False), (round_, turn)
             assert stored[(round_, turn - 1)] == ("straight", True)  # the caught-up timeout
+
+
+ENROLMENT_PAIRS = 20
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("backend", "workers"), BACKENDS)
+def test_two_enrolments_at_once_of_one_person_make_one_participant(
+    request, tmp_path, backend, workers
+):
+    """The same recruitment id (or the same retried request), sent twice at the same moment:
+    one participant, both answers with its token (the study's row lock orders the arrivals)."""
+    url, server = _serve(request, tmp_path, backend, workers, PROTOCOL)
+    try:
+        code = server.study()
+        for k in range(ENROLMENT_PAIRS):
+            barrier = threading.Barrier(2)
+            body = {"consent": True}
+            if k % 2:
+                body["request_id"] = f"retried-{k}"
+            else:
+                body["url_params"] = {"PROLIFIC_PID": f"person-{k}"}
+
+            def send(_i, body=body, barrier=barrier) -> httpx.Response:
+                with httpx.Client(base_url=server.base_url, timeout=60) as c:
+                    assert c.get(f"/api/studies/{code}").status_code == 200
+                    barrier.wait(30)
+                    return c.post(f"/api/studies/{code}/participants", json=body)
+
+            with ThreadPoolExecutor(2) as pool:
+                answers = list(pool.map(send, range(2)))
+            assert sorted(r.status_code for r in answers) == [200, 201], [r.text for r in answers]
+            assert answers[0].json()["token"] == answers[1].json()["token"]
+    finally:
+        server.stop()
+    engine = make_engine(url)
+    with engine.connect() as db:
+        assert db.execute(text("SELECT count(*) FROM participants")).scalar() == ENROLMENT_PAIRS
+    engine.dispose()
