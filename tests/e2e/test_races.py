@@ -36,7 +36,8 @@ CATCH_UP_RACERS, CATCH_UP_PAIRS = 8, 6
 CATCH_UP_PROTOCOL = {
     "practice": {"rounds": CATCH_UP_PAIRS // 2},
     "blocks": {"rounds": 1},
-    "timing": {"turn_seconds": 1.5, "grace_seconds": 0.0, "outcome_seconds": 0.0},
+    # Long enough that the raced requests arrive within the turn on a loaded machine.
+    "timing": {"turn_seconds": 2.5, "grace_seconds": 0.0, "outcome_seconds": 0.0},
 }
 ACTIONS = ("left", "straight", "right")
 
@@ -61,7 +62,7 @@ def _stored_turns(url: str, participant: str) -> list[tuple]:
 class Racer:
     """One participant whose every move is sent twice at once, on two new connections."""
 
-    def __init__(self, base_url: str, code: str):
+    def __init__(self, base_url: str, code: str, start: bool = True):
         self.base_url, self.code = base_url, code
         r = httpx.post(f"{base_url}/api/studies/{code}/participants", json={"consent": True})
         assert r.status_code == 201, r.text
@@ -71,7 +72,7 @@ class Racer:
             for path, body in [
                 ("/api/participant/demographics", {"age": 30, "gender": "Female"}),
                 ("/api/participant/instructions", None),
-                ("/api/game/start", None),
+                *([("/api/game/start", None)] if start else []),
             ]:
                 assert c.post(path, json=body).status_code == 200
 
@@ -173,6 +174,8 @@ def _catch_up(racer: Racer, pairs: int) -> dict[tuple[int, int], str]:
     """``pairs`` times: let the open turn time out unasked, then race the moves for the next."""
     counted: dict[tuple[int, int], str] = {}
     with httpx.Client(base_url=racer.base_url, headers=racer.headers, timeout=30) as c:
+        # Started here, not when enrolled: making the others first would use up its first turn.
+        assert c.post("/api/game/start").status_code == 200
         for k in range(pairs):
             game = racer.open_turn(c)
             if game["turn"] == 5:  # the round's last turn: played, and the next round opens
@@ -198,7 +201,7 @@ def test_two_moves_at_once_after_a_timeout_store_the_turn_once(request, tmp_path
     url, server = _serve(request, tmp_path, "postgresql", 2, CATCH_UP_PROTOCOL)
     try:
         code = server.study()
-        racers = [Racer(server.base_url, code) for _ in range(CATCH_UP_RACERS)]
+        racers = [Racer(server.base_url, code, start=False) for _ in range(CATCH_UP_RACERS)]
         with ThreadPoolExecutor(CATCH_UP_RACERS) as pool:
             counted = list(pool.map(_catch_up, racers, [CATCH_UP_PAIRS] * CATCH_UP_RACERS))
     finally:
