@@ -15,6 +15,8 @@ import pandas as pd
 OPPONENTS = ("neg_te", "non_te", "pos_te")
 CONDITIONS = ("collaboration", "competition")
 OBJECTIVES = ("meet", "pass")
+#: The protocol's default items, in the order tables and plots show them; a study may add its own
+#: (they follow these, in the order the data first shows them).
 SURVEY_ITEMS = (
     "intent_clarity",
     "predictability",
@@ -111,16 +113,35 @@ def validate_rounds(frame: pd.DataFrame, source: str = "rounds") -> pd.DataFrame
 
 
 def validate_surveys(frame: pd.DataFrame, source: str = "surveys") -> pd.DataFrame:
-    """Return the survey columns, typed; responses must be on the 5-point scale."""
+    """Return the survey columns, typed; responses must be on the 5-point scale, one per
+    participant, opponent and item. Any item key is accepted (experimenters add their own); the
+    item column is categorical in the order of :func:`item_order`."""
     _require_columns(frame, SURVEY_COLUMNS, source)
     surveys = frame.loc[:, list(SURVEY_COLUMNS)].copy()
     _require_complete(surveys, source)
     surveys["participant_id"] = surveys["participant_id"].astype(str)
     surveys["opponent"] = _categorical(surveys["opponent"], OPPONENTS, "opponent", source)
-    surveys["item"] = _categorical(surveys["item"], SURVEY_ITEMS, "item", source)
+    items = surveys["item"].astype(str).str.strip()
+    if (items == "").any():
+        raise DataError(f"{source} has an empty item key")
+    surveys["item"] = pd.Categorical(items, categories=item_order(items))
     surveys["block_order"] = _integers(surveys["block_order"], "block_order", source, 1, 3)
     surveys["response"] = _integers(surveys["response"], "response", source, 1, 5)
+    repeated = surveys.duplicated(["participant_id", "opponent", "item"])
+    if repeated.any():
+        first = surveys[repeated].iloc[0]
+        raise DataError(
+            f"{source} holds {int(repeated.sum())} repeated answer(s), e.g. participant "
+            f"{first['participant_id']} answered {first['item']} twice for {first['opponent']}; "
+            "each participant rates each opponent once per item"
+        )
     return surveys.reset_index(drop=True)
+
+
+def item_order(items: pd.Series) -> list[str]:
+    """The default items present, in their order, then any others in order of first appearance."""
+    present = list(dict.fromkeys(items))
+    return [i for i in SURVEY_ITEMS if i in present] + [i for i in present if i not in SURVEY_ITEMS]
 
 
 def _read_csv(path: str | Path, what: str) -> pd.DataFrame:

@@ -83,15 +83,20 @@ def synthetic_rounds(
     )
 
 
-def synthetic_surveys(rounds: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
-    """Likert answers (1..5) for each participant, opponent and item, in the long survey format."""
+def synthetic_surveys(rounds: pd.DataFrame, seed: int = 0, leaning_sd: float = 0.8) -> pd.DataFrame:
+    """Likert answers (1..5) for each participant, opponent and item, in the long survey format.
+
+    Each participant leans up or down on every answer (sd ``leaning_sd`` on the latent scale), as
+    people do: that between-participant variance is what a within-subject test removes.
+    """
     rng = np.random.default_rng(seed)
     shift = {"neg_te": -0.2, "non_te": 0.0, "pos_te": 0.3}
     blocks = rounds[["participant_id", "opponent", "block_order"]].drop_duplicates()
+    leaning = {p: rng.normal(0.0, leaning_sd) for p in blocks["participant_id"].unique()}
     rows = []
     for participant_id, opponent, block_order in blocks.itertuples(index=False):
         for item in SURVEY_ITEMS:
-            latent = 3.0 + shift[opponent] + rng.normal(0.0, 1.0)
+            latent = 3.0 + leaning[participant_id] + shift[opponent] + rng.normal(0.0, 1.0)
             response = int(np.clip(np.rint(latent), 1, 5))
             rows.append((participant_id, opponent, int(block_order), item, response))
     return pd.DataFrame(

@@ -1,4 +1,4 @@
-"""Write the parity datasets that glmm_reference.R and the tests read (tests/analysis/fixtures/).
+"""Write the parity datasets the R reference scripts and the tests read (tests/analysis/fixtures/).
 
 Run from the repository root: ``python -m analysis.reference.make_datasets``. Seeded, so rerunning
 it reproduces the committed files byte for byte.
@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+
+import pandas as pd
 
 from analysis.synthetic import NULL_EFFECTS, StudyEffects, synthetic_rounds, synthetic_surveys
 
@@ -22,20 +24,81 @@ DATASETS = {
     "high_variance": (26, 100, replace(StudyEffects(), participant_sd=1.5), 4, False),
     # No participant variance at all: the ML sd is 0, lme4's "boundary (singular) fit".
     "singular": (12, 30, replace(StudyEffects(), participant_sd=0.0), 12, False),
+    # Few rounds and a large participant variance: the Laplace approximation is visibly off, so
+    # nAGQ = 5 and nAGQ = 1 give different fits (by ~1e-2, a thousand times the tolerance).
+    "agq": (40, 8, replace(StudyEffects(), participant_sd=3.0), 7, False),
+    # Participants who left early (see DROPOUTS): unbalanced blocks, incomplete surveys.
+    "dropouts": (26, 60, StudyEffects(), 13, True),
 }
+
+# dropouts: participant -> (the block they left in, rounds they played in it); 0 rounds means they
+# left after the block before it. A block left midway gets no survey.
+DROPOUTS = {"P004": (3, 20), "P009": (2, 35), "P017": (3, 0)}
+# dropouts: (participant, block, item) answers left blank.
+SKIPPED = {("P022", 2, "enjoyment")}
+
+# A survey too small for ties: four participants whose Neg-TE - Non-TE differences are 1, -2, 3, 4
+# (no ties, no zeros), so R's wilcox.test uses its exact distribution there.
+TINY_SURVEYS = pd.DataFrame(
+    [
+        (participant, opponent, block, item, response)
+        for item, offset in (("intent_clarity", 0), ("predictability", 1))
+        for participant, answers in (
+            ("A", (2, 1, 3)),
+            ("B", (1, 3, 4)),
+            ("C", (4, 1, 5)),
+            ("D", (5, 1, 2)),
+        )
+        for block, (opponent, response) in enumerate(
+            zip(("neg_te", "non_te", "pos_te"), answers, strict=True), start=1
+        )
+        if not (offset and participant == "D" and opponent == "pos_te")
+    ],
+    columns=["participant_id", "opponent", "block_order", "item", "response"],
+)
+
+
+def _drop_out(rounds: pd.DataFrame, surveys: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Cut the rounds and surveys of the participants in DROPOUTS and SKIPPED."""
+    keep_rounds = pd.Series(True, index=rounds.index)
+    keep_surveys = pd.Series(True, index=surveys.index)
+    for participant, (block, played) in DROPOUTS.items():
+        mine = rounds["participant_id"] == participant
+        keep_rounds &= ~(
+            mine
+            & (
+                (rounds["block_order"] > block)
+                | ((rounds["block_order"] == block) & (rounds["round_index"] > played))
+            )
+        )
+        keep_surveys &= ~(
+            (surveys["participant_id"] == participant) & (surveys["block_order"] >= block)
+        )
+    for participant, block, item in SKIPPED:
+        keep_surveys &= ~(
+            (surveys["participant_id"] == participant)
+            & (surveys["block_order"] == block)
+            & (surveys["item"] == item)
+        )
+    return rounds[keep_rounds], surveys[keep_surveys]
 
 
 def write_datasets(directory: Path = FIXTURES) -> None:
     directory.mkdir(parents=True, exist_ok=True)
-    for name, (participants, rounds, effects, seed, surveys) in DATASETS.items():
+    # mtime=0 keeps the gzip bytes identical across runs.
+    options = {"method": "gzip", "mtime": 0}
+    for name, (participants, rounds, effects, seed, with_surveys) in DATASETS.items():
         frame = synthetic_rounds(participants, rounds, effects, seed)
-        # mtime=0 keeps the gzip bytes identical across runs.
-        options = {"method": "gzip", "mtime": 0}
+        surveys = synthetic_surveys(frame, seed)
+        if name == "dropouts":
+            frame, surveys = _drop_out(frame, surveys)
         frame.to_csv(directory / f"{name}.csv.gz", index=False, compression=options)
-        if surveys:
-            synthetic_surveys(frame, seed).to_csv(
-                directory / f"{name}_surveys.csv.gz", index=False, compression=options
-            )
+        if with_surveys:
+            surveys.to_csv(directory / f"{name}_surveys.csv.gz", index=False, compression=options)
+        if name == "small":  # two opponents, as in the paper's human-robot study
+            pair = surveys[surveys["opponent"] != "non_te"]
+            pair.to_csv(directory / "pair_surveys.csv.gz", index=False, compression=options)
+    TINY_SURVEYS.to_csv(directory / "tiny_surveys.csv.gz", index=False, compression=options)
 
 
 if __name__ == "__main__":

@@ -66,8 +66,8 @@ def test_survey_responses_must_be_on_the_five_point_scale(rounds, tmp_path):
     )
     with pytest.raises(DataError, match=r"response must hold 1\.\.5"):
         load_surveys(path)
-    surveys.assign(item="mood").to_csv(path, index=False)
-    with pytest.raises(DataError, match="unknown item level"):
+    surveys.assign(item=surveys["item"].where(surveys.index > 0, " ")).to_csv(path, index=False)
+    with pytest.raises(DataError, match="empty item key"):
         load_surveys(path)
 
 

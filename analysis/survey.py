@@ -1,0 +1,250 @@
+"""Within-subject tests of the survey answers (SPEC §5).
+
+Each participant rates every opponent on every item, so an item's ratings are repeated measures:
+per item, a one-way repeated-measures ANOVA (opponent within participant) with Mauchly's test and
+the Greenhouse–Geisser and Huynh–Feldt corrections, the Friedman test with Kendall's W (Likert
+answers are ordinal), pairwise Wilcoxon signed-rank tests with Holm's adjustment, and Holm across
+the items for the omnibus test (the Greenhouse–Geisser p). A participant who did not rate every
+opponent on an item is left out of that item and counted.
+
+Every formula is written out on numpy/scipy to match R exactly (``aov`` with an error stratum,
+``car::Anova`` on the multivariate lm, ``friedman.test``, ``wilcox.test(paired = TRUE)``,
+``p.adjust(method = "holm")``; see analysis/reference/survey_reference.R).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import pandas as pd
+from scipy import linalg, stats
+
+from analysis.data import OPPONENTS
+
+#: The omnibus p that Holm's adjustment across items is applied to.
+ITEMS_ADJUSTED = "rm_anova.p_gg"
+_NAN = float("nan")
+
+
+@dataclass(frozen=True)
+class RepeatedAnova:
+    F: float
+    df1: int
+    df2: int
+    p: float
+    partial_eta_sq: float
+    generalized_eta_sq: float
+    epsilon_gg: float
+    p_gg: float
+    epsilon_hf: float  # uncapped, as car reports it; p_hf uses min(1, epsilon_hf)
+    p_hf: float
+    mauchly_w: float  # NaN with two opponents (one contrast: nothing to test)
+    mauchly_p: float
+
+
+@dataclass(frozen=True)
+class Friedman:
+    chisq: float
+    df: int
+    p: float
+    kendall_w: float
+
+
+@dataclass(frozen=True)
+class SignedRank:
+    a: str
+    b: str
+    statistic: float  # R's V: the sum of the ranks of the positive differences a - b
+    p: float
+    p_holm: float  # Holm within the item
+    exact: bool  # R's exact distribution (fewer than 50 pairs, no ties, no zero differences)
+
+
+@dataclass(frozen=True)
+class ItemTests:
+    item: str
+    n_participants: int  # who rated every opponent on this item (the ones tested)
+    n_excluded: int  # who answered the item for some opponents only
+    rm_anova: RepeatedAnova
+    friedman: Friedman
+    pairwise: tuple[SignedRank, ...]
+    p_holm_items: float
+
+    def to_json(self) -> dict:
+        """Plain types; undefined statistics stay NaN (see analysis.pipeline.json_safe)."""
+        return asdict(self)
+
+
+def survey_tests(surveys: pd.DataFrame) -> list[ItemTests]:
+    """The tests of every item of a validated survey frame, in the frame's item order."""
+    items = []
+    for item, answers in surveys.groupby("item", observed=True, sort=True):
+        wide = answers.pivot(index="participant_id", columns="opponent", values="response")
+        opponents = [o for o in OPPONENTS if o in wide.columns and wide[o].notna().any()]
+        wide = wide[opponents]
+        complete = wide.dropna()
+        ratings = complete.to_numpy(float)
+        items.append(
+            (
+                str(item),
+                len(complete),
+                len(wide) - len(complete),
+                repeated_anova(ratings),
+                friedman(ratings),
+                signed_ranks(ratings, opponents),
+            )
+        )
+    adjusted = holm([anova.p_gg for _, _, _, anova, _, _ in items])
+    return [
+        ItemTests(*fields, p_holm_items=float(p)) for fields, p in zip(items, adjusted, strict=True)
+    ]
+
+
+def repeated_anova(ratings: np.ndarray) -> RepeatedAnova:
+    """One-way repeated-measures ANOVA of an n participants x k opponents matrix."""
+    n, k = ratings.shape
+    if n < 2 or k < 2:
+        return RepeatedAnova(_NAN, k - 1, (k - 1) * (n - 1), *[_NAN] * 9)
+    grand = ratings.mean()
+    ss_subjects = k * np.sum((ratings.mean(axis=1) - grand) ** 2)
+    ss_effect = n * np.sum((ratings.mean(axis=0) - grand) ** 2)
+    residual = ratings - ratings.mean(axis=1, keepdims=True) - ratings.mean(axis=0) + grand
+    ss_error = np.sum(residual**2)
+    df1, df2 = k - 1, (k - 1) * (n - 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = (ss_effect / df1) / (ss_error / df2)
+    gg, hf, mauchly_w, mauchly_p = _sphericity(ratings)
+    return RepeatedAnova(
+        F=float(f),
+        df1=df1,
+        df2=df2,
+        p=float(stats.f.sf(f, df1, df2)),
+        partial_eta_sq=_ratio(ss_effect, ss_effect + ss_error),
+        generalized_eta_sq=_ratio(ss_effect, ss_effect + ss_subjects + ss_error),
+        epsilon_gg=gg,
+        p_gg=float(stats.f.sf(f, gg * df1, gg * df2)),
+        epsilon_hf=hf,
+        p_hf=float(stats.f.sf(f, min(1.0, hf) * df1, min(1.0, hf) * df2)),
+        mauchly_w=mauchly_w,
+        mauchly_p=mauchly_p,
+    )
+
+
+def _sphericity(ratings: np.ndarray) -> tuple[float, float, float, float]:
+    """Greenhouse–Geisser and Huynh–Feldt epsilons, Mauchly's W and p, from the participants'
+    orthonormal contrasts between opponents (car's GG, HF and mauchly for a one-way design)."""
+    n, k = ratings.shape
+    p = k - 1
+    if p == 1:
+        return 1.0, 1.0, _NAN, _NAN
+    contrasts = linalg.null_space(np.ones((1, k)))  # k x p, orthonormal, orthogonal to the mean
+    scores = ratings @ contrasts
+    centred = scores - scores.mean(axis=0)
+    sspe = centred.T @ centred
+    eigenvalues = np.linalg.eigvalsh(sspe)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gg = float(eigenvalues.sum() ** 2 / (p * np.sum(eigenvalues**2)))
+        error_df = n - 1
+        hf = float((n * p * gg - 2) / (p * (error_df - p * gg)))
+        log_w = np.sum(np.log(eigenvalues)) - p * np.log(eigenvalues.sum() / p)
+        rho = 1 - (2 * p**2 + p + 2) / (6 * p * error_df)
+        # car's mauchly (from stats:::mauchly.test.SSD): a second-order term, 0 for 3 opponents
+        w2 = (p + 2) * (p - 1) * (p - 2) * (2 * p**3 + 6 * p**2 + 3 * k + 2)
+        w2 /= 288 * (error_df * p * rho) ** 2
+        z = -error_df * rho * log_w
+    df = p * (p + 1) / 2 - 1
+    below = stats.chi2.sf(z, df)
+    mauchly_p = below + w2 * (stats.chi2.sf(z, df + 4) - below)
+    return gg, hf, float(np.exp(log_w)), float(mauchly_p)
+
+
+def friedman(ratings: np.ndarray) -> Friedman:
+    """Friedman's rank test across opponents, corrected for ties (``friedman.test``)."""
+    n, k = ratings.shape
+    if n < 1 or k < 2:
+        return Friedman(_NAN, k - 1, _NAN, _NAN)
+    ranks = stats.rankdata(ratings, axis=1)
+    ties = sum(
+        np.sum(counts**3 - counts)
+        for counts in (np.unique(row, return_counts=True)[1] for row in ratings)
+    )
+    deviation = np.sum((ranks.sum(axis=0) - n * (k + 1) / 2) ** 2)
+    chisq = _ratio(12 * deviation, n * k * (k + 1) - ties / (k - 1))
+    return Friedman(
+        chisq=chisq,
+        df=k - 1,
+        p=float(stats.chi2.sf(chisq, k - 1)),
+        kendall_w=chisq / (n * (k - 1)),
+    )
+
+
+def signed_ranks(ratings: np.ndarray, opponents: list[str]) -> tuple[SignedRank, ...]:
+    """Wilcoxon's signed-rank test for every pair of opponents, Holm-adjusted within the item."""
+    tests = [
+        (a, b, *wilcoxon(ratings[:, i] - ratings[:, j]))
+        for (i, a), (j, b) in itertools.combinations(enumerate(opponents), 2)
+    ]
+    adjusted = holm([test[3] for test in tests])
+    return tuple(
+        SignedRank(a, b, statistic, p, float(p_holm), exact)
+        for (a, b, statistic, p, exact), p_holm in zip(tests, adjusted, strict=True)
+    )
+
+
+def wilcoxon(differences: np.ndarray) -> tuple[float, float, bool]:
+    """R's paired ``wilcox.test`` (two-sided, defaults): V, p and whether p is exact. Zero
+    differences are dropped; the exact null distribution is used only below 50 pairs with no ties
+    and no zeros, otherwise the normal approximation with tie-corrected variance and continuity
+    correction."""
+    zeros = bool(np.any(differences == 0))
+    d = differences[differences != 0]
+    n = len(d)
+    ranks = stats.rankdata(np.abs(d))
+    statistic = float(ranks[d > 0].sum())
+    _, counts = np.unique(ranks, return_counts=True)
+    ties = bool(np.any(counts > 1))
+    if n < 50 and not ties and not zeros:
+        p = stats.wilcoxon(d, method="exact").pvalue
+        return statistic, float(p), True
+    z = statistic - n * (n + 1) / 4
+    sigma = math.sqrt(n * (n + 1) * (2 * n + 1) / 24 - np.sum(counts**3 - counts) / 48)
+    if sigma == 0:  # every difference zero: no test (R returns NaN as well)
+        return statistic, _NAN, False
+    z = (z - 0.5 * np.sign(z)) / sigma
+    return statistic, float(2 * stats.norm.sf(abs(z))), False
+
+
+def holm(p_values) -> np.ndarray:
+    """Holm's step-down adjustment (``p.adjust(method = "holm")``); NaNs stay NaN and do not count
+    towards the family size."""
+    p = np.asarray(p_values, dtype=float)
+    adjusted = np.full_like(p, np.nan)
+    present = np.flatnonzero(~np.isnan(p))
+    order = present[np.argsort(p[present], kind="stable")]
+    m = len(order)
+    scaled = np.maximum.accumulate((m - np.arange(m)) * p[order])
+    adjusted[order] = np.minimum(scaled, 1.0)
+    return adjusted
+
+
+def _ratio(numerator: float, denominator: float) -> float:
+    return float(numerator / denominator) if denominator else _NAN
+
+
+def survey_oneway(surveys: pd.DataFrame) -> pd.DataFrame:
+    """The paper's test: a one-way ANOVA of each item's answers across opponents, every answer an
+    independent observation. Kept to compare with the paper; it leaves the between-participant
+    variance in its error (df n - k instead of (k - 1)(n - 1)), so the repeated-measures ANOVA
+    above is the test to report."""
+    rows = []
+    for item, answers in surveys.groupby("item", observed=True):
+        groups = [
+            g["response"].to_numpy(float) for _, g in answers.groupby("opponent", observed=True)
+        ]
+        f, p = stats.f_oneway(*groups)
+        n = sum(len(g) for g in groups)
+        rows.append((item, float(f), len(groups) - 1, n - len(groups), float(p)))
+    return pd.DataFrame(rows, columns=["item", "f", "df_between", "df_within", "p"])

@@ -1,0 +1,185 @@
+"""Within-subject survey tests against R (aov with an error stratum, car's sphericity,
+friedman.test, wilcox.test(paired = TRUE), p.adjust) on every survey fixture, and their handling of
+real data: dropouts, experimenters' own items, two opponents."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis.data import SURVEY_ITEMS, DataError, load_surveys, validate_surveys
+from analysis.survey import holm, survey_tests
+from corridor import main
+from tests.analysis.reference import FIXTURES, SURVEY_DATASETS, SURVEY_RTOL, survey_reference
+
+
+def _close(ours, theirs):
+    if theirs is None:  # undefined in R (Mauchly's test with two opponents)
+        return ours is None or np.isnan(ours)
+    return ours == pytest.approx(theirs, rel=SURVEY_RTOL, abs=1e-12)
+
+
+@pytest.fixture(scope="module", params=SURVEY_DATASETS)
+def case(request):
+    name = request.param
+    ours = {t.item: t for t in survey_tests(load_surveys(FIXTURES / f"{name}.csv.gz"))}
+    return name, ours, survey_reference(name)["items"]
+
+
+def test_every_item_is_tested_on_the_participants_who_rated_every_opponent(case):
+    _, ours, expected = case
+    assert sorted(ours) == sorted(row["item"] for row in expected)
+    for row in expected:
+        mine = ours[row["item"]]
+        assert (mine.n_participants, mine.n_excluded) == (row["n_participants"], row["n_excluded"])
+
+
+def test_repeated_measures_anova_and_sphericity_match_aov_and_car(case):
+    _, ours, expected = case
+    for row in expected:
+        mine = ours[row["item"]].rm_anova
+        for key, theirs in row["rm_anova"].items():
+            assert _close(getattr(mine, key), theirs), (row["item"], key, getattr(mine, key))
+
+
+def test_friedman_and_kendalls_w_match_friedman_test(case):
+    _, ours, expected = case
+    for row in expected:
+        mine = ours[row["item"]].friedman
+        for key, theirs in row["friedman"].items():
+            assert _close(getattr(mine, key), theirs), (row["item"], key)
+
+
+def test_pairwise_signed_rank_tests_and_holm_match_wilcox_test_and_p_adjust(case):
+    _, ours, expected = case
+    for row in expected:
+        mine = ours[row["item"]]
+        assert [(p.a, p.b) for p in mine.pairwise] == [(p["a"], p["b"]) for p in row["pairwise"]]
+        for pair, theirs in zip(mine.pairwise, row["pairwise"], strict=True):
+            assert pair.exact == theirs["exact"]
+            for key in ("statistic", "p", "p_holm"):
+                assert _close(getattr(pair, key), theirs[key]), (row["item"], pair, key)
+        assert _close(mine.p_holm_items, row["p_holm_items"])
+
+
+def test_the_fixtures_reach_both_wilcoxon_branches_and_the_two_opponent_case():
+    """The exact branch needs tie-free differences (tiny_surveys), the k = 2 branch two opponents
+    (pair_surveys); a fixture set without them would leave that code untested."""
+    pairs = [
+        p
+        for name in SURVEY_DATASETS
+        for i in survey_reference(name)["items"]
+        for p in i["pairwise"]
+    ]
+    assert {p["exact"] for p in pairs} == {True, False}
+    mauchly = [i["rm_anova"]["mauchly_w"] for i in survey_reference("pair_surveys")["items"]]
+    assert mauchly and all(w is None for w in mauchly)
+    excluded = [i["n_excluded"] for i in survey_reference("dropouts_surveys")["items"]]
+    assert min(excluded) > 0 and len(set(excluded)) == 2  # one item has an extra blank answer
+
+
+def test_the_within_subject_test_removes_between_participant_variance():
+    """The fixtures' participants lean up or down on every answer: the repeated-measures error df
+    are (k - 1)(n - 1), not the one-way test's N - k, and the error shrinks accordingly."""
+    surveys = load_surveys(FIXTURES / "paper_surveys.csv.gz")
+    test = next(t for t in survey_tests(surveys) if t.item == "enjoyment").rm_anova
+    assert (test.df1, test.df2) == (2, 50)
+    assert test.generalized_eta_sq < test.partial_eta_sq
+
+
+def test_holm_is_step_down_and_ignores_missing_p_values():
+    """p.adjust(c(0.01, 0.04, NA, 0.03), "holm") = 0.03, 0.06, NA, 0.06."""
+    adjusted = holm([0.01, 0.04, np.nan, 0.03])
+    np.testing.assert_allclose(adjusted[[0, 1, 3]], [0.03, 0.06, 0.06])
+    assert np.isnan(adjusted[2])
+    assert holm([0.5, 0.9])[1] == 1.0  # capped
+
+
+def _surveys(items: list[str]) -> pd.DataFrame:
+    rows = []
+    rng = np.random.default_rng(4)
+    for p in range(8):
+        for block, opponent in enumerate(("pos_te", "neg_te", "non_te"), start=1):
+            rows += [(f"P{p}", opponent, block, item, int(rng.integers(1, 6))) for item in items]
+    return pd.DataFrame(
+        rows, columns=["participant_id", "opponent", "block_order", "item", "response"]
+    )
+
+
+def test_any_item_key_is_accepted_and_default_items_keep_their_order():
+    items = ["trust", "humanness", "intent_clarity", "effort", "enjoyment"]
+    surveys = validate_surveys(_surveys(items))
+    expected = ["intent_clarity", "enjoyment", "humanness", "trust", "effort"]
+    assert list(surveys["item"].cat.categories) == expected
+    assert [t.item for t in survey_tests(surveys)] == expected
+    assert set(SURVEY_ITEMS) > {"intent_clarity", "enjoyment", "humanness"}
+
+
+def test_a_repeated_answer_is_refused_with_its_participant_named():
+    frame = _surveys(["trust"])
+    with pytest.raises(DataError, match="participant P0 answered trust twice for pos_te"):
+        validate_surveys(pd.concat([frame, frame.iloc[:1]]))
+
+
+def test_the_command_writes_the_documented_json(tmp_path, capsys):
+    out = tmp_path / "survey.json"
+    path = FIXTURES / "dropouts_surveys.csv.gz"
+    assert main(["analyze", "survey", "--surveys", str(path), "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "Friedman" in printed and "Wilcoxon" in printed
+    written = json.loads(out.read_text())
+    assert written["holm_items_of"] == "rm_anova.p_gg"
+    first = written["items"][0]
+    assert set(first) == {
+        "item",
+        "n_participants",
+        "n_excluded",
+        "rm_anova",
+        "friedman",
+        "pairwise",
+        "p_holm_items",
+    }
+    assert set(first["rm_anova"]) >= {
+        "F",
+        "df1",
+        "df2",
+        "p",
+        "epsilon_gg",
+        "p_gg",
+        "epsilon_hf",
+        "p_hf",
+        "mauchly_w",
+        "mauchly_p",
+    }
+    assert set(first["friedman"]) == {"chisq", "df", "p", "kendall_w"}
+    assert set(first["pairwise"][0]) >= {"a", "b", "statistic", "p", "p_holm"}
+    expected = survey_reference("dropouts_surveys")["items"]
+    assert [i["n_excluded"] for i in written["items"]] == [i["n_excluded"] for i in expected]
+
+
+def test_an_item_too_few_participants_completed_gives_null_statistics_not_an_error(tmp_path):
+    """A live study early on: one participant has rated every opponent. Nothing to test, so the
+    statistics are undefined (null in JSON), and the other items are still tested."""
+    frame = _surveys(["trust", "effort"])
+    frame = frame[(frame["item"] == "trust") | (frame["participant_id"] == "P0")]
+    tests = {t.item: t for t in survey_tests(validate_surveys(frame))}
+    assert tests["effort"].n_participants == 1 and np.isnan(tests["effort"].rm_anova.F)
+    assert np.isfinite(tests["trust"].rm_anova.F)
+    path, out = tmp_path / "s.csv", tmp_path / "s.json"
+    frame.to_csv(path, index=False)
+    assert main(["analyze", "survey", "--surveys", str(path), "--json", str(out)]) == 0
+    written = json.loads(out.read_text(), parse_constant=pytest.fail)  # strict JSON: no NaN
+    effort = written["items"][1]
+    assert effort["item"] == "effort" and effort["rm_anova"]["F"] is None
+
+
+def test_the_command_names_a_bad_survey_file(tmp_path, capsys):
+    path = tmp_path / "s.csv"
+    path.write_text("participant_id,opponent,block_order,item,response\nP1,neg_te,1,x,9\n")
+    with pytest.raises(SystemExit) as stop:
+        main(["analyze", "survey", "--surveys", str(path)])
+    assert stop.value.code == 2
+    assert "response must hold 1..5" in capsys.readouterr().err
