@@ -1,12 +1,10 @@
-"""Tests on the GLMM's terms (Type II Wald chi-square as ``car::Anova``, Type II likelihood ratio)
-and the survey ANOVAs (one-way across opponents, as the paper, and repeated measures)."""
+"""Tests on the GLMM's terms: Type II Wald chi-square (as ``car::Anova``) and likelihood ratio."""
 
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 from scipy import linalg, stats
-from statsmodels.stats.anova import AnovaRM
 
 from analysis.glmm import Model, Results, relatives
 
@@ -52,7 +50,8 @@ def wald_tests(results: Results) -> pd.DataFrame:
 
 def likelihood_ratio_tests(results: Results) -> pd.DataFrame:
     """Type II likelihood-ratio test per term: the model without the terms containing it, against
-    that model without the term too (refits by maximum likelihood, same quadrature)."""
+    that model without the term too (refits by maximum likelihood, same quadrature). ``converged``
+    says whether both fits of the row converged."""
     model = results.model
     fits: dict[tuple[str, ...], Results] = {model.terms: results}
 
@@ -68,48 +67,6 @@ def likelihood_ratio_tests(results: Results) -> pd.DataFrame:
         smaller = fit(tuple(t for t in larger_terms if t != term))
         chisq = max(2.0 * (larger.llf - smaller.llf), 0.0)
         df = len(larger.params) - len(smaller.params)
-        rows.append((term, chisq, df, float(stats.chi2.sf(chisq, df))))
-    return pd.DataFrame(rows, columns=["term", "chisq", "df", "p"])
-
-
-def survey_oneway(surveys: pd.DataFrame) -> pd.DataFrame:
-    """One-way ANOVA of each item's responses across opponent types (the paper's test)."""
-    rows = []
-    for item, answers in surveys.groupby("item", observed=True):
-        groups = [
-            g["response"].to_numpy(float) for _, g in answers.groupby("opponent", observed=True)
-        ]
-        f, p = stats.f_oneway(*groups)
-        n = sum(len(g) for g in groups)
-        rows.append((item, float(f), len(groups) - 1, n - len(groups), float(p)))
-    return pd.DataFrame(rows, columns=["item", "f", "df_between", "df_within", "p"])
-
-
-def survey_repeated(surveys: pd.DataFrame) -> pd.DataFrame:
-    """Repeated-measures ANOVA per item (opponent within participant): each participant rates every
-    opponent, so this removes between-participant differences the one-way test leaves in its error.
-    Participants who did not rate every opponent on an item are left out of that item's test."""
-    rows = []
-    for item, answers in surveys.groupby("item", observed=True):
-        opponents = answers["opponent"].astype(str)
-        answers = answers.assign(opponent=opponents)
-        complete = answers.groupby("participant_id")["opponent"].transform("nunique")
-        answers = answers[complete == opponents.nunique()]
-        table = (
-            AnovaRM(
-                answers, "response", "participant_id", within=["opponent"], aggregate_func="mean"
-            )
-            .fit()
-            .anova_table
-        )
-        row = table.loc["opponent"]
-        rows.append(
-            (
-                item,
-                float(row["F Value"]),
-                int(row["Num DF"]),
-                int(row["Den DF"]),
-                float(row["Pr > F"]),
-            )
-        )
-    return pd.DataFrame(rows, columns=["item", "f", "df_between", "df_within", "p"])
+        converged = bool(larger.converged and smaller.converged)
+        rows.append((term, chisq, df, float(stats.chi2.sf(chisq, df)), converged))
+    return pd.DataFrame(rows, columns=["term", "chisq", "df", "p", "converged"])

@@ -119,12 +119,15 @@ def _cells(x: np.ndarray, pattern: np.ndarray, group: np.ndarray, success: np.nd
 class _Deviance:
     """Laplace / adaptive Gauss–Hermite deviance of the model, as lme4 defines it."""
 
-    def __init__(self, cells: _Cells, n_groups: int, nagq: int):
+    def __init__(self, cells: _Cells, n_groups: int, nagq: int, quadrature: bool | None = None):
+        """``quadrature`` runs the adaptive Gauss–Hermite code; by default only for ``nagq`` > 1,
+        since one node is the Laplace approximation (the tests run that one node through it)."""
         self.cells = cells
         self.n_groups = n_groups
         self.modes = np.zeros(n_groups)
         self.nagq = nagq
-        if nagq > 1:
+        self.quadrature = nagq > 1 if quadrature is None else quadrature
+        if self.quadrature:
             nodes, weights = np.polynomial.hermite_e.hermegauss(nagq)
             self.nodes, self.log_weights = nodes, np.log(weights / np.sqrt(2 * np.pi))
 
@@ -199,7 +202,7 @@ class _Deviance:
         value = at_mode + np.log(d)
         grad_beta = g_beta + dd_dbeta / d[:, None]
         grad_theta = g_theta + dd_dtheta / d
-        if self.nagq > 1:
+        if self.quadrature:
             # u_k = u* + z_k / sqrt(d): the nodes move with the mode and with the curvature.
             scale = 1.0 / np.sqrt(d)
             ds_dbeta = -0.5 * scale[:, None] * dd_dbeta / d[:, None]
@@ -283,11 +286,15 @@ class Model:
         for _ in range(50):
             mu = special.expit(c.x @ beta)
             weight = c.trials * mu * (1 - mu)
-            step = np.linalg.solve(
-                c.x.T @ (weight[:, None] * c.x), c.x.T @ (c.successes - c.trials * mu)
-            )
+            try:
+                step = np.linalg.solve(
+                    c.x.T @ (weight[:, None] * c.x), c.x.T @ (c.successes - c.trials * mu)
+                )
+            except np.linalg.LinAlgError:  # separated data: the weights vanish; start here
+                break
             beta += step
-            if np.max(np.abs(step)) < 1e-10:
+            # Separated data send the estimates off to infinity; the fit will say so.
+            if np.max(np.abs(step)) < 1e-10 or np.max(np.abs(beta)) > 30:
                 break
         return np.append(beta, 1.0)
 
@@ -419,10 +426,13 @@ class Results:
         """lme4's ``vcov`` for glmer: the beta block of the inverse of half the Hessian of the
         deviance in (theta, beta); at a singular fit theta is fixed at 0 (beta block only)."""
         hessian = optimum.hessian
-        if self.sd_participant == 0.0:
-            cov = np.linalg.inv(hessian[:p, :p] / 2.0)
-        else:
-            cov = np.linalg.inv(hessian / 2.0)[:p, :p]
+        try:
+            if self.sd_participant == 0.0:
+                cov = np.linalg.inv(hessian[:p, :p] / 2.0)
+            else:
+                cov = np.linalg.inv(hessian / 2.0)[:p, :p]
+        except np.linalg.LinAlgError:  # a fit that did not converge: no standard errors
+            cov = np.full((p, p), np.nan)
         names = list(self.params.index)
         return pd.DataFrame((cov + cov.T) / 2.0, index=names, columns=names)
 

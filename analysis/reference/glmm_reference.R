@@ -2,14 +2,17 @@
 #
 # Rerun (from the repository root) after changing the datasets or the analyses:
 #   .venv/bin/python -m analysis.reference.make_datasets      # writes tests/analysis/fixtures/*.csv.gz
-#   Rscript analysis/reference/glmm_reference.R                # writes tests/analysis/fixtures/*.json
-# (about 5 minutes on the 2-core machine, most of it the 200-participant dataset).
+#   Rscript analysis/reference/glmm_reference.R [NAME ...]     # writes tests/analysis/fixtures/*.json
+# (about 6 minutes on the 2-core machine, most of it the 200-participant dataset; run it under
+# nice -n 19 on a shared machine).
 #
 # Every dataset tests/analysis/fixtures/<name>.csv.gz (round level, SPEC section 4) gets
 # <name>.json with: the fit of success ~ opponent * condition + block_order + (1 | participant_id),
 # car::Anova Type II Wald chi-square tests, Type II likelihood-ratio tests (each term against the
 # model without it, both without the terms that contain it), emmeans(pairwise ~ opponent | condition)
-# with Tukey-adjusted p, an nAGQ = 5 fit, and, when <name>_surveys.csv.gz exists, the survey ANOVAs.
+# with Tukey-adjusted p and 95 % intervals (log-odds and odds ratio), the marginal means per
+# opponent x condition (log-odds and probability scale), and an nAGQ = 5 fit. The survey tests
+# have their own script, survey_reference.R.
 #
 # Optimiser control: glmer's defaults stop bobyqa at rhoend = 2e-7 and PIRLS at tolPwrss = 1e-7,
 # which leaves estimates a few 1e-6..1e-5 away from the optimum. The reference must be the optimum
@@ -131,12 +134,29 @@ wald_tests <- function(m, V = vcov(m)) {
 }
 
 contrast_table <- function(m, V = vcov(m)) {
-  emm <- emmeans(m, pairwise ~ opponent | condition, vcov. = V)
-  s <- as.data.frame(summary(emm$contrasts, adjust = "tukey"))
+  emm <- emmeans(m, ~ opponent | condition, vcov. = V)
+  s <- as.data.frame(summary(pairs(emm), infer = c(TRUE, TRUE), adjust = "tukey"))
+  # The same contrasts as odds ratios: emmeans back-transforms the Tukey-adjusted interval.
+  or <- as.data.frame(summary(pairs(emm), infer = c(TRUE, TRUE), adjust = "tukey",
+                              type = "response"))
   lapply(seq_len(nrow(s)), function(i)
     list(condition = as.character(s$condition[i]), contrast = as.character(s$contrast[i]),
          estimate = s$estimate[i], se = s$SE[i], z = s$z.ratio[i], p_tukey = s$p.value[i],
-         odds_ratio = exp(s$estimate[i])))
+         ci_low = s$asymp.LCL[i], ci_high = s$asymp.UCL[i],
+         odds_ratio = or$odds.ratio[i], or_low = or$asymp.LCL[i], or_high = or$asymp.UCL[i]))
+}
+
+# Estimated marginal means per opponent x condition: log-odds, and probability (type =
+# "response": the delta-method SE, the interval computed on the logit scale and back-transformed).
+marginal_means <- function(m, V) {
+  emm <- emmeans(m, ~ opponent | condition, vcov. = V)
+  link <- as.data.frame(summary(emm, infer = c(TRUE, FALSE)))
+  response <- as.data.frame(summary(emm, type = "response", infer = c(TRUE, FALSE)))
+  lapply(seq_len(nrow(link)), function(i)
+    list(opponent = as.character(link$opponent[i]), condition = as.character(link$condition[i]),
+         emmean = link$emmean[i], se = link$SE[i], prob = response$prob[i],
+         prob_se = response$SE[i], prob_low = response$asymp.LCL[i],
+         prob_high = response$asymp.UCL[i]))
 }
 
 summary_of <- function(m, V = vcov(m)) {
@@ -145,24 +165,11 @@ summary_of <- function(m, V = vcov(m)) {
     convergence(m))
 }
 
-survey_tests <- function(path) {
-  s <- read.csv(gzfile(path), stringsAsFactors = FALSE)
-  s$opponent <- factor(s$opponent)
-  s$participant_id <- factor(s$participant_id)
-  lapply(sort(unique(s$item)), function(item) {
-    d <- s[s$item == item, ]
-    one_way <- summary(aov(response ~ opponent, data = d))[[1]]
-    rm <- summary(aov(response ~ opponent + Error(participant_id / opponent), data = d))
-    within <- rm[["Error: participant_id:opponent"]][[1]]
-    list(item = item,
-         oneway = list(f = one_way[["F value"]][1], df_between = one_way$Df[1],
-                       df_within = one_way$Df[2], p = one_way[["Pr(>F)"]][1]),
-         repeated = list(f = within[["F value"]][1], df_between = within$Df[1],
-                         df_within = within$Df[2], p = within[["Pr(>F)"]][1]))
-  })
-}
-
-for (path in Sys.glob(file.path(fixture_dir, "*.csv.gz"))) {
+# Datasets named on the command line (e.g. Rscript glmm_reference.R small agq), or every one.
+names_given <- commandArgs(trailingOnly = TRUE)
+paths <- if (length(names_given)) file.path(fixture_dir, paste0(names_given, ".csv.gz")) else
+  Sys.glob(file.path(fixture_dir, "*.csv.gz"))
+for (path in paths) {
   name <- sub("\\.csv\\.gz$", "", basename(path))
   if (grepl("_surveys$", name)) next
   d <- read_rounds(path)
@@ -184,6 +191,7 @@ for (path in Sys.glob(file.path(fixture_dir, "*.csv.gz"))) {
          car = as.character(packageVersion("car"))),
     summary_of(m, V),
     list(anova = wald_tests(m, V), lrt = lrt_tests(d, m), contrasts = contrast_table(m, V),
+         marginal_means = marginal_means(m, V),
          laplace_check = laplace_deviance(m)(optimum) -
            c(na.omit(c(lme4_deviance(1e-14), lme4_deviance(1e-13))), NA)[1],
          lme4_default = c(summary_of(default_fit),
@@ -191,8 +199,6 @@ for (path in Sys.glob(file.path(fixture_dir, "*.csv.gz"))) {
                                contrasts = contrast_table(default_fit))),
          nagq5 = summary_of(fit(full_terms, d, nAGQ = 5)))
   )
-  survey_path <- file.path(fixture_dir, paste0(name, "_surveys.csv.gz"))
-  if (file.exists(survey_path)) reference$surveys <- survey_tests(survey_path)
   write(toJSON(reference, auto_unbox = TRUE, digits = NA, pretty = TRUE),
         file.path(fixture_dir, paste0(name, ".json")))
   cat("wrote", name, "\n")

@@ -1,5 +1,6 @@
-"""The committed R reference fixtures (analysis/reference/glmm_reference.R) and the tolerances the
-parity tests hold Python to (SPEC §5)."""
+"""The committed R reference fixtures (analysis/reference/glmm_reference.R, survey_reference.R)
+and the tolerances the parity tests hold Python to: just above what is achieved (the parity table,
+``python -m tests.analysis.parity``), inside SPEC §5's bounds."""
 
 from __future__ import annotations
 
@@ -12,10 +13,22 @@ from analysis.data import load_rounds, load_surveys
 from analysis.pipeline import StudyAnalysis, analyse
 
 FIXTURES = Path(__file__).parent / "fixtures"
-DATASETS = sorted(p.name.removesuffix(".json") for p in FIXTURES.glob("*.json"))
+# Round-level datasets (<name>.json) and survey datasets (<name>_surveys.json).
+SURVEY_DATASETS = sorted(p.name.removesuffix(".json") for p in FIXTURES.glob("*_surveys.json"))
+DATASETS = sorted(
+    {p.name.removesuffix(".json") for p in FIXTURES.glob("*.json")} - set(SURVEY_DATASETS)
+)
 
-ESTIMATE_TOL = 1e-4  # absolute, estimates and standard errors (SPEC §5)
-STATISTIC_RTOL = 1e-3  # relative, chi-square, z and p (SPEC §5)
+ESTIMATE_TOL = 2e-5  # absolute: estimates, the participant sd, log-likelihoods, contrasts, EMMs
+SE_RTOL = 1e-4  # relative: standard errors (against the exact Laplace Hessian)
+CHISQ_RTOL = 3e-4  # relative: Wald and likelihood-ratio chi-square
+# ... with this absolute floor: a chi-square near 0 (block order in `dropouts`, 8e-5) carries the
+# estimates' absolute error, so its relative error can exceed CHISQ_RTOL.
+CHISQ_ATOL = 1e-6
+# lme4's own (default) vcov comes from a finite-difference Hessian with about 1e-3 relative noise.
+LME4_DEFAULT_SE_RTOL = 2e-3
+STATISTIC_RTOL = 1e-3  # relative: p-values (they amplify the statistics' error)
+SURVEY_RTOL = 1e-6  # relative: every survey statistic (closed forms, as R computes them)
 # Below this a p-value's relative error is its statistic's error times the statistic (d log p /
 # d chi2 = -1/2): lme4's optimum is only good to ~1e-6, so tiny p-values are compared on the log
 # scale instead.
@@ -30,6 +43,9 @@ TUKEY_P_ATOL = 1e-12
 @functools.cache
 def reference(name: str) -> dict:
     return json.loads((FIXTURES / f"{name}.json").read_text())
+
+
+survey_reference = reference
 
 
 @functools.cache

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy import integrate, stats
 
-from analysis.contrasts import estimated_marginal_means, opponent_contrasts, tukey_p
+from analysis.contrasts import estimated_marginal_means, tukey_critical_value, tukey_p
 from tests.analysis.reference import (
     DATASETS,
     ESTIMATE_TOL,
-    STATISTIC_RTOL,
+    SE_RTOL,
     close_tukey_p,
     python_analysis,
     reference,
@@ -26,10 +26,37 @@ def test_contrasts_match_emmeans(name):
     ]
     for row, theirs in zip(ours.itertuples(), expected, strict=True):
         assert row.estimate == pytest.approx(theirs["estimate"], abs=ESTIMATE_TOL)
-        assert row.se == pytest.approx(theirs["se"], abs=ESTIMATE_TOL)
-        assert row.z == pytest.approx(theirs["z"], rel=STATISTIC_RTOL, abs=1e-4)
+        assert row.se == pytest.approx(theirs["se"], rel=SE_RTOL)
+        assert row.z == pytest.approx(theirs["z"], rel=SE_RTOL, abs=ESTIMATE_TOL / theirs["se"])
         assert close_tukey_p(row.p_tukey, theirs["p_tukey"]), (row.p_tukey, theirs["p_tukey"])
-        assert row.odds_ratio == pytest.approx(theirs["odds_ratio"], rel=STATISTIC_RTOL)
+        # Tukey-adjusted 95 % intervals (emmeans' confint), and the odds ratios' (type = response)
+        assert row.ci_low == pytest.approx(theirs["ci_low"], abs=ESTIMATE_TOL)
+        assert row.ci_high == pytest.approx(theirs["ci_high"], abs=ESTIMATE_TOL)
+        for key in ("odds_ratio", "or_low", "or_high"):
+            assert getattr(row, key) == pytest.approx(theirs[key], rel=ESTIMATE_TOL)
+
+
+@pytest.mark.parametrize("name", DATASETS)
+def test_marginal_means_match_emmeans_on_both_scales(name):
+    expected = reference(name)["marginal_means"]
+    ours = python_analysis(name).marginal_means
+    assert list(zip(ours["opponent"], ours["condition"], strict=True)) == [
+        (row["opponent"], row["condition"]) for row in expected
+    ]
+    for row, theirs in zip(ours.itertuples(), expected, strict=True):
+        assert row.emmean == pytest.approx(theirs["emmean"], abs=ESTIMATE_TOL)
+        assert row.se == pytest.approx(theirs["se"], rel=SE_RTOL)
+        for key in ("prob", "prob_low", "prob_high"):
+            assert getattr(row, key) == pytest.approx(theirs[key], abs=ESTIMATE_TOL)
+        assert row.prob_se == pytest.approx(theirs["prob_se"], rel=SE_RTOL)
+
+
+def test_tukey_interval_is_wider_than_the_unadjusted_one_and_covers_the_family():
+    """qtukey(0.95, 3, Inf) / sqrt(2) = 2.3437 (R): the simultaneous interval for three means."""
+    assert tukey_critical_value(3) == pytest.approx(2.3437005879021418, rel=1e-8)
+    assert tukey_critical_value(2) == pytest.approx(stats.norm.ppf(0.975), rel=1e-12)
+    # the adjusted p of a contrast exactly at the interval's edge is 0.05
+    assert tukey_p(np.array([tukey_critical_value(3)]), 3)[0] == pytest.approx(0.05, rel=1e-6)
 
 
 def test_tukey_p_is_the_studentized_range_of_three_normal_means():
@@ -58,4 +85,3 @@ def test_contrasts_are_differences_of_marginal_means():
             - means.loc[(row.condition, second), "emmean"]
         )
         assert row.estimate == pytest.approx(difference, abs=1e-12)
-    assert opponent_contrasts(analysis.results).equals(analysis.contrasts)

@@ -13,6 +13,8 @@ from tests.analysis.reference import (
     DATASETS,
     ESTIMATE_TOL,
     FIXTURES,
+    LME4_DEFAULT_SE_RTOL,
+    SE_RTOL,
     python_analysis,
     reference,
 )
@@ -25,17 +27,25 @@ def test_fixed_effects_match_lme4(name):
     assert list(ours.index) == list(ref["fixef"])
     for term, expected in ref["fixef"].items():
         assert ours.loc[term, "estimate"] == pytest.approx(expected["estimate"], abs=ESTIMATE_TOL)
-        assert ours.loc[term, "se"] == pytest.approx(expected["se"], abs=ESTIMATE_TOL)
-        assert ours.loc[term, "z"] == pytest.approx(expected["z"], rel=1e-3, abs=1e-4)
+        assert ours.loc[term, "se"] == pytest.approx(expected["se"], rel=SE_RTOL)
+        # z = estimate / SE carries both errors.
+        se = expected["se"]
+        assert ours.loc[term, "z"] == pytest.approx(
+            expected["z"], rel=SE_RTOL, abs=ESTIMATE_TOL / se
+        )
 
 
 @pytest.mark.parametrize("name", DATASETS)
 def test_standard_errors_match_what_lme4_reports_with_default_control(name):
-    """lme4's own finite-difference vcov is noisy (see glmm_reference.R) but still within 1e-3."""
-    ref = reference(name)["lme4_default"]["fixef"]
+    """lme4's own finite-difference vcov is noisy (see glmm_reference.R): within its noise."""
+    ref = reference(name)
+    default = ref["lme4_default"]["fixef"]
+    stopped = max(abs(default[t]["estimate"] - ref["fixef"][t]["estimate"]) for t in default)
+    if stopped > 1e-4:  # its vcov is then taken at another point: not comparable
+        pytest.skip(f"lme4's default fit stopped {stopped:.1e} from the optimum")
     ours = python_analysis(name).results.bse
-    for term, expected in ref.items():
-        assert ours[term] == pytest.approx(expected["se"], abs=1e-3)
+    for term, expected in default.items():
+        assert ours[term] == pytest.approx(expected["se"], rel=LME4_DEFAULT_SE_RTOL)
 
 
 @pytest.mark.parametrize("name", DATASETS)
@@ -62,18 +72,47 @@ def test_adaptive_quadrature_matches_lme4_nagq5(name):
     for term, expected in ref["fixef"].items():
         assert results.params[term] == pytest.approx(expected["estimate"], abs=ESTIMATE_TOL)
         # lme4's nAGQ > 1 SEs come from its noisy finite-difference Hessian only.
-        assert results.bse[term] == pytest.approx(expected["se"], abs=1e-3)
+        assert results.bse[term] == pytest.approx(expected["se"], rel=LME4_DEFAULT_SE_RTOL)
 
 
-def test_one_quadrature_point_is_the_laplace_fit():
-    rounds = load_rounds(FIXTURES / "small.csv.gz")
-    laplace = Model(rounds).fit()
-    deviance = _Deviance(laplace.model._cells, laplace.n_groups, 3)
-    params = np.append(laplace.params.to_numpy(), laplace.sd_participant)
-    # Three points change the deviance; the Laplace value is the one-point rule.
-    assert deviance.value(params) != pytest.approx(laplace.deviance, abs=1e-6)
-    deviance.nagq = 1
-    assert deviance.value(params) == pytest.approx(laplace.deviance, abs=1e-9)
+def test_quadrature_differs_from_laplace_where_lme4s_do():
+    """On `agq` (participant sd 3, 24 rounds each) the Laplace approximation is visibly off: our
+    nAGQ = 5 fit must land on lme4's nAGQ = 5 fit, far (in tolerances) from both Laplace fits. A
+    quadrature that quietly fell back to the Laplace rule would fail here."""
+    ref = reference("agq")
+    rounds = python_analysis("agq").rounds
+    laplace, quadrature = Model(rounds).fit(), Model(rounds).fit(nagq=5)
+    assert abs(ref["nagq5"]["loglik"] - ref["loglik"]) > 1000 * ESTIMATE_TOL
+    assert quadrature.llf == pytest.approx(ref["nagq5"]["loglik"], abs=ESTIMATE_TOL)
+    assert laplace.llf == pytest.approx(ref["loglik"], abs=ESTIMATE_TOL)
+    for term, expected in ref["nagq5"]["fixef"].items():
+        assert quadrature.params[term] == pytest.approx(expected["estimate"], abs=ESTIMATE_TOL)
+    differences = [
+        abs(ref["nagq5"]["fixef"][t]["estimate"] - ref["fixef"][t]["estimate"])
+        for t in ref["fixef"]
+    ]
+    assert max(differences) > 100 * ESTIMATE_TOL
+    assert quadrature.sd_participant - laplace.sd_participant == pytest.approx(
+        ref["nagq5"]["sd_participant"] - ref["sd_participant"], abs=2 * ESTIMATE_TOL
+    )
+
+
+def test_one_quadrature_node_through_the_quadrature_code_is_the_laplace_deviance():
+    """The one-point Gauss–Hermite rule (node 0, weight 1 after normalising by sqrt(2 pi)) is the
+    Laplace approximation, so the quadrature code run with one node must give the Laplace value
+    and gradient exactly, away from the optimum too: a wrong weight normalisation, a sign slip in
+    the -2 log-sum or node terms that do not cancel at the mode would show."""
+    laplace = Model(load_rounds(FIXTURES / "high_variance.csv.gz")).fit()
+    params = np.append(laplace.params.to_numpy(), laplace.sd_participant) + 0.05
+    cells, groups = laplace.model._cells, laplace.n_groups
+    one_node = _Deviance(cells, groups, 1, quadrature=True)
+    assert one_node.quadrature and len(one_node.nodes) == 1
+    value, gradient = one_node.value_and_gradient(params)
+    expected_value, expected_gradient = _Deviance(cells, groups, 1).value_and_gradient(params)
+    assert value == pytest.approx(expected_value, rel=1e-12)
+    np.testing.assert_allclose(gradient, expected_gradient, rtol=1e-9, atol=1e-9)
+    # and more nodes move it (the code path is live)
+    assert _Deviance(cells, groups, 3).value(params) != pytest.approx(value, abs=1e-3)
 
 
 def test_design_matrix_uses_r_names_and_treatment_contrasts():

@@ -1,0 +1,119 @@
+"""The parity table: the largest difference from R of every quantity the tests compare, over every
+committed fixture. ``python -m tests.analysis.parity`` prints it as Markdown (docs/analysis.md
+quotes it); the tolerances in tests/analysis/reference.py are set just above these."""
+
+from __future__ import annotations
+
+from analysis.data import load_surveys
+from analysis.glmm import Model
+from analysis.survey import survey_tests
+from tests.analysis.reference import (
+    DATASETS,
+    FIXTURES,
+    SURVEY_DATASETS,
+    python_analysis,
+    reference,
+    survey_reference,
+)
+
+
+def _relative(ours: float, theirs: float) -> float:
+    return abs(ours - theirs) / abs(theirs) if theirs else abs(ours - theirs)
+
+
+def glmm_differences() -> dict[str, tuple[float, str]]:
+    """quantity -> (largest difference, dataset where it occurs)."""
+    worst: dict[str, tuple[float, str]] = {}
+
+    def note(quantity: str, difference: float, name: str) -> None:
+        if difference > worst.get(quantity, (-1.0, ""))[0]:
+            worst[quantity] = (difference, name)
+
+    for name in DATASETS:
+        ref, analysis = reference(name), python_analysis(name)
+        fixef = analysis.results.fixef_table()
+        for term, row in ref["fixef"].items():
+            note("estimate (abs)", abs(fixef.loc[term, "estimate"] - row["estimate"]), name)
+            note("SE (rel)", _relative(fixef.loc[term, "se"], row["se"]), name)
+            note("z (abs)", abs(fixef.loc[term, "z"] - row["z"]), name)
+            default = ref["lme4_default"]["fixef"][term]["se"]
+            note("SE vs lme4 default vcov (rel)", _relative(fixef.loc[term, "se"], default), name)
+        note(
+            "sd participant (abs)",
+            abs(analysis.results.sd_participant - ref["sd_participant"]),
+            name,
+        )
+        note("log-likelihood (abs)", abs(analysis.results.llf - ref["loglik"]), name)
+        for table, key in ((analysis.wald, "anova"), (analysis.lrt, "lrt")):
+            for row, theirs in zip(table.itertuples(), ref[key], strict=True):
+                note(f"{key} χ² (rel)", _relative(row.chisq, theirs["chisq"]), name)
+                note(f"{key} χ² (abs)", abs(row.chisq - theirs["chisq"]), name)
+        for row, theirs in zip(analysis.contrasts.itertuples(), ref["contrasts"], strict=True):
+            note("contrast estimate (abs)", abs(row.estimate - theirs["estimate"]), name)
+            note("contrast SE (rel)", _relative(row.se, theirs["se"]), name)
+            note(
+                "contrast Tukey p (rel, p > 1e-8)",
+                _relative(row.p_tukey, theirs["p_tukey"]) if theirs["p_tukey"] > 1e-8 else 0,
+                name,
+            )
+            for ours, key in ((row.ci_low, "ci_low"), (row.ci_high, "ci_high")):
+                note("contrast 95 % CI, Tukey (abs)", abs(ours - theirs[key]), name)
+            for ours, key in (
+                (row.odds_ratio, "odds_ratio"),
+                (row.or_low, "or_low"),
+                (row.or_high, "or_high"),
+            ):
+                note("odds ratio and its CI (rel)", _relative(ours, theirs[key]), name)
+        for row, theirs in zip(
+            analysis.marginal_means.itertuples(), ref["marginal_means"], strict=True
+        ):
+            note("EMM log-odds (abs)", abs(row.emmean - theirs["emmean"]), name)
+            for key in ("prob", "prob_low", "prob_high"):
+                note("EMM probability and CI (abs)", abs(getattr(row, key) - theirs[key]), name)
+            note("EMM probability SE (rel)", _relative(row.prob_se, theirs["prob_se"]), name)
+        nagq5 = Model(analysis.rounds).fit(nagq=5)
+        for term, row in ref["nagq5"]["fixef"].items():
+            note("nAGQ = 5 estimate (abs)", abs(nagq5.params[term] - row["estimate"]), name)
+        note("nAGQ = 5 log-likelihood (abs)", abs(nagq5.llf - ref["nagq5"]["loglik"]), name)
+    return worst
+
+
+def survey_differences() -> dict[str, tuple[float, str]]:
+    worst: dict[str, tuple[float, str]] = {}
+    for name in SURVEY_DATASETS:
+        ours = {t.item: t for t in survey_tests(load_surveys(FIXTURES / f"{name}.csv.gz"))}
+        for theirs in survey_reference(name)["items"]:
+            mine = ours[theirs["item"]]
+            pairs = [
+                (f"rm_anova {k}", getattr(mine.rm_anova, k), v)
+                for k, v in theirs["rm_anova"].items()
+            ]
+            pairs += [
+                (f"friedman {k}", getattr(mine.friedman, k), v)
+                for k, v in theirs["friedman"].items()
+            ]
+            for a, b in zip(mine.pairwise, theirs["pairwise"], strict=True):
+                pairs += [
+                    (f"wilcoxon {k}", getattr(a, k), b[k]) for k in ("statistic", "p", "p_holm")
+                ]
+            pairs.append(("Holm across items", mine.p_holm_items, theirs["p_holm_items"]))
+            for quantity, a, b in pairs:
+                if b is None:
+                    continue
+                difference = _relative(a, b) if abs(b) > 1e-12 else abs(a - b)
+                if difference > worst.get(quantity, (-1.0, ""))[0]:
+                    worst[quantity] = (difference, name)
+    return worst
+
+
+def markdown() -> str:
+    lines = ["| quantity | largest difference from R | dataset |", "|---|---|---|"]
+    for part in (glmm_differences(), survey_differences()):
+        for quantity, (difference, name) in part.items():
+            shown = "0" if difference == 0 else f"{difference:.1e}"
+            lines.append(f"| {quantity} | {shown} | {name} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(markdown())
