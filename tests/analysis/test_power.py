@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
+import numpy as np
+import pandas as pd
 import pytest
 
 import corridor
@@ -19,6 +21,27 @@ def test_without_opponent_effects_detections_stay_near_alpha():
     assert result.table.shape == (1, 7)  # six contrasts and the omnibus test
     assert (result.table.to_numpy() <= 0.15).all()
     assert result.converged[12] == 40
+
+
+def test_failed_fits_are_counted_and_power_is_over_the_fits_that_worked():
+    """Three or six participants and 8 rounds a block: some samples have an opponent x condition
+    cell of only successes (complete separation). They are counted, not fatal, and the power of
+    each size is a share of its usable fits (9 of 10, not 9 of 12), with the Monte-Carlo SE of a
+    binomial share."""
+    big = replace(StudyEffects(), opponent={"neg_te": 0.0, "non_te": 0.1, "pos_te": 1.5})
+    result = power_analysis([3, 6], sims=12, effects=big, rounds_per_block=8, seed=3)
+    for n in (3, 6):
+        assert result.converged[n] + result.inestimable[n] + result.not_converged[n] == 12
+        assert result.inestimable[n] > 0 and result.converged[n] > 0
+    hits = result.table * pd.Series(result.converged)[result.table.index].to_numpy()[:, None]
+    np.testing.assert_allclose(hits, np.round(hits), atol=1e-9)  # whole detections of used fits
+    assert (result.table.to_numpy() <= 1).all()
+    p, fits = result.table.loc[6], result.converged[6]
+    np.testing.assert_allclose(result.mcse.loc[6], np.sqrt(p * (1 - p) / fits))
+    data = result.to_json()
+    assert data["failed"]["3"]["inestimable"] == result.inestimable[3]
+    assert all("mcse" in row for row in data["power"])
+    assert "inestimable" in result.to_markdown()
 
 
 def test_a_large_effect_is_always_found_and_power_grows_with_participants():
