@@ -1,4 +1,4 @@
-"""`corridor analyze`: the paper's analysis from the command line (glmm, report, power)."""
+"""`corridor analyze`: the paper's analysis from the command line (glmm, survey, report, power)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,15 @@ def register(subparsers) -> None:
     glmm.add_argument("--rounds", required=True, type=Path, help="round-level CSV (SPEC §4)")
     glmm.add_argument("--json", type=Path, help="also write every number as JSON here")
     _add_nagq(glmm)
+    _add_strict(glmm)
     glmm.set_defaults(run=run_glmm)
+
+    survey = commands.add_parser(
+        "survey", help="within-subject tests of each survey item across opponents"
+    )
+    survey.add_argument("--surveys", required=True, type=Path, help="long-form survey CSV")
+    survey.add_argument("--json", type=Path, help="also write every number as JSON here")
+    survey.set_defaults(run=run_survey)
 
     report = commands.add_parser("report", help="write an HTML and Markdown report with figures")
     source = report.add_mutually_exclusive_group(required=True)
@@ -25,7 +33,9 @@ def register(subparsers) -> None:
     source.add_argument("--db", help="study database URL (SQLAlchemy)")
     report.add_argument("--surveys", type=Path, help="long-form survey CSV (with --rounds)")
     report.add_argument("--out", required=True, type=Path, help="directory for the report")
+    report.add_argument("--title", default="Corridor study analysis", help="the report's title")
     _add_nagq(report)
+    _add_strict(report)
     report.set_defaults(run=run_report)
 
     power = commands.add_parser(
@@ -67,7 +77,15 @@ def _add_nagq(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _analyse(rounds, surveys, nagq: int):
+def _add_strict(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--strict",
+        action="store_true",
+        help="refuse a fit that did not converge (default: report it, with a warning, as lme4)",
+    )
+
+
+def _analyse(rounds, surveys, nagq: int, strict: bool):
     from analysis.data import DataError
     from analysis.pipeline import analyse
     from corridor import CommandError
@@ -78,7 +96,7 @@ def _analyse(rounds, surveys, nagq: int):
         analysis = analyse(rounds, surveys, nagq=nagq)
     except DataError as error:
         raise CommandError(str(error)) from error
-    if not analysis.results.converged:
+    if strict and not analysis.results.converged:
         raise CommandError(f"the GLMM did not converge: {analysis.results.convergence_message}")
     return analysis
 
@@ -97,7 +115,7 @@ def run_glmm(args) -> int:
     from analysis.data import load_rounds
     from analysis.report import glmm_text
 
-    analysis = _analyse(_load(load_rounds, args.rounds), None, args.nagq)
+    analysis = _analyse(_load(load_rounds, args.rounds), None, args.nagq, args.strict)
     print(glmm_text(analysis))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
@@ -105,20 +123,64 @@ def run_glmm(args) -> int:
     return 0
 
 
+def run_survey(args) -> int:
+    from analysis.data import load_surveys
+    from analysis.pipeline import survey_json
+    from analysis.report import survey_text
+    from analysis.survey import survey_tests
+
+    tests = survey_tests(_load(load_surveys, args.surveys))
+    print(survey_text(tests))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(survey_json(tests), indent=2) + "\n")
+    return 0
+
+
+def _command(args) -> str:
+    """The command line that reproduces this report (from the parsed options, so it is the same
+    whether the command came from a shell or from corridor.main)."""
+    import shlex
+
+    words = ["corridor", "analyze", "report"]
+    words += ["--db", args.db] if args.db else ["--rounds", str(args.rounds)]
+    if args.surveys:
+        words += ["--surveys", str(args.surveys)]
+    words += ["--out", str(args.out), "--title", args.title, "--nagq", str(args.nagq)]
+    words += ["--strict"] if args.strict else []
+    return shlex.join(words)
+
+
 def run_report(args) -> int:
+    from datetime import UTC, datetime
+
     from analysis.data import load_from_db, load_rounds, load_surveys
-    from analysis.report import write_report
+    from analysis.report import ReportMeta, build_report, file_sha256, frame_sha256, write_report
     from corridor import CommandError
 
     if args.db:
         if args.surveys:
             raise CommandError("--surveys goes with --rounds; --db reads surveys from the database")
         rounds, surveys = _load(load_from_db, args.db)
+        inputs = {"rounds (database)": frame_sha256(rounds)}
+        if surveys is not None:
+            inputs["surveys (database)"] = frame_sha256(surveys)
     else:
         rounds = _load(load_rounds, args.rounds)
         surveys = _load(load_surveys, args.surveys) if args.surveys else None
-    analysis = _analyse(rounds, surveys, args.nagq)
-    paths = write_report(analysis, args.out)
+        inputs = {str(args.rounds): file_sha256(args.rounds)}
+        if args.surveys:
+            inputs[str(args.surveys)] = file_sha256(args.surveys)
+    analysis = _analyse(rounds, surveys, args.nagq, args.strict)
+    meta = ReportMeta(
+        title=args.title,
+        command=_command(args),
+        inputs=inputs,
+        generated_at=datetime.now(UTC).isoformat(timespec="seconds"),
+    )
+    paths = write_report(build_report(analysis, meta), args.out)
+    for warning in analysis.warnings:
+        print(f"WARNING: {warning}")
     print(f"wrote {paths['html']} and {paths['markdown']} ({len(paths) - 2} more files)")
     return 0
 
@@ -138,7 +200,9 @@ def run_power(args) -> int:
         raise CommandError(f"--alpha must be between 0 and 1, not {args.alpha}")
     try:
         if args.pilot:
-            effects = effects_from_fit(_analyse(load_rounds(args.pilot), None, 1).results)
+            # Effects read off a fit that did not converge would be noise: refuse it.
+            pilot = _analyse(load_rounds(args.pilot), None, 1, strict=True)
+            effects = effects_from_fit(pilot.results)
         elif args.effects:
             effects = effects_from_file(args.effects)
         else:

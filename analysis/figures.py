@@ -1,5 +1,5 @@
-"""The paper's figures from the data: success by opponent within condition (`fig:cc_us`) and the
-survey answers per item and opponent (`fig:survey`)."""
+"""The paper's figures from the data: success by opponent within condition (`fig:cc_us`), the
+survey answers per item and opponent (`fig:survey`), and success over the rounds of a block."""
 
 from __future__ import annotations
 
@@ -22,6 +22,13 @@ ITEM_LABELS = {
     "enjoyment": "Enjoyment",
     "humanness": "Perceived humanness",
 }
+#: One colour per opponent in every figure.
+OPPONENT_COLOURS = {"neg_te": "tab:red", "non_te": "tab:grey", "pos_te": "tab:blue"}
+
+
+def item_label(item: str) -> str:
+    """The paper's name of a default item; an experimenter's own key, made readable."""
+    return ITEM_LABELS.get(item, item.replace("_", " ").capitalize())
 
 
 def _mean_ci(values: np.ndarray) -> tuple[float, float, float]:
@@ -82,8 +89,9 @@ def success_figure(rates: pd.DataFrame) -> plt.Figure:
 
 
 def survey_figure(surveys: pd.DataFrame) -> plt.Figure:
-    """`fig:survey`: every answer per item and opponent as a box, with its mean marked."""
-    items = [item for item in ITEM_LABELS if item in set(surveys["item"].astype(str))]
+    """`fig:survey`: every answer per item and opponent as a box, with its mean marked; items in
+    the survey frame's order (the default items first)."""
+    items = [str(item) for item in surveys["item"].cat.categories]
     figure, axes = plt.subplots(len(items), 1, figsize=(7, 1.4 * len(items) + 0.6), sharex=True)
     axes = np.atleast_1d(axes)
     for axis, item in zip(axes, items, strict=True):
@@ -92,8 +100,57 @@ def survey_figure(surveys: pd.DataFrame) -> plt.Figure:
         data = [answers.loc[answers["opponent"] == o, "response"].to_numpy() for o in present]
         axis.boxplot(data, orientation="horizontal", widths=0.6, showmeans=True, meanline=True)
         axis.set_yticks(np.arange(1, len(present) + 1), [OPPONENT_LABELS[o] for o in present])
-        axis.set_title(ITEM_LABELS[item], fontsize=10, loc="left")
+        axis.set_title(item_label(item), fontsize=10, loc="left")
         axis.set_xlim(0.5, 5.5)
     axes[-1].set_xlabel("Response (1 = strongly disagree, 5 = strongly agree); dashed line = mean")
+    figure.tight_layout()
+    return figure
+
+
+def success_over_rounds(rounds: pd.DataFrame, bins: int = 10) -> pd.DataFrame:
+    """Success rate per stretch of rounds within a block (``bins`` equal stretches), per opponent
+    and condition: each participant's rate in the stretch, then the mean across participants with
+    a 95 % t interval (as `fig:cc_us`)."""
+    first, last = int(rounds["round_index"].min()), int(rounds["round_index"].max())
+    width = max(1, -(-(last - first + 1) // bins))
+    stretch = (rounds["round_index"].to_numpy() - first) // width
+    per_participant = (
+        rounds.assign(stretch=stretch)
+        .groupby(["condition", "opponent", "stretch", "participant_id"], observed=True)["success"]
+        .mean()
+    )
+    grouped = per_participant.groupby(["condition", "opponent", "stretch"], observed=True)
+    table = grouped.agg(["mean", "std", "count"]).reset_index()
+    half = stats.t.ppf(0.975, np.maximum(table["count"] - 1, 1)) * table["std"]
+    half = half / np.sqrt(table["count"])
+    table["ci_low"] = table["mean"] - half.where(table["count"] > 1)
+    table["ci_high"] = table["mean"] + half.where(table["count"] > 1)
+    table["first_round"] = first + table["stretch"] * width
+    table["last_round"] = np.minimum(table["first_round"] + width - 1, last)
+    return table.rename(columns={"mean": "success_rate", "count": "n_participants"}).drop(
+        columns=["std", "stretch"]
+    )
+
+
+def success_over_rounds_figure(table: pd.DataFrame) -> plt.Figure:
+    """Success over the rounds of a block, per condition: a line per opponent, bands 95 % CIs.
+    Learning (or fatigue) within a block shows here; the GLMM assumes none beyond block order."""
+    figure, axes = plt.subplots(1, len(CONDITIONS), figsize=(8, 3.4), sharey=True)
+    for axis, condition in zip(axes, CONDITIONS, strict=True):
+        part = table[table["condition"] == condition]
+        for opponent in OPPONENTS:
+            line = part[part["opponent"] == opponent]
+            if line.empty:
+                continue
+            middle = (line["first_round"] + line["last_round"]) / 2
+            colour = OPPONENT_COLOURS[opponent]
+            label = OPPONENT_LABELS[opponent]
+            axis.plot(middle, line["success_rate"], "o-", markersize=3, color=colour, label=label)
+            axis.fill_between(middle, line["ci_low"], line["ci_high"], color=colour, alpha=0.12)
+        axis.set_title(condition.capitalize())
+        axis.set_xlabel("Round within block")
+        axis.grid(alpha=0.3)
+    axes[0].set_ylabel("Participant success rate")
+    axes[-1].legend(fontsize=8)
     figure.tight_layout()
     return figure

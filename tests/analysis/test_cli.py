@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import matplotlib.image
@@ -10,7 +11,7 @@ import pytest
 
 from analysis.synthetic import synthetic_rounds
 from corridor import main
-from tests.analysis.reference import ESTIMATE_TOL, FIXTURES, python_analysis, reference
+from tests.analysis.reference import ESTIMATE_TOL, FIXTURES, reference, survey_reference
 
 
 def _fails(argv, capsys) -> str:
@@ -41,14 +42,18 @@ def test_glmm_prints_an_r_like_summary_and_writes_json(tmp_path, capsys):
         assert written["fixef"][term]["estimate"] == pytest.approx(
             expected["estimate"], abs=ESTIMATE_TOL
         )
-    assert [(c["condition"], c["contrast"], set(c)) for c in written["contrasts"]] == [
-        (
-            c["condition"],
-            c["contrast"],
-            {"condition", "contrast", "estimate", "se", "z", "p_tukey", "odds_ratio"},
-        )
-        for c in ref["contrasts"]
+    # the contrasts carry R's names and every field the R fixture holds (intervals included)
+    assert [(c["condition"], c["contrast"]) for c in written["contrasts"]] == [
+        (c["condition"], c["contrast"]) for c in ref["contrasts"]
     ]
+    assert all(
+        set(c) == set(r) for c, r in zip(written["contrasts"], ref["contrasts"], strict=True)
+    )
+    assert [
+        set(m) >= set(r)
+        for m, r in zip(written["marginal_means"], ref["marginal_means"], strict=True)
+    ] == [True] * 6
+    assert written["warnings"] == [] and "χ²(2) = " in written["methods"]
 
 
 def _write(frame: pd.DataFrame, tmp_path) -> str:
@@ -92,27 +97,94 @@ def test_report_from_a_database_without_exports_is_a_clear_error(tmp_path, capsy
 
 def test_report_writes_html_markdown_figures_and_tables(tmp_path, capsys):
     out = tmp_path / "report"
-    argv = ["analyze", "report", "--rounds", str(FIXTURES / "small.csv.gz")]
-    argv += ["--surveys", str(FIXTURES / "small_surveys.csv.gz"), "--out", str(out)]
-    assert main(argv) == 0
+    rounds, surveys = FIXTURES / "small.csv.gz", FIXTURES / "small_surveys.csv.gz"
+    argv = ["analyze", "report", "--rounds", str(rounds), "--surveys", str(surveys)]
+    assert main([*argv, "--out", str(out), "--title", "Pilot <1>"]) == 0
     html = (out / "report.html").read_text()
     markdown = (out / "report.md").read_text()
-    # Self-contained: the figures are inside the page, not beside it.
-    assert html.count("data:image/png;base64,") == 2 and 'src="fig_' not in html
-    for figure in ("fig_cc_us", "fig_survey"):
+    # Self-contained: the figures are inside the page, not beside it; the CSS too.
+    assert html.count("data:image/png;base64,") == 3 and 'src="fig_' not in html
+    assert "<style>" in html and "<title>Pilot &lt;1&gt;</title>" in html
+    for figure in ("fig_cc_us", "fig_survey", "fig_success_over_rounds"):
         assert f"({figure}.png)" in markdown
         height, width, _ = matplotlib.image.imread(out / f"{figure}.png").shape
         assert height > 200 and width > 200
-    analysis = python_analysis("small")
-    contrasts = pd.read_csv(out / "contrasts.csv")
-    pd.testing.assert_series_equal(contrasts["estimate"], analysis.contrasts["estimate"])
-    wald = pd.read_csv(out / "wald_type2.csv")
-    assert list(wald["term"]) == list(analysis.wald["term"])
-    for table in ("survey_oneway", "survey_repeated", "success_rates", "fixed_effects"):
+    # The numbers in the files are R's (emmeans' contrasts with their Tukey intervals).
+    contrasts = pd.read_csv(out / "contrast_table.csv")
+    expected = reference("small")["contrasts"]
+    for key in ("estimate", "ci_low", "ci_high", "or_low", "or_high"):
+        ours = contrasts[key].to_numpy()
+        assert ours == pytest.approx([row[key] for row in expected], abs=ESTIMATE_TOL)
+    assert list(contrasts["contrast"][:3]) == [
+        "Neg-TE − Non-TE",
+        "Neg-TE − Pos-TE",
+        "Non-TE − Pos-TE",
+    ]
+    assert (out / "contrast_table.tex").read_text().count(r"\multirow{3}{*}") == 2
+    assert "| Collaboration | Neg-TE − Non-TE |" in (out / "contrast_table.md").read_text()
+    survey = pd.read_csv(out / "survey_repeated.csv")
+    assert set(survey["item"]) == {
+        row["item"] for row in survey_reference("small_surveys")["items"]
+    }
+    for table in (
+        "survey_friedman",
+        "survey_pairwise",
+        "survey_oneway",
+        "success_rates",
+        "fixed_effects",
+        "marginal_means",
+        "wald_type2",
+        "likelihood_ratio",
+    ):
         assert (out / f"{table}.csv").stat().st_size > 0
-        assert table.replace("_", " ") in markdown.lower() or table in markdown
-    for heading in ("Type II Wald", "Pairwise contrasts", "one-way ANOVA", "repeated-measures"):
-        assert heading in html and heading in markdown
+    written = json.loads((out / "analysis.json").read_text())
+    assert len(written["survey"]["items"]) == 5
+    for heading in (
+        "Methods",
+        "Pairwise contrasts",
+        "marginal means",
+        "Greenhouse",
+        "Friedman",
+        "Wilcoxon",
+        "Reproducibility",
+    ):
+        assert heading.lower() in html.lower() and heading.lower() in markdown.lower()
+    # The footer names the inputs by hash and the command that reproduces the report.
+    digest = hashlib.sha256(rounds.read_bytes()).hexdigest()
+    assert digest in html and digest in markdown
+    assert "corridor analyze report --rounds" in markdown and "'Pilot <1>'" in markdown
+
+
+def _separated_by_block(tmp_path) -> str:
+    """Rounds where block 3 always succeeds and blocks 1-2 never do: every opponent x condition
+    cell is mixed (so the data pass the separation check), but the block order slope runs off to
+    infinity and the fit cannot converge."""
+    rounds = synthetic_rounds(6, 12, seed=9)
+    rounds["success"] = (rounds["block_order"] == 3).astype(int)
+    return _write(rounds, tmp_path)
+
+
+def test_a_fit_that_did_not_converge_is_reported_with_warnings(tmp_path, capsys):
+    path = _separated_by_block(tmp_path)
+    out = tmp_path / "glmm.json"
+    assert main(["analyze", "glmm", "--rounds", path, "--json", str(out)]) == 0
+    assert capsys.readouterr().out.startswith("WARNING: The GLMM did not converge")
+    written = json.loads(out.read_text(), parse_constant=pytest.fail)  # strict JSON
+    assert written["converged"] is False and "did not converge" in written["warnings"][0]
+    assert {row["converged"] for row in written["lrt"]} == {False}
+    assert main(["analyze", "report", "--rounds", path, "--out", str(tmp_path / "r")]) == 0
+    html = (tmp_path / "r" / "report.html").read_text()
+    banner = html.index('class="warnings"')
+    assert banner < html.index('id="methods"') and "did not converge" in html[banner:]
+    assert "> **Warning:** The GLMM did not converge" in (tmp_path / "r" / "report.md").read_text()
+
+
+@pytest.mark.parametrize("analysis", ["glmm", "report"])
+def test_strict_refuses_a_fit_that_did_not_converge(tmp_path, capsys, analysis):
+    argv = ["analyze", analysis, "--rounds", _separated_by_block(tmp_path), "--strict"]
+    argv += ["--out", str(tmp_path / "r")] if analysis == "report" else []
+    assert "the GLMM did not converge" in _fails(argv, capsys)
+    assert not (tmp_path / "r").exists()
 
 
 def test_glmm_with_adaptive_quadrature_matches_lme4_nagq5(tmp_path, capsys):
@@ -137,5 +209,6 @@ def test_report_reads_the_study_database_export_tables(tmp_path, capsys):
     assert main(["analyze", "report", "--db", url, "--out", str(tmp_path / "r")]) == 0
     contrasts = pd.read_csv(tmp_path / "r" / "contrasts.csv")
     expected = [row["estimate"] for row in reference("small")["contrasts"]]
+    assert "rounds (database)" in (tmp_path / "r" / "report.md").read_text()
     assert contrasts["estimate"].to_numpy() == pytest.approx(expected, abs=ESTIMATE_TOL)
     assert not (tmp_path / "r" / "fig_survey.png").exists()  # no survey table, no survey figure
