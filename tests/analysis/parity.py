@@ -35,9 +35,14 @@ def glmm_differences() -> dict[str, tuple[float, str]]:
         for term, row in ref["fixef"].items():
             note("estimate (abs)", abs(fixef.loc[term, "estimate"] - row["estimate"]), name)
             note("SE (rel)", _relative(fixef.loc[term, "se"], row["se"]), name)
-            note("z (abs)", abs(fixef.loc[term, "z"] - row["z"]), name)
-            default = ref["lme4_default"]["fixef"][term]["se"]
-            note("SE vs lme4 default vcov (rel)", _relative(fixef.loc[term, "se"], default), name)
+            note("z (rel)", _relative(fixef.loc[term, "z"], row["z"]), name)
+            default = ref["lme4_default"]["fixef"]
+            stopped = max(
+                abs(default[t]["estimate"] - ref["fixef"][t]["estimate"]) for t in default
+            )
+            if stopped < 1e-4:  # as the test: lme4's default fit stopped at the optimum
+                quantity = "SE vs lme4's default vcov (rel; not agq, see the test)"
+                note(quantity, _relative(fixef.loc[term, "se"], default[term]["se"]), name)
         note(
             "sd participant (abs)",
             abs(analysis.results.sd_participant - ref["sd_participant"]),
@@ -46,8 +51,10 @@ def glmm_differences() -> dict[str, tuple[float, str]]:
         note("log-likelihood (abs)", abs(analysis.results.llf - ref["loglik"]), name)
         for table, key in ((analysis.wald, "anova"), (analysis.lrt, "lrt")):
             for row, theirs in zip(table.itertuples(), ref[key], strict=True):
-                note(f"{key} χ² (rel)", _relative(row.chisq, theirs["chisq"]), name)
-                note(f"{key} χ² (abs)", abs(row.chisq - theirs["chisq"]), name)
+                if theirs["chisq"] > 0.01:
+                    note(f"{key} χ² (rel)", _relative(row.chisq, theirs["chisq"]), name)
+                else:
+                    note(f"{key} χ² < 0.01 (abs)", abs(row.chisq - theirs["chisq"]), name)
         for row, theirs in zip(analysis.contrasts.itertuples(), ref["contrasts"], strict=True):
             note("contrast estimate (abs)", abs(row.estimate - theirs["estimate"]), name)
             note("contrast SE (rel)", _relative(row.se, theirs["se"]), name)

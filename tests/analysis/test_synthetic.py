@@ -32,7 +32,8 @@ def test_design_follows_the_protocol():
 @pytest.mark.slow
 def test_committed_datasets_are_what_the_generator_writes(tmp_path):
     write_datasets(tmp_path)
-    for name, (*_, surveys) in DATASETS.items():
-        files = [f"{name}.csv.gz"] + ([f"{name}_surveys.csv.gz"] if surveys else [])
-        for file in files:
-            assert (tmp_path / file).read_bytes() == (FIXTURES / file).read_bytes(), file
+    written = sorted(p.name for p in tmp_path.glob("*.csv.gz"))
+    assert written == sorted(p.name for p in FIXTURES.glob("*.csv.gz"))
+    for name in written:
+        assert (tmp_path / name).read_bytes() == (FIXTURES / name).read_bytes(), name
+    assert {f"{name}.csv.gz" for name in DATASETS} <= set(written)
