@@ -10,6 +10,7 @@ import pandas as pd
 from analysis.anova import likelihood_ratio_tests, wald_tests
 from analysis.contrasts import estimated_marginal_means, opponent_contrasts
 from analysis.glmm import Model, Results
+from analysis.methods import methods_paragraph
 from analysis.survey import ITEMS_ADJUSTED, ItemTests, survey_oneway, survey_tests
 
 
@@ -32,8 +33,6 @@ class StudyAnalysis:
 
     def to_json(self) -> dict:
         """The machine-readable form `corridor analyze glmm --json` writes."""
-        from analysis.methods import methods_paragraph  # it names versions: import when asked
-
         r = self.results
         data = {
             "formula": r.model.formula,

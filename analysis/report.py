@@ -35,7 +35,7 @@ from analysis.figures import (
     survey_figure,
     survey_means,
 )
-from analysis.methods import software_versions
+from analysis.methods import methods_paragraph, software_versions
 from analysis.pipeline import StudyAnalysis, analyse
 from analysis.survey import ItemTests
 
@@ -621,8 +621,6 @@ def _sections(analysis: StudyAnalysis, tables: list[Table], figures: list[Figure
 
 
 def _markdown(analysis, meta, tables, figures) -> str:
-    from analysis.methods import methods_paragraph
-
     lines = [f"# {meta.title}", ""]
     for warning in analysis.warnings:
         lines += [f"> **Warning:** {warning}", ">"]
@@ -669,8 +667,6 @@ def _html_table(table: Table) -> str:
 
 
 def _html(analysis, meta, tables, figures) -> str:
-    from analysis.methods import methods_paragraph
-
     title = html.escape(meta.title)
     style = (
         f'<link rel="stylesheet" href="{html.escape(meta.stylesheet_url)}">'
