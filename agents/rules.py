@@ -1,7 +1,7 @@
 """The corridor dilemma's rules (SPEC §1): pure functions, no I/O, no randomness.
 
 Everything that needs a rule calls this module: the environment, the compiled training kernel
-(the integer functions are ``register_jitable``, so numba inlines the same source) and the server.
+(the integer functions are registered with numba, so it inlines the same source) and the server.
 
 Coordinates: columns x = 0..4 (left = toward x = 0), rows y = 0..10. P1 (the participant, blue)
 starts on row 10 and moves up the screen (y − 1); P2 (the opponent, purple) starts on row 0.
@@ -31,22 +31,26 @@ CONDITIONS = ("collaboration", "competition")
 RANDOM_MEET_RATE = 0.2
 
 
-@register_jitable
 def next_column(x, action):
     """Column after a lateral move; a move into a wall is clamped (the player still moves on)."""
     return min(max(x + action - 1, 0), COLUMNS - 1)
 
 
-@register_jitable
 def met(x1, x2):
     """Outcome on the middle row: True for meet (same column), False for pass."""
     return x1 == x2
 
 
-@register_jitable
 def succeeded(objective, did_meet):
     """A player succeeds when the outcome equals its objective."""
     return (objective == MEET) == did_meet
+
+
+# Registered with numba by a call rather than the decorator: mutmut skips decorated functions,
+# and these are the ones worth mutating (docs/testing.md).
+register_jitable(next_column)
+register_jitable(met)
+register_jitable(succeeded)
 
 
 def action_index(action: str) -> int:
