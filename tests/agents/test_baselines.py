@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from agents.baselines import informed_sf, pure_sf
-from agents.rules import MEET, PASS, next_column
+from agents.baselines import IPK_KNOWLEDGE, informed_sf, pure_sf
+from agents.rules import MEET, PASS
 
 LEFT, STRAIGHT, RIGHT = 0, 1, 2
 
@@ -45,19 +45,51 @@ def test_perfect_knowledge_predicts_a_pure_sf_opponent():
     } == {LEFT}
 
 
-def test_imperfect_knowledge_guesses_one_time_in_five():
-    # Opponent at 2 passing us at 2: Pure-SF would side-step; a guess is any of its 3 moves.
-    rng = np.random.default_rng(3)
-    told = guessed = 0
-    for _ in range(5000):
-        u_know, u_guess, u_other, u_tie = rng.random(4)
-        informed = u_know < 0.8
-        told += informed
-        guessed += not informed
-        a = informed_sf(0, 2, MEET, PASS, 0.8, u_know, u_guess, u_other, u_tie)
-        if not informed:
-            predicted = next_column(2, min(int(u_guess * 3), 2))
-            assert abs(next_column(0, a) - predicted) == min(
-                abs(next_column(0, b) - predicted) for b in range(3)
-            )
-    assert told / 5000 == pytest.approx(0.8, abs=0.02)
+@pytest.mark.parametrize(
+    ("own", "other", "objective", "other_objective", "informed", "pure"),
+    [
+        # Both meet, a column apart: the opponent steps onto our column 1, so PK-SF stays;
+        # Pure-SF steps to where the opponent is now.
+        (1, 2, MEET, MEET, {STRAIGHT}, {RIGHT}),
+        # The same at the right wall: PK-SF stays at 4 (straight, or right clamped).
+        (4, 3, MEET, MEET, {STRAIGHT, RIGHT}, {LEFT}),
+        # The opponent passes us on our column: it side-steps, left or right at random (its own
+        # tie), and PK-SF meeting it follows the side it predicts; Pure-SF stays.
+        (2, 2, MEET, PASS, {LEFT, RIGHT}, {STRAIGHT}),
+        # Both pass on column 0: the opponent steps right to 1, so PK-SF keeps to 0 (left is
+        # clamped); Pure-SF steps right, away from where the opponent is now.
+        (0, 0, PASS, PASS, {LEFT, STRAIGHT}, {RIGHT}),
+        # We pass an opponent at 3 that meets us at 4: it comes to 4, so PK-SF leaves for 3.
+        (4, 3, PASS, MEET, {LEFT}, {STRAIGHT, RIGHT}),
+    ],
+)
+def test_perfect_knowledge_acts_on_the_predicted_column(
+    own, other, objective, other_objective, informed, pure
+):
+    told = {informed_sf(own, other, objective, other_objective, 1.0, 0.0, *d)
+            for d in np.random.default_rng(4).random((40, 3))}  # fmt: skip
+    assert told == informed
+    assert _choices(pure_sf, own, other, objective) == pure
+
+
+def _informed_choices(own, other, objective, other_objective, knowledge, n=20_000):
+    rng = np.random.default_rng(5)
+    return np.array([informed_sf(own, other, objective, other_objective, knowledge, *u)
+                     for u in rng.random((n, 4))])  # fmt: skip
+
+
+def test_imperfect_knowledge_is_told_four_times_in_five():
+    """At (1, 2), both meeting, a told IPK-SF stays (the opponent comes to 1). Guessing over
+    columns 1, 2, 3, it stays only for a guess of 1. So P(straight) = 0.8 + 0.2 / 3."""
+    actions = _informed_choices(1, 2, MEET, MEET, IPK_KNOWLEDGE)
+    assert np.mean(actions == STRAIGHT) == pytest.approx(0.8 + 0.2 / 3, abs=0.01)  # 4 SE
+    assert set(actions) == {STRAIGHT, RIGHT}
+
+
+def test_the_guess_is_uniform_over_the_columns_the_opponent_can_reach():
+    """Meeting an opponent on column 0, never told: it can reach 0 or 1, one time in two each.
+    A guess of 1 sends IPK-SF right; a guess of 0 keeps it at 0. P(right) = 1/2, where a move
+    drawn uniformly and clamped at the wall would predict 0 two times in three (P = 1/3)."""
+    actions = _informed_choices(0, 0, MEET, PASS, 0.0)
+    assert np.mean(actions == RIGHT) == pytest.approx(0.5, abs=0.014)  # 4 SE
+    assert set(actions) == {LEFT, STRAIGHT, RIGHT}
