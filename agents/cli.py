@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from agents.experiments import EXPERIMENTS
-from agents.selfplay import AGENT_TYPES, AgentSpec, TrainConfig
+from agents.selfplay import AGENT_TYPES, TE_MARGINALS, AgentSpec, TrainConfig
 
 
 def _positive(text: str) -> int:
@@ -14,6 +14,12 @@ def _positive(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be a positive whole number, got {value}")
     return value
+
+
+def _add_te_marginal(parser) -> None:
+    parser.add_argument("--te-marginal", choices=TE_MARGINALS, default="reachable",
+                        help="TE's P−: reachable (SPEC §2, default) or flat (uniform, TE = "
+                             "log2 3 − H(P+); fits the paper's TE column)")  # fmt: skip
 
 
 def register(subparsers) -> None:
@@ -32,6 +38,7 @@ def register(subparsers) -> None:
     train.add_argument("--phi1", type=float, help="override P1's TE scale φ")
     train.add_argument("--phi2", type=float, help="override P2's TE scale φ")
     train.add_argument("--eval-episodes", type=_positive, default=TrainConfig.eval_episodes)
+    _add_te_marginal(train)
     train.set_defaults(run=_train)
 
     reproduce = subparsers.add_parser("reproduce", help="reproduce a table or figure of the paper")
@@ -48,6 +55,7 @@ def register(subparsers) -> None:
                            help="sim-study: participants per variant (default 26)")  # fmt: skip
     reproduce.add_argument("--rounds", type=_positive, default=100,
                            help="sim-study: rounds per block (default 100)")  # fmt: skip
+    _add_te_marginal(reproduce)
     reproduce.set_defaults(run=_reproduce)
 
     opponents = subparsers.add_parser("opponents", help="the shipped study opponents")
@@ -64,7 +72,10 @@ def _train(args) -> int:
     from agents.training import train_command
 
     config = TrainConfig(
-        episodes=args.episodes, eval_episodes=args.eval_episodes, history=args.history
+        episodes=args.episodes,
+        eval_episodes=args.eval_episodes,
+        history=args.history,
+        te_marginal=args.te_marginal,
     )
     p1 = AgentSpec(args.p1, phi=args.phi1)
     p2 = AgentSpec(args.p2, phi=args.phi2)
@@ -79,7 +90,9 @@ def _train(args) -> int:
 def _reproduce(args) -> int:
     if args.experiment == "sim-study":
         return _reproduce_sim_study(args)
-    config = TrainConfig(episodes=args.episodes, eval_episodes=args.eval_episodes)
+    config = TrainConfig(
+        episodes=args.episodes, eval_episodes=args.eval_episodes, te_marginal=args.te_marginal
+    )
     if args.experiment == "all":
         from agents.experiments.suite import index_markdown, run_all
 
@@ -98,6 +111,9 @@ def _reproduce_sim_study(args) -> int:
     from bots.cli import progress_bar
     from bots.driver import SimulationError
     from corridor import CommandError
+
+    if args.te_marginal != "reachable":
+        raise CommandError("sim-study plays the shipped opponents: --te-marginal does not apply")
 
     def progress(total, description):
         return progress_bar(total, description)[1]

@@ -8,9 +8,10 @@ call it in chunks, report progress between them and get bit-identical results wh
 chunking.
 
 Learning follows SPEC §2: softmax policy with ε-greedy on top during training, Q-learning with
-α and γ, game reward ±10 on turn 5, plus φ·TE/log2(3) (or −φ·H(P+)/log2(3) for the entropy-only
-ablation, or φ·(log2(3) − H(P+))/log2(3), TE with P− held uniform, the paper's apparent reading)
-for every action.
+α and γ, game reward ±10 on turn 5, plus φ·TE/log2(3) (or −φ·H(P+) for the entropy-only
+ablation) for every action. TE's P− is the policy of Q averaged over the reachable opponent
+histories (SPEC), or, with ``flat_marginal``, uniform: TE = log2(3) − H(P+), the paper's
+apparent reading (`--te-marginal flat`, docs/reproduction.md).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from agents.te import LOG2_3, transfer_entropy
 # Agent kinds
 LEARNER, RANDOM, PURE_SF, IPK_SF, PK_SF = 0, 1, 2, 3, 4
 # Extra reward of a learner
-TE_BONUS, MIXED_TE_BONUS, ENTROPY_PENALTY, FLAT_TE_BONUS = 0, 1, 2, 3
+TE_BONUS, MIXED_TE_BONUS, ENTROPY_PENALTY = 0, 1, 2
 #: φ values a Mixed-TE agent draws from, one per episode (Appendix D).
 MIXED_PHIS = (0.0, 10.0, -10.0)
 #: Game reward on turn 5 for success (and its negative for failure).
@@ -60,7 +61,7 @@ def _sample(p, u):
 @njit(nogil=True, cache=True)
 def play(
     q, msum, rng, kind, bonus, phi, learns,
-    first_episode, n_episodes, horizon, alpha, gamma,
+    first_episode, n_episodes, horizon, alpha, gamma, flat_marginal,
     q_offset, m_offset, sizes, successor, successor_offset, start_id,
     log_objective, log_met, log_te, log_h_plus, log_h_minus,
 ):  # fmt: skip
@@ -69,6 +70,7 @@ def play(
     q, msum: (R, 2, ·) float64 Q-tables and their sums over opponent windows, updated in place.
     rng: (R,) uint64 stream states. kind, bonus, learns: (R, 2) ints; phi: (R, 2) float64.
     ε for episode e is max(1 − e / horizon, 0); horizon 0 means ε = 0 (evaluation).
+    flat_marginal: hold P− uniform in TE (reward and log) instead of SPEC's reachable mean.
     """
     n_runs = q.shape[0]
     for r in range(n_runs):
@@ -111,6 +113,8 @@ def play(
                         te, h_plus, h_minus = transfer_entropy(
                             row, msum[r, i, mstart : mstart + 3] / w
                         )
+                        if flat_marginal:
+                            te, h_minus = LOG2_3 - h_plus, LOG2_3
                         if uniform(rng, r) < eps:
                             action[i] = min(int(uniform(rng, r) * 3), 2)
                         else:
@@ -121,9 +125,7 @@ def play(
                         row_start[i] = start
                         m_start[i] = mstart
                         if bonus[r, i] == ENTROPY_PENALTY:
-                            extra[i] = -episode_phi[i] * h_plus / LOG2_3
-                        elif bonus[r, i] == FLAT_TE_BONUS:  # TE with P− held uniform
-                            extra[i] = episode_phi[i] * (LOG2_3 - h_plus) / LOG2_3
+                            extra[i] = -episode_phi[i] * h_plus
                         else:
                             extra[i] = episode_phi[i] * te / LOG2_3
                         te_sum[i] += te

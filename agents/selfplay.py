@@ -25,9 +25,6 @@ AGENT_TYPES = {
     "mixed_te": (kernel.LEARNER, kernel.MIXED_TE_BONUS, 0.0),
     "pos_h": (kernel.LEARNER, kernel.ENTROPY_PENALTY, 10.0),
     "neg_h": (kernel.LEARNER, kernel.ENTROPY_PENALTY, -10.0),
-    # TE with H(P−) held at log2 3, the paper's apparent reading (docs/reproduction.md)
-    "pos_te_flat": (kernel.LEARNER, kernel.FLAT_TE_BONUS, 10.0),
-    "neg_te_flat": (kernel.LEARNER, kernel.FLAT_TE_BONUS, -10.0),
     "random": (kernel.RANDOM, kernel.TE_BONUS, 0.0),
     "pure_sf": (kernel.PURE_SF, kernel.TE_BONUS, 0.0),
     "ipk_sf": (kernel.IPK_SF, kernel.TE_BONUS, 0.0),
@@ -35,6 +32,7 @@ AGENT_TYPES = {
 }
 #: Threads that share the runs of a batch (the kernel releases the GIL).
 WORKERS = os.cpu_count() or 1
+TE_MARGINALS = ("reachable", "flat")
 LEARNING_TYPES = tuple(name for name, spec in AGENT_TYPES.items() if spec[0] == kernel.LEARNER)
 
 
@@ -81,6 +79,16 @@ class TrainConfig:
     gamma: float = 0.8
     epsilon_horizon: int | None = None  # ε reaches 0 at this episode; None: ``episodes``
     chunk: int = 1_000  # episodes per kernel call (progress granularity only)
+    #: TE's P−: "reachable" (SPEC §2: Q averaged over reachable opponent histories) or "flat"
+    #: (uniform, TE = log2 3 − H(P+): the reading that fits the paper's TE column).
+    te_marginal: str = "reachable"
+
+    def __post_init__(self):
+        if self.te_marginal not in TE_MARGINALS:
+            expected = ", ".join(TE_MARGINALS)
+            raise ValueError(
+                f"unknown TE marginal {self.te_marginal!r}; expected one of {expected}"
+            )
 
 
 @dataclass
@@ -154,6 +162,7 @@ class _Batch:
             kernel.play(
                 self.q[g], self.msum[g], self.rng[g], self.kind[g], self.bonus[g], self.phi[g],
                 learns_now[g], start, part.objective.shape[1], horizon, config.alpha, config.gamma,
+                config.te_marginal == "flat",
                 self.lay.q_offset, self.lay.m_offset, self.sizes,
                 self.successor, self.successor_offset, self.start_id,
                 part.objective[g], part.met[g], part.te[g], part.h_plus[g], part.h_minus[g],
@@ -208,9 +217,12 @@ def evaluate(
     seeds: Sequence[int],
     episodes: int,
     history: int = 5,
+    te_marginal: str = "reachable",
 ) -> list[Logs]:
     """Play frozen tables (R, 2, q_size) with ε = 0: baselines tests and shipped-agent checks."""
-    config = TrainConfig(history=history, episodes=0, eval_episodes=episodes)
+    config = TrainConfig(
+        history=history, episodes=0, eval_episodes=episodes, te_marginal=te_marginal
+    )
     batch = _Batch(seats, seeds, layout(history), np.array(tables, dtype=np.float64))
     logs = _empty_logs(len(seats), episodes)
     batch.play(0, episodes, 0, config, logs, learns=False, progress=None)

@@ -65,6 +65,8 @@ def agent_meta(run: Run, seat: int) -> dict:
         "episodes": run.config.episodes,
         "role": ("p1", "p2")[seat],
         "pair": run.pair,
+        # only when not SPEC's default, so the shipped opponents keep their bytes
+        **({"te_marginal": "flat"} if run.config.te_marginal == "flat" else {}),
     }
 
 

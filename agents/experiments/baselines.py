@@ -39,7 +39,8 @@ def run(seeds: int = 6, config: TrainConfig = TrainConfig()) -> Result:
                     tables.append(np.stack([run_.q[1], np.zeros_like(run_.q[1])]))
                     seed_list.append(run_.seed)
         seats = [test for test in tests for _ in range(seeds)]
-        logs = evaluate(seats, np.stack(tables), seed_list, config.eval_episodes, config.history)
+        logs = evaluate(seats, np.stack(tables), seed_list, config.eval_episodes, config.history,
+                        config.te_marginal)  # fmt: skip
         rows = [pair_row(test, logs[k * seeds : (k + 1) * seeds]) for k, test in enumerate(tests)]
     return Result(
         "baselines",

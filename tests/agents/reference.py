@@ -1,95 +1,169 @@
 """A slow, plain reading of SPEC §2 to check the compiled kernel against.
 
-Q-tables are dicts keyed by (objective, turn, own window, opponent window); P− is computed from
-its definition, by averaging over every reachable opponent window (missing entries count as 0).
-It draws from the kernel's random stream in the same order, so both must agree exactly.
+It shares nothing with the code under test but the random stream (``kernel.uniform``) and the
+names of agent kinds: the rules, softmax, entropies, P− (the mean of Q over every reachable
+opponent window, missing entries counting as 0), the rewards and the social-force baselines are
+written out again here, so a mistake in ``agents/`` cannot hide in a helper both share.
+Q-tables are dicts keyed by (objective, turn, own window, opponent window). It draws from the
+kernel's stream in the kernel's order, so both must agree exactly.
 """
 
 from __future__ import annotations
 
+import itertools
+import math
+from dataclasses import dataclass, field
+from functools import cache
+
 import numpy as np
 
-from agents import kernel, rules
-from agents.baselines import IPK_KNOWLEDGE, informed_sf, pure_sf
-from agents.history import history_index, window_of
-from agents.te import LOG2_3, entropy_bits, softmax
+from agents import kernel
+
+COLUMNS, TURNS, MEET = 5, 5, 1
+LOG2_3 = math.log2(3)
+MIXED_PHIS = (0.0, 10.0, -10.0)
 
 
-def self_play(kinds, bonuses, phis, seed_state, episodes, horizon, history=5, alpha=0.8, gamma=0.8):
-    """Train one pair; returns the two Q dicts and per-episode (objectives, met)."""
-    index = history_index(history)
+def column_after(x, action):
+    return min(max(x + action - 1, 0), COLUMNS - 1)
+
+
+def window(path, n):
+    padded = (path[0],) * max(0, n + 1 - len(path)) + tuple(path)
+    return padded[-(n + 1) :]
+
+
+@cache
+def reachable_windows(t, n):
+    """Every window an opponent can show at turn t: all start columns and t moves."""
+    found = set()
+    for start in range(COLUMNS):
+        for moves in itertools.product(range(3), repeat=t):
+            path = [start]
+            for a in moves:
+                path.append(column_after(path[-1], a))
+            found.add(window(path, n))
+    return sorted(found)
+
+
+def softmax(q):
+    e = [math.exp(v - max(q)) for v in q]
+    return [v / sum(e) for v in e]
+
+
+def entropy(p):
+    return -sum(v * math.log2(v) for v in p if v > 0)
+
+
+def social_force(own, target, objective, u):
+    """Meet: step to the column nearest ``target``; pass: farthest; ties uniform via u."""
+    gaps = [abs(column_after(own, a) - target) for a in range(3)]
+    best = min(gaps) if objective == MEET else max(gaps)
+    ties = [a for a in range(3) if gaps[a] == best]
+    return ties[min(int(u * len(ties)), len(ties) - 1)]
+
+
+def informed_social_force(own, other, objective, other_objective, knowledge, u):
+    """IPK-SF / PK-SF: u = (told?, guess, opponent's tie, own tie)."""
+    if u[0] < knowledge:
+        predicted = column_after(other, social_force(other, own, other_objective, u[2]))
+    else:
+        reachable = sorted({column_after(other, a) for a in range(3)})
+        predicted = reachable[min(int(u[1] * len(reachable)), len(reachable) - 1)]
+    return social_force(own, predicted, objective, u[3])
+
+
+@dataclass
+class Phase:
+    """Per episode: objectives, met, and each seat's mean over turns of TE, H(P+), H(P−)."""
+
+    objective: list = field(default_factory=list)
+    met: list = field(default_factory=list)
+    te: list = field(default_factory=list)
+    h_plus: list = field(default_factory=list)
+    h_minus: list = field(default_factory=list)
+
+
+def self_play(kinds, bonuses, phis, seed_state, episodes, eval_episodes, horizon, history=5,
+              flat=False, alpha=0.8, gamma=0.8):  # fmt: skip
+    """Train one pair, then evaluate it (ε = 0, no learning); returns Q dicts and both phases."""
     q = [{}, {}]
     rng = np.array([seed_state], dtype=np.uint64)
-    log = []
 
-    def row(i, key):
-        return q[i].setdefault(key, np.zeros(3))
+    def draw():
+        with np.errstate(over="ignore"):
+            return kernel.uniform(rng, 0)
 
-    def marginal(i, objective, t, own):
-        rows = [q[i].get((objective, t, own, o), np.zeros(3)) for o in index.windows[t]]
-        return np.mean(rows, axis=0)
+    def values(i, key):
+        return q[i].get(key, np.zeros(3))
 
-    with np.errstate(over="ignore"):
-        draw = lambda: kernel.uniform(rng, 0)  # noqa: E731
-        for episode in range(episodes):
-            eps = max(1.0 - episode / horizon, 0.0) if horizon else 0.0
-            objective, path, phi = [0, 0], [None, None], [0.0, 0.0]
+    def episode(eps, learn, log):
+        objective, path, phi = [0, 0], [None, None], [0.0, 0.0]
+        for i in range(2):
+            objective[i] = 1 if draw() < 0.5 else 0
+            path[i] = (min(int(draw() * 5), 4),)
+            phi[i] = phis[i]
+            if bonuses[i] == kernel.MIXED_TE_BONUS:
+                phi[i] = MIXED_PHIS[min(int(draw() * 3), 2)]
+        sums = np.zeros((3, 2))  # TE, H(P+), H(P−) summed over turns, per seat
+        for t in range(TURNS):
+            keys, actions, extra = [None, None], [0, 0], [0.0, 0.0]
             for i in range(2):
-                objective[i] = 1 if draw() < 0.5 else 0
-                path[i] = (min(int(draw() * 5), 4),)
-                phi[i] = phis[i]
-                if bonuses[i] == kernel.MIXED_TE_BONUS:
-                    phi[i] = kernel.MIXED_PHIS[min(int(draw() * 3), 2)]
-            for t in range(rules.TURNS):
-                keys, actions, extra = [None, None], [0, 0], [0.0, 0.0]
-                for i in range(2):
-                    j = 1 - i
-                    own, other = path[i][-1], path[j][-1]
-                    if kinds[i] == kernel.LEARNER:
-                        w_own, w_other = window_of(path[i], history), window_of(path[j], history)
-                        keys[i] = (objective[i], t, w_own, w_other)
-                        values = row(i, keys[i]).copy()
-                        p_plus = softmax(values)
-                        h_plus = entropy_bits(p_plus)
-                        h_minus = entropy_bits(softmax(marginal(i, objective[i], t, w_own)))
-                        if draw() < eps:
-                            actions[i] = min(int(draw() * 3), 2)
-                        else:
-                            u = draw()
-                            actions[i] = (
-                                0 if u < p_plus[0] else 1 if u < p_plus[0] + p_plus[1] else 2
-                            )
-                        if bonuses[i] == kernel.ENTROPY_PENALTY:
-                            extra[i] = -phi[i] * h_plus / LOG2_3
-                        elif bonuses[i] == kernel.FLAT_TE_BONUS:
-                            extra[i] = phi[i] * (LOG2_3 - h_plus) / LOG2_3
-                        else:
-                            extra[i] = phi[i] * (h_minus - h_plus) / LOG2_3
-                    elif kinds[i] == kernel.RANDOM:
+                j = 1 - i
+                own, other = path[i][-1], path[j][-1]
+                if kinds[i] == kernel.LEARNER:
+                    mine = window(path[i], history)
+                    keys[i] = (objective[i], t, mine, window(path[j], history))
+                    p_plus = softmax(list(values(i, keys[i])))
+                    others = reachable_windows(t, history)
+                    q_minus = sum(values(i, (objective[i], t, mine, o)) for o in others)
+                    h_plus = entropy(p_plus)
+                    h_minus = LOG2_3 if flat else entropy(softmax(list(q_minus / len(others))))
+                    te = h_minus - h_plus
+                    sums[:, i] += te, h_plus, h_minus
+                    if draw() < eps:
                         actions[i] = min(int(draw() * 3), 2)
-                    elif kinds[i] == kernel.PURE_SF:
-                        actions[i] = pure_sf(own, other, objective[i], draw())
                     else:
-                        knowledge = IPK_KNOWLEDGE if kinds[i] == kernel.IPK_SF else 1.0
-                        u = (draw(), draw(), draw(), draw())
-                        actions[i] = informed_sf(
-                            own, other, objective[i], objective[j], knowledge, *u
-                        )
-                for i in range(2):
-                    path[i] = (*path[i], rules.next_column(path[i][-1], actions[i]))
-                did_meet = path[0][-1] == path[1][-1]
-                for i in range(2):
-                    if keys[i] is None:
-                        continue
-                    j = 1 - i
-                    target = extra[i]
-                    if t == rules.TURNS - 1:
-                        target += 10.0 if rules.succeeded(objective[i], did_meet) else -10.0
+                        u = draw()
+                        actions[i] = 0 if u < p_plus[0] else 1 if u < p_plus[0] + p_plus[1] else 2
+                    if bonuses[i] == kernel.ENTROPY_PENALTY:
+                        extra[i] = -phi[i] * h_plus  # Appendix E, as SPEC writes it
                     else:
-                        nxt = (objective[i], t + 1, window_of(path[i], history),
-                               window_of(path[j], history))  # fmt: skip
-                        target += gamma * q[i].get(nxt, np.zeros(3)).max()
-                    values = row(i, keys[i])
-                    values[actions[i]] = (1 - alpha) * values[actions[i]] + alpha * target
-            log.append((tuple(objective), did_meet))
-    return q, log
+                        extra[i] = phi[i] * te / LOG2_3
+                elif kinds[i] == kernel.RANDOM:
+                    actions[i] = min(int(draw() * 3), 2)
+                elif kinds[i] == kernel.PURE_SF:
+                    actions[i] = social_force(own, other, objective[i], draw())
+                else:
+                    knowledge = 0.8 if kinds[i] == kernel.IPK_SF else 1.0
+                    u = (draw(), draw(), draw(), draw())
+                    actions[i] = informed_social_force(
+                        own, other, objective[i], objective[j], knowledge, u
+                    )
+            for i in range(2):
+                path[i] = (*path[i], column_after(path[i][-1], actions[i]))
+            did_meet = path[0][-1] == path[1][-1]
+            for i in range(2):
+                if keys[i] is None or not learn:
+                    continue
+                j = 1 - i
+                target = extra[i]
+                if t == TURNS - 1:
+                    target += 10.0 if (objective[i] == MEET) == did_meet else -10.0
+                else:
+                    nxt = (objective[i], t + 1, window(path[i], history),
+                           window(path[j], history))  # fmt: skip
+                    target += gamma * values(i, nxt).max()
+                row = q[i].setdefault(keys[i], np.zeros(3))
+                row[actions[i]] = (1 - alpha) * row[actions[i]] + alpha * target
+        log.objective.append(tuple(objective))
+        log.met.append(did_meet)
+        for name, s in zip(("te", "h_plus", "h_minus"), sums / TURNS, strict=True):
+            getattr(log, name).append(tuple(s))
+
+    training, evaluation = Phase(), Phase()
+    for e in range(episodes):
+        episode(max(1.0 - e / horizon, 0.0) if horizon else 0.0, True, training)
+    for _ in range(eval_episodes):
+        episode(0.0, False, evaluation)
+    return q, training, evaluation

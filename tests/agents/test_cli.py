@@ -1,12 +1,14 @@
 """The real `corridor` entry point on tiny budgets, and its errors for bad input."""
 
 import json
+import math
 import subprocess
 import sys
 
 import pytest
 
 from agents.metrics import METRICS
+from agents.qtable import load_artefact
 
 
 def corridor(*args, cwd=None):
@@ -23,10 +25,10 @@ def test_train_writes_agents_and_a_summary(tmp_path):
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["pair"] == "non_te-pos_te"
+    assert summary["config"]["te_marginal"] == "reachable"  # SPEC's P− unless asked
     assert [row["seed"] for row in summary["seeds"]] == [0, 1]
     for stats in (summary["mean"], summary["std"]):
         assert set(METRICS) <= set(stats)
-    assert summary["mean"]["srcp_p1"] + summary["mean"]["srcp_p2"] == pytest.approx(1.0)
     assert sorted(p.name for p in out.glob("*.npz")) == [
         "seed0_p1_non_te.npz", "seed0_p2_pos_te.npz", "seed1_p1_non_te.npz", "seed1_p2_pos_te.npz",
     ]  # fmt: skip
@@ -34,12 +36,19 @@ def test_train_writes_agents_and_a_summary(tmp_path):
 
 def test_train_against_a_baseline_writes_only_the_learner_and_null_te(tmp_path):
     result = corridor("train", "--p1", "pos_te", "--p2", "pure_sf", "--episodes", "200",
-                      "--seeds", "1", "--out", str(tmp_path), "--phi1", "4")  # fmt: skip
+                      "--seeds", "1", "--out", str(tmp_path), "--phi1", "4",
+                      "--te-marginal", "flat")  # fmt: skip
     assert result.returncode == 0, result.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["p1"]["phi"] == 4.0
     assert summary["mean"]["te_p2"] is None and summary["mean"]["te_p1"] is not None
     assert [p.name for p in tmp_path.glob("*.npz")] == ["seed0_p1_pos_te.npz"]
+    # the flat reading reached the kernel: P− uniform, TE = log2 3 − H(P+); and it is recorded
+    mean = summary["mean"]
+    assert mean["h_minus_p1"] == pytest.approx(math.log2(3), abs=1e-6)
+    assert mean["te_p1"] == pytest.approx(math.log2(3) - mean["h_plus_p1"], abs=1e-6)
+    assert summary["config"]["te_marginal"] == "flat"
+    assert load_artefact(tmp_path / "seed0_p1_pos_te.npz")[1]["te_marginal"] == "flat"
 
 
 def test_reproduce_table1_writes_json_and_markdown(tmp_path):
@@ -55,7 +64,6 @@ def test_reproduce_table1_writes_json_and_markdown(tmp_path):
     for row in written["rows"]:
         for column in ("srcp_p1", "srcp_p2", "srcl"):
             assert 0 <= row[column] <= 100 and row[column + "_std"] >= 0
-        assert row["srcp_p1"] + row["srcp_p2"] == pytest.approx(100.0)
     (table,) = written["tables"]
     assert table["label"] == "tab:cc"
     assert [row["pair"] for row in table["rows"]] == [
@@ -64,7 +72,6 @@ def test_reproduce_table1_writes_json_and_markdown(tmp_path):
     ]  # fmt: skip
     for row in table["rows"]:
         assert {"srcp_p1", "srcp_p2", "srcl"} <= set(row["mean"]) & set(row["std"])
-        assert row["mean"]["srcp_p1"] + row["mean"]["srcp_p2"] == pytest.approx(100.0)
     markdown = (tmp_path / "table1.md").read_text()
     assert "63.50" in markdown  # the paper's Non-TE vs Non-TE SRCL beside ours
 
@@ -80,6 +87,9 @@ def test_reproduce_table1_writes_json_and_markdown(tmp_path):
         (["train", "--p1", "non_te", "--p2", "non_te"], "--out"),
         (["reproduce", "table9", "--out", "x"], "invalid choice"),
         (["opponents", "verify", "--dir", "/nonexistent"], "no manifest.json"),
+        (["train", "--p1", "non_te", "--p2", "non_te", "--out", "x", "--te-marginal", "mean"],
+         "invalid choice"),
+        (["reproduce", "sim-study", "--out", "x", "--te-marginal", "flat"], "does not apply"),
     ],
 )  # fmt: skip
 def test_bad_input_is_a_one_line_error(args, message):

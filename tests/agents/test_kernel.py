@@ -20,31 +20,39 @@ def _dense(q_dict, history):
 
 
 @pytest.mark.parametrize(
-    ("p1", "p2", "history"),
+    ("p1", "p2", "history", "te_marginal"),
     [
-        ("non_te", "pos_te", 5),
-        ("neg_te", "mixed_te", 2),
-        ("pos_h", "ipk_sf", 5),
-        ("pos_te", "pure_sf", 1),
-        ("random", "pk_sf", 3),
-        ("pos_te_flat", "neg_te_flat", 3),
+        ("non_te", "pos_te", 5, "reachable"),
+        ("neg_te", "mixed_te", 2, "reachable"),
+        ("pos_h", "ipk_sf", 5, "reachable"),
+        ("neg_h", "pk_sf", 4, "reachable"),  # n = 4: whole paths, as n = 5
+        ("pos_te", "pure_sf", 1, "reachable"),
+        ("random", "ipk_sf", 3, "reachable"),
+        ("pos_te", "neg_te", 3, "flat"),
     ],
 )
-def test_kernel_matches_the_reference_reading(p1, p2, history):
-    episodes = 600
-    config = TrainConfig(episodes=episodes, eval_episodes=1, history=history, epsilon_horizon=300)
+def test_kernel_matches_the_reference_reading(p1, p2, history, te_marginal):
+    """Same trajectories, tables and logged TE, H(P+), H(P−), in training and in evaluation."""
+    episodes, eval_episodes = 600, 200
+    config = TrainConfig(episodes=episodes, eval_episodes=eval_episodes, history=history,
+                         epsilon_horizon=300, te_marginal=te_marginal)  # fmt: skip
     seats = (AgentSpec(p1), AgentSpec(p2))
     [run] = train_runs([seats], [3], config)
-    q_ref, log = self_play(
+    q_ref, training, evaluation = self_play(
         [s.kind for s in seats], [s.bonus for s in seats], [s.effective_phi for s in seats],
-        _stream_seed(3), episodes, horizon=300, history=history,
+        _stream_seed(3), episodes, eval_episodes, horizon=300, history=history,
+        flat=te_marginal == "flat",
     )  # fmt: skip
-    assert [tuple(o) for o in run.training.objective] == [o for o, _ in log]
-    assert list(run.training.met.astype(bool)) == [m for _, m in log]
+    for ours, ref in ((run.training, training), (run.evaluation, evaluation)):
+        assert [tuple(o) for o in ours.objective] == ref.objective
+        assert list(ours.met.astype(bool)) == ref.met
+        for name in ("te", "h_plus", "h_minus"):
+            np.testing.assert_allclose(getattr(ours, name), getattr(ref, name), atol=2e-6)
     for seat in range(2):
         np.testing.assert_allclose(run.q[seat], _dense(q_ref[seat], history), rtol=0, atol=1e-9)
         if seats[seat].kind == kernel.LEARNER:
             assert np.count_nonzero(run.q[seat]) > 50  # it did learn something
+            assert np.ptp(run.evaluation.te[:, seat]) > 0.1  # TE varies: the check has teeth
 
 
 def test_results_do_not_depend_on_chunking_or_batch_company():
