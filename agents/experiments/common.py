@@ -33,8 +33,6 @@ NAMES = {
     "mixed_te": "Mixed-TE",
     "pos_h": "Pos-H",
     "neg_h": "Neg-H",
-    "pos_te_flat": "Pos-TE (flat P−)",
-    "neg_te_flat": "Neg-TE (flat P−)",
     "random": "Random",
     "pure_sf": "Pure-SF",
     "ipk_sf": "IPK-SF",
@@ -51,6 +49,12 @@ SELFPLAY_PAIRS = (
     ("neg_te", "neg_te"),
 )
 RANDOM_PAIR = ("random", "random")
+CHANCE_ROW = "-".join(RANDOM_PAIR)  # played, shown beside the paper's, but chance: not judged
+#: How a page states the TE marginal it was trained and measured with (TrainConfig.te_marginal).
+MARGINAL_WORDS = {
+    "reachable": "the policy averaged over reachable opponent histories (SPEC §2)",
+    "flat": "uniform (`--te-marginal flat`: TE = log2 3 − H(P+))",
+}
 
 Seats = tuple[AgentSpec, AgentSpec]
 _trained: dict[tuple[Seats, int, TrainConfig], Run] = {}
@@ -182,6 +186,7 @@ class Metric:
     tolerance: float  # allowed |ours − paper| where the paper gives no std
     digits: int = 2
     paper_key: str | None = None  # the paper's column this one is compared with (default: key)
+    mirrored: bool = False  # P2's cell is 100 − P1's (SRCP): shown, not judged again
 
     def cells(self) -> tuple[tuple[str, str], ...]:
         """(our key, the paper's key) of each cell of a row: one per seat, or one."""
@@ -190,8 +195,12 @@ class Metric:
             return tuple((f"{self.key}_{s}", f"{theirs}_{s}") for s in ("p1", "p2"))
         return ((self.key, theirs),)
 
+    def judged(self, pair: str, seat: int) -> bool:
+        """Is this cell evidence of its own? Not P2's mirror of P1, nor the chance row."""
+        return pair != CHANCE_ROW and not (self.mirrored and seat == 1)
 
-SRCP = Metric("srcp", "SRCP (%)", True, 5.0)
+
+SRCP = Metric("srcp", "SRCP (%)", True, 5.0, mirrored=True)
 SRCL = Metric("srcl", "SRCL (%)", False, 5.0)
 SRP = Metric("srp", "SRP (%)", True, 5.0)
 SRM = Metric("srm", "SRM (%)", True, 5.0)
@@ -204,7 +213,8 @@ TE_NOTE = (
     "TE (bits) is the mean over an episode's five turns of TE at the state the agent acts in, "
     "with P− the policy averaged over every reachable opponent history (SPEC §2). The paper "
     "reports H(P−) at its maximum log2 3 = 1.585 for every agent (Appendix E); the column "
-    "log2 3 − H(P+) is the TE that would give, beside the paper's TE."
+    "log2 3 − H(P+) is the TE that would give, beside the paper's TE. With `--te-marginal flat` "
+    "P− is held uniform in training and measurement, and the two TE columns coincide."
 )
 CPS = Metric("cps", "CPS", False, 0.03)
 
@@ -222,14 +232,17 @@ class Table:
         """Every cell the paper prints: ours, theirs, the gap, and whether it is within reach.
 
         Within reach: |ours − paper| ≤ the paper's std across seeds, or the metric's tolerance
-        where the paper prints none (chance rows, CPS).
+        where the paper prints none (CPS). Only independent cells: not SRCP P2 (100 − P1) and
+        not the random row (chance).
         """
         paper = paper_values(self.label)["rows"]
         cells = []
         for row in self.rows:
             ref = paper.get(row.pair, {})
             for metric in self.metrics:
-                for key, theirs in metric.cells():
+                for seat, (key, theirs) in enumerate(metric.cells()):
+                    if not metric.judged(row.pair, seat):
+                        continue
                     if theirs not in ref or np.isnan(row.mean.get(key, np.nan)):
                         continue
                     delta = row.mean[key] - ref[theirs]
@@ -276,20 +289,34 @@ class Table:
                     if not metric.per_seat and seat == 1:
                         cells += ["", "", ""]
                         continue
-                    cells += _cells(metric, row, ref, *metric.cells()[seat])
+                    judged = metric.judged(row.pair, seat)
+                    cells += _cells(metric, row, ref, *metric.cells()[seat], judged)
                 lines.append("| " + " | ".join(cells) + " |")
         cells = self.comparisons()
         within = sum(c["within"] for c in cells)
         lines += [
             "",
-            f"{within} of {len(cells)} cells within reach of the paper (✓: |Δ| ≤ the paper's "
-            "std across seeds, or ±5 points / ±0.03 CPS / ±0.2 bits where it prints none).",
-            "",
+            f"{within} of {len(cells)} independent cells within reach of the paper (✓: |Δ| ≤ the "
+            "paper's std across seeds, or ±5 points / ±0.03 CPS / ±0.2 bits where it prints none; "
+            "SRCP P2 = 100 − SRCP P1 and the random row, chance, are shown without a verdict).",
         ]
-        return "\n".join(lines)
+        for metric in self.metrics:  # the largest gap per column, with the paper's std there
+            keys = {key for key, _ in metric.cells()}
+            mine = [c for c in cells if c["metric"] in keys]
+            if mine:
+                worst = max(mine, key=lambda c: abs(c["delta"]))
+                spread = worst["paper_std"]
+                spread = "none printed" if spread is None else f"{spread:.{metric.digits}f}"
+                lines.append(
+                    f"- {metric.header}: largest |Δ| {abs(worst['delta']):.{metric.digits}f} "
+                    f"({worst['pair']}, {worst['metric']}; the paper's std there: {spread})"
+                )
+        return "\n".join([*lines, ""])
 
 
-def _cells(metric: Metric, row: PairRow, ref: dict, key: str, paper_key: str) -> list[str]:
+def _cells(
+    metric: Metric, row: PairRow, ref: dict, key: str, paper_key: str, judged: bool
+) -> list[str]:
     d = metric.digits
     mean, std = row.mean.get(key, np.nan), row.std.get(key, np.nan)
     ours = "–" if np.isnan(mean) else f"{mean:.{d}f} ± {std:.{d}f}"
@@ -299,7 +326,8 @@ def _cells(metric: Metric, row: PairRow, ref: dict, key: str, paper_key: str) ->
     theirs = f"{ref[paper_key]:.{d}f}" + ("" if spread is None else f" ± {spread:.{d}f}")
     delta = mean - ref[paper_key]
     reach = metric.tolerance if spread is None else spread
-    return [ours, theirs, f"{delta:+.{d}f} {'✓' if abs(delta) <= reach else '✗'}"]
+    verdict = (" ✓" if abs(delta) <= reach else " ✗") if judged else ""
+    return [ours, theirs, f"{delta:+.{d}f}{verdict}"]
 
 
 @dataclass
@@ -357,6 +385,7 @@ class Result:
             "",
             f"{self.seeds} seeds x {c.episodes} training episodes (history n = {c.history} "
             f"unless swept); trained policies evaluated for {c.eval_episodes} episodes with ε = 0. "
+            f"TE's P−: {MARGINAL_WORDS[c.te_marginal]}. "
             f"Mean ± std across seeds. Δ = ours − paper. Wall time: {self.wall_seconds:.1f} s.",
             "",
         ]

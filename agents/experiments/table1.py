@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from agents.experiments.common import (
+    CHANCE_ROW,
     SELFPLAY_PAIRS,
     SRCL,
     SRCP,
@@ -25,7 +26,7 @@ def flat_rows(rows) -> list[dict]:
     """The six self-play pairs as ``{"pair", "srcp_p1", "srcp_p1_std", ...}`` (the CLI contract)."""
     out = []
     for row in rows:
-        if row.pair == "random-random":
+        if row.pair == CHANCE_ROW:
             continue
         flat = {"pair": row.pair}
         for column in COLUMNS:

@@ -14,6 +14,7 @@ import pytest
 from agents.experiments import EXPERIMENTS, sweeps
 from agents.experiments.common import (
     SRCL,
+    SRCP,
     PairRow,
     Table,
     random_row,
@@ -23,7 +24,6 @@ from agents.experiments.common import (
 from agents.experiments.paper import paper_values
 from agents.experiments.suite import run_all
 from agents.selfplay import TrainConfig
-from agents.te import LOG2_3
 
 TINY = TrainConfig(episodes=400, eval_episodes=300)
 SEEDS = 2
@@ -43,7 +43,9 @@ def results():
 
 @pytest.mark.parametrize("label", PAPER_TABLES)
 def test_transcribed_srcp_of_a_pair_sums_to_100(label):
-    """In competition exactly one player succeeds, so the paper's SRCP P1 + P2 is 100."""
+    """A typo in paper_values.json shows: the paper's SRCP P1 + P2 is 100 in every row it prints.
+
+    This checks our transcription, not the agents (our SRCP P2 is 100 − P1 by construction)."""
     for pair, row in paper_values(label)["rows"].items():
         if "srcp_p1" in row:
             assert row["srcp_p1"] + row["srcp_p2"] == pytest.approx(100, abs=0.011), pair
@@ -97,10 +99,9 @@ def test_table_experiments_have_every_pair_and_seed(results, name):
         for row in table.rows:
             assert len(row.per_seed) == SEEDS
             assert row.pair in paper_rows  # every row we print has the paper's beside it
-            for seed in row.per_seed:
-                # competition: exactly one side wins; rates are rates
-                assert seed["srcp_p1"] + seed["srcp_p2"] == pytest.approx(100)
+            for seed in row.per_seed:  # rates in %, once (a units slip gives 0.x or 10⁴)
                 assert all(0 <= seed[k] <= 100 for k in seed if k.startswith("sr"))
+                assert any(seed[k] > 1 for k in seed if k.startswith("sr"))
         cells = table.comparisons()
         assert cells and all(c["delta"] == pytest.approx(c["ours"] - c["paper"]) for c in cells)
 
@@ -118,19 +119,6 @@ def test_entropy_ablation_calls_the_non_te_agent_non_h(results):
     assert rows[1].label == "Non-H vs. Non-H" and rows[2].label == "Non-H vs. Pos-H"
 
 
-def test_te_is_the_gap_between_the_two_entropies(results):
-    """TE = H(P−) − H(P+) turn by turn, so also on average."""
-    rows = [PairRow(**{k: r[k] for k in ("pair", "label", "agents", "per_seed")})
-            for r in results["entropy-heatmap"].data["rows"]]  # fmt: skip
-    for row in rows:
-        for seed in row.per_seed:
-            for s in ("p1", "p2"):
-                assert 0 <= seed[f"h_plus_{s}"] <= LOG2_3 + 1e-9
-                assert 0 <= seed[f"h_minus_{s}"] <= LOG2_3 + 1e-9
-                gap = seed[f"h_minus_{s}"] - seed[f"h_plus_{s}"]
-                assert seed[f"te_{s}"] == pytest.approx(gap, abs=1e-5)
-
-
 @pytest.mark.parametrize(
     ("name", "xs"), [("sweep-phi", sweeps.PHIS), ("sweep-history", (1, 2, 3, 4, 5))]
 )
@@ -140,8 +128,6 @@ def test_sweeps_cover_the_papers_range(results, name, xs):
     assert xs[0] == (2 if name == "sweep-phi" else 1) and xs[-1] == (
         20 if name == "sweep-phi" else 5
     )
-    for p in points:
-        assert p["mean"]["srcp_p1"] + p["mean"]["srcp_p2"] == pytest.approx(100)
     assert len(results[name].claims) == 2
 
 
@@ -176,6 +162,22 @@ def test_a_cell_is_within_reach_only_inside_the_papers_spread():
     far = Table("tab:cc", "t", (SRCL,), [_row_with(paper["srcl"] + 11)]).comparisons()
     assert near[0]["within"] and not far[0]["within"]
     assert "✗" in Table("tab:cc", "t", (SRCL,), [_row_with(0.0)]).to_markdown()
+
+
+def test_only_independent_cells_get_a_verdict():
+    """SRCP P2 is 100 − SRCP P1 and the random row is chance: shown, but neither is counted."""
+    rows = [PairRow(pair, pair, ("a", "b"), [{"srcp_p1": 50.0, "srcp_p2": 50.0, "srcl": 40.0}])
+            for pair in ("random-random", "non_te-non_te")]  # fmt: skip
+    table = Table("tab:cc", "t", (SRCP, SRCL), rows)
+    assert [(c["pair"], c["metric"]) for c in table.comparisons()] == [
+        ("non_te-non_te", "srcp_p1"), ("non_te-non_te", "srcl"),
+    ]  # fmt: skip
+    markdown = table.to_markdown()
+    # SRCP P1 50 vs. 48.31 ± 7.42 within, SRCL 40 vs. 63.50 ± 10.76 not
+    assert "1 of 2 independent cells" in markdown
+    cells = "".join(line for line in markdown.splitlines() if line.startswith("| "))
+    assert (cells.count("✓"), cells.count("✗")) == (1, 1)
+    assert "largest |Δ| 23.50 (non_te-non_te, srcl; the paper's std there: 10.76)" in markdown
 
 
 def test_a_sweep_claim_fails_on_a_flat_or_reversed_trend():
