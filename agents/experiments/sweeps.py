@@ -22,10 +22,15 @@ from agents.experiments.common import (
     selfplay_rows,
 )
 from agents.experiments.paper import paper_values
+from agents.rules import TURNS
 from agents.selfplay import AgentSpec, TrainConfig
 
 PHIS = tuple(range(2, 21, 2))
 HISTORIES = (1, 2, 3, 4, 5)
+#: Histories that make different agents, the only ones a trend is fitted on: a path holds at
+#: most TURNS columns when the last move is chosen, so n = TURNS − 1 already sees it whole and
+#: n = 5 repeats n = 4 (same table layout, same seeds, same rows).
+DISTINCT_HISTORIES = tuple(n for n in HISTORIES if n <= TURNS - 1)
 SERIES = (("srcp_p1", "SRCP P1 (Non-TE)"), ("srcp_p2", "SRCP P2 (Pos-TE)"), ("srcl", "SRCL"))
 LABEL = "fig:combined_sweeps"
 
@@ -57,9 +62,10 @@ def run_history(seeds: int = 6, config: TrainConfig = TrainConfig()) -> Result:
         runs = [selfplay([pair], seeds, replace(config, history=n), f"n = {n}") for n in HISTORIES]
         rows = [selfplay_rows([pair], r)[0] for r in runs]
     claims = paper_values(LABEL)["claims"]
+    xs, distinct = DISTINCT_HISTORIES, rows[: len(DISTINCT_HISTORIES)]
     checked = [
-        _trend(claims["history_srcl_down"], HISTORIES, rows, "SRCL", lambda m: m["srcl"], -1),
-        _trend(claims["history_altruism_up"], HISTORIES, rows, "SRCP P1 − SRCP P2",
+        _trend(claims["history_srcl_down"], xs, distinct, "SRCL", lambda m: m["srcl"], -1),
+        _trend(claims["history_altruism_up"], xs, distinct, "SRCP P1 − SRCP P2",
                lambda m: m["srcp_p1"] - m["srcp_p2"], +1),
     ]  # fmt: skip
     title = "Sweep of the history length n (both agents)"
@@ -68,7 +74,8 @@ def run_history(seeds: int = 6, config: TrainConfig = TrainConfig()) -> Result:
     result.notes.append(
         "The state holds the last n + 1 columns of each path (SPEC §2) and a path has t + 1 ≤ 5 "
         "columns at turn t, so n = 4 already sees whole paths: n = 4 and n = 5 are the same "
-        "agent (same table layout, same seeds), and their rows are identical."
+        "agent (same table layout, same seeds), and their rows are identical. The trends are "
+        "therefore fitted on n = 1..4 only, so that agent is not counted twice."
     )
     return result
 
@@ -85,7 +92,9 @@ def _trend(claim: str, xs, rows: list[PairRow], what: str, value, sign: int) -> 
     fit = linregress(x, y)
     holds = bool(np.sign(fit.slope) == sign and fit.pvalue < 0.05)
     return Claim(
-        claim, holds, f"{what}: slope {fit.slope:+.2f} points per step (p = {fit.pvalue:.2g})"
+        claim,
+        holds,
+        f"{what}: slope {fit.slope:+.2f} points per step (p = {fit.pvalue:.2g}, {len(y)} runs)",
     )
 
 

@@ -131,6 +131,15 @@ def test_sweeps_cover_the_papers_range(results, name, xs):
     assert len(results[name].claims) == 2
 
 
+def test_history_trends_count_n_4_and_n_5_once(results):
+    """n = 4 already sees whole paths, so n = 5 is the same agent: fitting both counts it twice."""
+    points = results["sweep-history"].data["points"]
+    assert points[3]["mean"] == points[4]["mean"]
+    assert sweeps.DISTINCT_HISTORIES == (1, 2, 3, 4)
+    for claim in results["sweep-history"].claims:
+        assert f"{4 * SEEDS} runs)" in claim.evidence
+
+
 def test_learning_curves_bin_the_training_episodes(results):
     data = results["learning-curves"].data
     assert len(data["episodes"]) == 30
