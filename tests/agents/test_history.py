@@ -30,8 +30,27 @@ def test_successor_follows_the_path():
         assert wid == index.id_of(t + 1, path[: t + 2])
 
 
+def test_unreachable_successors_are_marked_and_the_rest_agree_with_id_of():
+    """A successor for a column the window cannot step to is -1, never a valid id in disguise."""
+    index = history_index(2)
+    for t, table in enumerate(index.successor):
+        for wid, window in enumerate(index.windows[t]):
+            for column in range(5):
+                if abs(column - window[-1]) > 1:
+                    assert table[wid, column] == -1
+                else:
+                    nxt = index.windows[t + 1][table[wid, column]]
+                    assert nxt == (*window, column)[-3:]
+
+
 def test_unreachable_paths_are_refused():
-    with pytest.raises(ValueError, match="not reachable"):
+    with pytest.raises(ValueError, match=r"^path \(0, 2\) is not reachable under the rules$"):
         history_index(5).id_of(1, (0, 2))  # a jump of two columns
-    with pytest.raises(ValueError, match="holds 2 columns"):
+    with pytest.raises(ValueError, match=r"^at turn 1 a path holds 2 columns, got 1$"):
         history_index(5).id_of(1, (0,))
+
+
+@pytest.mark.parametrize("n", [0, 6])
+def test_history_length_outside_1_to_5_is_refused(n):
+    with pytest.raises(ValueError, match=rf"^history length must be 1\.\.5, got {n}$"):
+        history_index(n)

@@ -14,7 +14,7 @@ def _logs(rounds):
     objective = np.array([(a, b) for a, b, _ in rounds], np.int8)
     met = np.array([m for *_, m in rounds], np.int8)
     zeros = np.zeros(objective.shape, np.float32)
-    return Logs(objective, met, zeros + 0.5, zeros, zeros)
+    return Logs(objective, met, zeros + 0.5, zeros + 0.25, zeros + 0.75)  # TE, H(P+), H(P−)
 
 
 def test_metrics_of_a_hand_built_log():
@@ -33,8 +33,10 @@ def test_metrics_of_a_hand_built_log():
     assert m["srcp_p2"] == pytest.approx(1 / 3)
     assert m["srm_p1"] == pytest.approx(2 / 3)  # meets in rounds 1, 3; not 4
     assert m["srp_p1"] == pytest.approx(1 / 2)  # fails round 2, wins round 5
-    assert m["te_p1"] == pytest.approx(0.5)
-    assert np.isnan(m["te_p2"])
+    assert (m["te_p1"], m["h_plus_p1"], m["h_minus_p1"]) == (0.5, 0.25, 0.75)
+    assert np.isnan([m["te_p2"], m["h_plus_p2"], m["h_minus_p2"]]).all()  # P2 has no Q-table
+    assert m["srp_p2"] == pytest.approx(1 / 3)  # passes in rounds 2, 3, 4; only 4 succeeds
+    assert m["srm_p2"] == pytest.approx(1 / 2)  # meets in rounds 1 (met) and 5 (passed)
 
 
 def test_cps_of_random_play_is_0_32():
@@ -46,6 +48,17 @@ def test_cps_of_random_play_is_0_32():
     assert m["srcl"] == pytest.approx(0.5, abs=0.01)
     assert m["srcp_p1"] == pytest.approx(0.5, abs=0.01)
     assert m["srm_p1"] == pytest.approx(0.2, abs=0.01)
+
+
+def test_a_condition_that_never_occurred_has_no_rate():
+    m = pair_metrics(_logs([(MEET, PASS, 1), (PASS, MEET, 1)]))  # competition only
+    assert np.isnan(m["srcl"])
+    assert m["srcp_p1"] == pytest.approx(1 / 2)
+
+
+def test_a_single_seed_has_zero_spread():
+    mean, std = mean_std([{"a": 3.0}])
+    assert (mean["a"], std["a"]) == (3.0, 0.0)
 
 
 def test_mean_and_sample_std_across_seeds():

@@ -1,6 +1,7 @@
 """Table-driven tests of the corridor dilemma's rules (SPEC §1)."""
 
 import itertools
+import re
 
 import pytest
 
@@ -39,8 +40,21 @@ def test_each_turn_moves_one_row_toward_the_middle(player, start, action, expect
 
 
 def test_no_move_after_the_middle_row():
-    with pytest.raises(ValueError, match="round is over"):
+    with pytest.raises(
+        ValueError, match=r"^the round is over: both players are on the middle row$"
+    ):
         rules.move("p1", Position(2, rules.MIDDLE_ROW), "left")
+
+
+@pytest.mark.parametrize(("player", "column"), [("p1", 0), ("p1", 4), ("p2", 4)])
+def test_start_positions_are_on_the_own_edge_row(player, column):
+    assert rules.start_position(player, column) == Position(column, 10 if player == "p1" else 0)
+
+
+@pytest.mark.parametrize("column", [-1, 5])
+def test_a_start_column_off_the_grid_is_refused_naming_the_range(column):
+    with pytest.raises(ValueError, match=rf"^start column {column} outside 0\.\.4$"):
+        rules.start_position("p1", column)
 
 
 @pytest.mark.parametrize(
@@ -50,9 +64,11 @@ def test_meet_or_pass_on_the_middle_row(x1, x2, outcome):
     assert rules.outcome(Position(x1, 5), Position(x2, 5)) == outcome
 
 
-def test_outcome_needs_both_on_the_middle_row():
-    with pytest.raises(ValueError):
-        rules.outcome(Position(1, 6), Position(1, 5))
+@pytest.mark.parametrize(("p1", "p2"), [(Position(1, 6), Position(1, 5)),
+                                        (Position(1, 5), Position(1, 4))])  # fmt: skip
+def test_outcome_needs_both_on_the_middle_row(p1, p2):
+    with pytest.raises(ValueError, match=r"^the outcome is decided only on the middle row$"):
+        rules.outcome(p1, p2)
 
 
 @pytest.mark.parametrize(
@@ -125,5 +141,13 @@ def _end_columns(start: int) -> dict[int, int]:
 
 @pytest.mark.parametrize("bad", ["up", "LEFT", ""])
 def test_unknown_action_is_a_clear_error(bad):
-    with pytest.raises(ValueError, match="unknown action"):
+    expected = f"unknown action {bad!r}; expected one of ('left', 'straight', 'right')"
+    with pytest.raises(ValueError, match=f"^{re.escape(expected)}$"):
         rules.action_index(bad)
+
+
+def test_unknown_objective_is_a_clear_error():
+    expected = "unknown objective 'win'; expected one of ('pass', 'meet')"
+    with pytest.raises(ValueError, match=f"^{re.escape(expected)}$"):
+        rules.objective_index("win")
+    assert [rules.objective_index(o) for o in ("pass", "meet")] == [rules.PASS, rules.MEET]

@@ -44,3 +44,9 @@ def test_softmax_is_stable_for_large_values():
     p = softmax(np.array([1000.0, 999.0, -1000.0]))
     assert np.isfinite(p).all()
     assert p.sum() == pytest.approx(1.0)
+
+
+def test_entropy_skips_impossible_actions():
+    """0 · log 0 counts as 0 (an action with probability exactly 0 adds no uncertainty)."""
+    assert entropy_bits(np.array([0.5, 0.5, 0.0])) == pytest.approx(1.0)
+    assert entropy_bits(np.array([1.0, 0.0, 0.0])) == 0.0
