@@ -51,6 +51,16 @@ def window_of(path: tuple[int, ...], n: int) -> tuple[int, ...]:
 
 @cache
 def history_index(n: int = MAX_HISTORY) -> HistoryIndex:
+    """The index for history length n, built once per process."""
+    return build_history_index(n)
+
+
+def build_history_index(n: int) -> HistoryIndex:
+    """Enumerate the reachable windows of each turn and how they follow each other.
+
+    Uncached, and what the tests call: mutation testing forks its workers from a process whose
+    ``history_index`` cache is already filled, so only a direct call runs a mutant of this.
+    """
     if not 1 <= n <= MAX_HISTORY:
         raise ValueError(f"history length must be 1..{MAX_HISTORY}, got {n}")
     paths = [[(c,) for c in range(COLUMNS)]]

@@ -2,17 +2,22 @@
 
 import pytest
 
-from agents.history import history_index, window_of
+from agents.history import build_history_index, history_index, window_of
+
+
+def test_the_index_is_built_once_per_history_length():
+    assert history_index(3) is history_index(3)
+    assert history_index(3).sizes == build_history_index(3).sizes
 
 
 def test_whole_path_sizes_match_the_spec():
     # SPEC §2: 259 x 259 x 3 per objective at t = 4 for n = 5.
-    assert history_index(5).sizes == (5, 13, 35, 95, 259)
+    assert build_history_index(5).sizes == (5, 13, 35, 95, 259)
 
 
 @pytest.mark.parametrize(("n", "sizes"), [(1, (5, 13, 13, 13, 13)), (2, (5, 13, 35, 35, 35))])
 def test_short_histories_keep_only_the_last_n_plus_one_columns(n, sizes):
-    assert history_index(n).sizes == sizes
+    assert build_history_index(n).sizes == sizes
 
 
 def test_young_rounds_are_left_padded_with_the_start_column():
@@ -22,7 +27,7 @@ def test_young_rounds_are_left_padded_with_the_start_column():
 
 
 def test_successor_follows_the_path():
-    index = history_index(5)
+    index = build_history_index(5)
     path = (0, 1, 1, 2, 3)
     wid = index.start[path[0]]
     for t, column in enumerate(path[1:]):
@@ -32,7 +37,7 @@ def test_successor_follows_the_path():
 
 def test_unreachable_successors_are_marked_and_the_rest_agree_with_id_of():
     """A successor for a column the window cannot step to is -1, never a valid id in disguise."""
-    index = history_index(2)
+    index = build_history_index(2)
     for t, table in enumerate(index.successor):
         for wid, window in enumerate(index.windows[t]):
             for column in range(5):
@@ -45,12 +50,12 @@ def test_unreachable_successors_are_marked_and_the_rest_agree_with_id_of():
 
 def test_unreachable_paths_are_refused():
     with pytest.raises(ValueError, match=r"^path \(0, 2\) is not reachable under the rules$"):
-        history_index(5).id_of(1, (0, 2))  # a jump of two columns
+        build_history_index(5).id_of(1, (0, 2))  # a jump of two columns
     with pytest.raises(ValueError, match=r"^at turn 1 a path holds 2 columns, got 1$"):
-        history_index(5).id_of(1, (0,))
+        build_history_index(5).id_of(1, (0,))
 
 
 @pytest.mark.parametrize("n", [0, 6])
 def test_history_length_outside_1_to_5_is_refused(n):
     with pytest.raises(ValueError, match=rf"^history length must be 1\.\.5, got {n}$"):
-        history_index(n)
+        build_history_index(n)

@@ -1,5 +1,7 @@
 """SRCP, SRCL, SRP, SRM and CPS on hand-built logs and on random play."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -39,6 +41,11 @@ def test_metrics_of_a_hand_built_log():
     assert m["srm_p2"] == pytest.approx(1 / 2)  # meets in rounds 1 (met) and 5 (passed)
 
 
+def test_cps_needs_both_rates_of_every_seat():
+    with pytest.raises(ValueError):
+        collective_performance((0.8, 0.8), (0.2,))
+
+
 def test_cps_of_random_play_is_0_32():
     assert collective_performance((0.8, 0.8), (0.2, 0.2)) == pytest.approx(0.32)
     pair = (AgentSpec("random"), AgentSpec("random"))
@@ -51,7 +58,9 @@ def test_cps_of_random_play_is_0_32():
 
 
 def test_a_condition_that_never_occurred_has_no_rate():
-    m = pair_metrics(_logs([(MEET, PASS, 1), (PASS, MEET, 1)]))  # competition only
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "mean of empty slice" for a table with a gap
+        m = pair_metrics(_logs([(MEET, PASS, 1), (PASS, MEET, 1)]))  # competition only
     assert np.isnan(m["srcl"])
     assert m["srcp_p1"] == pytest.approx(1 / 2)
 
@@ -62,7 +71,7 @@ def test_a_single_seed_has_zero_spread():
 
 
 def test_mean_and_sample_std_across_seeds():
-    mean, std = mean_std([{"a": 1.0, "b": float("nan")}, {"a": 3.0, "b": float("nan")}])
+    mean, std = mean_std([{"b": float("nan"), "a": 1.0}, {"b": float("nan"), "a": 3.0}])
     assert mean["a"] == 2.0
     assert std["a"] == pytest.approx(np.sqrt(2.0))
     assert np.isnan(mean["b"])
