@@ -26,6 +26,15 @@ def test_young_rounds_are_left_padded_with_the_start_column():
     assert window_of((3, 4, 4, 3), 2) == (4, 4, 3)
 
 
+@pytest.mark.parametrize("n", [1, 5])
+def test_every_start_column_has_its_own_first_window(n):
+    index = build_history_index(n)
+    assert [index.start[c] for c in range(5)] == [index.id_of(0, (c,)) for c in range(5)]
+    assert [index.windows[0][index.start[c]] for c in range(5)] == [
+        (c,) * (n + 1) for c in range(5)
+    ]
+
+
 def test_successor_follows_the_path():
     index = build_history_index(5)
     path = (0, 1, 1, 2, 3)

@@ -65,6 +65,13 @@ def test_a_condition_that_never_occurred_has_no_rate():
     assert m["srcp_p1"] == pytest.approx(1 / 2)
 
 
+def test_nulls_read_back_from_json_count_as_missing():
+    """A baseline seat's TE is NaN, written as null in the JSON twins; read back, still missing."""
+    mean, std = mean_std([{"te_p2": None, "srcl": 0.5}, {"te_p2": None, "srcl": 0.7}])
+    assert np.isnan(mean["te_p2"]) and np.isnan(std["te_p2"])
+    assert mean["srcl"] == pytest.approx(0.6)
+
+
 def test_a_single_seed_has_zero_spread():
     mean, std = mean_std([{"a": 3.0}])
     assert (mean["a"], std["a"]) == (3.0, 0.0)
