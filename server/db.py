@@ -22,6 +22,8 @@ from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.concurrency import run_in_threadpool
 
+from server import rows
+
 T = TypeVar("T")
 
 MIGRATIONS = Path(__file__).resolve().parent.parent / "migrations"
@@ -90,6 +92,7 @@ class Sessions:
 
     def __init__(self, engine: Engine, read_engine: Engine | None = None):
         self._factory = sessionmaker(engine, expire_on_commit=False)
+        event.listen(self._factory, "before_commit", rows.write_changed)
         self._read_factory = sessionmaker(read_engine or engine)
         self.serial = engine.dialect.name == "sqlite"
         self._lock = threading.Lock()

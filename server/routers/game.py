@@ -67,11 +67,10 @@ async def move(
 ):
     def work(session):
         participant = by_token(session, token, now)
-        turn = game.play_move(
+        round_, turn = game.play_move(
             session, pool, participant, game.Move(**body.model_dump()), now,
             settings.move_rate_limit, settings.move_rate_window_seconds,
         )  # fmt: skip
-        round_ = turn.round
         ended = turn.index == TURNS and round_.ended_at is not None
         return schemas.MoveResult(
             turn=views.turn_public(turn),

@@ -18,7 +18,7 @@ from server.db import Sessions
 from server.models import Block, Participant, Round, Study, SurveyResponse, Turn, Withdrawal
 from server.opponents import OpponentPool
 from server.services.assignment import abandoned_before, is_abandoned
-from server.services.game import advance, with_open_turn
+from server.services.game import advance, lock_participant, with_open_turn
 from server.services.participants import keyed_hash
 
 
@@ -44,12 +44,7 @@ def resolve_overdue(db: Sessions, pool: OpponentPool, study: Study, now: datetim
         due = overdue(session, study, now)
     for participant_id in due:
         with db() as session:
-            participant = session.scalar(
-                select(Participant)
-                .where(Participant.id == participant_id)
-                .options(joinedload(Participant.blocks))
-                .with_for_update(of=Participant)
-            )
+            participant = lock_participant(session, id=participant_id)
             if participant is not None:  # withdrawn meanwhile
                 advance(session, pool, participant, now)
     return len(due)

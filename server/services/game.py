@@ -14,26 +14,48 @@ still there.
 
 The opponent decides when the turn resolves, from a generator seeded by (participant seed,
 block, round, turn): resolving the same turn again gives the same decision.
+
+The machine works on :class:`server.rows.Row` objects that one query reads per request
+(:func:`lock_participant`: the participant, locked, their blocks, and the current block's
+latest two rounds with their turns); what it changes is written as the session commits, in one
+commit per request.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import datetime, timedelta
+from functools import cache
 
 import numpy as np
-from sqlalchemy import Select, select, update
-from sqlalchemy.orm import Session, joinedload
+from sqlalchemy import Select, bindparam, select, update
+from sqlalchemy.orm import Session
 
 from agents import rules
 from agents.rules import Position
+from server import rows
 from server.errors import Conflict, ServiceError
-from server.models import Block, Participant, Round, Turn
+from server.models import Block, Participant, Round, Study, Turn
 from server.opponents import OpponentPool
+from server.rows import Row
 from server.services import ratelimit
 from server.services.assignment import round_setup
-from server.services.studies import artefact_path, participant_protocol
+from server.services.studies import artefact_path, know_protocol, participant_protocol
 from study_protocol import Protocol
+
+PARTICIPANTS, BLOCKS, ROUNDS, TURNS = (m.__table__ for m in (Participant, Block, Round, Turn))
+#: The participant's columns that requests read (others, such as demographics, they only set).
+PARTICIPANT_COLUMNS = tuple(
+    PARTICIPANTS.c[name]
+    for name in (
+        "id", "public_id", "study_id", "seed", "stage", "current_block", "paused",
+        "idle_rounds", "last_seen_at", "protocol_sha256", "move_window_start", "move_count",
+    )
+)  # fmt: skip
+_P, _B, _R, _T = (
+    tuple(column.key for column in columns)
+    for columns in (PARTICIPANT_COLUMNS, BLOCKS.c, ROUNDS.c, TURNS.c)
+)
 
 
 @dataclass(frozen=True)
@@ -49,51 +71,102 @@ def _seconds(s: float) -> timedelta:
     return timedelta(seconds=s)
 
 
-def current_block(participant: Participant) -> Block | None:
+# A request's queries are made once: building a statement and its cache key cost more than
+# running it. (One query joining all four tables repeated the participant's and the blocks'
+# columns on every turn's row, and took longer than these two, on SQLite and PostgreSQL.)
+@cache
+def _participant_query(column: str) -> Select:
+    return (
+        select(*PARTICIPANT_COLUMNS, *BLOCKS.c)
+        .join_from(PARTICIPANTS, BLOCKS, BLOCKS.c.participant_id == PARTICIPANTS.c.id)
+        .where(PARTICIPANTS.c[column] == bindparam("key"))
+        .order_by(BLOCKS.c.position)
+        .with_for_update(of=PARTICIPANTS)
+    )
+
+
+@cache
+def _rounds_query(latest: bool) -> Select:
+    """A block's rounds with their turns, newest first: from ``first`` on, or only ``first``."""
+    first = bindparam("first")
+    index = ROUNDS.c.index >= first if latest else ROUNDS.c.index == first
+    return (
+        select(*ROUNDS.c, *TURNS.c)
+        .outerjoin_from(ROUNDS, TURNS, TURNS.c.round_id == ROUNDS.c.id)
+        .where(ROUNDS.c.block_id == bindparam("block"), index)
+        .order_by(ROUNDS.c.index.desc(), TURNS.c.index)
+    )
+
+
+def lock_participant(session: Session, **key) -> Row | None:
+    """The participant of ``key`` (``id=...`` or ``token_sha256=...``) with their blocks
+    (``participant.blocks``). Their row stays locked until the session commits (``FOR UPDATE``
+    on PostgreSQL; on SQLite ``BEGIN IMMEDIATE`` already holds the database), so two requests
+    of one participant, on any two workers, take turns."""
+    ((column, value),) = key.items()
+    found = session.connection().execute(_participant_query(column), {"key": value}).all()
+    if not found:
+        return None
+    participant = rows.read(session, PARTICIPANTS, _P, found[0][: len(_P)])
+    participant.keep("blocks", [])
+    for values in found:
+        block = rows.read(session, BLOCKS, _B, values[len(_P) :])
+        block.keep("recent", None)  # read by recent_rounds when needed
+        participant.blocks.append(block)
+    know_protocol(session, participant)
+    return participant
+
+
+def current_block(participant: Row) -> Row | None:
     for block in participant.blocks:
         if block.position == participant.current_block:
             return block
     return None
 
 
-def recent_rounds(session: Session, block: Block) -> list[Round]:
-    """The block's latest two rounds, newest first, with their turns: read once per session.
+def recent_rounds(session: Session, block: Row) -> list[Row]:
+    """The block's latest two rounds, newest first, with their turns: read once per request.
 
-    The newest round is the one in play (or the last played) and the latest ended round is one
-    of the two. The session's identity map holds rows weakly, so a round one function read and
-    dropped would be read again, turns and all, by the next; this list keeps them for the
-    request, and rounds opened during it join the front.
+    They are the rounds from the last ended one on (``rounds_played`` rounds have ended, in
+    order): the one in play, if any, and the one whose outcome was shown last. Rounds opened
+    during the request join the front.
     """
-    cache = session.info.setdefault("recent_rounds", {})
-    rounds = cache.get(block.id)
-    if rounds is None:
-        rounds = cache[block.id] = list(
-            session.scalars(
-                select(Round)
-                .where(Round.block_id == block.id)
-                .order_by(Round.index.desc())
-                .limit(2)
-                .options(joinedload(Round.turns))
-            ).unique()
-        )
-    return rounds
+    if block.recent is None:
+        block.keep("recent", [])
+        if block.started_at is not None:
+            block.recent.extend(_rounds_with_turns(session, block, block.rounds_played, True))
+    return block.recent
 
 
-def latest_round(session: Session, block: Block) -> Round | None:
+def _rounds_with_turns(session: Session, block: Row, first: int, latest: bool) -> list[Row]:
+    found: dict[int, Row] = {}
+    parameters = {"block": block.id, "first": first}
+    for values in session.connection().execute(_rounds_query(latest), parameters).all():
+        round_ = found.get(values[0])
+        if round_ is None:
+            round_ = found[values[0]] = rows.read(session, ROUNDS, _R, values[: len(_R)])
+            round_.keep("turns", [])
+        if values[len(_R)] is not None:
+            round_.turns.append(rows.read(session, TURNS, _T, values[len(_R) :]))
+    return list(found.values())
+
+
+def latest_round(session: Session, block: Row) -> Row | None:
     rounds = recent_rounds(session, block)
     return rounds[0] if rounds else None
 
 
-def latest_ended_round(session: Session, block: Block) -> Round | None:
+def latest_ended_round(session: Session, block: Row) -> Row | None:
     return next((r for r in recent_rounds(session, block) if r.ended_at is not None), None)
 
 
-def round_of(session: Session, block: Block, index: int) -> Round | None:
+def round_of(session: Session, block: Row, index: int) -> Row | None:
     """Round ``index`` of the block: one of the recent two, or (a stale move) read anew."""
     for round_ in recent_rounds(session, block):
         if round_.index == index:
             return round_
-    return session.scalar(select(Round).where(Round.block_id == block.id, Round.index == index))
+    found = _rounds_with_turns(session, block, index, False)
+    return found[0] if found else None
 
 
 def with_open_turn(*conditions) -> Select:
@@ -107,11 +180,11 @@ def with_open_turn(*conditions) -> Select:
     )
 
 
-def open_turn(round_: Round) -> Turn | None:
+def open_turn(round_: Row) -> Row | None:
     return next((t for t in round_.turns if t.resolved_at is None), None)
 
 
-def paths(round_: Round) -> tuple[list[int], list[int]]:
+def paths(round_: Row) -> tuple[list[int], list[int]]:
     """Columns so far this round, start first: (participant's, opponent's)."""
     mine, theirs = [round_.participant_start], [round_.opponent_start]
     for turn in round_.turns:
@@ -121,25 +194,30 @@ def paths(round_: Round) -> tuple[list[int], list[int]]:
     return mine, theirs
 
 
-def _open_turn(round_: Round, index: int, at: datetime, p1: Position, p2: Position, p: Protocol):
-    round_.turns.append(
-        Turn(
-            index=index,
-            opened_at=at,
-            deadline=at + _seconds(p.timing.turn_seconds),
-            participant_x_before=p1.x,
-            participant_y_before=p1.y,
-            opponent_x_before=p2.x,
-            opponent_y_before=p2.y,
-        )
+def _open_turn(session, round_: Row, index: int, at, p1: Position, p2: Position, p: Protocol):
+    turn = rows.insert_row(
+        session,
+        TURNS,
+        round_id=round_.id,
+        index=index,
+        opened_at=at,
+        deadline=at + _seconds(p.timing.turn_seconds),
+        participant_x_before=p1.x,
+        participant_y_before=p1.y,
+        opponent_x_before=p2.x,
+        opponent_y_before=p2.y,
+        reopened_after_restart=False,
     )
+    round_.turns.append(turn)
 
 
-def _open_round(session: Session, participant: Participant, block: Block, index: int, at, p):
+def _open_round(session: Session, participant: Row, block: Row, index: int, at, p: Protocol):
     mine, theirs, x1, x2 = round_setup(
         participant.seed, block.position, index, p.blocks.objective_group
     )
-    round_ = Round(
+    round_ = rows.insert_row(
+        session,
+        ROUNDS,
         block_id=block.id,
         index=index,
         participant_objective=mine,
@@ -148,17 +226,19 @@ def _open_round(session: Session, participant: Participant, block: Block, index:
         participant_start=x1,
         opponent_start=x2,
         started_at=at,
-        timed_out_turns=0,  # set now, not at INSERT: the round is used before it is flushed
+        timed_out_turns=0,
         inactive=False,
     )
-    session.add(round_)
-    rounds = recent_rounds(session, block)
-    rounds[:] = [round_, *rounds[:1]]
-    _open_turn(round_, 1, at, rules.start_position("p1", x1), rules.start_position("p2", x2), p)
+    round_.keep("turns", [])
+    recent = recent_rounds(session, block)
+    recent[:] = [round_, *recent[:1]]
+    _open_turn(
+        session, round_, 1, at, rules.start_position("p1", x1), rules.start_position("p2", x2), p
+    )
     return round_
 
 
-def start_block(session: Session, participant: Participant, now: datetime) -> None:
+def start_block(session: Session, participant: Row, now: datetime) -> None:
     if participant.stage != "play":
         raise Conflict(f"there is no block to start: the participant is at {participant.stage}")
     block = current_block(participant)
@@ -170,7 +250,7 @@ def start_block(session: Session, participant: Participant, now: datetime) -> No
     session.commit()
 
 
-def resume(session: Session, participant: Participant, now: datetime) -> None:
+def resume(session: Session, participant: Row, now: datetime) -> None:
     """The participant is still there: play on with a new round."""
     if not participant.paused:
         raise Conflict("the game is not paused")
@@ -184,10 +264,10 @@ def resume(session: Session, participant: Participant, now: datetime) -> None:
 def _resolve(
     session: Session,
     pool: OpponentPool,
-    participant: Participant,
-    block: Block,
-    round_: Round,
-    turn: Turn,
+    participant: Row,
+    block: Row,
+    round_: Row,
+    turn: Row,
     action: str,
     at: datetime,
     move: Move | None,
@@ -196,7 +276,9 @@ def _resolve(
     mine, theirs = paths(round_)
     opponent = pool.get(
         block.artefact_sha256,
-        lambda: artefact_path(participant.study, block.opponent, block.artefact_sha256),
+        lambda: artefact_path(
+            session.get(Study, participant.study_id), block.opponent, block.artefact_sha256
+        ),
     )
     rng = np.random.default_rng([participant.seed, block.position, round_.index, turn.index])
     decision = opponent.decide(round_.opponent_objective, theirs, mine, rng)
@@ -216,7 +298,7 @@ def _resolve(
     (turn.opponent_p_left, turn.opponent_p_straight, turn.opponent_p_right) = decision.probabilities
     turn.opponent_te = decision.te
     if turn.index < rules.TURNS:
-        _open_turn(round_, turn.index + 1, at, p1, p2, p)
+        _open_turn(session, round_, turn.index + 1, at, p1, p2, p)
     else:
         _end_round(session, participant, block, round_, p1, p2, at, p)
 
@@ -238,17 +320,8 @@ def _end_round(session, participant, block, round_, p1, p2, at, p: Protocol) -> 
     else:
         participant.idle_rounds = 0
     if participant.idle_rounds >= p.timing.idle_rounds_before_pause:
+        _flag_inactive(session, block, round_.index - participant.idle_rounds, round_.index)
         block.inactive_rounds += participant.idle_rounds
-        session.flush()
-        session.execute(
-            update(Round)
-            .where(
-                Round.block_id == block.id,
-                Round.index > round_.index - participant.idle_rounds,
-                Round.index <= round_.index,
-            )
-            .values(inactive=True)
-        )
         participant.idle_rounds = 0
         participant.paused = True
     if round_.index >= block.rounds:
@@ -269,9 +342,19 @@ def _end_round(session, participant, block, round_, p1, p2, at, p: Protocol) -> 
         )
 
 
-def advance(
-    session: Session, pool: OpponentPool, participant: Participant, now: datetime, commit=True
-) -> None:
+def _flag_inactive(session: Session, block: Row, after: int, last: int) -> None:
+    """Rounds ``after`` < index <= ``last`` of the block: a run of idle rounds that paused play."""
+    session.connection().execute(
+        update(ROUNDS)
+        .where(ROUNDS.c.block_id == block.id, ROUNDS.c.index > after, ROUNDS.c.index <= last)
+        .values(inactive=True)
+    )
+    for round_ in recent_rounds(session, block):  # the same rows as read here
+        if after < round_.index <= last:
+            round_.inactive = True
+
+
+def advance(session: Session, pool: OpponentPool, participant: Row, now: datetime, commit=True):
     """Resolve as timeouts every turn whose deadline (plus grace) has passed by ``now``.
 
     ``commit=False`` leaves the commit to a caller that goes on working in the same transaction:
@@ -299,31 +382,30 @@ def advance(
 def play_move(
     session: Session,
     pool: OpponentPool,
-    participant: Participant,
+    participant: Row,
     move: Move,
     now: datetime,
     limit: int,
     window: float,
-) -> Turn:
-    """Count a move against the rate limit and record it in one transaction.
+) -> tuple[Row, Row]:
+    """Count a move against the rate limit and record it in one transaction; (round, turn).
 
     No commit falls between the participant's row lock (taken when the token was read) and
     the move's result, so two requests of one participant cannot resolve the same turn.
     """
     try:
-        with session.no_autoflush:  # the count is written with the move, in the one flush
-            ratelimit.spend_move(participant, now, limit, window)
-            turn = submit_move(session, pool, participant, move, now)
+        ratelimit.spend_move(participant, now, limit, window)
+        played = submit_move(session, pool, participant, move, now)
     except ServiceError:
         session.commit()  # a refused move still counts; timeouts resolved on the way stay
         raise
     session.commit()
-    return turn
+    return played
 
 
 def submit_move(
-    session: Session, pool: OpponentPool, participant: Participant, move: Move, now: datetime
-) -> Turn:
+    session: Session, pool: OpponentPool, participant: Row, move: Move, now: datetime
+) -> tuple[Row, Row]:
     """Record the participant's move for an open turn (uncommitted); a repeat is a no-op."""
     rules.action_index(move.action)
     advance(session, pool, participant, now, commit=False)
@@ -338,11 +420,11 @@ def submit_move(
             raise Conflict(f"{where} timed out; the participant moved straight")
         if turn.participant_action != move.action:
             raise Conflict(f"{where} was already played as {turn.participant_action}")
-        return turn  # the same move again: idempotent
+        return round_, turn  # the same move again: idempotent
     if participant.paused:
         raise Conflict("the game is paused")
     if now < turn.opened_at:
         wait = (turn.opened_at - now).total_seconds()
         raise Conflict(f"{where} opens in {wait:.2f} s")
     _resolve(session, pool, participant, block, round_, turn, move.action, now, move)
-    return turn
+    return round_, turn

@@ -18,11 +18,13 @@ from datetime import datetime, timedelta
 
 import numpy as np
 from sqlalchemy import func, select
-from sqlalchemy.orm import Session, joinedload
+from sqlalchemy.orm import Session
 
 from server.errors import Conflict, NotFound, ServiceError, Unauthorized
 from server.models import Block, Participant, Study, SurveyResponse, Withdrawal
 from server.opponents import PRACTICE
+from server.rows import Row
+from server.services import game
 from server.services.assignment import choose_artefact, choose_block_order
 from server.services.studies import participant_protocol, protocol_of
 
@@ -50,26 +52,19 @@ def derive_token(study: Study, public_id: str) -> str:
     return base64.urlsafe_b64encode(digest[:24]).decode()
 
 
-def seen(participant: Participant, now: datetime) -> None:
+def seen(participant: Participant | Row, now: datetime) -> None:
     """Note a request of the participant's (the abandonment clock starts again)."""
     last = participant.last_seen_at
     if last is None or now - last >= SEEN_RESOLUTION or now < last:
         participant.last_seen_at = now
 
 
-def by_token(session: Session, token: str | None, now: datetime) -> Participant:
+def by_token(session: Session, token: str | None, now: datetime) -> Row:
+    """The participant of this bearer token, locked, with what their requests read (see
+    :func:`game.lock_participant`); their activity noted."""
     if not token:
         raise Unauthorized("missing participant token (Authorization: Bearer <token>)")
-    # FOR UPDATE (PostgreSQL; SQLite's BEGIN IMMEDIATE already serialises writers): two requests
-    # of one participant, on any two workers, take turns instead of both reading the same turn.
-    # The blocks come with the participant (nearly every route needs them), before the route
-    # changes anything that a lazy load would first have to flush.
-    participant = session.scalar(
-        select(Participant)
-        .where(Participant.token_sha256 == token_hash(token))
-        .options(joinedload(Participant.blocks))
-        .with_for_update(of=Participant)
-    )
+    participant = game.lock_participant(session, token_sha256=token_hash(token))
     if participant is None:
         raise Unauthorized("unknown participant token (withdrawn, or from another database)")
     seen(participant, now)
@@ -78,7 +73,7 @@ def by_token(session: Session, token: str | None, now: datetime) -> Participant:
 
 @dataclass(frozen=True)
 class Enrolment:
-    participant: Participant
+    participant: Row  # as :func:`by_token` reads it
     token: str
     #: False: a participant already enrolled came back (a second tab, device, or a retry).
     new: bool
@@ -121,7 +116,7 @@ def enroll(
             )
         seen(returning, now)
         session.commit()
-        return Enrolment(returning, derive_token(study, returning.public_id), new=False)
+        return _enrolment(session, study, returning, new=False)
     if recruitment_id is not None and _withdrawn(session, study, recruitment_id):
         raise Conflict(
             "Your participation in this study was withdrawn and your data deleted, so you "
@@ -130,7 +125,13 @@ def enroll(
     participant = _new_participant(session, study, p, url_params, user_agent, now)
     participant.recruitment_id, participant.request_id = recruitment_id, request_id
     session.commit()
-    return Enrolment(participant, derive_token(study, participant.public_id), new=True)
+    return _enrolment(session, study, participant, new=True)
+
+
+def _enrolment(session: Session, study: Study, participant: Participant, new: bool) -> Enrolment:
+    """The enrolment of a committed participant, read again as every later request reads it."""
+    row = game.lock_participant(session, id=participant.id)
+    return Enrolment(row, derive_token(study, participant.public_id), new)
 
 
 def _enrolled(
@@ -143,9 +144,7 @@ def _enrolled(
     ):
         if key is not None:
             participant = session.scalar(
-                select(Participant)
-                .where(Participant.study_id == study.id, column == key)
-                .options(joinedload(Participant.blocks))
+                select(Participant).where(Participant.study_id == study.id, column == key)
             )
             if participant is not None:
                 return participant
@@ -207,12 +206,12 @@ def _new_participant(session, study: Study, p, url_params, user_agent, now) -> P
     return participant
 
 
-def _expect(participant: Participant, stage: str) -> None:
+def _expect(participant: Row, stage: str) -> None:
     if participant.stage != stage:
         raise Conflict(f"the participant is at {participant.stage}, not {stage}")
 
 
-def record_demographics(session: Session, participant: Participant, age: int, gender: str):
+def record_demographics(session: Session, participant: Row, age: int, gender: str):
     _expect(participant, "demographics")
     d = participant_protocol(participant).demographics
     if not d.min_age <= age <= d.max_age:
@@ -224,14 +223,14 @@ def record_demographics(session: Session, participant: Participant, age: int, ge
     session.commit()
 
 
-def finish_instructions(session: Session, participant: Participant) -> None:
+def finish_instructions(session: Session, participant: Row) -> None:
     _expect(participant, "instructions")
     participant.stage = "play"
     session.commit()
 
 
 def record_survey(
-    session: Session, participant: Participant, block: int, responses: dict[str, int], now
+    session: Session, participant: Row, block: int, responses: dict[str, int], now
 ) -> None:
     _expect(participant, "survey")
     if block != participant.current_block:
@@ -258,7 +257,7 @@ def record_survey(
     session.commit()
 
 
-def finish_debrief(session: Session, participant: Participant, now: datetime) -> None:
+def finish_debrief(session: Session, participant: Row, now: datetime) -> None:
     _expect(participant, "debrief")
     participant.stage = "complete"
     participant.completed_at = now

@@ -23,7 +23,7 @@ from __future__ import annotations
 from datetime import datetime, timedelta
 
 from sqlalchemy import select
-from sqlalchemy.orm import Session, joinedload
+from sqlalchemy.orm import Session
 
 from server.models import Participant, ServerHeartbeat
 from server.opponents import OpponentPool
@@ -31,6 +31,7 @@ from server.services.game import (
     advance,
     current_block,
     latest_round,
+    lock_participant,
     open_turn,
     with_open_turn,
 )
@@ -57,12 +58,13 @@ def reopen_interrupted_turns(
         return 0
     stopped = row.alive_at
     playing = session.scalars(
-        select(Participant)
-        .where(Participant.id.in_(with_open_turn()), Participant.stage == "play")
-        .options(joinedload(Participant.blocks))
-    ).unique()
+        select(Participant.id).where(
+            Participant.id.in_(with_open_turn()), Participant.stage == "play"
+        )
+    ).all()
     reopened = 0
-    for participant in list(playing):
+    for participant_id in playing:
+        participant = lock_participant(session, id=participant_id)
         advance(session, pool, participant, min(stopped, now), commit=False)
         if participant.paused or participant.stage != "play":
             continue

@@ -10,7 +10,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.errors import NotFound
-from server.models import Participant, Study
+from server.models import Study
 from study_protocol import LoadedProtocol, Protocol
 
 
@@ -56,18 +56,21 @@ def protocol_of(study: Study) -> Protocol:
 _BY_SHA256: dict[str, Protocol] = {}
 
 
-def participant_protocol(participant: Participant) -> Protocol:
+def know_protocol(session: Session, participant) -> None:
+    """Have :func:`participant_protocol` know the protocol of the participant (a row read with
+    Core): the study's row is read for it once per process."""
+    if participant.protocol_sha256 not in _BY_SHA256:
+        study = session.get(Study, participant.study_id)
+        _BY_SHA256.setdefault(participant.protocol_sha256, protocol_of(study))
+
+
+def participant_protocol(participant) -> Protocol:
     """The protocol the participant enrolled under, found by the hash recorded at enrolment.
 
-    A hash names one canonical protocol text, so the parsed protocol is kept per process and
-    the study's row is read only the first time: a move need not load the study at all.
+    A hash names one canonical protocol text, so the parsed protocol is kept per process
+    (:func:`know_protocol` reads it the first time): a move need not load the study at all.
     """
-    protocol = _BY_SHA256.get(participant.protocol_sha256)
-    if protocol is None:
-        protocol = _BY_SHA256.setdefault(
-            participant.protocol_sha256, protocol_of(participant.study)
-        )
-    return protocol
+    return _BY_SHA256[participant.protocol_sha256]
 
 
 def artefact_path(study: Study, opponent: str, sha256: str) -> str | None:

@@ -1,4 +1,5 @@
-"""What a participant may see of their own state, built from the rows (never the reverse)."""
+"""What a participant may see of their own state, built from the rows (never the reverse): the
+rows of :func:`server.services.game.lock_participant`."""
 
 from __future__ import annotations
 
@@ -7,12 +8,12 @@ from datetime import datetime
 from sqlalchemy.orm import Session
 
 from server import schemas
-from server.models import Participant, Round, Turn
+from server.rows import Row
 from server.services.game import current_block, latest_ended_round, latest_round, open_turn
 from server.services.studies import participant_protocol, protocol_of
 
 
-def turn_public(turn: Turn) -> schemas.TurnPublic:
+def turn_public(turn: Row) -> schemas.TurnPublic:
     return schemas.TurnPublic(
         index=turn.index,
         participant_action=turn.participant_action,
@@ -27,7 +28,7 @@ def turn_public(turn: Turn) -> schemas.TurnPublic:
     )
 
 
-def round_result(participant: Participant, round_: Round) -> schemas.RoundResult:
+def round_result(participant: Row, round_: Row) -> schemas.RoundResult:
     texts = participant_protocol(participant).texts
     return schemas.RoundResult(
         index=round_.index,
@@ -44,7 +45,7 @@ def round_result(participant: Participant, round_: Round) -> schemas.RoundResult
     )
 
 
-def round_view(round_: Round) -> schemas.RoundView:
+def round_view(round_: Row) -> schemas.RoundView:
     resolved = [t for t in round_.turns if t.resolved_at is not None]
     first = round_.turns[0]
     mine = [schemas.Position(x=first.participant_x_before, y=first.participant_y_before)]
@@ -60,12 +61,12 @@ def round_view(round_: Round) -> schemas.RoundView:
     )
 
 
-def _last_resolved(round_: Round | None) -> Turn | None:
+def _last_resolved(round_: Row | None) -> Row | None:
     resolved = [t for t in round_.turns if t.resolved_at is not None] if round_ else []
     return resolved[-1] if resolved else None
 
 
-def game_view(session: Session, participant: Participant, now: datetime) -> schemas.GameView:
+def game_view(session: Session, participant: Row, now: datetime) -> schemas.GameView:
     p = participant_protocol(participant)
     block = current_block(participant)
     current = latest_round(session, block) if block.started_at else None
@@ -100,7 +101,7 @@ def game_view(session: Session, participant: Participant, now: datetime) -> sche
 
 
 def participant_state(
-    session: Session, participant: Participant, now: datetime
+    session: Session, participant: Row, now: datetime
 ) -> schemas.ParticipantState:
     completion = None
     if participant.stage == "complete":
