@@ -14,7 +14,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
-from server.db import Sessions, make_engine, migrate
+from server.db import Checkpointer, Sessions, make_engine, migrate
 from server.errors import ServiceError
 from server.offload import Jobs
 from server.opponents import OpponentPool
@@ -81,6 +81,23 @@ async def _heartbeat(app: FastAPI):
         await _beat(app.state.sessions)  # a clean stop: up until now
 
 
+@asynccontextmanager
+async def _lifespan(app: FastAPI):
+    """While serving: SQLite's log checkpointed apart from the requests (server.db.Checkpointer),
+    and the heartbeat of a server that ``corridor serve`` started."""
+    engine = app.state.engine
+    checkpointer = None
+    if engine.dialect.name == "sqlite" and engine.url.database not in (None, "", ":memory:"):
+        checkpointer = Checkpointer(engine.url.database)
+        checkpointer.start()
+    try:
+        async with _heartbeat(app):
+            yield
+    finally:
+        if checkpointer is not None:
+            checkpointer.stop()
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     migrate(settings.database_url)
@@ -89,7 +106,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description="Participants play the corridor dilemma against shipped opponents; "
         "experimenters create studies, monitor them and export the data.",
         version="1",
-        lifespan=_heartbeat,
+        lifespan=_lifespan,
     )
     app.state.settings = settings
     app.state.engine = make_engine(settings.database_url)

@@ -10,6 +10,7 @@ WAL mode is a snapshot that neither takes nor waits for the write lock; on Postg
 
 from __future__ import annotations
 
+import sqlite3
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, nullcontext
@@ -63,6 +64,8 @@ def make_engine(url: str, read_only: bool = False) -> Engine:
         cursor.execute("PRAGMA busy_timeout=30000")
         if read_only:
             cursor.execute("PRAGMA query_only=ON")
+        else:
+            cursor.execute("PRAGMA wal_autocheckpoint=0")  # a Checkpointer's thread does it
         cursor.close()
 
     @event.listens_for(engine, "begin")
@@ -70,6 +73,39 @@ def make_engine(url: str, read_only: bool = False) -> Engine:
         connection.exec_driver_sql("BEGIN" if read_only else "BEGIN IMMEDIATE")
 
     return engine
+
+
+class Checkpointer:
+    """Copies the SQLite write-ahead log into the database file, in a thread of its own.
+
+    By default the writer whose commit takes the log past 1000 pages does that checkpoint, and
+    its two fsyncs, before its commit returns: on the event loop that stopped every request
+    for tens of milliseconds every few seconds under load (the move's p99). The server's
+    writers never checkpoint (``wal_autocheckpoint=0``); this thread's passive checkpoint, every
+    ``seconds``, waits for no reader or writer and runs without the GIL. Commits stay as
+    durable as before (in the log, synchronous=NORMAL); the log is checkpointed when the last
+    connection closes too, so tools that never start this lose nothing.
+    """
+
+    def __init__(self, database: str, seconds: float = 1.0):
+        self.database, self.seconds = database, seconds
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="wal-checkpoint", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        connection = sqlite3.connect(self.database, isolation_level=None, timeout=30)
+        try:
+            while not self._stop.wait(self.seconds):
+                connection.execute("PRAGMA wal_checkpoint(PASSIVE)")
+        finally:
+            connection.close()
 
 
 class Sessions:
