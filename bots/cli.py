@@ -52,6 +52,9 @@ def register(subparsers) -> None:
     simulate.add_argument("--arrival-seconds", type=_non_negative, default=0.0,
                           help="spread the arrivals evenly over this many seconds "
                           "(default 0: all at once)")  # fmt: skip
+    simulate.add_argument("--processes", type=_positive, default=1,
+                          help="spread the participants over this many processes (default 1; "
+                          "one keeps about a core busy at a few hundred participants)")  # fmt: skip
     simulate.add_argument("--max-seconds", type=_non_negative,
                           help="stop after this long, participants unfinished")  # fmt: skip
     simulate.add_argument("--admin-token",
@@ -81,7 +84,8 @@ def summary_text(summary: dict) -> str:
         f"{summary['rounds']} rounds, {summary['turns']} turns, {summary['timeouts']} timed out, "
         f"{summary['errors']} errors; {summary['wall_seconds']:.1f} s, "
         f"{summary['turns_per_second']:.1f} turns/s; move latency p50/p95/p99 "
-        f"{q['p50']:.1f}/{q['p95']:.1f}/{q['p99']:.1f} ms"
+        f"{q['p50']:.1f}/{q['p95']:.1f}/{q['p99']:.1f} ms; the simulation used "
+        f"{summary['client_cpu_share']:.0%} of the machine's CPU"
     )
 
 
@@ -109,6 +113,7 @@ def run_simulate(args) -> int:
         admin_token=args.admin_token or os.environ.get("CORRIDOR_ADMIN_TOKEN"),
         max_seconds=args.max_seconds,
         arrival_seconds=args.arrival_seconds,
+        processes=args.processes,
     )
     bar, update = progress_bar(args.participants, f"{policy.name} participants")
     try:

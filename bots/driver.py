@@ -9,6 +9,8 @@ policy which artefact each block plays, and to export.
 from __future__ import annotations
 
 import asyncio
+import multiprocessing
+import os
 import re
 import secrets
 import time
@@ -75,6 +77,21 @@ class Tally:
     #: The server's own time for each move (its Server-Timing header), in seconds.
     server_latencies: list[float] = field(default_factory=list)
     started: float = field(default_factory=time.perf_counter)
+    #: CPU seconds the simulation itself used (all its processes), to tell whether the bots
+    #: held the server back.
+    client_cpu_seconds: float = 0.0
+
+    COUNTS = ("participants", "finished", "rounds", "turns", "timeouts", "refused_late")
+    COUNTS += ("errors", "requests")
+
+    def add(self, other: Tally) -> None:
+        """Count ``other`` (another process's tally) in."""
+        for name in self.COUNTS:
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+        self.latencies += other.latencies
+        self.sent_at += other.sent_at
+        self.server_latencies += other.server_latencies
+        self.client_cpu_seconds += other.client_cpu_seconds
 
     def note_server_time(self, header: str | None) -> None:
         match = re.search(r"\bdur=([0-9.]+)", header or "")
@@ -99,6 +116,9 @@ class Tally:
             "requests_per_second": self.requests / wall if wall else 0.0,
             "turn_latency_ms": {"p50": q[0], "p95": q[1], "p99": q[2]},
             "server_time_ms": {"p50": server[0], "p95": server[1], "p99": server[2]},
+            "client_cpu_seconds": self.client_cpu_seconds,
+            #: Of the machine's cores, the share the simulation kept busy.
+            "client_cpu_share": self.client_cpu_seconds / (wall * os.cpu_count()) if wall else 0,
         }
 
 
@@ -123,6 +143,9 @@ class Simulation:
     max_seconds: float | None = None
     #: Arrivals are spread evenly over this many seconds (0: everyone clicks the link at once).
     arrival_seconds: float = 0.0
+    #: Processes the participants are spread over (one event loop in Python keeps about one
+    #: core busy: a few hundred participants need more, or the bots are what is measured).
+    processes: int = 1
 
 
 def study_from_link(url: str) -> tuple[str, str | None]:
@@ -343,22 +366,40 @@ async def _check_server(client: httpx.AsyncClient, sim: Simulation, tally: Tally
 
 
 async def simulate_async(
-    sim: Simulation, on_progress: Callable[[Tally], None] | None = None
+    sim: Simulation,
+    on_progress: Callable[[Tally], None] | None = None,
+    share: tuple[int, int] = (0, 1),
+    info: dict | None = None,
+    start: float | None = None,
 ) -> tuple[list[ParticipantRecord], Tally]:
-    """Run every participant, at most ``concurrency`` at once; records in arrival order."""
+    """Run every participant, at most ``concurrency`` at once; records in arrival order.
+
+    ``share`` (k, n): only the participants whose index is k modulo n (process k of n), whose
+    arrivals are counted from ``start`` (``time.monotonic``, the same in every process).
+    """
     tally = Tally()
-    limits = httpx.Limits(max_connections=sim.concurrency + 2, max_keepalive_connections=None)
+    cpu = time.process_time()
+    k, n = share
+    mine = range(k, sim.participants, n)
     timeout = httpx.Timeout(30.0)
-    async with httpx.AsyncClient(base_url=sim.base_url, limits=limits, timeout=timeout) as client:
-        info = await _check_server(client, sim, tally)
+    # Each participant has a client (one connection) of their own, as a browser does: with one
+    # pool of hundreds of connections, httpx checked every idle connection on each request,
+    # and the bots, not the server, were what a load level measured.
+    async with httpx.AsyncClient(base_url=sim.base_url, timeout=timeout) as client:
+        info = info or await _check_server(client, sim, tally)
+        start = time.monotonic() if start is None else start
         admin = _Api(client, tally, sim.admin_token) if sim.admin_token else None
-        gate = asyncio.Semaphore(sim.concurrency)
+        gate = asyncio.Semaphore(-(-sim.concurrency // n))  # this process's share, rounded up
         records: list[ParticipantRecord] = []
 
         async def one(index: int) -> None:
-            await asyncio.sleep(index * sim.arrival_seconds / sim.participants)
-            async with gate:
-                participant = _Participant(sim, index, client, admin, tally)
+            arrival = start + index * sim.arrival_seconds / sim.participants
+            await asyncio.sleep(max(0.0, arrival - time.monotonic()))
+            async with (
+                gate,
+                httpx.AsyncClient(base_url=sim.base_url, timeout=timeout) as own,
+            ):
+                participant = _Participant(sim, index, own, admin, tally)
                 records.append(participant.record)
                 tally.participants += 1
                 try:
@@ -377,18 +418,81 @@ async def simulate_async(
                 await asyncio.sleep(0.5)
 
         tick = asyncio.create_task(ticker())
-        tasks = [asyncio.create_task(one(i)) for i in range(sim.participants)]
-        _, pending = await asyncio.wait(tasks, timeout=sim.max_seconds)
+        tasks = [asyncio.create_task(one(i)) for i in mine]
+        deadline = None if sim.max_seconds is None else start + sim.max_seconds
+        _, pending = await asyncio.wait(
+            tasks, timeout=None if deadline is None else max(0.0, deadline - time.monotonic())
+        )
         for task in pending:
             task.cancel()
         await asyncio.gather(*pending, return_exceptions=True)
         tick.cancel()
     records.sort(key=lambda r: r.index)
+    tally.client_cpu_seconds = time.process_time() - cpu
     return records, tally
 
 
+_progress: multiprocessing.Queue | None = None  # in a process of simulate's: its counts go here
+
+
+def _report_to(queue: multiprocessing.Queue) -> None:
+    global _progress
+    _progress = queue
+
+
+def _process_share(sim, share, info, start) -> tuple[list[ParticipantRecord], Tally]:
+    """One process's participants (see :func:`simulate`)."""
+
+    def report(tally: Tally) -> None:
+        _progress.put((share[0], {name: getattr(tally, name) for name in Tally.COUNTS}))
+
+    return asyncio.run(simulate_async(sim, report, share, info, start))
+
+
 def simulate(sim: Simulation, on_progress=None) -> tuple[list[ParticipantRecord], Tally]:
-    return asyncio.run(simulate_async(sim, on_progress))
+    """Run the simulation; with ``sim.processes`` > 1 the participants are dealt out over that
+    many processes (participant k to process k mod n), which arrive on one shared schedule."""
+    if sim.processes <= 1:
+        return asyncio.run(simulate_async(sim, on_progress))
+    tally = Tally()
+    cpu = time.process_time()
+
+    async def check() -> dict:
+        async with httpx.AsyncClient(base_url=sim.base_url, timeout=30.0) as client:
+            return await _check_server(client, sim, tally)
+
+    info = asyncio.run(check())
+    context = multiprocessing.get_context("spawn")  # no threads or sockets of the caller's
+    progress = context.Queue()
+    # The children take about a second to start (imports); they all arrive on this schedule.
+    start = time.monotonic() + 2.0 + 0.3 * sim.processes
+    with context.Pool(sim.processes, _report_to, (progress,)) as pool:
+        results = [
+            pool.apply_async(_process_share, (sim, (k, sim.processes), info, start))
+            for k in range(sim.processes)
+        ]
+        latest: dict[int, dict] = {}
+        while not all(r.ready() for r in results):
+            while not progress.empty():
+                k, counts = progress.get()
+                latest[k] = counts
+            if on_progress and latest:
+                shown = Tally(started=tally.started)
+                for counts in latest.values():
+                    for name, value in counts.items():
+                        setattr(shown, name, getattr(shown, name) + value)
+                on_progress(shown)
+            time.sleep(0.2)
+        shares = [r.get() for r in results]
+    records: list[ParticipantRecord] = []
+    for share_records, share_tally in shares:
+        records += share_records
+        tally.add(share_tally)
+    records.sort(key=lambda r: r.index)
+    tally.client_cpu_seconds += time.process_time() - cpu
+    if on_progress:
+        on_progress(tally)
+    return records, tally
 
 
 def policy_named(name: str) -> Policy:
