@@ -29,10 +29,19 @@ class LocalServer:
     """``with LocalServer(folder, protocol) as server:`` serves until the block ends.
 
     ``protocol`` is protocol content (a dict) written to ``folder``; the database is a SQLite file
-    there unless ``database_url`` names another.
+    there unless ``database_url`` names another. ``workers``: uvicorn worker processes.
+    ``source``: a checkout of the project to serve from instead of this one (a benchmark's
+    "before"), run with this one's Python and packages.
     """
 
-    def __init__(self, folder: Path, protocol: dict, database_url: str | None = None):
+    def __init__(
+        self,
+        folder: Path,
+        protocol: dict,
+        database_url: str | None = None,
+        workers: int = 1,
+        source: Path | None = None,
+    ):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.protocol_file = self.folder / "protocol.json"
@@ -42,6 +51,7 @@ class LocalServer:
         self.port = free_port()
         self.base_url = f"http://{LOOPBACK}:{self.port}"
         self.study: str | None = None
+        self.workers, self.source = workers, source
         self._process: subprocess.Popen | None = None
 
     def __enter__(self) -> LocalServer:
@@ -49,12 +59,19 @@ class LocalServer:
         # Bots may play at machine speed, far past a person's one move a turn.
         env.setdefault("CORRIDOR_MOVE_RATE_LIMIT", str(10**9))
         env.setdefault("CORRIDOR_ENROL_RATE_LIMIT", str(10**9))  # all arrive from loopback
+        if self.source is not None:
+            env["PYTHONPATH"] = str(self.source)  # ahead of the editable install
         command = [sys.executable, "-c", "import corridor, sys; sys.exit(corridor.main())"]
         args = ["serve", "--host", LOOPBACK, "--port", str(self.port)]
         args += ["--db", self.database_url, "--protocol", str(self.protocol_file)]
+        args += ["--workers", str(self.workers)]
         self.log = open(self.folder / "server.log", "w")
         self._process = subprocess.Popen(
-            [*command, *args], env=env, stdout=self.log, stderr=subprocess.STDOUT
+            [*command, *args],
+            env=env,
+            cwd=self.source,
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
         )
         try:
             self.study = self._wait_for_study()
@@ -79,6 +96,11 @@ class LocalServer:
                 pass
             time.sleep(0.1)
         raise SimulationError(f"the server did not come up within {seconds:.0f} s")
+
+    @property
+    def pid(self) -> int:
+        """The server's process (its workers are its children)."""
+        return self._process.pid
 
     @property
     def participant_link(self) -> str:
