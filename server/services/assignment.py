@@ -15,11 +15,12 @@ All draws come from the participant's seed, so a round replays the same after a 
 from __future__ import annotations
 
 import itertools
+import json
 from collections import Counter
 from datetime import datetime, timedelta
 
 import numpy as np
-from sqlalchemy import ColumnElement, func, or_, select
+from sqlalchemy import ColumnElement, String, cast, func, or_, select
 from sqlalchemy.orm import Session
 
 from agents.rules import COLUMNS, OBJECTIVES
@@ -56,10 +57,13 @@ def choose_block_order(
     session: Session, study: Study, opponents: tuple[str, ...], now: datetime
 ) -> list[str]:
     orders = list(itertools.permutations(opponents))
-    used = Counter(
-        tuple(order)
-        for order in session.scalars(select(Participant.block_order).where(counted(study, now)))
-    )
+    # Counted by the database (as JSON text, the same for the same order): decoding every
+    # participant's order made an enrolment's cost grow with the study (9 ms at 500).
+    text = cast(Participant.block_order, String)
+    rows = session.execute(select(text, func.count()).where(counted(study, now)).group_by(text))
+    used: Counter[tuple] = Counter()
+    for order, n in rows:
+        used[tuple(json.loads(order))] += n
     return list(_least_used(orders, used, np.random.default_rng([study.seed, 1])))
 
 
