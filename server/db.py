@@ -10,6 +10,7 @@ WAL mode is a snapshot that neither takes nor waits for the write lock; on Postg
 
 from __future__ import annotations
 
+import fcntl
 import sqlite3
 import threading
 from collections.abc import Callable, Iterator
@@ -108,13 +109,41 @@ class Checkpointer:
             connection.close()
 
 
+class WriterTurns:
+    """The writers of one SQLite file take turns: on a Python lock within a process, and on a
+    lock file (``flock``, beside the database) across the processes of ``serve --workers``.
+
+    SQLite has one writer at a time, and its busy handler makes a waiting writer sleep and
+    retry (1, 2, 5 ... 100 ms), so under load a request can wait long while newer ones barge
+    ahead; two workers on one file made that the rule. A waiter here is woken as soon as the
+    database is free. The lock is held only while a session is open (a request's
+    transaction, a millisecond or so), so blocking on it, even on the event loop, is short.
+    Other programs on the file (``corridor backup``, a reader) still meet SQLite's own locking.
+    """
+
+    def __init__(self, database: str | None):
+        self._thread_lock = threading.Lock()
+        self._path = Path(database + ".lock") if database and database != ":memory:" else None
+        self._file = None  # opened on first use, in the process that uses it
+
+    def __enter__(self) -> None:
+        self._thread_lock.acquire()
+        if self._path is not None:
+            if self._file is None:
+                self._file = open(self._path, "a")  # kept for the life of the process
+            fcntl.flock(self._file, fcntl.LOCK_EX)
+
+    def __exit__(self, *exc) -> None:
+        if self._file is not None:
+            fcntl.flock(self._file, fcntl.LOCK_UN)
+        self._thread_lock.release()
+
+
 class Sessions:
     """Where routes get their sessions: ``with db() as session``, or ``await db.run(work)``.
 
-    SQLite has one writer at a time, and its busy handler makes waiters sleep and retry, so
-    under load a request can wait long while newer ones barge ahead. Sessions of one process
-    therefore take turns on a Python lock, which hands the database over at once instead;
-    other processes on the same file still wait through SQLite's busy timeout.
+    On SQLite, sessions take turns on the database (:class:`WriterTurns`), within a process
+    and across the workers of one server.
 
     ``run`` does a route's work in one session and commits nothing itself. For SQLite the work
     runs on the event loop: it is serial anyway, and handing every request to a worker thread
@@ -131,11 +160,11 @@ class Sessions:
         event.listen(self._factory, "before_commit", rows.write_changed)
         self._read_factory = sessionmaker(read_engine or engine)
         self.serial = engine.dialect.name == "sqlite"
-        self._lock = threading.Lock()
+        self._turns = WriterTurns(engine.url.database) if self.serial else nullcontext()
 
     @contextmanager
     def __call__(self) -> Iterator[Session]:
-        with self._lock if self.serial else nullcontext(), self._factory() as session:
+        with self._turns, self._factory() as session:
             yield session
 
     @contextmanager

@@ -1,6 +1,6 @@
 """Nothing lost: a real server process is killed with SIGKILL while simulated participants play,
-and restarted; they retry what went unanswered and finish. On SQLite with one worker, and on
-PostgreSQL with two (the whole process group is killed).
+and restarted; they retry what went unanswered and finish. On SQLite with one worker and with
+two, and on PostgreSQL with two (the whole process group is killed).
 
 Two kinds of kill each run: the server's own test hook (``CORRIDOR_TEST_CRASH_AFTER_MOVES``)
 kills it right after a move is committed and before it is answered, so the lost answer is
@@ -314,14 +314,17 @@ def assert_nothing_lost(outcome: dict, turns: dict[str, list[tuple]]) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("backend", "seed"),
-    [("sqlite", 1), ("sqlite", 2), ("postgresql", 3)],  # 3 kills in each run
+    ("backend", "workers", "seed"),
+    # 3 kills in each run; two workers on SQLite take turns through a lock file
+    [("sqlite", 1, 1), ("sqlite", 2, 2), ("postgresql", 2, 3)],
 )
-def test_sigkill_mid_block_loses_and_doubles_nothing(request, tmp_path, backend, seed, capsys):
+def test_sigkill_mid_block_loses_and_doubles_nothing(
+    request, tmp_path, backend, workers, seed, capsys
+):
     if backend == "postgresql":
-        url, workers = request.getfixturevalue("postgres").new_database(), 2
+        url = request.getfixturevalue("postgres").new_database()
     else:
-        url, workers = f"sqlite:///{tmp_path / 'study.sqlite'}", 1
+        url = f"sqlite:///{tmp_path / 'study.sqlite'}"
     outcome = run_with_kills(tmp_path, url, seed, workers)
     assert len(outcome["kills"]) == KILLS
     assert all(0 < k < PARTICIPANTS * TURNS_EACH for k in outcome["kills"])  # mid-play

@@ -1,5 +1,6 @@
 """Two moves of one participant for the same turn, sent at the same moment over real HTTP to a
-real server process (on PostgreSQL with two workers, so they can land on different processes).
+real server process (with two workers on PostgreSQL and on SQLite too, so they can land on
+different processes; SQLite's workers take turns through a lock file).
 
 Neither may get a 5xx and the turn is stored once: the same move twice is answered 200 twice
 with the same turn; two different moves get one 200 and one 409 naming the move that counted.
@@ -147,7 +148,7 @@ def _pair(k: int) -> tuple[str, str]:
     return (first, first) if k % 2 == 0 else (first, ACTIONS[(k + 1) % 3])
 
 
-BACKENDS = [("sqlite", 1), ("postgresql", 2)]
+BACKENDS = [("sqlite", 1), ("sqlite", 2), ("postgresql", 2)]
 
 
 @pytest.mark.slow
