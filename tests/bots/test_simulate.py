@@ -108,19 +108,21 @@ def test_analysis_reads_the_live_study_database_like_the_export(server, played):
     assert len(surveys) == len(validate_surveys(exports["surveys"]))
 
 
-# The command's human policy, not the back end, is under test here: SQLite only (13 s).
+# The command's human policy and its processes, not the back end, are under test here: SQLite
+# only (15 s).
 @pytest.mark.parametrize("server", ["sqlite"], indirect=True)
-def test_corridor_simulate_plays_as_a_human_and_summarises(server, tmp_path, capsys):
+def test_corridor_simulate_plays_as_a_human_over_two_processes(server, tmp_path, capsys):
     out = tmp_path / "summary.json"
     code = corridor.main(
-        ["simulate", "--url", server.participant_link, "--participants", "2", "--policy",
-         "human", "--time-scale", "0", "--seed", "3", "--json", str(out)]
+        ["simulate", "--url", server.participant_link, "--participants", "3", "--policy",
+         "human", "--time-scale", "0", "--seed", "3", "--json", str(out), "--processes", "2"]
     )  # fmt: skip
     assert code == 0
     summary = json.loads(out.read_text())
-    assert summary["finished"] == 2 and summary["errors"] == 0
-    assert summary["rounds"] == 2 * (PRACTICE + 3 * ROUNDS)
-    assert "2 of 2 participants finished" in capsys.readouterr().out
+    assert summary["participants"] == summary["finished"] == 3 and summary["errors"] == 0
+    assert summary["rounds"] == 3 * (PRACTICE + 3 * ROUNDS)
+    assert len(summary["turn_latency_ms"]) == 3 and 0 < summary["client_cpu_share"] < 1
+    assert "3 of 3 participants finished" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import sqlite3
+import subprocess
+import sys
+import time
 
 from fastapi.testclient import TestClient
 
 from server.app import create_app
-from server.db import MIGRATIONS
+from server.db import MIGRATIONS, Checkpointer, WriterTurns, make_engine
 from server.deps import get_now
 from server.settings import Settings
 from tests.conftest import ADMIN_TOKEN
@@ -64,3 +67,38 @@ def test_alembic_upgrade_head_from_the_command_line(tmp_path):
     assert done.returncode == 0, done.stderr
     with sqlite3.connect(tmp_path / "cli.sqlite") as c:
         assert c.execute("select count(*) from alembic_version").fetchone() == (1,)
+
+
+def test_writers_in_two_processes_take_turns_on_a_lock_file(tmp_path):
+    """Two workers of one server on SQLite wait for each other without SQLite's sleeping busy
+    handler: a session in another process holds the database; one here waits until it ends."""
+    database = str(tmp_path / "study.sqlite")
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from server.db import WriterTurns\n"
+         f"with WriterTurns({database!r}):\n print('held', flush=True); time.sleep(0.6)"],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert holder.stdout.readline().strip() == "held"
+    start = time.monotonic()
+    with WriterTurns(database):
+        waited = time.monotonic() - start
+    holder.wait(10)
+    assert waited > 0.3, waited
+
+
+def test_the_log_is_checkpointed_by_a_thread_not_by_commits(tmp_path):
+    path = tmp_path / "study.sqlite"
+    engine = make_engine(f"sqlite:///{path}")
+    with engine.connect() as connection:
+        connection.exec_driver_sql("CREATE TABLE t (x TEXT)")
+        for _ in range(200):  # far past the 1000 pages at which a commit would checkpoint
+            connection.exec_driver_sql("INSERT INTO t VALUES (?)", (b"x" * 20000,))
+            connection.commit()
+        written_before = path.stat().st_size
+        checkpointer = Checkpointer(str(path), seconds=0.05)
+        checkpointer.start()
+        time.sleep(0.5)
+        checkpointer.stop()
+        assert written_before < 100_000  # nothing copied from the log by the commits
+        assert path.stat().st_size > 200 * 20000  # the thread copied it
+    engine.dispose()
