@@ -2,12 +2,15 @@
 
 Writes benchmarks/results/load.json and load.md. Run from the repository root:
 ``.venv/bin/python benchmarks/bench_load.py [--seconds 90] [--arrival-seconds 30]
-[--concurrency 25,100,250]``. The participants of a level arrive evenly over the first
-``--arrival-seconds`` (as a recruitment wave does, not all in one second), then all play.
-Each level gets a fresh server (SQLite file) with the default protocol (5 s turns, 2 s
-outcome); participants keep real-time reaction times (ex-Gaussian, mean ~0.7 s) and play from
-consent on. The bots run in one process beside the server on the same cores. Afterwards the
-export is checked against the bots' record: lost and duplicated turns must be 0.
+[--concurrency 25,100,250,500] [--workers 1] [--processes 2] [--db URL] [--before REF]``.
+The participants of a level arrive evenly over the first ``--arrival-seconds`` (as a
+recruitment wave does, not all in one second), then all play. Each level gets a fresh server
+(SQLite file, or a new PostgreSQL database on the cluster ``--db`` names) with the default
+protocol (5 s turns, 2 s outcome); participants keep real-time reaction times (ex-Gaussian,
+mean ~0.7 s) and play from consent on. The bots run in ``--processes`` processes beside the
+server on the same cores, and their own CPU share is recorded. Afterwards the export is checked
+against the bots' record: lost and duplicated turns must be 0. ``--before REF``: each level is
+run first with the server of commit REF, so that before and after come from one run.
 """
 
 from __future__ import annotations
@@ -16,9 +19,14 @@ import argparse
 import json
 import os
 import platform
+import sys
 import tempfile
 from datetime import UTC, datetime
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from harness import BUSY_LIMIT, checkout, wait_until_quiet
 
 from bots.check import check_export, read_csv
 from bots.driver import Simulation, policy_named, simulate
@@ -26,46 +34,56 @@ from bots.local import LocalServer
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
-#: The goal of the issue: p99 move latency under this at 100 participants.
-GOAL_P99_MS = 50.0
+#: The issue's goals: move p99 under these many ms at these many participants.
+GOALS_P99_MS = {100: 50.0, 250: 100.0, 500: 250.0}
 
 
-def run_level(
-    concurrency: int, seconds: float, database_url: str | None, arrival_seconds: float
-) -> dict:
-    load_before = os.getloadavg()[0]
-    with (
-        tempfile.TemporaryDirectory(prefix="corridor-load-") as tmp,
-        LocalServer(Path(tmp), {"name": "load"}, database_url) as server,
-    ):
-        sim = Simulation(
-            server.base_url,
-            server.study,
-            participants=concurrency,
-            policy=policy_named("non_te_one"),
-            concurrency=concurrency,
-            seed=concurrency,
-            time_scale=1.0,
-            max_seconds=seconds,
-            arrival_seconds=arrival_seconds,
-        )
-        records, tally = simulate(sim)
-        check = check_export(
-            records, read_csv(server.export("rounds")), read_csv(server.export("turns"))
-        )
+def new_database(url: str | None, name: str) -> str | None:
+    """A new database on the PostgreSQL server of ``url`` (None: the level's SQLite file)."""
+    if url is None:
+        return None
+    import psycopg
+
+    with psycopg.connect(url, autocommit=True) as db:
+        db.execute(f'DROP DATABASE IF EXISTS "{name}"')
+        db.execute(f'CREATE DATABASE "{name}"')
+    return url.rsplit("/", 1)[0] + "/" + name
+
+
+def run_level(args, concurrency: int, version: str, source: Path | None) -> dict:
+    machine = wait_until_quiet()
+    with tempfile.TemporaryDirectory(prefix="corridor-load-") as tmp:
+        url = new_database(args.db, f"load_{version}_{concurrency}")
+        with LocalServer(Path(tmp), {"name": "load"}, url, args.workers, source) as server:
+            sim = Simulation(
+                server.base_url,
+                server.study,
+                participants=concurrency,
+                policy=policy_named("non_te_one"),
+                concurrency=concurrency,
+                seed=concurrency,
+                time_scale=1.0,
+                max_seconds=args.seconds,
+                arrival_seconds=args.arrival_seconds,
+                processes=args.processes,
+            )
+            records, tally = simulate(sim)
+            check = check_export(
+                records, read_csv(server.export("rounds")), read_csv(server.export("turns"))
+            )
     summary = tally.summary()
     return {
+        "version": version,
         "concurrency": concurrency,
-        "seconds": seconds,
-        "arrival_seconds": arrival_seconds,
-        "load_average_before": load_before,
-        "backend": "sqlite" if database_url is None else database_url.split(":")[0],
+        **{f"machine_{k}": v for k, v in machine.items()},
         "moves": len(tally.latencies),
         "moves_per_second": len(tally.latencies) / summary["wall_seconds"],
         "requests_per_second": summary["requests_per_second"],
         "turn_latency_ms": summary["turn_latency_ms"],
         "server_time_ms": summary["server_time_ms"],
+        "client_cpu_share": summary["client_cpu_share"],
         "timeouts": summary["timeouts"],
+        "refused_late": summary["refused_late"],
         "errors": summary["errors"],
         "lost_turns": check.lost_turns,
         "duplicated_turns": check.duplicated_turns,
@@ -75,39 +93,48 @@ def run_level(
 
 
 def markdown(result: dict) -> str:
+    backend = result["backend"]
     lines = [
         "# Load: simulated participants against one server",
         "",
         f"Measured {result['measured_at']} on {result['machine']}; each level "
         f"{result['seconds']:.0f} s on loopback (arrivals spread over the first "
-        f"{result['arrival_seconds']:.0f} s), fresh SQLite database, default protocol, "
-        "real-time reaction times; bots and server share the cores. Goal: p99 < "
-        f"{GOAL_P99_MS:.0f} ms at 100 participants.",
+        f"{result['arrival_seconds']:.0f} s), a fresh {backend} database, "
+        f"{result['workers']} uvicorn worker(s), default protocol, real-time reaction times; "
+        f"the bots run in {result['processes']} process(es) on the same cores. Goals: move p99 "
+        + ", ".join(f"< {ms:.0f} ms at {c}" for c, ms in GOALS_P99_MS.items())
+        + " participants, no errors, no timeouts but the bots' own.",
         "",
-        "| participants | moves/s | requests/s | p50 (ms) | p95 (ms) | p99 (ms) | server p50 "
-        "| server p99 | timeouts | errors | lost turns | duplicated turns | turns checked "
-        "| load avg before |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| version | participants | moves/s | requests/s | p50 (ms) | p95 (ms) | p99 (ms) "
+        "| server p50 | server p95 | server p99 | timeouts (refused late) | errors "
+        "| lost / duplicated turns | turns checked | bots' CPU | load avg before "
+        "| others' CPU before |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result["levels"]:
         q, server = r["turn_latency_ms"], r["server_time_ms"]
         lines.append(
-            f"| {r['concurrency']} | {r['moves_per_second']:.1f} | "
+            f"| {r['version']} | {r['concurrency']} | {r['moves_per_second']:.1f} | "
             f"{r['requests_per_second']:.1f} | {q['p50']:.1f} | {q['p95']:.1f} | "
-            f"{q['p99']:.1f} | {server['p50']:.1f} | {server['p99']:.1f} | "
-            f"{r['timeouts']} | {r['errors']} | {r['lost_turns']} | "
-            f"{r['duplicated_turns']} | {r['turns_checked']} | {r['load_average_before']:.1f} |"
+            f"{q['p99']:.1f} | {server['p50']:.2f} | {server['p95']:.2f} | "
+            f"{server['p99']:.2f} | {r['timeouts']} ({r['refused_late']}) | {r['errors']} | "
+            f"{r['lost_turns']} / {r['duplicated_turns']} | {r['turns_checked']} | "
+            f"{r['client_cpu_share']:.0%} | {r['machine_load_average']:.1f} | "
+            f"{r['machine_others_busy']:.0%} |"
         )
     lines += [
         "",
-        "p50–p99: a move's latency as the bots see it (sent → answer read). Server p50/p99: "
+        "p50–p99: a move's latency as the bots see it (sent → answer read). Server p50–p99: "
         "the server's own time for the move (its Server-Timing header: from the request "
         "reaching the app to the answer), which leaves out queueing before the app, the "
-        "network and the bots' own event loop.",
+        "network and the bots' own event loop. Timeouts: turns the bots chose to leave (1 % "
+        "of turns) plus those they sent in time but the server had already timed out (refused "
+        "late). Bots' CPU: the share of the machine's cores the simulated participants used.",
         "",
-        f"Load average (1 min) at the end: {result['load_average']:.2f}. The machine is shared: a "
-        "load average above 2 before a level means other work took the cores, and the figures "
-        "of that level say more about the machine than about the server.",
+        "The machine is shared. Others' CPU: the share of the cores that other work took in "
+        "the 5 s before the level, niced work included (with the kernel's autogroups, niced "
+        "work of another session competes as any other); a level waits while it is above "
+        f"{BUSY_LIMIT:.0%}.",
         "",
     ]
     return "\n".join(lines)
@@ -116,30 +143,44 @@ def markdown(result: dict) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=90.0)
-    parser.add_argument("--concurrency", default="25,100,250")
-    parser.add_argument("--db", help="database URL (default: a SQLite file per level)")
+    parser.add_argument("--concurrency", default="25,100,250,500")
+    parser.add_argument("--db", help="a PostgreSQL server's URL (default: a SQLite file per "
+                        "level); each level gets a new database on it")  # fmt: skip
+    parser.add_argument("--workers", type=int, default=1, help="uvicorn workers (default 1)")
+    parser.add_argument("--processes", type=int, default=2,
+                        help="processes the bots are spread over (default 2)")  # fmt: skip
     parser.add_argument("--arrival-seconds", type=float, default=30.0,
                         help="arrivals spread evenly over this long (default 30)")  # fmt: skip
+    parser.add_argument("--before", metavar="REF",
+                        help="run each level with the server of this commit too")  # fmt: skip
+    parser.add_argument("--out", default="load", help="results file name (default load)")
     args = parser.parse_args()
     levels = [int(c) for c in args.concurrency.split(",")]
     if args.seconds <= 0 or args.seconds > 600 or any(not 1 <= c <= 1000 for c in levels):
         parser.error("--seconds must be in (0, 600] and each level in 1..1000")
+    versions = [("after", None)]
+    if args.before:
+        versions.insert(0, (f"before ({args.before})", checkout(args.before)))
     result = {
         "measured_at": datetime.now(UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()} x{os.cpu_count()}, Python {platform.python_version()}",
+        "backend": "PostgreSQL" if args.db else "SQLite",
+        "workers": args.workers,
+        "processes": args.processes,
         "seconds": args.seconds,
         "arrival_seconds": args.arrival_seconds,
         "levels": [],
     }
     for c in levels:
-        print(f"== {c} participants for {args.seconds:.0f} s", flush=True)
-        level = run_level(c, args.seconds, args.db, args.arrival_seconds)
-        print(json.dumps(level, default=float), flush=True)
-        result["levels"].append(level)
-    result["load_average"] = os.getloadavg()[0]
+        for version, source in versions:
+            print(f"== {version}: {c} participants for {args.seconds:.0f} s", flush=True)
+            level = run_level(args, c, version.split()[0], source)
+            level["version"] = version
+            print(json.dumps(level, default=float), flush=True)
+            result["levels"].append(level)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "load.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
-    (RESULTS / "load.md").write_text(markdown(result))
+    (RESULTS / f"{args.out}.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+    (RESULTS / f"{args.out}.md").write_text(markdown(result))
     print(markdown(result))
 
 

@@ -1,23 +1,25 @@
-"""Turn latency over real HTTP: move sent → result received, many participants at once.
+"""Turn latency and the server's time per move, over real HTTP, with many participants at once.
 
-Starts ``corridor serve`` (uvicorn, one process, SQLite file in WAL mode, the shipped opponents)
-and lets simulated participants play through the JSON API as the browser does. Two scenarios:
+Serves ``corridor serve`` (one uvicorn process, the shipped opponents) on SQLite (WAL) and on
+PostgreSQL (a throwaway cluster with PostgreSQL's durable defaults, and the same with
+``synchronous_commit=off``, which keeps a commit from waiting for the disk), and lets simulated
+participants play through the JSON API as the browser does:
 
-- ``saturation``: every participant sends its next move as soon as the last one returns;
-- ``paced``: more participants, each thinking 0.5–2.0 s per move, as people do within the
-  5 s turn.
+- ``saturation``: 32 participants, each sending its next move as soon as the last returns;
+- ``paced``: 50 participants thinking 0.5-2.0 s per move, as people do within the 5 s turn.
 
-Writes results/turn_latency.json and results/turn_latency.md.
+The server's own time per move is its ``Server-Timing`` header (request reaching the app to
+the answer). ``--before REF`` serves each configuration with commit REF's server too, in the
+same run. Writes results/turn_latency.json and results/turn_latency.md.
 """
 
 from __future__ import annotations
 
+import argparse
 import asyncio
 import json
 import os
 import platform
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -27,57 +29,33 @@ import httpx
 import numpy as np
 
 HERE = Path(__file__).parent
-BIN = Path(sys.executable).parent
-TOKEN = "bench-admin-token"
-ROUNDS = 20  # one block of 20 rounds = 100 moves per participant
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent))
+
+from harness import BUSY_LIMIT, checkout, wait_until_quiet  # noqa: E402
+
+from bots.local import LocalServer  # noqa: E402
+from tests.postgres import PostgresCluster, binaries  # noqa: E402
+
 SCENARIOS = {
-    "saturation": {"participants": 32, "think_s": (0.0, 0.0)},
-    "paced": {"participants": 50, "think_s": (0.5, 2.0)},
-    "paced-20": {"participants": 20, "think_s": (0.5, 2.0)},  # a typical recruitment wave
+    "saturation": {"participants": 32, "think_s": (0.0, 0.0), "moves": 100},
+    "paced": {"participants": 50, "think_s": (0.5, 2.0), "moves": 40},
+}
+#: The issue's goals for the server's time per move (Server-Timing p50), ms.
+GOALS_MS = {"sqlite": 1.5, "postgresql": 2.5}
+PROTOCOL = {
+    "name": "bench",
+    "blocks": {"rounds": 100},
+    "practice": {"rounds": 0},
+    "timing": {"outcome_seconds": 0.0, "turn_seconds": 30.0},
 }
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def _ms(header: str) -> float:
+    return float(header.split("dur=")[1])
 
 
-def start_server(folder: Path) -> tuple[subprocess.Popen, str]:
-    protocol = folder / "bench.json"
-    protocol.write_text(
-        json.dumps(
-            {
-                "name": "bench",
-                "blocks": {"rounds": ROUNDS},
-                "practice": {"rounds": 0},
-                "timing": {"outcome_seconds": 0.0, "turn_seconds": 30.0},
-            }
-        )
-    )
-    port = free_port()
-    process = subprocess.Popen(
-        [
-            *(str(BIN / "corridor"), "serve", "--port", str(port), "--protocol", str(protocol)),
-            *("--db", f"sqlite:///{folder / 'bench.sqlite'}"),
-        ],
-        cwd=folder,
-        env={**os.environ, "CORRIDOR_ADMIN_TOKEN": TOKEN, "CORRIDOR_ENROL_RATE_LIMIT": "100000"},
-        stdout=subprocess.DEVNULL,
-        stderr=open(folder / "server.log", "w"),  # noqa: SIM115 - lives as long as the server
-    )
-    base = f"http://127.0.0.1:{port}"
-    for _ in range(150):
-        try:
-            httpx.get(f"{base}/api/admin/studies", headers={"Authorization": f"Bearer {TOKEN}"})
-            return process, base
-        except httpx.HTTPError:
-            time.sleep(0.2)
-    process.kill()
-    raise RuntimeError("the server did not start")
-
-
-async def participant(client, code, think, rng, latencies):
+async def participant(client, code, scenario, rng, latencies, server_ms):
     r = await client.post(f"/api/studies/{code}/participants", json={"consent": True})
     headers = {"Authorization": f"Bearer {r.json()['token']}"}
     await client.post(
@@ -85,7 +63,8 @@ async def participant(client, code, think, rng, latencies):
     )
     await client.post("/api/participant/instructions", headers=headers)
     state = (await client.post("/api/game/start", headers=headers)).json()
-    while state["stage"] == "play":
+    think = scenario["think_s"]
+    for _ in range(scenario["moves"]):
         game = state["game"]
         if think[1]:
             await asyncio.sleep(rng.uniform(*think))
@@ -100,85 +79,123 @@ async def participant(client, code, think, rng, latencies):
         latencies.append(time.perf_counter() - t0)
         if r.status_code != 200:
             raise RuntimeError(f"move refused: {r.status_code} {r.text}")
+        server_ms.append(_ms(r.headers["server-timing"]))
         state = r.json()["state"]
 
 
-async def run(base: str, code: str, participants: int, think) -> dict:
+async def run(base: str, code: str, scenario: dict) -> dict:
     latencies: list[float] = []
-    limits = httpx.Limits(max_connections=participants + 10)
+    server_ms: list[float] = []
+    limits = httpx.Limits(max_connections=scenario["participants"] + 10)
     async with httpx.AsyncClient(base_url=base, limits=limits, timeout=60) as client:
         start = time.perf_counter()
         await asyncio.gather(
             *(
-                participant(client, code, think, np.random.default_rng(k), latencies)
-                for k in range(participants)
+                participant(client, code, scenario, np.random.default_rng(k), latencies, server_ms)
+                for k in range(scenario["participants"])
             )
         )
         wall = time.perf_counter() - start
-    ms = np.array(latencies) * 1e3
+    ms, server = np.array(latencies) * 1e3, np.array(server_ms)
     return {
-        "load_average_1min_after": round(os.getloadavg()[0], 2),
-        "participants": participants,
-        "think_s": list(think),
+        "participants": scenario["participants"],
+        "think_s": list(scenario["think_s"]),
         "moves": len(ms),
         "moves_per_s": round(len(ms) / wall, 1),
-        "p50_ms": round(float(np.percentile(ms, 50)), 2),
-        "p90_ms": round(float(np.percentile(ms, 90)), 2),
-        "p99_ms": round(float(np.percentile(ms, 99)), 2),
+        **{f"p{q}_ms": round(float(np.percentile(ms, q)), 2) for q in (50, 90, 99)},
         "max_ms": round(float(ms.max()), 2),
+        **{f"server_p{q}_ms": round(float(np.percentile(server, q)), 3) for q in (50, 90, 99)},
     }
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--before", metavar="REF", help="also serve commit REF, in this run")
+    parser.add_argument("--backends", default="sqlite,postgresql,postgresql-async")
+    args = parser.parse_args()
+    versions = [("after", None)]
+    if args.before:
+        versions.insert(0, (f"before ({args.before})", checkout(args.before)))
+    backends = args.backends.split(",")
+    cluster = None
+    if any(b.startswith("postgresql") for b in backends):
+        if binaries() is None:
+            sys.exit("PostgreSQL is not installed (make postgres)")
+        cluster = PostgresCluster(binaries(), durable=True).start()
     results = {
-        "what": "POST /api/game/moves latency seen by the client, HTTP on 127.0.0.1",
-        "server": "corridor serve: one uvicorn process, SQLite (WAL), shipped opponents",
+        "what": "POST /api/game/moves: latency seen by the client, and the server's own time "
+        "(Server-Timing), HTTP on 127.0.0.1",
+        "server": "corridor serve: one uvicorn process, shipped opponents",
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, "
         f"Python {platform.python_version()}",
-        "rounds_per_participant": ROUNDS,
-        "scenarios": {},
+        "runs": [],
     }
-    results["load_average_1min_before"] = round(os.getloadavg()[0], 2)
-    for name, scenario in SCENARIOS.items():
-        with tempfile.TemporaryDirectory() as folder:
-            process, base = start_server(Path(folder))
-            try:
-                admin = {"Authorization": f"Bearer {TOKEN}"}
-                code = httpx.get(f"{base}/api/admin/studies", headers=admin).json()[-1]["code"]
-                results["scenarios"][name] = asyncio.run(
-                    run(base, code, scenario["participants"], scenario["think_s"])
-                )
-            finally:
-                process.terminate()
-                process.wait(10)
-                log = (Path(folder) / "server.log").read_text()
-                if log.strip():
-                    print(log[-3000:], file=sys.stderr)
-        print(name, results["scenarios"][name], flush=True)
+    try:
+        for backend in backends:
+            for name, scenario in SCENARIOS.items():
+                for version, source in versions:
+                    machine = wait_until_quiet()
+                    with tempfile.TemporaryDirectory() as folder:
+                        url = None
+                        if backend == "postgresql":
+                            url = cluster.new_database()
+                        elif backend == "postgresql-async":
+                            url = cluster.new_database(synchronous_commit="off")
+                        with LocalServer(Path(folder), PROTOCOL, url, source=source) as server:
+                            row = asyncio.run(run(server.base_url, server.study, scenario))
+                    row.update(backend=backend, scenario=name, version=version, **machine)
+                    print(json.dumps(row), flush=True)
+                    results["runs"].append(row)
+    finally:
+        if cluster is not None:
+            cluster.stop()
     out = HERE / "results"
     out.mkdir(exist_ok=True)
     (out / "turn_latency.json").write_text(json.dumps(results, indent=2) + "\n")
+    (out / "turn_latency.md").write_text(markdown(results))
+    print(markdown(results))
+
+
+BACKENDS = {
+    "sqlite": "SQLite (WAL, synchronous=NORMAL)",
+    "postgresql": "PostgreSQL, durable defaults (a commit waits for its fsync)",
+    "postgresql-async": "PostgreSQL, synchronous_commit=off",
+}
+
+
+def markdown(results: dict) -> str:
     lines = [
-        "# Turn latency (move sent → result received)",
+        "# Turn latency and the server's time per move",
         "",
-        f"{results['what']}; {results['server']}; {results['machine']}.",
-        f"Each participant plays one block of {ROUNDS} rounds (100 moves).",
-        "",
-        "The machine is shared: the 1-minute load average before the run was "
-        f"{results['load_average_1min_before']} (on {os.cpu_count()} CPUs); figures from a busy "
-        "machine are worse than the server alone would give.",
-        "",
-        "| scenario | participants | think time (s) | moves | moves/s | p50 (ms) | p90 (ms) "
-        "| p99 (ms) | max (ms) | load after |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    for name, r in results["scenarios"].items():
-        lines.append(
-            f"| {name} | {r['participants']} | {r['think_s'][0]}–{r['think_s'][1]} | {r['moves']} "
-            f"| {r['moves_per_s']} | {r['p50_ms']} | {r['p90_ms']} | {r['p99_ms']} "
-            f"| {r['max_ms']} | {r['load_average_1min_after']} |"
+        f"{results['what']}; {results['server']}; {results['machine']}. Scenarios: "
+        + "; ".join(
+            f"{name}: {s['participants']} participants, {s['moves']} moves each, thinking "
+            f"{s['think_s'][0]}–{s['think_s'][1]} s"
+            for name, s in SCENARIOS.items()
         )
-    (out / "turn_latency.md").write_text("\n".join(lines) + "\n")
+        + ". Goals: server p50 ≤ "
+        + ", ".join(f"{ms} ms on {b}" for b, ms in GOALS_MS.items())
+        + ".",
+        "",
+        "| back end | scenario | version | moves/s | p50 (ms) | p90 (ms) | p99 (ms) | max (ms) "
+        "| server p50 (ms) | server p90 | server p99 | load avg | others' CPU |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in results["runs"]:
+        lines.append(
+            f"| {BACKENDS[r['backend']]} | {r['scenario']} | {r['version']} | "
+            f"{r['moves_per_s']} | {r['p50_ms']} | {r['p90_ms']} | {r['p99_ms']} | "
+            f"{r['max_ms']} | {r['server_p50_ms']} | {r['server_p90_ms']} | "
+            f"{r['server_p99_ms']} | {r['load_average']:.1f} | {r['others_busy']:.0%} |"
+        )
+    lines += [
+        "",
+        "Before and after alternate within the run, each on a fresh database. Others' CPU: "
+        "the share of the cores other work took in the 5 s before a run (niced work "
+        f"included); a run waits while it is above {BUSY_LIMIT:.0%}.",
+        "",
+    ]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,11 @@ def binaries() -> Path | None:
 
 
 class PostgresCluster:
-    def __init__(self, bin_dir: Path):
+    """``durable``: PostgreSQL's own defaults (each commit waits for its log to reach the disk),
+    for benchmarks; the tests' cluster does without fsync, which only slows them."""
+
+    def __init__(self, bin_dir: Path, durable: bool = False):
+        self.durable = durable
         self.bin = bin_dir
         self.folder = Path(tempfile.mkdtemp(prefix="corridor-pg-"))
         self.data = self.folder / "data"
@@ -51,11 +55,10 @@ class PostgresCluster:
     def start(self) -> PostgresCluster:
         self._run(str(self.bin / "initdb"), "-D", str(self.data), "-U", "postgres",
                   "--auth=trust", "-E", "UTF8", "--no-sync")  # fmt: skip
-        options = (
-            f"-p {self.port} -c listen_addresses=127.0.0.1 -k {self.folder} "
-            "-c fsync=off -c synchronous_commit=off -c full_page_writes=off "
-            "-c max_connections=200"
-        )
+        options = f"-p {self.port} -c listen_addresses=127.0.0.1 -k {self.folder} "
+        if not self.durable:
+            options += "-c fsync=off -c synchronous_commit=off -c full_page_writes=off "
+        options += "-c max_connections=200"
         self._run(str(self.bin / "pg_ctl"), "-D", str(self.data), "-o", options,
                   "-l", str(self.folder / "server.log"), "-w", "start")  # fmt: skip
         return self
@@ -63,14 +66,21 @@ class PostgresCluster:
     def url(self, database: str = "postgres") -> str:
         return f"postgresql://postgres@127.0.0.1:{self.port}/{database}"
 
-    def new_database(self) -> str:
-        """The URL of a new, empty database."""
+    def new_database(self, **settings: str) -> str:
+        """The URL of a new, empty database; ``settings`` are its own (``ALTER DATABASE SET``)."""
         import psycopg
 
         name = f"t{os.getpid()}_{next(self._names)}"
         with psycopg.connect(self.url(), autocommit=True) as connection:
             connection.execute(f'CREATE DATABASE "{name}"')
+            for key, value in settings.items():
+                connection.execute(f'ALTER DATABASE "{name}" SET {key} = {value}')
         return self.url(name)
+
+    @property
+    def pid(self) -> int:
+        """The postmaster's process (the server processes are its children)."""
+        return int((self.data / "postmaster.pid").read_text().split()[0])
 
     def stop(self) -> None:
         try:

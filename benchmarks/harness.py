@@ -1,0 +1,96 @@
+"""What the server benchmarks share: how busy others keep the machine, how much CPU a process
+tree used, and the code of an earlier commit to measure beside the working tree's.
+
+The machine is shared with other engineers' work. Besides the load average, each level records
+the share of the cores that others' work took just before it (from ``/proc/stat``), and waits
+while that is high. Niced work counts: with the kernel's autogroups (on here), ``nice`` orders
+processes only within one session, and another session's niced test run took a core from the
+server as readily as any other.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import subprocess
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: Wait before a level while others' work keeps more than this share of the cores busy.
+BUSY_LIMIT = float(os.environ.get("CORRIDOR_BENCH_BUSY_LIMIT", "0.25"))
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def _cpu_times() -> tuple[int, int]:
+    """(busy, total) jiffies over all cores since boot."""
+    fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    user, nice, system, _idle, _iowait, irq, softirq, steal = fields[:8]
+    return user + nice + system + irq + softirq + steal, sum(fields[:8])
+
+
+def others_busy(seconds: float = 5.0) -> float:
+    """The share of all cores that work kept busy over ``seconds`` (niced work included)."""
+    busy0, total0 = _cpu_times()
+    time.sleep(seconds)
+    busy1, total1 = _cpu_times()
+    return (busy1 - busy0) / max(1, total1 - total0)
+
+
+def wait_until_quiet(limit: float = BUSY_LIMIT, at_most: float = 300.0) -> dict:
+    """Wait (up to ``at_most`` s) until others' normal-priority work takes under ``limit`` of
+    the cores; what the machine was like then, to be recorded with the level."""
+    start = time.monotonic()
+    while True:
+        busy = others_busy()
+        if busy < limit or time.monotonic() - start > at_most:
+            return {
+                "load_average": os.getloadavg()[0],
+                "others_busy": busy,
+                "waited_seconds": time.monotonic() - start,
+            }
+        print(f"   others keep {busy:.0%} of the cores busy; waiting", flush=True)
+        time.sleep(10)
+
+
+def tree_cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` and its live descendants, plus what its
+    waited-for children used."""
+    children: dict[int, list[int]] = {}
+    stats: dict[int, list[str]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                text = (entry / "stat").read_text()
+            except OSError:
+                continue  # gone meanwhile
+            fields = text.rsplit(")", 1)[1].split()
+            stats[int(entry.name)] = fields
+            children.setdefault(int(fields[1]), []).append(int(entry.name))
+    total, todo = 0, [pid]
+    while todo:
+        current = todo.pop()
+        fields = stats.get(current)
+        if fields is None:
+            continue
+        # utime, stime, cutime, cstime are fields 14-17 of stat (11-14 after the name).
+        total += sum(int(v) for v in fields[11:15])
+        todo += children.get(current, [])
+    return total / CLOCK_TICKS
+
+
+def checkout(ref: str) -> Path:
+    """The files of commit ``ref`` in a new temporary folder (``git archive``), to serve from
+    (``bots.local.LocalServer(source=...)``) beside the working tree, in the same run."""
+    folder = Path(tempfile.mkdtemp(prefix=f"corridor-{ref[:12]}-"))
+    archive = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", "--format=tar", ref],
+        capture_output=True,
+        check=True,
+    ).stdout
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(folder, filter="data")
+    return folder
