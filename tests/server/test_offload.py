@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
@@ -33,8 +34,14 @@ async def collect(stream) -> bytes:
     return b"".join([chunk async for chunk in stream])
 
 
+def run(coroutine):
+    """On an event loop of its own thread (a browser test may have left one in this thread)."""
+    with ThreadPoolExecutor(1) as pool:
+        return pool.submit(asyncio.run, coroutine).result()
+
+
 def test_a_job_is_streamed_back_whole():
-    data = asyncio.run(collect(Jobs().stream(write_lines, 50_000)))
+    data = run(collect(Jobs().stream(write_lines, 50_000)))
     lines = data.decode().splitlines()
     assert len(lines) == 50_000 and lines[-1] == "line 49999"
 
@@ -42,23 +49,23 @@ def test_a_job_is_streamed_back_whole():
 def test_a_failing_job_cuts_the_answer_off():
     seen = []
 
-    async def run():
+    async def read():
         async for chunk in Jobs().stream(fail_halfway):
             seen.append(chunk)
 
     with pytest.raises(JobFailed, match="fail_halfway"):
-        asyncio.run(run())
+        run(read())
     assert b"".join(seen) == b"some rows\n"
 
 
 def test_a_job_runs_niced_and_dies_with_its_client():
-    async def run():
+    async def read_one():
         stream = Jobs().stream(report_and_wait)
         first = await anext(stream)
         await stream.aclose()  # the client went away
         return first
 
-    pid, niceness = (int(v) for v in asyncio.run(run()).split())
-    assert niceness == os.nice(0) + NICENESS
+    pid, niceness = (int(v) for v in run(read_one()).split())
+    assert niceness == min(os.nice(0) + NICENESS, 19)  # 19 is as low as it goes
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)
