@@ -1,41 +1,55 @@
 // The only way the browser talks to the server: the JSON API under /api.
 
+// `transient`: the request got no usable answer even after the retries (no answer, or one of the
+// statuses retried); sent again later, it may well succeed.
 export class ApiError extends Error {
-  constructor(status, detail) {
+  constructor(status, detail, transient = false) {
     super(detail);
     this.status = status;
+    this.transient = transient;
   }
 }
 
-// Answers that mean "the server is not there right now" (a restart, a proxy without upstream).
-const UNAVAILABLE = new Set([502, 503, 504]);
+// Answers that mean "ask again in a moment": too many requests, a server error, or the server
+// not there right now (a restart, a proxy without upstream). Status 0 stands for no answer.
+const RETRIED = new Set([429, 500, 502, 503, 504]);
+// An enrolment refused for too many enrolments from one address is not retried: it lasts.
+const RETRIED_ENROLMENT = new Set([500, 502, 503, 504]);
 const sleep = (ms) => new Promise((resolve) => { setTimeout(resolve, ms); });
 
-// Every request but enrolment is safe to send again: the server treats a repeated move as the
-// same move, and a repeated page answer as a conflict the caller resolves by reloading state.
-// So a request that gets no answer is retried, unchanged, with backoff, for up to `retryMs`,
-// and `onConnection(false)` / `onConnection(true)` tell the page it was lost and is back.
+// A fresh id for one consent click, sent unchanged with every retry of that enrolment so that
+// the server enrols once. crypto.randomUUID exists only on HTTPS pages; getRandomValues always.
+export function newRequestId() {
+  const bytes = crypto.getRandomValues(new Uint8Array(16));
+  return Array.from(bytes, (b) => b.toString(16).padStart(2, "0")).join("");
+}
+
+// Every request is safe to send again: the server treats a repeated move as the same move, a
+// repeated enrolment (same request id) as the same enrolment, and a repeated page answer as a
+// conflict the caller resolves by reloading state. So a request that gets no answer, or one of
+// RETRIED, is sent again, unchanged, with backoff, for up to `retryMs`; `onWaiting(status)`
+// tells the page why it waits (0: no answer), and `onWaiting(null)` that the server answered.
 export class Api {
   constructor({
     base = "", token = null, fetchFn = (...a) => fetch(...a), retryMs = 120000,
-    onConnection = () => {},
+    onWaiting = () => {},
   } = {}) {
     this.base = base;
     this.token = token;
     this.fetchFn = fetchFn;
     this.retryMs = retryMs;
-    this.onConnection = onConnection;
-    this.lost = false;
+    this.onWaiting = onWaiting;
+    this.waiting = null;
   }
 
-  setLost(lost) {
-    if (lost !== this.lost) {
-      this.lost = lost;
-      this.onConnection(!lost);
+  setWaiting(status) {
+    if (status !== this.waiting) {
+      this.waiting = status;
+      this.onWaiting(status);
     }
   }
 
-  async request(method, path, body, { retry = true } = {}) {
+  async request(method, path, body, { retried = RETRIED } = {}) {
     const headers = { Accept: "application/json" };
     if (body !== undefined) headers["Content-Type"] = "application/json";
     if (this.token) headers.Authorization = `Bearer ${this.token}`;
@@ -48,13 +62,13 @@ export class Api {
       } catch (error) {
         response = null;
       }
-      const unanswered = response === null || UNAVAILABLE.has(response.status);
-      if (!unanswered || !retry || Date.now() > giveUp) break;
-      this.setLost(true);
+      const status = response === null ? 0 : response.status;
+      if ((status !== 0 && !retried.has(status)) || Date.now() > giveUp) break;
+      this.setWaiting(status);
       await sleep(Math.min(250 * 2 ** attempt, 2000));
     }
-    if (response === null) throw new ApiError(0, "The connection to the server was lost.");
-    this.setLost(false);
+    this.setWaiting(null);
+    if (response === null) throw new ApiError(0, "The connection to the server was lost.", true);
     const text = await response.text();
     let data = null;
     try {
@@ -62,17 +76,20 @@ export class Api {
     } catch {
       data = { detail: response.statusText };
     }
-    if (!response.ok) throw new ApiError(response.status, data?.detail ?? response.statusText);
+    if (!response.ok) {
+      const { status } = response;
+      throw new ApiError(status, data?.detail ?? response.statusText, retried.has(status));
+    }
     return data;
   }
 
   study(code) { return this.request("GET", `/api/studies/${encodeURIComponent(code)}`); }
-  enroll(code, urlParams) {
-    // Not retried: a repeat would enrol the participant twice.
+  enroll(code, urlParams, requestId) {
     return this.request("POST", `/api/studies/${encodeURIComponent(code)}/participants`, {
       consent: true,
       url_params: urlParams,
-    }, { retry: false });
+      request_id: requestId,
+    }, { retried: RETRIED_ENROLMENT });
   }
   state() { return this.request("GET", "/api/participant"); }
   demographics(age, gender) {

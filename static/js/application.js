@@ -1,7 +1,16 @@
 // The one wiring point: hands the game its input, renderer and the API, and walks the
 // participant through the pages in the order the server's stage says.
+//
+// Every failed request ends where the participant can act (ApiError.status):
+// - 401, the server no longer knows the token (withdrawn, or another database): a page saying
+//   the participation has ended; nothing is sent after it.
+// - 409, the state moved on (another tab, a turn that timed out): the state is read again and
+//   the participant carries on where the server says they are.
+// - another 4xx, the server refused what was sent: the same, and the page says why.
+// - transient (no answer, 429, 5xx) even after api.js's retries: a page to try again, or in the
+//   game a note while the state is read again; the game's clock runs on at the server.
 
-import { Api, ApiError } from "./api.js";
+import { Api, ApiError, newRequestId } from "./api.js";
 import { Game } from "./game.js";
 import { bindInput } from "./input.js";
 import * as pages from "./pages.js";
@@ -15,8 +24,12 @@ const params = new URLSearchParams(window.location.search);
 const code = params.get("study");
 const connection = document.querySelector("[data-connection]");
 const api = new Api({
-  onConnection: (up) => {
-    connection.hidden = up;
+  onWaiting: (status) => {
+    connection.hidden = status === null;
+    if (status === null) return;
+    connection.textContent = status === 429 || status === 500
+      ? "The server is busy. Trying again… What you did so far is saved."
+      : "Connection lost. Reconnecting… What you did so far is saved.";
   },
 });
 const tokens = new TokenStore(window.localStorage, code);
@@ -26,62 +39,108 @@ function urlParams() {
   return Object.fromEntries([...params].filter(([key]) => key !== "study"));
 }
 
+// A failed request in plain words, for the participant.
+function explain(error) {
+  if (error.status === 0) return "The connection to the server was lost.";
+  if (error.transient) return "The server is busy or has a problem.";
+  return `The server did not accept this: ${pages.sentence(error.message)}`;
+}
+
+// Sends a request until it is answered: when api.js's retries end without an answer, a page
+// says so, and the participant's "Try again" sends the same request again.
+async function persist(request) {
+  for (;;) {
+    try {
+      return await request();
+    } catch (error) {
+      if (!error.transient) throw error;
+      await pages.unanswered(page, explain(error));
+    }
+  }
+}
+
 async function main() {
   if (!code) return pages.message(page, "No study", "This link does not name a study.");
-  const study = await api.study(code);
+  let study;
+  try {
+    study = await persist(() => api.study(code));
+  } catch (error) {
+    if (error.status !== 404) throw error;
+    return pages.message(page, "No such study", pages.sentence(error.message));
+  }
   document.title = study.title;
   api.token = tokens.get();
   let state = null;
-  if (api.token) {
+  if (!api.token) {
+    state = await enrol(study);
+    if (!state) return;
+  }
+  let note = null;
+  for (;;) {
     try {
-      state = await api.state();
+      state ??= await persist(() => api.state());
+      if (state.stage === "complete") return pages.complete(page, state);
+      state = await stage(study, state, note);
+      note = null;
     } catch (error) {
-      if (error.status !== 401) throw error;
-      tokens.clear();
-      api.token = null;
+      if (error.status === 401) {
+        tokens.clear();
+        return pages.ended(page);
+      }
+      if (!(error instanceof ApiError) || state === null) throw error; // not even state reads
+      state = null;
+      note = error.status === 409 ? null : explain(error);
     }
   }
-  if (!state) {
-    if (!(await pages.consent(page, study))) return pages.declined(page);
-    const enrolled = await api.enroll(code, urlParams());
+}
+
+// Consent, then enrolment. One request id per consent click, sent with every retry, so the
+// server enrols once however often the answer is lost. Returns the state, or null when the
+// person declines or the server refuses them (the page then says why).
+async function enrol(study) {
+  if (!(await pages.consent(page, study))) {
+    pages.declined(page);
+    return null;
+  }
+  const requestId = newRequestId();
+  try {
+    const enrolled = await persist(() => api.enroll(code, urlParams(), requestId));
     tokens.set(enrolled.token);
     api.token = enrolled.token;
-    state = enrolled.state;
-  }
-  for (;;) {
-    if (state.stage === "demographics") {
-      const d = await pages.demographics(page, study);
-      state = await retrying(() => api.demographics(d.age, d.gender));
-    } else if (state.stage === "instructions") {
-      await pages.instructions(page, study);
-      state = await retrying(() => api.instructions());
-    } else if (state.stage === "play") {
-      state = await play(study, state);
-    } else if (state.stage === "survey") {
-      const responses = await pages.survey(page, study, state.block);
-      state = await retrying(() => api.survey(state.block, responses));
-    } else if (state.stage === "debrief") {
-      await pages.debrief(page, study);
-      state = await retrying(() => api.debrief());
-    } else {
-      return pages.complete(page, state);
-    }
-  }
-}
-
-// A stage's request that fails because the stage moved on (another tab) reloads the state.
-async function retrying(request) {
-  try {
-    return await request();
+    return enrolled.state;
   } catch (error) {
-    if (error.status === 409) return api.state();
-    throw error;
+    if (!(error instanceof ApiError)) throw error;
+    const title = error.status === 429 ? "Please try again later"
+      : error.status === 409 ? "You cannot take part now" : "This study link does not work";
+    pages.refused(page, title, error.message);
+    return null;
   }
 }
 
-function showOverlay(html, buttonLabel) {
+// One stage's page and its answer to the server; returns the participant's next state.
+// `note`: why the page is shown again.
+async function stage(study, state, note) {
+  if (state.stage === "demographics") {
+    const d = await pages.demographics(page, study, note);
+    return persist(() => api.demographics(d.age, d.gender));
+  }
+  if (state.stage === "instructions") {
+    await pages.instructions(page, study, note);
+    return persist(() => api.instructions());
+  }
+  if (state.stage === "play") return play(study, state, note);
+  if (state.stage === "survey") {
+    const responses = await pages.survey(page, study, state.block, note);
+    return persist(() => api.survey(state.block, responses));
+  }
+  await pages.debrief(page, study, note);
+  return persist(() => api.debrief());
+}
+
+function showOverlay(html, buttonLabel, note) {
   overlay.hidden = false;
   overlay.innerHTML = `<div class="card">${html}
+    ${note ? `<p class="note" role="alert">${pages.escape(note)}</p>` : ""}
     <button type="button" data-test="overlay-button">${buttonLabel}</button></div>`;
   const button = overlay.querySelector("button");
   button.focus();
@@ -103,7 +162,8 @@ function showOverlay(html, buttonLabel) {
 }
 
 // Plays the current block until the stage or block changes; returns the new participant state.
-async function play(study, state) {
+// Rejects with the ApiError of a 401 (the caller says the participation has ended).
+async function play(study, state, note) {
   page.hidden = true;
   screen.hidden = false;
   const renderer = screen.renderer ?? (screen.renderer = new GameRenderer(screen));
@@ -111,8 +171,13 @@ async function play(study, state) {
   const block = state.block;
   let timer = null;
   let frame = null;
+  let over = false;
   let finish;
-  const finished = new Promise((resolve) => { finish = resolve; });
+  let fail;
+  const finished = new Promise((resolve, reject) => {
+    finish = resolve;
+    fail = reject;
+  });
 
   const draw = () => {
     const view = game.view(now());
@@ -124,31 +189,48 @@ async function play(study, state) {
     const wait = game.refreshIn(now());
     if (wait !== null) timer = setTimeout(refresh, wait + 50);
   };
-  const accept = async (next) => {
+  // Shows the server's state, and asks the participant where the game waits for them.
+  // `problem`: what went wrong with the last request, shown until the next state arrives.
+  const accept = async (next, problem = null) => {
+    if (over) return undefined;
     if (next.stage !== "play" || next.block !== block) return finish(next);
-    game.load(next.game, now());
+    game.load(next.game, now(), problem);
     if (next.game.status === "ready") {
       const text = block === 0 ? study.instructions.split(/\n\s*\n/).at(-1)
         : block === 1 && study.practice_rounds ? study.practice_done : study.block_start;
-      await showOverlay(`<p>${pages.escape(text)}</p>`, block === 0 ? "Start practice" : "Start");
-      overlay.hidden = true;
-      return accept(await retrying(() => api.start()));
+      return ask(text, block === 0 ? "Start practice" : "Start", problem, () => api.start());
     }
     if (next.game.status === "paused") {
-      await showOverlay(`<p>${pages.escape(study.idle_prompt)}</p>`, "I am still here");
-      overlay.hidden = true;
-      return accept(await retrying(() => api.resume()));
+      return ask(study.idle_prompt, "I am still here", problem, () => api.resume());
     }
     overlay.hidden = true;
-    schedule();
+    return schedule();
   };
-  const refresh = async () => {
+  const ask = async (text, label, problem, request) => {
+    await showOverlay(`<p>${pages.escape(text)}</p>`, label, problem);
+    overlay.hidden = true;
+    return over ? undefined : accept(await request());
+  };
+  // Any failed request: a 401 ends play; anything else reads the state again, saying what went
+  // wrong unless the state merely moved on (409). The turn's keys work again.
+  const recover = (error) => {
+    if (!(error instanceof ApiError) || error.status === 401) return fail(error);
+    game.moveFailed();
+    return refresh(error.status === 409 ? null : explain(error));
+  };
+  const refresh = async (problem = null) => {
+    clearTimeout(timer);
+    if (over) return undefined;
+    let next;
     try {
-      await accept(await api.state());
+      next = await api.state();
     } catch (error) {
-      game.problem = `${error.message} Trying again…`; // the server's clock runs on meanwhile
-      timer = setTimeout(refresh, 2000);
+      if (!(error instanceof ApiError) || error.status === 401) return fail(error);
+      game.problem = `${explain(error)} Trying again…`; // the server's clock runs on meanwhile
+      timer = setTimeout(() => refresh(problem), 2000);
+      return undefined;
     }
+    return accept(next, problem).catch(recover);
   };
   const unbind = bindInput(screen, async (action) => {
     const move = game.beginMove(action, now());
@@ -159,21 +241,22 @@ async function play(study, state) {
       game.applyResult(result, now());
       await accept(result.state);
     } catch (error) {
-      if (!(error instanceof ApiError) || error.status === 0 || error.status === 409) {
-        return refresh(); // timed out meanwhile, or the connection dropped: ask for the truth
-      }
-      throw error;
+      await recover(error);
     }
   });
 
   draw();
-  await accept(state);
-  const next = await finished;
-  unbind();
-  clearTimeout(timer);
-  cancelAnimationFrame(frame);
-  screen.hidden = true;
-  return next;
+  accept(state, note).catch(recover);
+  try {
+    return await finished;
+  } finally {
+    over = true;
+    unbind();
+    clearTimeout(timer);
+    cancelAnimationFrame(frame);
+    overlay.hidden = true;
+    screen.hidden = true;
+  }
 }
 
 main().catch((error) => {

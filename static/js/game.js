@@ -19,11 +19,19 @@ export class Game {
     this.problem = null; // e.g. the connection is lost; shown until the server answers again
   }
 
-  load(view, now) {
+  // `problem`: what went wrong with the request before this view, if anything.
+  load(view, now, problem = null) {
     this.server = view;
     this.receivedAt = now;
     this.pending = null;
-    this.problem = null;
+    this.problem = problem;
+  }
+
+  // The move sent got no result (refused, or no answer): if the server still has the turn open,
+  // the participant may move again.
+  moveFailed() {
+    this.pending = null;
+    this.sentTurn = null;
   }
 
   turnKey() {

@@ -13,9 +13,17 @@ export function escape(text) {
     ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
 }
 
-function show(root, html) {
+// A server's message ("too many moves: at most 600 in 60 s") as a sentence for the page.
+export function sentence(text) {
+  const s = String(text).trim();
+  return s.charAt(0).toUpperCase() + s.slice(1) + (/[.!?]$/.test(s) ? "" : ".");
+}
+
+// `note`: why the page is shown again (the server refused the last answer), above the page.
+function show(root, html, note = null) {
   root.hidden = false;
-  root.innerHTML = html;
+  root.innerHTML = (note ? `<p class="note" role="alert" data-test="note">${escape(note)}</p>` : "")
+    + html;
   const first = root.querySelector("input, select, button");
   if (first) first.focus();
 }
@@ -47,7 +55,7 @@ export function declined(root) {
     You may close this page.</p>`);
 }
 
-export async function demographics(root, study) {
+export async function demographics(root, study, note) {
   const options = study.genders.map((g) => `<option>${escape(g)}</option>`).join("");
   show(root, `<h2>About you</h2>
     <form class="fields">
@@ -56,21 +64,21 @@ export async function demographics(root, study) {
       <label>Gender <select name="gender" required><option value="">Choose…</option>
         ${options}</select></label>
       <div class="actions"><button type="submit">Continue</button></div>
-    </form>`);
+    </form>`, note);
   await submitted(root);
   const form = root.querySelector("form");
   return { age: Number(form.age.value), gender: form.gender.value };
 }
 
-export async function instructions(root, study) {
+export async function instructions(root, study, note) {
   show(root, `<h2>How to play</h2>${paragraphs(study.instructions)}
     <div class="legend"><span class="tile you">▲<small>You</small></span> blue, bottom
       <span class="tile opponent">▼<small>Opponent</small></span> purple, top</div>
-    <form class="actions"><button type="submit">${study.practice_rounds ? "Start the practice" : "Start"}</button></form>`);
+    <form class="actions"><button type="submit">${study.practice_rounds ? "Start the practice" : "Start"}</button></form>`, note);
   await submitted(root);
 }
 
-export async function survey(root, study, block) {
+export async function survey(root, study, block, note) {
   const scale = [1, 2, 3, 4, 5];
   const items = study.survey_items.map((item) => `
     <fieldset class="likert" data-item="${item.key}">
@@ -84,15 +92,15 @@ export async function survey(root, study, block) {
     </fieldset>`).join("");
   show(root, `<h2>About opponent ${block} of ${study.blocks}</h2>
     <p>Please rate how much you agree with each statement about the opponent you just played.</p>
-    <form>${items}<div class="actions"><button type="submit">Continue</button></div></form>`);
+    <form>${items}<div class="actions"><button type="submit">Continue</button></div></form>`, note);
   await submitted(root);
   const form = root.querySelector("form");
   return Object.fromEntries(study.survey_items.map((i) => [i.key, Number(form[i.key].value)]));
 }
 
-export async function debrief(root, study) {
+export async function debrief(root, study, note) {
   show(root, `<h2>Debrief</h2>${paragraphs(study.debrief)}
-    <form class="actions"><button type="submit">Finish</button></form>`);
+    <form class="actions"><button type="submit">Finish</button></form>`, note);
   await submitted(root);
 }
 
@@ -108,4 +116,27 @@ export function complete(root, state) {
 
 export function message(root, title, text) {
   show(root, `<h2>${escape(title)}</h2><p>${escape(text)}</p>`);
+}
+
+// The server no longer knows this participant's token: withdrawn (or another study database).
+export function ended(root) {
+  show(root, `<h2 data-test="ended">Your participation has ended</h2>
+    <p>Your participation in this study was withdrawn, and nothing more is recorded. If you did
+    not ask for this, please contact the researchers.</p>
+    <p>You may close this page.</p>`);
+}
+
+// The server refused to enrol the participant, and says why (`detail`).
+export function refused(root, title, detail) {
+  show(root, `<h2 data-test="refused">${escape(title)}</h2><p>${escape(sentence(detail))}</p>
+    <p>You may close this page.</p>`);
+}
+
+// No usable answer from the server, even after retrying: resolves when the participant asks to
+// try again (the caller then sends the same request again).
+export async function unanswered(root, text) {
+  show(root, `<h2 data-test="unanswered">The study server did not answer</h2>
+    <p>${escape(text)} What you have done so far is kept; please try again in a moment.</p>
+    <form class="actions"><button type="submit" data-test="try-again">Try again</button></form>`);
+  await submitted(root);
 }
