@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -102,3 +103,23 @@ def enter_study(page: Page, base: str, study: str, age: str, gender: str, query:
     page.keyboard.press("Enter")
     expect(page.locator("h2")).to_have_text("How to play")
     page.keyboard.press("Enter")
+
+
+class Shots:
+    """Screenshots to look at: in the test's folder, and also in ``--screenshots`` if given."""
+
+    def __init__(self, folder: Path, extra: str | None):
+        self.folder, self.extra = folder, Path(extra) if extra else None
+
+    def take(self, page: Page, name: str) -> Path:
+        path = self.folder / f"{name}.png"
+        page.screenshot(path=path, full_page=True)
+        if self.extra:
+            self.extra.mkdir(parents=True, exist_ok=True)
+            shutil.copy(path, self.extra / path.name)
+        return path
+
+
+@pytest.fixture
+def shots(tmp_path, request):
+    return Shots(tmp_path, request.config.getoption("--screenshots"))

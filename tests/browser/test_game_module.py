@@ -47,11 +47,13 @@ def page_on_server(page: Page, short_server):
 
 
 def test_a_move_names_the_open_turn_and_only_one_is_sent(page_on_server):
-    move, again, waiting = run(
+    move, again, waiting, retry = run(
         page_on_server,
         """game.load(view, 1000);
            const move = game.beginMove('right', 1500);
-           return [move, game.beginMove('left', 1600), game.view(1600).waiting];""",
+           const state = [move, game.beginMove('left', 1600), game.view(1600).waiting];
+           game.moveFailed();  // refused or unanswered: the turn may be played again
+           return [...state, game.beginMove('left', 1700)?.action];""",
     )
     assert move == {
         "block": 1,
@@ -61,6 +63,7 @@ def test_a_move_names_the_open_turn_and_only_one_is_sent(page_on_server):
         "client_reaction_ms": 1500,  # 1 s had passed before the view arrived, 0.5 s since
     }
     assert again is None and waiting is True
+    assert retry == "left"
 
 
 def test_the_countdown_runs_from_the_time_the_server_gave(page_on_server):

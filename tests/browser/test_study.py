@@ -5,37 +5,17 @@ from __future__ import annotations
 
 import csv
 import io
-import shutil
 import sqlite3
-from pathlib import Path
 
 import pytest
 from playwright.sync_api import Page, expect
 
-from tests.browser.conftest import enter_study
+from tests.browser.conftest import Shots, enter_study
 from tests.conftest import ADMIN_TOKEN
 
 pytestmark = pytest.mark.browser
 
 KEYS = ["ArrowLeft", "ArrowUp", "ArrowRight"]
-
-
-class Shots:
-    def __init__(self, folder: Path, extra: str | None):
-        self.folder, self.extra = folder, Path(extra) if extra else None
-
-    def take(self, page: Page, name: str) -> Path:
-        path = self.folder / f"{name}.png"
-        page.screenshot(path=path, full_page=True)
-        if self.extra:
-            self.extra.mkdir(parents=True, exist_ok=True)
-            shutil.copy(path, self.extra / path.name)
-        return path
-
-
-@pytest.fixture
-def shots(tmp_path, request):
-    return Shots(tmp_path, request.config.getoption("--screenshots"))
 
 
 def play_block(
