@@ -111,7 +111,7 @@ async function enrol(study) {
   } catch (error) {
     if (!(error instanceof ApiError)) throw error;
     const title = error.status === 429 ? "Please try again later"
-      : error.status === 409 ? "You cannot take part now" : "This study link does not work";
+      : error.status === 409 ? "You cannot take part" : "This study link does not work";
     pages.refused(page, title, error.message);
     return null;
   }

@@ -73,19 +73,35 @@ def token(page: Page, study: str) -> str | None:
 def test_a_refused_enrolment_says_why_and_a_lost_answer_enrols_once(page: Page, server, shots):
     s = server
     link = f"{s.base}/?study={s.study}"
-    for status, title, detail in (
-        (409, "You cannot take part now", "the study is not taking participants now"),
-        (429, "Please try again later", "too many enrolments from this address; try later"),
-    ):
-        refusal = Inject(page, "**/participants", status, detail)
-        page.goto(link)
+    enrolments = []
+    page.on("request", lambda r: enrolments.append(r) if r.url.endswith("/participants") else None)
+    refused = page.locator("[data-test=refused]")
+
+    # This recruitment id was withdrawn: the server refuses (409) and says why.
+    gone = {"consent": True, "url_params": {"PROLIFIC_PID": "withdrawn-1"}}
+    enrolled = s.admin.post(f"/api/studies/{s.study}/participants", json=gone).json()
+    pid = enrolled["state"]["participant_id"]
+    withdrawal = s.admin.request(
+        "DELETE", f"/api/admin/studies/{s.study}/participants/{pid}", json={"reason": "asked"}
+    )
+    assert withdrawal.status_code == 200, withdrawal.text
+    page.goto(f"{link}&PROLIFIC_PID=withdrawn-1")
+    with page.expect_response("**/participants") as answer:
         page.click("[data-test=agree]")
-        expect(page.locator("[data-test=refused]")).to_have_text(title)
-        expect(page.locator("#page")).to_contain_text(detail[0].upper() + detail[1:] + ".")
-        assert refusal.answered == 1, "a refusal is not retried"
-        refusal.remove()
-        if status == 409:
-            shots.take(page, "enrolment-refused")
+    assert answer.value.status == 409
+    expect(refused).to_have_text("You cannot take part")
+    expect(page.locator("#page")).to_contain_text(answer.value.json()["detail"])
+    shots.take(page, "enrolment-refused")
+
+    # Too many enrolments from one address (injected: the limit is 30 a minute).
+    detail = "Too many sign-ups from your network. Please wait a minute and reload the page."
+    too_many = Inject(page, "**/participants", 429, detail)
+    page.goto(link)
+    page.click("[data-test=agree]")
+    expect(refused).to_have_text("Please try again later")
+    expect(page.locator("#page")).to_contain_text(detail)
+    too_many.remove()
+    assert len(enrolments) == 2, "a refused enrolment is not sent again"
     assert token(page, s.study) is None
 
     sent = []
@@ -99,7 +115,9 @@ def test_a_refused_enrolment_says_why_and_a_lost_answer_enrols_once(page: Page, 
             route.continue_()
 
     page.route("**/participants", answer_lost)
-    page.goto(f"{link}&PROLIFIC_PID=lost-answer")
+    # Not the recruitment id (PROLIFIC_PID), which names the person: only the request id may
+    # tell the server that the second request repeats the first.
+    page.goto(f"{link}&SOURCE=lost-answer")
     page.click("[data-test=agree]")
     expect(page.locator("h2")).to_have_text("About you")
     page.unroute("**/participants", answer_lost)
