@@ -36,6 +36,15 @@ def server(tmp_path_factory):
     server.stop()
 
 
+@pytest.fixture(autouse=True)
+def patient_expect():
+    """On a loaded machine the route handlers behind these checks ran seconds late (one check
+    in ten timed out at the default 5 s with load 14 on two cores): wait up to 20 s."""
+    expect.set_options(timeout=20_000)
+    yield
+    expect.set_options(timeout=5_000)  # Playwright's default, for the other test files
+
+
 class Inject:
     """Answers the page's requests to ``url`` with ``status`` (once, or until released), and
     lets the others through; ``bodies`` keeps what the page sent."""
