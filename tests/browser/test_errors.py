@@ -38,8 +38,8 @@ def server(tmp_path_factory):
 
 @pytest.fixture(autouse=True)
 def patient_expect():
-    """On a loaded machine the route handlers behind these checks ran seconds late (one check
-    in ten timed out at the default 5 s with load 14 on two cores): wait up to 20 s."""
+    """At load 14 on two cores, 2 runs in 20 timed out at Playwright's default 5 s (most likely
+    a route handler answering late): wait up to 20 s."""
     expect.set_options(timeout=20_000)
     yield
     expect.set_options(timeout=5_000)  # Playwright's default, for the other test files
