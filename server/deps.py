@@ -64,7 +64,11 @@ async def get_token(authorization: Annotated[str | None, Header()] = None) -> st
 
 async def require_admin(request: Request, authorization: Annotated[str | None, Header()] = None):
     token = _bearer(authorization)
-    if not token or not hmac.compare_digest(token, request.app.state.admin_token):
+    # As bytes: compare_digest refuses str with non-ASCII characters. Header values arrive
+    # decoded as Latin-1, so that gives back the bytes sent; the token is UTF-8.
+    if not token or not hmac.compare_digest(
+        token.encode("latin-1"), request.app.state.admin_token.encode()
+    ):
         raise Unauthorized("experimenter token missing or wrong (Authorization: Bearer <token>)")
 
 

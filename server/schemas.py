@@ -9,7 +9,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+
+from study_protocol.schema import MAX_ROUNDS, OPPONENT_TYPES
 
 Action = Literal["left", "straight", "right"]
 Objective = Literal["pass", "meet"]
@@ -68,8 +70,15 @@ class Demographics(BaseModel):
     gender: Annotated[str, Field(min_length=1, max_length=64)]
 
 
+#: Block and round numbers as far as any valid protocol goes (0 is practice; a block has
+#: 1..MAX_ROUNDS rounds); larger ones are a 422, not a query that overflows the database.
+StudyBlock = Annotated[int, Field(ge=1, le=len(OPPONENT_TYPES))]
+AnyBlock = Annotated[int, Field(ge=0, le=len(OPPONENT_TYPES))]
+RoundNumber = Annotated[int, Field(ge=1, le=MAX_ROUNDS)]
+
+
 class SurveySubmit(BaseModel):
-    block: int = Field(description="Position of the block the answers are about (1..3).")
+    block: StudyBlock = Field(description="Position of the block the answers are about (1..3).")
     responses: dict[str, Annotated[int, Field(ge=1, le=5)]]
 
 
@@ -147,8 +156,8 @@ class ParticipantEnrolled(BaseModel):
 
 
 class MoveCreate(BaseModel):
-    block: int
-    round: int
+    block: AnyBlock
+    round: RoundNumber
     turn: Annotated[int, Field(ge=1, le=5)]
     action: Action
     client_reaction_ms: Annotated[float, Field(ge=0, le=600_000)] | None = None
@@ -235,5 +244,13 @@ class WithdrawalPublic(BaseModel):
     rows_deleted: dict[str, int]
 
 
+def _no_nul(text: str) -> str:
+    if "\x00" in text:  # PostgreSQL's text cannot hold one
+        raise ValueError("must not hold a NUL character")
+    return text
+
+
 class Withdraw(BaseModel):
-    reason: Annotated[str, Field(min_length=1, max_length=300)] = "participant asked"
+    reason: Annotated[str, Field(min_length=1, max_length=300), AfterValidator(_no_nul)] = (
+        "participant asked"
+    )

@@ -12,6 +12,8 @@ from pydantic import BaseModel, ConfigDict, Field, HttpUrl, field_validator, mod
 
 OpponentType = Literal["non_te", "pos_te", "neg_te"]
 OPPONENT_TYPES: tuple[str, ...] = ("non_te", "pos_te", "neg_te")
+#: The most rounds a block may have (practice has fewer); the server bounds round numbers by it.
+MAX_ROUNDS = 1000
 #: The survey items analysis reads (SPEC §3); a protocol may reword them but keeps these keys.
 SURVEY_ITEMS: tuple[str, ...] = (
     "intent_clarity",
@@ -37,7 +39,7 @@ class Timing(_Strict):
 
 
 class Blocks(_Strict):
-    rounds: Annotated[int, Field(ge=1, le=1000)] = 100
+    rounds: Annotated[int, Field(ge=1, le=MAX_ROUNDS)] = 100
     #: The opponent types, one block each; their order is counterbalanced over all permutations.
     opponents: tuple[OpponentType, ...] = OPPONENT_TYPES
     #: Every this many consecutive rounds hold each (participant, opponent) objective pair once.
@@ -187,7 +189,8 @@ class Participation(_Strict):
 
 class Protocol(_Strict):
     format: Literal[1] = 1
-    name: Annotated[str, Field(min_length=1, max_length=100)]
+    #: Shown to the experimenter and stored as a column: one line, no control characters.
+    name: Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[^\x00-\x1f]+$")]
     blocks: Blocks = Blocks()
     practice: Practice = Practice()
     timing: Timing = Timing()

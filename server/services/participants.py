@@ -266,11 +266,11 @@ def finish_debrief(session: Session, participant: Participant, now: datetime) ->
 
 
 def find(session: Session, study: Study, public_id: str) -> Participant:
-    participant = session.scalar(
-        select(Participant).where(
-            Participant.public_id == public_id, Participant.study_id == study.id
-        )
+    query = select(Participant).where(
+        Participant.public_id == public_id, Participant.study_id == study.id
     )
+    # PostgreSQL refuses a NUL character in query text; no id holds one.
+    participant = None if "\x00" in public_id else session.scalar(query)
     if participant is None:
         raise NotFound(f"no participant {public_id!r} in study {study.code}")
     return participant

@@ -34,7 +34,8 @@ def create_study(session: Session, loaded: LoadedProtocol, now: datetime) -> Stu
 
 
 def study_by_code(session: Session, code: str) -> Study:
-    study = session.scalar(select(Study).where(Study.code == code))
+    # PostgreSQL refuses a NUL character in any query text; no code holds one.
+    study = None if "\x00" in code else session.scalar(select(Study).where(Study.code == code))
     if study is None:
         raise NotFound(f"no study with code {code!r}")
     return study

@@ -8,6 +8,8 @@ import pytest
 
 import corridor
 from server.services.export import EXPORTS
+from study_protocol import OPPONENT_TYPES
+from study_protocol.schema import MAX_ROUNDS
 from tests.server.conftest import ADMIN, Player, protocol_content
 
 
@@ -137,3 +139,32 @@ def test_malformed_json_and_fields_are_named(client, study):
         headers=player.headers,
     )
     assert "action" in _detail(r, 422)
+
+
+#: Past any protocol's numbers: (route, body, the field the 422 names).
+OUT_OF_BOUNDS = [
+    ("/api/game/moves", {"block": 0, "round": 2**63, "turn": 1}, "body.round"),
+    ("/api/game/moves", {"block": 0, "round": MAX_ROUNDS + 1, "turn": 1}, "body.round"),
+    ("/api/game/moves", {"block": 0, "round": 0, "turn": 1}, "body.round"),
+    ("/api/game/moves", {"block": 2**63, "round": 1, "turn": 1}, "body.block"),
+    ("/api/game/moves", {"block": -1, "round": 1, "turn": 1}, "body.block"),
+    ("/api/game/moves", {"block": 0, "round": 1, "turn": 2**63}, "body.turn"),
+    ("/api/participant/survey", {"block": 2**63, "responses": {}}, "body.block"),
+    ("/api/participant/survey", {"block": 0, "responses": {}}, "body.block"),
+]
+
+
+def test_block_round_and_turn_numbers_are_bounded(client, study):
+    """Each is a 422 naming the field (a round of 2**63 overflowed SQLite's integers into a
+    500), nothing is recorded, and the largest valid numbers pass validation (409: no such
+    turn is open)."""
+    player = Player(client, study)
+    player.to_play()
+    game = player.start()
+    for path, body, named in OUT_OF_BOUNDS:
+        r = client.post(path, json={"action": "left", **body}, headers=player.headers)
+        assert named in _detail(r, 422), (path, body)
+    assert player.refresh()["game"] == game
+    biggest = {"block": len(OPPONENT_TYPES), "round": MAX_ROUNDS, "turn": 5, "action": "left"}
+    r = client.post("/api/game/moves", json=biggest, headers=player.headers)
+    assert "not open" in _detail(r, 409)

@@ -40,6 +40,27 @@ CHECKS = [
 ]
 
 
+#: Requests the generated examples rarely hit, each of which was a 500 once (issue 11): numbers
+#: past any protocol's (a round of 2**63 overflowed SQLite), a non-ASCII admin token
+#: (compare_digest raised), NUL characters (PostgreSQL's text refuses them).
+EXPLICIT = [  # (method, path, who: participant / admin / header, path parameters, body)
+    ("POST", "/api/game/moves", "participant", {},
+     {"block": 0, "round": 2**63, "turn": 1, "action": "left"}),
+    ("POST", "/api/game/moves", "participant", {},
+     {"block": 2**63, "round": 1, "turn": 1, "action": "left"}),
+    ("POST", "/api/participant/survey", "participant", {}, {"block": 2**63, "responses": {}}),
+    ("GET", "/api/admin/studies", "Bearer é", {}, None),  # sent as Latin-1
+    ("GET", "/api/participant", "Bearer é", {}, None),
+    ("GET", "/api/admin/studies/{code}/monitor", "admin", {"code": "x\x00"}, None),
+    ("GET", "/api/studies/{code}", "participant", {"code": "x\x00"}, None),
+    ("DELETE", "/api/admin/studies/{code}/participants/{participant_id}", "admin",
+     {"participant_id": "p\x00"}, None),
+    ("DELETE", "/api/admin/studies/{code}/participants/{participant_id}", "admin",
+     {"participant_id": "pnone"}, {"reason": "a\x00b"}),
+    ("POST", "/api/admin/studies", "admin", {}, {"protocol": {"name": "x\x00"}}),
+]  # fmt: skip
+
+
 @pytest.fixture(scope="module", params=["sqlite", "postgresql"])
 def fuzzed(request, tmp_path_factory):
     folder = tmp_path_factory.mktemp("fuzz")
@@ -82,3 +103,14 @@ def test_no_input_breaks_the_api(fuzzed):
             fuzz()
         except Unsatisfiable:
             assert mode is GenerationMode.NEGATIVE  # nothing of it to break (no parameters)
+
+    by_route = {(op.method.upper(), op.path): op for op in ops}
+    for method, path, who, parameters, body in EXPLICIT:
+        known = {"participant": token, "admin": ADMIN_TOKEN}.get(who)
+        authorization = f"Bearer {known}" if known else who
+        case = by_route[method, path].Case(
+            path_parameters={"code": code, **parameters} if "{code}" in path else parameters,
+            headers={"Authorization": authorization},
+            **({} if body is None else {"body": body, "media_type": "application/json"}),
+        )
+        case.call_and_validate(checks=CHECKS)

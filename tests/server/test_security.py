@@ -101,7 +101,20 @@ def test_the_admin_token_is_compared_in_constant_time(client, monkeypatch):
     monkeypatch.setattr(server.deps.hmac, "compare_digest", spy)
     assert client.get("/api/admin/studies", headers=ADMIN).status_code == 200
     assert client.get("/api/admin/studies", headers={"Authorization": "Bearer no"}).status_code
-    assert [a for a, _ in calls] == [ADMIN_TOKEN, "no"]
+    assert [a for a, _ in calls] == [ADMIN_TOKEN.encode(), b"no"]
+
+
+def test_a_non_ascii_admin_token_is_refused_or_accepted_never_a_500(db_url):
+    """compare_digest raises on str with non-ASCII characters; header bytes are compared."""
+    token = "tökén-ß-🔑"
+    app = create_app(Settings(database_url=db_url, admin_token=token))
+    with TestClient(app) as client:
+        for sent in ("Bearer é".encode(), "Bearer é".encode("latin-1"), b"Bearer \xff\xfe"):
+            r = client.get("/api/admin/studies", headers={"Authorization": sent})
+            assert r.status_code == 401, r.text
+        r = client.get("/api/admin/studies", headers={"Authorization": f"Bearer {token}".encode()})
+        assert r.status_code == 200, r.text
+    app.state.engine.dispose()
 
 
 def _keys(value):
