@@ -44,19 +44,26 @@ def test_participant_tokens_carry_at_least_128_random_bits(client, study, db_url
     assert not any(token in dump for token in tokens)
 
 
-def test_a_participant_acts_and_reads_only_as_themself(client, study):
+def test_a_participant_acts_and_reads_only_as_themself(client, study, rows):
+    """Both in the same open turn: each token moves its own participant, and only them."""
     alice, bob = Player(client, study), Player(client, study)
-    alice.to_play()
-    alice.start()
-    bob.to_play()
+    for player in (alice, bob):
+        player.to_play()
+        player.start()
     before = alice.refresh()
-    # Bob sends a move naming Alice's turn: it can only ever touch Bob's own game.
-    game = before["game"]
-    body = {"block": game["block"], "round": 1, "turn": 1, "action": "right"}
-    r = client.post("/api/game/moves", json=body, headers=bob.headers)
-    assert r.status_code == 409
+    assert before["game"]["turn"] == bob.state["game"]["turn"] == 1
+    # Bob's move names the turn both have open: it can only ever touch Bob's own game.
+    assert bob.move("right")["turn"]["participant_action"] == "right"
     assert alice.refresh() == before
-    assert bob.refresh()["participant_id"] != alice.state["participant_id"]
+    assert alice.move("left")["turn"]["participant_action"] == "left"
+    assert bob.refresh()["game"]["last_turn"]["participant_action"] == "right"
+    played = rows(
+        "select p.public_id, t.participant_action from turns t join rounds r on r.id = t.round_id"
+        " join blocks b on b.id = r.block_id join participants p on p.id = b.participant_id"
+        " where t.resolved_at is not null order by p.public_id"
+    )
+    assert played == sorted([(alice.state["participant_id"], "left"),
+                             (bob.state["participant_id"], "right")])  # fmt: skip
     # There is no route that takes a participant id: the token alone says who one is.
     paths = client.get("/openapi.json").json()["paths"]
     assert not [p for p in paths if not p.startswith("/api/admin") and "participant_id" in p]
