@@ -116,7 +116,10 @@ def serve(args: argparse.Namespace) -> int:
         study = ensure_study(app.state.sessions, loaded)
     base = f"http://{settings.host}:{settings.port}"
     print(f"Study {study.name!r} (code {study.code}, protocol {loaded.sha256[:12]})", flush=True)
-    print(f"Experimenter: {base}/admin.html#token={app.state.admin_token}", flush=True)
+    # A token of one's own (the environment's) is not printed: logs and terminals are seen.
+    token = "***" if settings.admin_token else app.state.admin_token
+    mask = " (the token in CORRIDOR_ADMIN_TOKEN)" if settings.admin_token else ""
+    print(f"Experimenter: {base}/admin.html#token={token}{mask}", flush=True)
     print(f"Participants: {base}/?study={study.code}", flush=True)
     # Browsers and bots keep connections open between turns; do not drop them after 5 s idle.
     options = {"host": settings.host, "port": settings.port, "log_level": "warning"}

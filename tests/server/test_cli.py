@@ -1,10 +1,15 @@
-"""``corridor serve`` reports a user's mistake in one line, with exit status 2."""
+"""``corridor serve`` reports a user's mistake in one line, with exit status 2, and shows only
+the admin token it made itself."""
 
 from __future__ import annotations
+
+import gc
+import socket
 
 import pytest
 
 import corridor
+from tests.conftest import write_protocol
 
 
 def test_a_missing_protocol_file_is_named(tmp_path, capsys):
@@ -36,3 +41,33 @@ def test_a_database_that_cannot_be_opened_is_named_in_one_line(url, message, cap
     err = capsys.readouterr().err
     assert stop.value.code == 2, err
     assert message in err and err.count("\n") == 1 and "secret" not in err, err
+
+
+def test_serve_prints_the_admin_token_only_when_it_made_it(tmp_path, capsys, monkeypatch):
+    """A token from the environment is masked in the experimenter link; a generated one is
+    printed, as the only way to learn it. (The port is taken, so serve stops after printing.)"""
+    protocol = write_protocol(tmp_path, "cli")
+    own = "own-secret-token-5f2a"
+    printed = {}
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        for token in (own, None):
+            if token:
+                monkeypatch.setenv("CORRIDOR_ADMIN_TOKEN", token)
+            else:
+                monkeypatch.delenv("CORRIDOR_ADMIN_TOKEN", raising=False)
+            args = ["serve", "--port", str(taken.getsockname()[1]), "--protocol", str(protocol),
+                    "--db", f"sqlite:///{tmp_path / f'{bool(token)}.sqlite'}"]  # fmt: skip
+            try:
+                with pytest.raises(SystemExit):
+                    corridor.main(args)
+            finally:
+                gc.unfreeze()  # serve froze the heap for serving
+            printed[token] = capsys.readouterr().out
+    (masked,) = [line for line in printed[own].splitlines() if line.startswith("Experimenter:")]
+    assert masked.endswith("/admin.html#token=*** (the token in CORRIDOR_ADMIN_TOKEN)")
+    assert own not in printed[own]
+    (shown,) = [line for line in printed[None].splitlines() if line.startswith("Experimenter:")]
+    generated = shown.rsplit("#token=", 1)[1]
+    assert len(generated) >= 24 and "*" not in generated
