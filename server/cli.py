@@ -41,6 +41,27 @@ def register(subparsers) -> None:
     backup_parser.add_argument("--db", help="database URL (default: CORRIDOR_DATABASE_URL)")
     backup_parser.set_defaults(run=run_backup)
 
+    restore_parser = subparsers.add_parser(
+        "restore",
+        help="restore a backup into a new database; withdrawn participants stay deleted",
+        description="Copy a backup made by `corridor backup` into a new SQLite file or an empty "
+        "PostgreSQL database, then delete again every participant withdrawn in the given logs "
+        "and the backup's own (a SQLite database's log file beside the new file is read too).",
+    )
+    restore_parser.add_argument("backup", help="file written by corridor backup")
+    restore_parser.add_argument(
+        "--db", help="database to restore into (default: CORRIDOR_DATABASE_URL); must be new"
+    )
+    restore_parser.add_argument(
+        "--withdrawals",
+        action="append",
+        default=[],
+        metavar="LOG",
+        help="the live database's URL, or a withdrawal log file, whose withdrawals to re-apply "
+        "(may be repeated)",
+    )
+    restore_parser.set_defaults(run=run_restore)
+
     check_parser = subparsers.add_parser(
         "check",
         help="verify a study database's integrity",
@@ -155,6 +176,24 @@ def run_backup(args: argparse.Namespace) -> int:
     except BackupError as error:
         raise CommandError(str(error)) from None
     print(f"backed up {display(url)} to {written} ({written.stat().st_size} bytes)")
+    return 0
+
+
+def run_restore(args: argparse.Namespace) -> int:
+    from corridor import CommandError
+    from server.services.backup import BackupError, display, restore
+
+    url = _database_url(args)
+    try:
+        restored = restore(Path(args.backup), url, args.withdrawals)
+    except BackupError as error:
+        raise CommandError(str(error)) from None
+    print(f"restored {args.backup} to {display(url)}")
+    print(f"withdrawal logs read: the backup's, {', '.join(restored.logs) or 'no other'}")
+    erased = ", ".join(restored.erased) or "none was in the backup"
+    print(f"{restored.entries} participants withdrawn in all; deleted again: {erased}")
+    if not restored.logs:
+        print("no log newer than the backup: name the live database with --withdrawals")
     return 0
 
 

@@ -10,6 +10,7 @@ WAL mode is a snapshot that neither takes nor waits for the write lock; on Postg
 
 from __future__ import annotations
 
+import sqlite3
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, nullcontext
@@ -18,7 +19,7 @@ from typing import TypeVar
 
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, create_engine, event, make_url
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.concurrency import run_in_threadpool
 
@@ -55,8 +56,12 @@ def make_engine(url: str, read_only: bool = False) -> Engine:
     def _sqlite_pragmas(dbapi_connection, _record):
         dbapi_connection.isolation_level = None  # let the "begin" hook below own transactions
         cursor = dbapi_connection.cursor()
+        # Before the first table of a new file, so that it can give freed pages back (an older
+        # file is converted once by ``migrate``); see ``services.erasure``.
+        cursor.execute("PRAGMA auto_vacuum=INCREMENTAL")
         cursor.execute("PRAGMA journal_mode=WAL")
         cursor.execute("PRAGMA synchronous=NORMAL")  # durable across process crashes in WAL
+        cursor.execute("PRAGMA secure_delete=ON")  # deleted rows are overwritten with zeros
         cursor.execute("PRAGMA foreign_keys=ON")
         cursor.execute("PRAGMA busy_timeout=30000")
         if read_only:
@@ -124,3 +129,20 @@ def alembic_config(url: str) -> Config:
 def migrate(url: str) -> None:
     """Bring the database to the newest schema (``alembic upgrade head``)."""
     command.upgrade(alembic_config(url), "head")
+    if driver_url(url).startswith("sqlite"):
+        _incremental_vacuum(url)
+
+
+def _incremental_vacuum(url: str) -> None:
+    """A SQLite file made before withdrawals erased gets ``auto_vacuum=INCREMENTAL`` by one
+    VACUUM (new files have it from the start): it rewrites every page, seconds for a study."""
+    database = make_url(url).database
+    if not database or database == ":memory:":
+        return
+    connection = sqlite3.connect(database, isolation_level=None, timeout=30)
+    try:
+        if connection.execute("PRAGMA auto_vacuum").fetchone()[0] != 2:
+            connection.execute("PRAGMA auto_vacuum=INCREMENTAL")
+            connection.execute("VACUUM")
+    finally:
+        connection.close()

@@ -6,7 +6,7 @@ from server import schemas
 from server.deps import AdminDep, DatabaseDep, NowDep, PoolDep
 from server.errors import ServiceError
 from server.models import Study
-from server.services import admin, participants, studies
+from server.services import admin, erasure, participants, studies
 from study_protocol import ProtocolError, parse_protocol
 
 router = APIRouter(prefix="/api/admin", tags=["admin"], dependencies=[AdminDep])
@@ -58,7 +58,9 @@ def monitor(code: str, db: DatabaseDep, pool: PoolDep, now: NowDep):
 
 
 @router.delete(
-    "/studies/{code}/participants/{participant_id}", response_model=schemas.WithdrawalPublic
+    "/studies/{code}/participants/{participant_id}",
+    response_model=schemas.WithdrawalPublic,
+    responses={503: {"model": schemas.Message, "description": "the log cannot be written"}},
 )
 def withdraw(
     code: str,
@@ -71,7 +73,9 @@ def withdraw(
     with db() as session:
         study = studies.study_by_code(session, code)
         participant = participants.find(session, study, participant_id)
-        return admin.withdraw(session, participant, reason, now)
+        log = admin.withdraw(session, participant, reason, now)
+    erasure.empty_wal(db)  # outside the session: it takes the lock for each try
+    return log
 
 
 @router.get("/studies/{code}/withdrawals", response_model=list[schemas.WithdrawalPublic])

@@ -10,13 +10,14 @@ from __future__ import annotations
 from collections import Counter
 from datetime import datetime
 
-from sqlalchemy import delete, func, select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session, joinedload
 
 from server import schemas
 from server.db import Sessions
-from server.models import Block, Participant, Round, Study, SurveyResponse, Turn, Withdrawal
+from server.models import Participant, Study, Turn, Withdrawal
 from server.opponents import OpponentPool
+from server.services import erasure
 from server.services.assignment import abandoned_before, is_abandoned
 from server.services.game import advance, with_open_turn
 from server.services.participants import keyed_hash
@@ -132,35 +133,21 @@ def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
 
 
 def withdraw(session: Session, participant: Participant, reason: str, now: datetime) -> Withdrawal:
-    """Delete every row of a participant's, and log that (and only that) it happened."""
-    block_ids = select(Block.id).where(Block.participant_id == participant.id)
-    round_ids = select(Round.id).where(Round.block_id.in_(block_ids))
-    counts = {}
-    for name, statement in (
-        ("turns", delete(Turn).where(Turn.round_id.in_(round_ids))),
-        ("rounds", delete(Round).where(Round.block_id.in_(block_ids))),
-        (
-            "survey_responses",
-            delete(SurveyResponse).where(SurveyResponse.participant_id == participant.id),
-        ),
-        ("blocks", delete(Block).where(Block.participant_id == participant.id)),
-    ):
-        counts[name] = session.execute(
-            statement.execution_options(synchronize_session=False)
-        ).rowcount
-    recruitment = participant.recruitment_id
+    """Delete every row of a participant's, so that their bytes go too (``services.erasure``),
+    and log that (and only that) it happened. Then call ``erasure.empty_wal``."""
+    study, recruitment = participant.study, participant.recruitment_id
     log = Withdrawal(
         study_id=participant.study_id,
         participant_public_id=participant.public_id,
         withdrawn_at=now,
         reason=reason,
-        rows_deleted={**counts, "participants": 1},
-        recruitment_sha256=keyed_hash(participant.study, "recruitment", recruitment)
-        if recruitment
-        else None,
+        rows_deleted=erasure.delete_rows(session, participant.id),
+        recruitment_sha256=keyed_hash(study, "recruitment", recruitment) if recruitment else None,
     )
     session.add(log)
-    session.execute(delete(Participant).where(Participant.id == participant.id))
+    session.flush()
+    erasure.give_back_pages(session)
+    erasure.append_to_log_file(session, erasure.Entry.of(log, study.code))
     session.commit()
     session.expunge_all()
     return log

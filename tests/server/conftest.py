@@ -160,7 +160,7 @@ class Player:
         self.state = self.get("/api/participant")
         return self.state
 
-    def play_block(self, clock, action="left"):
+    def play_block(self, clock, action="left", **fields):
         """Moves every turn until the block ends, waiting out each round's outcome display."""
         block = self.state["block"]
         self.start()
@@ -169,7 +169,7 @@ class Player:
                 clock.advance(self.state["game"]["opens_in"])
                 self.refresh()
                 continue
-            self.move(action)
+            self.move(action, **fields)
 
     def survey(self, value=3):
         self.state = self.post(

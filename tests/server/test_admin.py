@@ -7,7 +7,12 @@ from contextlib import contextmanager
 
 from sqlalchemy import Engine, event
 
+from server.models import Base
+from server.services.export import EXPORTS
 from tests.server.conftest import ADMIN, Player
+
+#: The tables a withdrawal deletes from, as ``rows_deleted`` counts them.
+ERASED = ("turns", "rounds", "survey_responses", "blocks", "participants")
 
 
 @contextmanager
@@ -115,12 +120,55 @@ def test_the_monitors_work_does_not_grow_with_the_rounds_played(client, study, c
     assert scans and all("turns.resolved_at IS NULL" in s for s in scans), scans
 
 
+def _tables(rows) -> dict[str, list[tuple]]:
+    """Every row of every table, and of the views analysis reads."""
+    found = {
+        t.name: rows(f"select * from {t.name} order by id") for t in Base.metadata.sorted_tables
+    }
+    for view in ("round_export", "survey_export"):
+        found[view] = sorted(rows(f"select * from {view}"))
+    return found
+
+
+def _exports(client, study) -> dict[str, list[str]]:
+    return {
+        kind: client.get(
+            f"/api/admin/studies/{study}/export/{kind}.csv", headers=ADMIN
+        ).text.splitlines()
+        for kind in EXPORTS
+    }
+
+
 def test_withdrawal_deletes_every_row_and_logs_it(client, study, clock, rows):
+    """A participant who played a study block, answered its survey and is in the next block's
+    open turn leaves nothing in any table, view or export; the other is untouched."""
     keep, gone = Player(client, study), Player(client, study)
     for player in (keep, gone):
         player.to_play()
-        player.play_block(clock)
+        player.play_block(clock)  # practice
+        player.play_block(clock)  # block 1
+        player.survey(4)
+    gone.start()
+    gone.move("right")  # block 2, turn 2 of round 1 open
     pid = gone.state["participant_id"]
+    ((who,),) = rows("select id from participants where public_id = :p", p=pid)
+    blocks = {b for (b,) in rows("select id from blocks where participant_id = :w", w=who)}
+    rounds = {r for (r,) in rows("select r.id from rounds r join blocks b on b.id = r.block_id "
+                                 "where b.participant_id = :w", w=who)}  # fmt: skip
+    theirs = {  # table: does a row belong to the participant (rows as ``select *`` gives them)
+        "participants": lambda r: r[0] == who,
+        "blocks": lambda r: r[0] in blocks,
+        "rounds": lambda r: r[0] in rounds,
+        "turns": lambda r: r[1] in rounds,
+        "survey_responses": lambda r: r[1] == who,
+        "round_export": lambda r: pid in r,
+        "survey_export": lambda r: pid in r,
+    }
+    before, exported = _tables(rows), _exports(client, study)
+    counts = {t: sum(map(theirs[t], before[t])) for t in theirs}
+    assert min(counts.values()) > 0 and counts["turns"] == 5 * (2 + 4) + 2
+    assert all(any(pid in line for line in lines) for lines in exported.values())
+
     r = client.request(
         "DELETE",
         f"/api/admin/studies/{study}/participants/{pid}",
@@ -128,20 +176,20 @@ def test_withdrawal_deletes_every_row_and_logs_it(client, study, clock, rows):
         headers=ADMIN,
     )
     assert r.status_code == 200, r.text
-    assert r.json()["rows_deleted"] == {
-        "turns": 10,
-        "rounds": 2,
-        "survey_responses": 0,
-        "blocks": 4,
-        "participants": 1,
+    assert r.json()["rows_deleted"] == {t: counts[t] for t in ERASED}
+    after = _tables(rows)
+    log = after.pop("withdrawals")
+    assert before.pop("withdrawals") == [] and len(log) == 1
+    assert after == {
+        t: [r for r in v if not theirs.get(t, lambda _: False)(r)] for t, v in before.items()
     }
-    assert rows("select count(*) from participants") == [(1,)]
-    assert rows("select count(*) from blocks") == [(4,)]
-    assert rows("select count(*) from turns") == [(10,)]  # keep's practice
-    log = client.get(f"/api/admin/studies/{study}/withdrawals", headers=ADMIN).json()
-    assert [w["participant_public_id"] for w in log] == [pid] and log[0][
-        "reason"
-    ] == "asked by email"
+    assert _exports(client, study) == {
+        kind: [line for line in lines if pid not in line] for kind, lines in exported.items()
+    }
+    monitor = client.get(f"/api/admin/studies/{study}/monitor", headers=ADMIN).json()
+    assert [p["participant_id"] for p in monitor["participants"]] == [keep.state["participant_id"]]
+    (logged,) = client.get(f"/api/admin/studies/{study}/withdrawals", headers=ADMIN).json()
+    assert logged["participant_public_id"] == pid and logged["reason"] == "asked by email"
     assert client.get("/api/participant", headers=gone.headers).status_code == 401
     assert (
         client.delete(f"/api/admin/studies/{study}/participants/{pid}", headers=ADMIN).status_code
