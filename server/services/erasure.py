@@ -96,7 +96,8 @@ def empty_wal(sessions, wait: float = 30.0, pause: float = 0.1) -> bool:
     Each try holds the sessions' lock (no request of this process writes meanwhile) and does
     not wait: a reader still on an older snapshot (a long export) makes it fail at once, and
     it is tried again after ``pause`` s, so moves go on in between. After ``wait`` s it gives
-    up (logged); the old frames then stay until the next withdrawal or the server's stop.
+    up (logged); the old frames then stay until the next withdrawal, or until the server's next
+    start (SQLite deletes the WAL file when the last connection to the database closes).
     """
     deadline = time.monotonic() + wait
     while True:
