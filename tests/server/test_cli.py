@@ -3,8 +3,10 @@ the admin token it made itself."""
 
 from __future__ import annotations
 
-import gc
+import os
 import socket
+import subprocess
+import sys
 
 import pytest
 
@@ -43,28 +45,26 @@ def test_a_database_that_cannot_be_opened_is_named_in_one_line(url, message, cap
     assert message in err and err.count("\n") == 1 and "secret" not in err, err
 
 
-def test_serve_prints_the_admin_token_only_when_it_made_it(tmp_path, capsys, monkeypatch):
+def test_serve_prints_the_admin_token_only_when_it_made_it(tmp_path):
     """A token from the environment is masked in the experimenter link; a generated one is
-    printed, as the only way to learn it. (The port is taken, so serve stops after printing.)"""
+    printed, as the only way to learn it. Two real ``corridor serve`` processes, on a port that
+    is taken, so that each stops right after printing."""
     protocol = write_protocol(tmp_path, "cli")
     own = "own-secret-token-5f2a"
-    printed = {}
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
+        runs = {}
         for token in (own, None):
-            if token:
-                monkeypatch.setenv("CORRIDOR_ADMIN_TOKEN", token)
-            else:
-                monkeypatch.delenv("CORRIDOR_ADMIN_TOKEN", raising=False)
+            env = {k: v for k, v in os.environ.items() if k != "CORRIDOR_ADMIN_TOKEN"}
+            env |= {"CORRIDOR_ADMIN_TOKEN": token} if token else {}
             args = ["serve", "--port", str(taken.getsockname()[1]), "--protocol", str(protocol),
                     "--db", f"sqlite:///{tmp_path / f'{bool(token)}.sqlite'}"]  # fmt: skip
-            try:
-                with pytest.raises(SystemExit):
-                    corridor.main(args)
-            finally:
-                gc.unfreeze()  # serve froze the heap for serving
-            printed[token] = capsys.readouterr().out
+            runs[token] = subprocess.Popen(
+                [sys.executable, "-c", "import corridor, sys; sys.exit(corridor.main())", *args],
+                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            )  # fmt: skip
+        printed = {token: run.communicate(timeout=120)[0] for token, run in runs.items()}
     (masked,) = [line for line in printed[own].splitlines() if line.startswith("Experimenter:")]
     assert masked.endswith("/admin.html#token=*** (the token in CORRIDOR_ADMIN_TOKEN)")
     assert own not in printed[own]
