@@ -20,7 +20,7 @@ from bots import sim_study
 from bots.driver import Simulation, policy_named, simulate
 from bots.local import LocalServer, free_port
 from server.app import create_app
-from server.db import make_engine
+from server.db import make_engine, migrate
 from server.deps import get_now
 from server.services import erasure
 from server.settings import Settings
@@ -187,6 +187,20 @@ def test_a_withdrawal_leaves_no_byte_of_theirs_in_the_database_or_its_wal(
     assert rows("PRAGMA auto_vacuum") == [(2,)] and rows("PRAGMA freelist_count") == [(0,)]
     (line,) = erasure.log_file(db_url).read_text().splitlines()
     assert erasure.Entry.from_json(line).participant_public_id == pid
+
+
+def test_a_file_made_before_erasure_gets_incremental_vacuum_once(tmp_path):
+    """auto_vacuum only changes by a VACUUM once a table exists: migrate does it, keeping rows."""
+    path = tmp_path / "old.sqlite"
+    with sqlite3.connect(path) as old:
+        old.execute("CREATE TABLE kept (x)")
+        old.execute("INSERT INTO kept VALUES (42)")
+    assert sqlite3.connect(path).execute("PRAGMA auto_vacuum").fetchone() == (0,)
+    migrate(f"sqlite:///{path}")
+    after = sqlite3.connect(path)
+    assert after.execute("PRAGMA auto_vacuum").fetchone() == (2,)
+    assert after.execute("SELECT x FROM kept").fetchall() == [(42,)]
+    after.close()
 
 
 def test_a_reader_on_an_old_snapshot_delays_emptying_the_wal_not_the_server(
