@@ -40,17 +40,26 @@ class LogUnavailable(ServiceError):
 
 @dataclass(frozen=True)
 class Entry:
-    """One withdrawal as the log holds it: whose, when, why, how many rows (nothing else)."""
+    """One withdrawal as the log holds it: whose, when, why, how many rows, and the keyed hash
+    of their recruitment id that keeps the person from enrolling again (nothing else)."""
 
     study: str
     participant_public_id: str
     withdrawn_at: datetime
     reason: str
     rows_deleted: dict[str, int]
+    recruitment_sha256: str | None = None
 
     @classmethod
     def of(cls, row: Withdrawal, study: str) -> Entry:
-        return cls(study, row.participant_public_id, row.withdrawn_at, row.reason, row.rows_deleted)
+        return cls(
+            study,
+            row.participant_public_id,
+            row.withdrawn_at,
+            row.reason,
+            row.rows_deleted,
+            row.recruitment_sha256,
+        )
 
     def to_json(self) -> str:
         return json.dumps({**asdict(self), "withdrawn_at": self.withdrawn_at.isoformat()})
@@ -198,6 +207,7 @@ def apply_log(session: Session, entries: list[Entry]) -> list[str]:
                     withdrawn_at=entry.withdrawn_at,
                     reason=entry.reason,
                     rows_deleted=entry.rows_deleted,
+                    recruitment_sha256=entry.recruitment_sha256,
                 )
             )
             logged.add(entry.participant_public_id)

@@ -122,9 +122,10 @@ def test_the_monitors_work_does_not_grow_with_the_rounds_played(client, study, c
 
 def _tables(rows) -> dict[str, list[tuple]]:
     """Every row of every table, and of the views analysis reads."""
-    found = {
-        t.name: rows(f"select * from {t.name} order by id") for t in Base.metadata.sorted_tables
-    }
+    found = {}
+    for table in Base.metadata.sorted_tables:
+        key = ", ".join(c.name for c in table.primary_key.columns)
+        found[table.name] = rows(f"select * from {table.name} order by {key}")
     for view in ("round_export", "survey_export"):
         found[view] = sorted(rows(f"select * from {view}"))
     return found
