@@ -97,7 +97,8 @@ def copy_participant(session, copies: int) -> None:
             insert(Participant),
             [{**person, "id": person["id"] + k * step, "public_id": f"c{k:08x}",
               "token_sha256": f"{k:064x}", "arrival_index": person["arrival_index"] + k,
-              "url_params": {"PROLIFIC_PID": f"copy{k:020d}"}}],
+              "url_params": {"PROLIFIC_PID": f"copy{k:020d}"},
+              "recruitment_id": f"copy{k:020d}", "request_id": None}],
         )  # fmt: skip
         session.execute(
             insert(Block),
