@@ -21,6 +21,7 @@ from server.opponents import OpponentPool
 from server.routers import admin, exports, game, participants
 from server.schemas import Message
 from server.security import SecurityMiddleware
+from server.services.progress import Recent
 from server.services.restarts import HEARTBEAT_SECONDS, beat, reopen_interrupted_turns
 from server.settings import Settings, get_settings
 
@@ -98,6 +99,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.pool = OpponentPool()
     app.state.jobs = Jobs()
+    app.state.recent = Recent()
     app.state.admin_token = settings.admin_token or secrets.token_urlsafe(18)
     app.state.started_at = datetime.now(UTC)
 
@@ -112,8 +114,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
         return JSONResponse({"detail": detail or "invalid request"}, status_code=422)
 
-    for module in (participants, game, admin, exports):
-        app.include_router(module.router, responses=ERROR_RESPONSES)
+    for router in (participants.router, game.router, admin.router, exports.router, exports.public):
+        app.include_router(router, responses=ERROR_RESPONSES)
 
     @app.get("/admin", include_in_schema=False)
     def _admin_page():

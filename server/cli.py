@@ -83,11 +83,31 @@ def ensure_study(sessions, loaded):
     with sessions() as session:
         study = session.scalar(
             select(Study)
-            .where(Study.protocol_sha256 == loaded.sha256)
+            .where(Study.protocol_sha256 == loaded.sha256, Study.preview.is_(False))
             .order_by(Study.id.desc())
             .limit(1)
         )
         return study or create_study(session, loaded, datetime.now(UTC))
+
+
+def warn_without_completion(sessions) -> None:
+    """One line per study still enrolling that gives its participants neither a completion
+    code nor a redirect: a recruitment platform would not know they finished."""
+    from server.services.studies import list_studies, protocol_of
+
+    with sessions() as session:
+        for study in list_studies(session):
+            completion = protocol_of(study).completion
+            if (
+                study.status != "closed"
+                and completion.code is None
+                and completion.redirect_url is None
+            ):
+                print(
+                    f"Warning: study {study.code} ({study.name!r}) gives participants no "
+                    "completion code or redirect (protocol: completion.code, .redirect_url)",
+                    flush=True,
+                )
 
 
 @contextmanager
@@ -135,6 +155,7 @@ def serve(args: argparse.Namespace) -> int:
     with database_errors(settings.database_url, "open"):
         app = create_app(settings)
         study = ensure_study(app.state.sessions, loaded)
+        warn_without_completion(app.state.sessions)
     base = f"http://{settings.host}:{settings.port}"
     print(f"Study {study.name!r} (code {study.code}, protocol {loaded.sha256[:12]})", flush=True)
     # A token of one's own (the environment's) is not printed: logs and terminals are seen.

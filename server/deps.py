@@ -20,6 +20,7 @@ from server.db import Sessions
 from server.errors import Unauthorized
 from server.offload import Jobs
 from server.opponents import OpponentPool
+from server.services.progress import Recent
 from server.settings import Settings
 
 
@@ -34,6 +35,10 @@ async def get_pool(request: Request) -> OpponentPool:
 
 async def get_jobs(request: Request) -> Jobs:
     return request.app.state.jobs
+
+
+async def get_recent(request: Request) -> Recent:
+    return request.app.state.recent
 
 
 async def get_app_settings(request: Request) -> Settings:
@@ -55,6 +60,7 @@ PoolDep = Annotated[OpponentPool, Depends(get_pool)]
 NowDep = Annotated[datetime, Depends(get_now)]
 SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 JobsDep = Annotated[Jobs, Depends(get_jobs)]
+RecentDep = Annotated[Recent, Depends(get_recent)]
 
 
 async def get_token(authorization: Annotated[str | None, Header()] = None) -> str | None:

@@ -62,6 +62,12 @@ class Study(Base):
     created_at: Mapped[datetime]
     #: Participant tokens are derived from it (see ``participants.derive_token``).
     token_key: Mapped[str] = mapped_column(String(64))
+    #: open: enrolling; paused: no new enrolments for now; closed: none any more (final). Those
+    #: already enrolled play on in all three.
+    status: Mapped[str] = mapped_column(String(8), default="open", server_default="open")
+    #: A throwaway study for the experimenter to try a draft protocol as a participant: never
+    #: listed, exported or analysed, and deleted after a day (``services.studies``).
+    preview: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
 
     participants: Mapped[list[Participant]] = relationship(back_populates="study")
 
@@ -246,6 +252,9 @@ class Withdrawal(Base):
     rows_deleted: Mapped[dict]
     #: A keyed hash of the person's recruitment id: the same person is not enrolled again.
     recruitment_sha256: Mapped[str | None] = mapped_column(String(64))
+    #: How far the participant had come (the monitor's funnel step; null: withdrawn before it
+    #: was kept).
+    step: Mapped[str | None] = mapped_column(String(16))
 
 
 class EnrolmentLimit(Base):

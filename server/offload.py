@@ -26,7 +26,10 @@ NICENESS = 10
 CHUNK = 64 * 1024
 
 _context = multiprocessing.get_context("forkserver")
-_context.set_forkserver_preload(["server.offload", "server.services.export"])
+# The jobs' modules, and the analysis the report job renders with (a second to import).
+_context.set_forkserver_preload(
+    ["server.offload", "server.services.export", "server.services.report", "analysis.report"]
+)
 
 
 class JobFailed(Exception):

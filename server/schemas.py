@@ -48,6 +48,7 @@ class StudyPublic(BaseModel):
     turn_seconds: float
     blocks: int
     practice_rounds: int
+    preview: bool = Field(description="the experimenter's preview of a draft: nothing counts")
 
 
 # --- Participant -------------------------------------------------------------------------------
@@ -84,7 +85,8 @@ class SurveySubmit(BaseModel):
 
 class Completion(BaseModel):
     code: str | None
-    redirect_url: str | None
+    redirect_url: str | None = Field(description="where the last page goes, the code put in")
+    preview: bool = Field(description="a preview: the last page shows the address, stays")
 
 
 class Position(BaseModel):
@@ -176,6 +178,30 @@ class StudyCreate(BaseModel):
     protocol: dict = Field(description="Protocol content, as in a protocol file.")
 
 
+class ProtocolProblem(BaseModel):
+    field: str = Field(description="dotted path, e.g. blocks.rounds; empty: the whole protocol")
+    message: str
+
+
+class ProtocolCheck(BaseModel):
+    problems: list[ProtocolProblem]
+    protocol: dict | None = Field(
+        default=None, description="the valid protocol with every default filled in"
+    )
+    sha256: str | None = None
+
+
+class ShippedOpponent(BaseModel):
+    agent_type: str
+    seed: int
+    sha256: str
+    phi: float
+    history: int
+    episodes: int
+    success_collaboration: float = Field(description="SRCL of its training pair (ε = 0)")
+    success_competition: float = Field(description="its SRCP in the competition rounds (ε = 0)")
+
+
 class StudyAdmin(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
@@ -186,6 +212,15 @@ class StudyAdmin(BaseModel):
     created_at: datetime
     participant_link: str
     participants: int
+    status: Literal["open", "paused", "closed"]
+    target_finished: int | None
+
+
+class StudyStatus(BaseModel):
+    status: Literal["open", "paused", "closed"] = Field(
+        description="paused: no new enrolments for now; closed: none any more (final). "
+        "Participants already enrolled play on in both."
+    )
 
 
 class BlockProgress(BaseModel):
@@ -224,15 +259,46 @@ class Balance(BaseModel):
     )
 
 
+class FunnelStep(BaseModel):
+    step: str = Field(description="enrolled, practice, block1..blockN, finished")
+    reached: int = Field(description="participants who came this far (the withdrawn too)")
+    active: int = Field(description="here now, still going")
+    abandoned: int = Field(description="stopped here: no request for the abandonment time")
+    withdrawn: int = Field(description="withdrawn while here")
+    finished: int = Field(description="finished (the last step only)")
+
+
 class Monitor(BaseModel):
     study: str
     now: datetime
+    status: Literal["open", "paused", "closed"]
+    target_finished: int | None
+    funnel: list[FunnelStep]
     participants: list[ParticipantProgress]
     success_by_opponent: dict[str, float | None]
     statuses: dict[str, int] = Field(
         description="how many participants are active, finished, abandoned, withdrawn"
     )
     balance: Balance
+
+
+class SuccessCell(BaseModel):
+    opponent: str
+    condition: Literal["collaboration", "competition"]
+    round_index: int
+    rounds: int = Field(description="rounds ended at this index (participants who played it)")
+    successes: int = Field(description="of them, rounds the participant succeeded in")
+
+
+class SuccessOverRounds(BaseModel):
+    """Success per opponent, condition and round index, pooled over participants (practice
+    left out), as of ``as_of``; kept a few seconds by the server."""
+
+    study: str
+    as_of: datetime
+    rounds: int = Field(description="rounds per block")
+    opponents: list[str]
+    cells: list[SuccessCell]
 
 
 class WithdrawalPublic(BaseModel):

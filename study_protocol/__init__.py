@@ -7,6 +7,7 @@ the protocol holds.
 from study_protocol.loader import (
     DEFAULT_PROTOCOL,
     LoadedProtocol,
+    Problem,
     ProtocolError,
     ResolvedArtefact,
     load_protocol,
@@ -19,6 +20,7 @@ __all__ = [
     "OPPONENT_TYPES",
     "SURVEY_ITEMS",
     "LoadedProtocol",
+    "Problem",
     "Protocol",
     "ProtocolError",
     "ResolvedArtefact",

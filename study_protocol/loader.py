@@ -16,8 +16,22 @@ DEFAULT_PROTOCOL = Path(__file__).parent / "default.json"
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
 
 
+@dataclass(frozen=True)
+class Problem:
+    """One thing wrong with a protocol: where (a dotted path such as ``blocks.rounds``; empty
+    for the protocol as a whole) and the schema's message."""
+
+    field: str
+    message: str
+
+
 class ProtocolError(ValueError):
-    """A protocol that cannot be used, with a message that names the problem."""
+    """A protocol that cannot be used, with a message that names the problem (and each problem
+    by its field, for a form to show beside it)."""
+
+    def __init__(self, message: str, problems: tuple[Problem, ...] = ()):
+        super().__init__(message)
+        self.problems = problems or (Problem("", message),)
 
 
 @dataclass(frozen=True)
@@ -42,9 +56,10 @@ def canonical_json(protocol: Protocol) -> str:
     return json.dumps(protocol.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
 
 
-def _error_lines(error: ValidationError) -> str:
-    return "; ".join(
-        f"{'.'.join(str(p) for p in e['loc']) or 'protocol'}: {e['msg']}" for e in error.errors()
+def _problems(error: ValidationError) -> tuple[Problem, ...]:
+    return tuple(
+        Problem(".".join(str(p) for p in e["loc"]), e["msg"].removeprefix("Value error, "))
+        for e in error.errors()
     )
 
 
@@ -53,12 +68,18 @@ def parse_protocol(data: dict, base: Path | None = None) -> LoadedProtocol:
     try:
         protocol = Protocol.model_validate(data)
     except ValidationError as error:
-        raise ProtocolError(f"invalid protocol: {_error_lines(error)}") from None
+        problems = _problems(error)
+        lines = "; ".join(f"{p.field or 'protocol'}: {p.message}" for p in problems)
+        raise ProtocolError(f"invalid protocol: {lines}", problems) from None
     content = canonical_json(protocol)
-    artefacts = {
-        kind: _resolve(kind, protocol.opponents[kind].artefacts, base or Path.cwd())
-        for kind in protocol.blocks.opponents
-    }
+    artefacts = {}
+    for kind in protocol.blocks.opponents:
+        try:
+            artefacts[kind] = _resolve(kind, protocol.opponents[kind].artefacts, base or Path.cwd())
+        except ProtocolError as error:
+            raise ProtocolError(
+                str(error), (Problem(f"opponents.{kind}.artefacts", str(error)),)
+            ) from None
     return LoadedProtocol(protocol, hashlib.sha256(content.encode()).hexdigest(), artefacts)
 
 

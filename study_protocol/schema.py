@@ -7,8 +7,18 @@ complete study of three blocks of 100 rounds against the shipped opponents.
 from __future__ import annotations
 
 from typing import Annotated, Literal
+from urllib.parse import quote
 
-from pydantic import BaseModel, ConfigDict, Field, HttpUrl, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    HttpUrl,
+    TypeAdapter,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 OpponentType = Literal["non_te", "pos_te", "neg_te"]
 OPPONENT_TYPES: tuple[str, ...] = ("non_te", "pos_te", "neg_te")
@@ -166,11 +176,41 @@ class Texts(_Strict):
     opponent_failure: str = "😞 That is not what I wanted."
 
 
-class Completion(_Strict):
-    """What a participant gets at the end: a code to copy, a redirect, or both."""
+#: Where the redirect puts the completion code (Prolific reads it from ``cc``).
+CODE_PLACEHOLDER = "{code}"
+_HTTP_URL = TypeAdapter(HttpUrl)
 
-    code: Annotated[str, Field(max_length=64)] | None = None
-    redirect_url: HttpUrl | None = None
+
+class Completion(_Strict):
+    """What a participant gets at the end: a code to copy, a redirect, or both.
+
+    The defaults are Prolific's: paste the study's completion code from Prolific here, and the
+    redirect hands it back to Prolific. ``{code}`` in the redirect stands for the code.
+    """
+
+    code: Annotated[str, Field(pattern=r"^\S{1,64}$")] | None = "CORRIDOR"
+    redirect_url: Annotated[str | None, Field(max_length=2000, validate_default=True)] = (
+        "https://app.prolific.com/submissions/complete?cc={code}"
+    )
+
+    @field_validator("redirect_url")
+    @classmethod
+    def _a_web_address(cls, value, info: ValidationInfo):
+        if value is None:
+            return value
+        if CODE_PLACEHOLDER in value and info.data.get("code") is None:
+            raise ValueError("it holds {code}, but there is no completion code")
+        try:
+            _HTTP_URL.validate_python(value.replace(CODE_PLACEHOLDER, "CODE"))
+        except ValueError:
+            raise ValueError("give a web address (http:// or https://)") from None
+        return value
+
+    def redirect(self) -> str | None:
+        """The address the participant's last page goes to, with the code put in."""
+        if self.redirect_url is None:
+            return None
+        return self.redirect_url.replace(CODE_PLACEHOLDER, quote(self.code or "", safe=""))
 
 
 class Participation(_Strict):
@@ -185,6 +225,9 @@ class Participation(_Strict):
     #: A participant with no request for this long before finishing is abandoned: flagged, and
     #: their block order and artefacts go back to the pool for the next arrival.
     abandon_after_minutes: Annotated[float, Field(gt=0, le=24 * 60)] = 15.0
+    #: The study closes itself (no new enrolments) once this many participants have finished;
+    #: ``null``: no target, the experimenter closes it.
+    target_finished: Annotated[int, Field(ge=1, le=100_000)] | None = None
 
 
 class Protocol(_Strict):

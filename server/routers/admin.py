@@ -1,4 +1,7 @@
-"""The experimenter's area, behind the admin token: studies, links, monitor, withdrawals."""
+"""The experimenter's area, behind the admin token: protocols, studies and their status,
+previews, links, monitor, withdrawals."""
+
+import json
 
 from fastapi import APIRouter, Request
 
@@ -8,6 +11,7 @@ from server.errors import ServiceError
 from server.models import Study
 from server.services import admin, erasure, participants, studies
 from study_protocol import ProtocolError, parse_protocol
+from study_protocol.loader import canonical_json
 
 router = APIRouter(prefix="/api/admin", tags=["admin"], dependencies=[AdminDep])
 
@@ -21,7 +25,39 @@ def _study_admin(request: Request, study: Study) -> schemas.StudyAdmin:
         created_at=study.created_at,
         participant_link=f"{str(request.base_url).rstrip('/')}/?study={study.code}",
         participants=len(study.participants),
+        status=study.status,
+        target_finished=studies.protocol_of(study).participation.target_finished,
     )
+
+
+def _loaded(protocol: dict):
+    try:
+        return parse_protocol(protocol)
+    except ProtocolError as error:
+        raise ServiceError(str(error)) from None
+
+
+@router.post("/protocols/check", response_model=schemas.ProtocolCheck)
+def check_protocol(body: schemas.StudyCreate):
+    """Validate a draft as a study would be made from it: every problem by its field, with the
+    schema's message; or the protocol in full (defaults filled in) and its hash."""
+    try:
+        loaded = parse_protocol(body.protocol)
+    except ProtocolError as error:
+        return schemas.ProtocolCheck(
+            problems=[
+                schemas.ProtocolProblem(field=p.field, message=p.message) for p in error.problems
+            ]
+        )
+    return schemas.ProtocolCheck(
+        problems=[], protocol=json.loads(canonical_json(loaded.protocol)), sha256=loaded.sha256
+    )
+
+
+@router.get("/opponents", response_model=list[schemas.ShippedOpponent])
+def shipped_opponents():
+    """The shipped study opponents (every seed of every type) a protocol may choose from."""
+    return admin.shipped_opponents()
 
 
 @router.get("/studies", response_model=list[schemas.StudyAdmin])
@@ -32,18 +68,41 @@ def list_studies(request: Request, db: DatabaseDep):
 
 @router.post("/studies", response_model=schemas.StudyAdmin, status_code=201)
 def create_study(request: Request, body: schemas.StudyCreate, db: DatabaseDep, now: NowDep):
-    try:
-        loaded = parse_protocol(body.protocol)
-    except ProtocolError as error:
-        raise ServiceError(str(error)) from None
+    loaded = _loaded(body.protocol)
     with db() as session:
         return _study_admin(request, studies.create_study(session, loaded, now))
+
+
+@router.post("/previews", response_model=schemas.StudyAdmin, status_code=201)
+def create_preview(request: Request, body: schemas.StudyCreate, db: DatabaseDep, now: NowDep):
+    """A throwaway study of a draft, for the experimenter to play as a participant: never
+    listed, exported or analysed with the studies, and deleted after a day."""
+    loaded = _loaded(body.protocol)
+    with db() as session:
+        studies.purge_previews(session, now)
+        return _study_admin(request, studies.create_study(session, loaded, now, preview=True))
 
 
 @router.get("/studies/{code}", response_model=schemas.StudyAdmin)
 def read_study(request: Request, code: str, db: DatabaseDep):
     with db() as session:
         return _study_admin(request, studies.study_by_code(session, code))
+
+
+@router.patch("/studies/{code}", response_model=schemas.StudyAdmin)
+def change_status(request: Request, code: str, body: schemas.StudyStatus, db: DatabaseDep):
+    """Open, pause or close the study. Paused and closed studies enrol nobody new (409, with
+    a reason for the person refused); those already in play on. Closed is final."""
+    with db() as session:
+        study = studies.set_status(session, studies.study_by_code(session, code), body.status)
+        return _study_admin(request, study)
+
+
+@router.get("/studies/{code}/protocol.json", response_model=dict)
+def study_protocol(code: str, db: DatabaseDep):
+    """The study's protocol as it was made (every field), to save or to start a new one from."""
+    with db.read() as session:
+        return json.loads(studies.study_by_code(session, code).protocol_json)
 
 
 @router.get("/studies/{code}/monitor", response_model=schemas.Monitor)

@@ -1,15 +1,35 @@
-"""CSV exports for the experimenter (behind the admin token), streamed from a child process."""
+"""The study's data for the experimenter (behind the admin token): CSV exports, the report, the
+archive, each made in a child process; and the monitor's live plot. The report's stylesheet is
+public (it is the analysis package's CSS, nothing of a study's)."""
 
+from importlib import resources
 from typing import Literal
 
-from fastapi import APIRouter
-from fastapi.responses import StreamingResponse
+from fastapi import APIRouter, Request
+from fastapi.responses import HTMLResponse, PlainTextResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
-from server.deps import AdminDep, DatabaseDep, JobsDep, NowDep, PoolDep, SettingsDep
-from server.services import admin, export, studies
+from server import schemas
+from server.deps import AdminDep, DatabaseDep, JobsDep, NowDep, PoolDep, RecentDep, SettingsDep
+from server.errors import Conflict
+from server.models import Study
+from server.services import admin, export, progress, report, studies
 
 router = APIRouter(prefix="/api/admin/studies", tags=["export"], dependencies=[AdminDep])
+public = APIRouter(prefix="/api", tags=["export"])
+
+
+async def _current(code: str, db, pool, now) -> Study:
+    """The study, its timeouts that fell due resolved first (a participant at a time), so that
+    what is read next is as of now."""
+
+    def prepare():
+        with db.read() as session:
+            study = studies.study_by_code(session, code)
+        admin.resolve_overdue(db, pool, study, now)
+        return study
+
+    return await run_in_threadpool(prepare)
 
 
 @router.get(
@@ -27,16 +47,8 @@ async def export_csv(
     settings: SettingsDep,
     jobs: JobsDep,
 ) -> StreamingResponse:
-    """The table as of now: timeouts that fell due are resolved first (a participant at a
-    time), then one snapshot is written out as it is read, without the write lock."""
-
-    def prepare():
-        with db.read() as session:
-            study = studies.study_by_code(session, code)
-        admin.resolve_overdue(db, pool, study, now)
-        return study
-
-    study = await run_in_threadpool(prepare)
+    """The table as of now, one snapshot written out as it is read, without the write lock."""
+    study = await _current(code, db, pool, now)
     rows = jobs.stream(
         export.write_export, settings.database_url, study.code, kind, now.isoformat()
     )
@@ -45,3 +57,83 @@ async def export_csv(
         media_type="text/csv",
         headers={"Content-Disposition": f'attachment; filename="{study.code}-{kind}.csv"'},
     )
+
+
+@router.get(
+    "/{code}/report.html",
+    response_class=HTMLResponse,
+    responses={200: {"content": {"text/html": {}}, "description": "the analysis report"}},
+)
+async def report_page(
+    request: Request,
+    code: str,
+    db: DatabaseDep,
+    pool: PoolDep,
+    now: NowDep,
+    settings: SettingsDep,
+    jobs: JobsDep,
+    include_unfinished: bool = False,
+) -> HTMLResponse:
+    """`corridor analyze report` of the study's data as of now: the finished participants'
+    (``include_unfinished``: everybody's). 409 while the data cannot be analysed, with why."""
+    study = await _current(code, db, pool, now)
+    job = jobs.stream(
+        report.write_report,
+        settings.database_url,
+        study.code,
+        now.isoformat(),
+        include_unfinished,
+        str(request.url_for("report_stylesheet")),
+    )
+    status, _, page = b"".join([chunk async for chunk in job]).partition(b"\n")
+    if status != b"200":
+        raise Conflict(page.decode())
+    return HTMLResponse(page)
+
+
+@router.get(
+    "/{code}/archive.zip",
+    response_class=StreamingResponse,
+    response_model=None,
+    responses={200: {"content": {"application/zip": {}}, "description": "the study's archive"}},
+)
+async def archive(
+    code: str,
+    db: DatabaseDep,
+    pool: PoolDep,
+    now: NowDep,
+    settings: SettingsDep,
+    jobs: JobsDep,
+    include_unfinished: bool = False,
+) -> StreamingResponse:
+    """Everything needed to make the report again elsewhere: every export, the analysed rows
+    (as the report, ``include_unfinished`` too), protocol, opponents, withdrawals, README."""
+    study = await _current(code, db, pool, now)
+    data = jobs.stream(
+        report.write_archive, settings.database_url, study.code, now.isoformat(), include_unfinished
+    )
+    return StreamingResponse(
+        data,
+        media_type="application/zip",
+        headers={"Content-Disposition": f'attachment; filename="corridor-{study.code}.zip"'},
+    )
+
+
+@router.get("/{code}/success-over-rounds", response_model=schemas.SuccessOverRounds)
+async def success_over_rounds(code: str, db: DatabaseDep, now: NowDep, recent: RecentDep):
+    """The monitor's live plot: success per opponent, condition and round index, kept for a few
+    seconds (see ``services.progress``)."""
+
+    def read():
+        with db.read() as session:
+            return progress.success_over_rounds(session, studies.study_by_code(session, code), now)
+
+    return await recent.get(code, now, lambda: run_in_threadpool(read))
+
+
+@public.get("/report.css", response_class=PlainTextResponse, name="report_stylesheet")
+async def report_stylesheet() -> PlainTextResponse:
+    """``analysis.report.stylesheet()``, read from the package without importing the analysis
+    into the server process."""
+    css = resources.files("analysis").joinpath("report.css").read_text()
+    return PlainTextResponse(css, media_type="text/css")

@@ -21,6 +21,31 @@ from server.services import erasure
 from server.services.assignment import abandoned_before, is_abandoned
 from server.services.game import advance, with_open_turn
 from server.services.participants import keyed_hash
+from server.services.studies import protocol_of
+from study_protocol import OPPONENT_TYPES
+
+
+def shipped_opponents() -> list[schemas.ShippedOpponent]:
+    """Every shipped study opponent (none when the manifest is missing)."""
+    from agents.opponent import MANIFEST, shipped_artefacts
+
+    if not MANIFEST.exists():
+        return []
+    return [
+        schemas.ShippedOpponent(
+            agent_type=a.agent_type,
+            seed=a.seed,
+            sha256=a.sha256,
+            phi=a.phi,
+            history=a.history,
+            episodes=a.episodes,
+            success_collaboration=a.metrics["srcl"],
+            success_competition=a.metrics["srcp_p2"],
+        )
+        for a in sorted(
+            shipped_artefacts(role="p2"), key=lambda a: (OPPONENT_TYPES.index(a.agent_type), a.seed)
+        )
+    ]
 
 
 def overdue(session: Session, study: Study, now: datetime) -> list[int]:
@@ -56,6 +81,47 @@ def resolve_overdue(db: Sessions, pool: OpponentPool, study: Study, now: datetim
     return len(due)
 
 
+def funnel_step(participant: Participant) -> str:
+    """How far the participant has come: enrolled (consented; demographics and instructions),
+    practice, block1..blockN (a block's survey belongs to it, the debrief to the last), finished."""
+    if participant.stage == "complete":
+        return "finished"
+    if participant.stage in ("demographics", "instructions"):
+        return "enrolled"
+    if participant.stage == "debrief":
+        return f"block{max(b.position for b in participant.blocks)}"
+    return "practice" if participant.current_block == 0 else f"block{participant.current_block}"
+
+
+def funnel_steps(study: Study) -> list[str]:
+    p = protocol_of(study)
+    practice = ["practice"] if p.practice.rounds else []
+    blocks = [f"block{k}" for k in range(1, len(p.blocks.opponents) + 1)]
+    return ["enrolled", *practice, *blocks, "finished"]
+
+
+def funnel(
+    study: Study, stopped: dict[str, Counter[str]], withdrawn: dict[str | None, int]
+) -> list[schemas.FunnelStep]:
+    """Per step, how many reached it and, of those who went no further, how many are still
+    there (active), abandoned it or withdrew there. ``stopped``: status -> step -> count."""
+    steps = funnel_steps(study)
+    here = {
+        step: {
+            "active": stopped["active"][step],
+            "abandoned": stopped["abandoned"][step],
+            "withdrawn": withdrawn.get(step, 0),
+            "finished": stopped["finished"][step],
+        }
+        for step in steps
+    }
+    rows, beyond = [], 0
+    for step in reversed(steps):
+        beyond += sum(here[step].values())
+        rows.append(schemas.FunnelStep(step=step, reached=beyond, **here[step]))
+    return rows[::-1]
+
+
 def status(participant: Participant, cutoff: datetime) -> str:
     if participant.stage == "complete":
         return "finished"
@@ -68,6 +134,7 @@ def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
     orders: Counter[str] = Counter()
     artefacts: dict[str, Counter[str]] = {}
     statuses: Counter[str] = Counter()
+    stopped: dict[str, Counter[str]] = {k: Counter() for k in ("active", "abandoned", "finished")}
     people = []
     for p in session.scalars(
         select(Participant)
@@ -77,6 +144,7 @@ def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
     ).unique():
         state = status(p, cutoff)
         statuses[state] += 1
+        stopped[state][funnel_step(p)] += 1
         if state == "finished":
             orders["|".join(p.block_order)] += 1
         blocks = []
@@ -116,12 +184,20 @@ def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
                 blocks=blocks,
             )
         )
-    statuses["withdrawn"] = session.scalar(
-        select(func.count()).select_from(Withdrawal).where(Withdrawal.study_id == study.id)
+    withdrawn = dict(
+        session.execute(
+            select(Withdrawal.step, func.count())
+            .where(Withdrawal.study_id == study.id)
+            .group_by(Withdrawal.step)
+        ).all()
     )
+    statuses["withdrawn"] = sum(withdrawn.values())
     return schemas.Monitor(
         study=study.code,
         now=now,
+        status=study.status,
+        target_finished=protocol_of(study).participation.target_finished,
+        funnel=funnel(study, stopped, withdrawn),
         participants=people,
         success_by_opponent={k: (w / n if n else None) for k, (n, w) in sorted(totals.items())},
         statuses={k: statuses[k] for k in ("active", "finished", "abandoned", "withdrawn")},
@@ -135,6 +211,7 @@ def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
 def withdraw(session: Session, participant: Participant, reason: str, now: datetime) -> Withdrawal:
     """Delete every row of a participant's, so that their bytes go too (``services.erasure``),
     and log that (and only that) it happened. Then call ``erasure.empty_wal``."""
+    step = funnel_step(participant)  # before their blocks go
     study, recruitment = participant.study, participant.recruitment_id
     log = Withdrawal(
         study_id=participant.study_id,
@@ -142,6 +219,7 @@ def withdraw(session: Session, participant: Participant, reason: str, now: datet
         withdrawn_at=now,
         reason=reason,
         rows_deleted=erasure.delete_rows(session, participant.id),
+        step=step,
         recruitment_sha256=keyed_hash(study, "recruitment", recruitment) if recruitment else None,
     )
     session.add(log)

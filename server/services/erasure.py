@@ -49,6 +49,7 @@ class Entry:
     reason: str
     rows_deleted: dict[str, int]
     recruitment_sha256: str | None = None
+    step: str | None = None  # how far they had come (the monitor's funnel)
 
     @classmethod
     def of(cls, row: Withdrawal, study: str) -> Entry:
@@ -59,6 +60,7 @@ class Entry:
             row.reason,
             row.rows_deleted,
             row.recruitment_sha256,
+            row.step,
         )
 
     def to_json(self) -> str:
@@ -208,6 +210,7 @@ def apply_log(session: Session, entries: list[Entry]) -> list[str]:
                     reason=entry.reason,
                     rows_deleted=entry.rows_deleted,
                     recruitment_sha256=entry.recruitment_sha256,
+                    step=entry.step,
                 )
             )
             logged.add(entry.participant_public_id)

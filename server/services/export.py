@@ -20,7 +20,7 @@ from __future__ import annotations
 import csv
 import io
 import itertools
-from collections.abc import Iterable, Iterator
+from collections.abc import Container, Iterable, Iterator
 from datetime import datetime, timedelta
 from typing import BinaryIO
 
@@ -131,7 +131,7 @@ def _b(value) -> int | str:
     return "" if value is None else int(value)
 
 
-def _status(study: Study, now: datetime):
+def status_column(study: Study, now: datetime):
     """finished / active / abandoned, in SQL (see ``assignment.is_abandoned``)."""
     minutes = protocol_of(study).participation.abandon_after_minutes
     cutoff = now - timedelta(minutes=minutes)
@@ -185,7 +185,7 @@ def _batched(connection: Connection, query):
 
 def round_rows(connection: Connection, study: Study, now: datetime) -> Iterator[tuple]:
     query = (
-        select(*_ROUNDS, _status(study, now))
+        select(*_ROUNDS, status_column(study, now))
         .join(Block, Block.participant_id == Participant.id)
         .join(Round, Round.block_id == Block.id)
         .where(Participant.study_id == study.id, Block.position > 0, Round.ended_at.is_not(None))
@@ -241,7 +241,7 @@ def participant_rows(connection: Connection, study: Study, now: datetime) -> Ite
     ):
         artefacts.setdefault(participant_id, {})[opponent] = sha256
     query = (
-        select(*_PARTICIPANTS, _status(study, now))
+        select(*_PARTICIPANTS, status_column(study, now))
         .where(Participant.study_id == study.id)
         .order_by(Participant.arrival_index)
     )
@@ -283,10 +283,20 @@ def neutralise(value):
     return value
 
 
-def write_csv(connection: Connection, study: Study, kind: str, now: datetime, out: BinaryIO) -> int:
-    """One export as UTF-8 CSV into ``out``, a batch of rows at a time; returns the rows."""
+def write_csv(
+    connection: Connection,
+    study: Study,
+    kind: str,
+    now: datetime,
+    out: BinaryIO,
+    participants: Container[str] | None = None,
+) -> int:
+    """One export as UTF-8 CSV into ``out``, a batch of rows at a time; returns the rows.
+    ``participants``: only the rows of these (public ids), e.g. the finished ones."""
     columns, rows, outside_text = _SOURCES[kind]
     records: Iterable[tuple] = rows(connection, study, now)
+    if participants is not None:
+        records = (row for row in records if row[0] in participants)
     if outside_text:
         records = (tuple(neutralise(v) for v in row) for row in records)
     text = io.StringIO()

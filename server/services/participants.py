@@ -5,6 +5,7 @@ Only a participant who consents is enrolled; nothing is stored for one who decli
 and artefacts are assigned on enrolment (see ``assignment``). One person takes part once: an
 enrolment that carries the recruitment id (or the request id) of a participant already in the
 study is that participant, handed back with the same token, unless they finished or withdrew.
+A study that is paused or closed enrols nobody new; those already in go on.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from server.errors import Conflict, NotFound, ServiceError, Unauthorized
 from server.models import Block, Participant, Study, SurveyResponse, Withdrawal
 from server.opponents import PRACTICE
 from server.services.assignment import choose_artefact, choose_block_order
-from server.services.studies import participant_protocol, protocol_of
+from server.services.studies import close_when_full, participant_protocol, protocol_of, refusal
 
 #: ``last_seen_at`` is written at most this often by requests that change nothing else.
 SEEN_RESOLUTION = timedelta(seconds=30)
@@ -127,6 +128,9 @@ def enroll(
             "Your participation in this study was withdrawn and your data deleted, so you "
             "cannot take part again."
         )
+    refused = refusal(session, study)
+    if refused is not None:
+        raise Conflict(refused)
     participant = _new_participant(session, study, p, url_params, user_agent, now)
     participant.recruitment_id, participant.request_id = recruitment_id, request_id
     session.commit()
@@ -263,6 +267,7 @@ def finish_debrief(session: Session, participant: Participant, now: datetime) ->
     participant.stage = "complete"
     participant.completed_at = now
     session.commit()
+    close_when_full(session, participant.study)
 
 
 def find(session: Session, study: Study, public_id: str) -> Participant:

@@ -1,20 +1,32 @@
-"""Studies: made from a loaded protocol, which they keep verbatim with its hash."""
+"""Studies: made from a loaded protocol, which they keep verbatim with its hash; opened,
+paused and closed by the experimenter (or closed by their target of finished participants).
+
+A study's status decides only who may *enrol*: people already in play on whatever it is, so a
+pause or a close never cuts anybody's participation short. Closing is final: the data of a
+closed study are complete, and what the report and the archive say of it stays true.
+"""
 
 from __future__ import annotations
 
 import secrets
-from datetime import datetime
+from datetime import datetime, timedelta
 from functools import lru_cache
 
-from sqlalchemy import select
+from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
 
-from server.errors import NotFound
-from server.models import Participant, Study
+from server.errors import Conflict, NotFound
+from server.models import EnrolmentLimit, Participant, Study, Withdrawal
+from server.services import erasure
 from study_protocol import LoadedProtocol, Protocol
 
+#: A preview study (and whatever the experimenter played in it) is deleted after this long.
+PREVIEW_LIFETIME = timedelta(days=1)
 
-def create_study(session: Session, loaded: LoadedProtocol, now: datetime) -> Study:
+
+def create_study(
+    session: Session, loaded: LoadedProtocol, now: datetime, preview: bool = False
+) -> Study:
     study = Study(
         code=secrets.token_hex(4),
         name=loaded.protocol.name,
@@ -27,6 +39,7 @@ def create_study(session: Session, loaded: LoadedProtocol, now: datetime) -> Stu
         seed=secrets.randbits(31),
         created_at=now,
         token_key=secrets.token_hex(32),
+        preview=preview,
     )
     session.add(study)
     session.commit()
@@ -42,7 +55,89 @@ def study_by_code(session: Session, code: str) -> Study:
 
 
 def list_studies(session: Session) -> list[Study]:
-    return list(session.scalars(select(Study).order_by(Study.id)))
+    """The experimenter's studies (previews are not theirs to list)."""
+    return list(session.scalars(select(Study).where(Study.preview.is_(False)).order_by(Study.id)))
+
+
+def purge_previews(session: Session, now: datetime) -> None:
+    """Delete the preview studies older than :data:`PREVIEW_LIFETIME`, with every row of them
+    (uncommitted: the caller commits it with what it makes)."""
+    old = select(Study.id).where(Study.preview.is_(True), Study.created_at < now - PREVIEW_LIFETIME)
+    for participant_id in list(
+        session.scalars(select(Participant.id).where(Participant.study_id.in_(old)))
+    ):
+        erasure.delete_rows(session, participant_id)
+    for table in (EnrolmentLimit, Withdrawal):
+        session.execute(
+            delete(table)
+            .where(table.study_id.in_(old))
+            .execution_options(synchronize_session=False)
+        )
+    session.execute(
+        delete(Study).where(Study.id.in_(old)).execution_options(synchronize_session=False)
+    )
+
+
+def set_status(session: Session, study: Study, status: str) -> Study:
+    """Open, pause or close a study. Closed is final: 409 for anything else after it."""
+    if study.status == "closed" and status != "closed":
+        raise Conflict(
+            f"study {study.code} is closed, and a closed study stays closed (its data are "
+            "complete): make a new study from its protocol to enrol more participants"
+        )
+    study.status = status
+    session.commit()
+    return study
+
+
+def finished(session: Session, study: Study) -> int:
+    return session.scalar(
+        select(func.count()).where(
+            Participant.study_id == study.id, Participant.stage == "complete"
+        )
+    )
+
+
+def close_when_full(session: Session, study: Study) -> None:
+    """Close the study if its target of finished participants is reached.
+
+    Run it after the finish is committed: then whichever of two participants finishing at once
+    commits last counts both, so the study cannot stay open at its target.
+    """
+    target = protocol_of(study).participation.target_finished
+    if target is None:
+        return
+    done = (
+        select(func.count())
+        .where(Participant.study_id == study.id, Participant.stage == "complete")
+        .scalar_subquery()
+    )
+    session.execute(
+        update(Study)
+        .where(Study.id == study.id, Study.status != "closed", done >= target)
+        .values(status="closed")
+        .execution_options(synchronize_session=False)
+    )
+    session.commit()
+
+
+def refusal(session: Session, study: Study) -> str | None:
+    """Why the study takes no new participants now, in words for the person refused; None
+    while it is open."""
+    if study.status == "open":
+        return None
+    if study.status == "paused":
+        return (
+            "This study is not taking new participants at the moment. Please try again later, "
+            "or come back through the recruitment platform when the study is open again"
+        )
+    target = protocol_of(study).participation.target_finished
+    if target is not None and finished(session, study) >= target:
+        return (
+            "This study has all the participants it needs and is not taking new participants "
+            "any more. Thank you for your interest"
+        )
+    return "This study has closed and is not taking new participants any more. Thank you"
 
 
 @lru_cache(maxsize=64)

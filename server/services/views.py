@@ -106,7 +106,7 @@ def participant_state(
     if participant.stage == "complete":
         c = participant_protocol(participant).completion
         completion = schemas.Completion(
-            code=c.code, redirect_url=str(c.redirect_url) if c.redirect_url else None
+            code=c.code, redirect_url=c.redirect(), preview=participant.study.preview
         )
     return schemas.ParticipantState(
         participant_id=participant.public_id,
@@ -138,4 +138,5 @@ def study_public(study) -> schemas.StudyPublic:
         turn_seconds=p.timing.turn_seconds,
         blocks=len(p.blocks.opponents),
         practice_rounds=p.practice.rounds,
+        preview=study.preview,
     )

@@ -22,7 +22,11 @@ def test_consent_to_completion(client, study, clock, rows):
     assert player.state["stage"] == "debrief"
     final = player.post("/api/participant/debrief")
     assert final["stage"] == "complete"
-    assert final["completion"] == {"code": "DONE-123", "redirect_url": None}
+    assert final["completion"] == {  # the default redirect, with the study's code put in
+        "code": "DONE-123",
+        "redirect_url": "https://app.prolific.com/submissions/complete?cc=DONE-123",
+        "preview": False,
+    }
 
     ((params, age, gender, order, completed),) = rows(
         select(

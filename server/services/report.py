@@ -1,0 +1,292 @@
+"""A study's report and its archive, made in a child process (``server.offload``) from one
+snapshot of the live data.
+
+The report is what ``corridor analyze report`` makes of the study's analysed rows: the round
+and survey exports of the participants who finished (or of everybody, on request). The archive
+holds those very files (``analysis/``) beside every export, the protocol, the opponents'
+manifest entries, the withdrawal log and a README naming the software and the exact command,
+so the report can be made again elsewhere, the same to the last digit: the footer of both
+names the inputs' sha256.
+
+Both jobs write their answer to ``out``; the report's first line is its HTTP status (200, or
+409 when the data cannot be analysed yet, with the reason). The analysis package (pandas,
+matplotlib, SciPy: a second to import, and memory) is imported where it is used, so that the
+server process never loads it; the fork server preloads it for the children.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import shlex
+import zipfile
+from collections.abc import Callable
+from datetime import datetime
+from pathlib import Path
+from typing import BinaryIO
+
+from sqlalchemy import Connection, func, select
+from sqlalchemy.orm import Session
+
+from server.db import make_engine
+from server.models import Participant, Study, Withdrawal
+from server.services.export import EXPORTS, neutralise, status_column, write_csv
+
+#: The analysis inputs as the archive names them (and the report's footer does).
+ROUNDS, SURVEYS = "analysis/rounds.csv", "analysis/surveys.csv"
+WITHDRAWAL_COLUMNS = ("participant_id", "withdrawn_at", "reason", "step", "rows_deleted")
+
+
+def title(study: Study) -> str:
+    return f"{study.name} (study {study.code})"
+
+
+def command(study: Study, surveys: bool) -> str:
+    """The command that makes the report again from the archive (as `corridor analyze report`
+    writes its own into the footer)."""
+    words = ["corridor", "analyze", "report", "--rounds", ROUNDS]
+    words += ["--surveys", SURVEYS] if surveys else []
+    return shlex.join([*words, "--out", "report", "--title", title(study), "--nagq", "1"])
+
+
+def analysis_inputs(
+    connection: Connection, study: Study, now: datetime, include_unfinished: bool
+) -> tuple[bytes, bytes | None]:
+    """The rounds and surveys CSV the analysis reads: the exports' rows of the finished
+    participants (all of them with ``include_unfinished``); no surveys when none were answered."""
+    keep = None
+    if not include_unfinished:
+        keep = set(
+            connection.scalars(
+                select(Participant.public_id).where(
+                    Participant.study_id == study.id, Participant.stage == "complete"
+                )
+            )
+        )
+    files = []
+    for kind in ("rounds", "surveys"):
+        out = io.BytesIO()
+        rows = write_csv(connection, study, kind, now, out, participants=keep)
+        files.append(out.getvalue() if rows or kind == "rounds" else None)
+    return files[0], files[1]
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def render(
+    connection: Connection,
+    study: Study,
+    now: datetime,
+    include_unfinished: bool,
+    stylesheet_url: str | None = None,
+) -> str:
+    """The report page of the study as of ``now``; raises ``analysis.data.DataError`` naming
+    why the data cannot be analysed (yet)."""
+    import pandas as pd
+
+    from analysis.report import ReportMeta, render_report
+
+    rounds, surveys = analysis_inputs(connection, study, now, include_unfinished)
+    inputs = {ROUNDS: _sha256(rounds)}
+    if surveys is not None:
+        inputs[SURVEYS] = _sha256(surveys)
+    meta = ReportMeta(
+        title=title(study),
+        command=command(study, surveys is not None),
+        inputs=inputs,
+        generated_at=now.isoformat(timespec="seconds"),
+        stylesheet_url=stylesheet_url,
+    )
+    frames = [None if data is None else pd.read_csv(io.BytesIO(data)) for data in (rounds, surveys)]
+    return render_report(*frames, meta).html
+
+
+def _snapshot(database_url: str, code: str, work: Callable[[Connection, Study], None]) -> None:
+    """``work`` on one read-only transaction of the database: a consistent snapshot."""
+    engine = make_engine(database_url, read_only=True)
+    try:
+        with engine.connect() as connection, connection.begin():
+            study = Session(connection).scalars(select(Study).where(Study.code == code)).one()
+            work(connection, study)
+    finally:
+        engine.dispose()
+
+
+def write_report(
+    out: BinaryIO,
+    database_url: str,
+    code: str,
+    now: str,
+    include_unfinished: bool,
+    stylesheet_url: str,
+) -> None:
+    """The child process's job: ``200`` and the report page, or ``409`` and why not."""
+    from analysis.data import DataError
+
+    def work(connection, study):
+        try:
+            page = render(
+                connection, study, datetime.fromisoformat(now), include_unfinished, stylesheet_url
+            )
+        except DataError as error:
+            out.write(b"409\n" + f"no report yet: {error}".encode())
+            return
+        out.write(b"200\n" + page.encode())
+
+    _snapshot(database_url, code, work)
+
+
+class _Hashing:
+    """A binary file that hashes what is written through it."""
+
+    def __init__(self, file: BinaryIO):
+        self.file, self.sha256 = file, hashlib.sha256()
+
+    def write(self, data: bytes) -> int:
+        self.sha256.update(data)
+        return self.file.write(data)
+
+
+def withdrawal_rows(connection: Connection, study: Study) -> list[tuple]:
+    rows = connection.execute(
+        select(
+            Withdrawal.participant_public_id,
+            Withdrawal.withdrawn_at,
+            Withdrawal.reason,
+            Withdrawal.step,
+            Withdrawal.rows_deleted,
+        )
+        .where(Withdrawal.study_id == study.id)
+        .order_by(Withdrawal.id)
+    )
+    return [
+        (pid, when.isoformat(), neutralise(reason), step or "", json.dumps(deleted, sort_keys=True))
+        for pid, when, reason, step, deleted in rows
+    ]
+
+
+def opponents_manifest(study: Study) -> dict:
+    """The study's artefacts with their sha256 and, for shipped ones, their manifest entry."""
+    from agents.opponent import MANIFEST
+
+    shipped = {}
+    if MANIFEST.exists():
+        shipped = {e["sha256"]: e for e in json.loads(MANIFEST.read_text())["artefacts"]}
+    return {
+        kind: [
+            {
+                "sha256": a["sha256"],
+                "file": Path(a["path"]).name,
+                "manifest": shipped.get(a["sha256"]),
+            }
+            for a in artefacts
+        ]
+        for kind, artefacts in study.artefacts.items()
+    }
+
+
+def readme(
+    study: Study,
+    now: datetime,
+    counts: dict[str, int],
+    withdrawn: int,
+    include_unfinished: bool,
+    surveys: bool,
+) -> str:
+    from analysis.methods import software_versions
+
+    people = ", ".join(f"{counts.get(k, 0)} {k}" for k in ("finished", "active", "abandoned"))
+    analysed = "every participant's" if include_unfinished else "the finished participants'"
+    versions = "\n".join(f"- {name} {version}" for name, version in software_versions().items())
+    return f"""# {title(study)}: data archive
+
+As of {now.isoformat(timespec="seconds")}; the study is {study.status}. Participants: {people}; \
+{withdrawn} withdrawn (their data deleted; `withdrawals.csv` logs when and why).
+Protocol sha256 {study.protocol_sha256}.
+
+## Make the report again
+
+With the software below installed, in this folder:
+
+    {command(study, surveys)}
+
+`analysis/rounds.csv`{" and `analysis/surveys.csv`" if surveys else ""} hold {analysed} rows of \
+the exports, as the study server's report read them; SHA256SUMS lists every file's sha256 (the
+report's footer names the inputs' too).
+
+## Files
+
+- `rounds.csv`, `turns.csv`, `surveys.csv`, `participants.csv`: the study's exports, every
+  participant (column `participant_status` / `status`: finished, active or abandoned).
+- `analysis/`: the rows the analysis reads.
+- `protocol.json`: the study's protocol, every field (its sha256 is the one above).
+- `opponents.json`: per opponent type, the artefacts served (sha256, file, and the shipped
+  opponents' manifest entry: type, φ, history, seed, episodes, metrics).
+- `withdrawals.csv`: the withdrawal log.
+
+## Software
+
+{versions}
+"""
+
+
+def write_archive(
+    out: BinaryIO, database_url: str, code: str, now: str, include_unfinished: bool
+) -> None:
+    """The child process's job: the study's archive (ZIP, written as it goes) to ``out``."""
+    moment = datetime.fromisoformat(now)
+
+    def work(connection, study):
+        folder = f"corridor-{study.code}"
+        sums: dict[str, str] = {}
+        with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as archive:
+
+            def add(name: str, write: Callable[[BinaryIO], object]) -> None:
+                with archive.open(f"{folder}/{name}", "w", force_zip64=True) as file:
+                    hashing = _Hashing(file)
+                    write(hashing)
+                sums[name] = hashing.sha256.hexdigest()
+
+            def text(name: str, content: str) -> None:
+                add(name, lambda f: f.write(content.encode()))
+
+            for kind in EXPORTS:
+                add(
+                    f"{kind}.csv",
+                    lambda f, kind=kind: write_csv(connection, study, kind, moment, f),
+                )
+            rounds, surveys = analysis_inputs(connection, study, moment, include_unfinished)
+            add(ROUNDS, lambda f: f.write(rounds))
+            if surveys is not None:
+                add(SURVEYS, lambda f: f.write(surveys))
+            protocol = json.dumps(json.loads(study.protocol_json), indent=2, ensure_ascii=False)
+            text("protocol.json", protocol + "\n")
+            text("opponents.json", json.dumps(opponents_manifest(study), indent=2) + "\n")
+            withdrawals = withdrawal_rows(connection, study)
+            log = io.StringIO()
+            csv.writer(log, lineterminator="\n").writerows([WITHDRAWAL_COLUMNS, *withdrawals])
+            text("withdrawals.csv", log.getvalue())
+            status = status_column(study, moment)
+            counts = dict(
+                connection.execute(
+                    select(status, func.count())
+                    .where(Participant.study_id == study.id)
+                    .group_by(status)
+                ).all()
+            )
+            text(
+                "README.md",
+                readme(
+                    study, moment, counts, len(withdrawals), include_unfinished, surveys is not None
+                ),
+            )
+            archive.writestr(
+                f"{folder}/SHA256SUMS",
+                "".join(f"{digest}  {name}\n" for name, digest in sums.items()),
+            )
+
+    _snapshot(database_url, code, work)
