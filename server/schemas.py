@@ -273,6 +273,7 @@ class Monitor(BaseModel):
     now: datetime
     status: Literal["open", "paused", "closed"]
     target_finished: int | None
+    opponents: list[str] = Field(description="the protocol's opponent types, one block each")
     funnel: list[FunnelStep]
     participants: list[ParticipantProgress]
     success_by_opponent: dict[str, float | None]

@@ -197,6 +197,7 @@ def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
         now=now,
         status=study.status,
         target_finished=protocol_of(study).participation.target_finished,
+        opponents=list(protocol_of(study).blocks.opponents),
         funnel=funnel(study, stopped, withdrawn),
         participants=people,
         success_by_opponent={k: (w / n if n else None) for k, (n, w) in sorted(totals.items())},

@@ -245,8 +245,13 @@ def write_archive(
         sums: dict[str, str] = {}
         with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as archive:
 
+            def entry(name: str) -> zipfile.ZipInfo:
+                info = zipfile.ZipInfo(f"{folder}/{name}", date_time=moment.timetuple()[:6])
+                info.compress_type = zipfile.ZIP_DEFLATED
+                return info
+
             def add(name: str, write: Callable[[BinaryIO], object]) -> None:
-                with archive.open(f"{folder}/{name}", "w", force_zip64=True) as file:
+                with archive.open(entry(name), "w", force_zip64=True) as file:
                     hashing = _Hashing(file)
                     write(hashing)
                 sums[name] = hashing.sha256.hexdigest()
@@ -285,7 +290,7 @@ def write_archive(
                 ),
             )
             archive.writestr(
-                f"{folder}/SHA256SUMS",
+                entry("SHA256SUMS"),
                 "".join(f"{digest}  {name}\n" for name, digest in sums.items()),
             )
 

@@ -1,14 +1,27 @@
-// The experimenter's page: studies, participant links, the live monitor, exports, withdrawals.
+// The experimenter's page, its one wiring point: studies and their links; the study form (with
+// its JSON twin, file upload and download, preview); the live monitor (status, funnel, balance,
+// success over rounds, participants, withdrawals); the report, the archive and the exports.
 // Everything goes through the admin API with the token from the link (#token=...) or the form.
 // Every value from the server is escaped before it goes into markup, whoever typed it.
 
 import { Api } from "./api.js";
+import { funnelChart, successChart } from "./charts.js";
+import { balanceRows, funnelRows, successSeries } from "./monitor.js";
 import { escape } from "./pages.js";
+import { OPPONENT_LABELS } from "./protocol.js";
+import { ProtocolForm } from "./protocol-form.js";
 
 const api = new Api();
 const $ = (selector) => document.querySelector(selector);
-const OPPONENT = { non_te: "Non-TE", pos_te: "Pos-TE", neg_te: "Neg-TE", random: "practice" };
+const label = (opponent) => OPPONENT_LABELS[opponent] ?? opponent;
+const percent = (value) => (value === null || value === undefined ? "–" : `${Math.round(100 * value)}%`);
+const STATUS_TEXT = {
+  open: ["Open", "new participants are enrolled"],
+  paused: ["Paused", "no new enrolments for now; those already in play on"],
+  closed: ["Closed", "no new enrolments any more; those already in may finish"],
+};
 let monitorTimer = null;
+let shipped = [];
 
 function token() {
   const fromHash = new URLSearchParams(window.location.hash.slice(1)).get("token");
@@ -19,53 +32,223 @@ function token() {
   return sessionStorage.getItem("corridor:admin");
 }
 
-function percent(value) {
-  return value === null || value === undefined ? "–" : `${Math.round(100 * value)}%`;
+// --- Files: the browser cannot send the token with a plain link, so fetch, then hand over. ---
+
+async function fetchBlob(path) {
+  const response = await fetch(path, { headers: { Authorization: `Bearer ${api.token}` } });
+  if (!response.ok) {
+    const text = await response.text();
+    let detail = response.statusText;
+    try {
+      detail = JSON.parse(text).detail ?? detail;
+    } catch {
+      // not JSON: the status text says enough
+    }
+    throw new Error(detail);
+  }
+  return response.blob();
 }
 
-async function showStudies() {
+function saveBlob(blob, filename) {
+  const url = URL.createObjectURL(blob);
+  const link = Object.assign(document.createElement("a"), { href: url, download: filename });
+  link.click();
+  setTimeout(() => URL.revokeObjectURL(url), 10000);
+}
+
+// --- Studies -----------------------------------------------------------------------------------
+
+async function showStudies(wanted = null) {
   const studies = await api.request("GET", "/api/admin/studies");
   $("#studies").hidden = false;
   $("[data-studies] tbody").innerHTML = studies.map((s) => `<tr>
       <td><code>${escape(s.code)}</code></td><td>${escape(s.name)}</td>
-      <td><code title="${escape(s.protocol_sha256)}">${escape(s.protocol_sha256.slice(0, 12))}</code></td>
-      <td>${escape(s.participants)}</td>
+      <td><span class="status ${escape(s.status)}">${escape(STATUS_TEXT[s.status][0])}</span></td>
+      <td>${escape(s.participants)}${s.target_finished ? ` <span class="muted">(target ${escape(s.target_finished)} finished)</span>` : ""}</td>
       <td><a href="${escape(s.participant_link)}" data-test="participant-link">${escape(s.participant_link)}</a></td>
-      <td><button type="button" data-open="${escape(s.code)}">Monitor</button></td></tr>`).join("");
-  const wanted = new URLSearchParams(window.location.search).get("study") ?? studies.at(-1)?.code;
-  if (wanted) openMonitor(wanted);
+      <td class="buttons"><button type="button" data-open="${escape(s.code)}">Monitor</button>
+        <button type="button" class="secondary" data-copy="${escape(s.code)}">New study from this one</button></td></tr>`).join("");
+  const code = wanted ?? new URLSearchParams(window.location.search).get("study") ?? studies.at(-1)?.code;
+  if (code) openMonitor(code);
 }
 
-async function download(code, kind) {
-  const response = await fetch(`/api/admin/studies/${code}/export/${kind}.csv`, {
-    headers: { Authorization: `Bearer ${api.token}` },
-  });
-  const url = URL.createObjectURL(await response.blob());
-  const link = Object.assign(document.createElement("a"), { href: url, download: `${code}-${kind}.csv` });
-  link.click();
-  URL.revokeObjectURL(url);
+// --- The study form ---------------------------------------------------------------------------
+
+const form = new ProtocolForm($("[data-protocol-form]"), { onChange: (draft) => edited(draft, "form") });
+let draft = null;
+let checkTimer = null;
+let checked = null; // the last answer of the schema, for the current draft
+
+function edited(next, from) {
+  draft = next;
+  checked = null;
+  if (from !== "json") {
+    $("[data-json]").value = JSON.stringify(draft, null, 2);
+    $("[data-json-error]").textContent = "";
+  }
+  if (from !== "form") form.show(draft, shipped);
+  clearTimeout(checkTimer);
+  checkTimer = setTimeout(check, 250);
 }
+
+async function check() {
+  const sent = draft;
+  const answer = await api.request("POST", "/api/admin/protocols/check", { protocol: sent });
+  if (sent !== draft) return null; // edited meanwhile: that edit's check follows
+  checked = answer;
+  form.showProblems(answer.problems);
+  const n = answer.problems.length;
+  $("[data-check]").textContent = n ? `${n} problem${n > 1 ? "s" : ""} to fix (shown beside the fields).`
+    : `Ready: a valid protocol (sha256 ${answer.sha256.slice(0, 12)}…).`;
+  $("[data-check]").classList.toggle("bad", n > 0);
+  return answer;
+}
+
+async function openBuilder(protocol) {
+  if (!shipped.length) shipped = await api.request("GET", "/api/admin/opponents");
+  $("#builder").hidden = false;
+  $("[data-builder-error]").textContent = "";
+  $("[data-preview-link]").hidden = true;
+  const start = protocol ?? (await api.request("POST", "/api/admin/protocols/check",
+    { protocol: { name: "my-study" } })).protocol;
+  edited(start, "file");
+  $("#builder").scrollIntoView({ behavior: "smooth", block: "start" });
+}
+
+// The draft as the schema accepts it (defaults filled in), or null with the problems shown.
+async function validDraft() {
+  clearTimeout(checkTimer);
+  const answer = checked ?? (await check());
+  if (!answer || answer.problems.length) {
+    $("[data-builder-error]").textContent = "Fix the problems shown beside the fields first.";
+    return null;
+  }
+  $("[data-builder-error]").textContent = "";
+  return answer.protocol;
+}
+
+async function preview() {
+  const protocol = await validDraft();
+  if (!protocol) return;
+  const tab = window.open("", "_blank"); // now, while the click still counts (popup blockers)
+  try {
+    const study = await api.request("POST", "/api/admin/previews", { protocol });
+    const link = `${study.participant_link}`;
+    $("[data-preview-link]").hidden = false;
+    $("[data-preview-link]").innerHTML = `Preview: <a href="${escape(link)}" target="_blank"
+      data-test="preview-link">${escape(link)}</a> (a throwaway study; nothing you do there is
+      recorded in any study, and it is deleted after a day).`;
+    if (tab) tab.location.href = link;
+  } catch (error) {
+    tab?.close();
+    $("[data-builder-error]").textContent = error.message;
+  }
+}
+
+async function create() {
+  const protocol = await validDraft();
+  if (!protocol) return;
+  try {
+    const study = await api.request("POST", "/api/admin/studies", { protocol });
+    $("#builder").hidden = true;
+    await showStudies(study.code);
+  } catch (error) {
+    $("[data-builder-error]").textContent = error.message;
+  }
+}
+
+$("[data-json]").addEventListener("input", (event) => {
+  let parsed;
+  try {
+    parsed = JSON.parse(event.target.value);
+  } catch (error) {
+    $("[data-json-error]").textContent = `Not JSON yet: ${error.message}`;
+    return;
+  }
+  if (parsed === null || typeof parsed !== "object" || Array.isArray(parsed)) {
+    $("[data-json-error]").textContent = "A protocol is a JSON object: { … }.";
+    return;
+  }
+  $("[data-json-error]").textContent = "";
+  edited(parsed, "json");
+});
+
+$("[data-upload]").addEventListener("change", async (event) => {
+  const [file] = event.target.files;
+  event.target.value = "";
+  if (!file) return;
+  try {
+    const parsed = JSON.parse(await file.text());
+    if (parsed === null || typeof parsed !== "object" || Array.isArray(parsed)) throw new Error("not a JSON object");
+    edited(parsed, "file");
+    $("[data-builder-error]").textContent = "";
+  } catch (error) {
+    $("[data-builder-error]").textContent = `${file.name} is not a protocol file: ${error.message}`;
+  }
+});
+
+// --- The monitor --------------------------------------------------------------------------------
 
 function progress(p) {
   return `<div class="block-progress">${p.blocks.map((b) => `<span
     class="${b.position === p.current_block && p.stage !== "complete" ? "current" : ""}"
     title="artefact ${escape(b.artefact_sha256)}">${b.position === 0 ? "P" : escape(b.position)}
-    ${escape(OPPONENT[b.opponent] ?? b.opponent)}: ${escape(b.rounds_played)}/${escape(b.rounds)},
-    ${percent(b.success_rate)}, ${b.timed_out_turns} t/o${b.inactive_rounds ? `, ${b.inactive_rounds} idle` : ""}</span>`).join("")}</div>`;
+    ${escape(label(b.opponent))}: ${escape(b.rounds_played)}/${escape(b.rounds)},
+    ${percent(b.success_rate)}, ${escape(b.timed_out_turns)} t/o${b.inactive_rounds ? `, ${escape(b.inactive_rounds)} idle` : ""}</span>`).join("")}</div>`;
+}
+
+function showStatus(m) {
+  const [name, note] = STATUS_TEXT[m.status];
+  const status = $("[data-status]");
+  status.textContent = name;
+  status.className = `status ${m.status}`;
+  const target = m.target_finished ? ` Target: ${m.target_finished} finished (closes itself then).` : "";
+  $("[data-status-note]").textContent = `${note}.${target}`;
+  const buttons = { open: [["paused", "Pause enrolment"], ["closed", "Close the study"]],
+    paused: [["open", "Open again"], ["closed", "Close the study"]], closed: [] }[m.status];
+  const actions = $("[data-status-actions]");
+  const wanted = buttons.map(([s]) => s).join();
+  if (actions.dataset.shown !== wanted) {
+    actions.dataset.shown = wanted;
+    actions.innerHTML = buttons.map(([s, text]) => `<button type="button"
+      class="${s === "closed" ? "danger" : "secondary"}" data-set-status="${s}">${text}</button>`).join(" ");
+  }
+}
+
+function showBalance(m) {
+  const { rows, spread } = balanceRows(m.opponents, m.balance.block_orders);
+  const orders = rows.map((r) => `<tr><td>${escape(r.label)}</td>
+    <td class="count">${escape(r.finished)}</td></tr>`).join("");
+  const artefacts = m.opponents.filter((o) => m.balance.artefacts[o]).map((opponent) =>
+    `<tr><td>${escape(label(opponent))}</td><td>${Object.entries(m.balance.artefacts[opponent]).map(([sha, n]) =>
+      `<code title="${escape(sha)}">${escape(sha.slice(0, 8))}</code> ${escape(n)}`).join(", ")}</td></tr>`).join("");
+  $("[data-balance]").innerHTML = `<table class="table compact"><thead><tr><th>Block order</th>
+      <th>Finished</th></tr></thead><tbody>${orders}</tbody></table>
+    <p class="muted">Most and least used order differ by ${escape(spread)}.</p>
+    ${artefacts ? `<table class="table compact"><thead><tr><th>Opponent</th><th>Finished per artefact</th></tr></thead>
+      <tbody>${artefacts}</tbody></table>` : ""}`;
 }
 
 async function refreshMonitor(code) {
-  const [m, withdrawals] = await Promise.all([
+  const [m, withdrawals, plot] = await Promise.all([
     api.request("GET", `/api/admin/studies/${code}/monitor`),
     api.request("GET", `/api/admin/studies/${code}/withdrawals`),
+    api.request("GET", `/api/admin/studies/${code}/success-over-rounds`),
   ]);
-  $("[data-monitor-summary]").textContent = `${m.participants.length} participants. ` +
-    "Success so far: " + Object.entries(m.success_by_opponent)
-      .map(([k, v]) => `${OPPONENT[k] ?? k} ${percent(v)}`).join(", ");
+  if ($("#monitor").dataset.code !== code) return;
+  showStatus(m);
+  const s = m.statuses;
+  $("[data-monitor-summary]").textContent = `${m.participants.length} participants: ${s.active} active,
+    ${s.finished} finished, ${s.abandoned} abandoned, ${s.withdrawn} withdrawn. Success so far: `
+    + Object.entries(m.success_by_opponent).map(([k, v]) => `${label(k)} ${percent(v)}`).join(", ");
+  $("[data-funnel]").innerHTML = funnelChart(funnelRows(m.funnel));
+  showBalance(m);
+  $("[data-plot]").innerHTML = successChart(successSeries(plot));
   $("[data-monitor] tbody").innerHTML = m.participants.map((p) => `<tr>
       <td><code>${escape(p.participant_id)}</code></td><td>${escape(p.arrival_index)}</td>
-      <td>${escape(p.stage)}${p.paused ? ' <span class="paused">paused</span>' : ""}</td>
-      <td>${escape(p.block_order.map((o) => OPPONENT[o] ?? o).join(" → "))}</td>
+      <td>${escape(p.stage)}${p.paused ? ' <span class="paused">paused</span>' : ""}
+        ${p.status === "abandoned" ? '<span class="paused">abandoned</span>' : ""}</td>
+      <td>${escape(p.block_order.map(label).join(" → "))}</td>
       <td>${progress(p)}</td>
       <td>${new Date(p.last_activity).toLocaleTimeString()}</td>
       <td><button type="button" class="secondary" data-withdraw="${escape(p.participant_id)}">Withdraw</button></td>
@@ -79,12 +262,55 @@ async function refreshMonitor(code) {
 function openMonitor(code) {
   $("#monitor").hidden = false;
   $("#monitor").dataset.code = code;
+  $("[data-status-actions]").dataset.shown = "";
   $("[data-monitor-title]").textContent = code;
+  $("[data-report-note]").textContent = "";
   $("[data-exports]").innerHTML = ["rounds", "turns", "surveys", "participants"]
-    .map((k) => `<button type="button" data-export="${k}">Export ${k}.csv</button>`).join("");
+    .map((k) => `<button type="button" class="secondary" data-export="${k}">Export ${k}.csv</button>`).join("");
   clearInterval(monitorTimer);
-  refreshMonitor(code);
-  monitorTimer = setInterval(() => refreshMonitor(code), 3000);
+  const refresh = () => refreshMonitor(code).catch((error) => {
+    $("[data-monitor-summary]").textContent = `The monitor could not be read: ${error.message}`;
+  });
+  refresh();
+  monitorTimer = setInterval(refresh, 3000);
+}
+
+function unfinishedQuery() {
+  return $("[data-include-unfinished]").checked ? "?include_unfinished=true" : "";
+}
+
+async function openReport(code) {
+  const note = $("[data-report-note]");
+  const tab = window.open("", "_blank"); // now, while the click still counts (popup blockers)
+  note.textContent = "Rendering the report (a few seconds)…";
+  try {
+    const blob = await fetchBlob(`/api/admin/studies/${code}/report.html${unfinishedQuery()}`);
+    const url = URL.createObjectURL(new Blob([blob], { type: "text/html" }));
+    if (tab) tab.location.href = url;
+    else window.location.assign(url);
+    note.textContent = "";
+  } catch (error) {
+    tab?.close();
+    note.textContent = error.message;
+  }
+}
+
+async function downloadArchive(code) {
+  const note = $("[data-report-note]");
+  note.textContent = "Packing the archive…";
+  try {
+    saveBlob(await fetchBlob(`/api/admin/studies/${code}/archive.zip${unfinishedQuery()}`), `corridor-${code}.zip`);
+    note.textContent = "";
+  } catch (error) {
+    note.textContent = error.message;
+  }
+}
+
+async function setStatus(code, status) {
+  if (status === "closed" && !window.confirm(`Close study ${code}? Nobody new can enrol after this, `
+    + "for good (those already in may finish).")) return;
+  await api.request("PATCH", `/api/admin/studies/${code}`, { status });
+  await Promise.all([refreshMonitor(code), showStudies(code)]);
 }
 
 document.addEventListener("click", async (event) => {
@@ -92,7 +318,22 @@ document.addEventListener("click", async (event) => {
   if (!t) return;
   const code = $("#monitor").dataset.code;
   if (t.dataset.open) openMonitor(t.dataset.open);
-  if (t.dataset.export) download(code, t.dataset.export);
+  if (t.dataset.copy) openBuilder(await api.request("GET", `/api/admin/studies/${t.dataset.copy}/protocol.json`));
+  if (t.dataset.newStudy !== undefined) openBuilder(null);
+  if (t.dataset.draftDefault !== undefined) openBuilder(null);
+  if (t.dataset.downloadDraft !== undefined) {
+    saveBlob(new Blob([`${JSON.stringify(draft, null, 2)}\n`], { type: "application/json" }),
+      `${(draft?.name || "protocol").replace(/[^\w.-]+/g, "-")}.json`);
+  }
+  if (t.dataset.preview !== undefined) preview();
+  if (t.dataset.create !== undefined) create();
+  if (t.dataset.closeBuilder !== undefined) $("#builder").hidden = true;
+  if (t.dataset.setStatus) setStatus(code, t.dataset.setStatus);
+  if (t.dataset.openReport !== undefined) openReport(code);
+  if (t.dataset.downloadArchive !== undefined) downloadArchive(code);
+  if (t.dataset.export) {
+    saveBlob(await fetchBlob(`/api/admin/studies/${code}/export/${t.dataset.export}.csv`), `${code}-${t.dataset.export}.csv`);
+  }
   if (t.dataset.withdraw) {
     const reason = prompt(`Withdraw ${t.dataset.withdraw}? All their data will be deleted. Reason:`,
       "participant asked");
@@ -100,19 +341,6 @@ document.addEventListener("click", async (event) => {
     await api.request("DELETE", `/api/admin/studies/${code}/participants/${t.dataset.withdraw}`,
       { reason: reason || "participant asked" });
     refreshMonitor(code);
-  }
-});
-
-$("[data-create]").addEventListener("submit", async (event) => {
-  event.preventDefault();
-  const error = $("[data-create-error]");
-  error.textContent = "";
-  try {
-    const protocol = JSON.parse(event.target.protocol.value);
-    await api.request("POST", "/api/admin/studies", { protocol });
-    showStudies();
-  } catch (e) {
-    error.textContent = e.message;
   }
 });
 

@@ -69,6 +69,7 @@ async function main() {
     return pages.message(page, "No such study", pages.sentence(error.message));
   }
   document.title = study.title;
+  document.querySelector("[data-preview]").hidden = !study.preview;
   api.token = tokens.get();
   let state = null;
   if (!api.token) {

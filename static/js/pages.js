@@ -104,14 +104,23 @@ export async function debrief(root, study, note) {
   await submitted(root);
 }
 
+// The last page: the participant code, the completion code, and the redirect (to the
+// recruitment platform) a few seconds later, so that the code is seen first. A preview goes
+// nowhere: it says where a participant would go.
+export const REDIRECT_SECONDS = 5;
+
 export function complete(root, state) {
-  const { code, redirect_url: url } = state.completion ?? {};
+  const { code, redirect_url: url, preview } = state.completion ?? {};
+  const redirect = url && !preview;
   show(root, `<h2>All done — thank you!</h2>
     <p>Your participant code is <strong>${escape(state.participant_id)}</strong>.</p>
     ${code ? `<p>Your completion code: <strong class="code" data-test="completion-code">${escape(code)}</strong></p>` : ""}
-    ${url ? `<p><a class="button" href="${escape(url)}">Return to the recruitment site</a></p>` : ""}
-    <p>You may close this page.</p>`);
-  if (url) setTimeout(() => window.location.assign(url), 5000);
+    ${redirect ? `<p>In a few seconds you go back to the recruitment site, which records that you
+      finished. <a class="button" href="${escape(url)}" data-test="redirect">Go there now</a></p>` : ""}
+    ${url && preview ? `<p class="note" data-test="preview-redirect">Preview: a participant would
+      now go to <code>${escape(url)}</code>.</p>` : ""}
+    ${redirect ? "" : "<p>You may close this page.</p>"}`);
+  if (redirect) setTimeout(() => window.location.assign(url), REDIRECT_SECONDS * 1000);
 }
 
 export function message(root, title, text) {

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from playwright.sync_api import Page, expect
+from playwright.sync_api import Locator, Page, expect
 
 from tests.conftest import ADMIN_TOKEN, write_protocol
 
@@ -105,15 +105,69 @@ def enter_study(page: Page, base: str, study: str, age: str, gender: str, query:
     page.keyboard.press("Enter")
 
 
+KEYS = ["ArrowLeft", "ArrowUp", "ArrowRight"]
+
+
+def play_block(
+    page: Page,
+    shots: Shots | None = None,
+    *,
+    time_out: str | None = None,
+    shot: str | None = None,
+    outcome_shot: str | None = None,
+):
+    """Answers the start prompt, then presses a key for each open turn until the block ends.
+
+    ``time_out``: the "block/round/turn" left without input.
+    """
+    game = page.locator("#game")
+    expect(page.locator("[data-test=overlay-button]")).to_be_visible()
+    page.keyboard.press("Enter")
+    done, k = set(), 0
+    while True:
+        page.wait_for_function(
+            """() => {
+                const g = document.querySelector('#game');
+                return g.hidden || g.querySelector('[data-overlay]').hidden === false ||
+                       (g.dataset.status === 'turn' && g.dataset.waiting === 'false');
+            }""",
+            timeout=15000,
+        )
+        if game.is_hidden() or page.locator("[data-overlay]").is_visible():
+            return
+        turn = game.get_attribute("data-turn")
+        if turn in done:
+            page.wait_for_timeout(200)
+            continue
+        done.add(turn)
+        if turn == time_out:
+            expect(game).not_to_have_attribute("data-turn", turn, timeout=8000)
+            expect(page.locator("[data-field=note]")).to_have_text(
+                "Time was up: you moved straight."
+            )
+            continue
+        if shot and turn.endswith("/2/3"):
+            shots.take(page, shot)
+        page.keyboard.press(KEYS[k % 3])
+        k += 1
+        if outcome_shot and turn.endswith("/1/5"):
+            expect(game).to_have_attribute("data-status", "outcome")
+            shots.take(page, outcome_shot)
+
+
 class Shots:
     """Screenshots to look at: in the test's folder, and also in ``--screenshots`` if given."""
 
     def __init__(self, folder: Path, extra: str | None):
         self.folder, self.extra = folder, Path(extra) if extra else None
 
-    def take(self, page: Page, name: str) -> Path:
+    def take(self, target: Page | Locator, name: str, full_page: bool = True) -> Path:
+        """A page (whole, or ``full_page=False``: what the window shows) or one element."""
         path = self.folder / f"{name}.png"
-        page.screenshot(path=path, full_page=True)
+        if isinstance(target, Page):
+            target.screenshot(path=path, full_page=full_page)
+        else:
+            target.screenshot(path=path)
         if self.extra:
             self.extra.mkdir(parents=True, exist_ok=True)
             shutil.copy(path, self.extra / path.name)

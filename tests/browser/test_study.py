@@ -5,64 +5,16 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import sqlite3
 
 import pytest
 from playwright.sync_api import Page, expect
 
-from tests.browser.conftest import Shots, enter_study
+from tests.browser.conftest import enter_study, play_block
 from tests.conftest import ADMIN_TOKEN
 
 pytestmark = pytest.mark.browser
-
-KEYS = ["ArrowLeft", "ArrowUp", "ArrowRight"]
-
-
-def play_block(
-    page: Page,
-    shots: Shots,
-    *,
-    time_out: str | None = None,
-    shot: str | None = None,
-    outcome_shot: str | None = None,
-):
-    """Answers the start prompt, then presses a key for each open turn until the block ends.
-
-    ``time_out``: the "block/round/turn" left without input.
-    """
-    game = page.locator("#game")
-    expect(page.locator("[data-test=overlay-button]")).to_be_visible()
-    page.keyboard.press("Enter")
-    done, k = set(), 0
-    while True:
-        page.wait_for_function(
-            """() => {
-                const g = document.querySelector('#game');
-                return g.hidden || g.querySelector('[data-overlay]').hidden === false ||
-                       (g.dataset.status === 'turn' && g.dataset.waiting === 'false');
-            }""",
-            timeout=15000,
-        )
-        if game.is_hidden() or page.locator("[data-overlay]").is_visible():
-            return
-        turn = game.get_attribute("data-turn")
-        if turn in done:
-            page.wait_for_timeout(200)
-            continue
-        done.add(turn)
-        if turn == time_out:
-            expect(game).not_to_have_attribute("data-turn", turn, timeout=8000)
-            expect(page.locator("[data-field=note]")).to_have_text(
-                "Time was up: you moved straight."
-            )
-            continue
-        if shot and turn.endswith("/2/3"):
-            shots.take(page, shot)
-        page.keyboard.press(KEYS[k % 3])
-        k += 1
-        if outcome_shot and turn.endswith("/1/5"):
-            expect(game).to_have_attribute("data-status", "outcome")
-            shots.take(page, outcome_shot)
 
 
 def test_a_participant_plays_the_whole_study(page: Page, short_server, shots):
@@ -185,15 +137,21 @@ def test_the_experimenter_creates_a_study_and_withdraws_a_participant(page: Page
     monitor = page.locator("[data-monitor] tbody")
     expect(monitor).to_contain_text(pid)
 
-    page.locator("summary").click()
-    page.fill("textarea[name=protocol]", '{"name": "second study", "blocks": {"rounds": 10}}')
-    page.click("button:has-text('Create study')")
+    # A study made from JSON (the form's advanced view) instead of the form.
+    page.click("[data-new-study]")
+    page.locator(".advanced summary").click()
+    protocol = {"name": "second study", "blocks": {"rounds": 10}}
+    page.fill("[data-json]", json.dumps(protocol))
+    expect(page.locator("[data-path='blocks.rounds']")).to_have_value("10")
+    page.fill("[data-json]", '{"name": "bad", "blocks": {"rounds": -1}}')
+    expect(page.locator("[data-problem='blocks.rounds']")).to_contain_text("greater than")
+    page.fill("[data-json]", '{"name": "second study", "blocks": {"rounds": 10')
+    expect(page.locator("[data-json-error]")).to_contain_text("Not JSON yet")
+    page.fill("[data-json]", json.dumps(protocol))
+    expect(page.locator("[data-check]")).to_contain_text("Ready")
+    page.click("[data-create]")
     expect(page.locator("[data-studies] tbody tr")).to_have_count(2)
     expect(page.locator("[data-studies]")).to_contain_text("second study")
-
-    page.fill("textarea[name=protocol]", '{"name": "bad", "blocks": {"rounds": -1}}')
-    page.click("button:has-text('Create study')")
-    expect(page.locator("[data-create-error]")).to_contain_text("blocks.rounds")
 
     page.locator(f"[data-open='{s.study}']").click()
     page.once("dialog", lambda dialog: dialog.accept("asked by email"))

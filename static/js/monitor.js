@@ -1,0 +1,72 @@
+// What the monitor shows, worked out from the server's answers: the funnel's rows, the balance
+// of block orders, success over the rounds of a block in stretches. No DOM here (charts.js
+// draws, admin.js wires).
+
+import { OPPONENT_LABELS } from "./protocol.js";
+
+export const CONDITIONS = ["collaboration", "competition"];
+
+export function stepLabel(step) {
+  if (step === "enrolled") return "Enrolled (consented)";
+  if (step === "practice") return "Practice";
+  if (step === "finished") return "Finished";
+  return `Block ${step.replace("block", "")}`;
+}
+
+// The funnel's rows: who reached each step, split into those who went on, those still there,
+// and those who stopped there (abandoned, withdrawn); widths are shares of the enrolled.
+export function funnelRows(funnel) {
+  const total = Math.max(1, funnel[0]?.reached ?? 0);
+  return funnel.map((s, n) => {
+    const further = n + 1 < funnel.length ? funnel[n + 1].reached : 0;
+    const parts = { further, active: s.active, abandoned: s.abandoned, withdrawn: s.withdrawn,
+      finished: s.finished };
+    const share = Object.fromEntries(Object.entries(parts).map(([k, v]) => [k, v / total]));
+    return { step: s.step, label: stepLabel(s.step), reached: s.reached, ...parts, share };
+  });
+}
+
+export function permutations(items) {
+  if (items.length <= 1) return [items];
+  return items.flatMap((first, i) =>
+    permutations(items.filter((_, j) => j !== i)).map((rest) => [first, ...rest]));
+}
+
+// Every block order of the protocol's opponents with its number of finishers (0 included), and
+// how far the least and most used are apart.
+export function balanceRows(opponents, blockOrders) {
+  const rows = permutations(opponents).map((order) => ({
+    order,
+    label: order.map((o) => OPPONENT_LABELS[o] ?? o).join(" → "),
+    finished: blockOrders[order.join("|")] ?? 0,
+  }));
+  const counts = rows.map((r) => r.finished);
+  return { rows, spread: rows.length ? Math.max(...counts) - Math.min(...counts) : 0 };
+}
+
+// Success per opponent and condition over the rounds of a block, pooled over participants, in
+// stretches of `width` rounds (about `bins` of them) so that each point rests on a few rounds.
+export function successSeries(plot, bins = 20) {
+  const width = Math.max(1, Math.ceil(plot.rounds / bins));
+  const series = {};
+  for (const condition of CONDITIONS) {
+    series[condition] = plot.opponents.map((opponent) => {
+      const stretches = new Map();
+      for (const c of plot.cells) {
+        if (c.condition !== condition || c.opponent !== opponent) continue;
+        const k = Math.floor((c.round_index - 1) / width);
+        const s = stretches.get(k) ?? { rounds: 0, successes: 0 };
+        s.rounds += c.rounds;
+        s.successes += c.successes;
+        stretches.set(k, s);
+      }
+      const points = [...stretches.entries()].sort((a, b) => a[0] - b[0]).map(([k, s]) => {
+        const first = 1 + k * width;
+        const last = Math.min(first + width - 1, plot.rounds);
+        return { first, last, middle: (first + last) / 2, ...s, rate: s.successes / s.rounds };
+      });
+      return { opponent, label: OPPONENT_LABELS[opponent] ?? opponent, points };
+    });
+  }
+  return { width, rounds: plot.rounds, series };
+}

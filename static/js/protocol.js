@@ -1,0 +1,175 @@
+// A draft protocol as the experimenter's form edits it: which fields the form shows, reading and
+// writing them by their dotted path, the opponents and their artefacts, the survey items.
+// No DOM here: protocol-form.js draws the form and hands values back; the server's schema
+// (POST /api/admin/protocols/check) is the only judge of what is valid.
+
+export const OPPONENT_TYPES = ["non_te", "pos_te", "neg_te"];
+export const OPPONENT_LABELS = { non_te: "Non-TE", pos_te: "Pos-TE", neg_te: "Neg-TE", random: "practice" };
+
+// Every plain field the form edits, in groups. kind: text, textarea, integer, number, boolean;
+// nullable: an empty box means null (the schema's "none"); wide: the whole row of the form.
+export const GROUPS = [
+  {
+    title: "Study",
+    fields: [
+      { path: "name", label: "Name (for you; participants see the title below)", kind: "text" },
+    ],
+  },
+  {
+    title: "Blocks and timing",
+    fields: [
+      { path: "blocks.rounds", label: "Rounds per block", kind: "integer" },
+      { path: "practice.rounds", label: "Practice rounds (0: none)", kind: "integer" },
+      { path: "timing.turn_seconds", label: "Seconds per turn", kind: "number", step: "0.1" },
+      { path: "timing.grace_seconds", label: "Grace for network delay (s)", kind: "number", step: "0.05" },
+      { path: "timing.outcome_seconds", label: "Seconds the outcome stays on screen", kind: "number", step: "0.1" },
+      { path: "timing.idle_rounds_before_pause", label: "Rounds with no input before play pauses", kind: "integer" },
+    ],
+  },
+  {
+    title: "Recruitment and completion",
+    fields: [
+      { path: "participation.id_parameter", label: "Recruitment id parameter of the link (empty: none)", kind: "text", nullable: true },
+      { path: "participation.id_required", label: "Refuse a link without it", kind: "boolean" },
+      { path: "participation.abandon_after_minutes", label: "Abandoned after this many minutes without a request", kind: "number", step: "1" },
+      { path: "participation.target_finished", label: "Close the study after this many finished participants (empty: no target)", kind: "integer", nullable: true },
+      { path: "completion.code", label: "Completion code (from the recruitment platform)", kind: "text", nullable: true },
+      { path: "completion.redirect_url", label: "Redirect at the end ({code} stands for the code; empty: none)", kind: "text", nullable: true, wide: true },
+    ],
+  },
+  {
+    title: "Survey scale",
+    fields: [
+      { path: "survey.scale_min_label", label: "Label of 1", kind: "text" },
+      { path: "survey.scale_max_label", label: "Label of 5", kind: "text" },
+    ],
+  },
+  {
+    title: "Texts the participant reads (paragraphs separated by a blank line)",
+    fields: [
+      { path: "texts.title", label: "Title", kind: "text" },
+      { path: "texts.consent", label: "Information and consent", kind: "textarea", rows: 8 },
+      { path: "texts.instructions", label: "Instructions", kind: "textarea", rows: 8 },
+      { path: "texts.practice_done", label: "After the practice", kind: "textarea", rows: 2 },
+      { path: "texts.block_start", label: "Before each new opponent", kind: "textarea", rows: 2 },
+      { path: "texts.idle_prompt", label: "When play pauses for lack of input", kind: "textarea", rows: 2 },
+      { path: "texts.opponent_success", label: "Opponent's reaction when it succeeded", kind: "text" },
+      { path: "texts.opponent_failure", label: "Opponent's reaction when it failed", kind: "text" },
+      { path: "texts.debrief", label: "Debrief", kind: "textarea", rows: 6 },
+    ],
+  },
+];
+
+export function getPath(object, path) {
+  return path.split(".").reduce((value, key) => (value == null ? undefined : value[key]), object);
+}
+
+// A copy of `object` with `value` at `path` (missing sections are made).
+export function setPath(object, path, value) {
+  const [key, ...rest] = path.split(".");
+  const copy = { ...(object ?? {}) };
+  copy[key] = rest.length ? setPath(copy[key], rest.join("."), value) : value;
+  return copy;
+}
+
+// A form box's text as the value the protocol holds.
+export function parseValue(field, text) {
+  if (field.kind === "boolean") return Boolean(text);
+  const blank = String(text).trim() === "";
+  if (field.kind === "integer" || field.kind === "number") return blank ? null : Number(text);
+  return blank && field.nullable ? null : String(text);
+}
+
+export function formatValue(field, value) {
+  if (field.kind === "boolean") return Boolean(value);
+  return value === null || value === undefined ? "" : String(value);
+}
+
+// The artefact choices of one opponent type: every shipped seed of it, then any other reference
+// the draft names (a file path), each with whether the draft uses it.
+export function artefactOptions(draft, type, shipped) {
+  const chosen = getPath(draft, `opponents.${type}.artefacts`) ?? "shipped";
+  const seeds = shipped.filter((o) => o.agent_type === type);
+  const named = chosen === "shipped" ? seeds.map((o) => o.sha256) : chosen;
+  const options = seeds.map((o) => ({ ref: o.sha256, seed: o, checked: named.includes(o.sha256) }));
+  for (const ref of named) {
+    if (!options.some((o) => o.ref === ref)) options.push({ ref, seed: null, checked: true });
+  }
+  return options;
+}
+
+// The draft with `type`'s artefacts set to the checked references: "shipped" when that is every
+// shipped seed and nothing else (the default's own spelling), else the list.
+export function chooseArtefacts(draft, type, options, checkedRefs) {
+  const refs = options.map((o) => o.ref).filter((ref) => checkedRefs.includes(ref));
+  const shippedRefs = options.filter((o) => o.seed).map((o) => o.ref);
+  const everyShipped = shippedRefs.length > 0 && refs.length === shippedRefs.length
+    && shippedRefs.every((ref) => refs.includes(ref));
+  return setPath(draft, `opponents.${type}.artefacts`, everyShipped ? "shipped" : refs);
+}
+
+// The draft with the opponent types of its blocks set to the checked ones, in the usual order.
+export function chooseOpponentTypes(draft, checkedTypes) {
+  let next = setPath(draft, "blocks.opponents", OPPONENT_TYPES.filter((t) => checkedTypes.includes(t)));
+  for (const type of checkedTypes) {
+    if (getPath(next, `opponents.${type}`) === undefined) {
+      next = setPath(next, `opponents.${type}`, { artefacts: "shipped" });
+    }
+  }
+  return next;
+}
+
+export function surveyItems(draft) {
+  return getPath(draft, "survey.items") ?? [];
+}
+
+function withItems(draft, items) {
+  return setPath(draft, "survey.items", items);
+}
+
+// A new item with a key not used yet (the experimenter may rename it).
+export function addItem(draft) {
+  const items = surveyItems(draft);
+  const keys = new Set(items.map((i) => i.key));
+  let n = items.length + 1;
+  while (keys.has(`item_${n}`)) n += 1;
+  return withItems(draft, [...items, { key: `item_${n}`, text: "" }]);
+}
+
+export function removeItem(draft, index) {
+  return withItems(draft, surveyItems(draft).filter((_, i) => i !== index));
+}
+
+// `index` moved by `step` (-1 up, +1 down); a move past either end leaves the items as they are.
+export function moveItem(draft, index, step) {
+  const items = [...surveyItems(draft)];
+  const to = index + step;
+  if (to < 0 || to >= items.length) return draft;
+  [items[index], items[to]] = [items[to], items[index]];
+  return withItems(draft, items);
+}
+
+export function editItem(draft, index, part, value) {
+  return withItems(draft, surveyItems(draft).map((item, i) => (i === index ? { ...item, [part]: value } : item)));
+}
+
+// The server's problems grouped by where the form shows them: a field's path, or the nearest
+// section the form has (opponents.pos_te.artefacts → its opponent row); "" for the rest.
+export function problemsByPlace(problems, places) {
+  const byPlace = new Map();
+  for (const problem of problems) {
+    const parts = problem.field.split(".");
+    let place = "";
+    for (let n = parts.length; n > 0; n -= 1) {
+      const candidate = parts.slice(0, n).join(".");
+      if (places.has(candidate)) {
+        place = candidate;
+        break;
+      }
+    }
+    if (!byPlace.has(place)) byPlace.set(place, []);
+    byPlace.get(place).push(place === problem.field || !problem.field ? problem.message
+      : `${problem.field}: ${problem.message}`);
+  }
+  return byPlace;
+}

@@ -1,0 +1,236 @@
+"""The experimenter runs a study end to end in the browser: builds it with the form (checked
+by the schema beside each field, the JSON editor and a protocol file following), previews it,
+opens it, watches a participant play it through on the monitor's funnel, closes it, sees a new
+arrival refused, opens the report and downloads the archive."""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+
+import pytest
+from playwright.sync_api import Page, expect
+
+from bots.seed import seed_finished_participants
+from tests.browser.conftest import Shots, enter_study, play_block, start_server
+from tests.conftest import ADMIN_TOKEN
+
+pytestmark = pytest.mark.browser
+
+ITEM = ("trust", "I would trust this opponent in a real corridor.")
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    server = start_server(tmp_path_factory.mktemp("console"), blocks={"rounds": 2})
+    yield server
+    server.stop()
+
+
+def field(page: Page, path: str):
+    return page.locator(f"[data-path='{path}']")
+
+
+def problem(page: Page, place: str):
+    return page.locator(f"[data-problem='{place}']")
+
+
+def build_the_study(page: Page, thanks: str, shots: Shots) -> dict:
+    """Fills the form as an experimenter would; returns the protocol the page holds."""
+    page.click("[data-new-study]")
+    expect(field(page, "blocks.rounds")).to_have_value("100")  # the default protocol
+    field(page, "name").fill("console study")
+    field(page, "blocks.rounds").fill("2")
+    field(page, "practice.rounds").fill("0")
+    field(page, "timing.outcome_seconds").fill("0.3")
+    page.click("[data-item-add]")
+    page.locator("[data-item-part=key]").last.fill(ITEM[0])
+    page.locator("[data-item-part=text]").last.fill(ITEM[1])
+    page.locator("[data-item-move='5'][data-step='-1']").click()  # reorder: above humanness
+    field(page, "completion.code").fill("CONSOLE-OK")
+    field(page, "completion.redirect_url").fill(thanks + "?cc={code}")
+    expect(page.locator("[data-check]")).to_contain_text("Ready: a valid protocol")
+
+    # A bad value: the schema's message beside the field.
+    field(page, "timing.turn_seconds").fill("0")
+    expect(problem(page, "timing.turn_seconds")).to_have_text("Input should be greater than 0")
+    expect(page.locator("[data-check]")).to_contain_text("1 problem to fix")
+    shots.take(page.locator("#builder"), "console-form")
+    field(page, "timing.turn_seconds").fill("5")
+    expect(problem(page, "timing.turn_seconds")).to_have_text("")
+    expect(page.locator("[data-check]")).to_contain_text("Ready: a valid protocol")
+
+    # The JSON view is the same protocol: edited there, the form follows.
+    page.locator(".advanced summary").click()
+    protocol = json.loads(page.locator("[data-json]").input_value())
+    assert protocol["blocks"]["rounds"] == 2 and protocol["practice"]["rounds"] == 0
+    assert [i["key"] for i in protocol["survey"]["items"]][-2:] == ["trust", "humanness"]
+    protocol["participation"]["id_required"] = True
+    page.locator("[data-json]").fill(json.dumps(protocol))
+    expect(field(page, "participation.id_required")).to_be_checked()
+
+    # Downloaded as a file, it is that protocol; uploaded again, the form shows it.
+    with page.expect_download() as download:
+        page.click("[data-download-draft]")
+    saved = json.loads(open(download.value.path()).read())  # noqa: SIM115 - Playwright's file
+    assert saved == protocol
+    field(page, "name").fill("changed")
+    page.set_input_files(
+        "[data-upload]",
+        files=[
+            {"name": "p.json", "mimeType": "application/json", "buffer": json.dumps(saved).encode()}
+        ],
+    )
+    expect(field(page, "name")).to_have_value("console study")
+    return saved
+
+
+def test_an_experimenter_runs_a_study_from_the_browser(page: Page, server, shots):
+    s = server
+    errors = []
+    page.on("pageerror", errors.append)
+    page.set_viewport_size({"width": 1200, "height": 900})
+    thanks = f"{s.base}/thanks.html"
+    page.goto(f"{s.base}/admin.html#token={ADMIN_TOKEN}")
+    protocol = build_the_study(page, thanks, shots)
+
+    # Preview: the participant's pages of the draft, in a throwaway study of its own.
+    with page.expect_popup() as opened:
+        page.click("[data-preview]")
+    preview = opened.value
+    expect(preview.locator("[data-preview]")).to_be_visible()
+    expect(preview.locator("h2")).to_have_text("Information and consent")
+    preview_code = preview.url.split("study=")[1]
+    preview.close()
+    listed = s.admin.get("/api/admin/studies").json()
+    assert preview_code not in {study["code"] for study in listed} and len(listed) == 1
+
+    page.click("[data-create]")
+    expect(page.locator("[data-studies] tbody tr")).to_have_count(2)
+    code = s.admin.get("/api/admin/studies").json()[-1]["code"]
+    expect(page.locator("[data-monitor-title]")).to_have_text(code)
+    assert s.admin.get(f"/api/admin/studies/{code}/protocol.json").json() == protocol
+
+    # A participant plays it through (the link must carry the id now: id_required).
+    player = page.context.browser.new_context().new_page()  # the participant's own browser
+    player.on("pageerror", errors.append)
+    player.route(f"{thanks}*", lambda route: route.fulfill(body="<h1>Thanks</h1>"))
+    enter_study(player, s.base, code, "31", "Female", query="&PROLIFIC_PID=console-1")
+    for block in (1, 2, 3):
+        play_block(player)
+        expect(player.locator("h2")).to_have_text(f"About opponent {block} of 3")
+        items = player.locator("fieldset.likert")
+        expect(items).to_have_count(6)
+        expect(items.nth(4)).to_contain_text(ITEM[1])
+        for item in items.all():
+            item.locator("label").nth(3).click()
+        player.keyboard.press("Enter")
+    expect(player.locator("h2")).to_have_text("Debrief")
+    player.keyboard.press("Enter")
+    expect(player.locator("[data-test=completion-code]")).to_have_text("CONSOLE-OK")
+
+    # Meanwhile, the monitor's funnel reaches "finished".
+    finished = page.locator("[data-funnel] [data-step=finished] [data-test=reached]")
+    expect(finished).to_have_text("1", timeout=8000)
+    expect(page.locator("[data-funnel] [data-step=block3] [data-test=reached]")).to_have_text("1")
+    player.wait_for_url(f"{thanks}?cc=CONSOLE-OK", timeout=10000)  # the redirect, by itself
+
+    # Close it: a new arrival is refused, with the reason.
+    page.once("dialog", lambda dialog: dialog.accept())
+    page.click("[data-set-status=closed]")
+    expect(page.locator("[data-status]")).to_have_text("Closed")
+    late = page.context.browser.new_context().new_page()
+    late.goto(f"{s.base}/?study={code}&PROLIFIC_PID=console-2")
+    with late.expect_response("**/participants") as answer:
+        late.click("[data-test=agree]")
+    assert answer.value.status == 409
+    expect(late.locator("[data-test=refused]")).to_have_text("You cannot take part")
+    expect(late.locator("#page")).to_contain_text("This study has closed")
+
+    # The report (it needs more than one participant: a dozen more, seeded) and the archive.
+    seed_finished_participants(f"sqlite:///{s.db}", code, 12, seed=5)
+    with page.expect_popup() as opened:
+        page.click("[data-open-report]")
+    report = opened.value
+    expect(report.locator("h1")).to_have_text(f"console study (study {code})", timeout=20000)
+    expect(report.locator("body")).to_contain_text("13 participants")
+    assert report.locator("img").count() >= 3
+    margin = report.evaluate("getComputedStyle(document.body).margin")
+    assert margin == "0px", "the report's stylesheet applies (a browser's own body margin is 8px)"
+    report.close()
+
+    with page.expect_download() as download:
+        page.click("[data-download-archive]")
+    assert download.value.suggested_filename == f"corridor-{code}.zip"
+    with zipfile.ZipFile(download.value.path()) as archive:
+        files = {n.split("/", 1)[1]: archive.read(n) for n in archive.namelist()}
+    assert set(files) == {
+        "rounds.csv", "turns.csv", "surveys.csv", "participants.csv", "analysis/rounds.csv",
+        "analysis/surveys.csv", "protocol.json", "opponents.json", "withdrawals.csv",
+        "README.md", "SHA256SUMS",
+    }  # fmt: skip
+    assert json.loads(files["protocol.json"]) == protocol
+    rounds = files["rounds.csv"].decode().splitlines()
+    assert len(rounds) == 1 + 13 * 6
+    assert b"trust" in files["surveys.csv"]
+    assert b"corridor analyze report --rounds analysis/rounds.csv" in files["README.md"]
+    participants = io.StringIO(files["participants.csv"].decode()).read()
+    assert "console-1" in participants and "console-2" not in participants
+    assert not errors
+
+
+@pytest.fixture
+def busy_server(tmp_path):
+    """A study under way: 40 finished participants (20 rounds a block, seeded), three more in
+    the consent, practice and block 2 steps, and one withdrawn."""
+    s = start_server(tmp_path / "busy", blocks={"rounds": 20}, practice={"rounds": 2})
+    seed_finished_participants(f"sqlite:///{s.db}", s.study, 40, seed=7)
+    yield s
+    s.stop()
+
+
+def test_the_monitor_shows_funnel_balance_and_success_over_rounds(page: Page, busy_server, shots):
+    s = busy_server
+
+    def enrol(pid):
+        r = s.admin.post(
+            f"/api/studies/{s.study}/participants",
+            json={"consent": True, "url_params": {"PROLIFIC_PID": pid}},
+        )
+        return {"Authorization": f"Bearer {r.json()['token']}"}, r.json()["state"]["participant_id"]
+
+    enrol("waiting")
+    practising, _ = enrol("practising")
+    for path in ("/api/participant/demographics", "/api/participant/instructions"):
+        body = {"age": 30, "gender": "Female"} if "demographics" in path else None
+        assert s.admin.post(path, json=body, headers=practising).status_code == 200
+    _, gone = enrol("gone")
+    s.admin.request("DELETE", f"/api/admin/studies/{s.study}/participants/{gone}")
+
+    page.set_viewport_size({"width": 1200, "height": 1620})
+    page.goto(f"{s.base}/admin.html#token={ADMIN_TOKEN}")
+    funnel = page.locator("[data-funnel]")
+    expect(funnel.locator("[data-step=enrolled] [data-test=reached]")).to_have_text("43")
+    expect(funnel.locator("[data-step=practice] [data-test=reached]")).to_have_text("41")
+    expect(funnel.locator("[data-step=finished] [data-test=reached]")).to_have_text("40")
+    expect(funnel.locator("[data-step=enrolled]")).to_contain_text("1 here now · 1 withdrawn")
+    orders = page.locator("[data-balance] tbody").first.locator("tr")
+    expect(orders).to_have_count(6)
+    counts = sorted(int(r.locator(".count").inner_text()) for r in orders.all())
+    assert sum(counts) == 40 and counts[-1] - counts[0] <= 1  # the seeder's orders: balanced
+    plot = page.locator("[data-plot] svg")
+    for condition in ("collaboration", "competition"):
+        lines = plot.locator(f"[data-condition={condition}] polyline")
+        expect(lines).to_have_count(3)
+        points = lines.first.get_attribute("points").split()
+        assert len(points) == 20  # a point per round: 20 rounds a block
+        assert all(26 <= float(p.split(",")[1]) <= 194 for p in points)  # rates in 0..1
+    shots.take(page, "console-monitor", full_page=False)  # the participants' table goes on
+
+    with page.expect_popup() as opened:
+        page.click("[data-open-report]")
+    report = opened.value
+    expect(report.locator("h1")).to_contain_text(s.study, timeout=20000)
+    report.set_viewport_size({"width": 1100, "height": 1500})
+    shots.take(report, "console-report", full_page=False)
