@@ -6,7 +6,7 @@ from importlib import resources
 from typing import Literal
 
 from fastapi import APIRouter, Request
-from fastapi.responses import HTMLResponse, PlainTextResponse, StreamingResponse
+from fastapi.responses import HTMLResponse, Response, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
 from server import schemas
@@ -61,7 +61,8 @@ async def export_csv(
 
 @router.get(
     "/{code}/report.html",
-    response_class=HTMLResponse,
+    response_class=Response,  # HTML, described below (errors stay JSON, as everywhere)
+    response_model=None,
     responses={200: {"content": {"text/html": {}}, "description": "the analysis report"}},
 )
 async def report_page(
@@ -131,9 +132,15 @@ async def success_over_rounds(code: str, db: DatabaseDep, now: NowDep, recent: R
     return await recent.get(code, now, lambda: run_in_threadpool(read))
 
 
-@public.get("/report.css", response_class=PlainTextResponse, name="report_stylesheet")
-async def report_stylesheet() -> PlainTextResponse:
+@public.get(
+    "/report.css",
+    name="report_stylesheet",
+    response_class=Response,
+    response_model=None,
+    responses={200: {"content": {"text/css": {}}, "description": "the report's CSS"}},
+)
+async def report_stylesheet() -> Response:
     """``analysis.report.stylesheet()``, read from the package without importing the analysis
     into the server process."""
     css = resources.files("analysis").joinpath("report.css").read_text()
-    return PlainTextResponse(css, media_type="text/css")
+    return Response(css, media_type="text/css")
