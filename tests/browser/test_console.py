@@ -234,3 +234,141 @@ def test_the_monitor_shows_funnel_balance_and_success_over_rounds(page: Page, bu
     expect(report.locator("h1")).to_contain_text(s.study, timeout=20000)
     report.set_viewport_size({"width": 1100, "height": 1500})
     shots.take(report, "console-report", full_page=False)
+
+
+def run(page: Page, module: str, body: str, arg=None):
+    """``body`` with ``m`` the imported module, in the page as the console runs it."""
+    return page.evaluate(
+        f"async (arg) => {{ const m = await import('/js/{module}'); {body} }}",
+        arg,
+    )
+
+
+SHIPPED = [
+    {"agent_type": t, "seed": k, "sha256": f"{t}-{k}"} for t in ("non_te", "pos_te") for k in (0, 1)
+]
+
+
+def test_the_form_logic_keeps_the_protocols_spelling(page: Page, server):
+    page.goto(f"{server.base}/admin.html")
+    chosen = run(
+        page,
+        "protocol.js",
+        """const draft = {opponents: {non_te: {artefacts: "shipped"}}};
+           const all = m.artefactOptions(draft, "non_te", arg);
+           const one = m.chooseArtefacts(draft, "non_te", all, ["non_te-1"]);
+           const both = m.chooseArtefacts(one, "non_te", m.artefactOptions(one, "non_te", arg),
+                                          ["non_te-0", "non_te-1"]);
+           const file = {opponents: {pos_te: {artefacts: ["pos.npz"]}}};
+           const fileOptions = m.artefactOptions(file, "pos_te", arg);
+           return [all.map((o) => o.checked), one.opponents.non_te.artefacts,
+                   both.opponents.non_te.artefacts, fileOptions.map((o) => [o.ref, o.checked]),
+                   m.chooseArtefacts(file, "pos_te", fileOptions, ["pos_te-0", "pos_te-1",
+                                     "pos.npz"]).opponents.pos_te.artefacts,
+                   m.chooseOpponentTypes({blocks: {}}, ["neg_te", "non_te"]).blocks.opponents];""",
+        SHIPPED,
+    )
+    assert chosen == [
+        [True, True],
+        ["non_te-1"],
+        "shipped",  # every shipped seed again: the default's spelling
+        [["pos_te-0", False], ["pos_te-1", False], ["pos.npz", True]],
+        ["pos_te-0", "pos_te-1", "pos.npz"],  # a file besides: a list
+        ["non_te", "neg_te"],  # the usual order
+    ]
+    items = run(
+        page,
+        "protocol.js",
+        """let d = {survey: {items: [{key: "a", text: "A"}, {key: "item_2", text: ""}]}};
+           const keys = (x) => m.surveyItems(x).map((i) => i.key);
+           const added = m.addItem(d);
+           const up = m.moveItem(added, 2, -1);
+           return [keys(added), keys(up), keys(m.moveItem(up, 0, -1)),
+                   keys(m.removeItem(up, 0)), m.editItem(d, 1, "text", "B").survey.items[1].text,
+                   d.survey.items[1].text,
+                   m.parseValue({kind: "integer", nullable: true}, " "),
+                   m.parseValue({kind: "text", nullable: true}, ""),
+                   m.parseValue({kind: "number"}, "2.5"),
+                   m.setPath({a: {b: 1, c: 2}}, "a.b", 3)];""",
+    )
+    assert items == [
+        ["a", "item_2", "item_3"],  # a key not taken yet
+        ["a", "item_3", "item_2"],
+        ["a", "item_3", "item_2"],  # past the top: as it was
+        ["item_3", "item_2"],
+        "B",
+        "",  # the draft itself is not changed
+        None,
+        None,
+        2.5,
+        {"a": {"b": 3, "c": 2}},
+    ]
+    places = run(
+        page,
+        "protocol.js",
+        """const byPlace = m.problemsByPlace(arg, new Set(["blocks.rounds", "opponents.pos_te"]));
+           return Object.fromEntries(byPlace);""",
+        [
+            {"field": "blocks.rounds", "message": "too small"},
+            {"field": "opponents.pos_te.artefacts", "message": "missing"},
+            {"field": "colour", "message": "extra"},
+            {"field": "", "message": "whole"},
+        ],
+    )
+    assert places == {
+        "blocks.rounds": ["too small"],
+        "opponents.pos_te": ["opponents.pos_te.artefacts: missing"],
+        "": ["colour: extra", "whole"],
+    }
+
+
+def test_the_monitor_logic_pools_rounds_into_stretches(page: Page, server):
+    page.goto(f"{server.base}/admin.html")
+    cells = [
+        {"opponent": "non_te", "condition": "collaboration", "round_index": r, "rounds": 2,
+         "successes": s}
+        for r, s in ((1, 2), (2, 0), (3, 1), (41, 1))
+    ]  # fmt: skip
+    series = run(
+        page,
+        "monitor.js",
+        "return m.successSeries(arg, 20);",
+        {"rounds": 41, "opponents": ["non_te", "pos_te"], "cells": cells},
+    )
+    assert series["width"] == 3  # 41 rounds in about 20 stretches
+    line = series["series"]["collaboration"][0]
+    assert [(p["first"], p["last"], p["rounds"], p["successes"]) for p in line["points"]] == [
+        (1, 3, 6, 3),
+        (40, 41, 2, 1),  # the last stretch stops at the block's end
+    ]
+    assert series["series"]["competition"][0]["points"] == []
+    assert series["series"]["collaboration"][1]["label"] == "Pos-TE"
+    rows = run(
+        page,
+        "monitor.js",
+        "return [m.funnelRows(arg), m.balanceRows(['a', 'b'], {'b|a': 3})];",
+        [
+            {"step": "enrolled", "reached": 4, "active": 1, "abandoned": 0, "withdrawn": 1,
+             "finished": 0},
+            {"step": "block1", "reached": 2, "active": 0, "abandoned": 1, "withdrawn": 0,
+             "finished": 0},
+            {"step": "finished", "reached": 1, "active": 0, "abandoned": 0, "withdrawn": 0,
+             "finished": 1},
+        ],
+    )  # fmt: skip
+    funnel, balance = rows
+    assert [(r["label"], r["further"]) for r in funnel] == [
+        ("Enrolled (consented)", 2),
+        ("Block 1", 1),
+        ("Finished", 0),
+    ]
+    assert funnel[0]["share"] == {
+        "further": 0.5, "active": 0.25, "abandoned": 0, "withdrawn": 0.25, "finished": 0
+    }  # fmt: skip
+    assert balance == {
+        "rows": [
+            {"order": ["a", "b"], "label": "a → b", "finished": 0},
+            {"order": ["b", "a"], "label": "b → a", "finished": 3},
+        ],
+        "spread": 3,
+    }
