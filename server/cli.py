@@ -41,6 +41,27 @@ def register(subparsers) -> None:
     backup_parser.add_argument("--db", help="database URL (default: CORRIDOR_DATABASE_URL)")
     backup_parser.set_defaults(run=run_backup)
 
+    restore_parser = subparsers.add_parser(
+        "restore",
+        help="restore a backup into a new database; withdrawn participants stay deleted",
+        description="Copy a backup made by `corridor backup` into a new SQLite file or an empty "
+        "PostgreSQL database, then delete again every participant withdrawn in the given logs "
+        "and the backup's own (a SQLite database's log file beside the new file is read too).",
+    )
+    restore_parser.add_argument("backup", help="file written by corridor backup")
+    restore_parser.add_argument(
+        "--db", help="database to restore into (default: CORRIDOR_DATABASE_URL); must be new"
+    )
+    restore_parser.add_argument(
+        "--withdrawals",
+        action="append",
+        default=[],
+        metavar="LOG",
+        help="the live database's URL, or a withdrawal log file, whose withdrawals to re-apply "
+        "(may be repeated)",
+    )
+    restore_parser.set_defaults(run=run_restore)
+
     check_parser = subparsers.add_parser(
         "check",
         help="verify a study database's integrity",
@@ -62,11 +83,31 @@ def ensure_study(sessions, loaded):
     with sessions() as session:
         study = session.scalar(
             select(Study)
-            .where(Study.protocol_sha256 == loaded.sha256)
+            .where(Study.protocol_sha256 == loaded.sha256, Study.preview.is_(False))
             .order_by(Study.id.desc())
             .limit(1)
         )
         return study or create_study(session, loaded, datetime.now(UTC))
+
+
+def warn_without_completion(sessions) -> None:
+    """One line per study still enrolling that gives its participants neither a completion
+    code nor a redirect: a recruitment platform would not know they finished."""
+    from server.services.studies import list_studies, protocol_of
+
+    with sessions() as session:
+        for study in list_studies(session):
+            completion = protocol_of(study).completion
+            if (
+                study.status != "closed"
+                and completion.code is None
+                and completion.redirect_url is None
+            ):
+                print(
+                    f"Warning: study {study.code} ({study.name!r}) gives participants no "
+                    "completion code or redirect (protocol: completion.code, .redirect_url)",
+                    flush=True,
+                )
 
 
 @contextmanager
@@ -114,9 +155,13 @@ def serve(args: argparse.Namespace) -> int:
     with database_errors(settings.database_url, "open"):
         app = create_app(settings)
         study = ensure_study(app.state.sessions, loaded)
+        warn_without_completion(app.state.sessions)
     base = f"http://{settings.host}:{settings.port}"
     print(f"Study {study.name!r} (code {study.code}, protocol {loaded.sha256[:12]})", flush=True)
-    print(f"Experimenter: {base}/admin.html#token={app.state.admin_token}", flush=True)
+    # A token of one's own (the environment's) is not printed: logs and terminals are seen.
+    token = "***" if settings.admin_token else app.state.admin_token
+    mask = " (the token in CORRIDOR_ADMIN_TOKEN)" if settings.admin_token else ""
+    print(f"Experimenter: {base}/admin.html#token={token}{mask}", flush=True)
     print(f"Participants: {base}/?study={study.code}", flush=True)
     # Browsers and bots keep connections open between turns; do not drop them after 5 s idle.
     options = {"host": settings.host, "port": settings.port, "log_level": "warning"}
@@ -152,6 +197,24 @@ def run_backup(args: argparse.Namespace) -> int:
     except BackupError as error:
         raise CommandError(str(error)) from None
     print(f"backed up {display(url)} to {written} ({written.stat().st_size} bytes)")
+    return 0
+
+
+def run_restore(args: argparse.Namespace) -> int:
+    from corridor import CommandError
+    from server.services.backup import BackupError, display, restore
+
+    url = _database_url(args)
+    try:
+        restored = restore(Path(args.backup), url, args.withdrawals)
+    except BackupError as error:
+        raise CommandError(str(error)) from None
+    print(f"restored {args.backup} to {display(url)}")
+    print(f"withdrawal logs read: the backup's, {', '.join(restored.logs) or 'no other'}")
+    erased = ", ".join(restored.erased) or "none was in the backup"
+    print(f"{restored.entries} participants withdrawn in all; deleted again: {erased}")
+    if not restored.logs:
+        print("no log newer than the backup: name the live database with --withdrawals")
     return 0
 
 

@@ -9,7 +9,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+
+from study_protocol.schema import MAX_ROUNDS, OPPONENT_TYPES
 
 Action = Literal["left", "straight", "right"]
 Objective = Literal["pass", "meet"]
@@ -46,6 +48,7 @@ class StudyPublic(BaseModel):
     turn_seconds: float
     blocks: int
     practice_rounds: int
+    preview: bool = Field(description="the experimenter's preview of a draft: nothing counts")
 
 
 # --- Participant -------------------------------------------------------------------------------
@@ -68,14 +71,22 @@ class Demographics(BaseModel):
     gender: Annotated[str, Field(min_length=1, max_length=64)]
 
 
+#: Block and round numbers as far as any valid protocol goes (0 is practice; a block has
+#: 1..MAX_ROUNDS rounds); larger ones are a 422, not a query that overflows the database.
+StudyBlock = Annotated[int, Field(ge=1, le=len(OPPONENT_TYPES))]
+AnyBlock = Annotated[int, Field(ge=0, le=len(OPPONENT_TYPES))]
+RoundNumber = Annotated[int, Field(ge=1, le=MAX_ROUNDS)]
+
+
 class SurveySubmit(BaseModel):
-    block: int = Field(description="Position of the block the answers are about (1..3).")
+    block: StudyBlock = Field(description="Position of the block the answers are about (1..3).")
     responses: dict[str, Annotated[int, Field(ge=1, le=5)]]
 
 
 class Completion(BaseModel):
     code: str | None
-    redirect_url: str | None
+    redirect_url: str | None = Field(description="where the last page goes, the code put in")
+    preview: bool = Field(description="a preview: the last page shows the address, stays")
 
 
 class Position(BaseModel):
@@ -147,8 +158,8 @@ class ParticipantEnrolled(BaseModel):
 
 
 class MoveCreate(BaseModel):
-    block: int
-    round: int
+    block: AnyBlock
+    round: RoundNumber
     turn: Annotated[int, Field(ge=1, le=5)]
     action: Action
     client_reaction_ms: Annotated[float, Field(ge=0, le=600_000)] | None = None
@@ -167,6 +178,30 @@ class StudyCreate(BaseModel):
     protocol: dict = Field(description="Protocol content, as in a protocol file.")
 
 
+class ProtocolProblem(BaseModel):
+    field: str = Field(description="dotted path, e.g. blocks.rounds; empty: the whole protocol")
+    message: str
+
+
+class ProtocolCheck(BaseModel):
+    problems: list[ProtocolProblem]
+    protocol: dict | None = Field(
+        default=None, description="the valid protocol with every default filled in"
+    )
+    sha256: str | None = None
+
+
+class ShippedOpponent(BaseModel):
+    agent_type: str
+    seed: int
+    sha256: str
+    phi: float
+    history: int
+    episodes: int
+    success_collaboration: float = Field(description="SRCL of its training pair (ε = 0)")
+    success_competition: float = Field(description="its SRCP in the competition rounds (ε = 0)")
+
+
 class StudyAdmin(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
@@ -177,6 +212,15 @@ class StudyAdmin(BaseModel):
     created_at: datetime
     participant_link: str
     participants: int
+    status: Literal["open", "paused", "closed"]
+    target_finished: int | None
+
+
+class StudyStatus(BaseModel):
+    status: Literal["open", "paused", "closed"] = Field(
+        description="paused: no new enrolments for now; closed: none any more (final). "
+        "Participants already enrolled play on in both."
+    )
 
 
 class BlockProgress(BaseModel):
@@ -215,15 +259,47 @@ class Balance(BaseModel):
     )
 
 
+class FunnelStep(BaseModel):
+    step: str = Field(description="enrolled, practice, block1..blockN, finished")
+    reached: int = Field(description="participants who came this far (the withdrawn too)")
+    active: int = Field(description="here now, still going")
+    abandoned: int = Field(description="stopped here: no request for the abandonment time")
+    withdrawn: int = Field(description="withdrawn while here")
+    finished: int = Field(description="finished (the last step only)")
+
+
 class Monitor(BaseModel):
     study: str
     now: datetime
+    status: Literal["open", "paused", "closed"]
+    target_finished: int | None
+    opponents: list[str] = Field(description="the protocol's opponent types, one block each")
+    funnel: list[FunnelStep]
     participants: list[ParticipantProgress]
     success_by_opponent: dict[str, float | None]
     statuses: dict[str, int] = Field(
         description="how many participants are active, finished, abandoned, withdrawn"
     )
     balance: Balance
+
+
+class SuccessCell(BaseModel):
+    opponent: str
+    condition: Literal["collaboration", "competition"]
+    round_index: int
+    rounds: int = Field(description="rounds ended at this index (participants who played it)")
+    successes: int = Field(description="of them, rounds the participant succeeded in")
+
+
+class SuccessOverRounds(BaseModel):
+    """Success per opponent, condition and round index, pooled over participants (practice
+    left out), as of ``as_of``; kept a few seconds by the server."""
+
+    study: str
+    as_of: datetime
+    rounds: int = Field(description="rounds per block")
+    opponents: list[str]
+    cells: list[SuccessCell]
 
 
 class WithdrawalPublic(BaseModel):
@@ -235,5 +311,13 @@ class WithdrawalPublic(BaseModel):
     rows_deleted: dict[str, int]
 
 
+def _no_nul(text: str) -> str:
+    if "\x00" in text:  # PostgreSQL's text cannot hold one
+        raise ValueError("must not hold a NUL character")
+    return text
+
+
 class Withdraw(BaseModel):
-    reason: Annotated[str, Field(min_length=1, max_length=300)] = "participant asked"
+    reason: Annotated[str, Field(min_length=1, max_length=300), AfterValidator(_no_nul)] = (
+        "participant asked"
+    )

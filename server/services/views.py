@@ -8,6 +8,7 @@ from datetime import datetime
 from sqlalchemy.orm import Session
 
 from server import schemas
+from server.models import Study
 from server.rows import Row
 from server.services.game import current_block, latest_ended_round, latest_round, open_turn
 from server.services.studies import participant_protocol, protocol_of
@@ -106,9 +107,8 @@ def participant_state(
     completion = None
     if participant.stage == "complete":
         c = participant_protocol(participant).completion
-        completion = schemas.Completion(
-            code=c.code, redirect_url=str(c.redirect_url) if c.redirect_url else None
-        )
+        preview = session.get(Study, participant.study_id).preview  # a participant may be a Row
+        completion = schemas.Completion(code=c.code, redirect_url=c.redirect(), preview=preview)
     return schemas.ParticipantState(
         participant_id=participant.public_id,
         stage=participant.stage,
@@ -139,4 +139,5 @@ def study_public(study) -> schemas.StudyPublic:
         turn_seconds=p.timing.turn_seconds,
         blocks=len(p.blocks.opponents),
         practice_rounds=p.practice.rounds,
+        preview=study.preview,
     )
