@@ -1,0 +1,177 @@
+"""Where a move's server time goes: py-spy samples of a running server under load, by part.
+
+Serves ``corridor serve`` (one uvicorn process, SQLite, the shipped opponents) and lets
+simulated participants play as fast as it answers (``time_scale`` 0, bots in two processes);
+meanwhile ``py-spy record`` samples the server's Python stacks (``--format raw``). Each sample
+is put in the part of the work its innermost recognised frame belongs to (HTTP and ASGI,
+dependency resolution, pydantic, SQLAlchemy, SQLite's statements and fetches, the commit, the
+opponent's decision, JSON, our own code, the checkpoint thread). ``--before REF`` profiles
+commit REF's server too, in the same run. Needs py-spy (``pip install py-spy``; not a
+dependency of the project).
+
+Writes results/profile_move.json and results/profile_move.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+from collections import Counter
+from dataclasses import replace
+from pathlib import Path
+
+HERE = Path(__file__).parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent))
+
+from harness import checkout, wait_until_quiet  # noqa: E402
+
+from agents.participants import Timing  # noqa: E402
+from bots import sim_study  # noqa: E402
+from bots.driver import Simulation, policy_named, simulate  # noqa: E402
+from bots.local import LocalServer  # noqa: E402
+
+PARTICIPANTS = 32
+SECONDS = 20
+RATE = 250  # samples per second
+EAGER = replace(policy_named("non_te_one"), timing=Timing(timeout_share=0.0))
+
+#: (part, test on one frame "function (file:line)"), innermost first wins; order matters.
+PARTS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("commit (SQLite's COMMIT, the WAL write)", ("do_commit", "_commit_impl")),
+    ("SQL statements in SQLite (execute, fetch)",
+     ("do_execute ", "do_executemany", "do_execute_no_params", "CursorFetchStrategy.fetch")),
+    ("opponent's decision (agents/)", ("(agents/",)),
+    ("JSON encoding", ("(json/", "orjson", "jsonable_encoder", "dump_json")),
+    ("pydantic (validation, serialisation)", ("(pydantic/", "(pydantic_core")),
+    ("SQLAlchemy (compile, execute, rows)", ("(sqlalchemy/",)),
+    ("dependency resolution (FastAPI)", ("solve_dependencies", "(fastapi/dependencies")),
+    ("our code (server/: routes, the turn state machine, rows)", ("(server/",)),
+    ("HTTP and ASGI (uvicorn, starlette, fastapi)", ("(uvicorn/", "(h11/", "httptools",
+                                                     "(starlette/", "(fastapi/")),
+)  # fmt: skip
+#: Samples of the thread that checkpoints SQLite's log: the process's work, not a move's.
+CHECKPOINT = "the checkpoint thread (server.db.Checkpointer)"
+
+
+def part_of(stack: list[str]) -> str:
+    if any("Checkpointer" in frame for frame in stack):
+        return CHECKPOINT
+    for frame in reversed(stack):
+        for part, needles in PARTS:
+            if any(n in frame for n in needles):
+                return part
+    return "other (the event loop, interpreter, GC)"
+
+
+def parse_raw(text: str) -> Counter:
+    """Samples per part from py-spy's raw (collapsed) output: ``f1;f2;... count``."""
+    parts: Counter = Counter()
+    for line in text.splitlines():
+        stack, _, count = line.rpartition(" ")
+        if stack and count.isdigit():
+            parts[part_of(stack.split(";"))] += int(count)
+    return parts
+
+
+def profile(folder: Path, source: Path | None, py_spy: str) -> dict:
+    protocol = sim_study.sim_protocol(10, practice=0, turn_seconds=30.0)
+    with LocalServer(folder, protocol, None, 1, source) as server:
+        sim = Simulation(
+            server.base_url, server.study, 10 * PARTICIPANTS, EAGER, concurrency=PARTICIPANTS,
+            seed=1, time_scale=0.0, admin_token=server.admin_token, processes=2,
+            max_seconds=SECONDS + 15,
+        )  # fmt: skip
+        raw = folder / "profile.txt"
+        command = [py_spy, "record", "--pid", str(server.pid), "--duration", str(SECONDS)]
+        command += ["--rate", str(RATE), "--format", "raw", "--nonblocking", "-o", str(raw)]
+        spy: dict = {}
+
+        def record() -> None:
+            import time
+
+            time.sleep(8)  # arrivals and the first blocks' warm-up
+            spy["run"] = subprocess.run(command, capture_output=True, text=True)
+
+        thread = threading.Thread(target=record)
+        thread.start()
+        _records, tally = simulate(sim)
+        thread.join()
+        if spy["run"].returncode != 0 or not raw.exists():
+            sys.exit(f"py-spy failed: {spy['run'].stderr.strip()}")
+        parts = parse_raw(raw.read_text())
+    summary = tally.summary()
+    busy = sum(parts.values())
+    return {
+        "samples": busy,
+        "parts": {p: n for p, n in parts.most_common()},
+        "share_of_busy": {p: n / busy for p, n in parts.most_common()},
+        "server_ms_p50": (summary.get("server_time_ms") or {}).get("p50"),
+        "turns_per_second": summary.get("turns_per_second"),
+    }
+
+
+def markdown(out: dict) -> str:
+    versions = list(out["runs"])
+    lines = [
+        "# Where a move's server time goes",
+        "",
+        f"py-spy, {RATE} samples/s for {SECONDS} s of a `corridor serve` process (SQLite, one "
+        f"worker) while {PARTICIPANTS} simulated participants play as fast as it answers "
+        "(`benchmarks/profile_move.py`, one run). A sample counts for the innermost frame that "
+        "names a part (py-spy leaves out samples where every thread waits); the opponent's "
+        "part includes its numpy calls.",
+        "",
+        f"Machine: {os.cpu_count()} CPUs; load average before: {out['load_average']:.2f}.",
+        "",
+        "| part | " + " | ".join(versions) + " |",
+        "|---|" + "---:|" * len(versions),
+    ]
+    names = sorted(
+        {p for run in out["runs"].values() for p in run["share_of_busy"]},
+        key=lambda p: -out["runs"][versions[0]]["share_of_busy"].get(p, 0.0),
+    )
+    for name in names:
+        cells = [f"{run['share_of_busy'].get(name, 0.0):.0%}" for run in out["runs"].values()]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines.append(
+        "| *server time per move, p50 (ms)* | "
+        + " | ".join(
+            f"{r['server_ms_p50']:.2f}" if r["server_ms_p50"] else "–"
+            for r in out["runs"].values()
+        )
+        + " |"
+    )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--before", metavar="REF", help="also profile commit REF, in this run")
+    args = parser.parse_args()
+    py_spy = shutil.which("py-spy") or str(Path(sys.executable).parent / "py-spy")
+    if not Path(py_spy).exists():
+        sys.exit("py-spy is not installed: .venv/bin/pip install py-spy")
+    versions: list[tuple[str, Path | None]] = [("after", None)]
+    if args.before:
+        versions.insert(0, (f"before ({args.before})", checkout(args.before)))
+    machine = wait_until_quiet()
+    runs = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for k, (version, source) in enumerate(versions):
+            runs[version] = profile(Path(tmp) / f"run-{k}", source, py_spy)
+            print(version, json.dumps(runs[version]["share_of_busy"], indent=1), flush=True)
+    out = {"load_average": machine["load_average"], "runs": runs}
+    (HERE / "results" / "profile_move.json").write_text(json.dumps(out, indent=2) + "\n")
+    (HERE / "results" / "profile_move.md").write_text(markdown(out))
+    print(markdown(out))
+
+
+if __name__ == "__main__":
+    main()
