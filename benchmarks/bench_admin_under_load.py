@@ -2,11 +2,13 @@
 
 Writes benchmarks/results/admin_under_load.json and .md. Run from the repository root:
 ``.venv/bin/python benchmarks/bench_admin_under_load.py [--participants 100] [--seeded 300]
-[--seconds 90]``. Each phase gets a fresh server (SQLite file, default protocol: 5 s turns,
-100-round blocks) whose study already holds ``--seeded`` finished participants' data (300:
-about 456,000 turns, written by ``bots.seed``). Then ``--participants`` simulated participants
-arrive over 30 s and play in real time (non_te_one policy, ex-Gaussian reaction times), in
-one process beside the server on the same cores.
+[--seconds 90] [--processes 2]``. Each phase gets a fresh server (SQLite file, default
+protocol: 5 s turns, 100-round blocks) whose study already holds ``--seeded`` finished
+participants' data (300: about 456,000 turns, written by ``bots.seed``). Then
+``--participants`` simulated participants arrive over 30 s and play in real time (non_te_one
+policy, ex-Gaussian reaction times), in ``--processes`` processes beside the server on the
+same cores; the experimenter is a process of its own (an experimenter's browser is another
+machine, not a thread of the bots).
 
 - without: participants only;
 - with: the same, plus one turns.csv export (started 20 s in, read to the end) and the monitor
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import platform
 import tempfile
@@ -41,40 +44,50 @@ EXPORT_AFTER_SECONDS = 20.0
 MONITOR_EVERY_SECONDS = 3.0
 
 
-class Experimenter(threading.Thread):
-    """Polls the monitor every 3 s and runs one turns export, timing each."""
+class Experimenter(multiprocessing.Process):
+    """Polls the monitor every 3 s and runs one turns export, timing each.
 
-    def __init__(self, server: LocalServer, export: bool):
+    A process of its own, as an experimenter's browser is another machine: in the bots'
+    process, reading 117 MB of CSV would hold their GIL and show up in their latencies. For the
+    same reason it runs at ``nice`` 19 (``--experimenter-nice``): its download is the remote
+    browser's work, not the server's, and on these two cores it competed with the bots.
+    ``time.perf_counter`` is the system's monotonic clock, shared with the bots' processes.
+    """
+
+    def __init__(self, base_url: str, study: str, admin_token: str, export: bool, nice: int):
         super().__init__(daemon=True)
-        self.server, self.export = server, export
-        self.stop = threading.Event()
-        self.monitor_ms: list[float] = []
-        self.export_window: tuple[float, float] | None = None
-        self.export_bytes = 0
+        self.niceness = nice
+        self.base = f"{base_url}/api/admin/studies/{study}"
+        self.headers = {"Authorization": f"Bearer {admin_token}"}
+        self.export = export
+        self.stop = multiprocessing.Event()
+        self.results = multiprocessing.Queue()
 
     def run(self) -> None:
-        headers = {"Authorization": f"Bearer {self.server.admin_token}"}
-        base = f"{self.server.base_url}/api/admin/studies/{self.server.study}"
+        os.nice(self.niceness)
         started = time.perf_counter()
-        exporter = threading.Thread(target=self.run_export, args=(base, headers), daemon=True)
-        with httpx.Client(headers=headers, timeout=60) as client:
+        out: dict = {"monitor_ms": [], "export_window": None, "export_bytes": 0}
+        exporter = threading.Thread(target=self.run_export, args=(out,), daemon=True)
+        with httpx.Client(headers=self.headers, timeout=60) as client:
             while not self.stop.wait(MONITOR_EVERY_SECONDS):
                 due = time.perf_counter() - started >= EXPORT_AFTER_SECONDS
                 if self.export and due and exporter.ident is None:
                     exporter.start()
                 t = time.perf_counter()
-                client.get(f"{base}/monitor").raise_for_status()
-                self.monitor_ms.append((time.perf_counter() - t) * 1000)
+                client.get(f"{self.base}/monitor").raise_for_status()
+                out["monitor_ms"].append((time.perf_counter() - t) * 1000)
         if exporter.ident is not None:
             exporter.join(600)
+        self.results.put(out)
 
-    def run_export(self, base: str, headers: dict) -> None:
+    def run_export(self, out: dict) -> None:
         start = time.perf_counter()
-        with httpx.stream("GET", f"{base}/export/turns.csv", headers=headers, timeout=600) as r:
+        url = f"{self.base}/export/turns.csv"
+        with httpx.stream("GET", url, headers=self.headers, timeout=600) as r:
             r.raise_for_status()
             for chunk in r.iter_bytes():
-                self.export_bytes += len(chunk)
-        self.export_window = (start, time.perf_counter())
+                out["export_bytes"] += len(chunk)
+        out["export_window"] = (start, time.perf_counter())
 
 
 def run_phase(args, with_admin: bool) -> dict:
@@ -86,7 +99,9 @@ def run_phase(args, with_admin: bool) -> dict:
         t = time.perf_counter()
         seeded = seed_finished_participants(server.database_url, server.study, args.seeded)
         seed_seconds = time.perf_counter() - t
-        experimenter = Experimenter(server, export=with_admin)
+        experimenter = Experimenter(
+            server.base_url, server.study, server.admin_token, True, args.experimenter_nice
+        )  # fmt: skip
         if with_admin:
             experimenter.start()
         sim = Simulation(
@@ -99,20 +114,23 @@ def run_phase(args, with_admin: bool) -> dict:
             time_scale=1.0,
             max_seconds=args.seconds,
             arrival_seconds=30.0,
+            processes=args.processes,
         )
         _records, tally = simulate(sim)
-        experimenter.stop.set()
+        admin = {"monitor_ms": [], "export_window": None, "export_bytes": 0}
         if with_admin:
-            experimenter.join(600)
+            experimenter.stop.set()
+            admin = experimenter.results.get(timeout=600)
+            experimenter.join(60)
     summary = tally.summary()
     latencies, sent = np.array(tally.latencies), np.array(tally.sent_at)
     during = None
-    if experimenter.export_window is not None:
-        start, end = experimenter.export_window
+    if admin["export_window"] is not None:
+        start, end = admin["export_window"]
         inside = latencies[(sent >= start) & (sent <= end)] * 1000
         during = {
             "seconds": end - start,
-            "bytes": experimenter.export_bytes,
+            "bytes": admin["export_bytes"],
             "moves": int(inside.size),
             "p50": float(np.percentile(inside, 50)) if inside.size else None,
             "p99": float(np.percentile(inside, 99)) if inside.size else None,
@@ -129,11 +147,9 @@ def run_phase(args, with_admin: bool) -> dict:
         "refused_late": summary["refused_late"],
         "errors": summary["errors"],
         "monitor_ms": {
-            "polls": len(experimenter.monitor_ms),
-            "p50": float(np.percentile(experimenter.monitor_ms, 50))
-            if experimenter.monitor_ms
-            else None,
-            "max": max(experimenter.monitor_ms, default=None),
+            "polls": len(admin["monitor_ms"]),
+            "p50": float(np.percentile(admin["monitor_ms"], 50)) if admin["monitor_ms"] else None,
+            "max": max(admin["monitor_ms"], default=None),
         },
         "export": during,
     }
@@ -146,7 +162,9 @@ def markdown(result: dict) -> str:
         f"Measured {result['measured_at']} on {result['machine']}. {result['participants']} live "
         f"participants (arrivals over 30 s, real-time reaction times, {result['seconds']:.0f} s "
         f"per phase) against a study already holding {result['seeded']} finished participants' "
-        "data; fresh SQLite server per phase; bots and server share the cores. Goal: move p99 < "
+        f"data; fresh SQLite server per phase; the bots ({result['processes']} processes), the "
+        f"experimenter (a process of its own, nice {result['experimenter_nice']}: a remote "
+        "browser's download) and the server share the cores. Goal: move p99 < "
         f"{GOAL_P99_MS:.0f} ms with the admin work, and no move sent in time refused as late.",
         "",
         "| phase | moves | p50 (ms) | p95 (ms) | p99 (ms) | server p50 | server p99 "
@@ -186,6 +204,11 @@ def main() -> None:
     parser.add_argument("--participants", type=int, default=100)
     parser.add_argument("--seeded", type=int, default=300)
     parser.add_argument("--seconds", type=float, default=90.0)
+    parser.add_argument("--processes", type=int, default=2, help="bot processes (default 2)")
+    parser.add_argument(
+        "--experimenter-nice", type=int, default=19,
+        help="niceness of the experimenter's process (default 19; 0: as the bots)",
+    )  # fmt: skip
     args = parser.parse_args()
     result = {
         "measured_at": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -193,6 +216,8 @@ def main() -> None:
         "participants": args.participants,
         "seeded": args.seeded,
         "seconds": args.seconds,
+        "processes": args.processes,
+        "experimenter_nice": args.experimenter_nice,
         "phases": [],
     }
     for with_admin in (False, True):

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 from collections import Counter
 from datetime import datetime
+from types import SimpleNamespace
 
 from sqlalchemy import func, select
-from sqlalchemy.orm import Session, joinedload
+from sqlalchemy.orm import Session
 
 from server import schemas
 from server.db import Sessions
-from server.models import Participant, Study, Turn, Withdrawal
+from server.models import Block, Participant, Study, Turn, Withdrawal
 from server.opponents import OpponentPool
 from server.services import erasure
 from server.services.assignment import abandoned_before, is_abandoned
@@ -123,6 +124,37 @@ def status(participant: Participant, cutoff: datetime) -> str:
     return "abandoned" if is_abandoned(participant, cutoff) else "active"
 
 
+_MONITORED = (
+    "id", "public_id", "arrival_index", "stage", "current_block", "paused", "block_order",
+    "consent_at", "completed_at", "last_seen_at",
+)  # fmt: skip
+_BLOCK_COLUMNS = (
+    "participant_id", "position", "opponent", "artefact_sha256", "rounds", "rounds_played",
+    "participant_score", "timed_out_turns", "inactive_rounds",
+)  # fmt: skip
+
+
+def _participants_with_blocks(session: Session, study: Study) -> list[SimpleNamespace]:
+    """The study's participants in arrival order, each with its blocks, read with two Core
+    queries: through the ORM's identity map the same rows cost the monitor twice as long."""
+    people = {
+        r.id: SimpleNamespace(**r._mapping, blocks=[])
+        for r in session.execute(
+            select(*(Participant.__table__.c[n] for n in _MONITORED))
+            .where(Participant.study_id == study.id)
+            .order_by(Participant.arrival_index)
+        )
+    }
+    in_study = select(Participant.id).where(Participant.study_id == study.id)
+    for b in session.execute(
+        select(*(Block.__table__.c[n] for n in _BLOCK_COLUMNS))
+        .where(Block.participant_id.in_(in_study))
+        .order_by(Block.participant_id, Block.position)
+    ):
+        people[b.participant_id].blocks.append(b)
+    return list(people.values())
+
+
 def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
     cutoff = abandoned_before(study, now)
     totals: dict[str, list[int]] = {}
@@ -131,12 +163,7 @@ def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
     statuses: Counter[str] = Counter()
     stopped: dict[str, Counter[str]] = {k: Counter() for k in ("active", "abandoned", "finished")}
     people = []
-    for p in session.scalars(
-        select(Participant)
-        .where(Participant.study_id == study.id)
-        .options(joinedload(Participant.blocks))
-        .order_by(Participant.arrival_index)
-    ).unique():
+    for p in _participants_with_blocks(session, study):
         state = status(p, cutoff)
         statuses[state] += 1
         stopped[state][funnel_step(p)] += 1
