@@ -143,8 +143,7 @@ def markdown(out: dict) -> str:
     lines.append(
         "| *server time per move, p50 (ms)* | "
         + " | ".join(
-            f"{r['server_ms_p50']:.2f}" if r["server_ms_p50"] else "–"
-            for r in out["runs"].values()
+            f"{r['server_ms_p50']:.2f}" if r["server_ms_p50"] else "–" for r in out["runs"].values()
         )
         + " |"
     )
