@@ -2,9 +2,10 @@
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+DRL    := $(VENV)/.installed-drl
 PYTHON ?= python3
 
-.PHONY: install serve test bench lint browser postgres clean
+.PHONY: install drl serve test bench lint browser postgres clean
 
 install: $(STAMP)
 
@@ -15,6 +16,14 @@ $(STAMP): pyproject.toml $(wildcard */__init__.py)
 	$(PY) -m pip install --quiet -e '.[test]'
 	$(PY) -m agents.kernel  # compile the training kernel once, into numba's cache
 	touch $(STAMP)
+
+# The optional deep-RL extra (JAX CPU, optax, gymnasium, highway-env): `corridor reproduce
+# highway` and tests/agents/deep. Not needed to serve a study.
+drl: $(DRL)
+
+$(DRL): $(STAMP)
+	$(PY) -m pip install --quiet -e '.[test,drl]'
+	touch $(DRL)
 
 # Migrates ./corridor.sqlite, makes a study of the default protocol (shipped opponents) if there
 # is none, prints the experimenter and participant links, and serves on 127.0.0.1:8000.
@@ -31,7 +40,7 @@ postgres:
 	@ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || command -v initdb >/dev/null 2>&1 || \
 		{ apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql; }
 
-test: install browser postgres
+test: drl browser postgres
 	$(PY) -m pytest
 
 lint: install
