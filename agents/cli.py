@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from agents.deep import cli as deep_cli
 from agents.experiments import EXPERIMENTS
 from agents.selfplay import AGENT_TYPES, TE_MARGINALS, AgentSpec, TrainConfig
 
@@ -42,20 +43,22 @@ def register(subparsers) -> None:
     train.set_defaults(run=_train)
 
     reproduce = subparsers.add_parser("reproduce", help="reproduce a table or figure of the paper")
-    names = [*EXPERIMENTS, "sim-study", "all"]
+    names = [*EXPERIMENTS, "sim-study", "highway", "all"]
     reproduce.add_argument("experiment", choices=names, metavar="EXPERIMENT",
                            help=f"one of: {', '.join(names)}")  # fmt: skip
-    reproduce.add_argument("--seeds", type=_positive, default=6, help="seeds 0..K-1 (default 6)")
+    reproduce.add_argument("--seeds", type=_positive, help="seeds 0..K-1 (default 6; highway 3)")
     reproduce.add_argument("--episodes", type=_positive, default=30_000,
                            help="training episodes per run (default 30000)")  # fmt: skip
-    reproduce.add_argument("--eval-episodes", type=_positive, default=TrainConfig.eval_episodes,
-                           help="evaluation rounds per run, ε = 0 (default 5000)")  # fmt: skip
+    reproduce.add_argument(
+        "--eval-episodes", type=_positive, help="evaluation rounds per run, ε = 0 (default 5000)"
+    )
     reproduce.add_argument("--out", type=Path, required=True, help="folder for JSON, MD and PNG")
     reproduce.add_argument("--participants", type=_positive, default=26,
                            help="sim-study: participants per variant (default 26)")  # fmt: skip
     reproduce.add_argument("--rounds", type=_positive, default=100,
                            help="sim-study: rounds per block (default 100)")  # fmt: skip
     _add_te_marginal(reproduce)
+    deep_cli.add_reproduce_options(reproduce)
     reproduce.set_defaults(run=_reproduce)
 
     opponents = subparsers.add_parser("opponents", help="the shipped study opponents")
@@ -90,15 +93,20 @@ def _train(args) -> int:
 def _reproduce(args) -> int:
     if args.experiment == "sim-study":
         return _reproduce_sim_study(args)
+    if args.experiment == "highway":
+        return deep_cli.reproduce(args)
+    seeds = args.seeds or 6
     config = TrainConfig(
-        episodes=args.episodes, eval_episodes=args.eval_episodes, te_marginal=args.te_marginal
+        episodes=args.episodes,
+        eval_episodes=args.eval_episodes or TrainConfig.eval_episodes,
+        te_marginal=args.te_marginal,
     )
     if args.experiment == "all":
         from agents.experiments.suite import index_markdown, run_all
 
-        print(index_markdown(run_all(args.seeds, config, args.out)))
+        print(index_markdown(run_all(seeds, config, args.out)))
         return 0
-    result = EXPERIMENTS[args.experiment](seeds=args.seeds, config=config)
+    result = EXPERIMENTS[args.experiment](seeds=seeds, config=config)
     paths = result.write(args.out)
     print(result.to_markdown())
     print("wrote " + ", ".join(str(p) for p in paths))

@@ -1,0 +1,78 @@
+"""`corridor reproduce highway`: its options and its run (the sweep of `fig:highway-eval`).
+
+Kept apart from ``agents.cli`` so that command stays light: nothing here imports the deep-RL
+extra until the highway experiment is asked for.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import re
+
+EXTRA = ("jax", "optax", "gymnasium", "highway_env")
+
+
+def _d_values(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"not a comma-separated list of numbers: {text!r}"
+        ) from None
+    if len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"a value of d repeats: {text!r}")
+    return values
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive whole number, got {value}")
+    return value
+
+
+def add_reproduce_options(reproduce: argparse.ArgumentParser) -> None:
+    """highway's own options (it reads --seeds and --eval-episodes too: default 3 and 10)."""
+    add = reproduce.add_argument
+    add("--d", type=_d_values, metavar="D,D,...",
+        help="highway: TE coefficients (default -10,-6,-2,0,2,6,10)")  # fmt: skip
+    add("--steps", type=_positive, help="highway: training steps per run (default 6000)")
+    add("--env", default="highway-fast-v0", metavar="ID",
+        help="highway: highway-env id (default highway-fast-v0)")  # fmt: skip
+    add("--workers", type=_positive, default=2, help="highway: runs trained at once (default 2)")
+    # So that `--d -10,-6,0` reads as a value, not as an option (argparse only knows "-10").
+    reproduce._negative_number_matcher = re.compile(r"^-\d[\d.,-]*$")
+
+
+def reproduce(args) -> int:
+    from corridor import CommandError
+
+    missing = [name for name in EXTRA if importlib.util.find_spec(name) is None]
+    if missing:
+        raise CommandError(f"reproduce highway needs the deep-RL extra ({', '.join(missing)} "
+                           "missing): pip install -e '.[drl]', or make drl")  # fmt: skip
+    import gymnasium
+    import highway_env  # noqa: F401  (registers the highway-* environments)
+
+    from agents.experiments import highway
+
+    if not args.env.startswith("highway") or args.env not in gymnasium.envs.registry:
+        raise CommandError(f"--env {args.env}: not a highway-env task (try highway-fast-v0 or "
+                           "highway-v0)")  # fmt: skip
+    defaults = highway.SweepConfig()
+    config = highway.SweepConfig(
+        d_values=args.d or defaults.d_values,
+        seeds=args.seeds or defaults.seeds,
+        steps=args.steps or defaults.steps,
+        eval_episodes=args.eval_episodes or defaults.eval_episodes,
+        env_id=args.env,
+    )
+    try:
+        result = highway.run(config, args.out, workers=args.workers)
+    except highway.SweepError as error:
+        raise CommandError(str(error)) from None
+    paths = result.write(args.out)
+    print(result.to_markdown())
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
