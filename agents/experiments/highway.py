@@ -330,7 +330,10 @@ class HighwayResult:
         fig, axes = plt.subplots(2, 3, figsize=(12, 6.5), dpi=110)
         for ax, (key, label, unit) in zip(axes.flat, METRICS[:6], strict=True):
             d, y = self.values(key)
-            ax.scatter(d, y, s=16, color="tab:blue", alpha=0.7)
+            ax.scatter(d, y, s=16, color="tab:blue", alpha=0.6, label="one seed")
+            levels = np.unique(d)
+            ax.plot(levels, [y[d == x].mean() for x in levels], "D", color="black",
+                    markersize=4, label="mean")  # fmt: skip
             _quadratic(ax, d, y)
             ax.set_title(label, fontsize=10)
             ax.set_xlabel("TE coefficient d")
@@ -338,6 +341,7 @@ class HighwayResult:
                 ax.set_ylabel(unit)
             ax.set_xticks(sorted(set(d.tolist())))
             ax.grid(alpha=0.3)
+        axes.flat[0].legend(fontsize=8)
         fig.suptitle(f"Highway ({self.config.env_id}, {self.config.steps} steps per run, "
                      f"{len(self.runs)} runs): quadratic fits in red", fontsize=11)  # fmt: skip
         fig.tight_layout()
@@ -359,7 +363,7 @@ class HighwayResult:
             half = points[rng.random(len(points)) < 0.5]  # half of the points, as the paper
             ax.scatter(half[:, 0], half[:, 1], s=5, color="tab:blue", alpha=0.4)
             _quadratic(ax, points[:, 0], points[:, 1])
-            ax.set_title(f"d = {d:+g}", fontsize=10)
+            ax.set_title(f"d = {d:g}", fontsize=10)
             ax.set_xlabel("distance to nearest vehicle\n(observation units)")
             ax.grid(alpha=0.3)
         axes[0][0].set_ylabel("r_TE (normalised)")
