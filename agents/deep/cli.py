@@ -41,6 +41,8 @@ def add_reproduce_options(reproduce: argparse.ArgumentParser) -> None:
     add("--env", default="highway-fast-v0", metavar="ID",
         help="highway: highway-env id (default highway-fast-v0)")  # fmt: skip
     add("--workers", type=_positive, default=2, help="highway: runs trained at once (default 2)")
+    add("--no-train", action="store_true",
+        help="highway: report on the runs already in --out, train none")  # fmt: skip
     # So that `--d -10,-6,0` reads as a value, not as an option (argparse only knows "-10").
     reproduce._negative_number_matcher = re.compile(r"^-\d[\d.,-]*$")
 
@@ -69,9 +71,11 @@ def reproduce(args) -> int:
         env_id=args.env,
     )
     try:
-        result = highway.run(config, args.out, workers=args.workers)
+        result = highway.run(config, args.out, workers=args.workers, train=not args.no_train)
     except highway.SweepError as error:
         raise CommandError(str(error)) from None
+    if not result.runs:
+        raise CommandError(f"no finished runs of this sweep in {args.out}")
     paths = result.write(args.out)
     print(result.to_markdown())
     print("wrote " + ", ".join(str(p) for p in paths))

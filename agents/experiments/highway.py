@@ -120,12 +120,16 @@ def finished_runs(config: SweepConfig, out: Path) -> dict[tuple[float, int], dic
     return runs
 
 
-def run(config: SweepConfig, out: Path, workers: int = 2) -> HighwayResult:
-    """Train whatever (d, seed) is missing, ``workers`` at a time, then read every run."""
+def run(config: SweepConfig, out: Path, workers: int = 2, train: bool = True) -> HighwayResult:
+    """Train whatever (d, seed) is missing, ``workers`` at a time, then read every run.
+
+    ``train=False`` reads only the runs already there: a look at a sweep still running.
+    """
     start = time.perf_counter()
     done = finished_runs(config, out)
     # Seed by seed, so a sweep stopped early already covers every d.
     todo = [(d, s) for s in range(config.seeds) for d in config.d_values if (d, s) not in done]
+    todo = todo if train else []
     per_run = config.steps + config.eval_episodes
     with tqdm(total=per_run * len(todo), desc=f"highway: {len(todo)} runs to train",
               unit="step", disable=None, smoothing=0.05) as bar:  # fmt: skip

@@ -75,6 +75,11 @@ def test_reproduce_highway_trains_evaluates_writes_and_resumes(tmp_path, capsys)
     assert corridor(*args) == 0
     assert [p.stat().st_mtime_ns for p in runs] == stamps
 
+    # A look at a sweep in progress: a second seed is asked for, none is trained.
+    assert corridor(*args, "--seeds", "2", "--no-train") == 0
+    assert sorted((tmp_path / "highway-runs").glob("*.json")) == runs
+    assert len(json.loads((tmp_path / "highway.json").read_text())["runs"]) == 2
+
     # Another configuration in the same folder is refused, naming the run in the way.
     capsys.readouterr()
     assert corridor(*[a if a != "210" else "300" for a in args]) == 2
@@ -88,6 +93,7 @@ def test_reproduce_highway_trains_evaluates_writes_and_resumes(tmp_path, capsys)
         (["--env", "CartPole-v1"], "not a highway-env task"),
         (["--d", "1,x"], "not a comma-separated list"),
         (["--d", "2,2"], "repeats"),
+        (["--no-train"], "no finished runs"),
     ],
 )
 def test_reproduce_highway_names_bad_input(tmp_path, capsys, args, message):
