@@ -166,7 +166,7 @@ def _run_parallel(config, out, todo, workers, update) -> None:
 class HighwayResult:
     config: SweepConfig
     runs: list[dict]
-    wall_seconds: float  # of this invocation (runs trained before it cost nothing)
+    invocation_seconds: float  # of this invocation (runs trained before it cost nothing)
     name: str = field(default="highway")
 
     def values(self, key: str) -> tuple[np.ndarray, np.ndarray]:
@@ -201,7 +201,7 @@ class HighwayResult:
 
     def claims(self) -> list[Claim]:
         d_all = None
-        neg = (-np.inf, 0.0)
+        neg, pos = (-np.inf, 0.0), (0.0, np.inf)
         checks = [
             ("Pos-TE keeps a shorter gap to the vehicle in front", "front_gap", d_all, -1),
             ("Pos-TE drives faster", "speed", d_all, +1),
@@ -213,6 +213,8 @@ class HighwayResult:
             ("Neg-TE is more conservative: a larger front gap as d falls below 0",
              "front_gap", neg, -1),
             ("(not a claim of the paper) the TE term raises the TE it rewards", "te", d_all, +1),
+            ("The reward falls as d rises above 0 (faster than below 0)", "reward", pos, -1),
+            ("The reward falls as d falls below 0", "reward", neg, +1),
         ]  # fmt: skip
         claims = [self._trend(text, key, span, sign) for text, key, span, sign in checks]
         claims += [self._flat_reward(), self._reward_peak()]
@@ -233,7 +235,7 @@ class HighwayResult:
     def _trend(self, text, key, span, sign) -> Claim:
         d, y = self.values(key)
         if span is not None:
-            keep = (d > span[0]) & (d <= span[1])
+            keep = (d >= span[0]) & (d <= span[1])
             d, y = d[keep], y[keep]
         return self._fit_claim(text, d, y, sign, key)
 
@@ -278,7 +280,7 @@ class HighwayResult:
             "experiment": self.name,
             "labels": ["fig:highway-eval", "fig:te_vs_distance"],
             "config": asdict(self.config) | {"run": self.config.run_config()},
-            "wall_seconds": round(self.wall_seconds, 1),
+            "invocation_seconds": round(self.invocation_seconds, 1),
             "train_seconds": round(sum(r["wall_seconds"] for r in self.runs), 1),
             "per_d": self.per_d(),
             "claims": [c.to_json() for c in self.claims()],

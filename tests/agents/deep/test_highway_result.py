@@ -37,7 +37,7 @@ def verdicts(runs):
 
 def test_every_stated_trend_holds_on_runs_made_to_follow_them():
     held = verdicts(made_up_runs())
-    assert len(held) == 12 and all(held.values()), [k for k, v in held.items() if not v]
+    assert len(held) == 14 and all(held.values()), [k for k, v in held.items() if not v]
 
 
 def test_a_reversed_trend_fails_and_only_its_own_claims_do():
