@@ -59,6 +59,10 @@ def reproduce(args) -> int:
 
     from agents.experiments import highway
 
+    if args.te_marginal != "reachable":
+        raise CommandError(
+            "highway's r_TE is the Monte-Carlo marginal: --te-marginal does not apply"
+        )
     if not args.env.startswith("highway") or args.env not in gymnasium.envs.registry:
         raise CommandError(f"--env {args.env}: not a highway-env task (try highway-fast-v0 or "
                            "highway-v0)")  # fmt: skip

@@ -263,16 +263,18 @@ class HighwayResult:
 
     def _reward_peak(self) -> Claim:
         """The reward falls outside −2 ≤ d ≤ 2: a negative d² term of a quadratic fit."""
-        import statsmodels.api as sm
-
         d, y = self.values("reward")
         text = "The episodic reward falls for d beyond ±2 (a negative quadratic term)"
         if len(np.unique(d)) < 4:
             return Claim(text, False, "fewer than four values of d")
-        fit = sm.OLS(y, np.column_stack([np.ones_like(d), d, d**2])).fit()
-        c2, p2 = fit.params[2], fit.pvalues[2]
+        x = np.column_stack([np.ones_like(d), d, d**2])
+        params, rss, *_ = np.linalg.lstsq(x, y, rcond=None)
+        dof = len(y) - 3
+        se = np.sqrt(rss[0] / dof * np.linalg.inv(x.T @ x)[2, 2])
+        c2 = params[2]
+        p2 = 2 * stats.t.sf(abs(c2 / se), dof)
         return Claim(text, bool(c2 < 0 and p2 < 0.05),
-                     f"reward ≈ {fit.params[0]:.3g} {fit.params[1]:+.3g} d {c2:+.3g} d² "
+                     f"reward ≈ {params[0]:.3g} {params[1]:+.3g} d {c2:+.3g} d² "
                      f"(p of d² = {p2:.2g})")  # fmt: skip
 
     def to_json(self) -> dict:

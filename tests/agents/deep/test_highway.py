@@ -94,6 +94,7 @@ def test_reproduce_highway_trains_evaluates_writes_and_resumes(tmp_path, capsys)
         (["--d", "1,x"], "not a comma-separated list"),
         (["--d", "2,2"], "repeats"),
         (["--no-train"], "no finished runs"),
+        (["--te-marginal", "flat"], "does not apply"),
     ],
 )
 def test_reproduce_highway_names_bad_input(tmp_path, capsys, args, message):
