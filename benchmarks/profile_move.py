@@ -6,8 +6,8 @@ meanwhile ``py-spy record`` samples the server's Python stacks (``--format raw``
 is put in the part of the work its innermost recognised frame belongs to (HTTP and ASGI,
 dependency resolution, pydantic, SQLAlchemy, SQLite's statements and fetches, the commit, the
 opponent's decision, JSON, our own code, the checkpoint thread). ``--before REF`` profiles
-commit REF's server too, in the same run. Needs py-spy (``pip install py-spy``; not a
-dependency of the project).
+commit REF's server too, in the same run. Needs py-spy (``.venv/bin/pip install -e '.[profile]'``;
+not part of ``make test``).
 
 Writes results/profile_move.json and results/profile_move.md.
 """
@@ -156,7 +156,7 @@ def main() -> None:
     args = parser.parse_args()
     py_spy = shutil.which("py-spy") or str(Path(sys.executable).parent / "py-spy")
     if not Path(py_spy).exists():
-        sys.exit("py-spy is not installed: .venv/bin/pip install py-spy")
+        sys.exit("py-spy is not installed: .venv/bin/pip install -e '.[profile]'")
     versions: list[tuple[str, Path | None]] = [("after", None)]
     if args.before:
         versions.insert(0, (f"before ({args.before})", checkout(args.before)))
