@@ -15,7 +15,7 @@ from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
 from server.db import Checkpointer, Sessions, make_engine, migrate
-from server.errors import ServiceError
+from server.errors import ServiceError, TooManyRequests
 from server.offload import Jobs
 from server.opponents import OpponentPool
 from server.routers import admin, exports, game, participants
@@ -122,7 +122,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.exception_handler(ServiceError)
     def _service_error(_request: Request, error: ServiceError):
-        return JSONResponse({"detail": error.message}, status_code=error.status_code)
+        headers = None
+        if isinstance(error, TooManyRequests):
+            headers = {"Retry-After": str(error.retry_after)}
+        return JSONResponse(
+            {"detail": error.message}, status_code=error.status_code, headers=headers
+        )
 
     @app.exception_handler(RequestValidationError)
     def _validation_error(_request: Request, error: RequestValidationError):

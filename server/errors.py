@@ -1,5 +1,7 @@
 """Errors the services raise; the app turns each into a 4xx with its message."""
 
+import math
+
 
 class ServiceError(Exception):
     status_code = 400
@@ -24,4 +26,10 @@ class Unauthorized(ServiceError):
 
 
 class TooManyRequests(ServiceError):
+    """Answered with ``Retry-After``: the whole seconds until the limit's window moves on."""
+
     status_code = 429
+
+    def __init__(self, message: str, retry_after_seconds: float):
+        super().__init__(message)
+        self.retry_after = max(1, math.ceil(retry_after_seconds))

@@ -29,7 +29,8 @@ def spend_move(participant: Participant, now: datetime, limit: int, window: floa
         participant.move_count += 1
     if participant.move_count > limit:
         raise TooManyRequests(
-            f"too many moves: at most {limit} in {window:g} s; wait and send the move again"
+            f"too many moves: at most {limit} in {window:g} s; wait and send the move again",
+            _until_next_window(participant.move_window_start, now, window),
         )
 
 
@@ -51,5 +52,10 @@ def spend_enrolment(
     if row.count > limit:
         raise TooManyRequests(
             f"too many sign-ups from your network: at most {limit} in {window:g} s; "
-            "please wait a minute and reload the page"
+            "please wait a minute and reload the page",
+            _until_next_window(row.window_start, now, window),
         )
+
+
+def _until_next_window(start: datetime, now: datetime, window: float) -> float:
+    return (start + timedelta(seconds=window) - now).total_seconds()

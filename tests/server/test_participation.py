@@ -111,9 +111,12 @@ def test_enrolment_is_rate_limited_per_address_across_workers(limited, study, cl
         enrol(client, study, 201, url_params={"PROLIFIC_PID": f"x{i}"})
     refused = enrol(second, study, 429, url_params={"PROLIFIC_PID": "x3"})
     assert "too many" in refused["detail"]
-    enrol(first, study, 429, request_id="again")  # refused ones count too
+    clock.advance(20)
+    r = first.post(f"/api/studies/{study}/participants", json={"consent": True, "request_id": "a"})
+    assert r.status_code == 429  # refused ones count too
+    assert r.headers["retry-after"] == "40"  # the window opened 20 s ago
     assert count(rows) == 3
     (limit,) = rows(select(EnrolmentLimit.address_sha256, EnrolmentLimit.count))
     assert limit[1] == 5 and "testclient" not in limit[0]  # the address is kept only hashed
-    clock.advance(61)
+    clock.advance(41)
     enrol(second, study, 201, url_params={"PROLIFIC_PID": "x3"})

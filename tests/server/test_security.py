@@ -242,8 +242,10 @@ def test_the_move_endpoint_is_rate_limited_across_workers(limited, study, clock,
     body = {"block": 0, "round": 1, "turn": 1, "action": "left"}
     for client in (first, second, first):  # the same move again is accepted (idempotent)
         assert client.post("/api/game/moves", json=body, headers=player.headers).status_code == 200
+    clock.advance(15)
     r = second.post("/api/game/moves", json=body, headers=player.headers)
     assert r.status_code == 429 and "too many moves" in r.json()["detail"]
-    clock.advance(61)
+    assert r.headers["retry-after"] == "45"  # the window opened 15 s ago
+    clock.advance(46)
     r = first.post("/api/game/moves", json=body, headers=player.headers)
     assert r.status_code in (200, 409)  # the window moved on: no longer refused
