@@ -9,6 +9,9 @@ export const MIDDLE_ROW = 5;
 export const ACTIONS = ["left", "straight", "right"];
 export const KEY_ACTIONS = { ArrowLeft: "left", ArrowUp: "straight", ArrowRight: "right" };
 
+/** "1 round", "2 rounds". */
+export const plural = (n, word) => `${n} ${word}${n === 1 ? "" : "s"}`;
+
 export class Game {
   constructor({ graceSeconds = 0.35 } = {}) {
     this.graceSeconds = graceSeconds;
@@ -97,7 +100,7 @@ export class Game {
       practice: v.practice,
       block: v.block,
       roundIndex: round ? round.index : null,
-      roundLabel: round ? `Round ${round.index} of ${v.rounds}` : `${v.rounds} rounds`,
+      roundLabel: round ? `Round ${round.index} of ${v.rounds}` : plural(v.rounds, "round"),
       objective: round ? round.objective : null,
       participant: mine.at(-1) ?? null,
       opponent: theirs.at(-1) ?? null,

@@ -86,6 +86,14 @@ def test_the_view_holds_what_the_renderer_draws(page_on_server):
     assert view["fractionLeft"] == pytest.approx(3 / 5) and view["result"] is None
 
 
+def test_before_the_first_round_the_label_counts_the_rounds(page_on_server):
+    labels = [
+        run(page_on_server, "game.load(view, 0); return game.view(0).roundLabel;", view)
+        for view in ({**VIEW, "round": None, "rounds": 1}, {**VIEW, "round": None, "rounds": 3})
+    ]
+    assert labels == ["1 round", "3 rounds"]
+
+
 def test_between_rounds_it_waits_for_the_next_round_to_open(page_on_server):
     outcome = {
         **VIEW,
