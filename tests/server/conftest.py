@@ -8,6 +8,7 @@ without sleeping, so deadlines are tested exactly.
 from __future__ import annotations
 
 import json
+from contextlib import contextmanager
 from datetime import UTC, datetime, timedelta
 
 import pytest
@@ -79,6 +80,18 @@ def rows(app):
 def client(app):
     with TestClient(app) as c:
         yield c
+
+
+@contextmanager
+def two_workers(db_url: str, clock: Clock, **settings):
+    """Two app instances on one database, as two workers of ``corridor serve --workers 2``,
+    with ``settings`` (a rate limit, say) and the test's clock: ``with ... as (a, b)``."""
+    both = Settings(database_url=db_url, admin_token=ADMIN_TOKEN, **settings)
+    apps = [create_app(both), create_app(both)]
+    for app in apps:
+        app.dependency_overrides[get_now] = clock
+    with TestClient(apps[0]) as a, TestClient(apps[1]) as b:
+        yield a, b
 
 
 def protocol_content(folder, **sections) -> dict:

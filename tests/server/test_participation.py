@@ -4,15 +4,10 @@ participant; a finished or withdrawn person is refused; enrolment is rate-limite
 from __future__ import annotations
 
 import pytest
-from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 
-from server.app import create_app
-from server.deps import get_now
 from server.models import EnrolmentLimit, Participant
-from server.settings import Settings
-from tests.conftest import ADMIN_TOKEN
-from tests.server.conftest import ADMIN, Player, create_study, protocol_content
+from tests.server.conftest import ADMIN, Player, create_study, protocol_content, two_workers
 
 
 def enrol(client, code, expect, **body):
@@ -93,16 +88,9 @@ def test_a_study_that_requires_the_id_refuses_a_link_without_it(client, tmp_path
 
 @pytest.fixture
 def limited(db_url, clock):
-    """Two app instances (as two workers) on one database, 3 enrolments a minute allowed."""
-    settings = Settings(
-        database_url=db_url, admin_token=ADMIN_TOKEN, enrol_rate_limit=3,
-        enrol_rate_window_seconds=60,
-    )  # fmt: skip
-    apps = [create_app(settings), create_app(settings)]
-    for app in apps:
-        app.dependency_overrides[get_now] = clock
-    with TestClient(apps[0]) as a, TestClient(apps[1]) as b:
-        yield a, b
+    """Two workers on one database, 3 enrolments a minute allowed."""
+    with two_workers(db_url, clock, enrol_rate_limit=3, enrol_rate_window_seconds=60) as both:
+        yield both
 
 
 def test_enrolment_is_rate_limited_per_address_across_workers(limited, study, clock, rows):

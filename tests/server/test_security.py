@@ -20,11 +20,10 @@ from fastapi.testclient import TestClient
 import server.deps
 from server.app import create_app
 from server.db import make_engine
-from server.deps import get_now
 from server.models import Base
 from server.settings import Settings
 from tests.conftest import ADMIN_TOKEN
-from tests.server.conftest import ADMIN, Player
+from tests.server.conftest import ADMIN, Player, two_workers
 
 
 def test_participant_tokens_carry_at_least_128_random_bits(client, study, db_url):
@@ -223,15 +222,9 @@ def test_cors_is_closed(client, study):
 
 @pytest.fixture
 def limited(db_url, clock):
-    """Two app instances (as two workers) on one database, 3 moves a minute allowed."""
-    settings = Settings(
-        database_url=db_url, admin_token=ADMIN_TOKEN, move_rate_limit=3, move_rate_window_seconds=60
-    )
-    apps = [create_app(settings), create_app(settings)]
-    for app in apps:
-        app.dependency_overrides[get_now] = clock
-    with TestClient(apps[0]) as a, TestClient(apps[1]) as b:
-        yield a, b
+    """Two workers on one database, 3 moves a minute allowed."""
+    with two_workers(db_url, clock, move_rate_limit=3, move_rate_window_seconds=60) as both:
+        yield both
 
 
 def test_the_move_endpoint_is_rate_limited_across_workers(limited, study, clock, tmp_path):
