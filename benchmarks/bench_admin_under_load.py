@@ -54,12 +54,11 @@ class Experimenter(multiprocessing.Process):
     ``time.perf_counter`` is the system's monotonic clock, shared with the bots' processes.
     """
 
-    def __init__(self, base_url: str, study: str, admin_token: str, export: bool, nice: int):
+    def __init__(self, base_url: str, study: str, admin_token: str, nice: int):
         super().__init__(daemon=True)
         self.niceness = nice
         self.base = f"{base_url}/api/admin/studies/{study}"
         self.headers = {"Authorization": f"Bearer {admin_token}"}
-        self.export = export
         self.stop = multiprocessing.Event()
         self.results = multiprocessing.Queue()
 
@@ -71,7 +70,7 @@ class Experimenter(multiprocessing.Process):
         with httpx.Client(headers=self.headers, timeout=60) as client:
             while not self.stop.wait(MONITOR_EVERY_SECONDS):
                 due = time.perf_counter() - started >= EXPORT_AFTER_SECONDS
-                if self.export and due and exporter.ident is None:
+                if due and exporter.ident is None:
                     exporter.start()
                 t = time.perf_counter()
                 client.get(f"{self.base}/monitor").raise_for_status()
@@ -99,10 +98,10 @@ def run_phase(args, with_admin: bool) -> dict:
         t = time.perf_counter()
         seeded = seed_finished_participants(server.database_url, server.study, args.seeded)
         seed_seconds = time.perf_counter() - t
-        experimenter = Experimenter(
-            server.base_url, server.study, server.admin_token, True, args.experimenter_nice
-        )  # fmt: skip
         if with_admin:
+            experimenter = Experimenter(
+                server.base_url, server.study, server.admin_token, args.experimenter_nice
+            )
             experimenter.start()
         sim = Simulation(
             server.base_url,

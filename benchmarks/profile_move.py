@@ -22,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
@@ -94,8 +95,6 @@ def profile(folder: Path, source: Path | None, py_spy: str) -> dict:
         spy: dict = {}
 
         def record() -> None:
-            import time
-
             time.sleep(8)  # arrivals and the first blocks' warm-up
             spy["run"] = subprocess.run(command, capture_output=True, text=True)
 
