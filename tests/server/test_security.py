@@ -66,7 +66,8 @@ def test_a_participant_acts_and_reads_only_as_themself(client, study, rows):
     # There is no route that takes a participant id: the token alone says who one is.
     paths = client.get("/openapi.json").json()["paths"]
     assert not [p for p in paths if not p.startswith("/api/admin") and "participant_id" in p]
-    for headers in ({}, {"Authorization": "Bearer " + alice.token[:-1] + "x"}):
+    wrong = alice.token[:-1] + ("y" if alice.token.endswith("x") else "x")  # one letter off
+    for headers in ({}, {"Authorization": "Bearer " + wrong}):
         r = client.get("/api/participant", headers=headers)
         assert r.status_code == 401 and "token" in r.json()["detail"]
 
