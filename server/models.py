@@ -28,20 +28,66 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 
 class UTCDateTime(TypeDecorator):
-    """Aware UTC datetimes in, aware UTC datetimes out, on every backend."""
+    """Aware UTC datetimes in, aware UTC datetimes out, on every backend.
+
+    The conversions are written out rather than layered on ``DateTime``'s (a parse, then a
+    ``replace``): a move reads some fifty datetimes, and the layered ones took a tenth of its
+    server time. On SQLite the text is SQLAlchemy's own ``DateTime`` format, so files written
+    before read the same.
+    """
 
     impl = DateTime
     cache_ok = True
 
     def process_bind_param(self, value, dialect):
         if value is not None:
-            if value.tzinfo is None:
-                raise ValueError("naive datetime given; use UTC-aware datetimes")
-            value = value.astimezone(UTC).replace(tzinfo=None)
+            value = _naive_utc(value)
         return value
 
     def process_result_value(self, value, dialect):
-        return value.replace(tzinfo=UTC) if value is not None else None
+        return _aware_utc(value)
+
+    def bind_processor(self, dialect):
+        if dialect.name == "sqlite":
+            return _sqlite_text
+        return super().bind_processor(dialect)
+
+    def result_processor(self, dialect, coltype):
+        if dialect.name == "sqlite":
+            return _from_sqlite_text
+        return _aware_utc
+
+
+def _naive_utc(value: datetime) -> datetime:
+    if value.tzinfo is None:
+        raise ValueError("naive datetime given; use UTC-aware datetimes")
+    return value.astimezone(UTC).replace(tzinfo=None)
+
+
+def _aware_utc(value: datetime | None) -> datetime | None:
+    if value is None:
+        return None
+    if value.tzinfo is not None:
+        return value.astimezone(UTC)
+    return datetime.combine(value.date(), value.time(), UTC)  # 4x faster than replace()
+
+
+def _sqlite_text(value: datetime | None) -> str | None:
+    """SQLAlchemy's SQLite ``DateTime`` text of the UTC time."""
+    if value is None:
+        return None
+    if value.tzinfo is None:
+        raise ValueError("naive datetime given; use UTC-aware datetimes")
+    if value.utcoffset():
+        value = value.astimezone(UTC)
+    return "%04d-%02d-%02d %02d:%02d:%02d.%06d" % (  # noqa: UP031 (twice as fast as f-strings)
+        value.year, value.month, value.day, value.hour, value.minute, value.second,
+        value.microsecond,
+    )  # fmt: skip
+
+
+def _from_sqlite_text(value: str | None) -> datetime | None:
+    return datetime.fromisoformat(value + "+00:00") if value is not None else None
 
 
 class Base(DeclarativeBase):

@@ -1,5 +1,5 @@
-"""Rows as plain objects: read with Core queries, their changes written back as the session
-commits.
+"""Rows as plain objects: read with Core statements, their changes written back as the session
+commits, every statement run straight on the DBAPI cursor.
 
 A move reads a participant, their blocks and the latest two rounds with their turns, and
 changes three or four of those rows. Through the ORM (identity map, attribute events, the unit
@@ -8,8 +8,14 @@ of it was SQLAlchemy's ORM and 7 % the database itself (docs/server.md, "A move'
 :class:`Row` is its columns as attributes and notes which of them were set; just before the
 session commits, each changed row is written in one ``UPDATE`` of those columns, so a route's
 ``session.commit()`` writes what the turn state machine changed, as with the ORM, and a session
-closed without committing writes nothing. New rows are inserted at once (:func:`insert`), since
-the rows that follow need their ids.
+closed without committing writes nothing. New rows are inserted at once (:func:`insert_row`),
+since the rows that follow need their ids.
+
+Even Core's execution (an execution context, parameter construction, a result object) cost
+more per statement than SQLite took to run it. A :class:`Statement` is a Core statement
+compiled once per dialect, with the bind and result processors of its columns' types
+(``UTCDateTime``, JSON, booleans: the conversions Core would make), executed on the DBAPI
+cursor of the session's transaction (:func:`cursor`).
 
 Only the sessions of :class:`server.db.Sessions` write rows (:func:`write_changed` is their
 ``before_commit`` hook); a row belongs to the session that read or inserted it.
@@ -18,18 +24,113 @@ Only the sessions of :class:`server.db.Sessions` write rows (:func:`write_change
 from __future__ import annotations
 
 from collections.abc import Iterable
-from functools import cache
+from functools import cache, lru_cache
 from typing import Any
 
-from sqlalchemy import Insert, Table, Update, bindparam, insert, update
+from sqlalchemy import (
+    Connection,
+    Dialect,
+    Executable,
+    Insert,
+    Table,
+    Update,
+    bindparam,
+    insert,
+    update,
+)
 from sqlalchemy.orm import Session
+
+
+class Statement:
+    """A Core statement compiled for one dialect, run on a DBAPI cursor with the conversions of
+    its columns' types. ``column_keys``: the columns an INSERT or UPDATE sets."""
+
+    def __init__(self, statement: Executable, dialect: Dialect, column_keys=None):
+        compiled = statement.compile(dialect=dialect, column_keys=column_keys)
+        if compiled.literal_execute_params or compiled.post_compile_params:
+            raise ValueError("a Statement takes no expanding or literal parameters")
+        self.sql = compiled.string
+        self.positional = compiled.positional
+        self.names = tuple(
+            compiled.positiontup if compiled.positional else compiled.bind_names.values()
+        )
+        bind = compiled._bind_processors
+        self._bind = tuple((name, bind[name]) for name in self.names if name in bind)
+        self._types = [column.type for column in getattr(statement, "selected_columns", ())]
+        if getattr(statement, "_returning", ()):
+            self._types = [column.type for column in statement._returning]
+        self._dialect = dialect
+        self._results = None  # [(index, processor)], made from the first result's description
+
+    def execute(self, session: Session, parameters: dict[str, Any]):
+        """Run with ``parameters`` (by bind name) in the session's transaction; returns the
+        cursor. The engine's cursor events fire as for Core (tests count statements by them)."""
+        connection, cursor = _cursor(session)
+        if self._bind:
+            parameters = dict(parameters)
+            for name, process in self._bind:
+                parameters[name] = process(parameters[name])
+        if self.positional:
+            parameters = tuple(parameters[name] for name in self.names)
+        events = connection._has_events or connection.engine._has_events
+        if events:
+            connection.dispatch.before_cursor_execute(
+                connection, cursor, self.sql, parameters, None, False
+            )
+        cursor.execute(self.sql, parameters)
+        if events:
+            connection.dispatch.after_cursor_execute(
+                connection, cursor, self.sql, parameters, None, False
+            )
+        return cursor
+
+    def fetch(self, session: Session, parameters: dict[str, Any]) -> list[list]:
+        """The rows it reads, each a list of converted values."""
+        cursor = self.execute(session, parameters)
+        found = cursor.fetchall()
+        if self._results is None:
+            described = zip(self._types, cursor.description, strict=True)
+            self._results = [
+                (i, process)
+                for i, (kind, column) in enumerate(described)
+                if (process := kind._cached_result_processor(self._dialect, column[1]))
+            ]
+        rows = [list(values) for values in found]
+        if self._results:
+            for values in rows:
+                for i, process in self._results:
+                    values[i] = process(values[i])
+        return rows
+
+
+@lru_cache(maxsize=1024)
+def statement(executable: Executable, dialect: Dialect, column_keys=None) -> Statement:
+    """``executable`` compiled for ``dialect``, once (statements here are module-level)."""
+    return Statement(executable, dialect, column_keys)
+
+
+def _cursor(session: Session) -> tuple[Connection, Any]:
+    """The connection and a DBAPI cursor of the session's transaction (begun if none is):
+    kept while the transaction lasts, so that a request asks SQLAlchemy for them once."""
+    transaction = session.get_transaction()
+    kept = session.info.get("cursor")
+    if transaction is None or kept is None or kept[0] is not transaction:
+        connection = session.connection()
+        cursor = connection.connection.cursor()
+        kept = session.info["cursor"] = (session.get_transaction(), connection, cursor)
+    return kept[1], kept[2]
+
+
+def fetch(session: Session, executable: Executable, parameters: dict[str, Any]) -> list[list]:
+    """The rows ``executable`` (a module-level select) reads in the session's transaction."""
+    return statement(executable, session.get_bind().dialect).fetch(session, parameters)
 
 
 # Statements are made once per table and executed with parameters: building a statement (and
 # its cache key) per row cost more than executing it.
 @cache
 def _insert(table: Table) -> Insert:
-    return insert(table)
+    return insert(table).returning(table.c.id)
 
 
 @cache
@@ -40,13 +141,18 @@ def _update(table: Table) -> Update:
 
 @cache
 def _defaults(table: Table) -> dict[str, Any]:
-    """What an INSERT that leaves a column out stores in it, as far as Python knows."""
+    """The scalar defaults of the table's columns: what Core would insert for a column left out."""
     return {
         column.key: column.default.arg
-        if column.default is not None and column.default.is_scalar
-        else None
         for column in table.c
+        if column.default is not None and column.default.is_scalar
     }
+
+
+@cache
+def _unknown(table: Table) -> dict[str, None]:
+    """The row's other columns: None, as far as Python knows (a server default is not read)."""
+    return dict.fromkeys(column.key for column in table.c)
 
 
 class Row:
@@ -85,10 +191,13 @@ def read(session: Session, table: Table, names: tuple[str, ...], values: Iterabl
 
 
 def insert_row(session: Session, table: Table, **values: Any) -> Row:
-    """Insert a row now (its id is needed by the rows that follow); returns it, tracked."""
-    result = session.connection().execute(_insert(table), values)
-    row = Row(table, {**_defaults(table), **values}.items())
-    row.__dict__["id"] = result.inserted_primary_key[0]
+    """Insert a row now (its id is needed by the rows that follow); returns it, tracked.
+    Columns left out get their scalar defaults (as Core would give them)."""
+    values = {**_defaults(table), **values}
+    insert_ = statement(_insert(table), session.get_bind().dialect, tuple(sorted(values)))
+    ((row_id,),) = insert_.fetch(session, values)
+    row = Row(table, {**_unknown(table), **values}.items())
+    row.__dict__["id"] = row_id
     return track(session, row)
 
 
@@ -97,9 +206,11 @@ def write_changed(session: Session) -> None:
     rows = session.info.get("rows")
     if not rows:
         return
-    connection = session.connection()
+    dialect = session.get_bind().dialect
     for row in rows:
         if row._changed:
-            values = {name: row.__dict__[name] for name in row._changed}
-            connection.execute(_update(row._table), {"row_id": row.id, **values})
+            keys = tuple(sorted(row._changed))
+            values = {name: row.__dict__[name] for name in keys}
+            values["row_id"] = row.id
+            statement(_update(row._table), dialect, keys).execute(session, values)
             row._changed.clear()

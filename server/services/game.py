@@ -104,7 +104,7 @@ def lock_participant(session: Session, **key) -> Row | None:
     on PostgreSQL; on SQLite ``BEGIN IMMEDIATE`` already holds the database), so two requests
     of one participant, on any two workers, take turns."""
     ((column, value),) = key.items()
-    found = session.connection().execute(_participant_query(column), {"key": value}).all()
+    found = rows.fetch(session, _participant_query(column), {"key": value})
     if not found:
         return None
     participant = rows.read(session, PARTICIPANTS, _P, found[0][: len(_P)])
@@ -141,7 +141,7 @@ def recent_rounds(session: Session, block: Row) -> list[Row]:
 def _rounds_with_turns(session: Session, block: Row, first: int, latest: bool) -> list[Row]:
     found: dict[int, Row] = {}
     parameters = {"block": block.id, "first": first}
-    for values in session.connection().execute(_rounds_query(latest), parameters).all():
+    for values in rows.fetch(session, _rounds_query(latest), parameters):
         round_ = found.get(values[0])
         if round_ is None:
             round_ = found[values[0]] = rows.read(session, ROUNDS, _R, values[: len(_R)])
