@@ -9,47 +9,53 @@ from fastapi import APIRouter
 
 from agents.rules import TURNS
 from server import schemas
-from server.deps import DatabaseDep, NowDep, PoolDep, SettingsDep, TokenDep
+from server.deps import GameRoute, PlayDep
 from server.errors import Conflict
 from server.services import game, views
 from server.services.participants import by_token
 
-router = APIRouter(prefix="/api/game", tags=["game"])
+router = APIRouter(prefix="/api/game", tags=["game"], route_class=GameRoute)
 _committed_moves = itertools.count(1)
 
 
 @router.get("", response_model=schemas.GameView)
-async def read_game(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
+async def read_game(play: PlayDep):
+    now = play.now
+
     def work(session):
-        participant = by_token(session, token, now)
-        game.advance(session, pool, participant, now, commit=False)
+        participant = by_token(session, play.token, now)
+        game.advance(session, play.pool, participant, now, commit=False)
         session.commit()  # the timeouts resolved and the participant's activity
         if participant.stage != "play":
             raise Conflict(f"the participant is at {participant.stage}, not playing")
         return views.game_view(session, participant, now)
 
-    return await db.run(work)
+    return await play.db.run(work)
 
 
 @router.post("/start", response_model=schemas.ParticipantState)
-async def start_block(token: TokenDep, db: DatabaseDep, now: NowDep):
+async def start_block(play: PlayDep):
+    now = play.now
+
     def work(session):
-        participant = by_token(session, token, now)
+        participant = by_token(session, play.token, now)
         game.start_block(session, participant, now)
         return views.participant_state(session, participant, now)
 
-    return await db.run(work)
+    return await play.db.run(work)
 
 
 @router.post("/resume", response_model=schemas.ParticipantState)
-async def resume(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
+async def resume(play: PlayDep):
+    now = play.now
+
     def work(session):
-        participant = by_token(session, token, now)
-        game.advance(session, pool, participant, now, commit=False)  # resume commits both
+        participant = by_token(session, play.token, now)
+        game.advance(session, play.pool, participant, now, commit=False)  # resume commits both
         game.resume(session, participant, now)
         return views.participant_state(session, participant, now)
 
-    return await db.run(work)
+    return await play.db.run(work)
 
 
 @router.post(
@@ -57,18 +63,13 @@ async def resume(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
     response_model=schemas.MoveResult,
     responses={409: {"model": schemas.Message, "description": "the turn is not open"}},
 )
-async def move(
-    body: schemas.MoveCreate,
-    token: TokenDep,
-    db: DatabaseDep,
-    pool: PoolDep,
-    now: NowDep,
-    settings: SettingsDep,
-):
+async def move(body: schemas.MoveCreate, play: PlayDep):
+    now, settings = play.now, play.settings
+
     def work(session):
-        participant = by_token(session, token, now)
+        participant = by_token(session, play.token, now)
         round_, turn = game.play_move(
-            session, pool, participant, game.Move(**body.model_dump()), now,
+            session, play.pool, participant, game.Move(**body.model_dump()), now,
             settings.move_rate_limit, settings.move_rate_window_seconds,
         )  # fmt: skip
         ended = turn.index == TURNS and round_.ended_at is not None
@@ -78,7 +79,7 @@ async def move(
             state=views.participant_state(session, participant, now),
         )
 
-    result = await db.run(work)
+    result = await play.db.run(work)
     if settings.test_crash_after_moves == next(_committed_moves):
         _crash_before_answering(result, body)
     return result
