@@ -136,7 +136,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
         return JSONResponse({"detail": detail or "invalid request"}, status_code=422)
 
-    for router in (participants.router, game.router, admin.router, exports.router, exports.public):
+    # The game's routes first: a request is matched against the routes in order, and most are
+    # moves.
+    for router in (game.router, participants.router, admin.router, exports.router, exports.public):
         app.include_router(router, responses=ERROR_RESPONSES)
 
     @app.get("/admin", include_in_schema=False)

@@ -20,7 +20,7 @@ from typing import TypeVar
 
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import Engine, create_engine, event, make_url
+from sqlalchemy import Connection, Engine, create_engine, event, make_url
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.concurrency import run_in_threadpool
 
@@ -73,9 +73,12 @@ def make_engine(url: str, read_only: bool = False) -> Engine:
             cursor.execute("PRAGMA wal_autocheckpoint=0")  # a Checkpointer's thread does it
         cursor.close()
 
+    begin = "BEGIN" if read_only else "BEGIN IMMEDIATE"
+
     @event.listens_for(engine, "begin")
     def _begin(connection):
-        connection.exec_driver_sql("BEGIN" if read_only else "BEGIN IMMEDIATE")
+        # On the driver's connection: through Core, the BEGIN cost a move more than SQLite did.
+        connection.connection.driver_connection.execute(begin)
 
     return engine
 
@@ -143,8 +146,44 @@ class WriterTurns:
         self._thread_lock.release()
 
 
+class Transaction:
+    """A request's transaction on a Core connection, with the part of an ORM session that the
+    game's services use (``execute``, ``connection()``, ``info``, ``commit()``): they work on
+    :class:`server.rows.Row` objects and Core statements, and a session's own begin, commit
+    and close took longer than the move's statements (a tenth of its server time).
+
+    ``commit()`` writes the changed rows first, as a session's ``before_commit`` hook does;
+    leaving the ``with`` block rolls back what was not committed.
+    """
+
+    def __init__(self, connection: Connection):
+        self._connection = connection
+        self.info: dict = {}
+
+    def connection(self) -> Connection:
+        """The connection, in a transaction (begun now if none is)."""
+        if not self._connection.in_transaction():
+            self._connection.begin()
+        return self._connection
+
+    def get_transaction(self):
+        return self._connection.get_transaction()
+
+    def get_bind(self) -> Engine:
+        return self._connection.engine
+
+    def execute(self, statement, parameters=None):
+        return self.connection().execute(statement, parameters)
+
+    def commit(self) -> None:
+        rows.write_changed(self)
+        if self._connection.in_transaction():
+            self._connection.commit()
+
+
 class Sessions:
-    """Where routes get their sessions: ``with db() as session``, or ``await db.run(work)``.
+    """Where routes get their sessions: ``with db() as session``, or ``await db.run(work)``
+    (the game's routes: ``await db.run_core(work)``, in a :class:`Transaction`).
 
     On SQLite, sessions take turns on the database (:class:`WriterTurns`), within a process
     and across the workers of one server.
@@ -160,6 +199,8 @@ class Sessions:
     """
 
     def __init__(self, engine: Engine, read_engine: Engine | None = None):
+        self._engine = engine
+        self._kept = None
         self._factory = sessionmaker(engine, expire_on_commit=False)
         event.listen(self._factory, "before_commit", rows.write_changed)
         self._read_factory = sessionmaker(read_engine or engine)
@@ -176,14 +217,46 @@ class Sessions:
         with self._read_factory() as session:
             yield session
 
+    @contextmanager
+    def transaction(self) -> Iterator[Transaction]:
+        with self._turns, self._core_connection() as connection:
+            yield Transaction(connection)
+
+    @contextmanager
+    def _core_connection(self) -> Iterator[Connection]:
+        """On SQLite the process's writers take turns anyway, so they keep one connection (a
+        pool's checkout and return cost more than the BEGIN); elsewhere, one from the pool."""
+        if not self.serial:
+            with self._engine.connect() as connection:
+                yield connection
+            return
+        if self._kept is None or self._kept.invalidated or self._kept.closed:
+            self._kept = self._engine.connect()
+        try:
+            yield self._kept
+        finally:
+            if self._kept.in_transaction():
+                self._kept.rollback()
+
     async def run(self, work: Callable[[Session], T]) -> T:
+        return await self._run(self._work, work)
+
+    async def run_core(self, work: Callable[[Transaction], T]) -> T:
+        """``run`` in a :class:`Transaction`: for work on rows and Core statements only."""
+        return await self._run(self._core_work, work)
+
+    async def _run(self, how, work):
         if self.serial:
-            return self._work(work)
-        return await run_in_threadpool(self._work, work)
+            return how(work)
+        return await run_in_threadpool(how, work)
 
     def _work(self, work: Callable[[Session], T]) -> T:
         with self() as session:
             return work(session)
+
+    def _core_work(self, work: Callable[[Transaction], T]) -> T:
+        with self.transaction() as transaction:
+            return work(transaction)
 
 
 def alembic_config(url: str) -> Config:

@@ -30,7 +30,7 @@ async def read_game(play: PlayDep):
             raise Conflict(f"the participant is at {participant.stage}, not playing")
         return views.game_view(session, participant, now)
 
-    return await play.db.run(work)
+    return await play.db.run_core(work)
 
 
 @router.post("/start", response_model=schemas.ParticipantState)
@@ -42,7 +42,7 @@ async def start_block(play: PlayDep):
         game.start_block(session, participant, now)
         return views.participant_state(session, participant, now)
 
-    return await play.db.run(work)
+    return await play.db.run_core(work)
 
 
 @router.post("/resume", response_model=schemas.ParticipantState)
@@ -55,7 +55,7 @@ async def resume(play: PlayDep):
         game.resume(session, participant, now)
         return views.participant_state(session, participant, now)
 
-    return await play.db.run(work)
+    return await play.db.run_core(work)
 
 
 @router.post(
@@ -79,7 +79,7 @@ async def move(body: schemas.MoveCreate, play: PlayDep):
             state=views.participant_state(session, participant, now),
         )
 
-    result = await play.db.run(work)
+    result = await play.db.run_core(work)
     if settings.test_crash_after_moves == next(_committed_moves):
         _crash_before_answering(result, body)
     return result

@@ -71,7 +71,7 @@ async def read_state(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDe
         session.commit()  # the timeouts resolved and the participant's activity
         return views.participant_state(session, participant, now)
 
-    return await db.run(work)
+    return await db.run_core(work)
 
 
 @router.post("/participant/demographics", response_model=schemas.ParticipantState)

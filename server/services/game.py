@@ -35,12 +35,12 @@ from agents import rules
 from agents.rules import Position
 from server import rows
 from server.errors import Conflict, ServiceError
-from server.models import Block, Participant, Round, Study, Turn
+from server.models import Block, Participant, Round, Turn
 from server.opponents import OpponentPool
 from server.rows import Row
 from server.services import ratelimit
 from server.services.assignment import round_setup
-from server.services.studies import artefact_path, know_protocol, participant_protocol
+from server.services.studies import artefact_path, know_protocol, participant_protocol, study_of
 from study_protocol import Protocol
 
 PARTICIPANTS, BLOCKS, ROUNDS, TURNS = (m.__table__ for m in (Participant, Block, Round, Turn))
@@ -277,7 +277,7 @@ def _resolve(
     opponent = pool.get(
         block.artefact_sha256,
         lambda: artefact_path(
-            session.get(Study, participant.study_id), block.opponent, block.artefact_sha256
+            study_of(session, participant), block.opponent, block.artefact_sha256
         ),
     )
     rng = np.random.default_rng([participant.seed, block.position, round_.index, turn.index])

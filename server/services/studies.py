@@ -151,11 +151,18 @@ def protocol_of(study: Study) -> Protocol:
 _BY_SHA256: dict[str, Protocol] = {}
 
 
-def know_protocol(session: Session, participant) -> None:
+def study_of(session, participant):
+    """The study's row (its columns as attributes) for a participant read with Core, in an ORM
+    session or a game's :class:`server.db.Transaction`."""
+    table = Study.__table__
+    return session.execute(select(table).where(table.c.id == participant.study_id)).one()
+
+
+def know_protocol(session, participant) -> None:
     """Have :func:`participant_protocol` know the protocol of the participant (a row read with
     Core): the study's row is read for it once per process."""
     if participant.protocol_sha256 not in _BY_SHA256:
-        study = session.get(Study, participant.study_id)
+        study = study_of(session, participant)
         _BY_SHA256.setdefault(participant.protocol_sha256, protocol_of(study))
 
 

@@ -8,10 +8,9 @@ from datetime import datetime
 from sqlalchemy.orm import Session
 
 from server import schemas
-from server.models import Study
 from server.rows import Row
 from server.services.game import current_block, latest_ended_round, latest_round, open_turn
-from server.services.studies import participant_protocol, protocol_of
+from server.services.studies import participant_protocol, protocol_of, study_of
 
 
 def turn_public(turn: Row) -> schemas.TurnPublic:
@@ -107,7 +106,7 @@ def participant_state(
     completion = None
     if participant.stage == "complete":
         c = participant_protocol(participant).completion
-        preview = session.get(Study, participant.study_id).preview  # a participant may be a Row
+        preview = study_of(session, participant).preview
         completion = schemas.Completion(code=c.code, redirect_url=c.redirect(), preview=preview)
     return schemas.ParticipantState(
         participant_id=participant.public_id,
