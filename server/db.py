@@ -13,6 +13,7 @@ from __future__ import annotations
 import fcntl
 import sqlite3
 import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
@@ -21,6 +22,7 @@ from typing import TypeVar
 from alembic import command
 from alembic.config import Config
 from sqlalchemy import Connection, Engine, create_engine, event, make_url
+from sqlalchemy.exc import DisconnectionError
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.concurrency import run_in_threadpool
 
@@ -46,13 +48,15 @@ def make_engine(url: str, read_only: bool = False) -> Engine:
     if not url.startswith("sqlite"):
         # Each worker process has its own pool; 5 + 10 connections each stays far below
         # PostgreSQL's default limit of 100 for a few workers.
-        options = {"pool_pre_ping": True, "pool_size": 5, "max_overflow": 10}
+        options = {"pool_size": 5, "max_overflow": 10}
         if read_only:
             options["execution_options"] = {
                 "isolation_level": "REPEATABLE READ",
                 "postgresql_readonly": True,
             }
-        return create_engine(url, **options)
+        engine = create_engine(url, **options)
+        _ping_when_idle(engine)
+        return engine
     engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30})
 
     @event.listens_for(engine, "connect")
@@ -81,6 +85,34 @@ def make_engine(url: str, read_only: bool = False) -> Engine:
         connection.connection.driver_connection.execute(begin)
 
     return engine
+
+
+#: A pooled PostgreSQL connection idle longer than this is tried before it is lent out.
+IDLE_PING_SECONDS = 5.0
+
+
+def _ping_when_idle(engine: Engine) -> None:
+    """Lend out only live connections, but try only those that sat idle in the pool.
+
+    ``pool_pre_ping`` tries every connection it lends (a ``SELECT 1``, one round trip more per
+    request: an eighth of a move's server time). Under load a connection comes back to work
+    within milliseconds; one that sat idle (a night, a database restart meanwhile) is tried
+    first, and a dead one is replaced: the pool retries when a checkout raises
+    ``DisconnectionError``.
+    """
+
+    @event.listens_for(engine, "checkin")
+    def _idle_from(_dbapi_connection, record):
+        record.info["idle_since"] = time.monotonic()
+
+    @event.listens_for(engine, "checkout")
+    def _try_if_idle(dbapi_connection, record, _proxy):
+        since = record.info.get("idle_since")
+        if since is not None and time.monotonic() - since > IDLE_PING_SECONDS:
+            try:
+                engine.dialect.do_ping(dbapi_connection)
+            except Exception as error:
+                raise DisconnectionError("a pooled connection was lost") from error
 
 
 class Checkpointer:
@@ -176,9 +208,18 @@ class Transaction:
         return self.connection().execute(statement, parameters)
 
     def commit(self) -> None:
-        rows.write_changed(self)
+        with self._together():
+            rows.write_changed(self)
         if self._connection.in_transaction():
             self._connection.commit()
+
+    def _together(self):
+        """On PostgreSQL, the changed rows' UPDATEs go to the server in one round trip
+        (psycopg's pipeline mode) rather than one each; SQLite has no round trips to save."""
+        changed = sum(1 for row in self.info.get("rows", ()) if row._changed)
+        if changed < 2 or self._connection.dialect.name != "postgresql":
+            return nullcontext()
+        return self._connection.connection.driver_connection.pipeline()
 
 
 class Sessions:

@@ -102,3 +102,22 @@ def test_the_log_is_checkpointed_by_a_thread_not_by_commits(tmp_path):
         assert written_before < 100_000  # nothing copied from the log by the commits
         assert path.stat().st_size > 200 * 20000  # the thread copied it
     engine.dispose()
+
+
+def test_a_postgresql_connection_lost_while_idle_in_the_pool_is_replaced(postgres, monkeypatch):
+    """The pool tries a connection that sat idle before lending it: a database restart or an
+    idle timeout meanwhile costs no request an error."""
+    import psycopg
+
+    from server import db
+
+    monkeypatch.setattr(db, "IDLE_PING_SECONDS", 0.0)
+    engine = make_engine(postgres.new_database())
+    with engine.connect() as connection:
+        before = connection.exec_driver_sql("select pg_backend_pid()").scalar()
+    with psycopg.connect(postgres.url(), autocommit=True) as admin:
+        admin.execute("select pg_terminate_backend(%s)", [before])
+    with engine.connect() as connection:
+        after = connection.exec_driver_sql("select pg_backend_pid()").scalar()
+    assert after != before
+    engine.dispose()

@@ -45,6 +45,32 @@ def test_every_api_route_is_described_with_a_response(app):
         assert any(code.startswith("2") for code in ok), (method, path)
 
 
+def test_the_game_routes_are_documented_as_they_are_served(app, client, study):
+    """The game's routes skip FastAPI's per-request machinery (deps.GameRoute): their schema
+    still names the body and the token, and what they answer matches it."""
+    move = app.openapi()["paths"]["/api/game/moves"]["post"]
+    body = move["requestBody"]["content"]["application/json"]["schema"]
+    assert body["$ref"].endswith("/MoveCreate")
+    assert "authorization" in [p["name"].lower() for p in move["parameters"]]
+    assert "MoveResult" in move["responses"]["200"]["content"]["application/json"]["schema"]["$ref"]
+    player = Player(client, study)
+    player.to_play()
+    r = client.post("/api/game/start", headers=player.headers)
+    assert r.status_code == 200 and r.headers["content-type"] == "application/json"
+    game = r.json()["game"]
+    assert set(r.json()) == set(
+        app.openapi()["components"]["schemas"]["ParticipantState"]["properties"]
+    )
+    json_type = {**player.headers, "Content-Type": "application/json"}
+    r = client.post("/api/game/moves", content=b"{", headers=json_type)
+    assert r.status_code == 422 and r.json()["detail"].startswith("body")
+    move = {"block": game["block"], "round": game["round"]["index"], "turn": 1, "action": "up"}
+    r = client.post("/api/game/moves", json=move, headers=player.headers)
+    assert r.status_code == 422 and "body.action" in r.json()["detail"]
+    r = client.post("/api/game/moves", json={**move, "action": "left"})
+    assert r.status_code == 401 and "token" in r.json()["detail"]
+
+
 @pytest.mark.parametrize("as_admin", [False, True])
 def test_junk_never_gets_a_500(app, client, study, clock, as_admin):
     player = Player(client, study)
