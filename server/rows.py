@@ -62,10 +62,12 @@ class Statement:
         self._dialect = dialect
         self._results = None  # [(index, processor)], made from the first result's description
 
-    def execute(self, session: Session, parameters: dict[str, Any]):
-        """Run with ``parameters`` (by bind name) in the session's transaction; returns the
-        cursor. The engine's cursor events fire as for Core (tests count statements by them)."""
-        connection, cursor = _cursor(session)
+    def execute(self, session: Session, parameters: dict[str, Any], cursor=None):
+        """Run with ``parameters`` (by bind name) in the session's transaction (on ``cursor``,
+        or the transaction's own); returns the cursor. The engine's cursor events fire as for
+        Core (tests count statements by them)."""
+        connection, kept = _cursor(session)
+        cursor = cursor if cursor is not None else kept
         if self._bind:
             parameters = dict(parameters)
             for name, process in self._bind:
@@ -86,7 +88,10 @@ class Statement:
 
     def fetch(self, session: Session, parameters: dict[str, Any]) -> list[list]:
         """The rows it reads, each a list of converted values."""
-        cursor = self.execute(session, parameters)
+        return self.rows_of(self.execute(session, parameters))
+
+    def rows_of(self, cursor) -> list[list]:
+        """The rows of this statement's result on ``cursor``, converted."""
         found = cursor.fetchall()
         if self._results is None:
             described = zip(self._types, cursor.description, strict=True)
@@ -124,6 +129,23 @@ def _cursor(session: Session) -> tuple[Connection, Any]:
 def fetch(session: Session, executable: Executable, parameters: dict[str, Any]) -> list[list]:
     """The rows ``executable`` (a module-level select) reads in the session's transaction."""
     return statement(executable, session.get_bind().dialect).fetch(session, parameters)
+
+
+def fetch_together(session: Session, *queries: tuple[Executable, dict[str, Any]]) -> list:
+    """The rows of each (select, parameters), the selects sent together: on PostgreSQL in one
+    round trip (psycopg's pipeline mode; with the transaction's BEGIN, when it is the first),
+    in order, each seeing what the one before it locked."""
+    dialect = session.get_bind().dialect
+    runs = [(statement(query, dialect), parameters) for query, parameters in queries]
+    if dialect.name != "postgresql":
+        return [compiled.fetch(session, parameters) for compiled, parameters in runs]
+    dbapi = _cursor(session)[0].connection
+    with dbapi.driver_connection.pipeline():
+        sent = [
+            (compiled, compiled.execute(session, parameters, dbapi.cursor()))
+            for compiled, parameters in runs
+        ]
+    return [compiled.rows_of(cursor) for compiled, cursor in sent]
 
 
 # Statements are made once per table and executed with parameters: building a statement (and

@@ -86,6 +86,26 @@ def _participant_query(column: str) -> Select:
 
 
 @cache
+def _current_rounds_query(column: str) -> Select:
+    """The rounds of the participant's current block from the last ended one on, with their
+    turns, newest first (what :func:`recent_rounds` reads), found by the participant's key."""
+    current = BLOCKS.join(
+        PARTICIPANTS,
+        (PARTICIPANTS.c.id == BLOCKS.c.participant_id)
+        & (BLOCKS.c.position == PARTICIPANTS.c.current_block),
+    )
+    rounds = current.join(
+        ROUNDS, (ROUNDS.c.block_id == BLOCKS.c.id) & (ROUNDS.c.index >= BLOCKS.c.rounds_played)
+    ).outerjoin(TURNS, TURNS.c.round_id == ROUNDS.c.id)
+    return (
+        select(*ROUNDS.c, *TURNS.c)
+        .select_from(rounds)
+        .where(PARTICIPANTS.c[column] == bindparam("key"))
+        .order_by(ROUNDS.c.index.desc(), TURNS.c.index)
+    )
+
+
+@cache
 def _rounds_query(latest: bool) -> Select:
     """A block's rounds with their turns, newest first: from ``first`` on, or only ``first``."""
     first = bindparam("first")
@@ -104,7 +124,11 @@ def lock_participant(session: Session, **key) -> Row | None:
     on PostgreSQL; on SQLite ``BEGIN IMMEDIATE`` already holds the database), so two requests
     of one participant, on any two workers, take turns."""
     ((column, value),) = key.items()
-    found = rows.fetch(session, _participant_query(column), {"key": value})
+    found, latest = rows.fetch_together(
+        session,
+        (_participant_query(column), {"key": value}),
+        (_current_rounds_query(column), {"key": value}),
+    )
     if not found:
         return None
     participant = rows.read(session, PARTICIPANTS, _P, found[0][: len(_P)])
@@ -113,6 +137,9 @@ def lock_participant(session: Session, **key) -> Row | None:
         block = rows.read(session, BLOCKS, _B, values[len(_P) :])
         block.keep("recent", None)  # read by recent_rounds when needed
         participant.blocks.append(block)
+    current = current_block(participant)
+    if current is not None:  # its latest rounds, read with the participant
+        current.keep("recent", _rows_of_rounds(session, latest))
     know_protocol(session, participant)
     return participant
 
@@ -139,9 +166,14 @@ def recent_rounds(session: Session, block: Row) -> list[Row]:
 
 
 def _rounds_with_turns(session: Session, block: Row, first: int, latest: bool) -> list[Row]:
-    found: dict[int, Row] = {}
     parameters = {"block": block.id, "first": first}
-    for values in rows.fetch(session, _rounds_query(latest), parameters):
+    return _rows_of_rounds(session, rows.fetch(session, _rounds_query(latest), parameters))
+
+
+def _rows_of_rounds(session: Session, found_rows: list[list]) -> list[Row]:
+    """Round rows with their turns, from a rounds query's rows (rounds then turns columns)."""
+    found: dict[int, Row] = {}
+    for values in found_rows:
         round_ = found.get(values[0])
         if round_ is None:
             round_ = found[values[0]] = rows.read(session, ROUNDS, _R, values[: len(_R)])

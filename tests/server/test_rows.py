@@ -68,6 +68,6 @@ def test_a_move_is_two_reads_and_three_writes(app, client, study, clock):
     queries = [s for s in seen if not s.startswith("BEGIN")]
     assert len(queries) == 5, queries
     assert "FROM participants JOIN blocks" in queries[0]
-    assert "FROM rounds LEFT OUTER JOIN turns" in queries[1]
+    assert "JOIN rounds ON" in queries[1] and "LEFT OUTER JOIN turns" in queries[1]
     writes = sorted(" ".join(q.split()[:3]).replace(" SET", "") for q in queries[2:])
     assert writes == ["INSERT INTO turns", "UPDATE participants", "UPDATE turns"]
