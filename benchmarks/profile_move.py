@@ -46,8 +46,12 @@ EAGER = replace(policy_named("non_te_one"), timing=Timing(timeout_share=0.0))
 #: (part, test on one frame "function (file:line)"), innermost first wins; order matters.
 PARTS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("commit (SQLite's COMMIT, the WAL write)", ("do_commit", "_commit_impl")),
+    # Through Core the driver's calls sit under do_execute; on the move's own path
+    # (server.rows.Statement, the BEGIN hook) under ours: py-spy gives C time to its caller.
     ("SQL statements in SQLite (execute, fetch)",
-     ("do_execute ", "do_executemany", "do_execute_no_params", "CursorFetchStrategy.fetch")),
+     ("do_execute ", "do_executemany", "do_execute_no_params", "CursorFetchStrategy.fetch",
+      "Statement.execute (server/rows.py", "Statement.rows_of (server/rows.py",
+      "_begin (server/db.py")),
     ("opponent's decision (agents/)", ("(agents/",)),
     ("JSON encoding", ("(json/", "orjson", "jsonable_encoder", "dump_json")),
     ("pydantic (validation, serialisation)", ("(pydantic/", "(pydantic_core")),
