@@ -55,7 +55,7 @@ class UTCDateTime(TypeDecorator):
     def result_processor(self, dialect, coltype):
         if dialect.name == "sqlite":
             return _from_sqlite_text
-        return _aware_utc
+        return super().result_processor(dialect, coltype)
 
 
 def _naive_utc(value: datetime) -> datetime:
@@ -80,7 +80,7 @@ def _sqlite_text(value: datetime | None) -> str | None:
         raise ValueError("naive datetime given; use UTC-aware datetimes")
     if value.utcoffset():
         value = value.astimezone(UTC)
-    return "%04d-%02d-%02d %02d:%02d:%02d.%06d" % (  # noqa: UP031 (twice as fast as f-strings)
+    return "%04d-%02d-%02d %02d:%02d:%02d.%06d" % (  # noqa: UP031 (a quarter faster than an f-string)
         value.year, value.month, value.day, value.hour, value.minute, value.second,
         value.microsecond,
     )  # fmt: skip
