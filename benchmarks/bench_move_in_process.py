@@ -1,0 +1,223 @@
+"""The app's own time per move, in process: no network, no other participant, no idle gaps.
+
+One participant plays blocks of the shipped opponents as fast as the app answers, through raw
+ASGI calls to ``create_app()`` (the whole middleware stack and route, as uvicorn would call it),
+on a SQLite file and on a throwaway PostgreSQL cluster with its durable defaults (loopback
+TCP). What a move costs the app itself, to compare versions step by step; the over-HTTP
+figures are bench_turn_latency's. ``--before REF`` runs commit REF's app too, in the same run.
+Writes results/move_in_process.json and results/move_in_process.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).parent
+sys.path.insert(0, str(HERE))
+
+from harness import checkout, tree_cpu_seconds, wait_until_quiet  # noqa: E402
+
+MOVES = 3000
+WARM_UP = 50  # moves left out of the percentiles (first queries, numba, caches)
+PROTOCOL = {
+    "name": "bench",
+    "blocks": {"rounds": 100},
+    "practice": {"rounds": 0},
+    "timing": {"outcome_seconds": 0.0, "turn_seconds": 30.0},
+}
+BACKENDS = {"sqlite": "SQLite (WAL)", "postgresql": "PostgreSQL, durable, loopback TCP"}
+
+
+async def _call(app, method: str, path: str, body=None, token=None):
+    """One request as uvicorn hands it to the app; (status, JSON answer)."""
+    raw = json.dumps(body).encode() if body is not None else b""
+    headers = [(b"host", b"bench"), (b"content-type", b"application/json"),
+               (b"content-length", str(len(raw)).encode())]  # fmt: skip
+    if token:
+        headers.append((b"authorization", b"Bearer " + token.encode()))
+    scope = {
+        "type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": method,
+        "scheme": "http", "path": path, "raw_path": path.encode(), "query_string": b"",
+        "root_path": "", "headers": headers, "client": ("127.0.0.1", 5000),
+        "server": ("bench", 80),
+    }  # fmt: skip
+    messages = [{"type": "http.request", "body": raw, "more_body": False}]
+
+    async def receive():
+        if messages:
+            return messages.pop()
+        await asyncio.Event().wait()  # the client never goes away
+
+    answer = {"status": 0, "body": b""}
+
+    async def send(message):
+        if message["type"] == "http.response.start":
+            answer["status"] = message["status"]
+        else:
+            answer["body"] += message.get("body", b"")
+
+    await app(scope, receive, send)
+    return answer["status"], json.loads(answer["body"]) if answer["body"] else None
+
+
+async def _measure(database_url: str, folder: Path, moves: int) -> list[float]:
+    """Seconds per move of one participant after another, until ``moves`` were made."""
+    from server.app import create_app
+    from server.settings import Settings
+
+    app = create_app(
+        Settings(database_url=database_url, admin_token="bench", move_rate_limit=10**9)
+    )
+    path = folder / "protocol.json"
+    path.write_text(json.dumps(PROTOCOL))
+    from study_protocol import load_protocol
+
+    loaded = load_protocol(path)
+    protocol = {
+        **PROTOCOL,
+        "opponents": {
+            k: {"artefacts": [str(a.path) for a in v]} for k, v in loaded.artefacts.items()
+        },
+    }
+    status, study = await _call(app, "POST", "/api/admin/studies", {"protocol": protocol}, "bench")
+    assert status == 201, study
+    times: list[float] = []
+    while len(times) < moves:
+        _, enrolled = await _call(app, "POST", f"/api/studies/{study['code']}/participants",
+                                  {"consent": True})  # fmt: skip
+        token = enrolled["token"]
+        await _call(
+            app, "POST", "/api/participant/demographics", {"age": 30, "gender": "Male"}, token
+        )
+        await _call(app, "POST", "/api/participant/instructions", None, token)
+        _, state = await _call(app, "POST", "/api/game/start", None, token)
+        k = 0
+        while len(times) < moves and state["game"] and state["game"]["turn"] is not None:
+            game = state["game"]
+            move = {"block": game["block"], "round": game["round"]["index"], "turn": game["turn"],
+                    "action": ("left", "straight", "right")[k % 3]}  # fmt: skip
+            start = time.perf_counter()
+            status, answer = await _call(app, "POST", "/api/game/moves", move, token)
+            times.append(time.perf_counter() - start)
+            assert status == 200, answer
+            state, k = answer["state"], k + 1
+    return times
+
+
+def _one(database_url: str | None, cluster_pid: int | None, moves: int) -> dict:
+    """Run in the child of one version: its figures as a dict."""
+    import numpy as np
+
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        url = database_url or f"sqlite:///{folder / 'study.sqlite'}"
+        db_cpu = tree_cpu_seconds(cluster_pid) if cluster_pid else 0.0
+        seconds = asyncio.run(_measure(url, folder, moves))
+        db_cpu = tree_cpu_seconds(cluster_pid) - db_cpu if cluster_pid else None
+    ms = np.array(seconds[WARM_UP:]) * 1e3
+    return {
+        "moves": len(ms),
+        **{f"p{q}_ms": round(float(np.percentile(ms, q)), 3) for q in (50, 90, 99)},
+        "mean_ms": round(float(ms.mean()), 3),
+        "database_cpu_ms_per_move": round(db_cpu / len(seconds) * 1e3, 3) if db_cpu else None,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--before", metavar="REF", help="also run commit REF's app, in this run")
+    parser.add_argument("--backends", default="sqlite,postgresql")
+    parser.add_argument("--moves", type=int, default=MOVES)
+    parser.add_argument(
+        "--child", nargs=3, metavar=("BACKEND", "URL", "PID"), help=argparse.SUPPRESS
+    )
+    args = parser.parse_args()
+    if args.child:
+        _backend, url, pid = args.child
+        row = _one(None if url == "-" else url, int(pid) or None, args.moves)
+        print(json.dumps(row))
+        return
+    sys.path.insert(0, str(HERE.parent))
+    from tests.postgres import PostgresCluster, binaries
+
+    versions = [("after", HERE.parent)]
+    if args.before:
+        versions.insert(0, (f"before ({args.before})", checkout(args.before)))
+    backends = args.backends.split(",")
+    cluster = None
+    if "postgresql" in backends:
+        if binaries() is None:
+            sys.exit("PostgreSQL is not installed (make postgres)")
+        cluster = PostgresCluster(binaries(), durable=True).start()
+    runs = []
+    try:
+        for backend in backends:
+            for version, source in versions:
+                machine = wait_until_quiet()
+                url = cluster.new_database() if backend == "postgresql" else "-"
+                pid = str(cluster.pid) if backend == "postgresql" else "0"
+                child = subprocess.run(
+                    [sys.executable, str(Path(__file__).resolve()), "--moves", str(args.moves),
+                     "--child", backend, url, pid],
+                    cwd=source, env={**os.environ, "PYTHONPATH": str(source)},
+                    capture_output=True, text=True, check=True,
+                )  # fmt: skip
+                row = {"backend": backend, "version": version,
+                       **json.loads(child.stdout.splitlines()[-1]), **machine}  # fmt: skip
+                print(json.dumps(row), flush=True)
+                runs.append(row)
+    finally:
+        if cluster is not None:
+            cluster.stop()
+    results = {
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, "
+        f"Python {platform.python_version()}",
+        "moves": args.moves,
+        "runs": runs,
+    }
+    out = HERE / "results"
+    (out / "move_in_process.json").write_text(json.dumps(results, indent=2) + "\n")
+    (out / "move_in_process.md").write_text(markdown(results))
+    print(markdown(results))
+
+
+def markdown(results: dict) -> str:
+    lines = [
+        "# A move's time in the app, in process",
+        "",
+        f"One participant moving as fast as the app answers, {results['moves']} moves (the first "
+        f"{WARM_UP} left out), raw ASGI calls to `create_app()`: the middleware and the route as "
+        "uvicorn calls them, no network, no other participant, no idle time between moves "
+        f"(benchmarks/bench_move_in_process.py, one run). {results['machine']}.",
+        "",
+        "| back end | version | p50 (ms) | p90 (ms) | p99 (ms) | mean (ms) "
+        "| database CPU per move (ms) | load avg |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in results["runs"]:
+        db = r["database_cpu_ms_per_move"]
+        lines.append(
+            f"| {BACKENDS[r['backend']]} | {r['version']} | {r['p50_ms']} | {r['p90_ms']} | "
+            f"{r['p99_ms']} | {r['mean_ms']} | {'–' if db is None else db} | "
+            f"{r['load_average']:.1f} |"
+        )
+    lines += [
+        "",
+        "Over HTTP the server's time per move is higher (turn_latency.md): a paced request meets "
+        "a cold process, and on PostgreSQL a worker thread and the database's backend are woken.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()
