@@ -58,9 +58,13 @@ class UTCDateTime(TypeDecorator):
         return super().result_processor(dialect, coltype)
 
 
-def _naive_utc(value: datetime) -> datetime:
+def _require_aware(value: datetime) -> None:
     if value.tzinfo is None:
         raise ValueError("naive datetime given; use UTC-aware datetimes")
+
+
+def _naive_utc(value: datetime) -> datetime:
+    _require_aware(value)
     return value.astimezone(UTC).replace(tzinfo=None)
 
 
@@ -76,8 +80,7 @@ def _sqlite_text(value: datetime | None) -> str | None:
     """SQLAlchemy's SQLite ``DateTime`` text of the UTC time."""
     if value is None:
         return None
-    if value.tzinfo is None:
-        raise ValueError("naive datetime given; use UTC-aware datetimes")
+    _require_aware(value)
     if value.utcoffset():
         value = value.astimezone(UTC)
     return "%04d-%02d-%02d %02d:%02d:%02d.%06d" % (  # noqa: UP031 (a quarter faster than an f-string)

@@ -15,10 +15,11 @@ Even Core's execution (an execution context, parameter construction, a result ob
 more per statement than SQLite took to run it. A :class:`Statement` is a Core statement
 compiled once per dialect, with the bind and result processors of its columns' types
 (``UTCDateTime``, JSON, booleans: the conversions Core would make), executed on the DBAPI
-cursor of the session's transaction (:func:`cursor`).
+cursor of the session's transaction (:func:`_cursor`).
 
-Only the sessions of :class:`server.db.Sessions` write rows (:func:`write_changed` is their
-``before_commit`` hook); a row belongs to the session that read or inserted it.
+Only the sessions of :class:`server.db.Sessions` and its :class:`server.db.Transaction` write
+rows (:func:`write_changed` is the sessions' ``before_commit`` hook and runs first in a
+transaction's ``commit``); a row belongs to the session that read or inserted it.
 """
 
 from __future__ import annotations
