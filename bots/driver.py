@@ -9,16 +9,17 @@ policy which artefact each block plays, and to export.
 from __future__ import annotations
 
 import asyncio
+import json
 import multiprocessing
 import os
 import re
 import secrets
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from urllib.parse import parse_qs, urlsplit
 
-import httpx
+import aiohttp
 import numpy as np
 
 from agents.participants import POLICIES, Policy, Turn, survey_answers
@@ -157,22 +158,65 @@ def study_from_link(url: str) -> tuple[str, str | None]:
     return f"{parts.scheme}://{parts.netloc}", code
 
 
+@dataclass
+class Answer:
+    """A server's answer, read whole."""
+
+    status_code: int
+    headers: Mapping[str, str]
+    body: bytes
+
+    def json(self):
+        return json.loads(self.body)
+
+    @property
+    def text(self) -> str:
+        return self.body.decode(errors="replace")
+
+
+#: How long a request may take before the bot calls it a failure.
+REQUEST_SECONDS = 30.0
+
+
+def client_session(connections: int = 100) -> aiohttp.ClientSession:
+    """An HTTP client: aiohttp's, whose request costs a tenth of httpx's CPU (0.3 against 2.3 ms
+    measured here), and its session a thousandth (httpx made an SSL context per client, 38 ms);
+    with hundreds of bots beside the server on the same cores, the bots' CPU was what a load
+    level measured. No cookies: the API is authorised by the token."""
+    return aiohttp.ClientSession(
+        connector=aiohttp.TCPConnector(limit=connections),
+        timeout=aiohttp.ClientTimeout(total=REQUEST_SECONDS),
+        cookie_jar=aiohttp.DummyCookieJar(),
+    )
+
+
 class _Api:
     """One participant's (or the experimenter's) calls, counted, with server errors named."""
 
-    def __init__(self, client: httpx.AsyncClient, tally: Tally, token: str | None = None):
-        self.client, self.tally, self.token = client, tally, token
+    def __init__(
+        self, client: aiohttp.ClientSession, base: str, tally: Tally, token: str | None = None
+    ):
+        self.client, self.base, self.tally, self.token = client, base.rstrip("/"), tally, token
 
-    async def call(self, method: str, path: str, json=None, ok=(200, 201)) -> httpx.Response:
-        headers = {"Authorization": f"Bearer {self.token}"} if self.token else {}
+    async def call(self, method: str, path: str, json=None, ok=(200, 201)) -> Answer:
         self.tally.requests += 1
+        answer = await self.send(method, path, json)
+        if answer.status_code not in ok:
+            status, text = answer.status_code, answer.text[:200]
+            raise SimulationError(f"{method} {path}: HTTP {status}: {text}")
+        return answer
+
+    async def send(self, method: str, path: str, json=None) -> Answer:
+        """The answer, whatever its status; a failure to get one as a :class:`SimulationError`."""
+        headers = {"Authorization": f"Bearer {self.token}"} if self.token else None
         try:
-            r = await self.client.request(method, path, json=json, headers=headers)
-        except httpx.HTTPError as error:
-            raise SimulationError(f"{method} {path}: {type(error).__name__}: {error}") from None
-        if r.status_code not in ok:
-            raise SimulationError(f"{method} {path}: HTTP {r.status_code}: {r.text[:200]}")
-        return r
+            async with self.client.request(
+                method, self.base + path, json=json, headers=headers
+            ) as r:
+                return Answer(r.status, r.headers, await r.read())
+        except (aiohttp.ClientError, TimeoutError) as error:
+            name = type(error).__name__
+            raise SimulationError(f"{method} {path}: {name}: {error}") from None
 
 
 async def _block_artefacts(admin: _Api, study: str, participant_id: str) -> dict[int, str]:
@@ -188,7 +232,7 @@ MAX_ERRORS = 20
 class _Participant:
     def __init__(self, sim: Simulation, index: int, client, admin: _Api | None, tally: Tally):
         self.sim, self.tally, self.admin = sim, tally, admin
-        self.api = _Api(client, tally)
+        self.api = _Api(client, sim.base_url, tally)
         self.rng = np.random.default_rng([sim.seed, index])
         self.record = ParticipantRecord(index)
         self.leaning = float(self.rng.normal(0.0, 0.5))  # this participant's survey leaning
@@ -344,11 +388,11 @@ def _turn_key(game: dict) -> tuple[int, int, int]:
     return game["block"], game["round"]["index"], game["turn"]
 
 
-async def _check_server(client: httpx.AsyncClient, sim: Simulation, tally: Tally) -> dict:
-    api = _Api(client, tally)
+async def _check_server(client: aiohttp.ClientSession, sim: Simulation, tally: Tally) -> dict:
+    api = _Api(client, sim.base_url, tally)
     try:
-        r = await client.get(f"/api/studies/{sim.study}")
-    except httpx.HTTPError as error:
+        r = await api.send("GET", f"/api/studies/{sim.study}")
+    except SimulationError as error:
         raise SimulationError(f"cannot reach {sim.base_url}: {error}") from None
     if r.status_code == 404:
         raise SimulationError(f"the server at {sim.base_url} has no study {sim.study!r}")
@@ -381,24 +425,18 @@ async def simulate_async(
     cpu = time.process_time()
     k, n = share
     mine = range(k, sim.participants, n)
-    timeout = httpx.Timeout(30.0)
-    # Each participant has a client (one connection) of their own, as a browser does: with one
-    # pool of hundreds of connections, httpx checked every idle connection on each request,
-    # and the bots, not the server, were what a load level measured.
-    async with httpx.AsyncClient(base_url=sim.base_url, timeout=timeout) as client:
+    # Each participant has a client (one connection) of their own, as a browser does.
+    async with client_session() as client:
         info = info or await _check_server(client, sim, tally)
         start = time.monotonic() if start is None else start
-        admin = _Api(client, tally, sim.admin_token) if sim.admin_token else None
+        admin = _Api(client, sim.base_url, tally, sim.admin_token) if sim.admin_token else None
         gate = asyncio.Semaphore(-(-sim.concurrency // n))  # this process's share, rounded up
         records: list[ParticipantRecord] = []
 
         async def one(index: int) -> None:
             arrival = start + index * sim.arrival_seconds / sim.participants
             await asyncio.sleep(max(0.0, arrival - time.monotonic()))
-            async with (
-                gate,
-                httpx.AsyncClient(base_url=sim.base_url, timeout=timeout) as own,
-            ):
+            async with gate, client_session(connections=1) as own:
                 participant = _Participant(sim, index, own, admin, tally)
                 records.append(participant.record)
                 tally.participants += 1
@@ -432,6 +470,16 @@ async def simulate_async(
     return records, tally
 
 
+def run_loop(main):
+    """``asyncio.run``, on uvloop's event loop where it is installed (uvicorn's standard extra
+    brings it): the bots' own loop costs less of the cores they share with the server."""
+    try:
+        import uvloop
+    except ImportError:
+        return asyncio.run(main)
+    return uvloop.run(main)
+
+
 _progress: multiprocessing.Queue | None = None  # in a process of simulate's: its counts go here
 
 
@@ -446,22 +494,22 @@ def _process_share(sim, share, info, start) -> tuple[list[ParticipantRecord], Ta
     def report(tally: Tally) -> None:
         _progress.put((share[0], {name: getattr(tally, name) for name in Tally.COUNTS}))
 
-    return asyncio.run(simulate_async(sim, report, share, info, start))
+    return run_loop(simulate_async(sim, report, share, info, start))
 
 
 def simulate(sim: Simulation, on_progress=None) -> tuple[list[ParticipantRecord], Tally]:
     """Run the simulation; with ``sim.processes`` > 1 the participants are dealt out over that
     many processes (participant k to process k mod n), which arrive on one shared schedule."""
     if sim.processes <= 1:
-        return asyncio.run(simulate_async(sim, on_progress))
+        return run_loop(simulate_async(sim, on_progress))
     tally = Tally()
     cpu = time.process_time()
 
     async def check() -> dict:
-        async with httpx.AsyncClient(base_url=sim.base_url, timeout=30.0) as client:
+        async with client_session() as client:
             return await _check_server(client, sim, tally)
 
-    info = asyncio.run(check())
+    info = run_loop(check())
     context = multiprocessing.get_context("spawn")  # no threads or sockets of the caller's
     progress = context.Queue()
     # The children take about a second to start (imports); they all arrive on this schedule.
