@@ -56,8 +56,10 @@ class Server:
             stdout=self.log,
             stderr=subprocess.STDOUT,
         )
+        # An export runs in a niced child process: beside other tests on every core it takes
+        # longer than httpx's default 5 s (the experimenter's browser would wait too).
         self.admin = httpx.Client(
-            base_url=self.base, headers={"Authorization": f"Bearer {ADMIN_TOKEN}"}
+            base_url=self.base, headers={"Authorization": f"Bearer {ADMIN_TOKEN}"}, timeout=60
         )
         deadline = time.monotonic() + 30
         while True:

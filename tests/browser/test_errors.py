@@ -198,6 +198,7 @@ def test_the_page_recovers_from_every_failed_request(page: Page, server, shots):
         failing.release()
         expect(game).to_have_attribute("data-turn", f"0/1/{turn + 1}")
         expect(banner).to_be_hidden()
+        expect(game).to_have_attribute("data-waiting", "false")  # keys are taken again
         failing.remove()
 
     # A refused move (400) says why; the turn stays open, its timer runs, and keys work.
