@@ -25,7 +25,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import httpx
 import numpy as np
 
 HERE = Path(__file__).parent
@@ -34,6 +33,7 @@ sys.path.insert(0, str(HERE.parent))
 
 from harness import BUSY_LIMIT, checkout, wait_until_quiet  # noqa: E402
 
+from bots.driver import Api, Tally, client_session, run_loop  # noqa: E402
 from bots.local import LocalServer  # noqa: E402
 from tests.postgres import PostgresCluster, binaries  # noqa: E402
 
@@ -55,47 +55,45 @@ def _ms(header: str) -> float:
     return float(header.split("dur=")[1])
 
 
-async def participant(client, code, scenario, rng, latencies, server_ms):
-    r = await client.post(f"/api/studies/{code}/participants", json={"consent": True})
-    headers = {"Authorization": f"Bearer {r.json()['token']}"}
-    await client.post(
-        "/api/participant/demographics", json={"age": 30, "gender": "Male"}, headers=headers
-    )
-    await client.post("/api/participant/instructions", headers=headers)
-    state = (await client.post("/api/game/start", headers=headers)).json()
-    think = scenario["think_s"]
-    for _ in range(scenario["moves"]):
-        game = state["game"]
-        if think[1]:
-            await asyncio.sleep(rng.uniform(*think))
-        move = {
-            "block": game["block"],
-            "round": game["round"]["index"],
-            "turn": game["turn"],
-            "action": ("left", "straight", "right")[int(rng.integers(3))],
-        }
-        t0 = time.perf_counter()
-        r = await client.post("/api/game/moves", json=move, headers=headers)
-        latencies.append(time.perf_counter() - t0)
-        if r.status_code != 200:
-            raise RuntimeError(f"move refused: {r.status_code} {r.text}")
-        server_ms.append(_ms(r.headers["server-timing"]))
-        state = r.json()["state"]
+async def participant(base, code, scenario, rng, latencies, server_ms):
+    # A connection of its own, as a browser has; aiohttp, as the bots (bots/driver.py): httpx's
+    # CPU per request was the client taking the server's cores at saturation.
+    async with client_session(connections=1) as client:
+        api = Api(client, base, Tally())
+        api.token = (await api.call("POST", f"/api/studies/{code}/participants",
+                                    {"consent": True})).json()["token"]  # fmt: skip
+        await api.call("POST", "/api/participant/demographics", {"age": 30, "gender": "Male"})
+        await api.call("POST", "/api/participant/instructions")
+        state = (await api.call("POST", "/api/game/start")).json()
+        think = scenario["think_s"]
+        for _ in range(scenario["moves"]):
+            game = state["game"]
+            if think[1]:
+                await asyncio.sleep(rng.uniform(*think))
+            move = {
+                "block": game["block"],
+                "round": game["round"]["index"],
+                "turn": game["turn"],
+                "action": ("left", "straight", "right")[int(rng.integers(3))],
+            }
+            t0 = time.perf_counter()
+            r = await api.call("POST", "/api/game/moves", move)
+            latencies.append(time.perf_counter() - t0)
+            server_ms.append(_ms(r.headers["server-timing"]))
+            state = r.json()["state"]
 
 
 async def run(base: str, code: str, scenario: dict) -> dict:
     latencies: list[float] = []
     server_ms: list[float] = []
-    limits = httpx.Limits(max_connections=scenario["participants"] + 10)
-    async with httpx.AsyncClient(base_url=base, limits=limits, timeout=60) as client:
-        start = time.perf_counter()
-        await asyncio.gather(
-            *(
-                participant(client, code, scenario, np.random.default_rng(k), latencies, server_ms)
-                for k in range(scenario["participants"])
-            )
+    start = time.perf_counter()
+    await asyncio.gather(
+        *(
+            participant(base, code, scenario, np.random.default_rng(k), latencies, server_ms)
+            for k in range(scenario["participants"])
         )
-        wall = time.perf_counter() - start
+    )
+    wall = time.perf_counter() - start
     ms, server = np.array(latencies) * 1e3, np.array(server_ms)
     return {
         "participants": scenario["participants"],
@@ -124,7 +122,8 @@ def main() -> None:
         cluster = PostgresCluster(binaries(), durable=True).start()
     results = {
         "what": "POST /api/game/moves: latency seen by the client, and the server's own time "
-        "(Server-Timing), HTTP on 127.0.0.1",
+        "(Server-Timing), HTTP on 127.0.0.1, each participant a connection of its own (aiohttp, "
+        "as the bots: bots/driver.py)",
         "server": "corridor serve: one uvicorn process, shipped opponents",
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, "
         f"Python {platform.python_version()}",
@@ -142,7 +141,7 @@ def main() -> None:
                         elif backend == "postgresql-async":
                             url = cluster.new_database(synchronous_commit="off")
                         with LocalServer(Path(folder), PROTOCOL, url, source=source) as server:
-                            row = asyncio.run(run(server.base_url, server.study, scenario))
+                            row = run_loop(run(server.base_url, server.study, scenario))
                     row.update(backend=backend, scenario=name, version=version, **machine)
                     print(json.dumps(row), flush=True)
                     results["runs"].append(row)
@@ -189,6 +188,10 @@ def markdown(results: dict) -> str:
             f"{r['server_p99_ms']} | {r['load_average']:.1f} | {r['others_busy']:.0%} |"
         )
     lines += [
+        "",
+        "On PostgreSQL the work runs in the thread pool, so at saturation all 32 requests wait "
+        "inside the app and its server time is mostly that queue (about 32 / moves per "
+        "second); on SQLite they wait before it, on the event loop.",
         "",
         "Before and after alternate within the run, each on a fresh database. Others' CPU: "
         "the share of the cores other work took in the 5 s before a run (niced work "

@@ -190,7 +190,7 @@ def client_session(connections: int = 100) -> aiohttp.ClientSession:
     )
 
 
-class _Api:
+class Api:
     """One participant's (or the experimenter's) calls, counted, with server errors named."""
 
     def __init__(
@@ -219,7 +219,7 @@ class _Api:
             raise SimulationError(f"{method} {path}: {name}: {error}") from None
 
 
-async def _block_artefacts(admin: _Api, study: str, participant_id: str) -> dict[int, str]:
+async def _block_artefacts(admin: Api, study: str, participant_id: str) -> dict[int, str]:
     monitor = (await admin.call("GET", f"/api/admin/studies/{study}/monitor")).json()
     me = next(p for p in monitor["participants"] if p["participant_id"] == participant_id)
     return {b["position"]: b["artefact_sha256"] for b in me["blocks"]}
@@ -230,9 +230,9 @@ MAX_ERRORS = 20
 
 
 class _Participant:
-    def __init__(self, sim: Simulation, index: int, client, admin: _Api | None, tally: Tally):
+    def __init__(self, sim: Simulation, index: int, client, admin: Api | None, tally: Tally):
         self.sim, self.tally, self.admin = sim, tally, admin
-        self.api = _Api(client, sim.base_url, tally)
+        self.api = Api(client, sim.base_url, tally)
         self.rng = np.random.default_rng([sim.seed, index])
         self.record = ParticipantRecord(index)
         self.leaning = float(self.rng.normal(0.0, 0.5))  # this participant's survey leaning
@@ -389,7 +389,7 @@ def _turn_key(game: dict) -> tuple[int, int, int]:
 
 
 async def _check_server(client: aiohttp.ClientSession, sim: Simulation, tally: Tally) -> dict:
-    api = _Api(client, sim.base_url, tally)
+    api = Api(client, sim.base_url, tally)
     try:
         r = await api.send("GET", f"/api/studies/{sim.study}")
     except SimulationError as error:
@@ -429,7 +429,7 @@ async def simulate_async(
     async with client_session() as client:
         info = info or await _check_server(client, sim, tally)
         start = time.monotonic() if start is None else start
-        admin = _Api(client, sim.base_url, tally, sim.admin_token) if sim.admin_token else None
+        admin = Api(client, sim.base_url, tally, sim.admin_token) if sim.admin_token else None
         gate = asyncio.Semaphore(-(-sim.concurrency // n))  # this process's share, rounded up
         records: list[ParticipantRecord] = []
 
