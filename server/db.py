@@ -10,6 +10,7 @@ WAL mode is a snapshot that neither takes nor waits for the write lock; on Postg
 
 from __future__ import annotations
 
+import asyncio
 import fcntl
 import sqlite3
 import threading
@@ -19,12 +20,13 @@ from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import TypeVar
 
+import anyio
+import anyio.to_thread
 from alembic import command
 from alembic.config import Config
 from sqlalchemy import Connection, Engine, create_engine, event, make_url
 from sqlalchemy.exc import DisconnectionError
 from sqlalchemy.orm import Session, sessionmaker
-from starlette.concurrency import run_in_threadpool
 
 from server import rows
 
@@ -222,6 +224,14 @@ class Transaction:
         return self._connection.connection.driver_connection.pipeline()
 
 
+#: How many requests' work a process runs at once in the thread pool (PostgreSQL): more threads
+#: only contend for the GIL. In three runs of 32 participants as fast as answered, 8 (or 4)
+#: moved 17-24 % more turns per second than anyio's default 40 threads, with p99 a third to a
+#: half lower; paced participants saw no difference (docs/server.md). The thread pool's other
+#: users (the experimenter's exports and pages) keep anyio's own limit.
+GAME_THREADS = 8
+
+
 class Sessions:
     """Where routes get their sessions: ``with db() as session``, or ``await db.run(work)``
     (the game's routes: ``await db.run_core(work)``, in a :class:`Transaction`).
@@ -232,7 +242,8 @@ class Sessions:
     ``run`` does a route's work in one session and commits nothing itself. For SQLite the work
     runs on the event loop: it is serial anyway, and handing every request to a worker thread
     and back (a GIL hand-over each way) doubled the turn latency under load. For PostgreSQL,
-    whose sessions work in parallel, it runs in the thread pool. Long work (exports) stays in
+    whose sessions work in parallel, it runs in the thread pool, at most
+    :data:`GAME_THREADS` at once. Long work (exports) stays in
     sync routes, which FastAPI runs in the thread pool, under the same lock.
 
     ``read()`` is a session for work that only reads (the monitor): a snapshot on the read-only
@@ -247,6 +258,7 @@ class Sessions:
         self._read_factory = sessionmaker(read_engine or engine)
         self.serial = engine.dialect.name == "sqlite"
         self._turns = WriterTurns(engine.url.database) if self.serial else nullcontext()
+        self._threads, self._threads_loop = None, None  # see GAME_THREADS
 
     @contextmanager
     def __call__(self) -> Iterator[Session]:
@@ -289,7 +301,10 @@ class Sessions:
     async def _run(self, how, work):
         if self.serial:
             return how(work)
-        return await run_in_threadpool(how, work)
+        loop = asyncio.get_running_loop()
+        if self._threads_loop is not loop:  # a limiter belongs to one event loop
+            self._threads, self._threads_loop = anyio.CapacityLimiter(GAME_THREADS), loop
+        return await anyio.to_thread.run_sync(how, work, limiter=self._threads)
 
     def _work(self, work: Callable[[Session], T]) -> T:
         with self() as session:

@@ -8,6 +8,7 @@ import sys
 import time
 
 from fastapi.testclient import TestClient
+from sqlalchemy import literal, select
 
 from server.app import create_app
 from server.db import MIGRATIONS, Checkpointer, WriterTurns, make_engine
@@ -121,3 +122,31 @@ def test_a_postgresql_connection_lost_while_idle_in_the_pool_is_replaced(postgre
         after = connection.exec_driver_sql("select pg_backend_pid()").scalar()
     assert after != before
     engine.dispose()
+
+
+def test_postgresql_work_runs_at_most_game_threads_at_once(postgres):
+    """The routes' work on PostgreSQL goes to the thread pool, but no more of it at once than
+    GAME_THREADS: the rest waits its turn, and every piece of work still gets done."""
+    import asyncio
+    import threading
+
+    from server import db
+
+    sessions = db.Sessions(make_engine(postgres.new_database()))
+    lock, running, most = threading.Lock(), [0], [0]
+
+    def work(transaction):
+        with lock:
+            running[0] += 1
+            most[0] = max(most[0], running[0])
+        time.sleep(0.05)
+        with lock:
+            running[0] -= 1
+        return transaction.execute(select(literal(1))).scalar()
+
+    async def many():
+        return await asyncio.gather(*(sessions.run_core(work) for _ in range(3 * db.GAME_THREADS)))
+
+    assert asyncio.run(many()) == [1] * (3 * db.GAME_THREADS)
+    assert most[0] == db.GAME_THREADS
+    assert asyncio.run(many()) == [1] * (3 * db.GAME_THREADS)  # a second event loop of its own
