@@ -69,6 +69,15 @@ class Inject:
         self.page.unroute(self.url, self.handle)
 
 
+def press_in_turn(page: Page, key: str) -> None:
+    """Press ``key`` once the page takes moves: a turn open and no move in flight (a key
+    pressed before that is ignored, as the participant would see)."""
+    game = page.locator("#game")
+    expect(game).to_have_attribute("data-status", "turn")
+    expect(game).to_have_attribute("data-waiting", "false")
+    page.keyboard.press(key)
+
+
 def enter_study_until_demographics(page: Page, s) -> None:
     page.goto(f"{s.base}/?study={s.study}")
     page.click("[data-test=agree]")
@@ -191,23 +200,22 @@ def test_the_page_recovers_from_every_failed_request(page: Page, server, shots):
         start=1,
     ):
         failing = Inject(page, "**/api/game/moves", status, f"injected {status}")
-        page.keyboard.press(key)
+        press_in_turn(page, key)
         expect(banner).to_contain_text(message)
         if status == 429:
             shots.take(page, "game-busy")
         failing.release()
         expect(game).to_have_attribute("data-turn", f"0/1/{turn + 1}")
         expect(banner).to_be_hidden()
-        expect(game).to_have_attribute("data-waiting", "false")  # keys are taken again
         failing.remove()
 
     # A refused move (400) says why; the turn stays open, its timer runs, and keys work.
     refused = Inject(page, "**/api/game/moves", 400, "Content-Length is not a number", once=True)
-    page.keyboard.press("ArrowLeft")
+    press_in_turn(page, "ArrowLeft")
     expect(note).to_contain_text("The server did not accept this: Content-Length is not a number.")
     expect(countdown).to_have_text(re.compile(r"^\d+ s$"))
     shots.take(page, "game-refused")
-    page.keyboard.press("ArrowRight")
+    press_in_turn(page, "ArrowRight")
     expect(game).to_have_attribute("data-turn", "0/1/5")
     expect(note).to_be_empty()
     refused.remove()
@@ -215,7 +223,7 @@ def test_the_page_recovers_from_every_failed_request(page: Page, server, shots):
     # A 409 means the state moved on: read again, silently; here the turn is still open.
     moved_on = Inject(page, "**/api/game/moves", 409, "turn 5 of round 1 is not open", once=True)
     with page.expect_response("**/api/participant"):
-        page.keyboard.press("ArrowLeft")
+        press_in_turn(page, "ArrowLeft")
     expect(game).to_have_attribute("data-waiting", "false")
     expect(game).to_have_attribute("data-turn", "0/1/5")
     expect(note).to_be_empty()
@@ -223,7 +231,7 @@ def test_the_page_recovers_from_every_failed_request(page: Page, server, shots):
 
     # The state read between rounds gets no answer for a while: the next round opens after it.
     polling = Inject(page, "**/api/participant", 503, "restarting")
-    page.keyboard.press("ArrowUp")  # ends round 1
+    press_in_turn(page, "ArrowUp")  # ends round 1
     expect(banner).to_contain_text(RECONNECTING)
     expect(game).to_have_attribute("data-status", "outcome")
     polling.release()
@@ -250,7 +258,7 @@ def test_the_page_recovers_from_every_failed_request(page: Page, server, shots):
     # Starting a block: a refusal shows the prompt again with the reason.
     for turn in range(1, 6):
         expect(game).to_have_attribute("data-turn", f"0/2/{turn}")
-        page.keyboard.press("ArrowUp")
+        press_in_turn(page, "ArrowUp")
     refused = Inject(page, "**/api/game/start", 400, "injected refusal", once=True)
     expect(page.locator("[data-overlay]")).to_contain_text("That was the practice")
     page.keyboard.press("Enter")
@@ -268,7 +276,7 @@ def test_the_page_recovers_from_every_failed_request(page: Page, server, shots):
     assert withdrawal.status_code == 200, withdrawal.text
     requests = []
     page.on("request", lambda r: requests.append(r.url))
-    page.keyboard.press("ArrowLeft")
+    press_in_turn(page, "ArrowLeft")
     expect(page.locator("[data-test=ended]")).to_have_text("Your participation has ended")
     expect(game).to_be_hidden()
     shots.take(page, "ended")
