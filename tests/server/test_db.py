@@ -132,7 +132,8 @@ def test_postgresql_work_runs_at_most_game_threads_at_once(postgres):
 
     from server import db
 
-    sessions = db.Sessions(make_engine(postgres.new_database()))
+    engine = make_engine(postgres.new_database())
+    sessions = db.Sessions(engine)
     lock, running, most = threading.Lock(), [0], [0]
 
     def work(transaction):
@@ -150,3 +151,4 @@ def test_postgresql_work_runs_at_most_game_threads_at_once(postgres):
     assert asyncio.run(many()) == [1] * (3 * db.GAME_THREADS)
     assert most[0] == db.GAME_THREADS
     assert asyncio.run(many()) == [1] * (3 * db.GAME_THREADS)  # a second event loop of its own
+    engine.dispose()
