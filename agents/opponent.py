@@ -16,7 +16,6 @@ import numpy as np
 
 from agents.qtable import layout, load_artefact, sha256_of
 from agents.rules import ACTIONS, TURNS, objective_index
-from agents.te import softmax, transfer_entropy
 
 PRETRAINED = Path(__file__).parent / "pretrained"
 MANIFEST = PRETRAINED / "manifest.json"
@@ -63,18 +62,23 @@ class RandomOpponent:
 
 
 class QTableOpponent:
-    """A frozen Q-learning agent, served with ε = 0 (softmax policy, SPEC §2)."""
+    """A frozen Q-learning agent, served with ε = 0 (softmax policy, SPEC §2).
+
+    Every state's probabilities, TE and cumulative probabilities are worked out when the
+    artefact loads (a few milliseconds, about twice the table's memory): the tables never
+    change, and numpy's calls on one state's three numbers took three quarters of a decision,
+    a tenth of a move's server time. The action is drawn as ``rng.choice(3, p=probabilities)``
+    draws it, from the same one uniform number.
+    """
 
     def __init__(self, path: Path):
         q, self.meta = load_artefact(Path(path))
         self.sha256 = sha256_of(path)
         lay = layout(self.meta["history"])
         self._history = lay.history
-        self._tables = [[lay.block(q, o, t) for t in range(TURNS)] for o in range(2)]
         sizes = lay.history.sizes
-        self._marginals = [
-            [self._tables[o][t].sum(axis=1) / sizes[t] for t in range(TURNS)] for o in range(2)
-        ]
+        self._policies = [[_policy(lay.block(q, o, t), sizes[t]) for t in range(TURNS)]
+                          for o in range(2)]  # fmt: skip
 
     @property
     def agent_type(self) -> str:
@@ -85,11 +89,34 @@ class QTableOpponent:
         t = _turn_of(own_path, other_path)
         own = self._history.id_of(t, own_path)
         other = self._history.id_of(t, other_path)
-        row = self._tables[o][t][own, other]
-        p = softmax(row)
-        te, _, _ = transfer_entropy(row, self._marginals[o][t][own])
-        action = ACTIONS[int(rng.choice(3, p=p))]
-        return Decision((float(p[0]), float(p[1]), float(p[2])), float(te), action)
+        probabilities, te, cdf = self._policies[o][t]
+        below_straight, below_right = cdf[own, other].tolist()
+        u = rng.random()
+        action = ACTIONS[0 if u < below_straight else 1 if u < below_right else 2]
+        return Decision(tuple(probabilities[own, other].tolist()), float(te[own, other]), action)
+
+
+def _policy(table: np.ndarray, histories: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The softmax policy of a turn's table (own history, other's history, action): its
+    probabilities, the TE of each state (:func:`agents.te.transfer_entropy`, the marginal over
+    the ``histories`` reachable other histories) and the first two of the cumulative
+    probabilities ``Generator.choice`` compares its uniform number with."""
+    p = _softmax(table)
+    marginal = _softmax(table.sum(axis=1, keepdims=True) / histories)
+    te = _entropy_bits(marginal) - _entropy_bits(p)
+    cdf = p.cumsum(axis=-1)
+    cdf /= cdf[..., -1:]
+    return p, te, np.ascontiguousarray(cdf[..., :2])
+
+
+def _softmax(q: np.ndarray) -> np.ndarray:
+    e = np.exp(q - q.max(axis=-1, keepdims=True))
+    return e / e.sum(axis=-1, keepdims=True)
+
+
+def _entropy_bits(p: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return -np.where(p > 0.0, p * np.log2(p), 0.0).sum(axis=-1)
 
 
 @dataclass(frozen=True)

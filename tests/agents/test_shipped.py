@@ -8,6 +8,7 @@ import pytest
 from agents import shipped
 from agents.opponent import MANIFEST, RandomOpponent, shipped_artefacts
 from agents.qtable import layout, load_artefact
+from agents.rules import OBJECTIVES, TURNS, next_column
 from agents.te import softmax, transfer_entropy
 
 
@@ -74,6 +75,26 @@ def test_opponent_samples_from_its_probabilities():
     actions = [opponent.decide("pass", own, other, rng).action for _ in range(6000)]
     freq = [actions.count(a) / len(actions) for a in ("left", "straight", "right")]
     np.testing.assert_allclose(freq, probabilities, atol=0.025)
+
+
+def test_opponent_draws_the_action_rng_choice_would_draw():
+    """The action comes from one uniform number, as ``rng.choice(3, p=...)`` makes it: the
+    same seed gives the same action as before the policies were kept per state."""
+    opponent = shipped_artefacts("pos_te")[0].load()
+    rng = np.random.default_rng(3)
+    states = []
+    for _ in range(300):  # reachable states at random turns
+        turn = int(rng.integers(TURNS))
+        paths = [[int(rng.integers(5))] for _seat in range(2)]
+        for path in paths:
+            for _ in range(turn):
+                path.append(next_column(path[-1], int(rng.integers(3))))
+        states.append((OBJECTIVES[int(rng.integers(2))], *paths))
+    for k, (objective, own, other) in enumerate(states * 4):  # each state met again, kept
+        decision = opponent.decide(objective, own, other, np.random.default_rng([k, 7]))
+        p = np.array(decision.probabilities)
+        expected = ("left", "straight", "right")[np.random.default_rng([k, 7]).choice(3, p=p)]
+        assert decision.action == expected, (objective, own, other)
 
 
 @pytest.mark.parametrize(
