@@ -164,8 +164,10 @@ def serve(args: argparse.Namespace) -> int:
     print(f"Experimenter: {base}/admin.html#token={token}{mask}", flush=True)
     print(f"Participants: {base}/?study={study.code}", flush=True)
     # Browsers and bots keep connections open between turns; do not drop them after 5 s idle.
+    # Warnings only, and no access log: below that level it was never shown, yet each answer
+    # still built its line's parts.
     options = {"host": settings.host, "port": settings.port, "log_level": "warning"}
-    options["timeout_keep_alive"] = 30
+    options.update(access_log=False, timeout_keep_alive=30)
     if settings.workers > 1:
         # Each worker builds its own app from the same settings, handed over in the
         # environment; the token is fixed here so that every worker accepts the same one.
