@@ -1,10 +1,12 @@
-"""The app's own time per move, in process: no network, no other participant, no idle gaps.
+"""The app's own time per move, in process: no network, no other participant.
 
 One participant plays blocks of the shipped opponents as fast as the app answers, through raw
 ASGI calls to ``create_app()`` (the whole middleware stack and route, as uvicorn would call it),
 on a SQLite file and on a throwaway PostgreSQL cluster with its durable defaults (loopback
 TCP). What a move costs the app itself, to compare versions step by step; the over-HTTP
 figures are bench_turn_latency's. ``--before REF`` runs commit REF's app too, in the same run.
+``--idle-ms`` also runs it with the event loop asleep that long before each move, as between a
+paced participant's moves: the same work on a process woken from idle.
 Writes results/move_in_process.json and results/move_in_process.md.
 """
 
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import itertools
 import json
 import os
 import platform
@@ -27,6 +30,7 @@ sys.path.insert(0, str(HERE))
 from harness import checkout, tree_cpu_seconds, wait_until_quiet  # noqa: E402
 
 MOVES = 3000
+IDLE_MOVES = 600  # moves of a run with idle gaps (50 ms each: half a minute)
 WARM_UP = 50  # moves left out of the percentiles (first queries, numba, caches)
 PROTOCOL = {
     "name": "bench",
@@ -69,8 +73,9 @@ async def _call(app, method: str, path: str, body=None, token=None):
     return answer["status"], json.loads(answer["body"]) if answer["body"] else None
 
 
-async def _measure(database_url: str, folder: Path, moves: int) -> list[float]:
-    """Seconds per move of one participant after another, until ``moves`` were made."""
+async def _measure(database_url: str, folder: Path, moves: int, idle: float) -> list[float]:
+    """Seconds per move of one participant after another, until ``moves`` were made, the
+    event loop asleep for ``idle`` seconds before each."""
     from server.app import create_app
     from server.settings import Settings
 
@@ -105,6 +110,8 @@ async def _measure(database_url: str, folder: Path, moves: int) -> list[float]:
             game = state["game"]
             move = {"block": game["block"], "round": game["round"]["index"], "turn": game["turn"],
                     "action": ("left", "straight", "right")[k % 3]}  # fmt: skip
+            if idle:
+                await asyncio.sleep(idle)
             start = time.perf_counter()
             status, answer = await _call(app, "POST", "/api/game/moves", move, token)
             times.append(time.perf_counter() - start)
@@ -113,7 +120,38 @@ async def _measure(database_url: str, folder: Path, moves: int) -> list[float]:
     return times
 
 
-def _one(database_url: str | None, cluster_pid: int | None, moves: int) -> dict:
+def machine_after_idle(idle: float = 0.05, repeats: int = 200) -> dict[str, list[float]]:
+    """How much slower plain Python work runs after the process slept ``idle`` seconds:
+    {"compute": [p50 ms back to back, p50 ms after idle], "memory": [...]}. Compute: a loop
+    on one integer; memory: reads spread over ~20 MB of lists, as a request's objects are."""
+    lists = [list(range(100)) for _ in range(20_000)]
+
+    def compute():
+        total = 0
+        for i in range(20_000):
+            total += i * i
+
+    def memory():
+        total = 0
+        for i in range(0, len(lists), 7):
+            total += lists[i][i % 100]
+
+    found = {}
+    for name, work in (("compute", compute), ("memory", memory)):
+        found[name] = []
+        for gap in (0.0, idle):
+            seconds = []
+            for _ in range(repeats):
+                if gap:
+                    time.sleep(gap)
+                start = time.perf_counter()
+                work()
+                seconds.append(time.perf_counter() - start)
+            found[name].append(round(sorted(seconds)[repeats // 2] * 1e3, 3))
+    return found
+
+
+def _one(database_url: str | None, cluster_pid: int | None, moves: int, idle_ms: float) -> dict:
     """Run in the child of one version: its figures as a dict."""
     import numpy as np
 
@@ -121,10 +159,11 @@ def _one(database_url: str | None, cluster_pid: int | None, moves: int) -> dict:
         folder = Path(tmp)
         url = database_url or f"sqlite:///{folder / 'study.sqlite'}"
         db_cpu = tree_cpu_seconds(cluster_pid) if cluster_pid else 0.0
-        seconds = asyncio.run(_measure(url, folder, moves))
+        seconds = asyncio.run(_measure(url, folder, moves, idle_ms / 1e3))
         db_cpu = tree_cpu_seconds(cluster_pid) - db_cpu if cluster_pid else None
     ms = np.array(seconds[WARM_UP:]) * 1e3
     return {
+        "idle_ms": idle_ms,
         "moves": len(ms),
         **{f"p{q}_ms": round(float(np.percentile(ms, q)), 3) for q in (50, 90, 99)},
         "mean_ms": round(float(ms.mean()), 3),
@@ -137,13 +176,15 @@ def main() -> None:
     parser.add_argument("--before", metavar="REF", help="also run commit REF's app, in this run")
     parser.add_argument("--backends", default="sqlite,postgresql")
     parser.add_argument("--moves", type=int, default=MOVES)
+    parser.add_argument("--idle-ms", default="0,50", help="idle gaps to run with (default 0,50)")
+    parser.add_argument("--idle-moves", type=int, default=IDLE_MOVES)
     parser.add_argument(
-        "--child", nargs=3, metavar=("BACKEND", "URL", "PID"), help=argparse.SUPPRESS
+        "--child", nargs=4, metavar=("BACKEND", "URL", "PID", "IDLE"), help=argparse.SUPPRESS
     )
     args = parser.parse_args()
     if args.child:
-        _backend, url, pid = args.child
-        row = _one(None if url == "-" else url, int(pid) or None, args.moves)
+        _backend, url, pid, idle = args.child
+        row = _one(None if url == "-" else url, int(pid) or None, args.moves, float(idle))
         print(json.dumps(row))
         return
     sys.path.insert(0, str(HERE.parent))
@@ -153,21 +194,25 @@ def main() -> None:
     if args.before:
         versions.insert(0, (f"before ({args.before})", checkout(args.before)))
     backends = args.backends.split(",")
+    idles = [float(ms) for ms in args.idle_ms.split(",")]
     cluster = None
     if "postgresql" in backends:
         if binaries() is None:
             sys.exit("PostgreSQL is not installed (make postgres)")
         cluster = PostgresCluster(binaries(), durable=True).start()
     runs = []
+    wait_until_quiet()
+    after_idle = machine_after_idle()
     try:
-        for backend in backends:
+        for backend, idle in itertools.product(backends, idles):
             for version, source in versions:
                 machine = wait_until_quiet()
                 url = cluster.new_database() if backend == "postgresql" else "-"
                 pid = str(cluster.pid) if backend == "postgresql" else "0"
+                moves = args.idle_moves if idle else args.moves
                 child = subprocess.run(
-                    [sys.executable, str(Path(__file__).resolve()), "--moves", str(args.moves),
-                     "--child", backend, url, pid],
+                    [sys.executable, str(Path(__file__).resolve()), "--moves", str(moves),
+                     "--child", backend, url, pid, str(idle)],
                     cwd=source, env={**os.environ, "PYTHONPATH": str(source)},
                     capture_output=True, text=True, check=True,
                 )  # fmt: skip
@@ -182,6 +227,8 @@ def main() -> None:
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, "
         f"Python {platform.python_version()}",
         "moves": args.moves,
+        "idle_moves": args.idle_moves,
+        "machine_after_idle": after_idle,
         "runs": runs,
     }
     out = HERE / "results"
@@ -191,29 +238,39 @@ def main() -> None:
 
 
 def markdown(results: dict) -> str:
+    compute, memory = results["machine_after_idle"].values()
     lines = [
         "# A move's time in the app, in process",
         "",
         f"One participant moving as fast as the app answers, {results['moves']} moves (the first "
         f"{WARM_UP} left out), raw ASGI calls to `create_app()`: the middleware and the route as "
-        "uvicorn calls them, no network, no other participant, no idle time between moves "
-        f"(benchmarks/bench_move_in_process.py, one run). {results['machine']}.",
+        "uvicorn calls them, no network, no other participant "
+        f"(benchmarks/bench_move_in_process.py, one run). {results['machine']}. With an idle "
+        f"gap: the event loop asleep that long before each move ({results['idle_moves']} moves).",
         "",
-        "| back end | version | p50 (ms) | p90 (ms) | p99 (ms) | mean (ms) "
+        "| back end | idle gap (ms) | version | p50 (ms) | p90 (ms) | p99 (ms) | mean (ms) "
         "| database CPU per move (ms) | load avg |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|",
     ]
     for r in results["runs"]:
         db = r["database_cpu_ms_per_move"]
         lines.append(
-            f"| {BACKENDS[r['backend']]} | {r['version']} | {r['p50_ms']} | {r['p90_ms']} | "
+            f"| {BACKENDS[r['backend']]} | {r['idle_ms']:g} | {r['version']} | {r['p50_ms']} | "
+            f"{r['p90_ms']} | "
             f"{r['p99_ms']} | {r['mean_ms']} | {'–' if db is None else db} | "
             f"{r['load_average']:.1f} |"
         )
     lines += [
         "",
-        "Over HTTP the server's time per move is higher (turn_latency.md): a paced request meets "
-        "a cold process, and on PostgreSQL a worker thread and the database's backend are woken.",
+        "The same work after an idle gap takes longer: the process (its caches, the core it "
+        "runs on) has gone cold meanwhile, with nothing else of ours running. That is the "
+        "server time of a paced participant over HTTP (turn_latency.md); on PostgreSQL a "
+        "worker thread and the database's backend are woken too.",
+        "",
+        "The machine does that to any Python work (p50 back to back → after 50 ms asleep): "
+        f"a loop on one integer {compute[0]} → {compute[1]} ms, reads spread over 20 MB of "
+        f"lists {memory[0]} → {memory[1]} ms. What slows is memory: the caches are emptied "
+        "while the process sleeps.",
         "",
     ]
     return "\n".join(lines)
