@@ -150,11 +150,33 @@ def play_block(
             continue
         if shot and turn.endswith("/2/3"):
             shots.take(page, shot)
+        outcome = outcome_shot and turn.endswith("/1/5")
+        if outcome:
+            _note_outcome_shown(page)
         page.keyboard.press(KEYS[k % 3])
         k += 1
-        if outcome_shot and turn.endswith("/1/5"):
-            expect(game).to_have_attribute("data-status", "outcome")
-            shots.take(page, outcome_shot)
+        if outcome:
+            # Shown for the protocol's 0.6 s, which a busy machine can let pass before a
+            # first look: the page notes it, and the picture is taken if still in time.
+            page.wait_for_function("() => window.outcomeShown === true", timeout=5000)
+            if game.get_attribute("data-status") == "outcome":
+                shots.take(page, outcome_shot)
+
+
+def _note_outcome_shown(page: Page) -> None:
+    """From now on, ``window.outcomeShown`` becomes true once the game shows a round's outcome."""
+    page.evaluate(
+        """() => {
+            const game = document.querySelector('#game');
+            window.outcomeShown = false;
+            new MutationObserver((_, observer) => {
+                if (game.dataset.status === 'outcome') {
+                    window.outcomeShown = true;
+                    observer.disconnect();
+                }
+            }).observe(game, {attributes: true, attributeFilter: ['data-status']});
+        }"""
+    )
 
 
 class Shots:
