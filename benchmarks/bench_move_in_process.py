@@ -269,8 +269,9 @@ def markdown(results: dict) -> str:
         "",
         "The machine does that to any Python work (p50 back to back → after 50 ms asleep): "
         f"a loop on one integer {compute[0]} → {compute[1]} ms, reads spread over 20 MB of "
-        f"lists {memory[0]} → {memory[1]} ms. What slows is memory: the caches are emptied "
-        "while the process sleeps.",
+        f"lists {memory[0]} → {memory[1]} ms: the same slowing with none of the server's code, "
+        "so it is the machine's (a virtual one, its cores and caches shared with the host's "
+        "other work).",
         "",
     ]
     return "\n".join(lines)
