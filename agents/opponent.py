@@ -65,10 +65,10 @@ class QTableOpponent:
     """A frozen Q-learning agent, served with ε = 0 (softmax policy, SPEC §2).
 
     Every state's probabilities, TE and cumulative probabilities are worked out when the
-    artefact loads (a few milliseconds, about twice the table's memory): the tables never
-    change, and numpy's calls on one state's three numbers took three quarters of a decision,
-    a tenth of a move's server time. The action is drawn as ``rng.choice(3, p=probabilities)``
-    draws it, from the same one uniform number.
+    artefact loads (some 30 ms more, once per process; about twice the table's memory): the
+    tables never change, and numpy's calls on one state's three numbers took three quarters
+    of a decision, a tenth of a move's server time. The action is drawn as
+    ``rng.choice(3, p=probabilities)`` draws it, from the same one uniform number.
     """
 
     def __init__(self, path: Path):

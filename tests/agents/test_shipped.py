@@ -79,7 +79,7 @@ def test_opponent_samples_from_its_probabilities():
 
 def test_opponent_draws_the_action_rng_choice_would_draw():
     """The action comes from one uniform number, as ``rng.choice(3, p=...)`` makes it: the
-    same seed gives the same action as before the policies were kept per state."""
+    same seed gives the same action as before the policies were worked out at load."""
     opponent = shipped_artefacts("pos_te")[0].load()
     rng = np.random.default_rng(3)
     states = []
@@ -90,7 +90,7 @@ def test_opponent_draws_the_action_rng_choice_would_draw():
             for _ in range(turn):
                 path.append(next_column(path[-1], int(rng.integers(3))))
         states.append((OBJECTIVES[int(rng.integers(2))], *paths))
-    for k, (objective, own, other) in enumerate(states * 4):  # each state met again, kept
+    for k, (objective, own, other) in enumerate(states * 4):  # each state with 4 seeds
         decision = opponent.decide(objective, own, other, np.random.default_rng([k, 7]))
         p = np.array(decision.probabilities)
         expected = ("left", "straight", "right")[np.random.default_rng([k, 7]).choice(3, p=p)]
