@@ -65,7 +65,7 @@ class QTableOpponent:
     """A frozen Q-learning agent, served with ε = 0 (softmax policy, SPEC §2).
 
     Every state's probabilities, TE and cumulative probabilities are worked out when the
-    artefact loads (some 30 ms more, once per process; about twice the table's memory): the
+    artefact loads (about 10 ms more, once per process; about twice the table's memory): the
     tables never change, and numpy's calls on one state's three numbers took three quarters
     of a decision, a tenth of a move's server time. The action is drawn as
     ``rng.choice(3, p=probabilities)`` draws it, from the same one uniform number.
@@ -90,33 +90,42 @@ class QTableOpponent:
         own = self._history.id_of(t, own_path)
         other = self._history.id_of(t, other_path)
         probabilities, te, cdf = self._policies[o][t]
-        below_straight, below_right = cdf[own, other].tolist()
+        below_straight, below_right = cdf[:, own, other].tolist()
         u = rng.random()
         action = ACTIONS[0 if u < below_straight else 1 if u < below_right else 2]
-        return Decision(tuple(probabilities[own, other].tolist()), float(te[own, other]), action)
+        return Decision(tuple(probabilities[:, own, other].tolist()), float(te[own, other]), action)
 
 
 def _policy(table: np.ndarray, histories: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The softmax policy of a turn's table (own history, other's history, action): its
-    probabilities, the TE of each state (:func:`agents.te.transfer_entropy`, the marginal over
-    the ``histories`` reachable other histories) and the first two of the cumulative
-    probabilities ``Generator.choice`` compares its uniform number with."""
-    p = _softmax(table)
-    marginal = _softmax(table.sum(axis=1, keepdims=True) / histories)
-    te = _entropy_bits(marginal) - _entropy_bits(p)
-    cdf = p.cumsum(axis=-1)
-    cdf /= cdf[..., -1:]
-    return p, te, np.ascontiguousarray(cdf[..., :2])
+    """The softmax policy of a turn's table (own history, other's history, action), action
+    first: its probabilities (action, own, other), the TE of each state
+    (:func:`agents.te.transfer_entropy`, the marginal over the ``histories`` reachable other
+    histories) and the first two of the cumulative probabilities ``Generator.choice`` compares
+    its uniform number with (2, own, other).
+
+    With the action first, numpy works along long rows rather than on threes (five times
+    faster), and the sums add the three actions in the order ``e.sum()`` adds one state's, so
+    the results are the per-state ones bit for bit."""
+    marginal = _softmax(np.moveaxis(table.sum(axis=1) / histories, -1, 0))  # (action, own)
+    p = _softmax(np.ascontiguousarray(np.moveaxis(table, -1, 0)))
+    te = _entropy_bits(marginal)[:, None] - _entropy_bits(p)
+    total = p[0] + p[1] + p[2]
+    below_straight = p[0] / total
+    below_right = (p[0] + p[1]) / total
+    return p, te, np.stack([below_straight, below_right])
 
 
 def _softmax(q: np.ndarray) -> np.ndarray:
-    e = np.exp(q - q.max(axis=-1, keepdims=True))
-    return e / e.sum(axis=-1, keepdims=True)
+    """Softmax over the first axis (the three actions)."""
+    e = np.exp(q - np.maximum(np.maximum(q[0], q[1]), q[2]))
+    return e / (e[0] + e[1] + e[2])
 
 
 def _entropy_bits(p: np.ndarray) -> np.ndarray:
+    """Entropy in bits over the first axis, as :func:`agents.te.entropy_bits` adds it up."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        return -np.where(p > 0.0, p * np.log2(p), 0.0).sum(axis=-1)
+        terms = np.where(p > 0.0, p * np.log2(p), 0.0)
+    return -(terms[0] + terms[1] + terms[2])
 
 
 @dataclass(frozen=True)
