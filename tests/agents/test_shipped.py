@@ -67,6 +67,28 @@ def test_opponent_decision_is_the_softmax_policy_of_its_table():
     assert decision.action in ("left", "straight", "right")
 
 
+def test_opponent_policies_worked_out_at_load_are_each_states_softmax_and_te():
+    """The whole-table policies equal the per-state softmax and TE of agents.te, every
+    state of a turn's table (the table worked out at load has its own axis order)."""
+    info = shipped_artefacts("neg_te")[0]
+    opponent = info.load()
+    q, meta = load_artefact(info.path)
+    lay = layout(meta["history"])
+    for o, t in ((0, 2), (1, 3)):
+        block = lay.block(q, o, t)
+        marginal = block.sum(axis=1) / lay.history.sizes[t]
+        probabilities, te, cdf = opponent._policies[o][t]
+        for own in range(block.shape[0]):
+            for other in range(block.shape[1]):
+                row = block[own, other]
+                p = softmax(row)
+                np.testing.assert_allclose(probabilities[:, own, other], p, rtol=1e-12)
+                expected_te, _, _ = transfer_entropy(row, marginal[own])
+                assert te[own, other] == pytest.approx(expected_te, rel=1e-12, abs=1e-15)
+                np.testing.assert_allclose(cdf[:, own, other], (p.cumsum() / p.sum())[:2],
+                                           rtol=1e-12)  # fmt: skip
+
+
 def test_opponent_samples_from_its_probabilities():
     opponent = shipped_artefacts("non_te")[0].load()
     own, other = (0, 1), (4, 3)
