@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import asyncio
 import sqlite3
 import subprocess
 import sys
+import threading
 import time
 
 from fastapi.testclient import TestClient
 from sqlalchemy import literal, select
 
+from server import db
 from server.app import create_app
 from server.db import MIGRATIONS, Checkpointer, WriterTurns, make_engine
 from server.deps import get_now
@@ -110,8 +113,6 @@ def test_a_postgresql_connection_lost_while_idle_in_the_pool_is_replaced(postgre
     idle timeout meanwhile costs no request an error."""
     import psycopg
 
-    from server import db
-
     monkeypatch.setattr(db, "IDLE_PING_SECONDS", 0.0)
     engine = make_engine(postgres.new_database())
     with engine.connect() as connection:
@@ -127,11 +128,6 @@ def test_a_postgresql_connection_lost_while_idle_in_the_pool_is_replaced(postgre
 def test_postgresql_work_runs_at_most_game_threads_at_once(postgres):
     """The routes' work on PostgreSQL goes to the thread pool, but no more of it at once than
     GAME_THREADS: the rest waits its turn, and every piece of work still gets done."""
-    import asyncio
-    import threading
-
-    from server import db
-
     engine = make_engine(postgres.new_database())
     sessions = db.Sessions(engine)
     lock, running, most = threading.Lock(), [0], [0]
