@@ -1,6 +1,8 @@
-"""The whole OpenAPI fuzzed with schemathesis, on a real SQLite file and on PostgreSQL: whatever
-arrives (data that fits the schema and data that breaks it), no 5xx, and every answer matches
-the schema, status codes and content type the API documents.
+"""The whole OpenAPI fuzzed with schemathesis: whatever arrives (data that fits the schema and
+data that breaks it), no 5xx, and every answer matches the schema, status codes and content type
+the API documents. ``test_fuzz_sqlite`` runs it on a real SQLite file, ``test_fuzz_postgresql``
+on PostgreSQL: two files, so that ``make test``'s processes (``--dist loadfile``) run them side
+by side; together they were the suite's longest file (107 s and 65 s).
 
 Requests carry a real participant's token on the participant routes and the admin token on the
 experimenter's, so the fuzz reaches past authentication; the study's code is the real one too.
@@ -10,7 +12,6 @@ from __future__ import annotations
 
 import itertools
 
-import pytest
 import schemathesis
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
@@ -61,20 +62,15 @@ EXPLICIT = [  # (method, path, who: participant / admin / header, path parameter
 ]  # fmt: skip
 
 
-@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
-def fuzzed(request, tmp_path_factory):
-    folder = tmp_path_factory.mktemp("fuzz")
-    if request.param == "postgresql":
-        url = request.getfixturevalue("postgres").new_database()
-    else:
-        url = f"sqlite:///{folder / 'fuzz.sqlite'}"
+def fuzzed_study(url: str, folder):
+    """(app, study code, a playing participant's token) on the database at ``url``."""
     app = create_app(Settings(database_url=url, admin_token=ADMIN_TOKEN))
     with TestClient(app) as client:
         code = create_study(client, protocol_content(folder / "protocol"))
         player = Player(client, code)
         player.to_play()
         player.start()
-    return app, code, player.token, EXAMPLES[request.param]
+    return app, code, player.token
 
 
 def operations(app):
@@ -82,9 +78,8 @@ def operations(app):
     return [result.ok() for result in schema.get_all_operations()]
 
 
-@pytest.mark.slow
-def test_no_input_breaks_the_api(fuzzed):
-    app, code, token, examples = fuzzed
+def no_input_breaks_the_api(app, code: str, token: str, examples: int) -> None:
+    """Fuzz every operation ``examples`` times per generation mode, then send :data:`EXPLICIT`."""
     ops = operations(app)
     assert len(ops) >= 15
     for op, mode in itertools.product(ops, GenerationMode):
