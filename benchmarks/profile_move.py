@@ -6,8 +6,12 @@ meanwhile ``py-spy record`` samples the server's Python stacks (``--format raw``
 is put in the part of the work its innermost recognised frame belongs to (HTTP and ASGI,
 dependency resolution, pydantic, SQLAlchemy, SQLite's statements and fetches, the commit, the
 opponent's decision, JSON, our own code, the checkpoint thread). ``--before REF`` profiles
-commit REF's server too, in the same run. Needs py-spy (``.venv/bin/pip install -e '.[profile]'``;
-not part of ``make test``).
+commit REF's server too, in the same run. ``--backend postgresql`` serves from a throwaway
+durable PostgreSQL cluster (tests/postgres.py) instead, where the game's work runs in the thread
+pool, and writes profile_move_postgresql.*. There py-spy samples only the thread that holds the
+GIL (``--gil``): the Python work, without the game threads' waits for PostgreSQL's answers
+(inside psycopg, which py-spy counts as busy). ``--raw FILE`` keeps py-spy's stacks.
+Needs py-spy (``.venv/bin/pip install -e '.[profile]'``; not part of ``make test``).
 
 Writes results/profile_move.json and results/profile_move.md.
 """
@@ -37,6 +41,7 @@ from agents.participants import Timing  # noqa: E402
 from bots import sim_study  # noqa: E402
 from bots.driver import Simulation, policy_named, simulate  # noqa: E402
 from bots.local import LocalServer  # noqa: E402
+from tests.postgres import PostgresCluster, binaries  # noqa: E402
 
 PARTICIPANTS = 32
 SECONDS = 20
@@ -46,6 +51,9 @@ EAGER = replace(policy_named("non_te_one"), timing=Timing(timeout_share=0.0))
 #: (part, test on one frame "function (file:line)"), innermost first wins; order matters.
 PARTS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("commit (SQLite's COMMIT, the WAL write)", ("do_commit", "_commit_impl")),
+    # PostgreSQL's driver: its Python and C parts, under any of ours.
+    ("psycopg (PostgreSQL's driver: send, wait, parse)",
+     ("(psycopg/", "(psycopg_c", "(psycopg_binary")),
     # Through Core the driver's calls sit under do_execute; on the move's own path
     # (server.rows.Statement, the BEGIN hook) under ours: py-spy gives C time to its caller.
     ("SQL statements in SQLite (execute, fetch)",
@@ -58,6 +66,9 @@ PARTS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("SQLAlchemy (compile, execute, rows)", ("(sqlalchemy/",)),
     ("dependency resolution (FastAPI)", ("solve_dependencies", "(fastapi/dependencies")),
     ("our code (server/: routes, the turn state machine, rows)", ("(server/",)),
+    # The hand-over of PostgreSQL's work to the thread pool and back (anyio, the worker loop).
+    ("thread pool hand-over (anyio, threading)", ("(anyio/", "(threading.py", "(queue.py",
+                                                   "(concurrent/")),
     ("HTTP and ASGI (uvicorn, starlette, fastapi)", ("(uvicorn/", "(h11/", "httptools",
                                                      "(starlette/", "(fastapi/")),
 )  # fmt: skip
@@ -85,9 +96,9 @@ def parse_raw(text: str) -> Counter:
     return parts
 
 
-def profile(folder: Path, source: Path | None, py_spy: str) -> dict:
+def profile(folder: Path, source: Path | None, py_spy: str, url: str | None, raw_copy) -> dict:
     protocol = sim_study.sim_protocol(10, practice=0, turn_seconds=30.0)
-    with LocalServer(folder, protocol, None, 1, source) as server:
+    with LocalServer(folder, protocol, url, 1, source) as server:
         sim = Simulation(
             server.base_url, server.study, 10 * PARTICIPANTS, EAGER, concurrency=PARTICIPANTS,
             seed=1, time_scale=0.0, admin_token=server.admin_token, processes=2,
@@ -96,6 +107,7 @@ def profile(folder: Path, source: Path | None, py_spy: str) -> dict:
         raw = folder / "profile.txt"
         command = [py_spy, "record", "--pid", str(server.pid), "--duration", str(SECONDS)]
         command += ["--rate", str(RATE), "--format", "raw", "--nonblocking", "-o", str(raw)]
+        command += ["--gil"] if url else []
         spy: dict = {}
 
         def record() -> None:
@@ -109,6 +121,8 @@ def profile(folder: Path, source: Path | None, py_spy: str) -> dict:
         if spy["run"].returncode != 0 or not raw.exists():
             sys.exit(f"py-spy failed: {spy['run'].stderr.strip()}")
         parts = parse_raw(raw.read_text())
+        if raw_copy:
+            shutil.copy(raw, raw_copy)
     summary = tally.summary()
     busy = sum(parts.values())
     return {
@@ -122,14 +136,22 @@ def profile(folder: Path, source: Path | None, py_spy: str) -> dict:
 
 def markdown(out: dict) -> str:
     versions = list(out["runs"])
+    backend = out.get("backend", "sqlite")
+    database = "durable PostgreSQL" if backend == "postgresql" else "SQLite"
     lines = [
-        "# Where a move's server time goes",
+        f"# Where a move's server time goes ({database})",
         "",
-        f"py-spy, {RATE} samples/s for {SECONDS} s of a `corridor serve` process (SQLite, one "
+        f"py-spy, {RATE} samples/s for {SECONDS} s of a `corridor serve` process ({database}, one "
         f"worker) while {PARTICIPANTS} simulated participants play as fast as it answers "
         "(`benchmarks/profile_move.py`, one run). A sample counts for the innermost frame that "
         "names a part (py-spy leaves out samples where every thread waits); the opponent's "
-        "part includes its numpy calls.",
+        "part includes its numpy calls."
+        + (
+            " Only the thread holding the GIL is sampled (`--gil`): the game's work runs in "
+            "eight threads, whose waits for PostgreSQL's answers py-spy would count as busy."
+            if backend == "postgresql"
+            else ""
+        ),
         "",
         f"Machine: {os.cpu_count()} CPUs; load average before: {out['load_average']:.2f}.",
         "",
@@ -150,13 +172,32 @@ def markdown(out: dict) -> str:
         )
         + " |"
     )
+    runs = out["runs"].values()
+    held = "the GIL held" if backend == "postgresql" else "a thread at work"
+    lines.append(
+        f"| *samples with {held}, share of the run's* | "
+        + " | ".join(f"{r['samples'] / (SECONDS * RATE):.0%}" for r in runs)
+        + " |"
+    )
+    lines.append(
+        "| *moves per second* | "
+        + " | ".join(f"{r['turns_per_second']:.0f}" for r in runs if r["turns_per_second"])
+        + " |"
+    )
     return "\n".join(lines) + "\n"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--before", metavar="REF", help="also profile commit REF, in this run")
+    parser.add_argument("--backend", choices=("sqlite", "postgresql"), default="sqlite")
+    parser.add_argument("--raw", metavar="FILE", help="keep py-spy's stacks (the last version's)")
     args = parser.parse_args()
+    cluster = None
+    if args.backend == "postgresql":
+        if binaries() is None:
+            sys.exit("PostgreSQL is not installed (make postgres)")
+        cluster = PostgresCluster(binaries(), durable=True).start()
     py_spy = shutil.which("py-spy") or str(Path(sys.executable).parent / "py-spy")
     if not Path(py_spy).exists():
         sys.exit("py-spy is not installed: .venv/bin/pip install -e '.[profile]'")
@@ -165,13 +206,19 @@ def main() -> None:
         versions.insert(0, (f"before ({args.before})", checkout(args.before)))
     machine = wait_until_quiet()
     runs = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for k, (version, source) in enumerate(versions):
-            runs[version] = profile(Path(tmp) / f"run-{k}", source, py_spy)
-            print(version, json.dumps(runs[version]["share_of_busy"], indent=1), flush=True)
-    out = {"load_average": machine["load_average"], "runs": runs}
-    (HERE / "results" / "profile_move.json").write_text(json.dumps(out, indent=2) + "\n")
-    (HERE / "results" / "profile_move.md").write_text(markdown(out))
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            for k, (version, source) in enumerate(versions):
+                url = cluster.new_database() if cluster else None
+                runs[version] = profile(Path(tmp) / f"run-{k}", source, py_spy, url, args.raw)
+                print(version, json.dumps(runs[version]["share_of_busy"], indent=1), flush=True)
+    finally:
+        if cluster:
+            cluster.stop()
+    out = {"backend": args.backend, "load_average": machine["load_average"], "runs": runs}
+    name = "profile_move" + ("_postgresql" if cluster else "")
+    (HERE / "results" / f"{name}.json").write_text(json.dumps(out, indent=2) + "\n")
+    (HERE / "results" / f"{name}.md").write_text(markdown(out))
     print(markdown(out))
 
 
