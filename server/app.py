@@ -21,6 +21,7 @@ from server.opponents import OpponentPool
 from server.routers import admin, exports, game, participants
 from server.schemas import Message
 from server.security import SecurityMiddleware
+from server.services import studies
 from server.services.progress import Recent
 from server.services.restarts import HEARTBEAT_SECONDS, beat, reopen_interrupted_turns
 from server.settings import Settings, get_settings
@@ -85,8 +86,11 @@ async def _heartbeat(app: FastAPI):
 @asynccontextmanager
 async def _lifespan(app: FastAPI):
     """While serving: SQLite's log checkpointed apart from the requests (server.db.Checkpointer),
-    and the heartbeat of a server that ``corridor serve`` started."""
+    the opponents of the studies in use loaded in the background, and the heartbeat of a
+    server that ``corridor serve`` started."""
     engine = app.state.engine
+    if app.state.pool.preloads:
+        app.state.pool.preload(await app.state.sessions.run(studies.artefacts_in_use))
     checkpointer = None
     if engine.dialect.name == "sqlite" and engine.url.database not in (None, "", ":memory:"):
         checkpointer = Checkpointer(engine.url.database)
@@ -114,7 +118,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.sessions = Sessions(
         app.state.engine, make_engine(settings.database_url, read_only=True)
     )
-    app.state.pool = OpponentPool()
+    # A server that ``corridor serve`` started loads its studies' opponents before their first
+    # moves; an app in a test loads each on first use (most never play against one).
+    app.state.pool = OpponentPool(preloads=settings.start_id is not None)
     app.state.jobs = Jobs()
     app.state.recent = Recent()
     app.state.admin_token = settings.admin_token or secrets.token_urlsafe(18)

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import logging
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from agents.opponent import MANIFEST, Opponent, QTableOpponent, RandomOpponent, shipped_artefacts
 from server.errors import ServiceError
 
 PRACTICE = "random"  # the practice opponent's "hash" and type
+
+log = logging.getLogger("corridor")
 
 
 class OpponentUnavailable(ServiceError):
@@ -33,9 +36,37 @@ class OpponentPool:
     artefact is found again through the manifest by its hash.
     """
 
-    def __init__(self):
+    def __init__(self, preloads: bool = True):
         self._loaded: dict[str, Opponent] = {PRACTICE: RandomOpponent()}
         self._lock = threading.Lock()
+        self.preloads = preloads
+
+    def __contains__(self, sha256: str) -> bool:
+        """Whether artefact ``sha256`` is loaded."""
+        return sha256 in self._loaded
+
+    def preload(self, artefacts: Iterable[tuple[str, str | None]]) -> threading.Thread | None:
+        """Load the artefacts (sha256, path) not loaded yet, in a thread of their own.
+
+        Otherwise the first move against each waits for its load (some 25 ms: the policy
+        tables are worked out then), and on SQLite every request behind it on the event loop
+        waits too. An artefact that cannot be loaded is left for its first use to report. A
+        pool made with ``preloads=False`` (the app in tests) leaves them all to their first use.
+        """
+        if not self.preloads:
+            return None
+        wanted = [(sha256, path) for sha256, path in artefacts if sha256 not in self._loaded]
+
+        def load() -> None:
+            for sha256, path in wanted:
+                try:
+                    self.get(sha256, lambda path=path: path)
+                except (OpponentUnavailable, OSError, ValueError) as error:
+                    log.warning("opponent %s not preloaded: %s", sha256, error)
+
+        thread = threading.Thread(target=load, name="opponent-preload", daemon=True)
+        thread.start()
+        return thread
 
     def get(self, sha256: str, locate: Callable[[], str | Path | None]) -> Opponent:
         """The opponent of artefact ``sha256``; ``locate()`` gives its file the first time."""

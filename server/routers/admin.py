@@ -67,10 +67,14 @@ def list_studies(request: Request, db: DatabaseDep):
 
 
 @router.post("/studies", response_model=schemas.StudyAdmin, status_code=201)
-def create_study(request: Request, body: schemas.StudyCreate, db: DatabaseDep, now: NowDep):
+def create_study(
+    request: Request, body: schemas.StudyCreate, db: DatabaseDep, now: NowDep, pool: PoolDep
+):
     loaded = _loaded(body.protocol)
     with db() as session:
-        return _study_admin(request, studies.create_study(session, loaded, now))
+        study = studies.create_study(session, loaded, now)
+        pool.preload(studies.opponent_artefacts(study))
+        return _study_admin(request, study)
 
 
 @router.post("/previews", response_model=schemas.StudyAdmin, status_code=201)

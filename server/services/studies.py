@@ -46,6 +46,18 @@ def create_study(
     return study
 
 
+def opponent_artefacts(study: Study) -> list[tuple[str, str | None]]:
+    """The (sha256, path) of every artefact the study's participants may be given."""
+    return [(e["sha256"], e.get("path")) for entries in study.artefacts.values() for e in entries]
+
+
+def artefacts_in_use(session: Session) -> list[tuple[str, str | None]]:
+    """The artefacts of the studies not closed (open or paused; not previews): those that
+    the coming moves are likely to need."""
+    in_use = select(Study).where(Study.status != "closed", Study.preview.is_(False))
+    return [found for study in session.scalars(in_use) for found in opponent_artefacts(study)]
+
+
 def study_by_code(session: Session, code: str) -> Study:
     # PostgreSQL refuses a NUL character in any query text; no code holds one.
     study = None if "\x00" in code else session.scalar(select(Study).where(Study.code == code))
