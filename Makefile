@@ -41,9 +41,10 @@ postgres:
 		{ apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql; }
 
 # One pytest process per core (at most 4), each test file whole in one of them: a file's module
-# fixtures are built once, and most tests wait on real clocks, servers and browsers.
+# fixtures are built once, and most tests wait on real clocks, servers and browsers. The files
+# go out in the order tests/conftest.py gives them: those with slow tests first.
 test: drl browser postgres
-	$(PY) -m pytest -n auto --maxprocesses 4 --dist loadfile
+	$(PY) -m pytest -n auto --maxprocesses 4 --dist loadfile --no-loadscope-reorder
 
 lint: install
 	$(VENV)/bin/ruff check .

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +55,25 @@ def artefact_dir(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("artefacts")
     make_artefacts(folder)
     return folder
+
+
+def run_on_own_loop(coroutine):
+    """``asyncio.run`` in a thread of its own: Playwright's sync API (a browser test earlier in
+    the same process) leaves an event loop running in the main thread for the session."""
+    with ThreadPoolExecutor(1) as pool:
+        return pool.submit(asyncio.run, coroutine).result()
+
+
+def pytest_collection_modifyitems(config, items):
+    """The files holding a slow test first, the rest in collection order.
+
+    ``make test`` hands whole files to its processes in this order (``--dist loadfile
+    --no-loadscope-reorder``), two ahead per process. By default xdist hands out the files with
+    the most tests first, so the single long fuzz tests came last, both to one process, and the
+    other one idled some 80 s at the end.
+    """
+    slow = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow)  # a stable sort: the order within stays
 
 
 def pytest_addoption(parser):

@@ -159,6 +159,7 @@ def test_unknown_study_is_named(server, capsys):
     assert "no study 'nope'" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_sim_study_small_runs_both_variants_beside_the_paper(tmp_path):
     result = sim_study.run(participants=6, rounds=8, workdir=tmp_path)
     assert [v.name for v in result.variants] == ["matched", "one agent"]

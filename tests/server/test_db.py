@@ -17,7 +17,7 @@ from server.app import create_app
 from server.db import MIGRATIONS, Checkpointer, WriterTurns, make_engine
 from server.deps import get_now
 from server.settings import Settings
-from tests.conftest import ADMIN_TOKEN
+from tests.conftest import ADMIN_TOKEN, run_on_own_loop
 from tests.server.conftest import Player
 
 
@@ -144,7 +144,7 @@ def test_postgresql_work_runs_at_most_game_threads_at_once(postgres):
     async def many():
         return await asyncio.gather(*(sessions.run_core(work) for _ in range(3 * db.GAME_THREADS)))
 
-    assert asyncio.run(many()) == [1] * (3 * db.GAME_THREADS)
+    assert run_on_own_loop(many()) == [1] * (3 * db.GAME_THREADS)
     assert most[0] == db.GAME_THREADS
-    assert asyncio.run(many()) == [1] * (3 * db.GAME_THREADS)  # a second event loop of its own
+    assert run_on_own_loop(many()) == [1] * (3 * db.GAME_THREADS)  # a second event loop of its own
     engine.dispose()

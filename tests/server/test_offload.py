@@ -3,14 +3,13 @@ when the client goes away, and run below the server's priority."""
 
 from __future__ import annotations
 
-import asyncio
 import os
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
 from server.offload import NICENESS, JobFailed, Jobs
+from tests.conftest import run_on_own_loop as run
 
 
 def write_lines(out, count: int) -> None:
@@ -32,12 +31,6 @@ def report_and_wait(out) -> None:
 
 async def collect(stream) -> bytes:
     return b"".join([chunk async for chunk in stream])
-
-
-def run(coroutine):
-    """On an event loop of its own thread (a browser test may have left one in this thread)."""
-    with ThreadPoolExecutor(1) as pool:
-        return pool.submit(asyncio.run, coroutine).result()
 
 
 def test_a_job_is_streamed_back_whole():

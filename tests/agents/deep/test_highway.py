@@ -51,6 +51,7 @@ def corridor(*args) -> int:
         return stop.code
 
 
+@pytest.mark.slow
 def test_reproduce_highway_trains_evaluates_writes_and_resumes(tmp_path, capsys):
     # 210 steps: past the first updates (learning starts at step 200), on the real task.
     args = ["reproduce", "highway", "--out", str(tmp_path), "--d", "-2,2", "--seeds", "1",
