@@ -45,7 +45,7 @@ class OpponentPool:
         """Whether artefact ``sha256`` is loaded."""
         return sha256 in self._loaded
 
-    def preload(self, artefacts: Iterable[tuple[str, str | None]]) -> threading.Thread | None:
+    def preload(self, artefacts: Iterable[tuple[str, str | None]]) -> None:
         """Load the artefacts (sha256, path) not loaded yet, in a thread of their own.
 
         Otherwise the first move against each waits for its load (some 25 ms: the policy
@@ -54,19 +54,17 @@ class OpponentPool:
         pool made with ``preloads=False`` (the app in tests) leaves them all to their first use.
         """
         if not self.preloads:
-            return None
-        wanted = [(sha256, path) for sha256, path in artefacts if sha256 not in self._loaded]
+            return
+        wanted = [(sha256, path) for sha256, path in artefacts if sha256 not in self]
 
         def load() -> None:
             for sha256, path in wanted:
                 try:
                     self.get(sha256, lambda path=path: path)
-                except (OpponentUnavailable, OSError, ValueError) as error:
+                except Exception as error:  # whatever it is, the first move against it reports it
                     log.warning("opponent %s not preloaded: %s", sha256, error)
 
-        thread = threading.Thread(target=load, name="opponent-preload", daemon=True)
-        thread.start()
-        return thread
+        threading.Thread(target=load, name="opponent-preload", daemon=True).start()
 
     def get(self, sha256: str, locate: Callable[[], str | Path | None]) -> Opponent:
         """The opponent of artefact ``sha256``; ``locate()`` gives its file the first time."""

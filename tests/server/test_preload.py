@@ -7,7 +7,9 @@ import time
 
 from fastapi.testclient import TestClient
 
+from agents.qtable import sha256_of
 from server.app import create_app
+from server.opponents import OpponentPool
 from server.settings import Settings
 from tests.conftest import ADMIN_TOKEN
 from tests.server.conftest import ADMIN, create_study, protocol_content
@@ -73,3 +75,11 @@ def test_a_start_loads_the_opponents_of_the_studies_not_closed(tmp_path):
         assert loaded_soon(app.state.pool, wanted)
         time.sleep(0.2)  # the thread had nothing else to load
         assert not any(h in app.state.pool for h in not_wanted)
+
+
+def test_an_artefact_that_cannot_be_loaded_leaves_the_others_to_load(artefact_dir):
+    pool = OpponentPool()
+    good = artefact_dir / "non_te-0.npz"
+    pool.preload([("0" * 64, str(artefact_dir / "gone.npz")), (sha256_of(good), str(good))])
+    assert loaded_soon(pool, {sha256_of(good)})
+    assert "0" * 64 not in pool
