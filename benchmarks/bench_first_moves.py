@@ -26,7 +26,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import checkout, wait_until_quiet  # noqa: E402
+from harness import served_versions, wait_until_quiet  # noqa: E402
 
 from agents.participants import Timing  # noqa: E402
 from bots import sim_study  # noqa: E402
@@ -98,9 +98,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--before", metavar="REF", help="also serve commit REF, in this run")
     args = parser.parse_args()
-    versions: list[tuple[str, Path | None]] = [("after", None)]
-    if args.before:
-        versions.insert(0, (f"before ({args.before})", checkout(args.before)))
+    versions = served_versions(args.before)
     machine = wait_until_quiet()
     runs = {}
     with tempfile.TemporaryDirectory() as tmp:

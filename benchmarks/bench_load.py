@@ -26,7 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from harness import BUSY_LIMIT, checkout, wait_until_quiet
+from harness import BUSY_LIMIT, served_versions, wait_until_quiet
 
 from bots.check import check_export, read_csv
 from bots.driver import Simulation, policy_named, simulate
@@ -158,9 +158,7 @@ def main() -> None:
     levels = [int(c) for c in args.concurrency.split(",")]
     if args.seconds <= 0 or args.seconds > 600 or any(not 1 <= c <= 1000 for c in levels):
         parser.error("--seconds must be in (0, 600] and each level in 1..1000")
-    versions = [("after", None)]
-    if args.before:
-        versions.insert(0, (f"before ({args.before})", checkout(args.before)))
+    versions = served_versions(args.before)
     result = {
         "measured_at": datetime.now(UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()} x{os.cpu_count()}, Python {platform.python_version()}",

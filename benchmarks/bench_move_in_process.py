@@ -27,7 +27,7 @@ from pathlib import Path
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
-from harness import checkout, tree_cpu_seconds, wait_until_quiet  # noqa: E402
+from harness import served_versions, tree_cpu_seconds, wait_until_quiet  # noqa: E402
 
 MOVES = 3000
 IDLE_MOVES = 600  # moves of a run with idle gaps (50 ms each: half a minute)
@@ -190,9 +190,7 @@ def main() -> None:
     sys.path.insert(0, str(HERE.parent))
     from tests.postgres import PostgresCluster, binaries
 
-    versions = [("after", HERE.parent)]
-    if args.before:
-        versions.insert(0, (f"before ({args.before})", checkout(args.before)))
+    versions = served_versions(args.before, HERE.parent)
     backends = args.backends.split(",")
     idles = [float(ms) for ms in args.idle_ms.split(",")]
     cluster = None

@@ -29,7 +29,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import BUSY_LIMIT, checkout, tree_cpu_seconds, wait_until_quiet  # noqa: E402
+from harness import BUSY_LIMIT, served_versions, tree_cpu_seconds, wait_until_quiet  # noqa: E402
 
 from agents.participants import Timing  # noqa: E402
 from bots import sim_study  # noqa: E402
@@ -75,9 +75,7 @@ def main() -> None:
     bin_dir = binaries()
     if bin_dir is None:
         sys.exit("PostgreSQL is not installed (make postgres)")
-    versions = [("after", None)]
-    if args.before:
-        versions.insert(0, (f"before ({args.before})", checkout(args.before)))
+    versions = served_versions(args.before)
     cluster = PostgresCluster(bin_dir, durable=True).start()
     results = []
     try:

@@ -31,7 +31,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import BUSY_LIMIT, checkout, wait_until_quiet  # noqa: E402
+from harness import BUSY_LIMIT, served_versions, wait_until_quiet  # noqa: E402
 
 from bots.driver import Api, Tally, client_session, run_loop  # noqa: E402
 from bots.local import LocalServer  # noqa: E402
@@ -111,9 +111,7 @@ def main() -> None:
     parser.add_argument("--before", metavar="REF", help="also serve commit REF, in this run")
     parser.add_argument("--backends", default="sqlite,postgresql,postgresql-async")
     args = parser.parse_args()
-    versions = [("after", None)]
-    if args.before:
-        versions.insert(0, (f"before ({args.before})", checkout(args.before)))
+    versions = served_versions(args.before)
     backends = args.backends.split(",")
     cluster = None
     if any(b.startswith("postgresql") for b in backends):

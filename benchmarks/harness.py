@@ -94,3 +94,12 @@ def checkout(ref: str) -> Path:
     with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
         tar.extractall(folder, filter="data")
     return folder
+
+
+def served_versions(before: str | None, after: Path | None = None) -> list[tuple[str, Path | None]]:
+    """The versions a benchmark serves, in order: commit ``before`` (checked out), if given,
+    then this working tree (``after``: its folder, where a script needs one)."""
+    found: list[tuple[str, Path | None]] = [("after", after)]
+    if before:
+        found.insert(0, (f"before ({before})", checkout(before)))
+    return found

@@ -35,7 +35,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import checkout, wait_until_quiet  # noqa: E402
+from harness import served_versions, wait_until_quiet  # noqa: E402
 
 from agents.participants import Timing  # noqa: E402
 from bots import sim_study  # noqa: E402
@@ -181,7 +181,7 @@ def markdown(out: dict) -> str:
     )
     lines.append(
         "| *moves per second* | "
-        + " | ".join(f"{r['turns_per_second']:.0f}" for r in runs if r["turns_per_second"])
+        + " | ".join(f"{r['turns_per_second']:.0f}" if r["turns_per_second"] else "–" for r in runs)
         + " |"
     )
     return "\n".join(lines) + "\n"
@@ -193,20 +193,18 @@ def main() -> None:
     parser.add_argument("--backend", choices=("sqlite", "postgresql"), default="sqlite")
     parser.add_argument("--raw", metavar="FILE", help="keep py-spy's stacks (the last version's)")
     args = parser.parse_args()
-    cluster = None
-    if args.backend == "postgresql":
-        if binaries() is None:
-            sys.exit("PostgreSQL is not installed (make postgres)")
-        cluster = PostgresCluster(binaries(), durable=True).start()
     py_spy = shutil.which("py-spy") or str(Path(sys.executable).parent / "py-spy")
     if not Path(py_spy).exists():
         sys.exit("py-spy is not installed: .venv/bin/pip install -e '.[profile]'")
-    versions: list[tuple[str, Path | None]] = [("after", None)]
-    if args.before:
-        versions.insert(0, (f"before ({args.before})", checkout(args.before)))
+    if args.backend == "postgresql" and binaries() is None:
+        sys.exit("PostgreSQL is not installed (make postgres)")
+    versions = served_versions(args.before)
     machine = wait_until_quiet()
     runs = {}
+    cluster = None
     try:
+        if args.backend == "postgresql":
+            cluster = PostgresCluster(binaries(), durable=True).start()
         with tempfile.TemporaryDirectory() as tmp:
             for k, (version, source) in enumerate(versions):
                 url = cluster.new_database() if cluster else None
@@ -216,7 +214,7 @@ def main() -> None:
         if cluster:
             cluster.stop()
     out = {"backend": args.backend, "load_average": machine["load_average"], "runs": runs}
-    name = "profile_move" + ("_postgresql" if cluster else "")
+    name = "profile_move" + ("_postgresql" if args.backend == "postgresql" else "")
     (HERE / "results" / f"{name}.json").write_text(json.dumps(out, indent=2) + "\n")
     (HERE / "results" / f"{name}.md").write_text(markdown(out))
     print(markdown(out))
