@@ -26,7 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from harness import BUSY_LIMIT, served_versions, wait_until_quiet
+from harness import BUSY_LIMIT, CpuSampler, served_versions, wait_until_quiet
 
 from bots.check import check_export, read_csv
 from bots.driver import Simulation, policy_named, simulate
@@ -67,7 +67,8 @@ def run_level(args, concurrency: int, version: str, source: Path | None) -> dict
                 arrival_seconds=args.arrival_seconds,
                 processes=args.processes,
             )
-            records, tally = simulate(sim)
+            with CpuSampler(server.pid) as server_cpu:
+                records, tally = simulate(sim)
             check = check_export(
                 records, read_csv(server.export("rounds")), read_csv(server.export("turns"))
             )
@@ -82,6 +83,8 @@ def run_level(args, concurrency: int, version: str, source: Path | None) -> dict
         "turn_latency_ms": summary["turn_latency_ms"],
         "server_time_ms": summary["server_time_ms"],
         "client_cpu_share": summary["client_cpu_share"],
+        "server_cores": server_cpu.cores,
+        "busiest_worker_second": server_cpu.busiest,
         "timeouts": summary["timeouts"],
         "refused_late": summary["refused_late"],
         "errors": summary["errors"],
@@ -107,9 +110,9 @@ def markdown(result: dict) -> str:
         "",
         "| version | participants | moves/s | requests/s | p50 (ms) | p95 (ms) | p99 (ms) "
         "| server p50 | server p95 | server p99 | timeouts (refused late) | errors "
-        "| lost / duplicated turns | turns checked | bots' CPU | load avg before "
-        "| others' CPU before |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| lost / duplicated turns | turns checked | server's CPU (cores) "
+        "| busiest worker-second | bots' CPU | load avg before | others' CPU before |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result["levels"]:
         q, server = r["turn_latency_ms"], r["server_time_ms"]
@@ -119,6 +122,7 @@ def markdown(result: dict) -> str:
             f"{q['p99']:.1f} | {server['p50']:.2f} | {server['p95']:.2f} | "
             f"{server['p99']:.2f} | {r['timeouts']} ({r['refused_late']}) | {r['errors']} | "
             f"{r['lost_turns']} / {r['duplicated_turns']} | {r['turns_checked']} | "
+            f"{_cores(r, 'server_cores')} | {_cores(r, 'busiest_worker_second')} | "
             f"{r['client_cpu_share']:.0%} | {r['machine_load_average']:.1f} | "
             f"{r['machine_others_busy']:.0%} |"
         )
@@ -129,7 +133,11 @@ def markdown(result: dict) -> str:
         "reaching the app to the answer), which leaves out queueing before the app, the "
         "network and the bots' own event loop. Timeouts: turns the bots chose to leave (1 % "
         "of turns) plus those they sent in time but the server had already timed out (refused "
-        "late). Bots' CPU: the share of the machine's cores the simulated participants used.",
+        "late). Server's CPU: the cores the server's processes used over the level, on average; "
+        "busiest worker-second: the most of one core that one worker took in any one second "
+        "(a worker's event loop runs on one core, so near 1.00 it had more to do than a core "
+        "gives, and the moves waited in front of it). Bots' CPU: the share of the machine's "
+        "cores the simulated participants used.",
         "",
         "The machine is shared. Others' CPU: the share of the cores that other work took in "
         "the 5 s before the level, niced work included (with the kernel's autogroups, niced "
@@ -138,6 +146,10 @@ def markdown(result: dict) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def _cores(level: dict, key: str) -> str:
+    return f"{level[key]:.2f}" if key in level else "–"  # not measured before 2026-12-18
 
 
 def main() -> None:

@@ -15,6 +15,7 @@ import os
 import subprocess
 import tarfile
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -59,6 +60,11 @@ def wait_until_quiet(limit: float = BUSY_LIMIT, at_most: float = 300.0) -> dict:
 def tree_cpu_seconds(pid: int) -> float:
     """User + system CPU seconds of process ``pid`` and its live descendants, plus what its
     waited-for children used."""
+    return sum(tree_cpu_by_process(pid).values())
+
+
+def tree_cpu_by_process(pid: int) -> dict[int, float]:
+    """:func:`tree_cpu_seconds`, for each process of the tree apart."""
     children: dict[int, list[int]] = {}
     stats: dict[int, list[str]] = {}
     for entry in Path("/proc").iterdir():
@@ -70,16 +76,48 @@ def tree_cpu_seconds(pid: int) -> float:
             fields = text.rsplit(")", 1)[1].split()
             stats[int(entry.name)] = fields
             children.setdefault(int(fields[1]), []).append(int(entry.name))
-    total, todo = 0, [pid]
+    found, todo = {}, [pid]
     while todo:
         current = todo.pop()
         fields = stats.get(current)
         if fields is None:
             continue
         # utime, stime, cutime, cstime are fields 14-17 of stat (11-14 after the name).
-        total += sum(int(v) for v in fields[11:15])
+        found[current] = sum(int(v) for v in fields[11:15]) / CLOCK_TICKS
         todo += children.get(current, [])
-    return total / CLOCK_TICKS
+    return found
+
+
+class CpuSampler:
+    """The CPU a process tree (a server and its workers) uses while the ``with`` block runs:
+    ``cores``, its mean over the block, and ``busiest``, the largest share of one core that
+    any one of its processes took in any one second. A worker is one event loop on one core,
+    so a busiest second near 1.0 is a worker that had more to do than a core could give."""
+
+    def __init__(self, pid: int, seconds: float = 1.0):
+        self.pid, self.seconds = pid, seconds
+        self.cores = self.busiest = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> CpuSampler:
+        self._start = (time.monotonic(), tree_cpu_by_process(self.pid))
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+        at, used = time.monotonic(), tree_cpu_by_process(self.pid)
+        self.cores = (sum(used.values()) - sum(self._start[1].values())) / (at - self._start[0])
+
+    def _run(self) -> None:
+        last_at, last = self._start
+        while not self._stop.wait(self.seconds):
+            at, used = time.monotonic(), tree_cpu_by_process(self.pid)
+            shares = [(v - last.get(p, v)) / (at - last_at) for p, v in used.items()]
+            self.busiest = max([self.busiest, *shares])
+            last_at, last = at, used
 
 
 def checkout(ref: str) -> Path:
