@@ -1,0 +1,311 @@
+"""What the database driver alone costs a move: the move's transaction without the app.
+
+A move is one transaction: BEGIN, two reads sent together (the participant with a row lock,
+the latest rounds), an INSERT with RETURNING (the next turn), two UPDATEs, COMMIT
+(``tests/server/test_rows.py`` holds that shape). This runs the same shape on small tables
+straight through the drivers, with nothing of the server's:
+
+- ``sqlite3``: a WAL file, synchronous=NORMAL, BEGIN IMMEDIATE, as ``server.db`` sets it up;
+- ``psycopg``, one connection, one transaction after another;
+- ``psycopg`` in 8 threads with a connection each, as the server's game threads
+  (``server.db.GAME_THREADS``);
+- ``psycopg``'s async API, 32 tasks on one uvloop event loop with a connection each: how the
+  move would run on the event loop without threads.
+
+PostgreSQL is a throwaway cluster with its durable defaults (loopback TCP). Each figure is the
+median of ``--repeats`` runs, the configurations interleaved. Writes results/driver.json and
+results/driver.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import platform
+import resource
+import sqlite3
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
+from pathlib import Path
+
+HERE = Path(__file__).parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent))
+
+from harness import tree_cpu_seconds, wait_until_quiet  # noqa: E402
+
+from tests.postgres import PostgresCluster, binaries  # noqa: E402
+
+TRANSACTIONS = 3000
+PARTICIPANTS = 1000
+SCHEMA = [
+    "CREATE TABLE participants (id INTEGER PRIMARY KEY, moves INTEGER NOT NULL)",
+    "CREATE TABLE turns (id {serial}, participant_id INTEGER NOT NULL, opened_at TEXT, "
+    "action TEXT)",
+    "CREATE INDEX turns_of_participant ON turns (participant_id, id)",
+]
+READ_PARTICIPANT = "SELECT id, moves FROM participants WHERE id = {p}{lock}"
+READ_TURNS = (
+    "SELECT id, opened_at, action FROM turns WHERE participant_id = {p} ORDER BY id DESC LIMIT 4"
+)
+INSERT_TURN = "INSERT INTO turns (participant_id, opened_at) VALUES ({p}, 'now') RETURNING id"
+UPDATE_TURN = "UPDATE turns SET action = 'left' WHERE id = {p}"
+UPDATE_PARTICIPANT = "UPDATE participants SET moves = moves + 1 WHERE id = {p}"
+
+
+def _sql(statement: str, marker: str, lock: str = "") -> str:
+    return statement.format(p=marker, lock=lock)
+
+
+def _cpu() -> float:
+    used = resource.getrusage(resource.RUSAGE_SELF)
+    return used.ru_utime + used.ru_stime
+
+
+@contextmanager
+def _timed(transactions: int, database_pid: int | None = None) -> Iterator[dict]:
+    """Per transaction of the ``with`` block: throughput, the client's CPU ms and (PostgreSQL)
+    the database's, put into the dict it yields as the block ends."""
+    found: dict = {}
+    database = tree_cpu_seconds(database_pid) if database_pid else 0.0
+    cpu, start = _cpu(), time.perf_counter()
+    yield found
+    wall, cpu = time.perf_counter() - start, _cpu() - cpu
+    found["transactions_per_s"] = round(transactions / wall)
+    found["client_cpu_ms"] = round(cpu / transactions * 1e3, 3)
+    if database_pid:
+        used = tree_cpu_seconds(database_pid) - database
+        found["database_cpu_ms"] = round(used / transactions * 1e3, 3)
+
+
+# -- SQLite -------------------------------------------------------------------------------
+
+
+def sqlite_serial(folder: Path, transactions: int) -> dict:
+    path = folder / "driver.sqlite"
+    path.unlink(missing_ok=True)
+    db = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+    for pragma in ("journal_mode=WAL", "synchronous=NORMAL", "foreign_keys=ON"):
+        db.execute(f"PRAGMA {pragma}")
+    for statement in SCHEMA:
+        db.execute(statement.format(serial="INTEGER PRIMARY KEY"))
+    db.executemany("INSERT INTO participants VALUES (?, 0)", [(i,) for i in range(PARTICIPANTS)])
+    sql = [_sql(s, "?") for s in (READ_PARTICIPANT, READ_TURNS, INSERT_TURN, UPDATE_TURN,
+                                   UPDATE_PARTICIPANT)]  # fmt: skip
+
+    try:
+        with _timed(transactions) as found:
+            for k in range(transactions):
+                p = k % PARTICIPANTS
+                db.execute("BEGIN IMMEDIATE")
+                db.execute(sql[0], (p,)).fetchall()
+                db.execute(sql[1], (p,)).fetchall()
+                (turn,) = db.execute(sql[2], (p,)).fetchone()
+                db.execute(sql[3], (turn,))
+                db.execute(sql[4], (p,))
+                db.execute("COMMIT")
+        return found
+    finally:
+        db.close()
+
+
+# -- PostgreSQL ---------------------------------------------------------------------------
+
+PG_SQL = [
+    _sql(READ_PARTICIPANT, "%s", " FOR UPDATE"),
+    *(_sql(s, "%s") for s in (READ_TURNS, INSERT_TURN, UPDATE_TURN, UPDATE_PARTICIPANT)),
+]
+
+
+def pg_setup(url: str) -> None:
+    import psycopg
+
+    with psycopg.connect(url) as db:
+        for statement in SCHEMA:
+            db.execute(statement.format(serial="SERIAL PRIMARY KEY"))
+        with db.cursor() as cursor:
+            cursor.executemany(
+                "INSERT INTO participants VALUES (%s, 0)", [(i,) for i in range(PARTICIPANTS)]
+            )
+
+
+def pg_move(db, p: int) -> None:
+    """The move's round trips as the server makes them: BEGIN and both reads in one (pipeline
+    mode), the INSERT, the UPDATEs in one, the COMMIT."""
+    with db.pipeline():
+        first, second = db.cursor(), db.cursor()
+        first.execute(PG_SQL[0], (p,))
+        second.execute(PG_SQL[1], (p,))
+    first.fetchall()
+    second.fetchall()
+    (turn,) = db.execute(PG_SQL[2], (p,)).fetchone()
+    with db.pipeline():
+        db.execute(PG_SQL[3], (turn,))
+        db.execute(PG_SQL[4], (p,))
+    db.commit()
+
+
+async def pg_move_async(db, p: int) -> None:
+    async with db.pipeline():
+        first, second = db.cursor(), db.cursor()
+        await first.execute(PG_SQL[0], (p,))
+        await second.execute(PG_SQL[1], (p,))
+    await first.fetchall()
+    await second.fetchall()
+    (turn,) = await (await db.execute(PG_SQL[2], (p,))).fetchone()
+    async with db.pipeline():
+        await db.execute(PG_SQL[3], (turn,))
+        await db.execute(PG_SQL[4], (p,))
+    await db.commit()
+
+
+def pg_serial(url: str, pid: int, transactions: int) -> dict:
+    import psycopg
+
+    with psycopg.connect(url) as db, _timed(transactions, pid) as found:
+        for k in range(transactions):
+            pg_move(db, k % PARTICIPANTS)
+    return found
+
+
+def pg_threads(url: str, pid: int, transactions: int, threads: int = 8) -> dict:
+    import psycopg
+
+    connections = [psycopg.connect(url) for _ in range(threads)]
+    free, lock = list(connections), threading.Lock()
+    local = threading.local()
+
+    def one(k: int) -> None:
+        if not hasattr(local, "db"):
+            with lock:
+                local.db = free.pop()
+        pg_move(local.db, k % PARTICIPANTS)
+
+    try:
+        with _timed(transactions, pid) as found, ThreadPoolExecutor(threads) as pool:
+            list(pool.map(one, range(transactions)))
+        return found
+    finally:
+        for db in connections:
+            db.close()
+
+
+def pg_async(url: str, pid: int, transactions: int, tasks: int = 32) -> dict:
+    import psycopg
+    import uvloop
+
+    async def main() -> dict:
+        connections = [await psycopg.AsyncConnection.connect(url) for _ in range(tasks)]
+        todo = iter(range(transactions))
+
+        async def worker(db) -> None:
+            for k in todo:
+                await pg_move_async(db, k % PARTICIPANTS)
+
+        try:
+            with _timed(transactions, pid) as found:
+                await asyncio.gather(*(worker(db) for db in connections))
+            return found
+        finally:
+            for db in connections:
+                await db.close()
+
+    return uvloop.run(main())
+
+
+CONFIGURATIONS = {
+    "sqlite3, one transaction after another": "sqlite",
+    "psycopg, one connection, one after another": "pg_serial",
+    "psycopg, 8 threads (the server's game threads)": "pg_threads",
+    "psycopg async, 32 tasks on one uvloop event loop": "pg_async",
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--transactions", type=int, default=TRANSACTIONS)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    if binaries() is None:
+        sys.exit("PostgreSQL is not installed (make postgres)")
+    cluster = PostgresCluster(binaries(), durable=True).start()
+    found: dict[str, list[dict]] = {name: [] for name in CONFIGURATIONS}
+    machine = wait_until_quiet()
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            for repeat in range(args.repeats):
+                for name, kind in CONFIGURATIONS.items():
+                    wait_until_quiet()
+                    if kind == "sqlite":
+                        row = sqlite_serial(Path(tmp), args.transactions)
+                    else:
+                        url = cluster.new_database()
+                        pg_setup(url)
+                        run = {"pg_serial": pg_serial, "pg_threads": pg_threads,
+                               "pg_async": pg_async}[kind]  # fmt: skip
+                        row = run(url, cluster.pid, args.transactions)
+                    print(json.dumps({"configuration": name, "repeat": repeat, **row}), flush=True)
+                    found[name].append(row)
+    finally:
+        cluster.stop()
+    results = {
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, "
+        f"Python {platform.python_version()}",
+        "transactions": args.transactions,
+        "repeats": args.repeats,
+        "load_average": machine["load_average"],
+        "configurations": [
+            {"configuration": name, **_medians(rows), "runs": rows} for name, rows in found.items()
+        ],
+    }
+    out = HERE / "results"
+    (out / "driver.json").write_text(json.dumps(results, indent=2) + "\n")
+    (out / "driver.md").write_text(markdown(results))
+    print(markdown(results))
+
+
+def _medians(rows: list[dict]) -> dict:
+    return {key: statistics.median(row[key] for row in rows) for key in rows[0]}
+
+
+def markdown(results: dict) -> str:
+    lines = [
+        "# The database driver's own cost per move",
+        "",
+        f"The move's transaction (BEGIN, two reads sent together, an INSERT with RETURNING, two "
+        f"UPDATEs, COMMIT) on small tables, straight through the driver, without the app "
+        f"(benchmarks/bench_driver.py): {results['transactions']} transactions a run, the median "
+        f"of {results['repeats']} runs. PostgreSQL: a local cluster with its durable defaults, "
+        f"loopback TCP. {results['machine']}; load average before: "
+        f"{results['load_average']:.1f}.",
+        "",
+        "| driver, how | transactions/s | client's CPU per move (ms) | database's CPU per move "
+        "(ms) |",
+        "|---|---:|---:|---:|",
+    ]
+    for c in results["configurations"]:
+        database = c.get("database_cpu_ms")
+        lines.append(
+            f"| {c['configuration']} | {c['transactions_per_s']:.0f} | {c['client_cpu_ms']:.3f} "
+            f"| {'in the client' if database is None else f'{database:.3f}'} |"
+        )
+    lines += [
+        "",
+        "Client's CPU: what the process running the transactions used, per transaction (with "
+        "SQLite that includes the database's own work, which runs inside it). Database's CPU: "
+        "PostgreSQL's processes, per transaction.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()
