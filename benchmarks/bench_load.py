@@ -2,7 +2,8 @@
 
 Writes benchmarks/results/load.json and load.md. Run from the repository root:
 ``.venv/bin/python benchmarks/bench_load.py [--seconds 90] [--arrival-seconds 30]
-[--concurrency 25,100,250,500] [--workers 1] [--processes 2] [--db URL] [--before REF]``.
+[--concurrency 25,100,250,500] [--workers 1] [--processes 2] [--db URL] [--before REF]
+[--repeats 1]``.
 The participants of a level arrive evenly over the first ``--arrival-seconds`` (as a
 recruitment wave does, not all in one second), then all play. Each level gets a fresh server
 (SQLite file, or a new PostgreSQL database on the cluster ``--db`` names) with the default
@@ -11,14 +12,18 @@ mean ~0.7 s) and play from consent on. The bots run in ``--processes`` processes
 server on the same cores, and their own CPU share is recorded. Afterwards the export is checked
 against the bots' record: lost and duplicated turns must be 0. ``--before REF``: each level is
 run first with the server of commit REF, so that before and after come from one run.
+``--repeats N`` runs every level N times over (each a fresh server), for the spread that a
+shared machine gives one figure: the table then ends with each level's median and range.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
+import statistics
 import sys
 import tempfile
 from datetime import UTC, datetime
@@ -126,6 +131,7 @@ def markdown(result: dict) -> str:
             f"{r['client_cpu_share']:.0%} | {r['machine_load_average']:.1f} | "
             f"{r['machine_others_busy']:.0%} |"
         )
+    lines += _spread(result["levels"])
     lines += [
         "",
         "p50–p99: a move's latency as the bots see it (sent → answer read). Server p50–p99: "
@@ -148,6 +154,24 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
+def _spread(levels: list[dict]) -> list[str]:
+    """Each (version, level) run more than once: the median move p99 and its range."""
+    runs: dict[tuple[str, int], list[float]] = {}
+    for r in levels:
+        runs.setdefault((r["version"], r["concurrency"]), []).append(r["turn_latency_ms"]["p99"])
+    repeated = {key: p99s for key, p99s in runs.items() if len(p99s) > 1}
+    if not repeated:
+        return []
+    lines = ["", "| version | participants | runs | p99, median (ms) | p99, range (ms) |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for (version, concurrency), p99s in repeated.items():
+        lines.append(
+            f"| {version} | {concurrency} | {len(p99s)} | {statistics.median(p99s):.1f} | "
+            f"{min(p99s):.1f}–{max(p99s):.1f} |"
+        )
+    return lines
+
+
 def _cores(level: dict, key: str) -> str:
     return f"{level[key]:.2f}" if key in level else "–"  # not measured before 2026-12-18
 
@@ -165,11 +189,15 @@ def main() -> None:
                         help="arrivals spread evenly over this long (default 30)")  # fmt: skip
     parser.add_argument("--before", metavar="REF",
                         help="run each level with the server of this commit too")  # fmt: skip
+    parser.add_argument("--repeats", type=int, default=1,
+                        help="run every level this many times (default 1)")  # fmt: skip
     parser.add_argument("--out", default="load", help="results file name (default load)")
     args = parser.parse_args()
     levels = [int(c) for c in args.concurrency.split(",")]
     if args.seconds <= 0 or args.seconds > 600 or any(not 1 <= c <= 1000 for c in levels):
         parser.error("--seconds must be in (0, 600] and each level in 1..1000")
+    if not 1 <= args.repeats <= 20:
+        parser.error("--repeats must be in 1..20")
     versions = served_versions(args.before)
     result = {
         "measured_at": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -181,7 +209,7 @@ def main() -> None:
         "arrival_seconds": args.arrival_seconds,
         "levels": [],
     }
-    for c in levels:
+    for c, _ in itertools.product(levels, range(args.repeats)):
         for version, source in versions:
             print(f"== {version}: {c} participants for {args.seconds:.0f} s", flush=True)
             level = run_level(args, c, version.split()[0], source)
