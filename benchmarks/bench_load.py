@@ -173,7 +173,7 @@ def _spread(levels: list[dict]) -> list[str]:
 
 
 def _cores(level: dict, key: str) -> str:
-    return f"{level[key]:.2f}" if key in level else "–"  # not measured before 2026-12-18
+    return f"{level[key]:.2f}" if key in level else "–"  # results from before the column
 
 
 def main() -> None:
