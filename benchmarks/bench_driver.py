@@ -138,8 +138,9 @@ def pg_setup(url: str) -> None:
 
 
 def pg_move(db, p: int) -> None:
-    """The move's round trips as the server makes them: BEGIN and both reads in one (pipeline
-    mode), the INSERT, the UPDATEs in one, the COMMIT."""
+    """The move's round trips as the server makes them (``rows.fetch_together``,
+    ``db.Transaction.commit``): the BEGIN, both reads in one pipeline, the INSERT, both UPDATEs
+    in one pipeline, the COMMIT."""
     with db.pipeline():
         first, second = db.cursor(), db.cursor()
         first.execute(PG_SQL[0], (p,))
@@ -222,10 +223,10 @@ def pg_async(url: str, pid: int, transactions: int, tasks: int = 32) -> dict:
 
 
 CONFIGURATIONS = {
-    "sqlite3, one transaction after another": "sqlite",
-    "psycopg, one connection, one after another": "pg_serial",
-    "psycopg, 8 threads (the server's game threads)": "pg_threads",
-    "psycopg async, 32 tasks on one uvloop event loop": "pg_async",
+    "sqlite3, one transaction after another": sqlite_serial,
+    "psycopg, one connection, one after another": pg_serial,
+    "psycopg, 8 threads (the server's game threads)": pg_threads,
+    "psycopg async, 32 tasks on one uvloop event loop": pg_async,
 }
 
 
@@ -242,15 +243,13 @@ def main() -> None:
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for repeat in range(args.repeats):
-                for name, kind in CONFIGURATIONS.items():
+                for name, run in CONFIGURATIONS.items():
                     wait_until_quiet()
-                    if kind == "sqlite":
-                        row = sqlite_serial(Path(tmp), args.transactions)
+                    if run is sqlite_serial:
+                        row = run(Path(tmp), args.transactions)
                     else:
                         url = cluster.new_database()
                         pg_setup(url)
-                        run = {"pg_serial": pg_serial, "pg_threads": pg_threads,
-                               "pg_async": pg_async}[kind]  # fmt: skip
                         row = run(url, cluster.pid, args.transactions)
                     print(json.dumps({"configuration": name, "repeat": repeat, **row}), flush=True)
                     found[name].append(row)
@@ -301,7 +300,9 @@ def markdown(results: dict) -> str:
         "",
         "Client's CPU: what the process running the transactions used, per transaction (with "
         "SQLite that includes the database's own work, which runs inside it). Database's CPU: "
-        "PostgreSQL's processes, per transaction.",
+        "PostgreSQL's processes, per transaction, from their clock ticks: each process's count "
+        "is whole hundredths of a second, so with many connections, each busy for a few tens "
+        "of milliseconds, it can read low (a 200-transaction check run read 0 for 32).",
         "",
     ]
     return "\n".join(lines)
