@@ -12,6 +12,10 @@ straight through the drivers, with nothing of the server's:
 - ``psycopg``'s async API, 32 tasks on one uvloop event loop with a connection each: how the
   move would run on the event loop without threads.
 
+A second part times one transaction after another, back to back and with the process asleep
+``--idle-ms`` before each (a paced participant's server is woken for every move): sqlite3,
+psycopg, and psycopg handed from the event loop to a worker thread as the server hands a move.
+
 PostgreSQL is a throwaway cluster with its durable defaults (loopback TCP). Each figure is the
 median of ``--repeats`` runs, the configurations interleaved. Writes results/driver.json and
 results/driver.md.
@@ -31,7 +35,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
@@ -45,6 +49,8 @@ from harness import tree_cpu_seconds, wait_until_quiet  # noqa: E402
 from tests.postgres import PostgresCluster, binaries  # noqa: E402
 
 TRANSACTIONS = 3000
+IDLE_TRANSACTIONS = 600  # a run of the latency part (with 50 ms gaps: half a minute)
+WARM_UP = 20  # transactions of a latency run left out (the first statements, caches)
 PARTICIPANTS = 1000
 SCHEMA = [
     "CREATE TABLE participants (id INTEGER PRIMARY KEY, moves INTEGER NOT NULL)",
@@ -89,7 +95,8 @@ def _timed(transactions: int, database_pid: int | None = None) -> Iterator[dict]
 # -- SQLite -------------------------------------------------------------------------------
 
 
-def sqlite_serial(folder: Path, transactions: int) -> dict:
+def _sqlite_db(folder: Path) -> sqlite3.Connection:
+    """A fresh WAL file with the tables, as ``server.db`` sets SQLite up."""
     path = folder / "driver.sqlite"
     path.unlink(missing_ok=True)
     db = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
@@ -98,20 +105,29 @@ def sqlite_serial(folder: Path, transactions: int) -> dict:
     for statement in SCHEMA:
         db.execute(statement.format(serial="INTEGER PRIMARY KEY"))
     db.executemany("INSERT INTO participants VALUES (?, 0)", [(i,) for i in range(PARTICIPANTS)])
-    sql = [_sql(s, "?") for s in (READ_PARTICIPANT, READ_TURNS, INSERT_TURN, UPDATE_TURN,
-                                   UPDATE_PARTICIPANT)]  # fmt: skip
+    return db
 
+
+SQLITE_SQL = [_sql(s, "?") for s in (READ_PARTICIPANT, READ_TURNS, INSERT_TURN, UPDATE_TURN,
+                                      UPDATE_PARTICIPANT)]  # fmt: skip
+
+
+def sqlite_move(db: sqlite3.Connection, p: int) -> None:
+    db.execute("BEGIN IMMEDIATE")
+    db.execute(SQLITE_SQL[0], (p,)).fetchall()
+    db.execute(SQLITE_SQL[1], (p,)).fetchall()
+    (turn,) = db.execute(SQLITE_SQL[2], (p,)).fetchone()
+    db.execute(SQLITE_SQL[3], (turn,))
+    db.execute(SQLITE_SQL[4], (p,))
+    db.execute("COMMIT")
+
+
+def sqlite_serial(folder: Path, transactions: int) -> dict:
+    db = _sqlite_db(folder)
     try:
         with _timed(transactions) as found:
             for k in range(transactions):
-                p = k % PARTICIPANTS
-                db.execute("BEGIN IMMEDIATE")
-                db.execute(sql[0], (p,)).fetchall()
-                db.execute(sql[1], (p,)).fetchall()
-                (turn,) = db.execute(sql[2], (p,)).fetchone()
-                db.execute(sql[3], (turn,))
-                db.execute(sql[4], (p,))
-                db.execute("COMMIT")
+                sqlite_move(db, k % PARTICIPANTS)
         return found
     finally:
         db.close()
@@ -222,6 +238,68 @@ def pg_async(url: str, pid: int, transactions: int, tasks: int = 32) -> dict:
     return uvloop.run(main())
 
 
+# -- After an idle gap --------------------------------------------------------------------
+
+
+def _latencies(move: Callable[[int], None], transactions: int, idle: float) -> list[float]:
+    """Seconds each ``move(participant)`` took, one after another, asleep ``idle`` s before
+    each, as between a paced participant's moves."""
+    seconds = []
+    for k in range(transactions):
+        if idle:
+            time.sleep(idle)
+        start = time.perf_counter()
+        move(k % PARTICIPANTS)
+        seconds.append(time.perf_counter() - start)
+    return seconds
+
+
+def sqlite_latency(folder: Path, transactions: int, idle: float) -> list[float]:
+    db = _sqlite_db(folder)
+    try:
+        return _latencies(lambda p: sqlite_move(db, p), transactions, idle)
+    finally:
+        db.close()
+
+
+def pg_latency(url: str, transactions: int, idle: float) -> list[float]:
+    import psycopg
+
+    with psycopg.connect(url) as db:
+        return _latencies(lambda p: pg_move(db, p), transactions, idle)
+
+
+def pg_latency_handed_over(url: str, transactions: int, idle: float) -> list[float]:
+    """As the server runs a move on PostgreSQL: the event loop (uvloop) hands it to a worker
+    thread (``anyio.to_thread``, at most ``GAME_THREADS``) and awaits the answer."""
+    import anyio.to_thread
+    import psycopg
+    import uvloop
+
+    async def main() -> list[float]:
+        limiter = anyio.CapacityLimiter(8)
+        seconds = []
+        with psycopg.connect(url) as db:
+            for k in range(transactions):
+                if idle:
+                    await asyncio.sleep(idle)
+                start = time.perf_counter()
+                await anyio.to_thread.run_sync(pg_move, db, k % PARTICIPANTS, limiter=limiter)
+                seconds.append(time.perf_counter() - start)
+        return seconds
+
+    return uvloop.run(main())
+
+
+#: How long one transaction takes, back to back and after an idle gap (a paced participant's
+#: server is woken for each move): the latency floor under the server's time per move.
+LATENCY_CONFIGURATIONS = {
+    "sqlite3": sqlite_latency,
+    "psycopg, one connection": pg_latency,
+    "psycopg, handed from uvloop to a worker thread (as the server)": pg_latency_handed_over,
+}
+
+
 CONFIGURATIONS = {
     "sqlite3, one transaction after another": sqlite_serial,
     "psycopg, one connection, one after another": pg_serial,
@@ -234,11 +312,27 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--transactions", type=int, default=TRANSACTIONS)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--idle-ms", default="0,50", help="gaps for the latency part (ms)")
+    parser.add_argument("--idle-transactions", type=int, default=IDLE_TRANSACTIONS)
     args = parser.parse_args()
+    if args.repeats < 1 or args.transactions < 1:
+        parser.error("--repeats and --transactions must be at least 1")
+    if args.idle_transactions <= WARM_UP:
+        parser.error(f"--idle-transactions must be more than the {WARM_UP} left out")
+    try:
+        gaps = [float(ms) for ms in args.idle_ms.split(",")]
+    except ValueError:
+        gaps = []
+    if not gaps or min(gaps) < 0:
+        parser.error(f"--idle-ms takes milliseconds (0 or more) separated by commas, not "
+                     f"{args.idle_ms!r}")  # fmt: skip
     if binaries() is None:
         sys.exit("PostgreSQL is not installed (make postgres)")
     cluster = PostgresCluster(binaries(), durable=True).start()
     found: dict[str, list[dict]] = {name: [] for name in CONFIGURATIONS}
+    latency: dict[tuple[str, float], list[dict]] = {
+        (name, gap): [] for gap in gaps for name in LATENCY_CONFIGURATIONS
+    }
     machine = wait_until_quiet()
     try:
         with tempfile.TemporaryDirectory() as tmp:
@@ -253,6 +347,17 @@ def main() -> None:
                         row = run(url, cluster.pid, args.transactions)
                     print(json.dumps({"configuration": name, "repeat": repeat, **row}), flush=True)
                     found[name].append(row)
+                for (name, gap), rows in latency.items():
+                    wait_until_quiet()
+                    run = LATENCY_CONFIGURATIONS[name]
+                    if run is sqlite_latency:
+                        where = Path(tmp)
+                    else:
+                        where = cluster.new_database()
+                        pg_setup(where)
+                    row = _percentiles(run(where, args.idle_transactions, gap / 1e3))
+                    print(json.dumps({"latency": name, "idle_ms": gap, **row}), flush=True)
+                    rows.append(row)
     finally:
         cluster.stop()
     results = {
@@ -264,11 +369,21 @@ def main() -> None:
         "configurations": [
             {"configuration": name, **_medians(rows), "runs": rows} for name, rows in found.items()
         ],
+        "idle_transactions": args.idle_transactions,
+        "latency": [
+            {"configuration": name, "idle_ms": gap, **_medians(rows), "runs": rows}
+            for (name, gap), rows in latency.items()
+        ],
     }
     out = HERE / "results"
     (out / "driver.json").write_text(json.dumps(results, indent=2) + "\n")
     (out / "driver.md").write_text(markdown(results))
     print(markdown(results))
+
+
+def _percentiles(seconds: list[float]) -> dict:
+    ms = sorted(x * 1e3 for x in seconds[WARM_UP:])
+    return {f"p{q}_ms": round(ms[int(len(ms) * q / 100)], 3) for q in (50, 90)}
 
 
 def _medians(rows: list[dict]) -> dict:
@@ -305,7 +420,35 @@ def markdown(results: dict) -> str:
         "of milliseconds, it can read low (a 200-transaction check run read 0 for 32).",
         "",
     ]
+    if results.get("latency"):
+        lines += _latency_markdown(results)
     return "\n".join(lines)
+
+
+def _latency_markdown(results: dict) -> list[str]:
+    lines = [
+        "## How long one transaction takes, back to back and after an idle gap",
+        "",
+        f"The same transaction, one after another ({results['idle_transactions']} a run, the "
+        f"first {WARM_UP} left out), the process asleep for the gap before each, as a paced "
+        "participant's server is between moves: the wall time of the transaction alone, the "
+        f"median over {results['repeats']} runs of each run's percentile.",
+        "",
+        "| driver, how | idle gap (ms) | p50 (ms) | p90 (ms) |",
+        "|---|---:|---:|---:|",
+    ]
+    for c in results["latency"]:
+        lines.append(
+            f"| {c['configuration']} | {c['idle_ms']:g} | {c['p50_ms']:.3f} | {c['p90_ms']:.3f} |"
+        )
+    lines += [
+        "",
+        "With a gap the database's process (PostgreSQL's backend) and the client's thread are "
+        "woken for every round trip, on cores that went cold meanwhile: that is the floor "
+        "under a paced participant's server time per move, before any of the app's work.",
+        "",
+    ]
+    return lines
 
 
 if __name__ == "__main__":
