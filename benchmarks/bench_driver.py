@@ -46,6 +46,7 @@ sys.path.insert(0, str(HERE.parent))
 
 from harness import tree_cpu_seconds, wait_until_quiet  # noqa: E402
 
+from server.db import GAME_THREADS  # noqa: E402
 from tests.postgres import PostgresCluster, binaries  # noqa: E402
 
 TRANSACTIONS = 3000
@@ -141,9 +142,12 @@ PG_SQL = [
 ]
 
 
-def pg_setup(url: str) -> None:
+def _fresh_database(cluster: PostgresCluster) -> str:
+    """A new database on the cluster with the tables, as :func:`_sqlite_db` makes them: its
+    URL."""
     import psycopg
 
+    url = cluster.new_database()
     with psycopg.connect(url) as db:
         for statement in SCHEMA:
             db.execute(statement.format(serial="SERIAL PRIMARY KEY"))
@@ -151,6 +155,7 @@ def pg_setup(url: str) -> None:
             cursor.executemany(
                 "INSERT INTO participants VALUES (%s, 0)", [(i,) for i in range(PARTICIPANTS)]
             )
+    return url
 
 
 def pg_move(db, p: int) -> None:
@@ -193,7 +198,7 @@ def pg_serial(url: str, pid: int, transactions: int) -> dict:
     return found
 
 
-def pg_threads(url: str, pid: int, transactions: int, threads: int = 8) -> dict:
+def pg_threads(url: str, pid: int, transactions: int, threads: int = GAME_THREADS) -> dict:
     import psycopg
 
     connections = [psycopg.connect(url) for _ in range(threads)]
@@ -277,7 +282,7 @@ def pg_latency_handed_over(url: str, transactions: int, idle: float) -> list[flo
     import uvloop
 
     async def main() -> list[float]:
-        limiter = anyio.CapacityLimiter(8)
+        limiter = anyio.CapacityLimiter(GAME_THREADS)
         seconds = []
         with psycopg.connect(url) as db:
             for k in range(transactions):
@@ -303,7 +308,7 @@ LATENCY_CONFIGURATIONS = {
 CONFIGURATIONS = {
     "sqlite3, one transaction after another": sqlite_serial,
     "psycopg, one connection, one after another": pg_serial,
-    "psycopg, 8 threads (the server's game threads)": pg_threads,
+    f"psycopg, {GAME_THREADS} threads (the server's game threads)": pg_threads,
     "psycopg async, 32 tasks on one uvloop event loop": pg_async,
 }
 
@@ -342,19 +347,13 @@ def main() -> None:
                     if run is sqlite_serial:
                         row = run(Path(tmp), args.transactions)
                     else:
-                        url = cluster.new_database()
-                        pg_setup(url)
-                        row = run(url, cluster.pid, args.transactions)
+                        row = run(_fresh_database(cluster), cluster.pid, args.transactions)
                     print(json.dumps({"configuration": name, "repeat": repeat, **row}), flush=True)
                     found[name].append(row)
                 for (name, gap), rows in latency.items():
                     wait_until_quiet()
                     run = LATENCY_CONFIGURATIONS[name]
-                    if run is sqlite_latency:
-                        where = Path(tmp)
-                    else:
-                        where = cluster.new_database()
-                        pg_setup(where)
+                    where = Path(tmp) if run is sqlite_latency else _fresh_database(cluster)
                     row = _percentiles(run(where, args.idle_transactions, gap / 1e3))
                     print(json.dumps({"latency": name, "idle_ms": gap, **row}), flush=True)
                     rows.append(row)
