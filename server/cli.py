@@ -29,6 +29,12 @@ def register(subparsers) -> None:
         type=int,
         help="uvicorn worker processes (default 1; more need PostgreSQL, see docs/deployment.md)",
     )
+    parser.add_argument(
+        "--trusted-proxies",
+        metavar="ADDRESSES",
+        help="comma-separated addresses of reverse proxies whose X-Forwarded-For names the "
+        "client (default: none, the header is ignored; see docs/deployment.md)",
+    )
     parser.set_defaults(run=serve)
 
     backup_parser = subparsers.add_parser(
@@ -71,6 +77,26 @@ def register(subparsers) -> None:
     check_parser.add_argument("--db", help="database URL (default: CORRIDOR_DATABASE_URL)")
     check_parser.add_argument("--json", action="store_true", help="print the report as JSON")
     check_parser.set_defaults(run=run_check)
+
+
+def settings_problem(error) -> str:
+    """A settings validation error (an option or CORRIDOR_* variable) in one line."""
+    return "; ".join(
+        f"{'.'.join(str(p) for p in e['loc'])}: {e['msg'].removeprefix('Value error, ')}"
+        for e in error.errors()
+    )
+
+
+@contextmanager
+def secret_errors():
+    """The server's secret cannot be read or made: one line naming the file or variable."""
+    from corridor import CommandError
+    from server.keys import SecretError
+
+    try:
+        yield
+    except SecretError as error:
+        raise CommandError(str(error)) from None
 
 
 def ensure_study(sessions, loaded):
@@ -128,9 +154,11 @@ def database_errors(url: str, verb: str):
 
 def serve(args: argparse.Namespace) -> int:
     import uvicorn
+    from pydantic import ValidationError
 
     from corridor import CommandError
     from server.app import create_app, freeze_startup_heap
+    from server.services.studies import participant_link
     from server.settings import Settings
     from study_protocol import ProtocolError, load_protocol
 
@@ -142,17 +170,21 @@ def serve(args: argparse.Namespace) -> int:
             ("database_url", args.db),
             ("protocol_file", args.protocol),
             ("workers", args.workers),
+            ("trusted_proxies", args.trusted_proxies),
         )
         if value is not None
     }
-    settings = Settings(**overrides)
+    try:
+        settings = Settings(**overrides)
+    except ValidationError as error:
+        raise CommandError(settings_problem(error)) from None
     try:
         loaded = load_protocol(settings.protocol_file)
     except ProtocolError as error:
         raise CommandError(str(error)) from None
     # This start's id: its first worker to serve reopens the turns a stop cut off.
     settings = settings.model_copy(update={"start_id": secrets.token_hex(8)})
-    with database_errors(settings.database_url, "open"):
+    with database_errors(settings.database_url, "open"), secret_errors():
         app = create_app(settings)
         study = ensure_study(app.state.sessions, loaded)
         warn_without_completion(app.state.sessions)
@@ -162,12 +194,16 @@ def serve(args: argparse.Namespace) -> int:
     token = "***" if settings.admin_token else app.state.admin_token
     mask = " (the token in CORRIDOR_ADMIN_TOKEN)" if settings.admin_token else ""
     print(f"Experimenter: {base}/admin.html#token={token}{mask}", flush=True)
-    print(f"Participants: {base}/?study={study.code}", flush=True)
+    print(f"Participants: {participant_link(base, study)}", flush=True)
     # Browsers and bots keep connections open between turns; do not drop them after 5 s idle.
     # Warnings only, and no access log: below that level it was never shown, yet each answer
     # still built its line's parts.
     options = {"host": settings.host, "port": settings.port, "log_level": "warning"}
     options.update(access_log=False, timeout_keep_alive=30)
+    # uvicorn trusts X-Forwarded-For from 127.0.0.1 unless told otherwise: behind a proxy that
+    # passes the header on, one client could then be any number of addresses.
+    proxies = settings.trusted_proxies.strip()
+    options.update(proxy_headers=bool(proxies), forwarded_allow_ips=proxies or None)
     if settings.workers > 1:
         # Each worker builds its own app from the same settings, handed over in the
         # environment; the token is fixed here so that every worker accepts the same one.

@@ -29,6 +29,7 @@ from sqlalchemy.exc import DisconnectionError
 from sqlalchemy.orm import Session, sessionmaker
 
 from server import rows
+from server.keys import private_file
 
 T = TypeVar("T")
 
@@ -171,6 +172,7 @@ class WriterTurns:
         self._thread_lock.acquire()
         if self._path is not None:
             if self._file is None:
+                private_file(self._path)
                 self._file = open(self._path, "a")  # kept for the life of the process
             fcntl.flock(self._file, fcntl.LOCK_EX)
 
@@ -323,7 +325,15 @@ def alembic_config(url: str) -> Config:
 
 
 def migrate(url: str) -> None:
-    """Bring the database to the newest schema (``alembic upgrade head``)."""
+    """Bring the database to the newest schema (``alembic upgrade head``).
+
+    A SQLite file is made readable by its owner only first (SQLite gives its WAL and shared
+    memory files the database's mode): it holds every participant's data."""
+    database = make_url(driver_url(url)).database
+    if driver_url(url).startswith("sqlite") and database not in (None, "", ":memory:"):
+        for path in (Path(database), *(Path(database + end) for end in ("-wal", "-shm"))):
+            if (path == Path(database) and path.parent.is_dir()) or path.exists():
+                private_file(path)
     command.upgrade(alembic_config(url), "head")
     if driver_url(url).startswith("sqlite"):
         _incremental_vacuum(url)

@@ -109,8 +109,12 @@ class Study(Base):
     artefacts: Mapped[dict]
     seed: Mapped[int] = mapped_column(Integer)
     created_at: Mapped[datetime]
-    #: Participant tokens are derived from it (see ``participants.derive_token``).
+    #: The study's salt: its key is derived from it and the server's secret, which is kept
+    #: outside the database (``server.keys``), so that a copy of the database gives away no
+    #: token and no hashed address or recruitment id.
     token_key: Mapped[str] = mapped_column(String(64))
+    #: A study made before the server had a secret: ``token_key`` is its key itself.
+    key_in_database: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
     #: open: enrolling; paused: no new enrolments for now; closed: none any more (final). Those
     #: already enrolled play on in all three.
     status: Mapped[str] = mapped_column(String(8), default="open", server_default="open")
@@ -304,6 +308,22 @@ class Withdrawal(Base):
     #: How far the participant had come (the monitor's funnel step; null: withdrawn before it
     #: was kept).
     step: Mapped[str | None] = mapped_column(String(16))
+
+
+class EnrolmentRefusal(Base):
+    """An enrolment refused for who it claimed to be, for the experimenter's monitor: a known
+    recruitment id without the session or request id its first enrolment sent, the id of a
+    finished or withdrawn person, or a link without the id the study requires."""
+
+    __tablename__ = "enrolment_refusals"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id"), index=True)
+    at: Mapped[datetime]
+    #: unproven_resume, finished, withdrawn, missing_id
+    reason: Mapped[str] = mapped_column(String(16))
+    #: The participant the id names (not for withdrawn people, whose rows are gone).
+    participant_public_id: Mapped[str | None] = mapped_column(String(16))
 
 
 class EnrolmentLimit(Base):

@@ -27,6 +27,7 @@ from sqlalchemy.engine import URL, make_url
 from sqlalchemy.exc import ArgumentError, SQLAlchemyError
 
 from server.db import Sessions, driver_url, make_engine, migrate
+from server.keys import private_file
 from server.services import erasure
 
 
@@ -81,6 +82,7 @@ def _backup_sqlite(source: Path, destination: Path) -> Path:
     if not source.is_file():
         raise BackupError(f"no database file {source}")
     partial = destination.with_name(destination.name + ".partial")
+    private_file(partial)  # every participant's data: the owner's alone
     src = sqlite3.connect(source, timeout=30)
     try:
         tables = {r[0] for r in src.execute("SELECT name FROM sqlite_master WHERE type='table'")}
@@ -106,6 +108,7 @@ def _backup_sqlite(source: Path, destination: Path) -> Path:
 
 
 def _backup_postgresql(url: str, destination: Path) -> Path:
+    private_file(destination)  # pg_dump writes into it, keeping its mode
     try:
         _pg_tool("pg_dump", url, "--format=custom", "--file", str(destination))
     except BackupError:
@@ -244,6 +247,7 @@ def _distinct(entries: list[erasure.Entry]) -> list[erasure.Entry]:
 
 def _restore_sqlite(backup_file: Path, target: Path, entries: list[erasure.Entry]):
     partial = target.with_name(target.name + ".partial")
+    private_file(partial)
     try:
         source = sqlite3.connect(_ro_uri(backup_file), uri=True)
         try:
@@ -274,6 +278,7 @@ def _restore_sqlite(backup_file: Path, target: Path, entries: list[erasure.Entry
     # The restored database's log file holds every entry too, for the next restore here.
     beside = erasure.log_file(f"sqlite:///{target}")
     kept = erasure.read_log_file(beside) if beside.is_file() else []
+    private_file(beside)
     with beside.open("a", encoding="utf-8") as log:
         for entry in _distinct(kept + entries)[len(_distinct(kept)) :]:  # those it lacks
             log.write(entry.to_json() + "\n")

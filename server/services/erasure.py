@@ -27,6 +27,7 @@ from sqlalchemy.engine import URL, make_url
 from sqlalchemy.orm import Session
 
 from server.errors import ServiceError
+from server.keys import private_file
 from server.models import Block, Participant, Round, Study, SurveyResponse, Turn, Withdrawal
 
 logger = logging.getLogger(__name__)
@@ -158,6 +159,7 @@ def append_to_log_file(session: Session, entry: Entry) -> None:
     if path is None:
         return
     try:
+        private_file(path)
         with path.open("a", encoding="utf-8") as log:
             log.write(entry.to_json() + "\n")
             log.flush()
