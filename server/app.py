@@ -16,11 +16,12 @@ from fastapi.staticfiles import StaticFiles
 
 from server.db import Checkpointer, Sessions, make_engine, migrate
 from server.errors import ServiceError, TooManyRequests
+from server.keys import ServerKey
 from server.offload import Jobs
 from server.opponents import OpponentPool
 from server.routers import admin, exports, game, participants
 from server.schemas import Message
-from server.security import SecurityMiddleware
+from server.security import AdminGate, SecurityMiddleware
 from server.services import studies
 from server.services.progress import Recent
 from server.services.restarts import HEARTBEAT_SECONDS, beat, reopen_interrupted_turns
@@ -51,6 +52,15 @@ async def _beat(sessions: Sessions) -> None:
         log.exception("heartbeat not written")
 
 
+#: A served app deletes the previews past their lifetime this often (and as it starts).
+PURGE_SECONDS = 600.0
+
+
+def _purge_previews(session) -> None:
+    studies.purge_previews(session, datetime.now(UTC))
+    session.commit()
+
+
 @asynccontextmanager
 async def _heartbeat(app: FastAPI):
     """Reopen the turns a stop cut off (the first worker of a start), then note every few
@@ -73,13 +83,23 @@ async def _heartbeat(app: FastAPI):
             await _beat(app.state.sessions)
             await asyncio.sleep(HEARTBEAT_SECONDS)
 
+    async def purging():
+        while True:
+            await asyncio.sleep(PURGE_SECONDS)
+            try:
+                await app.state.sessions.run(_purge_previews)
+            except Exception:  # a busy database: the next round will do
+                log.exception("previews not purged")
+
     task = asyncio.create_task(beating())
+    purge = asyncio.create_task(purging())
     try:
         yield
     finally:
-        task.cancel()
-        with suppress(asyncio.CancelledError):
-            await task
+        for running in (task, purge):
+            running.cancel()
+            with suppress(asyncio.CancelledError):
+                await running
         await _beat(app.state.sessions)  # a clean stop: up until now
 
 
@@ -106,6 +126,7 @@ async def _lifespan(app: FastAPI):
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     migrate(settings.database_url)
+    keys = ServerKey.load(settings.secret_key, settings.key_file())
     app = FastAPI(
         title="Corridor study server",
         description="Participants play the corridor dilemma against shipped opponents; "
@@ -125,6 +146,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.recent = Recent()
     app.state.admin_token = settings.admin_token or secrets.token_urlsafe(18)
     app.state.started_at = datetime.now(UTC)
+    app.state.keys = keys
+    with app.state.sessions() as session:  # a preview link passed around stops enrolling
+        _purge_previews(session)
 
     @app.exception_handler(ServiceError)
     def _service_error(_request: Request, error: ServiceError):
@@ -152,6 +176,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return RedirectResponse("/admin.html")
 
     app.mount("/", StaticFiles(directory=settings.static_dir, html=True), name="static")
+    # The last added is the outermost: the security headers go on the gate's answers too.
+    app.add_middleware(AdminGate, token=app.state.admin_token, limit=settings.admin_token_failures)
     app.add_middleware(SecurityMiddleware, max_body_bytes=settings.max_body_bytes)
     return app
 

@@ -10,7 +10,6 @@ for a lock whose holder needs a thread to go on (found by the latency benchmark)
 
 from __future__ import annotations
 
-import hmac
 import inspect
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -19,12 +18,14 @@ from typing import Annotated, get_type_hints
 from fastapi import Depends, Header, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.routing import APIRoute
+from fastapi.security import HTTPBearer
 from pydantic import BaseModel, ValidationError
 
 from server.db import Sessions
-from server.errors import Unauthorized
+from server.keys import ServerKey
 from server.offload import Jobs
 from server.opponents import OpponentPool
+from server.security import bearer
 from server.services.progress import Recent
 from server.settings import Settings
 
@@ -50,14 +51,12 @@ async def get_app_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
+async def get_keys(request: Request) -> ServerKey:
+    return request.app.state.keys
+
+
 async def get_now() -> datetime:
     return datetime.now(UTC)
-
-
-def _bearer(authorization: str | None) -> str | None:
-    if authorization and authorization.lower().startswith("bearer "):
-        return authorization[7:].strip()
-    return None
 
 
 DatabaseDep = Annotated[Sessions, Depends(get_sessions)]
@@ -65,22 +64,13 @@ PoolDep = Annotated[OpponentPool, Depends(get_pool)]
 NowDep = Annotated[datetime, Depends(get_now)]
 SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 JobsDep = Annotated[Jobs, Depends(get_jobs)]
+KeysDep = Annotated[ServerKey, Depends(get_keys)]
 RecentDep = Annotated[Recent, Depends(get_recent)]
 
 
 async def get_token(authorization: Annotated[str | None, Header()] = None) -> str | None:
     """The participant's bearer token; checked against the database inside the route."""
-    return _bearer(authorization)
-
-
-async def require_admin(request: Request, authorization: Annotated[str | None, Header()] = None):
-    token = _bearer(authorization)
-    # As bytes: compare_digest refuses str with non-ASCII characters. Header values arrive
-    # decoded as Latin-1, so that gives back the bytes sent; the token is UTF-8.
-    if not token or not hmac.compare_digest(
-        token.encode("latin-1"), request.app.state.admin_token.encode()
-    ):
-        raise Unauthorized("experimenter token missing or wrong (Authorization: Bearer <token>)")
+    return bearer(authorization)
 
 
 TokenDep = Annotated[str | None, Depends(get_token)]
@@ -102,7 +92,7 @@ async def get_play(
     request: Request, now: NowDep, authorization: Annotated[str | None, Header()] = None
 ) -> Play:
     state = request.app.state
-    return Play(state.sessions, state.pool, state.settings, _bearer(authorization), now)
+    return Play(state.sessions, state.pool, state.settings, bearer(authorization), now)
 
 
 PlayDep = Annotated[Play, Depends(get_play)]
@@ -156,8 +146,10 @@ async def _play(request: Request) -> Play:
     now = clock()
     if inspect.isawaitable(now):
         now = await now
-    token = _bearer(request.headers.get("authorization"))
+    token = bearer(request.headers.get("authorization"))
     return Play(state.sessions, state.pool, state.settings, token, now)
 
 
-AdminDep = Depends(require_admin)
+#: The experimenter's routes: the token is checked by ``security.AdminGate`` before the route
+#: is reached (this dependency only documents it in the OpenAPI schema).
+AdminDep = Depends(HTTPBearer(auto_error=False, description="the experimenter token"))

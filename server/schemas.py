@@ -11,11 +11,17 @@ from typing import Annotated, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
-from study_protocol.schema import MAX_ROUNDS, OPPONENT_TYPES
+from study_protocol.schema import MAX_OPTION_LENGTH, MAX_ROUNDS, OPPONENT_TYPES
 
 Action = Literal["left", "straight", "right"]
 Objective = Literal["pass", "meet"]
 Stage = Literal["demographics", "instructions", "play", "survey", "debrief", "complete"]
+
+
+def _no_nul(text: str) -> str:
+    if "\x00" in text:  # PostgreSQL's text cannot hold one
+        raise ValueError("must not hold a NUL character")
+    return text
 
 
 class Message(BaseModel):
@@ -31,34 +37,58 @@ class SurveyItemPublic(BaseModel):
 
 
 class StudyPublic(BaseModel):
+    """What the consent page needs, and nothing a later page says: the other texts (the
+    debrief above all, which may reveal what the study hides) reach a participant only in
+    their own state, once they are at that page (``ParticipantState.page``)."""
+
     code: str
     title: str
     consent: str
-    instructions: str
-    practice_done: str
-    block_start: str
-    idle_prompt: str
-    debrief: str
-    survey_items: list[SurveyItemPublic]
-    scale_min_label: str
-    scale_max_label: str
+    preview: bool = Field(description="the experimenter's preview of a draft: nothing counts")
+
+
+class DemographicsPage(BaseModel):
+    kind: Literal["demographics"] = "demographics"
     genders: list[str]
     min_age: int
     max_age: int
-    turn_seconds: float
-    blocks: int
+
+
+class InstructionsPage(BaseModel):
+    kind: Literal["instructions"] = "instructions"
+    instructions: str
     practice_rounds: int
-    preview: bool = Field(description="the experimenter's preview of a draft: nothing counts")
+
+
+class SurveyPage(BaseModel):
+    kind: Literal["survey"] = "survey"
+    items: list[SurveyItemPublic]
+    scale_min_label: str
+    scale_max_label: str
+
+
+class DebriefPage(BaseModel):
+    kind: Literal["debrief"] = "debrief"
+    debrief: str
+
+
+Page = Annotated[
+    DemographicsPage | InstructionsPage | SurveyPage | DebriefPage, Field(discriminator="kind")
+]
 
 
 # --- Participant -------------------------------------------------------------------------------
 
 
+#: A URL parameter's name and value as the participant link may carry them (the page drops
+#: others): a recruitment platform's ids are short words.
+UrlKey = Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]{1,64}$")]
+UrlValue = Annotated[str, Field(max_length=200), AfterValidator(_no_nul)]
+
+
 class ParticipantCreate(BaseModel):
     consent: Literal[True] = Field(description="Only participants who agree are enrolled.")
-    url_params: Annotated[
-        dict[str, Annotated[str, Field(max_length=200)]], Field(max_length=20)
-    ] = {}
+    url_params: Annotated[dict[UrlKey, UrlValue], Field(max_length=20)] = {}
     request_id: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")] | None = Field(
         default=None,
         description="Made once per consent by the browser and sent again with every retry: "
@@ -68,7 +98,7 @@ class ParticipantCreate(BaseModel):
 
 class Demographics(BaseModel):
     age: Annotated[int, Field(ge=0, le=130)]
-    gender: Annotated[str, Field(min_length=1, max_length=64)]
+    gender: Annotated[str, Field(min_length=1, max_length=MAX_OPTION_LENGTH)]
 
 
 #: Block and round numbers as far as any valid protocol goes (0 is practice; a block has
@@ -141,6 +171,11 @@ class GameView(BaseModel):
     opens_in: float | None
     last_turn: TurnPublic | None
     last_round: RoundResult | None
+    prompt: str | None = Field(
+        default=None,
+        description="ready: the text before the block starts; paused: the question whether "
+        "the participant is still there",
+    )
 
 
 class ParticipantState(BaseModel):
@@ -150,6 +185,11 @@ class ParticipantState(BaseModel):
     blocks: int
     game: GameView | None
     completion: Completion | None
+    page: Page | None = Field(
+        default=None,
+        description="the texts of the participant's current page, and of no later one (none "
+        "while playing: the game's own prompt is in `game`)",
+    )
 
 
 class ParticipantEnrolled(BaseModel):
@@ -268,6 +308,27 @@ class FunnelStep(BaseModel):
     finished: int = Field(description="finished (the last step only)")
 
 
+REFUSAL_REASONS = ("unproven_resume", "finished", "withdrawn", "missing_id")
+
+
+class Refusal(BaseModel):
+    at: datetime
+    reason: Literal["unproven_resume", "finished", "withdrawn", "missing_id"] = Field(
+        description="unproven_resume: a known recruitment id without the session or request id "
+        "of its first enrolment; finished, withdrawn: the id of a person who finished or was "
+        "withdrawn; missing_id: a link without the id the study requires"
+    )
+    participant_id: str | None = Field(description="the participant the id names, if any")
+
+
+class Refusals(BaseModel):
+    """Enrolments refused for who they claimed to be (not for the study being paused or
+    closed): a count per reason, and the latest first."""
+
+    counts: dict[str, int]
+    latest: list[Refusal]
+
+
 class Monitor(BaseModel):
     study: str
     now: datetime
@@ -281,6 +342,7 @@ class Monitor(BaseModel):
         description="how many participants are active, finished, abandoned, withdrawn"
     )
     balance: Balance
+    refusals: Refusals
 
 
 class SuccessCell(BaseModel):
@@ -309,12 +371,6 @@ class WithdrawalPublic(BaseModel):
     withdrawn_at: datetime
     reason: str
     rows_deleted: dict[str, int]
-
-
-def _no_nul(text: str) -> str:
-    if "\x00" in text:  # PostgreSQL's text cannot hold one
-        raise ValueError("must not hold a NUL character")
-    return text
 
 
 class Withdraw(BaseModel):

@@ -11,11 +11,18 @@
   false Content-Length does not help), and JSON only (415 for another content type).
 
 One pure ASGI middleware does all three: it holds no state between requests.
+
+A second one, :class:`AdminGate`, keeps the experimenter's area shut: a request under
+``/api/admin/`` without the experimenter token gets 401 before anything of it is read (a
+malformed body included), each refusal is logged with the client's address, and an address
+that keeps guessing is answered 429 for a while.
 """
 
 from __future__ import annotations
 
+import hmac
 import json
+import logging
 import time
 
 SECURITY_HEADERS = (
@@ -36,9 +43,11 @@ NO_STORE = (b"cache-control", b"no-store")
 WITH_BODY = {"POST", "PUT", "PATCH", "DELETE"}
 
 
-async def _send_error(send, status: int, detail: str) -> None:
+async def _send_error(send, status: int, detail: str, retry_after: int | None = None) -> None:
     body = json.dumps({"detail": detail}).encode()
     headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
+    if retry_after is not None:
+        headers.append((b"retry-after", str(retry_after).encode()))
     await send({"type": "http.response.start", "status": status, "headers": headers})
     await send({"type": "http.response.body", "body": body})
 
@@ -130,3 +139,63 @@ def _replay(body: bytes, receive):
         return await receive()  # after the body: the disconnect, when it comes
 
     return replayed
+
+
+log = logging.getLogger("corridor")
+
+ADMIN_PREFIX = "/api/admin/"
+
+
+def bearer(authorization: str | None) -> str | None:
+    if authorization and authorization.lower().startswith("bearer "):
+        return authorization[7:].strip()
+    return None
+
+
+def admin_token_ok(authorization: bytes | None, token: str) -> bool:
+    """Whether an ``Authorization`` header (its raw bytes) carries the experimenter token,
+    compared in constant time. As bytes: ``compare_digest`` refuses str with non-ASCII
+    characters; the header's bytes are what was sent, and the token is UTF-8."""
+    sent = bearer(authorization.decode("latin-1")) if authorization else None
+    return bool(sent) and hmac.compare_digest(sent.encode("latin-1"), token.encode())
+
+
+class AdminGate:
+    """401 for an experimenter's route without the token, before the route reads anything.
+
+    Wrong tokens are counted per client address in a fixed window; past ``limit`` of them the
+    address gets 429 until the window ends, whatever it sends (per process: on several workers
+    each counts its own). Each refusal is logged, so that a guessing client shows up.
+    """
+
+    def __init__(self, app, token: str, limit: int = 20, window_seconds: float = 60.0):
+        self.app, self.token = app, token
+        self.limit, self.window = limit, window_seconds
+        self._failures: dict[str, tuple[float, int]] = {}
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http" or not scope["path"].startswith(ADMIN_PREFIX):
+            return await self.app(scope, receive, send)
+        client = (scope.get("client") or ("unknown", 0))[0]
+        now = time.monotonic()
+        start, failures = self._failures.get(client, (now, 0))
+        if now - start >= self.window:
+            start, failures = now, 0
+        if failures >= self.limit:
+            wait = max(1, int(start + self.window - now) + 1)
+            return await _send_error(
+                send, 429, f"too many wrong experimenter tokens; wait {wait} s", wait
+            )
+        headers = dict(scope.get("headers", []))
+        if admin_token_ok(headers.get(b"authorization"), self.token):
+            return await self.app(scope, receive, send)
+        if len(self._failures) > 10_000:  # many addresses: forget those whose window ended
+            self._failures = {k: v for k, v in self._failures.items() if now - v[0] < self.window}
+        self._failures[client] = (start, failures + 1)
+        log.warning(
+            "experimenter route %s %s refused: token missing or wrong, from %s",
+            scope["method"], scope["path"], client,
+        )  # fmt: skip
+        await _send_error(
+            send, 401, "experimenter token missing or wrong (Authorization: Bearer <token>)"
+        )

@@ -5,7 +5,8 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from pydantic import ValidationError
@@ -42,6 +43,18 @@ class ResolvedArtefact:
 
 
 @dataclass(frozen=True)
+class Untrusted:
+    """Where a protocol from outside (the experimenter's API) may take artefacts from: the
+    shipped opponents and ``known`` ones (sha256 → file: those the server's studies already
+    serve) by hash, and files inside ``folder`` by name. A reference to anything else is
+    refused with one message that names neither the path nor why, so that the API cannot be
+    used to probe the server's files."""
+
+    folder: Path
+    known: Mapping[str, Path] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class LoadedProtocol:
     protocol: Protocol
     sha256: str  # of the canonical JSON content: the same study reads the same hash
@@ -63,8 +76,11 @@ def _problems(error: ValidationError) -> tuple[Problem, ...]:
     )
 
 
-def parse_protocol(data: dict, base: Path | None = None) -> LoadedProtocol:
-    """Validate protocol content (a parsed JSON object) and resolve its artefacts."""
+def parse_protocol(
+    data: dict, base: Path | None = None, untrusted: Untrusted | None = None
+) -> LoadedProtocol:
+    """Validate protocol content (a parsed JSON object) and resolve its artefacts: file paths
+    relative to ``base``, or, for a protocol from outside, only as ``untrusted`` allows."""
     try:
         protocol = Protocol.model_validate(data)
     except ValidationError as error:
@@ -75,7 +91,12 @@ def parse_protocol(data: dict, base: Path | None = None) -> LoadedProtocol:
     artefacts = {}
     for kind in protocol.blocks.opponents:
         try:
-            artefacts[kind] = _resolve(kind, protocol.opponents[kind].artefacts, base or Path.cwd())
+            refs = protocol.opponents[kind].artefacts
+            artefacts[kind] = (
+                _resolve_untrusted(kind, refs, untrusted)
+                if untrusted is not None
+                else _resolve(kind, refs, base or Path.cwd())
+            )
         except ProtocolError as error:
             raise ProtocolError(
                 str(error), (Problem(f"opponents.{kind}.artefacts", str(error)),)
@@ -98,48 +119,90 @@ def load_protocol(path: Path | str | None = None) -> LoadedProtocol:
     return parse_protocol(data, base=path.parent)
 
 
-def _resolve(kind: str, refs, base: Path) -> tuple[ResolvedArtefact, ...]:
+def _manifest():
     from agents.opponent import MANIFEST, shipped_artefacts
+
+    if not MANIFEST.exists():
+        raise ProtocolError(
+            f"the shipped opponents' manifest {MANIFEST} is missing: train or fetch the "
+            "pretrained agents, or name artefact files in the protocol"
+        )
+    return shipped_artefacts(role="p2")
+
+
+def _shipped(kind: str) -> tuple[ResolvedArtefact, ...]:
+    found = [i for i in _manifest() if i.agent_type == kind]
+    if not found:
+        raise ProtocolError(f"the manifest ships no study opponent of type {kind}")
+    return tuple(ResolvedArtefact(kind, i.sha256, i.path) for i in found)
+
+
+def _shipped_path(kind: str, sha256: str) -> Path | None:
+    infos = [i for i in _manifest() if i.sha256 == sha256]
+    return infos[0].path if infos and infos[0].agent_type == kind else None
+
+
+def _resolve(kind: str, refs, base: Path) -> tuple[ResolvedArtefact, ...]:
+    """A protocol file's artefacts: as the file's author names them, any file they can read."""
     from agents.qtable import sha256_of
 
-    def manifest():
-        if not MANIFEST.exists():
-            raise ProtocolError(
-                f"the shipped opponents' manifest {MANIFEST} is missing: train or fetch the "
-                "pretrained agents, or name artefact files in the protocol"
-            )
-        return shipped_artefacts(role="p2")
-
     if refs == "shipped":
-        found = [i for i in manifest() if i.agent_type == kind]
-        if not found:
-            raise ProtocolError(f"the manifest ships no study opponent of type {kind}")
-        return tuple(ResolvedArtefact(kind, i.sha256, i.path) for i in found)
+        return _shipped(kind)
     resolved = []
     for ref in refs:
         if _SHA256.match(ref):
-            infos = [i for i in manifest() if i.sha256 == ref]
-            if not infos or infos[0].agent_type != kind:
+            path = _shipped_path(kind, ref)
+            if path is None:
                 raise ProtocolError(f"no shipped {kind} opponent has sha256 {ref}")
-            path = infos[0].path
         else:
-            path = (base / ref).resolve()
-            if not path.is_file():
-                raise ProtocolError(f"{kind} artefact file {path} does not exist")
-            _check_type(kind, path)
+            path = (base / ref).resolve() if "\x00" not in ref else None
+            if path is None or not path.is_file():
+                raise ProtocolError(f"{kind} artefact file {path or repr(ref)} does not exist")
+            problem = _type_problem(kind, path)
+            if problem:
+                raise ProtocolError(f"{path} {problem}")
         resolved.append(ResolvedArtefact(kind, sha256_of(path), path))
     return tuple(resolved)
 
 
-def _check_type(kind: str, path: Path) -> None:
+def _resolve_untrusted(kind: str, refs, untrusted: Untrusted) -> tuple[ResolvedArtefact, ...]:
+    """A protocol from outside: known hashes and files of the artefacts folder only, each
+    refusal in words that say nothing of the server's files."""
+    from agents.qtable import sha256_of
+
+    if refs == "shipped":
+        return _shipped(kind)
+    folder = untrusted.folder.resolve()
+    resolved = []
+    for number, ref in enumerate(refs, start=1):
+        path = None
+        if _SHA256.match(ref):
+            path = _shipped_path(kind, ref) or untrusted.known.get(ref)
+        elif "\x00" not in ref and "://" not in ref:
+            candidate = (folder / ref).resolve()
+            if candidate.is_relative_to(folder) and candidate.is_file():
+                path = candidate
+        if path is None or _type_problem(kind, path):
+            raise ProtocolError(
+                f"{kind} artefact {number} is not one this server can serve as a {kind} "
+                "opponent: give a shipped opponent's sha256, the sha256 of an artefact a study "
+                "here already serves, or the name of a file in the server's artefacts folder"
+            )
+        resolved.append(ResolvedArtefact(kind, sha256_of(path), path))
+    return tuple(resolved)
+
+
+def _type_problem(kind: str, path: Path) -> str | None:
+    """Why the file is not a ``kind`` study opponent (None when it is one)."""
     from agents.qtable import load_artefact
 
     try:
         _, meta = load_artefact(path)
     except Exception as error:  # a broken file is the protocol author's problem, named here
-        raise ProtocolError(f"{path} is not a readable artefact: {error}") from None
+        return f"is not a readable artefact: {error}"
     if meta.get("agent_type") != kind or meta.get("role", "p2") != "p2":
-        raise ProtocolError(
-            f"{path} holds a {meta.get('agent_type')} agent ({meta.get('role')}), not a {kind} "
+        return (
+            f"holds a {meta.get('agent_type')} agent ({meta.get('role')}), not a {kind} "
             "study opponent"
         )
+    return None

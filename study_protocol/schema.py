@@ -24,6 +24,9 @@ OpponentType = Literal["non_te", "pos_te", "neg_te"]
 OPPONENT_TYPES: tuple[str, ...] = ("non_te", "pos_te", "neg_te")
 #: The most rounds a block may have (practice has fewer); the server bounds round numbers by it.
 MAX_ROUNDS = 1000
+#: The longest answer option a participant can send (a gender option, say): the protocol and
+#: the participant's API take the same limit, so no option offered can be refused.
+MAX_OPTION_LENGTH = 64
 #: The survey items analysis reads (SPEC §3); a protocol may reword them but keeps these keys.
 SURVEY_ITEMS: tuple[str, ...] = (
     "intent_clarity",
@@ -116,7 +119,7 @@ class Survey(_Strict):
 class Demographics(_Strict):
     min_age: Annotated[int, Field(ge=0, le=120)] = 18
     max_age: Annotated[int, Field(ge=0, le=120)] = 99
-    genders: tuple[str, ...] = (
+    genders: tuple[Annotated[str, Field(min_length=1, max_length=MAX_OPTION_LENGTH)], ...] = (
         "Female",
         "Male",
         "Non-binary",
@@ -220,8 +223,16 @@ class Participation(_Strict):
     #: ``PROLIFIC_PID``): the same id in one study is the same participant, who resumes where
     #: they were. ``null`` for a study with no such id (a lab study).
     id_parameter: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]{1,40}$")] | None = "PROLIFIC_PID"
-    #: Refuse a link that lacks the id (somebody who did not come through the platform).
-    id_required: bool = False
+    #: Refuse a link that lacks the id (somebody who did not come through the platform). A lab
+    #: study whose links carry no id sets ``id_parameter`` to ``null`` instead.
+    id_required: bool = True
+    #: The link's parameter that the platform makes anew for each attempt (Prolific:
+    #: ``SESSION_ID``). A second enrolment with a known recruitment id resumes that participant
+    #: only when it carries the same value (or the same browser's request id): the id alone,
+    #: which others may know, hands over nobody. ``null``: only the request id resumes.
+    session_parameter: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]{1,40}$")] | None = (
+        "SESSION_ID"
+    )
     #: A participant with no request for this long before finishing is abandoned: flagged, and
     #: their block order and artefacts go back to the pool for the next arrival.
     abandon_after_minutes: Annotated[float, Field(gt=0, le=24 * 60)] = 15.0

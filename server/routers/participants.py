@@ -3,7 +3,7 @@
 from fastapi import APIRouter, Header, Request, Response
 
 from server import schemas
-from server.deps import DatabaseDep, NowDep, PoolDep, SettingsDep, TokenDep
+from server.deps import DatabaseDep, KeysDep, NowDep, PoolDep, SettingsDep, TokenDep
 from server.errors import ServiceError
 from server.services import game, participants, ratelimit, views
 from server.services.studies import study_by_code
@@ -33,22 +33,25 @@ async def enroll(
     db: DatabaseDep,
     now: NowDep,
     settings: SettingsDep,
+    keys: KeysDep,
     user_agent: str | None = Header(default=None),
 ):
-    """Enrol on consent; the same recruitment id, or a retried request, is the same participant
-    (200, same token), unless that participant finished or withdrew (409)."""
-    address = request.client.host if request.client else "unknown"
+    """Enrol on consent. A retried request (same request id) is the same participant (200,
+    same token), and so is a returner whose link carries the recruitment id *and* the session
+    id of their first enrolment; the recruitment id alone is refused (409), as are finished
+    and withdrawn people."""
+    network = ratelimit.client_network(request.client.host if request.client else "unknown")
 
     def work(session):
         study = study_by_code(session, code)
         participants.lock_study(session, study)
         try:
             ratelimit.spend_enrolment(
-                session, study, participants.keyed_hash(study, "address", address), now,
+                session, study, keys.keyed_hash(study, "address", network), now,
                 settings.enrol_rate_limit, settings.enrol_rate_window_seconds,
             )  # fmt: skip
             enrolment = participants.enroll(
-                session, study, body.url_params, body.request_id, user_agent, now
+                session, keys, study, body.url_params, body.request_id, user_agent, now
             )
         except ServiceError:
             session.commit()  # refused enrolments count against the limit too

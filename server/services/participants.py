@@ -10,10 +10,11 @@ A study that is paused or closed enrols nobody new; those already in go on.
 
 from __future__ import annotations
 
-import base64
 import hashlib
 import hmac
+import re
 import secrets
+import unicodedata
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
@@ -22,7 +23,8 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from server.errors import Conflict, NotFound, ServiceError, Unauthorized
-from server.models import Block, Participant, Study, SurveyResponse, Withdrawal
+from server.keys import ServerKey
+from server.models import Block, EnrolmentRefusal, Participant, Study, SurveyResponse, Withdrawal
 from server.opponents import PRACTICE
 from server.rows import Row
 from server.services import game
@@ -37,20 +39,10 @@ def token_hash(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
-def keyed_hash(study: Study, purpose: str, value: str) -> str:
-    """A hash of ``value`` that only this study's key gives (for ids and addresses kept)."""
-    message = f"{purpose}:{value}".encode()
-    return hmac.new(bytes.fromhex(study.token_key), message, hashlib.sha256).hexdigest()
-
-
-def derive_token(study: Study, public_id: str) -> str:
-    """The participant's bearer token, the same each time: a repeated enrolment gets it again.
-
-    The database keeps only the token's hash (as for tokens of participants enrolled before
-    tokens were derived, which were random).
-    """
-    digest = bytes.fromhex(keyed_hash(study, "token", public_id))
-    return base64.urlsafe_b64encode(digest[:24]).decode()
+def normalise_id(value: str) -> str:
+    """A recruitment id as the one person it names: Unicode NFKC, trimmed, case-folded, so that
+    ``PIDD`` and ``pidD`` (or a full-width ``ＰＩＤ``) are one participant, not two."""
+    return unicodedata.normalize("NFKC", unicodedata.normalize("NFKC", value).strip().casefold())
 
 
 def seen(participant: Participant | Row, now: datetime) -> None:
@@ -88,6 +80,7 @@ def lock_study(session: Session, study: Study) -> None:
 
 def enroll(
     session: Session,
+    keys: ServerKey,
     study: Study,
     url_params: dict,
     request_id: str | None,
@@ -96,78 +89,146 @@ def enroll(
 ) -> Enrolment:
     """The participant of this consent: a new one, or the one these ids already name.
 
-    Call with the study locked (:func:`lock_study`).
+    A recruitment id can be known to others, so it alone hands over nobody: a participant is
+    handed back to a request with their id only when it also carries what their first enrolment
+    did — the same request id (a retry of it) or the same session id of the platform (a
+    returner through the platform's link). Call with the study locked (:func:`lock_study`).
     """
     p = protocol_of(study)
     parameter = p.participation.id_parameter
+    for name in (parameter, p.participation.session_parameter):
+        if name is not None and PLACEHOLDER.match(url_params.get(name) or ""):
+            raise ServiceError(
+                f"this link still holds the recruitment platform's placeholder for {name}: "
+                "open the study from the platform's page (researchers: try the study with the "
+                "console's preview)"
+            )
     recruitment_id = None
     if parameter is not None:
-        recruitment_id = (url_params.get(parameter) or "").strip() or None
-    if recruitment_id is None and parameter and p.participation.id_required:
+        recruitment_id = normalise_id(url_params.get(parameter) or "") or None
+    if recruitment_id is None and parameter and p.participation.id_required and not study.preview:
+        _refused(session, study, "missing_id", None, now)
         raise ServiceError(
             f"this study's link must carry your {parameter}: please open the study from the "
             "recruitment platform's page"
         )
-    returning = _enrolled(session, study, recruitment_id, request_id)
+    returning = _returning(session, study, p, recruitment_id, url_params, request_id, now)
     if returning is not None:
-        if returning.stage == "complete":
-            raise Conflict(
-                "You have already completed this study (participant "
-                f"{returning.public_id}). Each person takes part once. Thank you!"
-            )
         seen(returning, now)
         session.commit()
-        return _enrolment(session, study, returning, new=False)
-    if recruitment_id is not None and _withdrawn(session, study, recruitment_id):
+        return _enrolment(session, keys, study, returning, new=False)
+    if recruitment_id is not None and _withdrawn(session, keys, study, url_params, parameter):
+        _refused(session, study, "withdrawn", None, now)
         raise Conflict(
             "Your participation in this study was withdrawn and your data deleted, so you "
             "cannot take part again."
         )
-    refused = refusal(session, study)
+    refused = refusal(session, study, now)
     if refused is not None:
         raise Conflict(refused)
-    participant = _new_participant(session, study, p, url_params, user_agent, now)
+    participant = _new_participant(session, keys, study, p, url_params, user_agent, now)
     participant.recruitment_id, participant.request_id = recruitment_id, request_id
     session.commit()
-    return _enrolment(session, study, participant, new=True)
+    return _enrolment(session, keys, study, participant, new=True)
 
 
-def _enrolment(session: Session, study: Study, participant: Participant, new: bool) -> Enrolment:
-    """The enrolment of a committed participant, read again as every later request reads it."""
-    row = game.lock_participant(session, id=participant.id)
-    return Enrolment(row, derive_token(study, participant.public_id), new)
+#: A link's value as the platform's study URL holds it before the platform fills it in
+#: (``{{%PROLIFIC_PID%}}``): the link the console shows, opened as it is.
+PLACEHOLDER = re.compile(r"^\{\{%.*%\}\}$")
+#: The answer to a request that names a participant by their id but proves nothing more.
+UNPROVEN = (
+    "This study was already started with your id, in another browser or window. To carry on, "
+    "go back to that window, or open the study again from the recruitment platform's page "
+    "(its link carries your session)."
+)
+#: The answer to a finished person's id without proof (their codes are not repeated to it).
+FINISHED = "You have already completed this study. Each person takes part once. Thank you!"
 
 
-def _enrolled(
-    session: Session, study: Study, recruitment_id: str | None, request_id: str | None
+def _returning(
+    session: Session,
+    study: Study,
+    p,
+    recruitment_id: str | None,
+    url_params: dict,
+    request_id: str | None,
+    now: datetime,
 ) -> Participant | None:
-    """The participant with this recruitment id (the person), else with this request id."""
-    for column, key in (
-        (Participant.recruitment_id, recruitment_id),
-        (Participant.request_id, request_id),
-    ):
-        if key is not None:
-            participant = session.scalar(
-                select(Participant).where(Participant.study_id == study.id, column == key)
+    """The participant this enrolment is a repeat of: the one its request id made (a retry), or
+    the one its recruitment id names if it carries the same session id as that one's first
+    enrolment. A known id without either is refused (409, logged for the monitor)."""
+    if request_id is not None:
+        participant = session.scalar(
+            select(Participant).where(
+                Participant.study_id == study.id, Participant.request_id == request_id
             )
-            if participant is not None:
-                return participant
-    return None
+        )
+        if participant is not None:
+            return participant
+    if recruitment_id is None:
+        return None
+    participant = session.scalar(
+        select(Participant).where(
+            Participant.study_id == study.id, Participant.recruitment_id == recruitment_id
+        )
+    )
+    if participant is None:
+        return None
+    name = p.participation.session_parameter
+    sent = (url_params.get(name) or "").strip() if name else ""
+    if sent and hmac.compare_digest(
+        sent.encode(), (participant.url_params.get(name) or "").strip().encode()
+    ):
+        return participant
+    finished = participant.stage == "complete"
+    _refused(session, study, "finished" if finished else "unproven_resume", participant, now)
+    raise Conflict(FINISHED if finished else UNPROVEN)
 
 
-def _withdrawn(session: Session, study: Study, recruitment_id: str) -> bool:
-    digest = keyed_hash(study, "recruitment", recruitment_id)
+def _refused(session: Session, study: Study, reason: str, participant, now: datetime) -> None:
+    """Log a refused enrolment for the monitor (committed with the rate limit's count)."""
+    public_id = participant.public_id if participant is not None else None
+    session.add(
+        EnrolmentRefusal(study_id=study.id, at=now, reason=reason, participant_public_id=public_id)
+    )
+
+
+def _enrolment(
+    session: Session, keys: ServerKey, study: Study, participant: Participant, new: bool
+) -> Enrolment:
+    """The enrolment of a committed participant, read again as every later request reads it.
+
+    A token is derived again for one who comes back; if the server's secret changed since
+    (a restore with another key file), the stored hash follows, so the token handed out works.
+    """
+    token = keys.derive_token(study, participant.public_id)
+    if participant.token_sha256 != token_hash(token):
+        participant.token_sha256 = token_hash(token)
+        session.commit()
+    row = game.lock_participant(session, id=participant.id)
+    return Enrolment(row, token, new)
+
+
+def _withdrawn(
+    session: Session, keys: ServerKey, study: Study, url_params: dict, parameter: str
+) -> bool:
+    """Whether the person of this id was withdrawn (the log keeps a keyed hash of the id: of
+    its normal form, and of the id as sent for withdrawals logged before ids were normalised)."""
+    raw = (url_params.get(parameter) or "").strip()
+    digests = {keys.keyed_hash(study, "recruitment", v) for v in (normalise_id(raw), raw)}
     return (
         session.scalar(
             select(func.count())
             .select_from(Withdrawal)
-            .where(Withdrawal.study_id == study.id, Withdrawal.recruitment_sha256 == digest)
+            .where(Withdrawal.study_id == study.id, Withdrawal.recruitment_sha256.in_(digests))
         )
         > 0
     )
 
 
-def _new_participant(session, study: Study, p, url_params, user_agent, now) -> Participant:
+def _new_participant(
+    session, keys: ServerKey, study: Study, p, url_params, user_agent, now
+) -> Participant:
     arrival = (
         session.scalar(
             select(func.max(Participant.arrival_index)).where(Participant.study_id == study.id)
@@ -180,7 +241,7 @@ def _new_participant(session, study: Study, p, url_params, user_agent, now) -> P
     participant = Participant(
         public_id=public_id,
         study=study,
-        token_sha256=token_hash(derive_token(study, public_id)),
+        token_sha256=token_hash(keys.derive_token(study, public_id)),
         arrival_index=arrival,
         seed=seed,
         stage="demographics",

@@ -11,6 +11,7 @@ from __future__ import annotations
 import secrets
 from datetime import datetime, timedelta
 from functools import lru_cache
+from pathlib import Path
 
 from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
@@ -38,7 +39,7 @@ def create_study(
         },
         seed=secrets.randbits(31),
         created_at=now,
-        token_key=secrets.token_hex(32),
+        token_key=secrets.token_hex(32),  # the salt of its key (``server.keys``)
         preview=preview,
     )
     session.add(study)
@@ -46,9 +47,31 @@ def create_study(
     return study
 
 
+def participant_link(base: str, study) -> str:
+    """The participant link of a study, with the recruitment platform's placeholders for the
+    ids it passes (Prolific's ``{{%PROLIFIC_PID%}}`` ...), ready to paste into the platform."""
+    participation = protocol_of(study).participation
+    link = f"{base}/?study={study.code}"
+    for name in (participation.id_parameter, participation.session_parameter):
+        if name is not None:
+            link += f"&{name}={{{{%{name}%}}}}"
+    return link
+
+
 def opponent_artefacts(study: Study) -> list[tuple[str, str | None]]:
     """The (sha256, path) of every artefact the study's participants may be given."""
     return [(e["sha256"], e.get("path")) for entries in study.artefacts.values() for e in entries]
+
+
+def served_artefacts(session: Session) -> dict[str, Path]:
+    """sha256 → file of every artefact a study of this database serves (or served): what a
+    protocol sent through the API may name by hash beside the shipped opponents."""
+    return {
+        sha256: Path(path)
+        for study in session.scalars(select(Study))
+        for sha256, path in opponent_artefacts(study)
+        if path
+    }
 
 
 def artefacts_in_use(session: Session) -> list[tuple[str, str | None]]:
@@ -132,9 +155,11 @@ def close_when_full(session: Session, study_id: int, target: int | None) -> None
     session.commit()
 
 
-def refusal(session: Session, study: Study) -> str | None:
+def refusal(session: Session, study: Study, now: datetime) -> str | None:
     """Why the study takes no new participants now, in words for the person refused; None
-    while it is open."""
+    while it is open. A preview past its lifetime enrols nobody (a link passed around)."""
+    if study.preview and study.created_at < now - PREVIEW_LIFETIME:
+        return "This preview has expired. Ask the researchers for the study's own link"
     if study.status == "open":
         return None
     if study.status == "paused":

@@ -3,6 +3,7 @@ rows of :func:`server.services.game.lock_participant`."""
 
 from __future__ import annotations
 
+import re
 from datetime import datetime
 
 from sqlalchemy.orm import Session
@@ -11,6 +12,11 @@ from server import schemas
 from server.rows import Row
 from server.services.game import current_block, latest_ended_round, latest_round, open_turn
 from server.services.studies import participant_protocol, protocol_of, study_of
+
+#: The completion code a preview shows in place of the study's own.
+PREVIEW_CODE = "PREVIEW-NOT-A-CODE"
+#: Paragraphs are separated by blank lines (as the page splits them).
+PARAGRAPHS = re.compile(r"\n\s*\n")
 
 
 def turn_public(turn: Row) -> schemas.TurnPublic:
@@ -83,6 +89,11 @@ def game_view(session: Session, participant: Row, now: datetime) -> schemas.Game
     elif turn is not None:
         seconds_left = max(0.0, (turn.deadline - now).total_seconds())
     last_turn = _last_resolved(shown)
+    prompt = None
+    if status == "ready":
+        prompt = _start_prompt(p, block.position)
+    elif status == "paused":
+        prompt = p.texts.idle_prompt
     return schemas.GameView(
         status=status,
         block=block.position,
@@ -97,7 +108,43 @@ def game_view(session: Session, participant: Row, now: datetime) -> schemas.Game
         opens_in=opens_in,
         last_turn=turn_public(last_turn) if last_turn else None,
         last_round=round_result(participant, ended) if ended else None,
+        prompt=prompt,
     )
+
+
+def _start_prompt(p, position: int) -> str:
+    """What the participant reads before a block: the instructions' last paragraph before the
+    practice, the practice's end before the first block after it, else the block's start."""
+    if position == 0:
+        return PARAGRAPHS.split(p.texts.instructions)[-1].strip()
+    if position == 1 and p.practice.rounds:
+        return p.texts.practice_done
+    return p.texts.block_start
+
+
+def page(participant: Row) -> schemas.Page | None:
+    """The texts of the participant's current page, and only of it: nothing reaches the
+    browser before the participant reaches the page that shows it."""
+    p = participant_protocol(participant)
+    stage = participant.stage
+    if stage == "demographics":
+        d = p.demographics
+        return schemas.DemographicsPage(
+            genders=list(d.genders), min_age=d.min_age, max_age=d.max_age
+        )
+    if stage == "instructions":
+        return schemas.InstructionsPage(
+            instructions=p.texts.instructions, practice_rounds=p.practice.rounds
+        )
+    if stage == "survey":
+        return schemas.SurveyPage(
+            items=[schemas.SurveyItemPublic(key=i.key, text=i.text) for i in p.survey.items],
+            scale_min_label=p.survey.scale_min_label,
+            scale_max_label=p.survey.scale_max_label,
+        )
+    if stage == "debrief":
+        return schemas.DebriefPage(debrief=p.texts.debrief)
+    return None
 
 
 def participant_state(
@@ -107,6 +154,8 @@ def participant_state(
     if participant.stage == "complete":
         c = participant_protocol(participant).completion
         preview = study_of(session, participant).preview
+        if preview and c.code is not None:  # a preview link passed around earns nothing
+            c = c.model_copy(update={"code": PREVIEW_CODE})
         completion = schemas.Completion(code=c.code, redirect_url=c.redirect(), preview=preview)
     return schemas.ParticipantState(
         participant_id=participant.public_id,
@@ -115,28 +164,13 @@ def participant_state(
         blocks=sum(1 for b in participant.blocks if b.position > 0),
         game=game_view(session, participant, now) if participant.stage == "play" else None,
         completion=completion,
+        page=page(participant),
     )
 
 
 def study_public(study) -> schemas.StudyPublic:
+    """What anybody with the link may read: the consent page, nothing of a later page."""
     p = protocol_of(study)
     return schemas.StudyPublic(
-        code=study.code,
-        title=p.texts.title,
-        consent=p.texts.consent,
-        instructions=p.texts.instructions,
-        practice_done=p.texts.practice_done,
-        block_start=p.texts.block_start,
-        idle_prompt=p.texts.idle_prompt,
-        debrief=p.texts.debrief,
-        survey_items=[schemas.SurveyItemPublic(key=i.key, text=i.text) for i in p.survey.items],
-        scale_min_label=p.survey.scale_min_label,
-        scale_max_label=p.survey.scale_max_label,
-        genders=list(p.demographics.genders),
-        min_age=p.demographics.min_age,
-        max_age=p.demographics.max_age,
-        turn_seconds=p.timing.turn_seconds,
-        blocks=len(p.blocks.opponents),
-        practice_rounds=p.practice.rounds,
-        preview=study.preview,
+        code=study.code, title=p.texts.title, consent=p.texts.consent, preview=study.preview
     )
