@@ -18,6 +18,7 @@ import itertools
 import json
 import os
 import platform
+import secrets
 import subprocess
 import sys
 import tempfile
@@ -73,32 +74,30 @@ async def _call(app, method: str, path: str, body=None, token=None):
     return answer["status"], json.loads(answer["body"]) if answer["body"] else None
 
 
-async def _measure(database_url: str, folder: Path, moves: int, idle: float) -> list[float]:
+#: The experimenter token (long enough for the servers that check its length).
+TOKEN = "bench-experimenter-token"
+
+
+def _consent() -> dict:
+    """A new person's enrolment, with the ids that the default protocol requires (older
+    checkouts, which need none, ignore them)."""
+    ids = {"PROLIFIC_PID": secrets.token_hex(12), "SESSION_ID": secrets.token_hex(8)}
+    return {"consent": True, "url_params": ids}
+
+
+async def _measure(database_url: str, moves: int, idle: float) -> list[float]:
     """Seconds per move of one participant after another, until ``moves`` were made, the
     event loop asleep for ``idle`` seconds before each."""
     from server.app import create_app
     from server.settings import Settings
 
-    app = create_app(
-        Settings(database_url=database_url, admin_token="bench", move_rate_limit=10**9)
-    )
-    path = folder / "protocol.json"
-    path.write_text(json.dumps(PROTOCOL))
-    from study_protocol import load_protocol
-
-    loaded = load_protocol(path)
-    protocol = {
-        **PROTOCOL,
-        "opponents": {
-            k: {"artefacts": [str(a.path) for a in v]} for k, v in loaded.artefacts.items()
-        },
-    }
-    status, study = await _call(app, "POST", "/api/admin/studies", {"protocol": protocol}, "bench")
+    app = create_app(Settings(database_url=database_url, admin_token=TOKEN, move_rate_limit=10**9))
+    status, study = await _call(app, "POST", "/api/admin/studies", {"protocol": PROTOCOL}, TOKEN)
     assert status == 201, study
     times: list[float] = []
     while len(times) < moves:
         _, enrolled = await _call(app, "POST", f"/api/studies/{study['code']}/participants",
-                                  {"consent": True})  # fmt: skip
+                                  _consent())  # fmt: skip
         token = enrolled["token"]
         await _call(
             app, "POST", "/api/participant/demographics", {"age": 30, "gender": "Male"}, token
@@ -159,7 +158,7 @@ def _one(database_url: str | None, cluster_pid: int | None, moves: int, idle_ms:
         folder = Path(tmp)
         url = database_url or f"sqlite:///{folder / 'study.sqlite'}"
         db_cpu = tree_cpu_seconds(cluster_pid) if cluster_pid else 0.0
-        seconds = asyncio.run(_measure(url, folder, moves, idle_ms / 1e3))
+        seconds = asyncio.run(_measure(url, moves, idle_ms / 1e3))
         db_cpu = tree_cpu_seconds(cluster_pid) - db_cpu if cluster_pid else None
     ms = np.array(seconds[WARM_UP:]) * 1e3
     return {

@@ -33,7 +33,7 @@ sys.path.insert(0, str(HERE.parent))
 
 from harness import BUSY_LIMIT, served_versions, wait_until_quiet  # noqa: E402
 
-from bots.driver import Api, Tally, client_session, run_loop  # noqa: E402
+from bots.driver import Api, Tally, client_session, consent, run_loop  # noqa: E402
 from bots.local import LocalServer  # noqa: E402
 from tests.postgres import PostgresCluster, binaries  # noqa: E402
 
@@ -61,7 +61,7 @@ async def participant(base, code, scenario, rng, latencies, server_ms):
     async with client_session(connections=1) as client:
         api = Api(client, base, Tally())
         api.token = (await api.call("POST", f"/api/studies/{code}/participants",
-                                    {"consent": True})).json()["token"]  # fmt: skip
+                                    consent())).json()["token"]  # fmt: skip
         await api.call("POST", "/api/participant/demographics", {"age": 30, "gender": "Male"})
         await api.call("POST", "/api/participant/instructions")
         state = (await api.call("POST", "/api/game/start")).json()

@@ -245,8 +245,7 @@ class _Participant:
     async def run(self, info: dict) -> ParticipantRecord:
         # One person each: a recruitment id of their own (a rerun against the same study
         # brings new people), and a request id, as the browser sends, for retries.
-        person = f"bot-{self.sim.seed}-{self.record.index}-{info['run']}"
-        body = {"consent": True, "url_params": {"PROLIFIC_PID": person}}
+        body = consent(f"bot-{self.sim.seed}-{self.record.index}-{info['run']}")
         body["request_id"] = secrets.token_hex(8)
         r = await self.api.call("POST", f"/api/studies/{self.sim.study}/participants", json=body)
         body = r.json()
@@ -272,8 +271,9 @@ class _Participant:
     async def step(self, state: dict, info: dict) -> dict:
         stage = state["stage"]
         if stage == "demographics":
-            age = int(self.rng.integers(max(info["min_age"], 18), min(info["max_age"], 40) + 1))
-            gender = str(self.rng.choice(info["genders"]))
+            texts = state["page"]
+            age = int(self.rng.integers(max(texts["min_age"], 18), min(texts["max_age"], 40) + 1))
+            gender = str(self.rng.choice(texts["genders"]))
             body = {"age": age, "gender": gender}
             return (await self.api.call("POST", "/api/participant/demographics", body)).json()
         if stage == "instructions":
@@ -290,7 +290,7 @@ class _Participant:
             r for r in self.record.rounds.values() if r.block == block and r.success is not None
         ]
         rate = np.mean([r.success for r in played]) if played else 0.5
-        items = [i["key"] for i in info["survey_items"]]
+        items = [i["key"] for i in state["page"]["items"]]
         answers = survey_answers(items, float(rate), self.leaning, self.rng)
         r = await self.api.call(
             "POST", "/api/participant/survey", {"block": block, "responses": answers}
@@ -382,6 +382,20 @@ class _Participant:
 
 #: Polls (every 50 ms) for the server to time out a turn after its deadline.
 MAX_POLLS = 200
+
+
+def new_person(recruitment_id: str | None = None) -> dict[str, str]:
+    """A recruitment platform's link parameters for one person (the default protocol requires
+    the id, and resumes a participant only with the same session id)."""
+    return {
+        "PROLIFIC_PID": recruitment_id or secrets.token_hex(12),
+        "SESSION_ID": secrets.token_hex(8),
+    }
+
+
+def consent(recruitment_id: str | None = None) -> dict:
+    """The body of a new person's enrolment."""
+    return {"consent": True, "url_params": new_person(recruitment_id)}
 
 
 def _turn_key(game: dict) -> tuple[int, int, int]:

@@ -6,12 +6,12 @@ import json
 from fastapi import APIRouter, Request
 
 from server import schemas
-from server.deps import AdminDep, DatabaseDep, NowDep, PoolDep
+from server.deps import AdminDep, DatabaseDep, KeysDep, NowDep, PoolDep, SettingsDep
 from server.errors import ServiceError
 from server.models import Study
 from server.services import admin, erasure, participants, studies
 from study_protocol import ProtocolError, parse_protocol
-from study_protocol.loader import canonical_json
+from study_protocol.loader import Untrusted, canonical_json
 
 router = APIRouter(prefix="/api/admin", tags=["admin"], dependencies=[AdminDep])
 
@@ -23,26 +23,34 @@ def _study_admin(request: Request, study: Study) -> schemas.StudyAdmin:
         protocol_sha256=study.protocol_sha256,
         artefacts=study.artefacts,
         created_at=study.created_at,
-        participant_link=f"{str(request.base_url).rstrip('/')}/?study={study.code}",
+        participant_link=studies.participant_link(str(request.base_url).rstrip("/"), study),
         participants=len(study.participants),
         status=study.status,
         target_finished=studies.protocol_of(study).participation.target_finished,
     )
 
 
-def _loaded(protocol: dict):
+def _parse(protocol: dict, db, settings):
+    """A protocol from the API, its artefacts only those this server may serve (see
+    ``study_protocol.loader.Untrusted``)."""
+    with db.read() as session:
+        known = studies.served_artefacts(session)
+    return parse_protocol(protocol, untrusted=Untrusted(settings.artefacts_dir, known))
+
+
+def _loaded(protocol: dict, db, settings):
     try:
-        return parse_protocol(protocol)
+        return _parse(protocol, db, settings)
     except ProtocolError as error:
         raise ServiceError(str(error)) from None
 
 
 @router.post("/protocols/check", response_model=schemas.ProtocolCheck)
-def check_protocol(body: schemas.StudyCreate):
+def check_protocol(body: schemas.StudyCreate, db: DatabaseDep, settings: SettingsDep):
     """Validate a draft as a study would be made from it: every problem by its field, with the
     schema's message; or the protocol in full (defaults filled in) and its hash."""
     try:
-        loaded = parse_protocol(body.protocol)
+        loaded = _parse(body.protocol, db, settings)
     except ProtocolError as error:
         return schemas.ProtocolCheck(
             problems=[
@@ -68,9 +76,14 @@ def list_studies(request: Request, db: DatabaseDep):
 
 @router.post("/studies", response_model=schemas.StudyAdmin, status_code=201)
 def create_study(
-    request: Request, body: schemas.StudyCreate, db: DatabaseDep, now: NowDep, pool: PoolDep
+    request: Request,
+    body: schemas.StudyCreate,
+    db: DatabaseDep,
+    now: NowDep,
+    pool: PoolDep,
+    settings: SettingsDep,
 ):
-    loaded = _loaded(body.protocol)
+    loaded = _loaded(body.protocol, db, settings)
     with db() as session:
         study = studies.create_study(session, loaded, now)
         pool.preload(studies.opponent_artefacts(study))
@@ -78,10 +91,12 @@ def create_study(
 
 
 @router.post("/previews", response_model=schemas.StudyAdmin, status_code=201)
-def create_preview(request: Request, body: schemas.StudyCreate, db: DatabaseDep, now: NowDep):
+def create_preview(
+    request: Request, body: schemas.StudyCreate, db: DatabaseDep, now: NowDep, settings: SettingsDep
+):
     """A throwaway study of a draft, for the experimenter to play as a participant: never
     listed, exported or analysed with the studies, and deleted after a day."""
-    loaded = _loaded(body.protocol)
+    loaded = _loaded(body.protocol, db, settings)
     with db() as session:
         studies.purge_previews(session, now)
         return _study_admin(request, studies.create_study(session, loaded, now, preview=True))
@@ -130,13 +145,17 @@ def withdraw(
     participant_id: str,
     db: DatabaseDep,
     now: NowDep,
+    keys: KeysDep,
+    settings: SettingsDep,
     body: schemas.Withdraw | None = None,
 ):
     reason = (body or schemas.Withdraw()).reason
     with db() as session:
         study = studies.study_by_code(session, code)
         participant = participants.find(session, study, participant_id)
-        log = admin.withdraw(session, participant, reason, now)
+        log = admin.withdraw(
+            session, keys, participant, reason, now, settings.enrol_rate_window_seconds
+        )
     erasure.empty_wal(db)  # outside the session: it takes the lock for each try
     return log
 

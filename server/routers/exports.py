@@ -106,12 +106,20 @@ async def archive(
     settings: SettingsDep,
     jobs: JobsDep,
     include_unfinished: bool = False,
+    identifiers: bool = False,
 ) -> StreamingResponse:
-    """Everything needed to make the report again elsewhere: every export, the analysed rows
-    (as the report, ``include_unfinished`` too), protocol, opponents, withdrawals, README."""
+    """Everything needed to make the report again elsewhere: the exports and the analysed rows
+    of the finished participants (``include_unfinished``: everybody), protocol, opponents,
+    withdrawals, README. De-identified unless ``identifiers``: no recruitment id, link
+    parameter or user agent."""
     study = await _current(code, db, pool, now)
     data = jobs.stream(
-        report.write_archive, settings.database_url, study.code, now.isoformat(), include_unfinished
+        report.write_archive,
+        settings.database_url,
+        study.code,
+        now.isoformat(),
+        include_unfinished,
+        identifiers,
     )
     return StreamingResponse(
         data,

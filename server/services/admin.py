@@ -16,12 +16,12 @@ from sqlalchemy.orm import Session
 
 from server import schemas
 from server.db import Sessions
-from server.models import Block, Participant, Study, Turn, Withdrawal
+from server.keys import ServerKey
+from server.models import Block, EnrolmentRefusal, Participant, Study, Turn, Withdrawal
 from server.opponents import OpponentPool
-from server.services import erasure
+from server.services import erasure, ratelimit
 from server.services.assignment import abandoned_before, is_abandoned
 from server.services.game import advance, lock_participant, with_open_turn
-from server.services.participants import keyed_hash
 from server.services.studies import protocol_of
 from study_protocol import OPPONENT_TYPES
 
@@ -228,12 +228,49 @@ def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
             block_orders=dict(sorted(orders.items())),
             artefacts={k: dict(sorted(v.items())) for k, v in sorted(artefacts.items())},
         ),
+        refusals=refusals(session, study),
     )
 
 
-def withdraw(session: Session, participant: Participant, reason: str, now: datetime) -> Withdrawal:
+#: How many of the latest refused enrolments the monitor lists.
+RECENT_REFUSALS = 20
+
+
+def refusals(session: Session, study: Study) -> schemas.Refusals:
+    """Enrolments refused for who they claimed to be: counts by reason, and the latest."""
+    counts = dict(
+        session.execute(
+            select(EnrolmentRefusal.reason, func.count())
+            .where(EnrolmentRefusal.study_id == study.id)
+            .group_by(EnrolmentRefusal.reason)
+        ).all()
+    )
+    latest = session.execute(
+        select(EnrolmentRefusal.at, EnrolmentRefusal.reason, EnrolmentRefusal.participant_public_id)
+        .where(EnrolmentRefusal.study_id == study.id)
+        .order_by(EnrolmentRefusal.id.desc())
+        .limit(RECENT_REFUSALS)
+    )
+    return schemas.Refusals(
+        counts={reason: counts.get(reason, 0) for reason in schemas.REFUSAL_REASONS},
+        latest=[
+            schemas.Refusal(at=at, reason=reason, participant_id=public_id)
+            for at, reason, public_id in latest
+        ],
+    )
+
+
+def withdraw(
+    session: Session,
+    keys: ServerKey,
+    participant: Participant,
+    reason: str,
+    now: datetime,
+    enrol_window: float,
+) -> Withdrawal:
     """Delete every row of a participant's, so that their bytes go too (``services.erasure``),
-    and log that (and only that) it happened. Then call ``erasure.empty_wal``."""
+    and log that (and only that) it happened; rate-limit rows whose window has passed go too.
+    Then call ``erasure.empty_wal``."""
     step = funnel_step(participant)  # before their blocks go
     study, recruitment = participant.study, participant.recruitment_id
     log = Withdrawal(
@@ -243,9 +280,12 @@ def withdraw(session: Session, participant: Participant, reason: str, now: datet
         reason=reason,
         rows_deleted=erasure.delete_rows(session, participant.id),
         step=step,
-        recruitment_sha256=keyed_hash(study, "recruitment", recruitment) if recruitment else None,
+        recruitment_sha256=(
+            keys.keyed_hash(study, "recruitment", recruitment) if recruitment else None
+        ),
     )
     session.add(log)
+    ratelimit.forget_expired(session, now, enrol_window)
     session.flush()
     erasure.give_back_pages(session)
     erasure.append_to_log_file(session, erasure.Entry.of(log, study.code))

@@ -109,6 +109,10 @@ PARTICIPANT_COLUMNS = (
     "user_agent",
 )
 EXPORTS = ("rounds", "turns", "surveys", "participants")
+#: The participants export's columns that identify a person outside the study (the
+#: recruitment platform's ids, every URL parameter, the browser's user agent): left out of a
+#: de-identified copy (the archive's default).
+IDENTIFYING = ("prolific_pid", "study_id", "session_id", "url_params", "user_agent")
 
 
 def _iso(value: str | datetime | None) -> str:
@@ -290,13 +294,19 @@ def write_csv(
     now: datetime,
     out: BinaryIO,
     participants: Container[str] | None = None,
+    identifiers: bool = True,
 ) -> int:
     """One export as UTF-8 CSV into ``out``, a batch of rows at a time; returns the rows.
-    ``participants``: only the rows of these (public ids), e.g. the finished ones."""
+    ``participants``: only the rows of these (public ids), e.g. the finished ones;
+    ``identifiers=False``: without the :data:`IDENTIFYING` columns."""
     columns, rows, outside_text = _SOURCES[kind]
     records: Iterable[tuple] = rows(connection, study, now)
     if participants is not None:
         records = (row for row in records if row[0] in participants)
+    if not identifiers:
+        kept = [i for i, name in enumerate(columns) if name not in IDENTIFYING]
+        columns = tuple(columns[i] for i in kept)
+        records = (tuple(row[i] for i in kept) for row in records)
     if outside_text:
         records = (tuple(neutralise(v) for v in row) for row in records)
     text = io.StringIO()

@@ -51,20 +51,25 @@ def command(study: Study, surveys: bool) -> str:
     return shlex.join([*words, "--out", "report", "--title", title(study), "--nagq", "1"])
 
 
+def chosen(connection: Connection, study: Study, include_unfinished: bool) -> set[str] | None:
+    """The public ids of the participants a report is about: the finished ones (None: all)."""
+    if include_unfinished:
+        return None
+    return set(
+        connection.scalars(
+            select(Participant.public_id).where(
+                Participant.study_id == study.id, Participant.stage == "complete"
+            )
+        )
+    )
+
+
 def analysis_inputs(
     connection: Connection, study: Study, now: datetime, include_unfinished: bool
 ) -> tuple[bytes, bytes | None]:
     """The rounds and surveys CSV the analysis reads: the exports' rows of the finished
     participants (all of them with ``include_unfinished``); no surveys when none were answered."""
-    keep = None
-    if not include_unfinished:
-        keep = set(
-            connection.scalars(
-                select(Participant.public_id).where(
-                    Participant.study_id == study.id, Participant.stage == "complete"
-                )
-            )
-        )
+    keep = chosen(connection, study, include_unfinished)
     files = []
     for kind in ("rounds", "surveys"):
         out = io.BytesIO()
@@ -196,16 +201,30 @@ def readme(
     withdrawn: int,
     include_unfinished: bool,
     surveys: bool,
+    identifiers: bool,
 ) -> str:
     from analysis.methods import software_versions
 
     people = ", ".join(f"{counts.get(k, 0)} {k}" for k in ("finished", "active", "abandoned"))
     analysed = "every participant's" if include_unfinished else "the finished participants'"
+    who = "every participant" if include_unfinished else "the finished participants only"
     versions = "\n".join(f"- {name} {version}" for name, version in software_versions().items())
+    ids = (
+        "- **Identifiers** (this archive was made with them, on request): the recruitment "
+        "platform's ids (`prolific_pid`, `study_id`, `session_id`), every parameter of the "
+        "participant's link (`url_params`) and the browser's user agent, in `participants.csv`. "
+        "With them the rows name a person to whoever can look the ids up: share this archive "
+        "only as the study's ethics approval allows.\n"
+        if identifiers
+        else "- No recruitment id, link parameter or user agent: participants appear only under "
+        "the code the study gave them (`participant_id`, e.g. `p1a2b3c4d`), which the "
+        "participant was shown so that they could ask for their data to be withdrawn.\n"
+    )
     return f"""# {title(study)}: data archive
 
 As of {now.isoformat(timespec="seconds")}; the study is {study.status}. Participants: {people}; \
-{withdrawn} withdrawn (their data deleted; `withdrawals.csv` logs when and why).
+{withdrawn} withdrawn (their data deleted; `withdrawals.csv` logs when and why). This archive \
+holds {who}.
 Protocol sha256 {study.protocol_sha256}.
 
 ## Make the report again
@@ -218,10 +237,19 @@ With the software below installed, in this folder:
 the exports, as the study server's report read them; SHA256SUMS lists every file's sha256 (the
 report's footer names the inputs' too).
 
+## Personal data in this archive
+
+{ids}- Per participant (`participants.csv`): age and gender as given, the times of consent,
+  completion and last request, the block order and the opponents played.
+- Per turn and round (`turns.csv`, `rounds.csv`): moves, positions, their timing (including the
+  browser's reaction times) and outcomes; per block (`surveys.csv`): the survey answers.
+- `withdrawals.csv`: for each withdrawn participant only their code, when, the reason the
+  experimenter typed and how many rows were deleted.
+
 ## Files
 
-- `rounds.csv`, `turns.csv`, `surveys.csv`, `participants.csv`: the study's exports, every
-  participant (column `participant_status` / `status`: finished, active or abandoned).
+- `rounds.csv`, `turns.csv`, `surveys.csv`, `participants.csv`: the study's exports, of the
+  participants above (column `participant_status` / `status`: finished, active or abandoned).
 - `analysis/`: the rows the analysis reads.
 - `protocol.json`: the study's protocol, every field (its sha256 is the one above).
 - `opponents.json`: per opponent type, the artefacts served (sha256, file, and the shipped
@@ -235,9 +263,16 @@ report's footer names the inputs' too).
 
 
 def write_archive(
-    out: BinaryIO, database_url: str, code: str, now: str, include_unfinished: bool
+    out: BinaryIO,
+    database_url: str,
+    code: str,
+    now: str,
+    include_unfinished: bool,
+    identifiers: bool = False,
 ) -> None:
-    """The child process's job: the study's archive (ZIP, written as it goes) to ``out``."""
+    """The child process's job: the study's archive (ZIP, written as it goes) to ``out``: of
+    the finished participants (``include_unfinished``: everybody), de-identified unless
+    ``identifiers``."""
     moment = datetime.fromisoformat(now)
 
     def work(connection, study):
@@ -259,10 +294,13 @@ def write_archive(
             def text(name: str, content: str) -> None:
                 add(name, lambda f: f.write(content.encode()))
 
+            keep = chosen(connection, study, include_unfinished)
             for kind in EXPORTS:
                 add(
                     f"{kind}.csv",
-                    lambda f, kind=kind: write_csv(connection, study, kind, moment, f),
+                    lambda f, kind=kind: write_csv(
+                        connection, study, kind, moment, f, keep, identifiers
+                    ),
                 )
             rounds, surveys = analysis_inputs(connection, study, moment, include_unfinished)
             add(ROUNDS, lambda f: f.write(rounds))
@@ -286,7 +324,13 @@ def write_archive(
             text(
                 "README.md",
                 readme(
-                    study, moment, counts, len(withdrawals), include_unfinished, surveys is not None
+                    study,
+                    moment,
+                    counts,
+                    len(withdrawals),
+                    include_unfinished,
+                    surveys is not None,
+                    identifiers,
                 ),
             )
             archive.writestr(

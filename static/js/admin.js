@@ -65,7 +65,7 @@ async function showStudies(wanted = null) {
       <td><code>${escape(s.code)}</code></td><td>${escape(s.name)}</td>
       <td><span class="status ${escape(s.status)}">${escape(STATUS_TEXT[s.status][0])}</span></td>
       <td>${escape(s.participants)}${s.target_finished ? ` <span class="muted">(target ${escape(s.target_finished)} finished)</span>` : ""}</td>
-      <td><a href="${escape(s.participant_link)}" data-test="participant-link">${escape(s.participant_link)}</a></td>
+      <td><code class="link" data-test="participant-link" title="the study URL for the recruitment platform, which fills in the ids">${escape(s.participant_link)}</code></td>
       <td class="buttons"><button type="button" data-open="${escape(s.code)}">Monitor</button>
         <button type="button" class="secondary" data-copy="${escape(s.code)}">New study from this one</button></td></tr>`).join("");
   const code = wanted ?? new URLSearchParams(window.location.search).get("study") ?? studies.at(-1)?.code;
@@ -257,6 +257,7 @@ async function refreshMonitor(code) {
     `<li><code>${escape(w.participant_public_id)}</code> at ${new Date(w.withdrawn_at).toLocaleString()}:
       ${escape(w.reason)} (${escape(Object.entries(w.rows_deleted).map(([k, v]) => `${v} ${k}`).join(", "))})</li>`)
     .join("") || "<li>None.</li>";
+  showRefusals(m.refusals);
 }
 
 function openMonitor(code) {
@@ -275,8 +276,29 @@ function openMonitor(code) {
   monitorTimer = setInterval(refresh, 3000);
 }
 
-function unfinishedQuery() {
-  return $("[data-include-unfinished]").checked ? "?include_unfinished=true" : "";
+// The report's and the archive's query: whom they hold, and (the archive) with identifiers.
+function reportQuery(archive = false) {
+  const query = new URLSearchParams();
+  if ($("[data-include-unfinished]").checked) query.set("include_unfinished", "true");
+  if (archive && $("[data-include-identifiers]").checked) query.set("identifiers", "true");
+  return query.size ? `?${query}` : "";
+}
+
+const REFUSAL_TEXT = {
+  unproven_resume: "a known recruitment id without its session id (someone else, or the person on another device)",
+  finished: "the id of a participant who finished",
+  withdrawn: "the id of a withdrawn participant",
+  missing_id: "a link without the recruitment id",
+};
+
+function showRefusals(refusals) {
+  const counts = Object.entries(refusals.counts).filter(([, n]) => n > 0);
+  $("[data-refusals]").innerHTML = counts.map(([reason, n]) => {
+    const latest = refusals.latest.find((r) => r.reason === reason);
+    const who = latest?.participant_id ? `, naming <code>${escape(latest.participant_id)}</code>` : "";
+    return `<li>${escape(n)} × ${escape(REFUSAL_TEXT[reason] ?? reason)} (latest
+      ${escape(new Date(latest?.at).toLocaleString())}${who})</li>`;
+  }).join("") || "<li>None.</li>";
 }
 
 async function openReport(code) {
@@ -284,7 +306,7 @@ async function openReport(code) {
   const tab = window.open("", "_blank"); // now, while the click still counts (popup blockers)
   note.textContent = "Rendering the report (a few seconds)…";
   try {
-    const blob = await fetchBlob(`/api/admin/studies/${code}/report.html${unfinishedQuery()}`);
+    const blob = await fetchBlob(`/api/admin/studies/${code}/report.html${reportQuery()}`);
     const url = URL.createObjectURL(new Blob([blob], { type: "text/html" }));
     if (tab) tab.location.href = url;
     else window.location.assign(url);
@@ -299,7 +321,7 @@ async function downloadArchive(code) {
   const note = $("[data-report-note]");
   note.textContent = "Packing the archive…";
   try {
-    saveBlob(await fetchBlob(`/api/admin/studies/${code}/archive.zip${unfinishedQuery()}`), `corridor-${code}.zip`);
+    saveBlob(await fetchBlob(`/api/admin/studies/${code}/archive.zip${reportQuery(true)}`), `corridor-${code}.zip`);
     note.textContent = "";
   } catch (error) {
     note.textContent = error.message;

@@ -35,8 +35,12 @@ const api = new Api({
 const tokens = new TokenStore(window.localStorage, code);
 const now = () => performance.now();
 
+// The link's parameters the server keeps (a recruitment platform's ids); names and values
+// beyond what it accepts (a tracker's, say) are left out rather than refused.
 function urlParams() {
-  return Object.fromEntries([...params].filter(([key]) => key !== "study"));
+  return Object.fromEntries([...params].filter(([key, value]) => key !== "study"
+    && /^[A-Za-z0-9_.-]{1,64}$/.test(key) && value.length <= 200 && !value.includes("\0"))
+    .slice(0, 20));
 }
 
 // A failed request in plain words, for the participant.
@@ -81,7 +85,7 @@ async function main() {
     try {
       state ??= await persist(() => api.state());
       if (state.stage === "complete") return pages.complete(page, state);
-      state = await stage(study, state, note);
+      state = await stage(state, note);
       note = null;
     } catch (error) {
       if (error.status === 401) {
@@ -120,21 +124,23 @@ async function enrol(study) {
 
 // One stage's page and its answer to the server; returns the participant's next state.
 // `note`: why the page is shown again.
-async function stage(study, state, note) {
+// The page's texts come with the state (`state.page`): the server sends a page's words only
+// once the participant is there.
+async function stage(state, note) {
   if (state.stage === "demographics") {
-    const d = await pages.demographics(page, study, note);
+    const d = await pages.demographics(page, state.page, note);
     return persist(() => api.demographics(d.age, d.gender));
   }
   if (state.stage === "instructions") {
-    await pages.instructions(page, study, note);
+    await pages.instructions(page, state.page, note);
     return persist(() => api.instructions());
   }
-  if (state.stage === "play") return play(study, state, note);
+  if (state.stage === "play") return play(state, note);
   if (state.stage === "survey") {
-    const responses = await pages.survey(page, study, state.block, note);
+    const responses = await pages.survey(page, state.page, state.block, state.blocks, note);
     return persist(() => api.survey(state.block, responses));
   }
-  await pages.debrief(page, study, note);
+  await pages.debrief(page, state.page, state.participant_id, note);
   return persist(() => api.debrief());
 }
 
@@ -164,7 +170,7 @@ function showOverlay(html, buttonLabel, note) {
 
 // Plays the current block until the stage or block changes; returns the new participant state.
 // Rejects with the ApiError of a 401 (the caller says the participation has ended).
-async function play(study, state, note) {
+async function play(state, note) {
   page.hidden = true;
   screen.hidden = false;
   const renderer = screen.renderer ?? (screen.renderer = new GameRenderer(screen));
@@ -197,12 +203,11 @@ async function play(study, state, note) {
     if (next.stage !== "play" || next.block !== block) return finish(next);
     game.load(next.game, now(), problem);
     if (next.game.status === "ready") {
-      const text = block === 0 ? study.instructions.split(/\n\s*\n/).at(-1)
-        : block === 1 && study.practice_rounds ? study.practice_done : study.block_start;
-      return ask(text, block === 0 ? "Start practice" : "Start", problem, () => api.start());
+      const label = block === 0 ? "Start practice" : "Start";
+      return ask(next.game.prompt, label, problem, () => api.start());
     }
     if (next.game.status === "paused") {
-      return ask(study.idle_prompt, "I am still here", problem, () => api.resume());
+      return ask(next.game.prompt, "I am still here", problem, () => api.resume());
     }
     overlay.hidden = true;
     return schedule();

@@ -55,12 +55,12 @@ export function declined(root) {
     You may close this page.</p>`);
 }
 
-export async function demographics(root, study, note) {
-  const options = study.genders.map((g) => `<option>${escape(g)}</option>`).join("");
+export async function demographics(root, texts, note) {
+  const options = texts.genders.map((g) => `<option>${escape(g)}</option>`).join("");
   show(root, `<h2>About you</h2>
     <form class="fields">
       <label>Age <input name="age" type="number" inputmode="numeric" required
-        min="${study.min_age}" max="${study.max_age}"></label>
+        min="${texts.min_age}" max="${texts.max_age}"></label>
       <label>Gender <select name="gender" required><option value="">Choose…</option>
         ${options}</select></label>
       <div class="actions"><button type="submit">Continue</button></div>
@@ -70,36 +70,38 @@ export async function demographics(root, study, note) {
   return { age: Number(form.age.value), gender: form.gender.value };
 }
 
-export async function instructions(root, study, note) {
-  show(root, `<h2>How to play</h2>${paragraphs(study.instructions)}
+export async function instructions(root, texts, note) {
+  show(root, `<h2>How to play</h2>${paragraphs(texts.instructions)}
     <div class="legend"><span class="tile you">▲<small>You</small></span> blue, bottom
       <span class="tile opponent">▼<small>Opponent</small></span> purple, top</div>
-    <form class="actions"><button type="submit">${study.practice_rounds ? "Start the practice" : "Start"}</button></form>`, note);
+    <form class="actions"><button type="submit">${texts.practice_rounds ? "Start the practice" : "Start"}</button></form>`, note);
   await submitted(root);
 }
 
-export async function survey(root, study, block, note) {
+export async function survey(root, texts, block, blocks, note) {
   const scale = [1, 2, 3, 4, 5];
-  const items = study.survey_items.map((item) => `
+  const items = texts.items.map((item) => `
     <fieldset class="likert" data-item="${item.key}">
       <legend>${escape(item.text)}</legend>
       <div class="scale">
-        <span class="end">${escape(study.scale_min_label)}</span>
+        <span class="end">${escape(texts.scale_min_label)}</span>
         ${scale.map((v) => `<label><input type="radio" name="${item.key}" value="${v}"
           required><span>${v}</span></label>`).join("")}
-        <span class="end">${escape(study.scale_max_label)}</span>
+        <span class="end">${escape(texts.scale_max_label)}</span>
       </div>
     </fieldset>`).join("");
-  show(root, `<h2>About opponent ${block} of ${study.blocks}</h2>
+  show(root, `<h2>About opponent ${block} of ${blocks}</h2>
     <p>Please rate how much you agree with each statement about the opponent you just played.</p>
     <form>${items}<div class="actions"><button type="submit">Continue</button></div></form>`, note);
   await submitted(root);
   const form = root.querySelector("form");
-  return Object.fromEntries(study.survey_items.map((i) => [i.key, Number(form[i.key].value)]));
+  return Object.fromEntries(texts.items.map((i) => [i.key, Number(form[i.key].value)]));
 }
 
-export async function debrief(root, study, note) {
-  show(root, `<h2>Debrief</h2>${paragraphs(study.debrief)}
+// The participant code is shown here, where the debrief asks them to quote it to withdraw.
+export async function debrief(root, texts, participantId, note) {
+  show(root, `<h2>Debrief</h2>${paragraphs(texts.debrief)}
+    <p>Your participant code is <strong data-test="debrief-code">${escape(participantId)}</strong>.</p>
     <form class="actions"><button type="submit">Finish</button></form>`, note);
   await submitted(root);
 }

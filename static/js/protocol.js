@@ -29,8 +29,9 @@ export const GROUPS = [
   {
     title: "Recruitment and completion",
     fields: [
-      { path: "participation.id_parameter", label: "Recruitment id parameter of the link (empty: none)", kind: "text", nullable: true },
-      { path: "participation.id_required", label: "Refuse a link without it", kind: "boolean" },
+      { path: "participation.id_parameter", label: "Recruitment id parameter of the link (empty: none — a lab study whose links carry no id; then anyone with the link enrols, once per browser)", kind: "text", nullable: true, wide: true },
+      { path: "participation.id_required", label: "Refuse a link without it (a lab study: empty the parameter above instead)", kind: "boolean" },
+      { path: "participation.session_parameter", label: "Session id parameter (a returner resumes only with the session id of their first visit; empty: only in the same browser)", kind: "text", nullable: true, wide: true },
       { path: "participation.abandon_after_minutes", label: "Abandoned after this many minutes without a request", kind: "number", step: "1" },
       { path: "participation.target_finished", label: "Close the study after this many finished participants (empty: no target)", kind: "integer", nullable: true },
       { path: "completion.code", label: "Completion code (from the recruitment platform)", kind: "text", nullable: true },
