@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
+import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -11,9 +13,21 @@ import numpy as np
 import pytest
 
 from agents.qtable import layout, save_artefact
+from bots.driver import consent, new_person  # noqa: F401 (the tests' people)
 
 OPPONENTS = ("non_te", "pos_te", "neg_te")
 ADMIN_TOKEN = "test-admin-token"
+
+# The server's secret for every app and server the tests start, outside the checkout: by
+# default a server on PostgreSQL keeps it in ./corridor.key (tests/server/test_keys.py tests
+# the defaults themselves).
+os.environ.setdefault(
+    "CORRIDOR_SECRET_KEY_FILE",
+    str(Path(tempfile.gettempdir()) / f"corridor-tests-{os.getpid()}.key"),
+)
+# The artefacts the tests make are in temporary folders: the API may name files there
+# (tests/server/test_bad_input.py checks the folder's protection with one of its own).
+os.environ.setdefault("CORRIDOR_ARTEFACTS_DIR", tempfile.gettempdir())
 
 
 def make_artefacts(folder: Path, seeds: int = 2) -> dict[str, list[str]]:

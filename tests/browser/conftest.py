@@ -14,7 +14,7 @@ import httpx
 import pytest
 from playwright.sync_api import Locator, Page, expect
 
-from tests.conftest import ADMIN_TOKEN, write_protocol
+from tests.conftest import ADMIN_TOKEN, new_person, write_protocol
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -96,9 +96,17 @@ def short_server(tmp_path):
     server.stop()
 
 
-def enter_study(page: Page, base: str, study: str, age: str, gender: str, query: str = "") -> None:
-    """Consent, demographics and instructions: what comes before the first block."""
-    page.goto(f"{base}/?study={study}{query}")
+def person_query() -> str:
+    """A new person's recruitment and session ids, as the platform puts them in the link."""
+    return "".join(f"&{k}={v}" for k, v in new_person().items())
+
+
+def enter_study(
+    page: Page, base: str, study: str, age: str, gender: str, query: str | None = None
+) -> None:
+    """Consent, demographics and instructions: what comes before the first block. ``query``:
+    the link's parameters after the study (default: a new person's ids)."""
+    page.goto(f"{base}/?study={study}{person_query() if query is None else query}")
     page.click("[data-test=agree]")
     page.fill("input[name=age]", age)
     page.select_option("select[name=gender]", gender)

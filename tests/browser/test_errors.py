@@ -15,7 +15,7 @@ import httpx
 import pytest
 from playwright.sync_api import Page, Route, expect
 
-from tests.browser.conftest import start_server
+from tests.browser.conftest import person_query, start_server
 
 pytestmark = pytest.mark.browser
 
@@ -79,7 +79,7 @@ def press_in_turn(page: Page, key: str) -> None:
 
 
 def enter_study_until_demographics(page: Page, s) -> None:
-    page.goto(f"{s.base}/?study={s.study}")
+    page.goto(f"{s.base}/?study={s.study}{person_query()}")
     page.click("[data-test=agree]")
     expect(page.locator("h2")).to_have_text("About you")
 
@@ -133,9 +133,9 @@ def test_a_refused_enrolment_says_why_and_a_lost_answer_enrols_once(page: Page, 
             route.continue_()
 
     page.route("**/participants", answer_lost)
-    # Not the recruitment id (PROLIFIC_PID), which names the person: only the request id may
-    # tell the server that the second request repeats the first.
-    page.goto(f"{link}&SOURCE=lost-answer")
+    # The browser sends the same request id with the retry: the server's answer to it is the
+    # participant the first one made.
+    page.goto(f"{link}{person_query()}&SOURCE=lost-answer")
     page.click("[data-test=agree]")
     expect(page.locator("h2")).to_have_text("About you")
     page.unroute("**/participants", answer_lost)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 from playwright.sync_api import Page, expect
 
-from tests.conftest import ADMIN_TOKEN
+from tests.conftest import ADMIN_TOKEN, consent
 
 pytestmark = pytest.mark.browser
 
@@ -15,7 +15,7 @@ MARKUP = '<img src=x onerror="window.__injected = 1"><b id=injected>bold</b>'
 
 def test_markup_in_typed_text_is_shown_not_run(page: Page, short_server):
     s = short_server
-    enrolled = s.admin.post(f"/api/studies/{s.study}/participants", json={"consent": True}).json()
+    enrolled = s.admin.post(f"/api/studies/{s.study}/participants", json=consent()).json()
     pid = enrolled["state"]["participant_id"]
     r = s.admin.request(
         "DELETE", f"/api/admin/studies/{s.study}/participants/{pid}", json={"reason": MARKUP}

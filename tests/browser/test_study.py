@@ -12,7 +12,7 @@ import pytest
 from playwright.sync_api import Page, expect
 
 from tests.browser.conftest import enter_study, play_block
-from tests.conftest import ADMIN_TOKEN
+from tests.conftest import ADMIN_TOKEN, consent
 
 pytestmark = pytest.mark.browser
 
@@ -131,7 +131,7 @@ def test_an_idle_participant_is_asked_whether_they_are_still_there(page: Page, t
 
 def test_the_experimenter_creates_a_study_and_withdraws_a_participant(page: Page, short_server):
     s = short_server
-    enrolled = s.admin.post(f"/api/studies/{s.study}/participants", json={"consent": True}).json()
+    enrolled = s.admin.post(f"/api/studies/{s.study}/participants", json=consent()).json()
     pid = enrolled["state"]["participant_id"]
     page.goto(f"{s.base}/admin.html#token={ADMIN_TOKEN}")
     monitor = page.locator("[data-monitor] tbody")

@@ -18,7 +18,7 @@ import httpx
 
 from bots.seed import seed_finished_participants
 from server.services.export import TURN_COLUMNS
-from tests.conftest import write_protocol
+from tests.conftest import consent, write_protocol
 from tests.e2e.test_faults import ADMIN, Server
 
 SEEDED = 30  # finished participants with 100-round blocks: about 45,600 turns
@@ -36,7 +36,7 @@ class Mover(threading.Thread):
     def __init__(self, base_url: str, code: str):
         super().__init__(daemon=True)
         self.client = httpx.Client(base_url=base_url, timeout=30)
-        r = self.client.post(f"/api/studies/{code}/participants", json={"consent": True})
+        r = self.client.post(f"/api/studies/{code}/participants", json=consent())
         self.client.headers["Authorization"] = f"Bearer {r.json()['token']}"
         self.client.post("/api/participant/demographics", json={"age": 30, "gender": "Male"})
         self.client.post("/api/participant/instructions")

@@ -35,7 +35,7 @@ import corridor
 from bots.local import free_port
 from server.db import make_engine
 from study_protocol import SURVEY_ITEMS
-from tests.conftest import write_protocol
+from tests.conftest import consent, write_protocol
 
 PARTICIPANTS = 6
 #: Kills by the server's hook after a commit, then kills from outside, in each run.
@@ -243,8 +243,7 @@ def run_with_kills(folder: Path, database_url: str, seed: int, workers: int = 1)
         code = server.study()
         players = []
         for i in range(PARTICIPANTS):
-            r = httpx.post(f"{server.base_url}/api/studies/{code}/participants",
-                           json={"consent": True, "url_params": {}})  # fmt: skip
+            r = httpx.post(f"{server.base_url}/api/studies/{code}/participants", json=consent())
             body = r.json()
             players.append(
                 Participant(

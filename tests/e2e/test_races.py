@@ -22,7 +22,7 @@ import pytest
 from sqlalchemy import text
 
 from server.db import make_engine
-from tests.conftest import write_protocol
+from tests.conftest import consent, write_protocol
 from tests.e2e.test_faults import Server
 
 PAIRS = 50  # ten practice rounds of five turns, each turn raced
@@ -65,7 +65,7 @@ class Racer:
 
     def __init__(self, base_url: str, code: str, start: bool = True):
         self.base_url, self.code = base_url, code
-        r = httpx.post(f"{base_url}/api/studies/{code}/participants", json={"consent": True})
+        r = httpx.post(f"{base_url}/api/studies/{code}/participants", json=consent())
         assert r.status_code == 201, r.text
         self.headers = {"Authorization": f"Bearer {r.json()['token']}"}
         self.participant_id = r.json()["state"]["participant_id"]
@@ -231,11 +231,9 @@ def test_two_enrolments_at_once_of_one_person_make_one_participant(
         code = server.study()
         for k in range(ENROLMENT_PAIRS):
             barrier = threading.Barrier(2)
-            body = {"consent": True}
+            body = consent()  # the same body twice: both are one enrolment
             if k % 2:
                 body["request_id"] = f"retried-{k}"
-            else:
-                body["url_params"] = {"PROLIFIC_PID": f"person-{k}"}
 
             def send(_i, body=body, barrier=barrier) -> httpx.Response:
                 with httpx.Client(base_url=server.base_url, timeout=60) as c:

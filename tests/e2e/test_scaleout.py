@@ -10,7 +10,7 @@ from concurrent.futures import ThreadPoolExecutor
 import httpx
 import pytest
 
-from tests.conftest import write_protocol
+from tests.conftest import consent, write_protocol
 from tests.e2e.test_faults import ADMIN, Server
 
 ORDERS = 6
@@ -33,7 +33,7 @@ def test_block_orders_stay_balanced_under_concurrent_arrivals(workers):
 
     def arrive(_):
         with httpx.Client(base_url=workers.base_url, timeout=60) as client:
-            r = client.post(f"/api/studies/{code}/participants", json={"consent": True})
+            r = client.post(f"/api/studies/{code}/participants", json=consent())
             assert r.status_code == 201, r.text
             return r.json()["state"]["participant_id"]
 

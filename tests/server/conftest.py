@@ -20,7 +20,7 @@ from server.deps import get_now
 from server.services.participants import token_hash
 from server.settings import Settings
 from study_protocol import SURVEY_ITEMS, load_protocol
-from tests.conftest import ADMIN_TOKEN, write_protocol
+from tests.conftest import ADMIN_TOKEN, new_person, write_protocol
 
 SHORT = {
     "blocks": {"rounds": 4},
@@ -29,6 +29,8 @@ SHORT = {
     "completion": {"code": "DONE-123"},
 }
 ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+#: One block of one round and no practice: a participant finishes in 5 moves.
+ONE_ROUND = {"blocks": {"rounds": 1, "opponents": ["non_te"]}, "practice": {"rounds": 0}}
 
 
 class Clock:
@@ -56,8 +58,11 @@ def db_url(request, tmp_path):
 
 
 @pytest.fixture
-def app(db_url, clock):
-    app = create_app(Settings(database_url=db_url, admin_token=ADMIN_TOKEN))
+def app(db_url, clock, request):
+    """The app; a test marked ``@pytest.mark.settings(name=value, ...)`` gets those settings."""
+    marker = request.node.get_closest_marker("settings")
+    extra = marker.kwargs if marker else {}
+    app = create_app(Settings(database_url=db_url, admin_token=ADMIN_TOKEN, **extra))
     app.dependency_overrides[get_now] = clock
     return app
 
@@ -121,10 +126,14 @@ class Player:
     """A participant driving the API as the browser does."""
 
     def __init__(self, client, code, url_params=None):
+        """``url_params``: the link's; by default a recruitment and session id of their own."""
         self.client = client
+        if url_params is None:
+            url_params = new_person()
+        self.url_params = url_params
         r = client.post(
             f"/api/studies/{code}/participants",
-            json={"consent": True, "url_params": url_params or {}},
+            json={"consent": True, "url_params": url_params},
         )
         assert r.status_code == 201, r.text
         self.token = r.json()["token"]
@@ -183,6 +192,19 @@ class Player:
                 self.refresh()
                 continue
             self.move(action, **fields)
+
+    def finish(self, clock):
+        """From wherever the player is to the end of the study."""
+        if self.state["stage"] == "demographics":
+            self.to_play()
+        while self.state["stage"] != "complete":
+            stage = self.state["stage"]
+            if stage == "play":
+                self.play_block(clock)
+            elif stage == "survey":
+                self.survey(3)
+            else:
+                self.state = self.post("/api/participant/debrief")
 
     def survey(self, value=3):
         self.state = self.post(

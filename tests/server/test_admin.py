@@ -43,7 +43,10 @@ def test_the_admin_area_needs_the_token(client, study):
 def test_a_study_records_its_protocol_hash_and_gives_a_participant_link(client, study):
     (s,) = client.get("/api/admin/studies", headers=ADMIN).json()
     assert s["code"] == study and len(s["protocol_sha256"]) == 64
-    assert s["participant_link"].endswith(f"/?study={study}")
+    # Ready to paste into Prolific, which fills in the ids it passes.
+    assert s["participant_link"].endswith(
+        f"/?study={study}&PROLIFIC_PID={{{{%PROLIFIC_PID%}}}}&SESSION_ID={{{{%SESSION_ID%}}}}"
+    )
     assert {k: len(v) for k, v in s["artefacts"].items()} == {"non_te": 2, "pos_te": 2, "neg_te": 2}
 
 
@@ -65,7 +68,7 @@ def test_a_bad_protocol_is_refused_with_the_reason(client):
         },
         headers=ADMIN,
     )
-    assert r.status_code == 400 and "does not exist" in r.json()["detail"]
+    assert r.status_code == 400 and "not one this server can serve" in r.json()["detail"]
 
 
 def test_the_monitor_shows_progress_timeouts_and_success(client, study, clock):

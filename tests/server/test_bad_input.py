@@ -27,7 +27,7 @@ def _detail(r, status):
         ({"blocks": {"rounds": 0}}, "blocks.rounds"),
         ({"timing": {"turn_seconds": "soon"}}, "timing.turn_seconds"),
         ({"no_such_section": 1}, "no_such_section"),
-        ({"opponents": {"non_te": {"artefacts": ["/nowhere/x.npz"]}}}, "x.npz"),
+        ({"opponents": {"non_te": {"artefacts": ["/nowhere/x.npz"]}}}, "non_te artefact 1"),
     ],
 )
 def test_a_malformed_protocol_upload_is_refused_naming_the_field(client, tmp_path, change, named):

@@ -16,24 +16,7 @@ import pytest
 from server.cli import ensure_study, warn_without_completion
 from server.services.studies import PREVIEW_LIFETIME
 from study_protocol import parse_protocol
-from tests.server.conftest import ADMIN, Player, create_study, protocol_content
-
-#: One block of one round and no practice: a participant finishes in 5 moves.
-ONE_ROUND = {"blocks": {"rounds": 1, "opponents": ["non_te"]}, "practice": {"rounds": 0}}
-
-
-def finish(player: Player, clock) -> None:
-    """From wherever the player is to the end of the study."""
-    if player.state["stage"] == "demographics":
-        player.to_play()
-    while player.state["stage"] != "complete":
-        stage = player.state["stage"]
-        if stage == "play":
-            player.play_block(clock)
-        elif stage == "survey":
-            player.survey(3)
-        else:
-            player.state = player.post("/api/participant/debrief")
+from tests.server.conftest import ADMIN, ONE_ROUND, Player, create_study, protocol_content
 
 
 def enrol(client, code, **params):
@@ -49,13 +32,14 @@ def set_status(client, code, status, expect=200):
 
 
 def test_paused_and_closed_studies_enrol_nobody_new_but_let_those_in_go_on(client, study, clock):
-    inside = Player(client, study, {"PROLIFIC_PID": "in-1"})
+    inside = Player(client, study, {"PROLIFIC_PID": "in-1", "SESSION_ID": "s-in-1"})
     assert set_status(client, study, "paused")["status"] == "paused"
     r = enrol(client, study, PROLIFIC_PID="new-1")
     assert (
         r.status_code == 409 and "not taking new participants at the moment" in r.json()["detail"]
     )
-    again = enrol(client, study, PROLIFIC_PID="in-1")  # a second tab of someone already in
+    # A second tab of someone already in, through the platform's link (same session id).
+    again = enrol(client, study, PROLIFIC_PID="in-1", SESSION_ID="s-in-1")
     assert again.status_code == 200 and again.json()["token"] == inside.token
     inside.to_play()
     inside.play_block(clock)  # the practice goes on while paused
@@ -66,7 +50,7 @@ def test_paused_and_closed_studies_enrol_nobody_new_but_let_those_in_go_on(clien
     assert set_status(client, study, "closed")["status"] == "closed"
     r = enrol(client, study, PROLIFIC_PID="new-2")
     assert r.status_code == 409 and "has closed" in r.json()["detail"]
-    finish(inside, clock)  # an active participant may finish
+    inside.finish(clock)  # an active participant may finish
     assert inside.state["stage"] == "complete"
 
     for status in ("open", "paused"):  # closed is final
@@ -92,14 +76,14 @@ def test_the_study_closes_itself_at_its_target_of_finished_participants(client, 
     )
     code = create_study(client, protocol)
     first, second, third = (Player(client, code) for _ in range(3))
-    finish(first, clock)
+    first.finish(clock)
     assert client.get(f"/api/admin/studies/{code}", headers=ADMIN).json()["status"] == "open"
-    finish(second, clock)
+    second.finish(clock)
     study = client.get(f"/api/admin/studies/{code}", headers=ADMIN).json()
     assert study["status"] == "closed" and study["target_finished"] == 2
     r = enrol(client, code)
     assert r.status_code == 409 and "all the participants it needs" in r.json()["detail"]
-    finish(third, clock)  # already in: finishes, over the target
+    third.finish(clock)  # already in: finishes, over the target
     assert third.state["stage"] == "complete"
 
 
@@ -108,7 +92,7 @@ def test_a_paused_study_closes_at_its_target_too(client, clock, tmp_path):
     code = create_study(client, protocol)
     player = Player(client, code)
     set_status(client, code, "paused")
-    finish(player, clock)
+    player.finish(clock)
     assert client.get(f"/api/admin/studies/{code}", headers=ADMIN).json()["status"] == "closed"
 
 
@@ -132,7 +116,8 @@ def test_a_draft_is_checked_field_by_field(client, tmp_path):
     missing = {**protocol, "opponents": {**protocol["opponents"], "pos_te": {"artefacts": ["x"]}}}
     (problem,) = check(missing)["problems"]
     assert (
-        problem["field"] == "opponents.pos_te.artefacts" and "does not exist" in problem["message"]
+        problem["field"] == "opponents.pos_te.artefacts"
+        and "not one this server can serve" in problem["message"]
     )
 
     good = check({**protocol, "participation": {"target_finished": 20}})
@@ -163,7 +148,7 @@ def test_a_preview_is_played_apart_from_the_studies_and_deleted_after_a_day(
     assert client.get(f"/api/studies/{preview}").json()["preview"] is True
     assert client.get(f"/api/studies/{study}").json()["preview"] is False
     player = Player(client, preview)
-    finish(player, clock)
+    player.finish(clock)
     assert player.state["completion"]["preview"] is True
     assert [s["code"] for s in client.get("/api/admin/studies", headers=ADMIN).json()] == [study]
     assert rows("select count(*) from round_export") == [(0,)]  # the views leave previews out
@@ -221,7 +206,7 @@ def test_the_funnel_shows_how_far_participants_came_and_where_they_stopped(clien
     )
     assert r.status_code == 200, r.text
     done = Player(client, study)
-    finish(done, clock)
+    done.finish(clock)
     practice.refresh()  # still active: the others' play took a few minutes of the clock
 
     f = monitor()

@@ -23,7 +23,7 @@ from tests.server.conftest import Player
 
 def test_migrations_make_the_schema_in_wal_mode(tmp_path):
     url = f"sqlite:///{tmp_path / 'db.sqlite'}"
-    create_app(Settings(database_url=url, admin_token="x"))
+    create_app(Settings(database_url=url, admin_token=ADMIN_TOKEN))
     with sqlite3.connect(tmp_path / "db.sqlite") as c:
         tables = {r[0] for r in c.execute("select name from sqlite_master where type='table'")}
         (version,) = c.execute("select version_num from alembic_version").fetchone()

@@ -20,26 +20,35 @@ def count(rows) -> int:
     return rows(select(func.count()).select_from(Participant))[0][0]
 
 
-def test_the_same_recruitment_id_resumes_the_same_participant(client, study, rows):
-    player = Player(client, study, {"PROLIFIC_PID": "pid-1"})
+def test_the_same_recruitment_id_resumes_only_with_the_first_session_id(client, study, rows):
+    first = {"PROLIFIC_PID": "pid-1", "SESSION_ID": "sess-1"}
+    player = Player(client, study, first)
     player.to_play()
-    again = enrol(client, study, 200, url_params={"PROLIFIC_PID": "pid-1"})
+    again = enrol(client, study, 200, url_params=first)  # the platform's link opened again
     assert again["token"] == player.token
     assert again["state"]["participant_id"] == player.state["participant_id"]
     assert again["state"]["stage"] == "play"
+    # Somebody who knows the id, without the session: no token, no state, and logged.
+    for params in ({"PROLIFIC_PID": "pid-1"}, {"PROLIFIC_PID": "pid-1", "SESSION_ID": "guess"}):
+        refused = enrol(client, study, 409, url_params=params)
+        assert set(refused) == {"detail"} and player.token not in str(refused)
+        assert "recruitment platform" in refused["detail"]
+    monitor = client.get(f"/api/admin/studies/{study}/monitor", headers=ADMIN).json()
+    assert monitor["refusals"]["counts"]["unproven_resume"] == 2
+    assert monitor["refusals"]["latest"][0]["participant_id"] == player.state["participant_id"]
     other = enrol(client, study, 201, url_params={"PROLIFIC_PID": "pid-2"})
     assert other["state"]["participant_id"] != player.state["participant_id"]
     assert count(rows) == 2
 
 
 def test_a_retried_enrolment_is_the_same_one(client, study, rows):
-    first = enrol(client, study, 201, request_id="req-1")
-    again = enrol(client, study, 200, request_id="req-1")
+    person = {"PROLIFIC_PID": "retrying"}
+    first = enrol(client, study, 201, request_id="req-1", url_params=person)
+    again = enrol(client, study, 200, request_id="req-1", url_params=person)
     assert again["token"] == first["token"]
-    enrol(client, study, 201, request_id="req-2")
-    enrol(client, study, 201)  # no ids: a new participant every time
-    enrol(client, study, 201)
-    assert count(rows) == 4
+    enrol(client, study, 201, request_id="req-2", url_params={"PROLIFIC_PID": "another"})
+    enrol(client, study, 400)  # no id: the default protocol requires one
+    assert count(rows) == 2
 
 
 def test_a_finished_participant_is_refused(client, study, clock):

@@ -17,7 +17,7 @@ import re
 import pytest
 from fastapi.testclient import TestClient
 
-import server.deps
+import server.security
 from server.app import create_app
 from server.db import make_engine
 from server.models import Base
@@ -80,6 +80,7 @@ def _admin_routes(client):
                 yield method.upper(), path.replace("{code}", "x").replace("{kind}", "rounds")
 
 
+@pytest.mark.settings(admin_token_failures=10_000)  # the many wrong tokens are not throttled
 def test_every_admin_route_refuses_without_the_admin_token(client, study):
     participant = Player(client, study)
     routes = list(_admin_routes(client))
@@ -99,13 +100,13 @@ def test_every_admin_route_refuses_without_the_admin_token(client, study):
 
 def test_the_admin_token_is_compared_in_constant_time(client, monkeypatch):
     calls = []
-    real = server.deps.hmac.compare_digest
+    real = server.security.hmac.compare_digest
 
     def spy(a, b):
         calls.append((a, b))
         return real(a, b)
 
-    monkeypatch.setattr(server.deps.hmac, "compare_digest", spy)
+    monkeypatch.setattr(server.security.hmac, "compare_digest", spy)
     assert client.get("/api/admin/studies", headers=ADMIN).status_code == 200
     assert client.get("/api/admin/studies", headers={"Authorization": "Bearer no"}).status_code
     assert [a for a, _ in calls] == [ADMIN_TOKEN.encode(), b"no"]
@@ -113,7 +114,7 @@ def test_the_admin_token_is_compared_in_constant_time(client, monkeypatch):
 
 def test_a_non_ascii_admin_token_is_refused_or_accepted_never_a_500(db_url):
     """compare_digest raises on str with non-ASCII characters; header bytes are compared."""
-    token = "tökén-ß-🔑"
+    token = "tökén-ß-🔑-a-long-enough-one"
     app = create_app(Settings(database_url=db_url, admin_token=token))
     with TestClient(app) as client:
         for sent in ("Bearer é".encode(), "Bearer é".encode("latin-1"), b"Bearer \xff\xfe"):
@@ -184,7 +185,11 @@ FORMULAS = ('=HYPERLINK("http://x")', "+1+1", "-2+3", "@SUM(A1)", "\t=1", "|calc
 
 
 def test_csv_exports_neutralise_formulas(client, study):
-    Player(client, study, url_params={f"P{i}": f for i, f in enumerate(FORMULAS)})
+    Player(
+        client,
+        study,
+        url_params={"PROLIFIC_PID": "f-1", **{f"P{i}": f for i, f in enumerate(FORMULAS)}},
+    )
     Player(client, study, url_params={"PROLIFIC_PID": FORMULAS[0]})
     text = client.get(f"/api/admin/studies/{study}/export/participants.csv", headers=ADMIN).text
     rows = list(csv.DictReader(io.StringIO(text)))
