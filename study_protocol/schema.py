@@ -6,6 +6,7 @@ complete study of three blocks of 100 rounds against the shipped opponents.
 
 from __future__ import annotations
 
+from functools import cached_property
 from typing import Annotated, Literal
 from urllib.parse import quote
 
@@ -19,6 +20,8 @@ from pydantic import (
     field_validator,
     model_validator,
 )
+
+from study_protocol import texts as placeholders
 
 OpponentType = Literal["non_te", "pos_te", "neg_te"]
 OPPONENT_TYPES: tuple[str, ...] = ("non_te", "pos_te", "neg_te")
@@ -129,20 +132,25 @@ class Demographics(_Strict):
 
 
 class Texts(_Strict):
-    """What the participant reads. Paragraphs are separated by blank lines; no HTML."""
+    """What the participant reads. Paragraphs are separated by blank lines; no HTML.
+
+    ``{turn_seconds}`` and the other names of :data:`study_protocol.texts.PLACEHOLDERS` stand
+    for the settings; the participant reads them filled in (:attr:`Protocol.shown_texts`).
+    """
 
     title: str = "The corridor game"
     consent: str = (
         "You are invited to take part in a research study about how people coordinate with "
-        "others in a simple game. You will play about 300 short rounds of a grid game against "
-        "three opponents and answer a few questions after each opponent. It takes about 40 "
-        "minutes.\n\n"
+        "others in a simple game. You will play {total_rounds} short rounds of a grid game "
+        "against {opponents} opponents ({rounds_per_block} against each), with {turn_seconds} "
+        "seconds for each step, and answer a few questions after each opponent. It takes about "
+        "{minutes} minutes.\n\n"
         "Taking part is voluntary. You may stop at any time by closing this page; you may ask "
         "for your data to be withdrawn later. We record your moves, their timing, your answers, "
         "your age and gender, and the participant id of the platform that sent you. Your data "
         "are stored without your name and used only for research.\n\n"
-        'By choosing "I agree" you confirm that you are at least 18 years old, have read this '
-        "information, and agree to take part."
+        'By choosing "I agree" you confirm that you are at least {min_age} years old, have read '
+        "this information, and agree to take part."
     )
     instructions: str = (
         "You are the blue tile (▲) at the bottom of an 11 x 5 corridor; your opponent is the "
@@ -152,14 +160,15 @@ class Texts(_Strict):
         "Each round you get an objective: MEET (end in the same column as your opponent) or "
         "PASS (end in a different column). Your opponent has its own objective, which you do not "
         "see. You score a point when the round ends as your objective says.\n\n"
-        "You have 5 seconds for each step. If you do not choose in time you move straight.\n\n"
-        "You will play against three opponents, one after another. One of them may be a real "
-        "human player taking part at the same time.\n\n"
+        "You have {turn_seconds} seconds for each step. If you do not choose in time you move "
+        "straight.\n\n"
+        "You will play against {opponents} opponents, one after another. One of them may be a "
+        "real human player taking part at the same time.\n\n"
         "First, a few practice rounds that do not count."
     )
     practice_done: str = (
-        "That was the practice. Now the study begins: you will play three opponents, one after "
-        "another, and answer a few questions about each."
+        "That was the practice. Now the study begins: you will play {opponents} opponents, one "
+        "after another, and answer a few questions about each."
     )
     block_start: str = "A new opponent is waiting. Press Start when you are ready."
     idle_prompt: str = (
@@ -168,7 +177,7 @@ class Texts(_Strict):
     debrief: str = (
         "Thank you for taking part.\n\n"
         "We told you that one of your opponents might be a human player. That was not true: all "
-        "three opponents were computer agents trained in different ways — one to make its "
+        "your opponents were computer agents trained in different ways — one to make its "
         "intentions easy to read, one to hide them, and one with no such training. We did not "
         "tell you this before, because knowing it could have changed how you played and judged "
         "them.\n\n"
@@ -177,6 +186,15 @@ class Texts(_Strict):
     )
     opponent_success: str = "😊 That went the way I wanted."
     opponent_failure: str = "😞 That is not what I wanted."
+
+    @field_validator("*")
+    @classmethod
+    def _known_placeholders(cls, value: str) -> str:
+        unknown = placeholders.unknown_placeholders(value)
+        if unknown:
+            known = ", ".join(f"{{{name}}}" for name in placeholders.PLACEHOLDERS)
+            raise ValueError(f"{{{unknown[0]}}} is no placeholder (the placeholders: {known})")
+        return value
 
 
 #: Where the redirect puts the completion code (Prolific reads it from ``cc``).
@@ -263,3 +281,11 @@ class Protocol(_Strict):
         if self.demographics.min_age > self.demographics.max_age:
             raise ValueError("demographics.min_age is above max_age")
         return self
+
+    @cached_property
+    def shown_texts(self) -> Texts:
+        """The texts as the participant reads them: placeholders filled from the settings."""
+        filled = placeholders.values(self)
+        return Texts.model_construct(
+            **{k: placeholders.fill(v, filled) for k, v in self.texts.model_dump().items()}
+        )

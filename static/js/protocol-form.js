@@ -25,7 +25,7 @@ function fieldMarkup(field, draft) {
     return `<label class="field check" data-place="${path}">${input} ${escape(field.label)}
       ${problemSlot(field.path)}</label>`;
   }
-  if (field.kind === "textarea") {
+  if (field.kind === "textarea" || field.kind === "lines") {
     input = `<textarea data-path="${path}" rows="${field.rows ?? 4}">${escape(value)}</textarea>`;
   } else {
     const number = field.kind === "integer" || field.kind === "number";
@@ -63,6 +63,7 @@ export class ProtocolForm {
     this.shipped = shipped;
     const groups = GROUPS.map((group, n) => `<fieldset class="group">
         <legend>${escape(group.title)}</legend>
+        ${group.note ? `<p class="muted note">${escape(group.note)}</p>` : ""}
         ${group.fields.map((f) => fieldMarkup(f, draft)).join("")}
       </fieldset>${n === 1 ? this.opponentsMarkup() : ""}${n === 3 ? this.itemsMarkup() : ""}`);
     this.root.innerHTML = `${groups.join("")}
@@ -149,15 +150,22 @@ export class ProtocolForm {
     if (button.dataset.itemAdd !== undefined) this.root.querySelector(".items li:last-child input")?.focus();
   }
 
-  // problems: [{field, message}] from the server; each shown at its field or nearest section.
-  showProblems(problems) {
+  // problems and warnings: [{field, message}] from the server; each shown at its field or
+  // nearest section. A problem stops the study being made; a warning (a text's number that the
+  // settings contradict) is for the experimenter to judge.
+  showProblems(problems, warnings = []) {
     const slots = new Map([...this.root.querySelectorAll("[data-problem]")]
       .map((slot) => [slot.dataset.problem, slot]));
-    const byPlace = problemsByPlace(problems, new Set([...slots.keys()].filter(Boolean)));
+    const places = new Set([...slots.keys()].filter(Boolean));
+    const byPlace = problemsByPlace(problems, places);
+    const warnedAt = problemsByPlace(warnings, places);
     for (const [place, slot] of slots) {
       const messages = byPlace.get(place) ?? [];
-      slot.textContent = messages.join(" ");
-      slot.closest("[data-place]")?.classList.toggle("invalid", messages.length > 0);
+      const warned = (warnedAt.get(place) ?? []).map((m) => `Check: ${m}`);
+      slot.textContent = [...messages, ...warned].join(" ");
+      const box = slot.closest("[data-place]");
+      box?.classList.toggle("invalid", messages.length > 0);
+      box?.classList.toggle("warned", messages.length === 0 && warned.length > 0);
     }
   }
 }

@@ -6,8 +6,9 @@
 export const OPPONENT_TYPES = ["non_te", "pos_te", "neg_te"];
 export const OPPONENT_LABELS = { non_te: "Non-TE", pos_te: "Pos-TE", neg_te: "Neg-TE", random: "practice" };
 
-// Every plain field the form edits, in groups. kind: text, textarea, integer, number, boolean;
-// nullable: an empty box means null (the schema's "none"); wide: the whole row of the form.
+// Every plain field the form edits, in groups. kind: text, textarea, integer, number, boolean,
+// lines (a list, one entry per line); nullable: an empty box means null (the schema's "none");
+// wide: the whole row of the form.
 export const GROUPS = [
   {
     title: "Study",
@@ -46,7 +47,18 @@ export const GROUPS = [
     ],
   },
   {
+    title: "Demographics asked before the instructions",
+    fields: [
+      { path: "demographics.min_age", label: "Youngest age that may take part", kind: "integer" },
+      { path: "demographics.max_age", label: "Oldest age", kind: "integer" },
+      { path: "demographics.genders", label: "Gender options (one per line)", kind: "lines", rows: 5 },
+    ],
+  },
+  {
     title: "Texts the participant reads (paragraphs separated by a blank line)",
+    note: "These stand for the settings and are filled in for the participant: {rounds_per_block}, "
+      + "{total_rounds}, {practice_rounds}, {opponents}, {turn_seconds}, {minutes} (the expected "
+      + "duration), {min_age}.",
     fields: [
       { path: "texts.title", label: "Title", kind: "text" },
       { path: "texts.consent", label: "Information and consent", kind: "textarea", rows: 8 },
@@ -76,6 +88,7 @@ export function setPath(object, path, value) {
 // A form box's text as the value the protocol holds.
 export function parseValue(field, text) {
   if (field.kind === "boolean") return Boolean(text);
+  if (field.kind === "lines") return String(text).split("\n").map((l) => l.trim()).filter(Boolean);
   const blank = String(text).trim() === "";
   if (field.kind === "integer" || field.kind === "number") return blank ? null : Number(text);
   return blank && field.nullable ? null : String(text);
@@ -83,6 +96,7 @@ export function parseValue(field, text) {
 
 export function formatValue(field, value) {
   if (field.kind === "boolean") return Boolean(value);
+  if (field.kind === "lines") return (value ?? []).join("\n");
   return value === null || value === undefined ? "" : String(value);
 }
 

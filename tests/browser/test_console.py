@@ -57,15 +57,42 @@ def build_the_study(page: Page, thanks: str, shots: Shots) -> dict:
     expect(problem(page, "timing.turn_seconds")).to_have_text("Input should be greater than 0")
     expect(page.locator("[data-check]")).to_contain_text("1 problem to fix")
     shots.take(page.locator("#builder"), "console-form")
+    page.click("[data-create]")  # refused while a problem stands ...
+    expect(page.locator("[data-builder-error]")).to_have_text(
+        "Fix the problems shown beside the fields first."
+    )
     field(page, "timing.turn_seconds").fill("5")
     expect(problem(page, "timing.turn_seconds")).to_have_text("")
     expect(page.locator("[data-check]")).to_contain_text("Ready: a valid protocol")
+    expect(page.locator("[data-builder-error]")).to_have_text("")  # ... and the refusal goes
+
+    # A text that states a number the settings contradict: a warning beside it, not a problem;
+    # the default texts name the settings by placeholder, so they never contradict them.
+    expect(page.locator(".warned")).to_have_count(0)
+    expect(page.locator("[data-check]")).to_contain_text("needs about 6 minutes (at most 8")
+    instructions = field(page, "texts.instructions")
+    written = instructions.input_value()
+    assert "{turn_seconds} seconds" in written
+    instructions.fill(written.replace("{turn_seconds} seconds", "5 seconds"))
+    field(page, "timing.turn_seconds").fill("3")
+    warning = 'Check: "5 seconds": a step has 3 s'
+    expect(problem(page, "texts.instructions")).to_contain_text(warning)
+    expect(page.locator("[data-check]")).to_contain_text("1 number in the texts")
+    instructions.fill(written)
+    field(page, "timing.turn_seconds").fill("5")
+    expect(page.locator(".warned")).to_have_count(0)
+
+    # Age range and gender options in the form, not only in the JSON.
+    field(page, "demographics.min_age").fill("21")
+    field(page, "demographics.genders").fill("Woman\nMan\n\nAnother")
 
     # The JSON view is the same protocol: edited there, the form follows.
     page.locator(".advanced summary").click()
     protocol = json.loads(page.locator("[data-json]").input_value())
     assert protocol["blocks"]["rounds"] == 2 and protocol["practice"]["rounds"] == 0
     assert [i["key"] for i in protocol["survey"]["items"]][-2:] == ["trust", "humanness"]
+    assert protocol["demographics"]["min_age"] == 21
+    assert protocol["demographics"]["genders"] == ["Woman", "Man", "Another"]
     protocol["participation"]["id_required"] = True
     page.locator("[data-json]").fill(json.dumps(protocol))
     expect(field(page, "participation.id_required")).to_be_checked()
@@ -116,7 +143,7 @@ def test_an_experimenter_runs_a_study_from_the_browser(page: Page, server, shots
     player = page.context.browser.new_context().new_page()  # the participant's own browser
     player.on("pageerror", errors.append)
     player.route(f"{thanks}*", lambda route: route.fulfill(body="<h1>Thanks</h1>"))
-    enter_study(player, s.base, code, "31", "Female", query="&PROLIFIC_PID=console-1")
+    enter_study(player, s.base, code, "31", "Woman", query="&PROLIFIC_PID=console-1")
     for block in (1, 2, 3):
         play_block(player)
         expect(player.locator("h2")).to_have_text(f"About opponent {block} of 3")
@@ -127,6 +154,9 @@ def test_an_experimenter_runs_a_study_from_the_browser(page: Page, server, shots
             item.locator("label").nth(3).click()
         player.keyboard.press("Enter")
     expect(player.locator("h2")).to_have_text("Debrief")
+    expect(player.locator("[data-test=debrief-code]")).to_have_text(
+        s.admin.get(f"/api/admin/studies/{code}/monitor").json()["participants"][0]["participant_id"]
+    )
     player.keyboard.press("Enter")
     expect(player.locator("[data-test=completion-code]")).to_have_text("CONSOLE-OK")
 

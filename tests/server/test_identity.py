@@ -27,7 +27,7 @@ from server.services.participants import normalise_id
 from server.services.studies import PREVIEW_LIFETIME
 from server.services.views import PREVIEW_CODE
 from server.settings import Settings
-from study_protocol import load_protocol
+from study_protocol.schema import Protocol
 from tests.conftest import ADMIN_TOKEN, make_artefacts
 from tests.server.conftest import ADMIN, ONE_ROUND, Player, create_study, protocol_content
 
@@ -44,9 +44,15 @@ def enrol(client, code, params, expect, **body):
 # --- Study validity ----------------------------------------------------------------------------
 
 
+def study_protocol(client, code):
+    """The study's protocol, as the server parsed it."""
+    saved = client.get(f"/api/admin/studies/{code}/protocol.json", headers=ADMIN).json()
+    return Protocol.model_validate(saved)
+
+
 def later_texts(protocol) -> list[str]:
-    """Every text of the protocol that a participant meets after the consent page."""
-    t = protocol.texts
+    """Every text of the protocol that a participant meets after the consent page, as shown."""
+    t = protocol.shown_texts
     texts = [t.instructions, t.practice_done, t.block_start, t.idle_prompt, t.debrief]
     texts += [t.opponent_success, t.opponent_failure]
     texts += [i.text for i in protocol.survey.items]
@@ -55,16 +61,16 @@ def later_texts(protocol) -> list[str]:
 
 
 def test_the_public_study_answer_holds_no_later_page_text(client, study):
-    protocol = load_protocol().protocol  # the default texts: the study's are the same
+    protocol = study_protocol(client, study)
     public = client.get(f"/api/studies/{study}").json()
-    assert public["consent"] == protocol.texts.consent
+    assert public["consent"] == protocol.shown_texts.consent
     body = json.dumps(public)
     for text in later_texts(protocol):
         assert text not in body and json.dumps(text)[1:-1] not in body, text
 
 
 def test_each_page_text_reaches_the_participant_only_at_that_page(client, study, clock):
-    debrief = load_protocol().protocol.texts.debrief
+    debrief = study_protocol(client, study).shown_texts.debrief
     player = Player(client, study)
     assert player.state["page"]["kind"] == "demographics"
     seen = []
@@ -84,12 +90,12 @@ def test_each_page_text_reaches_the_participant_only_at_that_page(client, study,
 
 
 def test_the_game_prompts_come_with_the_game(client, study, clock):
-    protocol = load_protocol().protocol
+    protocol = study_protocol(client, study)
     player = Player(client, study)
     player.to_play()
     assert player.state["game"]["prompt"] == "First, a few practice rounds that do not count."
     player.play_block(clock)
-    assert player.state["game"]["prompt"] == protocol.texts.practice_done
+    assert player.state["game"]["prompt"] == protocol.shown_texts.practice_done
     player.start()
     assert player.state["game"]["prompt"] is None  # nothing extra with every move
 
