@@ -147,6 +147,9 @@ class Simulation:
     #: Processes the participants are spread over (one event loop in Python keeps about one
     #: core busy: a few hundred participants need more, or the bots are what is measured).
     processes: int = 1
+    #: Enrol as test data (``simulated``): left out of the study's counts, balance, target and
+    #: report unless asked for. False where they stand in for real people (load tests).
+    simulated: bool = True
 
 
 def study_from_link(url: str) -> tuple[str, str | None]:
@@ -247,6 +250,7 @@ class _Participant:
         # brings new people), and a request id, as the browser sends, for retries.
         body = consent(f"bot-{self.sim.seed}-{self.record.index}-{info['run']}")
         body["request_id"] = secrets.token_hex(8)
+        body["simulated"] = self.sim.simulated
         r = await self.api.call("POST", f"/api/studies/{self.sim.study}/participants", json=body)
         body = r.json()
         self.api.token = body["token"]

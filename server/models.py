@@ -121,6 +121,10 @@ class Study(Base):
     #: A throwaway study for the experimenter to try a draft protocol as a participant: never
     #: listed, exported or analysed, and deleted after a day (``services.studies``).
     preview: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
+    #: The target of finished participants as the experimenter raised it (None: the protocol's).
+    target_raised_to: Mapped[int | None] = mapped_column(Integer)
+    #: The study closed itself at its target: raising the target may open it again.
+    closed_at_target: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
 
     participants: Mapped[list[Participant]] = relationship(back_populates="study")
 
@@ -165,6 +169,12 @@ class Participant(Base):
     #: The move rate limit's window (see ``services.ratelimit``).
     move_window_start: Mapped[datetime | None]
     move_count: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    #: Test data (``corridor simulate``, the console's test button): left out of counts,
+    #: balance, target and report unless asked for.
+    simulated: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
+    #: The recruitment platform's status of the submission, as imported (Prolific: RETURNED,
+    #: TIMED-OUT, APPROVED, ...).
+    platform_status: Mapped[str | None] = mapped_column(String(32))
 
     study: Mapped[Study] = relationship(back_populates="participants")
     blocks: Mapped[list[Block]] = relationship(

@@ -94,6 +94,26 @@ class ParticipantCreate(BaseModel):
         description="Made once per consent by the browser and sent again with every retry: "
         "a retried enrolment returns the participant the first one made.",
     )
+    simulated: bool = Field(
+        default=False,
+        description="test data (corridor simulate): kept and marked, left out of the counts, "
+        "balance, target and report unless asked for",
+    )
+
+
+class Arrival(BaseModel):
+    """A link opened, before the consent page: whether it may enrol."""
+
+    url_params: Annotated[dict[UrlKey, UrlValue], Field(max_length=20)] = {}
+
+
+class Arrived(BaseModel):
+    returning: bool = Field(
+        description="the link's ids prove a participant who enrolled before: their token and "
+        "state follow, and they carry on (a finisher sees their completion page again)"
+    )
+    token: str | None = None
+    state: ParticipantState | None = None
 
 
 class Demographics(BaseModel):
@@ -229,6 +249,13 @@ class ProtocolCheck(BaseModel):
         default=None, description="the valid protocol with every default filled in"
     )
     sha256: str | None = None
+    warnings: list[ProtocolProblem] = Field(
+        default=[], description="numbers in the texts that the settings contradict"
+    )
+    minutes: float | None = Field(default=None, description="a participant's expected time")
+    at_most_minutes: float | None = Field(
+        default=None, description="the time if every step runs to its timer"
+    )
 
 
 class ShippedOpponent(BaseModel):
@@ -257,9 +284,17 @@ class StudyAdmin(BaseModel):
 
 
 class StudyStatus(BaseModel):
-    status: Literal["open", "paused", "closed"] = Field(
-        description="paused: no new enrolments for now; closed: none any more (final). "
-        "Participants already enrolled play on in both."
+    status: Literal["open", "paused", "closed"] | None = Field(
+        default=None,
+        description="paused: no new enrolments for now; closed: none any more (final, unless "
+        "the study closed itself at its target and the target is raised). Participants already "
+        "enrolled play on in both.",
+    )
+    target_finished: int | None = Field(
+        default=None,
+        ge=1,
+        le=100_000,
+        description="a new target of finished participants, above those finished now",
     )
 
 
@@ -276,6 +311,11 @@ class BlockProgress(BaseModel):
 
 class ParticipantProgress(BaseModel):
     participant_id: str
+    recruitment_id: str | None = Field(description="the recruitment platform's id of the person")
+    simulated: bool = Field(description="test data (corridor simulate, the console's test)")
+    platform_status: str | None = Field(
+        description="the platform's status of the submission, as imported (RETURNED, ...)"
+    )
     arrival_index: int
     stage: str
     status: Literal["active", "finished", "abandoned"] = Field(
@@ -343,6 +383,7 @@ class Monitor(BaseModel):
     )
     balance: Balance
     refusals: Refusals
+    simulated: int = Field(description="simulated participants (test data), counted or not")
 
 
 class SuccessCell(BaseModel):

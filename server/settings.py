@@ -52,7 +52,8 @@ class Settings(BaseSettings):
     #: study (or skewing its balance). A lab whose computers share one address behind NAT,
     #: or simulated participants, need it raised. Behind a reverse proxy, run uvicorn with
     #: the proxy's address trusted, so that the client's own address is the one counted.
-    enrol_rate_limit: int = 30
+    #: A link's arrival check (before the consent page) counts as one too: 30 people a minute.
+    enrol_rate_limit: int = 60
     enrol_rate_window_seconds: float = 60.0
     #: Wrong experimenter tokens one client address may send per minute before it is answered
     #: 429 for the rest of that minute (per worker process).

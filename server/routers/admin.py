@@ -10,7 +10,7 @@ from server.deps import AdminDep, DatabaseDep, KeysDep, NowDep, PoolDep, Setting
 from server.errors import ServiceError
 from server.models import Study
 from server.services import admin, erasure, participants, studies
-from study_protocol import ProtocolError, parse_protocol
+from study_protocol import ProtocolError, parse_protocol, texts
 from study_protocol.loader import Untrusted, canonical_json
 
 router = APIRouter(prefix="/api/admin", tags=["admin"], dependencies=[AdminDep])
@@ -26,7 +26,7 @@ def _study_admin(request: Request, study: Study) -> schemas.StudyAdmin:
         participant_link=studies.participant_link(str(request.base_url).rstrip("/"), study),
         participants=len(study.participants),
         status=study.status,
-        target_finished=studies.protocol_of(study).participation.target_finished,
+        target_finished=studies.target_of(study),
     )
 
 
@@ -48,7 +48,8 @@ def _loaded(protocol: dict, db, settings):
 @router.post("/protocols/check", response_model=schemas.ProtocolCheck)
 def check_protocol(body: schemas.StudyCreate, db: DatabaseDep, settings: SettingsDep):
     """Validate a draft as a study would be made from it: every problem by its field, with the
-    schema's message; or the protocol in full (defaults filled in) and its hash."""
+    schema's message; or the protocol in full (defaults filled in), its hash, its expected
+    duration and the texts' numbers that its settings contradict."""
     try:
         loaded = _parse(body.protocol, db, settings)
     except ProtocolError as error:
@@ -57,8 +58,17 @@ def check_protocol(body: schemas.StudyCreate, db: DatabaseDep, settings: Setting
                 schemas.ProtocolProblem(field=p.field, message=p.message) for p in error.problems
             ]
         )
+    duration = texts.duration(loaded.protocol)
     return schemas.ProtocolCheck(
-        problems=[], protocol=json.loads(canonical_json(loaded.protocol)), sha256=loaded.sha256
+        problems=[],
+        protocol=json.loads(canonical_json(loaded.protocol)),
+        sha256=loaded.sha256,
+        warnings=[
+            schemas.ProtocolProblem(field=c.field, message=c.message)
+            for c in texts.contradictions(loaded.protocol)
+        ],
+        minutes=round(duration.minutes, 1),
+        at_most_minutes=round(duration.at_most_minutes, 1),
     )
 
 
@@ -110,10 +120,12 @@ def read_study(request: Request, code: str, db: DatabaseDep):
 
 @router.patch("/studies/{code}", response_model=schemas.StudyAdmin)
 def change_status(request: Request, code: str, body: schemas.StudyStatus, db: DatabaseDep):
-    """Open, pause or close the study. Paused and closed studies enrol nobody new (409, with
-    a reason for the person refused); those already in play on. Closed is final."""
+    """Open, pause or close the study, or raise its target. Paused and closed studies enrol
+    nobody new (409, with a reason for the person refused); those already in play on. Closed is
+    final, but for a study that closed itself at its target: raised, it may open again."""
     with db() as session:
-        study = studies.set_status(session, studies.study_by_code(session, code), body.status)
+        study = studies.study_by_code(session, code)
+        study = studies.set_status(session, study, body.status, body.target_finished)
         return _study_admin(request, study)
 
 
@@ -125,14 +137,17 @@ def study_protocol(code: str, db: DatabaseDep):
 
 
 @router.get("/studies/{code}/monitor", response_model=schemas.Monitor)
-def monitor(code: str, db: DatabaseDep, pool: PoolDep, now: NowDep):
+def monitor(
+    code: str, db: DatabaseDep, pool: PoolDep, now: NowDep, include_simulated: bool = False
+):
     """Progress as of now: timeouts that fell due are resolved first (one participant per short
-    transaction), then read from a snapshot without the write lock."""
+    transaction), then read from a snapshot without the write lock. Simulated participants
+    (test data) are left out of the counts unless ``include_simulated``."""
     with db.read() as session:
         study = studies.study_by_code(session, code)
     admin.resolve_overdue(db, pool, study, now)
     with db.read() as session:
-        return admin.monitor(session, study, now)
+        return admin.monitor(session, study, now, include_simulated)
 
 
 @router.delete(

@@ -46,11 +46,19 @@ async def export_csv(
     now: NowDep,
     settings: SettingsDep,
     jobs: JobsDep,
+    include_simulated: bool = False,
 ) -> StreamingResponse:
-    """The table as of now, one snapshot written out as it is read, without the write lock."""
+    """The table as of now, one snapshot written out as it is read, without the write lock.
+    Simulated participants (test data) only with ``include_simulated``, marked in
+    participants.csv's ``simulated`` column."""
     study = await _current(code, db, pool, now)
     rows = jobs.stream(
-        export.write_export, settings.database_url, study.code, kind, now.isoformat()
+        export.write_export,
+        settings.database_url,
+        study.code,
+        kind,
+        now.isoformat(),
+        include_simulated,
     )
     return StreamingResponse(
         rows,
@@ -74,9 +82,11 @@ async def report_page(
     settings: SettingsDep,
     jobs: JobsDep,
     include_unfinished: bool = False,
+    include_simulated: bool = False,
 ) -> HTMLResponse:
     """`corridor analyze report` of the study's data as of now: the finished participants'
-    (``include_unfinished``: everybody's). 409 while the data cannot be analysed, with why."""
+    (``include_unfinished``: everybody's; simulated ones only with ``include_simulated``).
+    409 while the data cannot be analysed, with why."""
     study = await _current(code, db, pool, now)
     job = jobs.stream(
         report.write_report,
@@ -85,6 +95,7 @@ async def report_page(
         now.isoformat(),
         include_unfinished,
         str(request.url_for("report_stylesheet")),
+        include_simulated,
     )
     status, _, page = b"".join([chunk async for chunk in job]).partition(b"\n")
     if status != b"200":

@@ -51,8 +51,9 @@ async def enroll(
                 settings.enrol_rate_limit, settings.enrol_rate_window_seconds,
             )  # fmt: skip
             enrolment = participants.enroll(
-                session, keys, study, body.url_params, body.request_id, user_agent, now
-            )
+                session, keys, study, body.url_params, body.request_id, user_agent, now,
+                simulated=body.simulated,
+            )  # fmt: skip
         except ServiceError:
             session.commit()  # refused enrolments count against the limit too
             raise
@@ -113,5 +114,47 @@ async def debrief(token: TokenDep, db: DatabaseDep, now: NowDep):
         participant = participants.by_token(session, token, now)
         participants.finish_debrief(session, participant, now)
         return views.participant_state(session, participant, now)
+
+    return await db.run(work)
+
+
+@router.post("/studies/{code}/arrivals", response_model=schemas.Arrived)
+async def arrive(
+    code: str,
+    body: schemas.Arrival,
+    request: Request,
+    db: DatabaseDep,
+    now: NowDep,
+    settings: SettingsDep,
+    keys: KeysDep,
+):
+    """A link opened, before its consent page: refused now (4xx, the reason in words) if it
+    cannot enrol — the study paused or closed, a finished or withdrawn id, a required id
+    missing — so nobody reads and agrees to a consent for nothing. A returner whose link
+    proves them (recruitment id and the session id of their first enrolment) gets their token
+    back and carries on. Counts against the enrolment rate limit like an enrolment."""
+    network = ratelimit.client_network(request.client.host if request.client else "unknown")
+
+    def work(session):
+        study = study_by_code(session, code)
+        participants.lock_study(session, study)
+        try:
+            ratelimit.spend_enrolment(
+                session, study, keys.keyed_hash(study, "address", network), now,
+                settings.enrol_rate_limit, settings.enrol_rate_window_seconds,
+            )  # fmt: skip
+            returning = participants.admit(session, keys, study, body.url_params, None, now)
+        except ServiceError:
+            session.commit()  # refusals are logged and counted
+            raise
+        if returning is None:
+            session.commit()
+            return schemas.Arrived(returning=False)
+        enrolment = participants.returner(session, keys, study, returning, now)
+        return schemas.Arrived(
+            returning=True,
+            token=enrolment.token,
+            state=views.participant_state(session, enrolment.participant, now),
+        )
 
     return await db.run(work)

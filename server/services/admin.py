@@ -22,7 +22,7 @@ from server.opponents import OpponentPool
 from server.services import erasure, ratelimit
 from server.services.assignment import abandoned_before, is_abandoned
 from server.services.game import advance, lock_participant, with_open_turn
-from server.services.studies import protocol_of
+from server.services.studies import protocol_of, target_of
 from study_protocol import OPPONENT_TYPES
 
 
@@ -126,7 +126,7 @@ def status(participant: Participant, cutoff: datetime) -> str:
 
 _MONITORED = (
     "id", "public_id", "arrival_index", "stage", "current_block", "paused", "block_order",
-    "consent_at", "completed_at", "last_seen_at",
+    "consent_at", "completed_at", "last_seen_at", "recruitment_id", "simulated", "platform_status",
 )  # fmt: skip
 _BLOCK_COLUMNS = (
     "participant_id", "position", "opponent", "artefact_sha256", "rounds", "rounds_played",
@@ -134,18 +134,24 @@ _BLOCK_COLUMNS = (
 )  # fmt: skip
 
 
-def _participants_with_blocks(session: Session, study: Study) -> list[SimpleNamespace]:
-    """The study's participants in arrival order, each with its blocks, read with two Core
-    queries: through the ORM's identity map the same rows cost the monitor twice as long."""
+def _participants_with_blocks(
+    session: Session, study: Study, include_simulated: bool
+) -> list[SimpleNamespace]:
+    """The study's participants in arrival order (test data only if asked), each with its
+    blocks, read with two Core queries: through the ORM's identity map the same rows cost the
+    monitor twice as long."""
+    whom = Participant.study_id == study.id
+    if not include_simulated:
+        whom = whom & Participant.simulated.is_(False)
     people = {
         r.id: SimpleNamespace(**r._mapping, blocks=[])
         for r in session.execute(
             select(*(Participant.__table__.c[n] for n in _MONITORED))
-            .where(Participant.study_id == study.id)
+            .where(whom)
             .order_by(Participant.arrival_index)
         )
     }
-    in_study = select(Participant.id).where(Participant.study_id == study.id)
+    in_study = select(Participant.id).where(whom)
     for b in session.execute(
         select(*(Block.__table__.c[n] for n in _BLOCK_COLUMNS))
         .where(Block.participant_id.in_(in_study))
@@ -155,7 +161,11 @@ def _participants_with_blocks(session: Session, study: Study) -> list[SimpleName
     return list(people.values())
 
 
-def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
+def monitor(
+    session: Session, study: Study, now: datetime, include_simulated: bool = False
+) -> schemas.Monitor:
+    """Progress as of now; simulated participants (test data) count only with
+    ``include_simulated``."""
     cutoff = abandoned_before(study, now)
     totals: dict[str, list[int]] = {}
     orders: Counter[str] = Counter()
@@ -163,7 +173,7 @@ def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
     statuses: Counter[str] = Counter()
     stopped: dict[str, Counter[str]] = {k: Counter() for k in ("active", "abandoned", "finished")}
     people = []
-    for p in _participants_with_blocks(session, study):
+    for p in _participants_with_blocks(session, study, include_simulated):
         state = status(p, cutoff)
         statuses[state] += 1
         stopped[state][funnel_step(p)] += 1
@@ -194,6 +204,9 @@ def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
         people.append(
             schemas.ParticipantProgress(
                 participant_id=p.public_id,
+                recruitment_id=p.recruitment_id,
+                simulated=p.simulated,
+                platform_status=p.platform_status,
                 arrival_index=p.arrival_index,
                 stage=p.stage,
                 status=state,
@@ -218,7 +231,7 @@ def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
         study=study.code,
         now=now,
         status=study.status,
-        target_finished=protocol_of(study).participation.target_finished,
+        target_finished=target_of(study),
         opponents=list(protocol_of(study).blocks.opponents),
         funnel=funnel(study, stopped, withdrawn),
         participants=people,
@@ -229,6 +242,11 @@ def monitor(session: Session, study: Study, now: datetime) -> schemas.Monitor:
             artefacts={k: dict(sorted(v.items())) for k, v in sorted(artefacts.items())},
         ),
         refusals=refusals(session, study),
+        simulated=session.scalar(
+            select(func.count()).where(
+                Participant.study_id == study.id, Participant.simulated.is_(True)
+            )
+        ),
     )
 
 

@@ -47,9 +47,15 @@ def is_abandoned(participant: Participant, cutoff: datetime) -> bool:
 
 
 def counted(study: Study, now: datetime) -> ColumnElement[bool]:
-    """The study's participants who count for balance: finished, or still active."""
-    return (Participant.study_id == study.id) & or_(
-        Participant.stage == "complete", Participant.last_seen_at >= abandoned_before(study, now)
+    """The study's participants who count for balance: finished, or still active; no test
+    data (a simulated participant is balanced among the real ones, and never counts)."""
+    return (
+        (Participant.study_id == study.id)
+        & Participant.simulated.is_(False)
+        & or_(
+            Participant.stage == "complete",
+            Participant.last_seen_at >= abandoned_before(study, now),
+        )
     )
 
 

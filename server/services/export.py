@@ -107,6 +107,8 @@ PARTICIPANT_COLUMNS = (
     "url_params",
     "protocol_sha256",
     "user_agent",
+    "simulated",
+    "platform_status",
 )
 EXPORTS = ("rounds", "turns", "surveys", "participants")
 #: The participants export's columns that identify a person outside the study (the
@@ -175,7 +177,8 @@ _PARTICIPANTS = (
     _stored(Participant.consent_at), _stored(Participant.completed_at),
     _stored(Participant.last_seen_at),
     Participant.age, Participant.gender, Participant.block_order, Participant.url_params,
-    Participant.protocol_sha256, Participant.user_agent,
+    Participant.protocol_sha256, Participant.user_agent, Participant.simulated,
+    Participant.platform_status,
 )  # fmt: skip
 
 
@@ -251,7 +254,7 @@ def participant_rows(connection: Connection, study: Study, now: datetime) -> Ite
     )
     for row in _batched(connection, query):
         (key, public_id, arrival, stage, consent, completed, seen, age, gender, order, params,
-         protocol, agent, status) = row  # fmt: skip
+         protocol, agent, simulated, platform_status, status) = row  # fmt: skip
         played = artefacts.get(key, {})
         params = params or {}
         yield (
@@ -261,6 +264,7 @@ def participant_rows(connection: Connection, study: Study, now: datetime) -> Ite
             params.get("PROLIFIC_PID", ""), params.get("STUDY_ID", ""),
             params.get("SESSION_ID", ""),
             "&".join(f"{k}={v}" for k, v in sorted(params.items())), protocol, agent or "",
+            _b(simulated), platform_status or "",
         )  # fmt: skip
 
 
@@ -324,8 +328,22 @@ def write_csv(
     return written
 
 
-def write_export(out: BinaryIO, database_url: str, code: str, kind: str, now: str) -> None:
-    """The child process's job: the export of study ``code`` as of ``now`` (ISO), to ``out``.
+def real_participants(connection: Connection, study: Study) -> set[str]:
+    """The public ids of the study's participants who are no test data."""
+    return set(
+        connection.scalars(
+            select(Participant.public_id).where(
+                Participant.study_id == study.id, Participant.simulated.is_(False)
+            )
+        )
+    )
+
+
+def write_export(
+    out: BinaryIO, database_url: str, code: str, kind: str, now: str, include_simulated=False
+) -> None:
+    """The child process's job: the export of study ``code`` as of ``now`` (ISO), to ``out``;
+    simulated participants only with ``include_simulated``.
 
     One read-only transaction (a snapshot), so the rows are consistent among themselves.
     """
@@ -333,6 +351,7 @@ def write_export(out: BinaryIO, database_url: str, code: str, kind: str, now: st
     try:
         with engine.connect() as connection, connection.begin():
             study = Session(connection).scalars(select(Study).where(Study.code == code)).one()
-            write_csv(connection, study, kind, datetime.fromisoformat(now), out)
+            keep = None if include_simulated else real_participants(connection, study)
+            write_csv(connection, study, kind, datetime.fromisoformat(now), out, keep)
     finally:
         engine.dispose()

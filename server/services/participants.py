@@ -78,22 +78,18 @@ def lock_study(session: Session, study: Study) -> None:
     session.execute(select(Study.id).where(Study.id == study.id).with_for_update())
 
 
-def enroll(
+def admit(
     session: Session,
     keys: ServerKey,
     study: Study,
     url_params: dict,
     request_id: str | None,
-    user_agent: str | None,
     now: datetime,
-) -> Enrolment:
-    """The participant of this consent: a new one, or the one these ids already name.
-
-    A recruitment id can be known to others, so it alone hands over nobody: a participant is
-    handed back to a request with their id only when it also carries what their first enrolment
-    did — the same request id (a retry of it) or the same session id of the platform (a
-    returner through the platform's link). Call with the study locked (:func:`lock_study`).
-    """
+) -> Participant | None:
+    """Whether this link may enrol, before anyone consents: the participant it returns (its
+    request id, or its recruitment id with the same session id as that one's first enrolment),
+    None for a newcomer the study takes, or the refusal raised (4xx, logged for the monitor
+    where it is about who the link claims to be). Call with the study locked."""
     p = protocol_of(study)
     parameter = p.participation.id_parameter
     for name in (parameter, p.participation.session_parameter):
@@ -103,9 +99,7 @@ def enroll(
                 "open the study from the platform's page (researchers: try the study with the "
                 "console's preview)"
             )
-    recruitment_id = None
-    if parameter is not None:
-        recruitment_id = normalise_id(url_params.get(parameter) or "") or None
+    recruitment_id = _recruitment_id(p, url_params)
     if recruitment_id is None and parameter and p.participation.id_required and not study.preview:
         _refused(session, study, "missing_id", None, now)
         raise ServiceError(
@@ -114,9 +108,7 @@ def enroll(
         )
     returning = _returning(session, study, p, recruitment_id, url_params, request_id, now)
     if returning is not None:
-        seen(returning, now)
-        session.commit()
-        return _enrolment(session, keys, study, returning, new=False)
+        return returning
     if recruitment_id is not None and _withdrawn(session, keys, study, url_params, parameter):
         _refused(session, study, "withdrawn", None, now)
         raise Conflict(
@@ -126,10 +118,53 @@ def enroll(
     refused = refusal(session, study, now)
     if refused is not None:
         raise Conflict(refused)
+    return None
+
+
+def _recruitment_id(p, url_params: dict) -> str | None:
+    parameter = p.participation.id_parameter
+    if parameter is None:
+        return None
+    return normalise_id(url_params.get(parameter) or "") or None
+
+
+def enroll(
+    session: Session,
+    keys: ServerKey,
+    study: Study,
+    url_params: dict,
+    request_id: str | None,
+    user_agent: str | None,
+    now: datetime,
+    simulated: bool = False,
+) -> Enrolment:
+    """The participant of this consent: a new one, or the one these ids already name.
+
+    A recruitment id can be known to others, so it alone hands over nobody: a participant is
+    handed back to a request with their id only when it also carries what their first enrolment
+    did — the same request id (a retry of it) or the same session id of the platform (a
+    returner through the platform's link); see :func:`admit`. Call with the study locked
+    (:func:`lock_study`). ``simulated``: test data (``corridor simulate``).
+    """
+    returning = admit(session, keys, study, url_params, request_id, now)
+    if returning is not None:
+        seen(returning, now)
+        session.commit()
+        return _enrolment(session, keys, study, returning, new=False)
+    p = protocol_of(study)
     participant = _new_participant(session, keys, study, p, url_params, user_agent, now)
-    participant.recruitment_id, participant.request_id = recruitment_id, request_id
+    participant.recruitment_id = _recruitment_id(p, url_params)
+    participant.request_id, participant.simulated = request_id, simulated
     session.commit()
     return _enrolment(session, keys, study, participant, new=True)
+
+
+def returner(session: Session, keys: ServerKey, study: Study, participant: Participant, now):
+    """A returning participant's enrolment, handed back at their arrival (they consented at
+    their first)."""
+    seen(participant, now)
+    session.commit()
+    return _enrolment(session, keys, study, participant, new=False)
 
 
 #: A link's value as the platform's study URL holds it before the platform fills it in
@@ -332,11 +367,21 @@ def finish_debrief(session: Session, participant: Row, now: datetime) -> None:
 
 
 def find(session: Session, study: Study, public_id: str) -> Participant:
-    query = select(Participant).where(
-        Participant.public_id == public_id, Participant.study_id == study.id
-    )
+    """The study's participant with this participant code, or else this recruitment id (the
+    experimenter withdraws whoever the platform's message names)."""
     # PostgreSQL refuses a NUL character in query text; no id holds one.
-    participant = None if "\x00" in public_id else session.scalar(query)
+    participant = None
+    if "\x00" not in public_id:
+        in_study = Participant.study_id == study.id
+        participant = session.scalar(
+            select(Participant).where(in_study, Participant.public_id == public_id)
+        ) or session.scalar(
+            select(Participant).where(
+                in_study, Participant.recruitment_id == normalise_id(public_id)
+            )
+        )
     if participant is None:
-        raise NotFound(f"no participant {public_id!r} in study {study.code}")
+        raise NotFound(
+            f"no participant with the code or recruitment id {public_id!r} in study {study.code}"
+        )
     return participant

@@ -51,25 +51,32 @@ def command(study: Study, surveys: bool) -> str:
     return shlex.join([*words, "--out", "report", "--title", title(study), "--nagq", "1"])
 
 
-def chosen(connection: Connection, study: Study, include_unfinished: bool) -> set[str] | None:
-    """The public ids of the participants a report is about: the finished ones (None: all)."""
-    if include_unfinished:
+def chosen(
+    connection: Connection, study: Study, include_unfinished: bool, include_simulated: bool = False
+) -> set[str] | None:
+    """The public ids of the participants a report is about: the finished ones, test data
+    (``simulated``) left out unless asked for (None: all)."""
+    if include_unfinished and include_simulated:
         return None
-    return set(
-        connection.scalars(
-            select(Participant.public_id).where(
-                Participant.study_id == study.id, Participant.stage == "complete"
-            )
-        )
-    )
+    whom = Participant.study_id == study.id
+    if not include_unfinished:
+        whom = whom & (Participant.stage == "complete")
+    if not include_simulated:
+        whom = whom & Participant.simulated.is_(False)
+    return set(connection.scalars(select(Participant.public_id).where(whom)))
 
 
 def analysis_inputs(
-    connection: Connection, study: Study, now: datetime, include_unfinished: bool
+    connection: Connection,
+    study: Study,
+    now: datetime,
+    include_unfinished: bool,
+    include_simulated: bool = False,
 ) -> tuple[bytes, bytes | None]:
     """The rounds and surveys CSV the analysis reads: the exports' rows of the finished
-    participants (all of them with ``include_unfinished``); no surveys when none were answered."""
-    keep = chosen(connection, study, include_unfinished)
+    participants (all of them with ``include_unfinished``; test data only with
+    ``include_simulated``); no surveys when none were answered."""
+    keep = chosen(connection, study, include_unfinished, include_simulated)
     files = []
     for kind in ("rounds", "surveys"):
         out = io.BytesIO()
@@ -88,6 +95,7 @@ def render(
     now: datetime,
     include_unfinished: bool,
     stylesheet_url: str | None = None,
+    include_simulated: bool = False,
 ) -> str:
     """The report page of the study as of ``now``; raises ``analysis.data.DataError`` naming
     why the data cannot be analysed (yet)."""
@@ -95,7 +103,7 @@ def render(
 
     from analysis.report import ReportMeta, render_report
 
-    rounds, surveys = analysis_inputs(connection, study, now, include_unfinished)
+    rounds, surveys = analysis_inputs(connection, study, now, include_unfinished, include_simulated)
     inputs = {ROUNDS: _sha256(rounds)}
     if surveys is not None:
         inputs[SURVEYS] = _sha256(surveys)
@@ -128,6 +136,7 @@ def write_report(
     now: str,
     include_unfinished: bool,
     stylesheet_url: str,
+    include_simulated: bool = False,
 ) -> None:
     """The child process's job: ``200`` and the report page, or ``409`` and why not."""
     from analysis.data import DataError
@@ -135,7 +144,12 @@ def write_report(
     def work(connection, study):
         try:
             page = render(
-                connection, study, datetime.fromisoformat(now), include_unfinished, stylesheet_url
+                connection,
+                study,
+                datetime.fromisoformat(now),
+                include_unfinished,
+                stylesheet_url,
+                include_simulated,
             )
         except DataError as error:
             out.write(b"409\n" + f"no report yet: {error}".encode())
@@ -204,6 +218,7 @@ def readme(
     identifiers: bool,
 ) -> str:
     from analysis.methods import software_versions
+    from server.version import install_lines
 
     people = ", ".join(f"{counts.get(k, 0)} {k}" for k in ("finished", "active", "abandoned"))
     analysed = "every participant's" if include_unfinished else "the finished participants'"
@@ -224,7 +239,7 @@ def readme(
 
 As of {now.isoformat(timespec="seconds")}; the study is {study.status}. Participants: {people}; \
 {withdrawn} withdrawn (their data deleted; `withdrawals.csv` logs when and why). This archive \
-holds {who}.
+holds {who}; simulated participants (test data) are left out.
 Protocol sha256 {study.protocol_sha256}.
 
 ## Make the report again
@@ -257,6 +272,8 @@ report's footer names the inputs' too).
 - `withdrawals.csv`: the withdrawal log.
 
 ## Software
+
+{install_lines()}
 
 {versions}
 """
@@ -317,7 +334,7 @@ def write_archive(
             counts = dict(
                 connection.execute(
                     select(status, func.count())
-                    .where(Participant.study_id == study.id)
+                    .where(Participant.study_id == study.id, Participant.simulated.is_(False))
                     .group_by(status)
                 ).all()
             )

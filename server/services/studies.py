@@ -13,7 +13,7 @@ from datetime import datetime, timedelta
 from functools import lru_cache
 from pathlib import Path
 
-from sqlalchemy import delete, func, select, update
+from sqlalchemy import ColumnElement, delete, func, select, update
 from sqlalchemy.orm import Session
 
 from server.errors import Conflict, NotFound
@@ -113,43 +113,74 @@ def purge_previews(session: Session, now: datetime) -> None:
     )
 
 
-def set_status(session: Session, study: Study, status: str) -> Study:
-    """Open, pause or close a study. Closed is final: 409 for anything else after it."""
-    if study.status == "closed" and status != "closed":
-        raise Conflict(
-            f"study {study.code} is closed, and a closed study stays closed (its data are "
-            "complete): make a new study from its protocol to enrol more participants"
-        )
-    study.status = status
+def target_of(study: Study) -> int | None:
+    """The finished participants the study closes itself at: as raised, else the protocol's."""
+    return study.target_raised_to or protocol_of(study).participation.target_finished
+
+
+def set_status(
+    session: Session, study: Study, status: str | None, target: int | None = None
+) -> Study:
+    """Open, pause or close a study, and raise its target. Closed is final (409 for anything
+    else after it), except for a study that closed itself at its target: with a target above
+    its finished participants (withdrawals may have taken some), it opens again to top up."""
+    done = finished(session, study)
+    if target is not None:
+        if target <= done:
+            raise Conflict(
+                f"study {study.code} has {done} finished participants: a target of {target} "
+                "would close it again at once; give a higher one"
+            )
+        study.target_raised_to = target
+    if study.status == "closed" and status not in (None, "closed"):
+        target_now = target_of(study)
+        if not study.closed_at_target:
+            raise Conflict(
+                f"study {study.code} is closed, and a study you closed stays closed (its data "
+                "are complete): make a new study from its protocol to enrol more participants"
+            )
+        if target_now is not None and done >= target_now:
+            raise Conflict(
+                f"study {study.code} closed at its target of {target_now} finished "
+                f"participants and has {done}: raise the target to open it again"
+            )
+    if status is not None:
+        if status != study.status:
+            study.closed_at_target = False
+        study.status = status
     session.commit()
     return study
 
 
+def real(study_id) -> ColumnElement[bool]:
+    """The study's participants who are no test data (``simulated``)."""
+    return (Participant.study_id == study_id) & Participant.simulated.is_(False)
+
+
 def finished(session: Session, study: Study) -> int:
+    """The study's finished participants, test data left out."""
     return session.scalar(
-        select(func.count()).where(
-            Participant.study_id == study.id, Participant.stage == "complete"
-        )
+        select(func.count()).where(real(study.id), Participant.stage == "complete")
     )
 
 
 def close_when_full(session: Session, study_id: int, target: int | None) -> None:
-    """Close the study if its target of finished participants is reached.
+    """Close the study if its target of finished participants (``target``, the protocol's, or
+    the target as raised) is reached; test data do not count.
 
     Run it after the finish is committed: then whichever of two participants finishing at once
     commits last counts both, so the study cannot stay open at its target.
     """
-    if target is None:
-        return
     done = (
         select(func.count())
-        .where(Participant.study_id == study_id, Participant.stage == "complete")
+        .where(real(study_id), Participant.stage == "complete")
         .scalar_subquery()
     )
+    goal = func.coalesce(Study.target_raised_to, target)
     session.execute(
         update(Study)
-        .where(Study.id == study_id, Study.status != "closed", done >= target)
-        .values(status="closed")
+        .where(Study.id == study_id, Study.status != "closed", goal.is_not(None), done >= goal)
+        .values(status="closed", closed_at_target=True)
         .execution_options(synchronize_session=False)
     )
     session.commit()
@@ -167,8 +198,8 @@ def refusal(session: Session, study: Study, now: datetime) -> str | None:
             "This study is not taking new participants at the moment. Please try again later, "
             "or come back through the recruitment platform when the study is open again"
         )
-    target = protocol_of(study).participation.target_finished
-    if target is not None and finished(session, study) >= target:
+    target = target_of(study)
+    if study.closed_at_target or (target is not None and finished(session, study) >= target):
         return (
             "This study has all the participants it needs and is not taking new participants "
             "any more. Thank you for your interest"

@@ -35,7 +35,7 @@ def turn_public(turn: Row) -> schemas.TurnPublic:
 
 
 def round_result(participant: Row, round_: Row) -> schemas.RoundResult:
-    texts = participant_protocol(participant).texts
+    texts = participant_protocol(participant).shown_texts
     return schemas.RoundResult(
         index=round_.index,
         objective=round_.participant_objective,
@@ -93,7 +93,7 @@ def game_view(session: Session, participant: Row, now: datetime) -> schemas.Game
     if status == "ready":
         prompt = _start_prompt(p, block.position)
     elif status == "paused":
-        prompt = p.texts.idle_prompt
+        prompt = p.shown_texts.idle_prompt
     return schemas.GameView(
         status=status,
         block=block.position,
@@ -116,10 +116,10 @@ def _start_prompt(p, position: int) -> str:
     """What the participant reads before a block: the instructions' last paragraph before the
     practice, the practice's end before the first block after it, else the block's start."""
     if position == 0:
-        return PARAGRAPHS.split(p.texts.instructions)[-1].strip()
+        return PARAGRAPHS.split(p.shown_texts.instructions)[-1].strip()
     if position == 1 and p.practice.rounds:
-        return p.texts.practice_done
-    return p.texts.block_start
+        return p.shown_texts.practice_done
+    return p.shown_texts.block_start
 
 
 def page(participant: Row) -> schemas.Page | None:
@@ -134,7 +134,7 @@ def page(participant: Row) -> schemas.Page | None:
         )
     if stage == "instructions":
         return schemas.InstructionsPage(
-            instructions=p.texts.instructions, practice_rounds=p.practice.rounds
+            instructions=p.shown_texts.instructions, practice_rounds=p.practice.rounds
         )
     if stage == "survey":
         return schemas.SurveyPage(
@@ -143,7 +143,7 @@ def page(participant: Row) -> schemas.Page | None:
             scale_max_label=p.survey.scale_max_label,
         )
     if stage == "debrief":
-        return schemas.DebriefPage(debrief=p.texts.debrief)
+        return schemas.DebriefPage(debrief=p.shown_texts.debrief)
     return None
 
 
@@ -172,5 +172,8 @@ def study_public(study) -> schemas.StudyPublic:
     """What anybody with the link may read: the consent page, nothing of a later page."""
     p = protocol_of(study)
     return schemas.StudyPublic(
-        code=study.code, title=p.texts.title, consent=p.texts.consent, preview=study.preview
+        code=study.code,
+        title=p.shown_texts.title,
+        consent=p.shown_texts.consent,
+        preview=study.preview,
     )
