@@ -374,6 +374,9 @@ class Monitor(BaseModel):
     now: datetime
     status: Literal["open", "paused", "closed"]
     target_finished: int | None
+    closed_at_target: bool = Field(
+        description="the study closed itself at its target: a higher target may open it again"
+    )
     opponents: list[str] = Field(description="the protocol's opponent types, one block each")
     funnel: list[FunnelStep]
     participants: list[ParticipantProgress]
@@ -412,6 +415,37 @@ class WithdrawalPublic(BaseModel):
     withdrawn_at: datetime
     reason: str
     rows_deleted: dict[str, int]
+
+
+class BonusSummary(BaseModel):
+    """What the bonus file pays, shown before it is downloaded."""
+
+    bonus_per_point: float
+    participants: int = Field(description="finishers in the file (test data left out)")
+    total: float = Field(description="the sum of the file's amounts")
+    without_id: int = Field(description="finishers whose link carried no recruitment id")
+
+
+class PlatformStatuses(BaseModel):
+    csv: Annotated[str, Field(max_length=20_000_000)] = Field(
+        description="the recruitment platform's export of submissions (Prolific: a participant "
+        "id and a status column)"
+    )
+
+
+class PlatformStatusesImported(BaseModel):
+    matched: int = Field(description="participants marked with their platform status")
+    unmatched: int = Field(description="ids in the file that are no participant of the study")
+    statuses: dict[str, int]
+
+
+class SimulationRequest(BaseModel):
+    participants: Annotated[int, Field(ge=1, le=20)] = 3
+
+
+class SimulationStarted(BaseModel):
+    participants: int
+    message: str
 
 
 class Withdraw(BaseModel):

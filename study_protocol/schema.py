@@ -257,6 +257,9 @@ class Participation(_Strict):
     #: The study closes itself (no new enrolments) once this many participants have finished;
     #: ``null``: no target, the experimenter closes it.
     target_finished: Annotated[int, Field(ge=1, le=100_000)] | None = None
+    #: The bonus per point a finisher scored (in the platform's currency, e.g. 0.01 for a
+    #: penny a point), for the console's bonus file; ``null``: no bonus.
+    bonus_per_point: Annotated[float, Field(gt=0, le=100)] | None = None
 
 
 class Protocol(_Strict):

@@ -2,14 +2,16 @@
 previews, links, monitor, withdrawals."""
 
 import json
+import os
+import threading
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Request, Response
 
 from server import schemas
 from server.deps import AdminDep, DatabaseDep, KeysDep, NowDep, PoolDep, SettingsDep
 from server.errors import ServiceError
 from server.models import Study
-from server.services import admin, erasure, participants, studies
+from server.services import admin, erasure, participants, recruitment, studies
 from study_protocol import ProtocolError, parse_protocol, texts
 from study_protocol.loader import Untrusted, canonical_json
 
@@ -182,3 +184,84 @@ def withdrawals(code: str, db: DatabaseDep):
             schemas.WithdrawalPublic.model_validate(w)
             for w in admin.withdrawals(session, studies.study_by_code(session, code))
         ]
+
+
+@router.get("/studies/{code}/bonus", response_model=schemas.BonusSummary)
+def bonus_summary(code: str, db: DatabaseDep):
+    """What the bonus file pays: finishers, total (409 when the protocol sets no bonus)."""
+    with db.read() as session:
+        b = recruitment.bonus(session, studies.study_by_code(session, code))
+    return schemas.BonusSummary(
+        bonus_per_point=b.rate,
+        participants=len(b.rows),
+        total=b.total_cents / recruitment.CENTS,
+        without_id=b.without_id,
+    )
+
+
+@router.get(
+    "/studies/{code}/export/bonus.csv",
+    response_class=Response,
+    response_model=None,
+    responses={200: {"content": {"text/csv": {}}, "description": "participant_id,amount"}},
+)
+def bonus_file(code: str, db: DatabaseDep) -> Response:
+    """The bonus file for the platform's bulk bonus: ``participant_id,amount``, one line per
+    finisher with a recruitment id (their points times ``participation.bonus_per_point``)."""
+    with db.read() as session:
+        study = studies.study_by_code(session, code)
+        b = recruitment.bonus(session, study)
+    return Response(
+        b.csv(),
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="{study.code}-bonus.csv"'},
+    )
+
+
+@router.post("/studies/{code}/platform-statuses", response_model=schemas.PlatformStatusesImported)
+def import_platform_statuses(code: str, body: schemas.PlatformStatuses, db: DatabaseDep):
+    """Mark participants with their submission's status from the platform's export (Prolific:
+    RETURNED, TIMED-OUT, APPROVED, ...), shown in the monitor and participants.csv."""
+    with db() as session:
+        study = studies.study_by_code(session, code)
+        result = recruitment.import_statuses(session, study, body.csv)
+    return schemas.PlatformStatusesImported(
+        matched=result.matched, unmatched=result.unmatched, statuses=result.statuses
+    )
+
+
+#: How fast the console's simulated participants answer: a tenth of a person's reaction time.
+TEST_TIME_SCALE = 0.1
+
+
+@router.post(
+    "/studies/{code}/simulations", response_model=schemas.SimulationStarted, status_code=202
+)
+def start_simulation(
+    request: Request, code: str, body: schemas.SimulationRequest, db: DatabaseDep,
+    settings: SettingsDep,
+):  # fmt: skip
+    """Test the study (or a preview of a draft) with a handful of simulated participants, who
+    play it through over this server's own HTTP API in the background (``corridor simulate``'s
+    bots, marked as test data: the monitor shows them with "include simulated")."""
+    from bots.driver import Simulation, policy_named, simulate
+
+    with db.read() as session:
+        study = studies.study_by_code(session, code)
+        if study.status != "open":
+            raise ServiceError(f"study {code} is {study.status}: it enrols nobody, test data too")
+    sim = Simulation(
+        base_url=str(request.base_url).rstrip("/"),
+        study=study.code,
+        participants=body.participants,
+        policy=policy_named("non_te"),
+        concurrency=body.participants,
+        seed=int.from_bytes(os.urandom(4)),
+        time_scale=TEST_TIME_SCALE,
+        admin_token=settings.admin_token,
+    )
+    threading.Thread(target=simulate, args=(sim,), daemon=True, name="console-test").start()
+    return schemas.SimulationStarted(
+        participants=body.participants,
+        message=f"{body.participants} simulated participants are playing study {code}",
+    )

@@ -232,6 +232,7 @@ def monitor(
         now=now,
         status=study.status,
         target_finished=target_of(study),
+        closed_at_target=study.closed_at_target,
         opponents=list(protocol_of(study).blocks.opponents),
         funnel=funnel(study, stopped, withdrawn),
         participants=people,

@@ -92,6 +92,7 @@ def admit(
     where it is about who the link claims to be). Call with the study locked."""
     p = protocol_of(study)
     parameter = p.participation.id_parameter
+    url_params = as_sent(study, url_params)
     for name in (parameter, p.participation.session_parameter):
         if name is not None and PLACEHOLDER.match(url_params.get(name) or ""):
             raise ServiceError(
@@ -121,6 +122,14 @@ def admit(
     return None
 
 
+def as_sent(study: Study, url_params: dict) -> dict:
+    """The link's parameters; in a preview (opened from the console, with the platform's
+    placeholders still in its link) without the placeholders, so each opening is a newcomer."""
+    if not study.preview:
+        return url_params
+    return {k: v for k, v in url_params.items() if not PLACEHOLDER.match(v or "")}
+
+
 def _recruitment_id(p, url_params: dict) -> str | None:
     parameter = p.participation.id_parameter
     if parameter is None:
@@ -147,6 +156,7 @@ def enroll(
     (:func:`lock_study`). ``simulated``: test data (``corridor simulate``).
     """
     returning = admit(session, keys, study, url_params, request_id, now)
+    url_params = as_sent(study, url_params)
     if returning is not None:
         seen(returning, now)
         session.commit()

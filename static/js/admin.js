@@ -78,6 +78,7 @@ const form = new ProtocolForm($("[data-protocol-form]"), { onChange: (draft) => 
 let draft = null;
 let checkTimer = null;
 let checked = null; // the last answer of the schema, for the current draft
+const FIX_FIRST = "Fix the problems shown beside the fields first.";
 
 function edited(next, from) {
   draft = next;
@@ -96,11 +97,17 @@ async function check() {
   const answer = await api.request("POST", "/api/admin/protocols/check", { protocol: sent });
   if (sent !== draft) return null; // edited meanwhile: that edit's check follows
   checked = answer;
-  form.showProblems(answer.problems);
+  form.showProblems(answer.problems, answer.warnings ?? []);
   const n = answer.problems.length;
+  const w = answer.warnings?.length ?? 0;
   $("[data-check]").textContent = n ? `${n} problem${n > 1 ? "s" : ""} to fix (shown beside the fields).`
-    : `Ready: a valid protocol (sha256 ${answer.sha256.slice(0, 12)}…).`;
+    : [`Ready: a valid protocol (sha256 ${answer.sha256.slice(0, 12)}…).`,
+      `A participant needs about ${Math.round(answer.minutes)} minutes`,
+      `(at most ${Math.round(answer.at_most_minutes)} if every step runs to its timer).`,
+      w ? `${w} number${w > 1 ? "s" : ""} in the texts the settings contradict (shown beside them).` : "",
+    ].join(" ").trim();
   $("[data-check]").classList.toggle("bad", n > 0);
+  if (!n && $("[data-builder-error]").textContent === FIX_FIRST) $("[data-builder-error]").textContent = "";
   return answer;
 }
 
@@ -120,7 +127,7 @@ async function validDraft() {
   clearTimeout(checkTimer);
   const answer = checked ?? (await check());
   if (!answer || answer.problems.length) {
-    $("[data-builder-error]").textContent = "Fix the problems shown beside the fields first.";
+    $("[data-builder-error]").textContent = FIX_FIRST;
     return null;
   }
   $("[data-builder-error]").textContent = "";
@@ -229,30 +236,73 @@ function showBalance(m) {
       <tbody>${artefacts}</tbody></table>` : ""}`;
 }
 
+// The participants' rows the search box leaves: its text in their code or recruitment id.
+function matching(participants) {
+  const wanted = $("[data-participant-search]").value.trim().toLowerCase();
+  if (!wanted) return participants;
+  return participants.filter((p) => p.participant_id.toLowerCase().includes(wanted)
+    || (p.recruitment_id ?? "").toLowerCase().includes(wanted));
+}
+
+let shownMonitor = null;
+
+function participantRows(m) {
+  $("[data-monitor] tbody").innerHTML = matching(m.participants).map((p) => `<tr>
+      <td><code>${escape(p.participant_id)}</code>${p.simulated ? ' <span class="tag">simulated</span>' : ""}</td>
+      <td><code data-test="recruitment-id">${escape(p.recruitment_id ?? "")}</code>${p.platform_status
+        ? ` <span class="tag">${escape(p.platform_status)}</span>` : ""}</td>
+      <td>${escape(p.arrival_index)}</td>
+      <td>${escape(p.stage)}${p.paused ? ' <span class="paused">paused</span>' : ""}
+        ${p.status === "abandoned" ? '<span class="paused">abandoned</span>' : ""}</td>
+      <td>${escape(p.block_order.map(label).join(" → "))}</td>
+      <td>${progress(p)}</td>
+      <td>${new Date(p.last_activity).toLocaleTimeString()}</td>
+      <td><button type="button" class="secondary" data-withdraw="${escape(p.participant_id)}"
+        aria-label="Withdraw ${escape(p.participant_id)}">Withdraw</button></td>
+    </tr>`).join("");
+}
+
+// The bonus file's summary (when the protocol sets a bonus) and the target's actions.
+async function showRecruitment(code, m) {
+  let bonus = "";
+  try {
+    const b = await api.request("GET", `/api/admin/studies/${code}/bonus`);
+    bonus = `<button type="button" class="secondary" data-download-bonus>Download the bonus file</button>
+      <span class="muted" data-test="bonus-summary">${escape(b.participants)} finishers, total
+      ${escape(b.total.toFixed(2))} (${escape(b.bonus_per_point)} a point)${b.without_id
+        ? `; ${escape(b.without_id)} without a recruitment id left out` : ""}</span>`;
+  } catch (error) {
+    if (error.status !== 409) throw error; // no bonus in this protocol
+  }
+  $("[data-bonus]").innerHTML = bonus;
+  const reopen = m.status === "closed" && m.closed_at_target;
+  const target = m.target_finished !== null && m.status !== "closed";
+  $("[data-target-actions]").innerHTML = reopen || target ? `<label>Target of finished
+      participants <input type="number" min="1" value="${escape(m.target_finished ?? "")}"
+      data-new-target></label> <button type="button" class="secondary" data-raise-target>${reopen
+        ? "Raise the target and open again" : "Change the target"}</button>` : "";
+}
+
 async function refreshMonitor(code) {
+  const simulated = $("[data-include-simulated]").checked ? "?include_simulated=true" : "";
   const [m, withdrawals, plot] = await Promise.all([
-    api.request("GET", `/api/admin/studies/${code}/monitor`),
+    api.request("GET", `/api/admin/studies/${code}/monitor${simulated}`),
     api.request("GET", `/api/admin/studies/${code}/withdrawals`),
     api.request("GET", `/api/admin/studies/${code}/success-over-rounds`),
   ]);
   if ($("#monitor").dataset.code !== code) return;
   showStatus(m);
   const s = m.statuses;
-  $("[data-monitor-summary]").textContent = `${m.participants.length} participants: ${s.active} active,
+  const tests = m.simulated && !simulated ? ` (${m.simulated} simulated left out)` : "";
+  $("[data-monitor-summary]").textContent = `${m.participants.length} participants${tests}: ${s.active} active,
     ${s.finished} finished, ${s.abandoned} abandoned, ${s.withdrawn} withdrawn. Success so far: `
     + Object.entries(m.success_by_opponent).map(([k, v]) => `${label(k)} ${percent(v)}`).join(", ");
   $("[data-funnel]").innerHTML = funnelChart(funnelRows(m.funnel));
   showBalance(m);
   $("[data-plot]").innerHTML = successChart(successSeries(plot));
-  $("[data-monitor] tbody").innerHTML = m.participants.map((p) => `<tr>
-      <td><code>${escape(p.participant_id)}</code></td><td>${escape(p.arrival_index)}</td>
-      <td>${escape(p.stage)}${p.paused ? ' <span class="paused">paused</span>' : ""}
-        ${p.status === "abandoned" ? '<span class="paused">abandoned</span>' : ""}</td>
-      <td>${escape(p.block_order.map(label).join(" → "))}</td>
-      <td>${progress(p)}</td>
-      <td>${new Date(p.last_activity).toLocaleTimeString()}</td>
-      <td><button type="button" class="secondary" data-withdraw="${escape(p.participant_id)}">Withdraw</button></td>
-    </tr>`).join("");
+  shownMonitor = m;
+  participantRows(m);
+  await showRecruitment(code, m);
   $("[data-withdrawals]").innerHTML = withdrawals.map((w) =>
     `<li><code>${escape(w.participant_public_id)}</code> at ${new Date(w.withdrawn_at).toLocaleString()}:
       ${escape(w.reason)} (${escape(Object.entries(w.rows_deleted).map(([k, v]) => `${v} ${k}`).join(", "))})</li>`)
@@ -356,6 +406,32 @@ document.addEventListener("click", async (event) => {
   if (t.dataset.export) {
     saveBlob(await fetchBlob(`/api/admin/studies/${code}/export/${t.dataset.export}.csv`), `${code}-${t.dataset.export}.csv`);
   }
+  if (t.dataset.downloadBonus !== undefined) {
+    saveBlob(await fetchBlob(`/api/admin/studies/${code}/export/bonus.csv`), `${code}-bonus.csv`);
+  }
+  if (t.dataset.raiseTarget !== undefined) {
+    const target = Number($("[data-new-target]").value);
+    const closed = shownMonitor?.status === "closed";
+    try {
+      await api.request("PATCH", `/api/admin/studies/${code}`,
+        closed ? { target_finished: target, status: "open" } : { target_finished: target });
+      $("[data-recruitment-note]").textContent = `Target: ${target} finished participants${closed ? "; the study is open again" : ""}.`;
+    } catch (error) {
+      $("[data-recruitment-note]").textContent = error.message;
+    }
+    await Promise.all([refreshMonitor(code), showStudies(code)]);
+  }
+  if (t.dataset.runTest !== undefined) {
+    try {
+      const started = await api.request("POST", `/api/admin/studies/${code}/simulations`,
+        { participants: Number($("[data-test-count]").value) });
+      $("[data-include-simulated]").checked = true;
+      $("[data-recruitment-note]").textContent = `${started.message}: shown below as they play.`;
+      refreshMonitor(code);
+    } catch (error) {
+      $("[data-recruitment-note]").textContent = error.message;
+    }
+  }
   if (t.dataset.withdraw) {
     const reason = prompt(`Withdraw ${t.dataset.withdraw}? All their data will be deleted. Reason:`,
       "participant asked");
@@ -363,6 +439,25 @@ document.addEventListener("click", async (event) => {
     await api.request("DELETE", `/api/admin/studies/${code}/participants/${t.dataset.withdraw}`,
       { reason: reason || "participant asked" });
     refreshMonitor(code);
+  }
+});
+
+$("[data-participant-search]").addEventListener("input", () => shownMonitor && participantRows(shownMonitor));
+$("[data-include-simulated]").addEventListener("change", () => refreshMonitor($("#monitor").dataset.code));
+$("[data-import-statuses]").addEventListener("change", async (event) => {
+  const [file] = event.target.files;
+  event.target.value = "";
+  if (!file) return;
+  const code = $("#monitor").dataset.code;
+  try {
+    const done = await api.request("POST", `/api/admin/studies/${code}/platform-statuses`,
+      { csv: await file.text() });
+    const statuses = Object.entries(done.statuses).map(([k, n]) => `${n} ${k}`).join(", ");
+    $("[data-recruitment-note]").textContent = `${file.name}: ${done.matched} participants marked`
+      + `${statuses ? ` (${statuses})` : ""}; ${done.unmatched} ids of the file are no participant here.`;
+    refreshMonitor(code);
+  } catch (error) {
+    $("[data-recruitment-note]").textContent = `${file.name}: ${error.message}`;
   }
 });
 

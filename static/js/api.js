@@ -84,6 +84,10 @@ export class Api {
   }
 
   study(code) { return this.request("GET", `/api/studies/${encodeURIComponent(code)}`); }
+  arrive(code, urlParams) {
+    return this.request("POST", `/api/studies/${encodeURIComponent(code)}/arrivals`,
+      { url_params: urlParams });
+  }
   enroll(code, urlParams, requestId) {
     return this.request("POST", `/api/studies/${encodeURIComponent(code)}/participants`, {
       consent: true,

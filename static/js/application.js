@@ -99,20 +99,26 @@ async function main() {
   }
 }
 
-// Consent, then enrolment. One request id per consent click, sent with every retry, so the
-// server enrols once however often the answer is lost. Returns the state, or null when the
-// person declines or the server refuses them (the page then says why).
+// The link's check, then consent, then enrolment. A link that cannot enrol is refused before
+// the consent is read; a returner the link proves carries on without consenting again. One
+// request id per consent click, sent with every retry, so the server enrols once however often
+// the answer is lost. Returns the state, or null when the person declines or the server
+// refuses them (the page then says why).
 async function enrol(study) {
-  if (!(await pages.consent(page, study))) {
-    pages.declined(page);
-    return null;
-  }
-  const requestId = newRequestId();
+  const admitted = (arrival) => {
+    tokens.set(arrival.token);
+    api.token = arrival.token;
+    return arrival.state;
+  };
   try {
-    const enrolled = await persist(() => api.enroll(code, urlParams(), requestId));
-    tokens.set(enrolled.token);
-    api.token = enrolled.token;
-    return enrolled.state;
+    const arrival = await persist(() => api.arrive(code, urlParams()));
+    if (arrival.returning) return admitted(arrival);
+    if (!(await pages.consent(page, study))) {
+      pages.declined(page);
+      return null;
+    }
+    const requestId = newRequestId();
+    return admitted(await persist(() => api.enroll(code, urlParams(), requestId)));
   } catch (error) {
     if (!(error instanceof ApiError)) throw error;
     const title = error.status === 429 ? "Please try again later"

@@ -170,12 +170,13 @@ def test_an_experimenter_runs_a_study_from_the_browser(page: Page, server, shots
     page.once("dialog", lambda dialog: dialog.accept())
     page.click("[data-set-status=closed]")
     expect(page.locator("[data-status]")).to_have_text("Closed")
+    # Refused on the first page, before a consent is read and agreed for nothing.
     late = page.context.browser.new_context().new_page()
-    late.goto(f"{s.base}/?study={code}&PROLIFIC_PID=console-2")
-    with late.expect_response("**/participants") as answer:
-        late.click("[data-test=agree]")
+    with late.expect_response("**/arrivals") as answer:
+        late.goto(f"{s.base}/?study={code}&PROLIFIC_PID=console-2")
     assert answer.value.status == 409
     expect(late.locator("[data-test=refused]")).to_have_text("You cannot take part")
+    expect(late.locator("[data-test=agree]")).to_have_count(0)
     expect(late.locator("#page")).to_contain_text("This study has closed")
 
     # The report (it needs more than one participant: a dozen more, seeded) and the archive.

@@ -103,15 +103,15 @@ def test_a_refused_enrolment_says_why_and_a_lost_answer_enrols_once(page: Page, 
         "DELETE", f"/api/admin/studies/{s.study}/participants/{pid}", json={"reason": "asked"}
     )
     assert withdrawal.status_code == 200, withdrawal.text
-    page.goto(f"{link}&PROLIFIC_PID=withdrawn-1")
-    with page.expect_response("**/participants") as answer:
-        page.click("[data-test=agree]")
+    with page.expect_response("**/arrivals") as answer:  # refused before the consent
+        page.goto(f"{link}&PROLIFIC_PID=withdrawn-1")
     assert answer.value.status == 409
     expect(refused).to_have_text("You cannot take part")
+    expect(page.locator("[data-test=agree]")).to_have_count(0)
     expect(page.locator("#page")).to_contain_text(answer.value.json()["detail"])
     shots.take(page, "enrolment-refused")
 
-    # Too many enrolments from one address (injected: the limit is 30 a minute).
+    # Too many enrolments from one address (injected: the limit is 60 a minute).
     detail = "Too many sign-ups from your network. Please wait a minute and reload the page."
     too_many = Inject(page, "**/participants", 429, detail)
     page.goto(link)
@@ -119,7 +119,7 @@ def test_a_refused_enrolment_says_why_and_a_lost_answer_enrols_once(page: Page, 
     expect(refused).to_have_text("Please try again later")
     expect(page.locator("#page")).to_contain_text(detail)
     too_many.remove()
-    assert len(enrolments) == 2, "a refused enrolment is not sent again"
+    assert len(enrolments) == 1, "a refused enrolment is not sent again"
     assert token(page, s.study) is None
 
     sent = []
