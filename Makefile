@@ -26,9 +26,12 @@ $(DRL): $(STAMP)
 	touch $(DRL)
 
 # Migrates ./corridor.sqlite, makes a study of the default protocol (shipped opponents) if there
-# is none, prints the experimenter and participant links, and serves on 127.0.0.1:8000.
+# is none, prints the experimenter and participant links, and serves on HOST:PORT
+# (`make serve HOST=0.0.0.0 PORT=8080`; default 127.0.0.1:8000).
+HOST ?= 127.0.0.1
+PORT ?= 8000
 serve: install
-	$(VENV)/bin/corridor serve
+	$(VENV)/bin/corridor serve --host $(HOST) --port $(PORT)
 
 # Debian's Chromium drives the browser tests (Playwright cannot download its own here).
 browser:

@@ -143,7 +143,8 @@ def test_an_experimenter_runs_a_study_from_the_browser(page: Page, server, shots
     player = page.context.browser.new_context().new_page()  # the participant's own browser
     player.on("pageerror", errors.append)
     player.route(f"{thanks}*", lambda route: route.fulfill(body="<h1>Thanks</h1>"))
-    enter_study(player, s.base, code, "31", "Woman", query="&PROLIFIC_PID=console-1")
+    link = "&PROLIFIC_PID=console-1&SESSION_ID=se-1"
+    enter_study(player, s.base, code, "31", "Woman", query=link)
     for block in (1, 2, 3):
         play_block(player)
         expect(player.locator("h2")).to_have_text(f"About opponent {block} of 3")
@@ -155,7 +156,9 @@ def test_an_experimenter_runs_a_study_from_the_browser(page: Page, server, shots
         player.keyboard.press("Enter")
     expect(player.locator("h2")).to_have_text("Debrief")
     expect(player.locator("[data-test=debrief-code]")).to_have_text(
-        s.admin.get(f"/api/admin/studies/{code}/monitor").json()["participants"][0]["participant_id"]
+        s.admin.get(f"/api/admin/studies/{code}/monitor").json()["participants"][0][
+            "participant_id"
+        ]
     )
     player.keyboard.press("Enter")
     expect(player.locator("[data-test=completion-code]")).to_have_text("CONSOLE-OK")
@@ -165,6 +168,21 @@ def test_an_experimenter_runs_a_study_from_the_browser(page: Page, server, shots
     expect(finished).to_have_text("1", timeout=8000)
     expect(page.locator("[data-funnel] [data-step=block3] [data-test=reached]")).to_have_text("1")
     player.wait_for_url(f"{thanks}?cc=CONSOLE-OK", timeout=10000)  # the redirect, by itself
+
+    # A finisher who lost the redirect comes back through the platform's link: their
+    # completion page again, in a browser of their own, without consenting again.
+    again = page.context.browser.new_context().new_page()
+    again.route(f"{thanks}*", lambda route: route.fulfill(body="<h1>Thanks</h1>"))
+    again.goto(f"{s.base}/?study={code}{link}")
+    expect(again.locator("[data-test=completion-code]")).to_have_text("CONSOLE-OK")
+    again.context.close()
+
+    # The monitor names them by their recruitment id, and finds them by it.
+    expect(page.locator("[data-monitor] [data-test=recruitment-id]")).to_have_text(["console-1"])
+    page.locator("[data-participant-search]").fill("nobody-like-this")
+    expect(page.locator("[data-monitor] tbody tr")).to_have_count(0)
+    page.locator("[data-participant-search]").fill("CONSOLE-1")
+    expect(page.locator("[data-monitor] tbody tr")).to_have_count(1)
 
     # Close it: a new arrival is refused, with the reason.
     page.once("dialog", lambda dialog: dialog.accept())
@@ -207,6 +225,13 @@ def test_an_experimenter_runs_a_study_from_the_browser(page: Page, server, shots
     assert b"trust" in files["surveys.csv"]
     assert b"corridor analyze report --rounds analysis/rounds.csv" in files["README.md"]
     participants = io.StringIO(files["participants.csv"].decode()).read()
+    assert "console-1" not in participants and "prolific_pid" not in participants  # de-identified
+    page.check("[data-include-identifiers]")  # on request, with the ids
+    with page.expect_download() as download:
+        page.click("[data-download-archive]")
+    with zipfile.ZipFile(download.value.path()) as archive:
+        [name] = [n for n in archive.namelist() if n.endswith("/participants.csv")]
+        participants = archive.read(name).decode()
     assert "console-1" in participants and "console-2" not in participants
     assert not errors
 
@@ -265,6 +290,27 @@ def test_the_monitor_shows_funnel_balance_and_success_over_rounds(page: Page, bu
     expect(report.locator("h1")).to_contain_text(s.study, timeout=20000)
     report.set_viewport_size({"width": 1100, "height": 1500})
     shots.take(report, "console-report", full_page=False)
+
+
+def test_a_pilot_of_three_gets_its_report(page: Page, tmp_path, shots):
+    """The report at pilot size (three finishers of a 5-round study), as the console opens it."""
+    s = start_server(tmp_path / "pilot", blocks={"rounds": 5}, practice={"rounds": 0})
+    try:
+        seed_finished_participants(f"sqlite:///{s.db}", s.study, 3, seed=11)
+        page.set_viewport_size({"width": 1200, "height": 900})
+        page.goto(f"{s.base}/admin.html#token={ADMIN_TOKEN}")
+        expect(page.locator("[data-funnel] [data-step=finished] [data-test=reached]")).to_have_text(
+            "3"
+        )
+        with page.expect_popup() as opened:
+            page.click("[data-open-report]")
+        report = opened.value
+        expect(report.locator("h1")).to_contain_text(s.study, timeout=30000)
+        expect(report.locator("body")).to_contain_text("3 participants")
+        report.set_viewport_size({"width": 1100, "height": 1500})
+        shots.take(report, "report-3-participants")
+    finally:
+        s.stop()
 
 
 def run(page: Page, module: str, body: str, arg=None):
