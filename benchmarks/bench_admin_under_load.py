@@ -114,6 +114,7 @@ def run_phase(args, with_admin: bool) -> dict:
             max_seconds=args.seconds,
             arrival_seconds=30.0,
             processes=args.processes,
+            simulated=False,
         )
         _records, tally = simulate(sim)
         admin = {"monitor_ms": [], "export_window": None, "export_bytes": 0}

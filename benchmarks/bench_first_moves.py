@@ -47,7 +47,7 @@ def run(folder: Path, source: Path | None) -> dict:
         time.sleep(SETTLE_SECONDS)
         sim = Simulation(
             server.base_url, server.study, PARTICIPANTS, EAGER, concurrency=1, seed=1,
-            time_scale=0.0, admin_token=server.admin_token, processes=1,
+            time_scale=0.0, admin_token=server.admin_token, processes=1, simulated=False
         )  # fmt: skip
         _records, tally = simulate(sim)
     ms = np.array(tally.server_latencies) * 1000

@@ -71,6 +71,7 @@ def run_level(args, concurrency: int, version: str, source: Path | None) -> dict
                 max_seconds=args.seconds,
                 arrival_seconds=args.arrival_seconds,
                 processes=args.processes,
+                simulated=False,
             )
             with CpuSampler(server.pid) as server_cpu:
                 records, tally = simulate(sim)

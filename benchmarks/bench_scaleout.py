@@ -50,7 +50,7 @@ def run_one(folder: Path, url: str | None, workers: int, source, cluster) -> dic
     with LocalServer(folder, protocol, url, workers, source) as server:
         sim = Simulation(
             server.base_url, server.study, PARTICIPANTS, EAGER, concurrency=PARTICIPANTS,
-            seed=1, time_scale=0.0, admin_token=server.admin_token, processes=2,
+            seed=1, time_scale=0.0, admin_token=server.admin_token, processes=2, simulated=False
         )  # fmt: skip
         app0 = tree_cpu_seconds(server.pid)
         db0 = tree_cpu_seconds(cluster.pid) if url else 0.0

@@ -102,7 +102,7 @@ def profile(folder: Path, source: Path | None, py_spy: str, url: str | None, raw
         sim = Simulation(
             server.base_url, server.study, 10 * PARTICIPANTS, EAGER, concurrency=PARTICIPANTS,
             seed=1, time_scale=0.0, admin_token=server.admin_token, processes=2,
-            max_seconds=SECONDS + 15,
+            max_seconds=SECONDS + 15, simulated=False
         )  # fmt: skip
         raw = folder / "profile.txt"
         command = [py_spy, "record", "--pid", str(server.pid), "--duration", str(SECONDS)]

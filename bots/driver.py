@@ -223,7 +223,8 @@ class Api:
 
 
 async def _block_artefacts(admin: Api, study: str, participant_id: str) -> dict[int, str]:
-    monitor = (await admin.call("GET", f"/api/admin/studies/{study}/monitor")).json()
+    path = f"/api/admin/studies/{study}/monitor?include_simulated=true"
+    monitor = (await admin.call("GET", path)).json()
     me = next(p for p in monitor["participants"] if p["participant_id"] == participant_id)
     return {b["position"]: b["artefact_sha256"] for b in me["blocks"]}
 

@@ -109,6 +109,7 @@ class LocalServer:
     def export(self, kind: str) -> str:
         r = httpx.get(
             f"{self.base_url}/api/admin/studies/{self.study}/export/{kind}.csv",
+            params={"include_simulated": "true"},  # every row the bots made
             headers={"Authorization": f"Bearer {self.admin_token}"},
             timeout=120,
         )

@@ -46,12 +46,13 @@ def is_abandoned(participant: Participant, cutoff: datetime) -> bool:
     return participant.stage != "complete" and seen < cutoff
 
 
-def counted(study: Study, now: datetime) -> ColumnElement[bool]:
-    """The study's participants who count for balance: finished, or still active; no test
-    data (a simulated participant is balanced among the real ones, and never counts)."""
+def counted(study: Study, now: datetime, simulated: bool = False) -> ColumnElement[bool]:
+    """The study's participants who count for balance: finished, or still active. Real and
+    simulated participants are balanced apart: test data never shift a real one's order, and
+    a handful of simulated ones still meet every order."""
     return (
         (Participant.study_id == study.id)
-        & Participant.simulated.is_(False)
+        & Participant.simulated.is_(simulated)
         & or_(
             Participant.stage == "complete",
             Participant.last_seen_at >= abandoned_before(study, now),
@@ -60,25 +61,29 @@ def counted(study: Study, now: datetime) -> ColumnElement[bool]:
 
 
 def choose_block_order(
-    session: Session, study: Study, opponents: tuple[str, ...], now: datetime
+    session: Session, study: Study, opponents: tuple[str, ...], now: datetime, simulated=False
 ) -> list[str]:
     orders = list(itertools.permutations(opponents))
     # Counted by the database (as JSON text, the same for the same order): decoding every
     # participant's order made an enrolment's cost grow with the study (9 ms at 500).
     text = cast(Participant.block_order, String)
-    rows = session.execute(select(text, func.count()).where(counted(study, now)).group_by(text))
+    rows = session.execute(
+        select(text, func.count()).where(counted(study, now, simulated)).group_by(text)
+    )
     used: Counter[tuple] = Counter()
     for order, n in rows:
         used[tuple(json.loads(order))] += n
     return list(_least_used(orders, used, np.random.default_rng([study.seed, 1])))
 
 
-def choose_artefact(session: Session, study: Study, opponent: str, now: datetime) -> str:
+def choose_artefact(
+    session: Session, study: Study, opponent: str, now: datetime, simulated: bool = False
+) -> str:
     hashes = [a["sha256"] for a in study.artefacts[opponent]]
     rows = session.execute(
         select(Block.artefact_sha256, func.count())
         .join(Participant)
-        .where(counted(study, now), Block.opponent == opponent)
+        .where(counted(study, now, simulated), Block.opponent == opponent)
         .group_by(Block.artefact_sha256)
     )
     used = Counter(dict(rows.all()))

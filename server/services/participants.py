@@ -162,9 +162,9 @@ def enroll(
         session.commit()
         return _enrolment(session, keys, study, returning, new=False)
     p = protocol_of(study)
-    participant = _new_participant(session, keys, study, p, url_params, user_agent, now)
+    participant = _new_participant(session, keys, study, p, url_params, user_agent, now, simulated)
     participant.recruitment_id = _recruitment_id(p, url_params)
-    participant.request_id, participant.simulated = request_id, simulated
+    participant.request_id = request_id
     session.commit()
     return _enrolment(session, keys, study, participant, new=True)
 
@@ -272,7 +272,7 @@ def _withdrawn(
 
 
 def _new_participant(
-    session, keys: ServerKey, study: Study, p, url_params, user_agent, now
+    session, keys: ServerKey, study: Study, p, url_params, user_agent, now, simulated=False
 ) -> Participant:
     arrival = (
         session.scalar(
@@ -281,7 +281,7 @@ def _new_participant(
         or 0
     ) + 1
     seed = int(np.random.SeedSequence([study.seed, arrival]).generate_state(1)[0] & 0x7FFFFFFF)
-    order = choose_block_order(session, study, p.blocks.opponents, now)
+    order = choose_block_order(session, study, p.blocks.opponents, now, simulated)
     public_id = "p" + secrets.token_hex(4)
     participant = Participant(
         public_id=public_id,
@@ -297,6 +297,7 @@ def _new_participant(
         last_seen_at=now,
         user_agent=(user_agent or "")[:300],
         protocol_sha256=study.protocol_sha256,
+        simulated=simulated,
     )
     session.add(participant)
     if p.practice.rounds:
@@ -308,7 +309,7 @@ def _new_participant(
             Block(
                 position=position,
                 opponent=opponent,
-                artefact_sha256=choose_artefact(session, study, opponent, now),
+                artefact_sha256=choose_artefact(session, study, opponent, now, simulated),
                 rounds=p.blocks.rounds,
             )
         )

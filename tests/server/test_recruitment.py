@@ -249,3 +249,20 @@ def test_the_platforms_statuses_mark_the_participants_they_name(client, clock, t
             f"/api/admin/studies/{code}/platform-statuses", json={"csv": bad}, headers=ADMIN
         )
         assert r.status_code == 400 and why in r.json()["detail"], r.text
+
+
+def test_simulated_participants_are_balanced_among_themselves(client, clock, study):
+    def enrol(simulated):
+        r = client.post(
+            f"/api/studies/{study}/participants",
+            json={"consent": True, "url_params": new_person(), "simulated": simulated},
+        )
+        assert r.status_code == 201
+        return r.json()["state"]["participant_id"]
+
+    bots = {enrol(True) for _ in range(6)}
+    people = [enrol(False) for _ in range(6)]
+    rows = monitor(client, study, include_simulated="true")["participants"]
+    orders = {p["participant_id"]: tuple(p["block_order"]) for p in rows}
+    assert len({orders[b] for b in bots}) == 6  # every order once among the bots ...
+    assert len({orders[p] for p in people}) == 6  # ... and among the people, as if alone
