@@ -32,6 +32,18 @@ class HistoryIndex:
         """Number of reachable windows per turn (the m of SPEC §2's marginal)."""
         return tuple(len(w) for w in self.windows)
 
+    def marginal_counts(self, te_marginal: str) -> tuple[int, ...]:
+        """Per turn, the m that P−'s sum over opponent windows is divided by.
+
+        "reachable": the windows reachable at that turn (SPEC §2). "all": every window of
+        n + 1 columns, 5^(n+1) whatever the turn (margin_Q's "m the number of possible
+        observations"); the unreachable ones are never visited, so their 0 adds nothing to the
+        sum. "flat" holds P− uniform and divides nothing; it gets the reachable counts.
+        """
+        if te_marginal == "all":
+            return (COLUMNS ** (self.n + 1),) * TURNS
+        return self.sizes
+
     def id_of(self, turn: int, columns: tuple[int, ...] | list[int]) -> int:
         """Id of the window of a path given as the columns visited so far (start first)."""
         path = tuple(columns)

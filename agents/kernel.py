@@ -9,9 +9,10 @@ chunking.
 
 Learning follows SPEC §2: softmax policy with ε-greedy on top during training, Q-learning with
 α and γ, game reward ±10 on turn 5, plus φ·TE/log2(3) (or −φ·H(P+) for the entropy-only
-ablation) for every action. TE's P− is the policy of Q averaged over the reachable opponent
-histories (SPEC), or, with ``flat_marginal``, uniform: TE = log2(3) − H(P+), the paper's
-apparent reading (`--te-marginal flat`, docs/reproduction.md).
+ablation) for every action. TE's P− is the policy of Q summed over the reachable opponent
+histories and divided by ``marginal_m[t]``: their number (SPEC), or every possible window,
+5^(n+1) (`--te-marginal all`, the paper's margin_Q read literally); or, with
+``flat_marginal``, uniform: TE = log2(3) − H(P+) (`--te-marginal flat`, docs/reproduction.md).
 """
 
 from __future__ import annotations
@@ -61,8 +62,8 @@ def _sample(p, u):
 @njit(nogil=True, cache=True)
 def play(
     q, msum, rng, kind, bonus, phi, learns,
-    first_episode, n_episodes, horizon, alpha, gamma, flat_marginal,
-    q_offset, m_offset, sizes, successor, successor_offset, start_id,
+    first_episode, n_episodes, horizon, alpha, gamma, flat_marginal, sf_walls,
+    q_offset, m_offset, sizes, marginal_m, successor, successor_offset, start_id,
     log_objective, log_met, log_te, log_h_plus, log_h_minus,
 ):  # fmt: skip
     """Play ``n_episodes`` of each run r; log per episode objectives, outcome and mean TE.
@@ -70,7 +71,9 @@ def play(
     q, msum: (R, 2, ·) float64 Q-tables and their sums over opponent windows, updated in place.
     rng: (R,) uint64 stream states. kind, bonus, learns: (R, 2) ints; phi: (R, 2) float64.
     ε for episode e is max(1 − e / horizon, 0); horizon 0 means ε = 0 (evaluation).
-    flat_marginal: hold P− uniform in TE (reward and log) instead of SPEC's reachable mean.
+    marginal_m: (TURNS,) the m P−'s sum is divided by per turn. flat_marginal: hold P− uniform
+    in TE (reward and log) instead. sf_walls: the baselines' predicted columns are clamped at
+    the walls (agents.baselines).
     """
     n_runs = q.shape[0]
     for r in range(n_runs):
@@ -111,7 +114,7 @@ def play(
                         mstart = m_offset[block] + window[i] * 3
                         row = q[r, i, start : start + 3]
                         te, h_plus, h_minus = transfer_entropy(
-                            row, msum[r, i, mstart : mstart + 3] / w
+                            row, msum[r, i, mstart : mstart + 3] / marginal_m[t]
                         )
                         if flat_marginal:
                             te, h_minus = LOG2_3 - h_plus, LOG2_3
@@ -134,11 +137,13 @@ def play(
                     elif k == RANDOM:
                         action[i] = min(int(uniform(rng, r) * 3), 2)
                     elif k == PURE_SF:
-                        action[i] = pure_sf(column[i], column[j], objective[i], uniform(rng, r))
+                        action[i] = pure_sf(
+                            column[i], column[j], objective[i], sf_walls, uniform(rng, r)
+                        )
                     else:
                         knowledge = IPK_KNOWLEDGE if k == IPK_SF else 1.0
                         action[i] = informed_sf(
-                            column[i], column[j], objective[i], objective[j], knowledge,
+                            column[i], column[j], objective[i], objective[j], knowledge, sf_walls,
                             uniform(rng, r), uniform(rng, r), uniform(rng, r), uniform(rng, r),
                         )  # fmt: skip
                 for i in range(2):

@@ -96,8 +96,9 @@ def _random(turn: Turn, rng: np.random.Generator) -> str:
 
 def _pure_sf(turn: Turn, rng: np.random.Generator) -> str:
     a = pure_sf(
-        turn.own_path[-1], turn.other_path[-1], objective_index(turn.objective), rng.random()
-    )
+        turn.own_path[-1], turn.other_path[-1], objective_index(turn.objective), True,
+        rng.random(),
+    )  # fmt: skip
     return ACTIONS[a]
 
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from agents import kernel
 from agents.qtable import Layout, layout
+from agents.te import TE_MARGINALS
 
 #: Agent types: (kernel kind, extra-reward mode, φ). Names are the `--p1/--p2` TYPE values.
 AGENT_TYPES = {
@@ -32,7 +33,6 @@ AGENT_TYPES = {
 }
 #: Threads that share the runs of a batch (the kernel releases the GIL).
 WORKERS = os.cpu_count() or 1
-TE_MARGINALS = ("reachable", "flat")
 LEARNING_TYPES = tuple(name for name, spec in AGENT_TYPES.items() if spec[0] == kernel.LEARNER)
 
 
@@ -79,9 +79,13 @@ class TrainConfig:
     gamma: float = 0.8
     epsilon_horizon: int | None = None  # ε reaches 0 at this episode; None: ``episodes``
     chunk: int = 1_000  # episodes per kernel call (progress granularity only)
-    #: TE's P−: "reachable" (SPEC §2: Q averaged over reachable opponent histories) or "flat"
-    #: (uniform, TE = log2 3 − H(P+): the reading that fits the paper's TE column).
+    #: TE's P−: "reachable" (SPEC §2: Q averaged over reachable opponent histories), "all"
+    #: (the sum over them divided by every possible history, 5^(n+1): the paper's margin_Q
+    #: as written) or "flat" (uniform, TE = log2 3 − H(P+)); agents.te.TE_MARGINALS.
     te_marginal: str = "reachable"
+    #: The social-force baselines predict columns clamped at the walls (SPEC), or, False, as
+    #: their equations read literally (agents.baselines).
+    sf_walls: bool = True
 
     def __post_init__(self):
         if self.te_marginal not in TE_MARGINALS:
@@ -162,8 +166,9 @@ class _Batch:
             kernel.play(
                 self.q[g], self.msum[g], self.rng[g], self.kind[g], self.bonus[g], self.phi[g],
                 learns_now[g], start, part.objective.shape[1], horizon, config.alpha, config.gamma,
-                config.te_marginal == "flat",
+                config.te_marginal == "flat", config.sf_walls,
                 self.lay.q_offset, self.lay.m_offset, self.sizes,
+                np.array(self.lay.history.marginal_counts(config.te_marginal), np.int64),
                 self.successor, self.successor_offset, self.start_id,
                 part.objective[g], part.met[g], part.te[g], part.h_plus[g], part.h_minus[g],
             )  # fmt: skip
@@ -218,11 +223,11 @@ def evaluate(
     episodes: int,
     history: int = 5,
     te_marginal: str = "reachable",
+    sf_walls: bool = True,
 ) -> list[Logs]:
     """Play frozen tables (R, 2, q_size) with ε = 0: baselines tests and shipped-agent checks."""
-    config = TrainConfig(
-        history=history, episodes=0, eval_episodes=episodes, te_marginal=te_marginal
-    )
+    config = TrainConfig(history=history, episodes=0, eval_episodes=episodes,
+                         te_marginal=te_marginal, sf_walls=sf_walls)  # fmt: skip
     batch = _Batch(seats, seeds, layout(history), np.array(tables, dtype=np.float64))
     logs = _empty_logs(len(seats), episodes)
     batch.play(0, episodes, 0, config, logs, learns=False, progress=None)

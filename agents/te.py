@@ -12,6 +12,12 @@ import numpy as np
 from numba.extending import register_jitable
 
 LOG2_3 = math.log2(3.0)  # the largest possible TE with three actions, in bits
+#: Readings of P−, the policy without the opponent (`--te-marginal`, docs/reproduction.md):
+#: "reachable" (SPEC §2): Q averaged over the opponent histories reachable at that turn;
+#: "all" (the paper's eq. margin_Q read literally): the sum over them divided by m = every
+#: possible observation of n + 1 columns, 5^(n+1), unreachable ones counting as 0 as in a
+#: sparse table; "flat": P− uniform, TE = log2 3 − H(P+).
+TE_MARGINALS = ("reachable", "all", "flat")
 
 
 def softmax(q):
@@ -32,8 +38,9 @@ def entropy_bits(p):
 def transfer_entropy(q_row, q_marginal_row):
     """TE = H(P−) − H(P+) in bits, and both entropies.
 
-    ``q_row`` is Q(s_own, o_opp, ·), giving P+; ``q_marginal_row`` is the mean of Q(s_own, o, ·)
-    over all reachable opponent histories o, giving P−.
+    ``q_row`` is Q(s_own, o_opp, ·), giving P+; ``q_marginal_row`` is Q(s_own, o, ·) summed
+    over the opponent histories o and divided by their number m (``HistoryIndex.marginal_counts``),
+    giving P−.
     """
     h_plus = entropy_bits(softmax(q_row))
     h_minus = entropy_bits(softmax(q_marginal_row))

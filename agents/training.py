@@ -66,7 +66,7 @@ def agent_meta(run: Run, seat: int) -> dict:
         "role": ("p1", "p2")[seat],
         "pair": run.pair,
         # only when not SPEC's default, so the shipped opponents keep their bytes
-        **({"te_marginal": "flat"} if run.config.te_marginal == "flat" else {}),
+        **({"te_marginal": m} if (m := run.config.te_marginal) != "reachable" else {}),
     }
 
 

@@ -2,7 +2,8 @@
 
 It shares nothing with the code under test but the random stream (``kernel.uniform``) and the
 names of agent kinds: the rules, softmax, entropies, P− (the mean of Q over every reachable
-opponent window, missing entries counting as 0), the rewards and the social-force baselines are
+opponent window, or over every window of n + 1 columns for the "all" reading, missing entries
+counting as 0), the rewards and the social-force baselines are
 written out again here, so a mistake in ``agents/`` cannot hide in a helper both share.
 Q-tables are dicts keyed by (objective, turn, own window, opponent window). It draws from the
 kernel's stream in the kernel's order, so both must agree exactly.
@@ -46,6 +47,12 @@ def reachable_windows(t, n):
     return sorted(found)
 
 
+@cache
+def every_window(n):
+    """Every window of n + 1 columns, reachable or not: the "all" reading's m observations."""
+    return tuple(itertools.product(range(COLUMNS), repeat=n + 1))
+
+
 def softmax(q):
     e = [math.exp(v - max(q)) for v in q]
     return [v / sum(e) for v in e]
@@ -55,22 +62,28 @@ def entropy(p):
     return -sum(v * math.log2(v) for v in p if v > 0)
 
 
-def social_force(own, target, objective, u):
+def lead(x, action, walls):
+    """The column a move is predicted to lead to: clamped (walls), or x + move literally."""
+    return column_after(x, action) if walls else x + action - 1
+
+
+def social_force(own, target, objective, u, walls=True):
     """Meet: step to the column nearest ``target``; pass: farthest; ties uniform via u."""
-    gaps = [abs(column_after(own, a) - target) for a in range(3)]
+    gaps = [abs(lead(own, a, walls) - target) for a in range(3)]
     best = min(gaps) if objective == MEET else max(gaps)
     ties = [a for a in range(3) if gaps[a] == best]
     return ties[min(int(u * len(ties)), len(ties) - 1)]
 
 
-def informed_social_force(own, other, objective, other_objective, knowledge, u):
+def informed_social_force(own, other, objective, other_objective, knowledge, u, walls=True):
     """IPK-SF / PK-SF: u = (told?, guess, opponent's tie, own tie)."""
     if u[0] < knowledge:
-        predicted = column_after(other, social_force(other, own, other_objective, u[2]))
+        move = social_force(other, own, other_objective, u[2], walls)
+        predicted = lead(other, move, walls)
     else:
-        reachable = sorted({column_after(other, a) for a in range(3)})
+        reachable = sorted({lead(other, a, walls) for a in range(3)})
         predicted = reachable[min(int(u[1] * len(reachable)), len(reachable) - 1)]
-    return social_force(own, predicted, objective, u[3])
+    return social_force(own, predicted, objective, u[3], walls)
 
 
 @dataclass
@@ -85,8 +98,11 @@ class Phase:
 
 
 def self_play(kinds, bonuses, phis, seed_state, episodes, eval_episodes, horizon, history=5,
-              flat=False, alpha=0.8, gamma=0.8):  # fmt: skip
-    """Train one pair, then evaluate it (ε = 0, no learning); returns Q dicts and both phases."""
+              marginal="reachable", sf_walls=True, alpha=0.8, gamma=0.8):  # fmt: skip
+    """Train one pair, then evaluate it (ε = 0, no learning); returns Q dicts and both phases.
+
+    ``marginal``: P− over the reachable opponent windows, over "all" windows, or "flat".
+    ``sf_walls``: the baselines' predicted columns clamped at the walls, or not."""
     q = [{}, {}]
     rng = np.array([seed_state], dtype=np.uint64)
 
@@ -115,10 +131,12 @@ def self_play(kinds, bonuses, phis, seed_state, episodes, eval_episodes, horizon
                     mine = window(path[i], history)
                     keys[i] = (objective[i], t, mine, window(path[j], history))
                     p_plus = softmax(list(values(i, keys[i])))
-                    others = reachable_windows(t, history)
+                    others = (every_window(history) if marginal == "all"
+                              else reachable_windows(t, history))  # fmt: skip
                     q_minus = sum(values(i, (objective[i], t, mine, o)) for o in others)
                     h_plus = entropy(p_plus)
-                    h_minus = LOG2_3 if flat else entropy(softmax(list(q_minus / len(others))))
+                    h_minus = (LOG2_3 if marginal == "flat"
+                               else entropy(softmax(list(q_minus / len(others)))))  # fmt: skip
                     te = h_minus - h_plus
                     sums[:, i] += te, h_plus, h_minus
                     if draw() < eps:
@@ -133,12 +151,12 @@ def self_play(kinds, bonuses, phis, seed_state, episodes, eval_episodes, horizon
                 elif kinds[i] == kernel.RANDOM:
                     actions[i] = min(int(draw() * 3), 2)
                 elif kinds[i] == kernel.PURE_SF:
-                    actions[i] = social_force(own, other, objective[i], draw())
+                    actions[i] = social_force(own, other, objective[i], draw(), sf_walls)
                 else:
                     knowledge = 0.8 if kinds[i] == kernel.IPK_SF else 1.0
                     u = (draw(), draw(), draw(), draw())
                     actions[i] = informed_social_force(
-                        own, other, objective[i], objective[j], knowledge, u
+                        own, other, objective[i], objective[j], knowledge, u, sf_walls
                     )
             for i in range(2):
                 path[i] = (*path[i], column_after(path[i][-1], actions[i]))

@@ -7,6 +7,7 @@ from agents.baselines import IPK_KNOWLEDGE, informed_sf, pure_sf
 from agents.rules import MEET, PASS
 
 LEFT, STRAIGHT, RIGHT = 0, 1, 2
+WALLS = True  # predicted columns clamped at the walls, as SPEC plays them
 
 
 def _choices(fn, *args, draws=600):
@@ -26,22 +27,23 @@ def _choices(fn, *args, draws=600):
     ],
 )
 def test_pure_sf_meets_or_avoids_the_current_column(own, other, objective, expected):
-    assert _choices(pure_sf, own, other, objective) == expected
+    assert _choices(pure_sf, own, other, objective, WALLS) == expected
 
 
 def test_ties_are_broken_uniformly():
     rng = np.random.default_rng(0)
-    picks = [pure_sf(2, 2, PASS, rng.random()) for _ in range(4000)]
+    picks = [pure_sf(2, 2, PASS, WALLS, rng.random()) for _ in range(4000)]
     assert np.mean(np.array(picks) == LEFT) == pytest.approx(0.5, abs=0.03)
 
 
 def test_perfect_knowledge_predicts_a_pure_sf_opponent():
     # The opponent (at 3, wants to meet us at 1) will step left to 2; PK-SF meeting goes to 2.
     for draws in np.random.default_rng(1).random((50, 4)):
-        assert informed_sf(1, 3, MEET, MEET, 1.0, *draws) == RIGHT
+        assert informed_sf(1, 3, MEET, MEET, 1.0, WALLS, *draws) == RIGHT
     # Passing instead, PK-SF moves away from column 2.
     assert {
-        informed_sf(1, 3, PASS, MEET, 1.0, *d) for d in np.random.default_rng(2).random((50, 4))
+        informed_sf(1, 3, PASS, MEET, 1.0, WALLS, *d)
+        for d in np.random.default_rng(2).random((50, 4))
     } == {LEFT}
 
 
@@ -66,15 +68,15 @@ def test_perfect_knowledge_predicts_a_pure_sf_opponent():
 def test_perfect_knowledge_acts_on_the_predicted_column(
     own, other, objective, other_objective, informed, pure
 ):
-    told = {informed_sf(own, other, objective, other_objective, 1.0, 0.0, *d)
+    told = {informed_sf(own, other, objective, other_objective, 1.0, WALLS, 0.0, *d)
             for d in np.random.default_rng(4).random((40, 3))}  # fmt: skip
     assert told == informed
-    assert _choices(pure_sf, own, other, objective) == pure
+    assert _choices(pure_sf, own, other, objective, WALLS) == pure
 
 
-def _informed_choices(own, other, objective, other_objective, knowledge, n=20_000):
+def _informed_choices(own, other, objective, other_objective, knowledge, walls=WALLS, n=20_000):
     rng = np.random.default_rng(5)
-    return np.array([informed_sf(own, other, objective, other_objective, knowledge, *u)
+    return np.array([informed_sf(own, other, objective, other_objective, knowledge, walls, *u)
                      for u in rng.random((n, 4))])  # fmt: skip
 
 
@@ -93,3 +95,35 @@ def test_the_guess_is_uniform_over_the_columns_the_opponent_can_reach():
     actions = _informed_choices(0, 0, MEET, PASS, 0.0)
     assert np.mean(actions == RIGHT) == pytest.approx(0.5, abs=0.014)  # 4 SE
     assert set(actions) == {LEFT, STRAIGHT, RIGHT}
+
+
+@pytest.mark.parametrize(
+    ("own", "other", "objective", "walls", "expected"),
+    [
+        # Passing an opponent on our wall column: clamped, left keeps us on it (distance 0), so
+        # only right gets away; read literally, left "leads" to −1, as far as right's 1: a tie.
+        (0, 0, PASS, True, {RIGHT}),
+        (0, 0, PASS, False, {LEFT, RIGHT}),
+        (4, 4, PASS, False, {LEFT, RIGHT}),
+        # Meeting beside the wall: clamped, left and straight both stay on 0; literally only
+        # straight does (left would be −1).
+        (0, 0, MEET, True, {LEFT, STRAIGHT}),
+        (0, 0, MEET, False, {STRAIGHT}),
+        # Away from the walls both readings agree.
+        (2, 2, PASS, False, {LEFT, RIGHT}),
+        (1, 3, MEET, False, {RIGHT}),
+    ],
+)
+def test_pure_sf_read_literally_predicts_its_column_through_the_wall(
+    own, other, objective, walls, expected
+):
+    assert _choices(pure_sf, own, other, objective, walls) == expected
+
+
+def test_the_literal_guess_is_one_of_the_three_moves_unclamped():
+    """Meeting an opponent on column 0, never told, read literally: it guesses −1, 0 or 1, one
+    time in three each, and its own moves "lead" to −1, 0, 1, so each guess has its own move:
+    left, straight, right a third each. Clamped, the guess is 0 or 1 (test above)."""
+    actions = _informed_choices(0, 0, MEET, PASS, 0.0, walls=False)
+    assert np.mean(actions == RIGHT) == pytest.approx(1 / 3, abs=0.014)  # 4 SE
+    assert np.mean(actions == LEFT) == pytest.approx(1 / 3, abs=0.014)
