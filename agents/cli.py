@@ -7,7 +7,8 @@ from pathlib import Path
 
 from agents.deep import cli as deep_cli
 from agents.experiments import EXPERIMENTS
-from agents.selfplay import AGENT_TYPES, TE_MARGINALS, AgentSpec, TrainConfig
+from agents.selfplay import AGENT_TYPES, AgentSpec, TrainConfig
+from agents.te import TE_MARGINALS
 
 
 def _positive(text: str) -> int:
@@ -17,10 +18,10 @@ def _positive(text: str) -> int:
     return value
 
 
-def _add_te_marginal(parser) -> None:
-    parser.add_argument("--te-marginal", choices=TE_MARGINALS, default="reachable",
-                        help="TE's P−: reachable (SPEC §2, default) or flat (uniform, TE = "
-                             "log2 3 − H(P+); fits the paper's TE column)")  # fmt: skip
+_TE_MARGINAL_HELP = ("TE's P−: reachable (Q averaged over reachable opponent histories, SPEC "
+                     "§2, default), all (summed over them, divided by every possible history, "
+                     "5^(n+1): the paper's margin_Q as written) or flat (uniform, TE = log2 3 − "
+                     "H(P+)); docs/reproduction.md")  # fmt: skip
 
 
 def register(subparsers) -> None:
@@ -39,7 +40,8 @@ def register(subparsers) -> None:
     train.add_argument("--phi1", type=float, help="override P1's TE scale φ")
     train.add_argument("--phi2", type=float, help="override P2's TE scale φ")
     train.add_argument("--eval-episodes", type=_positive, default=TrainConfig.eval_episodes)
-    _add_te_marginal(train)
+    train.add_argument("--te-marginal", choices=TE_MARGINALS, default="reachable",
+                       help=_TE_MARGINAL_HELP)  # fmt: skip
     train.set_defaults(run=_train)
 
     reproduce = subparsers.add_parser("reproduce", help="reproduce a table or figure of the paper")
@@ -57,7 +59,10 @@ def register(subparsers) -> None:
                            help="sim-study: participants per variant (default 26)")  # fmt: skip
     reproduce.add_argument("--rounds", type=_positive, default=100,
                            help="sim-study: rounds per block (default 100)")  # fmt: skip
-    _add_te_marginal(reproduce)
+    reproduce.add_argument("--te-marginal", choices=TE_MARGINALS, nargs="+", default=["reachable"],
+                           metavar="READING",
+                           help=_TE_MARGINAL_HELP + ". `all` takes several, side by side: the "
+                                "first into --out, each other into --out/READING")  # fmt: skip
     deep_cli.add_reproduce_options(reproduce)
     reproduce.set_defaults(run=_reproduce)
 
@@ -91,22 +96,32 @@ def _train(args) -> int:
 
 
 def _reproduce(args) -> int:
+    from corridor import CommandError
+
+    readings = list(dict.fromkeys(args.te_marginal))
+    if len(readings) > 1 and args.experiment != "all":
+        raise CommandError("several --te-marginal readings run side by side only in "
+                           "`reproduce all`")  # fmt: skip
     if args.experiment == "sim-study":
         return _reproduce_sim_study(args)
     if args.experiment == "highway":
         return deep_cli.reproduce(args)
     seeds = args.seeds or 6
-    config = TrainConfig(
-        episodes=args.episodes,
-        eval_episodes=args.eval_episodes or TrainConfig.eval_episodes,
-        te_marginal=args.te_marginal,
-    )
+    configs = [
+        TrainConfig(
+            episodes=args.episodes,
+            eval_episodes=args.eval_episodes or TrainConfig.eval_episodes,
+            te_marginal=reading,
+        )
+        for reading in readings
+    ]
     if args.experiment == "all":
         from agents.experiments.suite import index_markdown, run_all
 
-        print(index_markdown(run_all(seeds, config, args.out)))
+        for summary in run_all(seeds, configs, args.out):
+            print(index_markdown(summary))
         return 0
-    result = EXPERIMENTS[args.experiment](seeds=seeds, config=config)
+    result = EXPERIMENTS[args.experiment](seeds=seeds, config=configs[0])
     paths = result.write(args.out)
     print(result.to_markdown())
     print("wrote " + ", ".join(str(p) for p in paths))
@@ -120,7 +135,7 @@ def _reproduce_sim_study(args) -> int:
     from bots.driver import SimulationError
     from corridor import CommandError
 
-    if args.te_marginal != "reachable":
+    if args.te_marginal != ["reachable"]:
         raise CommandError("sim-study plays the shipped opponents: --te-marginal does not apply")
 
     def progress(total, description):

@@ -59,7 +59,7 @@ def reproduce(args) -> int:
 
     from agents.experiments import highway
 
-    if args.te_marginal != "reachable":
+    if args.te_marginal != ["reachable"]:
         raise CommandError(
             "highway's r_TE is the Monte-Carlo marginal: --te-marginal does not apply"
         )

@@ -53,6 +53,8 @@ CHANCE_ROW = "-".join(RANDOM_PAIR)  # played, shown beside the paper's, but chan
 #: How a page states the TE marginal it was trained and measured with (TrainConfig.te_marginal).
 MARGINAL_WORDS = {
     "reachable": "the policy averaged over reachable opponent histories (SPEC §2)",
+    "all": "Q summed over the reachable opponent histories and divided by every possible one, "
+    "5^(n+1) (`--te-marginal all`: the paper's margin_Q as written)",
     "flat": "uniform (`--te-marginal flat`: TE = log2 3 − H(P+))",
 }
 
@@ -213,20 +215,31 @@ TE_NOTE = (
     "TE (bits) is the mean over an episode's five turns of TE at the state the agent acts in, "
     "with P− the policy averaged over every reachable opponent history (SPEC §2). The paper "
     "reports H(P−) at its maximum log2 3 = 1.585 for every agent (Appendix E); the column "
-    "log2 3 − H(P+) is the TE that would give, beside the paper's TE. With `--te-marginal flat` "
-    "P− is held uniform in training and measurement, and the two TE columns coincide."
+    "log2 3 − H(P+) is the TE that would give, beside the paper's TE. With `--te-marginal all` "
+    "(margin_Q's m = every possible history) H(P−) is log2 3 to 1e-4 bits, and with "
+    "`--te-marginal flat` exactly: the two TE columns then coincide."
 )
 CPS = Metric("cps", "CPS", False, 0.03)
 
 
 @dataclass
 class Table:
-    """Our numbers for a paper table (LaTeX ``label``), row by row beside the paper's."""
+    """Our numbers for a paper table (LaTeX ``label``), row by row beside the paper's.
+
+    A ``variant`` is another reading of the table, of ours or of the paper's (``paper``: its
+    rows as this variant reads them), shown beside the main one and counted apart from it.
+    """
 
     label: str
     title: str
     metrics: tuple[Metric, ...]
     rows: list[PairRow]
+    variant: str | None = None
+    paper: dict | None = None
+
+    @property
+    def paper_rows(self) -> dict:
+        return paper_values(self.label)["rows"] if self.paper is None else self.paper
 
     def comparisons(self) -> list[dict]:
         """Every cell the paper prints: ours, theirs, the gap, and whether it is within reach.
@@ -235,7 +248,7 @@ class Table:
         where the paper prints none (CPS). Only independent cells: not SRCP P2 (100 − P1) and
         not the random row (chance).
         """
-        paper = paper_values(self.label)["rows"]
+        paper = self.paper_rows
         cells = []
         for row in self.rows:
             ref = paper.get(row.pair, {})
@@ -266,17 +279,18 @@ class Table:
         return {
             "label": self.label,
             "title": self.title,
+            "variant": self.variant,
             "rows": [row.to_json() for row in self.rows],
             "comparisons": self.comparisons(),
         }
 
     def to_markdown(self) -> str:
-        paper = paper_values(self.label)["rows"]
+        paper = self.paper_rows
         header = ["Experiment", "Agent"]
         for metric in self.metrics:
             header += [f"{metric.header} ours", "paper", "Δ"]
         lines = [
-            f"### `{self.label}`: {self.title}",
+            f"### `{self.label}`: {self.title}" + (f" ({self.variant})" if self.variant else ""),
             "",
             "| " + " | ".join(header) + " |",
             "|" + "---|" * len(header),

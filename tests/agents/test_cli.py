@@ -51,6 +51,17 @@ def test_train_against_a_baseline_writes_only_the_learner_and_null_te(tmp_path):
     assert load_artefact(tmp_path / "seed0_p1_pos_te.npz")[1]["te_marginal"] == "flat"
 
 
+def test_train_with_the_literal_marginal_records_it_and_holds_h_minus_at_log2_3(tmp_path):
+    result = corridor("train", "--p1", "neg_te", "--p2", "pos_te", "--episodes", "300",
+                      "--seeds", "1", "--out", str(tmp_path), "--te-marginal", "all")  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["config"]["te_marginal"] == "all"
+    for seat in ("p1", "p2"):
+        assert summary["mean"][f"h_minus_{seat}"] == pytest.approx(math.log2(3), abs=1e-4)
+    assert load_artefact(tmp_path / "seed0_p2_pos_te.npz")[1]["te_marginal"] == "all"
+
+
 def test_reproduce_table1_writes_json_and_markdown(tmp_path):
     result = corridor("reproduce", "table1", "--seeds", "2", "--episodes", "300",
                       "--out", str(tmp_path))  # fmt: skip
@@ -90,6 +101,8 @@ def test_reproduce_table1_writes_json_and_markdown(tmp_path):
         (["train", "--p1", "non_te", "--p2", "non_te", "--out", "x", "--te-marginal", "mean"],
          "invalid choice"),
         (["reproduce", "sim-study", "--out", "x", "--te-marginal", "flat"], "does not apply"),
+        (["reproduce", "table1", "--out", "x", "--te-marginal", "all", "flat"],
+         "only in `reproduce all`"),
     ],
 )  # fmt: skip
 def test_bad_input_is_a_one_line_error(args, message):

@@ -11,8 +11,10 @@ import json
 import numpy as np
 import pytest
 
-from agents.experiments import EXPERIMENTS, sweeps
+from agents.experiments import EXPERIMENTS, baselines, entropy_heatmap, sweeps
+from agents.experiments.baselines import catch_needed, passing_floor, success_when, transposed
 from agents.experiments.common import (
+    SELFPLAY_PAIRS,
     SRCL,
     SRCP,
     PairRow,
@@ -22,8 +24,11 @@ from agents.experiments.common import (
     selfplay,
 )
 from agents.experiments.paper import paper_values
-from agents.experiments.suite import run_all
-from agents.selfplay import TrainConfig
+from agents.experiments.suite import index_markdown, run_all
+from agents.qtable import layout
+from agents.rules import MEET, PASS
+from agents.selfplay import Logs, TrainConfig, evaluate
+from tests.agents import reference
 
 TINY = TrainConfig(episodes=400, eval_episodes=300)
 SEEDS = 2
@@ -107,8 +112,7 @@ def test_table_experiments_have_every_pair_and_seed(results, name):
 
 
 def test_baselines_measure_te_of_the_trained_agent_only(results):
-    (table,) = results["baselines"].tables
-    for row in table.rows:
+    for row in (row for table in results["baselines"].tables for row in table.rows):
         assert not np.isnan(row.mean["te_p1"])
         assert np.isnan(row.mean["te_p2"])  # a social-force player has no Q-table
         assert row.agents[1] in ("Pure-SF", "IPK-SF", "PK-SF")
@@ -203,24 +207,153 @@ def test_a_sweep_claim_fails_on_a_flat_or_reversed_trend():
 
 
 def test_reproduce_all_writes_every_output_and_its_wall_time(tmp_path):
-    summary = run_all(SEEDS, TrainConfig(episodes=60, eval_episodes=60), tmp_path)
-    assert list(summary["experiments"]) == list(EXPERIMENTS)
-    assert summary["wall_seconds"] > 0
-    for name in EXPERIMENTS:
-        data = json.loads((tmp_path / f"{name}.json").read_text())
-        assert data["experiment"] == name
-        assert (tmp_path / f"{name}.md").read_text().startswith("# ")
-        for plot in data["plots"]:
-            assert (tmp_path / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    plotted = {
-        p
-        for name in EXPERIMENTS
-        for p in json.loads((tmp_path / f"{name}.json").read_text())["plots"]
-    }
-    assert plotted == {
-        "sweep-phi.png",
-        "sweep-history.png",
-        "entropy-heatmap.png",
-        "learning-curves.png",
-    }
-    assert "reproduce all" in (tmp_path / "all.md").read_text()
+    """Two readings: the first into the folder, the other into a subfolder named after it;
+    every index counts both side by side."""
+    configs = [TrainConfig(episodes=60, eval_episodes=60, te_marginal=m) for m in ("flat", "all")]
+    first, second = run_all(SEEDS, configs, tmp_path)
+    assert first["readings"]["all"]["index"] == "all/all.md"
+    assert second["readings"]["flat"]["index"] == "../all.md"
+    for folder, summary in ((tmp_path, first), (tmp_path / "all", second)):
+        assert json.loads((folder / "all.json").read_text()) == summary
+        assert list(summary["experiments"]) == list(EXPERIMENTS)
+        assert summary["wall_seconds"] > 0
+        for name in EXPERIMENTS:
+            data = json.loads((folder / f"{name}.json").read_text())
+            assert data["experiment"] == name
+            assert data["config"]["te_marginal"] == summary["config"]["te_marginal"]
+            assert (folder / f"{name}.md").read_text().startswith("# ")
+            for plot in data["plots"]:
+                assert (folder / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        plotted = {
+            p
+            for name in EXPERIMENTS
+            for p in json.loads((folder / f"{name}.json").read_text())["plots"]
+        }
+        assert plotted == {
+            "sweep-phi.png",
+            "sweep-history.png",
+            "entropy-heatmap.png",
+            "learning-curves.png",
+        }
+        index = (folder / "all.md").read_text()
+        assert "reproduce all" in index
+        assert "[`flat`](" in index and "[`all`](" in index
+        e = second["experiments"]["additional"]
+        row = next(line for line in index.splitlines() if line.startswith(f"| {e['title']} |"))
+        assert row.endswith(f"| {e['cells_within']} / {e['cells']} |")  # the all column
+        baselines_entry = summary["experiments"]["baselines"]
+        assert set(baselines_entry["variants"]) == {baselines.TRANSPOSED, baselines.THROUGH_WALLS}
+        assert baselines_entry["cells"] == 18  # the table as printed only
+    del first["readings"]
+    assert "side by side" not in index_markdown(first)  # one reading: no such table
+
+
+# --- the baselines' floor and readings -----------------------------------------------------------
+
+
+def _logs(rounds: list[tuple[int, int, bool]]) -> Logs:
+    """Evaluation logs of rounds given as (P1's objective, P2's objective, met)."""
+    n = len(rounds)
+    objective = np.array([r[:2] for r in rounds], np.int8)
+    met = np.array([r[2] for r in rounds], np.int8)
+    return Logs(objective, met, *(np.zeros((n, 2), np.float32) for _ in range(3)))
+
+
+def test_the_passing_floor_counts_passes_over_every_collaboration_round():
+    """Of 5 collaboration rounds, 3 are both-pass and P1 passes in 2 (it meets in the third):
+    the floor is 2 / 5 = 40 %, whatever happens when both meet or in competition."""
+    logs = _logs([
+        (PASS, PASS, False), (PASS, PASS, False), (PASS, PASS, True),  # 2 of 3 passed
+        (MEET, MEET, True), (MEET, MEET, False),  # not counted in the floor
+        (MEET, PASS, True), (PASS, MEET, True), (MEET, PASS, False),  # competition
+    ])  # fmt: skip
+    assert passing_floor(logs) == pytest.approx(40.0)
+    assert success_when(logs, PASS, PASS) == pytest.approx(200 / 3)
+    assert success_when(logs, MEET, PASS) == pytest.approx(50.0)  # caught 1 of 2
+    assert catch_needed(73.29) == pytest.approx(46.58)  # escaping always covers half
+
+
+def _random_p1_passes_pure_sf_exactly() -> float:
+    """P(pass) of a random P1 against a Pure-SF P2 when both want to pass, by enumerating every
+    start and move (reference.social_force: the rules written out apart from agents/)."""
+    dist = {(x1, x2): 1 / 25 for x1 in range(5) for x2 in range(5)}
+    for _turn in range(5):
+        after = {}
+        for (x1, x2), p in dist.items():
+            ties = {reference.social_force(x2, x1, PASS, u) for u in np.linspace(0, 1, 12, False)}
+            for a1 in range(3):
+                for a2 in ties:
+                    key = (reference.column_after(x1, a1), reference.column_after(x2, a2))
+                    after[key] = after.get(key, 0.0) + p / 3 / len(ties)
+        dist = after
+    return sum(p for (x1, x2), p in dist.items() if x1 != x2)
+
+
+def test_a_random_p1_keeps_a_floor_above_the_papers_non_te_srcl():
+    """The kernel's random P1 against Pure-SF passes as often as the enumeration says, so its
+    SRCL floor is half that, and the paper's Non-TE vs. Pure-SF SRCL (43.09) lies below it."""
+    exact = _random_p1_passes_pure_sf_exactly()
+    [logs] = evaluate([seats_of("random", "pure_sf")], np.zeros((1, 2, layout(5).q_size)), [0],
+                      40_000)  # fmt: skip
+    both_pass = int(((logs.objective[:, 0] == PASS) & (logs.objective[:, 1] == PASS)).sum())
+    se = 100 * np.sqrt(exact * (1 - exact) / both_pass)
+    assert success_when(logs, PASS, PASS) == pytest.approx(100 * exact, abs=4 * se)
+    assert passing_floor(logs) == pytest.approx(50 * exact, abs=4 * se)
+    assert 50 * exact > paper_values("tab:cc_baseline")["rows"]["non_te-pure_sf"]["srcl"] + 3
+
+
+def test_the_transposed_reading_swaps_only_the_non_te_block():
+    paper = paper_values("tab:cc_baseline")["rows"]
+    swapped = transposed(paper)
+    for pair, row in paper.items():
+        if pair.startswith("non_te-"):
+            assert (swapped[pair]["srcp_p1"], swapped[pair]["srcl"]) == (
+                row["srcl"],
+                row["srcp_p1"],
+            )
+            assert swapped[pair]["srcl_std"] == row["srcp_p1_std"]
+            assert swapped[pair]["srcp_p2"] == pytest.approx(100 - row["srcl"])
+        else:
+            assert swapped[pair] == row
+
+
+def test_baselines_page_counts_the_table_as_printed_and_shows_both_other_readings(results):
+    main, *variants = results["baselines"].tables
+    assert main.variant is None
+    assert [v.variant for v in variants] == [baselines.TRANSPOSED, baselines.THROUGH_WALLS]
+    floors = results["baselines"].data["floors"]
+    assert set(floors) == {*TABLE_ROWS["baselines"], "random-pure_sf", "random-ipk_sf",
+                           "random-pk_sf"}  # fmt: skip
+    assert "The floor under SRCL" in results["baselines"].to_markdown()
+
+
+# --- the entropy heat map's two readings ----------------------------------------------------------
+
+
+def test_the_papers_own_numbers_hold_its_h_plus_claims_on_like_pairs_only():
+    """From its TE column (H(P+) = log2 3 − TE): Neg-TE vs. Neg-TE 1.12 > Non-TE vs. Non-TE
+    1.03, but over every seat a type holds Neg-TE 0.99 < Non-TE 1.01."""
+    rows = [PairRow(f"{a}-{b}", "", ("", ""), [{"h_plus_p1": 0.0, "h_plus_p2": 0.0}])
+            for a, b in SELFPLAY_PAIRS]  # fmt: skip
+    readings = entropy_heatmap.h_plus_readings(rows)
+    like, every = readings["like pairs"], readings["every seat"]
+    assert like["neg_te"]["paper"] == pytest.approx(1.12, abs=0.001)
+    assert like["non_te"]["paper"] == pytest.approx(1.03, abs=0.001)
+    assert every["neg_te"]["paper"] == pytest.approx(0.9925, abs=0.001)
+    assert every["non_te"]["paper"] == pytest.approx(1.01, abs=0.001)
+    assert like["pos_te"]["paper"] < like["non_te"]["paper"]
+    assert like["neg_te"]["seats"] == ["neg_te-neg_te P1", "neg_te-neg_te P2"]
+    assert len(every["neg_te"]["seats"]) == 4
+
+
+def test_h_plus_readings_average_the_right_seats_per_seed():
+    values = {"non_te-non_te": (1.0, 3.0), "non_te-neg_te": (5.0, 7.0), "neg_te-neg_te": (2.0, 4.0)}
+    rows = [PairRow(f"{a}-{b}", "", ("", ""), [
+        {"h_plus_p1": s * values.get(f"{a}-{b}", (0.0, 0.0))[0],
+         "h_plus_p2": s * values.get(f"{a}-{b}", (0.0, 0.0))[1]} for s in (1, 2)])
+        for a, b in SELFPLAY_PAIRS]  # fmt: skip
+    readings = entropy_heatmap.h_plus_readings(rows)
+    assert readings["like pairs"]["neg_te"]["per_seed"] == [3.0, 6.0]
+    assert readings["like pairs"]["neg_te"]["ours"] == pytest.approx(4.5)
+    # Non-TE holds non_te-non_te P1, P2 (1, 3), non_te-neg_te P1 (5), non_te-pos_te P1 (0)
+    assert readings["every seat"]["non_te"]["per_seed"] == [2.25, 4.5]
