@@ -16,6 +16,7 @@ import numpy as np
 
 from agents.qtable import layout, load_artefact, sha256_of
 from agents.rules import ACTIONS, TURNS, objective_index
+from agents.te import LOG2_3
 
 PRETRAINED = Path(__file__).parent / "pretrained"
 MANIFEST = PRETRAINED / "manifest.json"
@@ -76,9 +77,11 @@ class QTableOpponent:
         self.sha256 = sha256_of(path)
         lay = layout(self.meta["history"])
         self._history = lay.history
-        sizes = lay.history.sizes
-        self._policies = [[_policy(lay.block(q, o, t), sizes[t]) for t in range(TURNS)]
-                          for o in range(2)]  # fmt: skip
+        # TE as the agent was trained to read it (artefacts name only a reading other than SPEC's)
+        te_marginal = self.meta.get("te_marginal", "reachable")
+        counts = lay.history.marginal_counts(te_marginal)
+        self._policies = [[_policy(lay.block(q, o, t), counts[t], te_marginal == "flat")
+                           for t in range(TURNS)] for o in range(2)]  # fmt: skip
 
     @property
     def agent_type(self) -> str:
@@ -96,19 +99,20 @@ class QTableOpponent:
         return Decision(tuple(probabilities[:, own, other].tolist()), float(te[own, other]), action)
 
 
-def _policy(table: np.ndarray, histories: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _policy(table: np.ndarray, m: int, flat: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The softmax policy of a turn's table (own history, other's history, action), action
     first: its probabilities (action, own, other), the TE of each state
-    (:func:`agents.te.transfer_entropy`, the marginal over the ``histories`` reachable other
-    histories) and the first two of the cumulative probabilities ``Generator.choice`` compares
-    its uniform number with (2, own, other).
+    (:func:`agents.te.transfer_entropy`, P− from the sum over the other's histories divided by
+    ``m``, or uniform if ``flat``) and the first two of the cumulative probabilities
+    ``Generator.choice`` compares its uniform number with (2, own, other).
 
     With the action first, numpy works along long rows rather than on threes (five times
     faster), and the sums add the three actions in the order ``e.sum()`` adds one state's, so
     the results are the per-state ones bit for bit."""
-    marginal = _softmax(np.moveaxis(table.sum(axis=1) / histories, -1, 0))  # (action, own)
+    marginal = _softmax(np.moveaxis(table.sum(axis=1) / m, -1, 0))  # (action, own)
     p = _softmax(np.ascontiguousarray(np.moveaxis(table, -1, 0)))
-    te = _entropy_bits(marginal)[:, None] - _entropy_bits(p)
+    h_minus = np.full(table.shape[0], LOG2_3) if flat else _entropy_bits(marginal)
+    te = h_minus[:, None] - _entropy_bits(p)
     total = p[0] + p[1] + p[2]
     below_straight = p[0] / total
     below_right = (p[0] + p[1]) / total

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from agents import shipped
-from agents.opponent import MANIFEST, RandomOpponent, shipped_artefacts
-from agents.qtable import layout, load_artefact
+from agents.opponent import MANIFEST, QTableOpponent, RandomOpponent, shipped_artefacts
+from agents.qtable import layout, load_artefact, save_artefact
 from agents.rules import OBJECTIVES, TURNS, next_column
 from agents.te import softmax, transfer_entropy
 
@@ -87,6 +87,28 @@ def test_opponent_policies_worked_out_at_load_are_each_states_softmax_and_te():
                 assert te[own, other] == pytest.approx(expected_te, rel=1e-12, abs=1e-15)
                 np.testing.assert_allclose(cdf[:, own, other], (p.cumsum() / p.sum())[:2],
                                            rtol=1e-12)  # fmt: skip
+
+
+@pytest.mark.parametrize("te_marginal", ["all", "flat"])
+def test_an_opponent_trained_with_another_marginal_reports_te_as_it_was_trained(
+    tmp_path, te_marginal
+):
+    """An artefact names its TE reading (`corridor train --te-marginal`); the server's TE of a
+    decision reads P− the same way: every possible history (5^6) for all, uniform for flat."""
+    info = shipped_artefacts("pos_te")[0]
+    q, meta = load_artefact(info.path)
+    path = tmp_path / "opponent.npz"
+    save_artefact(path, q, {**meta, "te_marginal": te_marginal})
+    own, other = (2, 2, 3), (1, 2, 2)
+    decision = QTableOpponent(path).decide("meet", own, other, np.random.default_rng(0))
+    h = layout(meta["history"]).history
+    block = layout(meta["history"]).block(q, 1, 2)
+    row = block[h.id_of(2, own), h.id_of(2, other)]
+    marginal = block[h.id_of(2, own)].sum(axis=0) / 5**6
+    expected = transfer_entropy(row, marginal if te_marginal == "all" else np.zeros(3))[0]
+    assert decision.te == pytest.approx(expected, rel=1e-12)
+    reachable = info.load().decide("meet", own, other, np.random.default_rng(0))
+    assert decision.te != pytest.approx(reachable.te)  # the reading made a difference
 
 
 def test_opponent_samples_from_its_probabilities():
