@@ -131,6 +131,18 @@ def _floor_note(floors: dict, paper: dict) -> str:
     return "\n".join(lines)
 
 
+def rms_z(table: Table) -> float:
+    """Root mean square of Δ / the paper's std over a table's independent cells."""
+    return float(np.sqrt(np.mean([(c["delta"] / c["paper_std"]) ** 2
+                                  for c in table.comparisons()])))  # fmt: skip
+
+
+def _spread(tables: Sequence[Table]) -> str:
+    readings = [f"{rms_z(t):.2f} ({t.variant or 'as printed'})" for t in tables]
+    cells = len(tables[0].comparisons())
+    return f"Root mean square of Δ / the paper's std over the {cells} cells: {', '.join(readings)}."
+
+
 def _open_cells(main: Table, variants: Sequence[Table]) -> str:
     """The cells outside the Non-TE block that miss as printed, and any reading that helps."""
     labels = {row.pair: row.label for row in main.rows}
@@ -202,7 +214,7 @@ def run(seeds: int = 6, config: TrainConfig = TrainConfig()) -> Result:
             f"interchanged: the paper's numbers there are ours transposed); and with "
             f"{THROUGH_WALLS} (x_self(t+1) and x_op(t+1) as x + move, as eqs. pureSF and IPKSF "
             "read; a move into a wall is still clamped when played). Only the first counts "
-            "in the index. " + _open_cells(main, variants),
+            "in the index. " + _spread([main, *variants]) + " " + _open_cells(main, variants),
         ],
         data={"floors": floors},
     )

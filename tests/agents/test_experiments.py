@@ -302,6 +302,12 @@ def test_a_random_p1_keeps_a_floor_above_the_papers_non_te_srcl():
     assert 50 * exact > paper_values("tab:cc_baseline")["rows"]["non_te-pure_sf"]["srcl"] + 3
 
 
+def test_rms_z_is_the_root_mean_square_of_gaps_in_paper_stds():
+    paper = paper_values("tab:cc")["rows"]["non_te-non_te"]  # SRCL 63.50 ± 10.76
+    rows = [_row_with(paper["srcl"] + 2 * 10.76)]
+    assert baselines.rms_z(Table("tab:cc", "t", (SRCL,), rows)) == pytest.approx(2.0)
+
+
 def test_the_transposed_reading_swaps_only_the_non_te_block():
     paper = paper_values("tab:cc_baseline")["rows"]
     swapped = transposed(paper)
