@@ -213,9 +213,10 @@ H_PLUS = Metric("h_plus", "H(P+) (bits)", True, 0.2)
 TE_FLAT = Metric("te_flat", "log2 3 − H(P+) (bits)", True, 0.2, paper_key="te")
 TE_NOTE = (
     "TE (bits) is the mean over an episode's five turns of TE at the state the agent acts in, "
-    "with P− the policy averaged over every reachable opponent history (SPEC §2). The paper "
-    "reports H(P−) at its maximum log2 3 = 1.585 for every agent (Appendix E); the column "
-    "log2 3 − H(P+) is the TE that would give, beside the paper's TE. With `--te-marginal all` "
+    "with P− read as stated above (`--te-marginal`; SPEC §2's default is the policy averaged "
+    "over every reachable opponent history). The paper reports H(P−) at its maximum "
+    "log2 3 = 1.585 for every agent (Appendix E); the column log2 3 − H(P+) is the TE that "
+    "would give, beside the paper's TE. With `--te-marginal all` "
     "(margin_Q's m = every possible history) H(P−) is log2 3 to 1e-4 bits, and with "
     "`--te-marginal flat` exactly: the two TE columns then coincide."
 )
