@@ -69,6 +69,25 @@ def h_plus_readings(rows: Sequence[PairRow]) -> dict[str, dict[str, dict]]:
     return out
 
 
+def h_plus_claim(text: str, readings: dict, agent_type: str, sign: int) -> Claim:
+    """The paper's claim ``text`` that the type's H(P+) lies below (sign −1) or above (+1)
+    Non-TE's, judged on like pairs; the every-seat reading is quoted beside it."""
+    like, every = readings["like pairs"], readings["every seat"]
+    ours, base = like[agent_type], like["non_te"]
+    seeds = sum(sign * (a - b) > 0 for a, b in zip(ours["per_seed"], base["per_seed"],
+                                                  strict=True))  # fmt: skip
+    name, word = NAMES[agent_type], "lower" if sign < 0 else "higher"
+    return Claim(
+        text,
+        sign * (ours["ours"] - base["ours"]) > 0,
+        f"like pairs: {name} vs. {name} {ours['ours']:.3f}, Non-TE vs. Non-TE "
+        f"{base['ours']:.3f} bits ({word} in {seeds}/{len(ours['per_seed'])} seeds; the "
+        f"paper's {ours['paper']:.3f} vs. {base['paper']:.3f}). Every seat a type holds: "
+        f"{name} {every[agent_type]['ours']:.3f}, Non-TE {every['non_te']['ours']:.3f} (the "
+        f"paper's {every[agent_type]['paper']:.3f} vs. {every['non_te']['paper']:.3f})",
+    )
+
+
 def run(seeds: int = 6, config: TrainConfig = TrainConfig()) -> Result:
     pairs = [seats_of(a, b) for a, b in SELFPLAY_PAIRS]
     with Stopwatch() as clock:
@@ -82,25 +101,9 @@ def run(seeds: int = 6, config: TrainConfig = TrainConfig()) -> Result:
     like, every = readings["like pairs"], readings["every seat"]
     claims = paper_values("fig:entropy_analysis")["claims"]
 
-    def h_plus_claim(key: str, agent_type: str, sign: int) -> Claim:
-        """The type's H(P+) below (sign −1) or above (+1) Non-TE's, on like pairs."""
-        ours, base = like[agent_type], like["non_te"]
-        seeds = sum(sign * (a - b) > 0 for a, b in zip(ours["per_seed"], base["per_seed"],
-                                                      strict=True))  # fmt: skip
-        name, word = NAMES[agent_type], "lower" if sign < 0 else "higher"
-        return Claim(
-            claims[key],
-            sign * (ours["ours"] - base["ours"]) > 0,
-            f"like pairs: {name} vs. {name} {ours['ours']:.3f}, Non-TE vs. Non-TE "
-            f"{base['ours']:.3f} bits ({word} in {seeds}/{len(ours['per_seed'])} seeds; the "
-            f"paper's {ours['paper']:.3f} vs. {base['paper']:.3f}). Every seat a type holds: "
-            f"{name} {every[agent_type]['ours']:.3f}, Non-TE {every['non_te']['ours']:.3f} (the "
-            f"paper's {every[agent_type]['paper']:.3f} vs. {every['non_te']['paper']:.3f})",
-        )
-
     checked = [
-        h_plus_claim("pos_lowers_h_plus", "pos_te", -1),
-        h_plus_claim("neg_raises_h_plus", "neg_te", +1),
+        h_plus_claim(claims["pos_lowers_h_plus"], readings, "pos_te", -1),
+        h_plus_claim(claims["neg_raises_h_plus"], readings, "neg_te", +1),
         Claim(
             claims["h_minus_max"],
             bool(h_minus.min() >= H_MINUS_MAX),

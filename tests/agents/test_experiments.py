@@ -363,3 +363,28 @@ def test_h_plus_readings_average_the_right_seats_per_seed():
     assert readings["like pairs"]["neg_te"]["ours"] == pytest.approx(4.5)
     # Non-TE holds non_te-non_te P1, P2 (1, 3), non_te-neg_te P1 (5), non_te-pos_te P1 (0)
     assert readings["every seat"]["non_te"]["per_seed"] == [2.25, 4.5]
+
+
+def test_h_plus_claims_are_judged_on_like_pairs_not_on_every_seat():
+    """Neg-TE vs. Neg-TE above Non-TE vs. Non-TE on average (in 1 of 2 seeds) holds the claim
+    "resisting influence increases this entropy", though Neg-TE's mean over every seat it holds
+    is far below Non-TE's; lowering the like pair below Non-TE's fails it."""
+
+    def rows_with(neg_like: tuple[float, float]):
+        values = {"non_te-non_te": ((1.0, 1.0), (1.0, 1.0)), "non_te-neg_te": ((1.5, 0.2),) * 2,
+                  "non_te-pos_te": ((1.5, 0.1),) * 2, "pos_te-pos_te": ((0.1, 0.1),) * 2,
+                  "pos_te-neg_te": ((0.3, 0.2),) * 2,
+                  "neg_te-neg_te": tuple((v, v) for v in neg_like)}  # fmt: skip
+        return [PairRow(f"{a}-{b}", "", ("", ""), [{"h_plus_p1": s[0], "h_plus_p2": s[1]}
+                                                   for s in values[f"{a}-{b}"]])
+                for a, b in SELFPLAY_PAIRS]  # fmt: skip
+
+    readings = entropy_heatmap.h_plus_readings(rows_with((1.3, 0.95)))
+    assert readings["every seat"]["neg_te"]["ours"] < readings["every seat"]["non_te"]["ours"]
+    claim = entropy_heatmap.h_plus_claim("resists", readings, "neg_te", +1)
+    assert claim.holds
+    assert "higher in 1/2 seeds" in claim.evidence
+    assert entropy_heatmap.h_plus_claim("promotes", readings, "pos_te", -1).holds
+    assert not entropy_heatmap.h_plus_claim("promotes", readings, "neg_te", -1).holds
+    lowered = entropy_heatmap.h_plus_readings(rows_with((0.9, 0.95)))
+    assert not entropy_heatmap.h_plus_claim("resists", lowered, "neg_te", +1).holds
