@@ -10,6 +10,10 @@ from agents.experiments import EXPERIMENTS
 from agents.selfplay import AGENT_TYPES, AgentSpec, TrainConfig
 from agents.te import TE_MARGINALS
 
+#: How a social-force baseline predicts a column (TrainConfig.sf_walls): clamped, or literally.
+SF_PREDICTIONS = ("clamped", "literal")
+SF_TYPES = ("pure_sf", "ipk_sf", "pk_sf")
+
 
 def _positive(text: str) -> int:
     value = int(text)
@@ -42,6 +46,10 @@ def register(subparsers) -> None:
     train.add_argument("--eval-episodes", type=_positive, default=TrainConfig.eval_episodes)
     train.add_argument("--te-marginal", choices=TE_MARGINALS, default="reachable",
                        help=_TE_MARGINAL_HELP)  # fmt: skip
+    train.add_argument("--sf-predict", choices=SF_PREDICTIONS, default="clamped",
+                       help="a social-force seat's predicted columns: clamped at the walls (SPEC, "
+                            "default) or literal, x + move as eqs. pureSF and IPKSF read, "
+                            "possibly −1 or 5; docs/reproduction.md")  # fmt: skip
     train.set_defaults(run=_train)
 
     reproduce = subparsers.add_parser("reproduce", help="reproduce a table or figure of the paper")
@@ -78,12 +86,17 @@ def register(subparsers) -> None:
 
 def _train(args) -> int:
     from agents.training import train_command
+    from corridor import CommandError
 
+    if args.sf_predict != "clamped" and not {args.p1, args.p2} & set(SF_TYPES):
+        raise CommandError(f"--sf-predict applies to a social-force seat ({', '.join(SF_TYPES)}); "
+                           f"{args.p1} vs. {args.p2} has none")  # fmt: skip
     config = TrainConfig(
         episodes=args.episodes,
         eval_episodes=args.eval_episodes,
         history=args.history,
         te_marginal=args.te_marginal,
+        sf_walls=args.sf_predict == "clamped",
     )
     p1 = AgentSpec(args.p1, phi=args.phi1)
     p2 = AgentSpec(args.p2, phi=args.phi2)

@@ -62,6 +62,22 @@ def test_train_with_the_literal_marginal_records_it_and_holds_h_minus_at_log2_3(
     assert load_artefact(tmp_path / "seed0_p2_pos_te.npz")[1]["te_marginal"] == "all"
 
 
+def test_train_against_a_baseline_predicting_through_the_walls_records_it_and_plays_it(tmp_path):
+    """The same seed against Pure-SF, clamped and literal: the reading reaches the kernel (the
+    rounds differ) and the summary records it."""
+    means = {}
+    for predict in ("clamped", "literal"):
+        out = tmp_path / predict
+        result = corridor("train", "--p1", "non_te", "--p2", "pure_sf", "--episodes", "300",
+                          "--eval-episodes", "400", "--seeds", "1", "--out", str(out),
+                          "--sf-predict", predict)  # fmt: skip
+        assert result.returncode == 0, result.stderr
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["config"]["sf_walls"] is (predict == "clamped")
+        means[predict] = summary["mean"]
+    assert means["clamped"] != means["literal"]
+
+
 def test_reproduce_table1_writes_json_and_markdown(tmp_path):
     result = corridor("reproduce", "table1", "--seeds", "2", "--episodes", "300",
                       "--out", str(tmp_path))  # fmt: skip
@@ -103,6 +119,10 @@ def test_reproduce_table1_writes_json_and_markdown(tmp_path):
         (["reproduce", "sim-study", "--out", "x", "--te-marginal", "flat"], "does not apply"),
         (["reproduce", "table1", "--out", "x", "--te-marginal", "all", "flat"],
          "only in `reproduce all`"),
+        (["train", "--p1", "non_te", "--p2", "pos_te", "--out", "x", "--sf-predict", "literal"],
+         "applies to a social-force seat"),
+        (["train", "--p1", "non_te", "--p2", "pk_sf", "--out", "x", "--sf-predict", "walls"],
+         "invalid choice"),
     ],
 )  # fmt: skip
 def test_bad_input_is_a_one_line_error(args, message):
