@@ -52,7 +52,9 @@ def test_train_against_a_baseline_writes_only_the_learner_and_null_te(tmp_path):
 
 
 def test_train_with_the_literal_marginal_records_it_and_holds_h_minus_at_log2_3(tmp_path):
-    result = corridor("train", "--p1", "neg_te", "--p2", "pos_te", "--episodes", "300",
+    """3000 episodes, so Q is sharp enough that SPEC's reachable P− would lie about 0.01 and
+    0.05 bits below log2 3 (after 300 it is within 1e-4: the check could not tell them apart)."""
+    result = corridor("train", "--p1", "neg_te", "--p2", "pos_te", "--episodes", "3000",
                       "--seeds", "1", "--out", str(tmp_path), "--te-marginal", "all")  # fmt: skip
     assert result.returncode == 0, result.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
