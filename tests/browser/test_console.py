@@ -12,6 +12,7 @@ import zipfile
 import pytest
 from playwright.sync_api import Page, expect
 
+from bots.driver import Simulation, policy_named, simulate
 from bots.seed import seed_finished_participants
 from tests.browser.conftest import Shots, enter_study, play_block, start_server
 from tests.conftest import ADMIN_TOKEN
@@ -309,6 +310,65 @@ def test_a_pilot_of_three_gets_its_report(page: Page, tmp_path, shots):
         expect(report.locator("body")).to_contain_text("3 participants")
         report.set_viewport_size({"width": 1100, "height": 1500})
         shots.take(report, "report-3-participants")
+    finally:
+        s.stop()
+
+
+def test_the_monitor_pays_bonuses_imports_statuses_tops_up_and_tests(page: Page, tmp_path, shots):
+    """The everyday recruitment tasks from the monitor: the bonus file with its total shown
+    first, the platform's statuses imported, a study closed at its target topped up, and a
+    test run of simulated participants kept apart from the counts."""
+    s = start_server(
+        tmp_path / "recruit",
+        blocks={"rounds": 1, "opponents": ["non_te"]},
+        practice={"rounds": 0},
+        timing={"outcome_seconds": 0.2},
+        participation={"bonus_per_point": 0.5, "target_finished": 3},
+    )
+    try:
+        seed_finished_participants(f"sqlite:///{s.db}", s.study, 2, seed=3)
+        sim = Simulation(s.base, s.study, 1, policy_named("non_te_one"), time_scale=0.0,
+                         simulated=False)  # fmt: skip
+        records, _ = simulate(sim)  # the third finisher: the study closes at its target
+        assert records[0].errors == []
+        page.set_viewport_size({"width": 1200, "height": 1400})
+        page.goto(f"{s.base}/admin.html#token={ADMIN_TOKEN}")
+        expect(page.locator("[data-status]")).to_have_text("Closed")
+
+        bonus = s.admin.get(f"/api/admin/studies/{s.study}/bonus").json()
+        summary = page.locator("[data-test=bonus-summary]")
+        expect(summary).to_contain_text(f"3 finishers, total {bonus['total']:.2f}")
+        with page.expect_download() as download:
+            page.click("[data-download-bonus]")
+        saved = open(download.value.path()).read()  # noqa: SIM115 - Playwright's file
+        assert saved == s.admin.get(f"/api/admin/studies/{s.study}/export/bonus.csv").text
+        assert saved.startswith("participant_id,amount\n") and saved.count("\n") == 4
+
+        monitor = s.admin.get(f"/api/admin/studies/{s.study}/monitor").json()
+        returned = monitor["participants"][0]["recruitment_id"]
+        export = f"Participant id,Status\n{returned},RETURNED\nnot-here,TIMED-OUT\n"
+        page.set_input_files(
+            "[data-import-statuses]",
+            files=[{"name": "prolific.csv", "mimeType": "text/csv", "buffer": export.encode()}],
+        )
+        note = page.locator("[data-recruitment-note]")
+        expect(note).to_contain_text("1 participants marked (1 RETURNED); 1 ids of the file")
+        expect(page.locator("[data-monitor] tbody tr").first).to_contain_text("RETURNED")
+
+        page.locator("[data-new-target]").fill("5")
+        page.click("[data-raise-target]")
+        expect(page.locator("[data-status]")).to_have_text("Open")
+        expect(note).to_contain_text("Target: 5 finished participants; the study is open again")
+
+        page.locator("[data-test-count]").fill("2")
+        page.click("[data-run-test]")
+        expect(note).to_contain_text("2 simulated participants are playing")
+        tags = page.locator("[data-monitor] tbody .tag", has_text="simulated")
+        expect(tags).to_have_count(2, timeout=30000)
+        page.uncheck("[data-include-simulated]")
+        expect(tags).to_have_count(0)
+        expect(page.locator("[data-monitor-summary]")).to_contain_text("(2 simulated left out)")
+        shots.take(page, "console-recruitment", full_page=False)
     finally:
         s.stop()
 

@@ -114,7 +114,7 @@ def test_a_refused_enrolment_says_why_and_a_lost_answer_enrols_once(page: Page, 
     # Too many enrolments from one address (injected: the limit is 60 a minute).
     detail = "Too many sign-ups from your network. Please wait a minute and reload the page."
     too_many = Inject(page, "**/participants", 429, detail)
-    page.goto(link)
+    page.goto(f"{link}{person_query()}")
     page.click("[data-test=agree]")
     expect(refused).to_have_text("Please try again later")
     expect(page.locator("#page")).to_contain_text(detail)
