@@ -63,7 +63,7 @@ export class ProtocolForm {
     this.shipped = shipped;
     const groups = GROUPS.map((group, n) => `<fieldset class="group">
         <legend>${escape(group.title)}</legend>
-        ${group.note ? `<p class="muted note">${escape(group.note)}</p>` : ""}
+        ${group.note ? `<p class="muted hint">${escape(group.note)}</p>` : ""}
         ${group.fields.map((f) => fieldMarkup(f, draft)).join("")}
       </fieldset>${n === 1 ? this.opponentsMarkup() : ""}${n === 3 ? this.itemsMarkup() : ""}`);
     this.root.innerHTML = `${groups.join("")}
