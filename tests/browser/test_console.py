@@ -8,6 +8,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 from playwright.sync_api import Page, expect
@@ -20,6 +21,9 @@ from tests.conftest import ADMIN_TOKEN
 pytestmark = pytest.mark.browser
 
 ITEM = ("trust", "I would trust this opponent in a real corridor.")
+#: The first report starts the fork server and its imports of the analysis: 2-4 s on an idle
+#: machine, 17 s measured with both cores busy (speed is the benchmark's business, not this).
+REPORT_MS = 90_000
 
 
 @pytest.fixture(scope="module")
@@ -203,7 +207,7 @@ def test_an_experimenter_runs_a_study_from_the_browser(page: Page, server, shots
     with page.expect_popup() as opened:
         page.click("[data-open-report]")
     report = opened.value
-    expect(report.locator("h1")).to_have_text(f"console study (study {code})", timeout=20000)
+    expect(report.locator("h1")).to_have_text(f"console study (study {code})", timeout=REPORT_MS)
     expect(report.locator("body")).to_contain_text("13 participants")
     assert report.locator("img").count() >= 3
     margin = report.evaluate("getComputedStyle(document.body).margin")
@@ -288,7 +292,7 @@ def test_the_monitor_shows_funnel_balance_and_success_over_rounds(page: Page, bu
     with page.expect_popup() as opened:
         page.click("[data-open-report]")
     report = opened.value
-    expect(report.locator("h1")).to_contain_text(s.study, timeout=20000)
+    expect(report.locator("h1")).to_contain_text(s.study, timeout=REPORT_MS)
     report.set_viewport_size({"width": 1100, "height": 1500})
     shots.take(report, "console-report", full_page=False)
 
@@ -306,7 +310,7 @@ def test_a_pilot_of_three_gets_its_report(page: Page, tmp_path, shots):
         with page.expect_popup() as opened:
             page.click("[data-open-report]")
         report = opened.value
-        expect(report.locator("h1")).to_contain_text(s.study, timeout=30000)
+        expect(report.locator("h1")).to_contain_text(s.study, timeout=REPORT_MS)
         expect(report.locator("body")).to_contain_text("3 participants")
         report.set_viewport_size({"width": 1100, "height": 1500})
         shots.take(report, "report-3-participants")
@@ -329,7 +333,8 @@ def test_the_monitor_pays_bonuses_imports_statuses_tops_up_and_tests(page: Page,
         seed_finished_participants(f"sqlite:///{s.db}", s.study, 2, seed=3)
         sim = Simulation(s.base, s.study, 1, policy_named("non_te_one"), time_scale=0.0,
                          simulated=False)  # fmt: skip
-        records, _ = simulate(sim)  # the third finisher: the study closes at its target
+        with ThreadPoolExecutor(1) as pool:  # Playwright's loop runs in this thread
+            records, _ = pool.submit(simulate, sim).result()  # the third finisher: closes it
         assert records[0].errors == []
         page.set_viewport_size({"width": 1200, "height": 1400})
         page.goto(f"{s.base}/admin.html#token={ADMIN_TOKEN}")
