@@ -30,10 +30,17 @@ $(DRL): $(STAMP)
 serve: install
 	$(VENV)/bin/corridor serve
 
-# Debian's Chromium drives the browser tests (Playwright cannot download its own here).
-browser:
+# Debian's Chromium drives the browser tests (Playwright cannot download its own here), and
+# axe-core (npm, package-lock.json) checks their pages for WCAG 2.1 AA.
+AXE := node_modules/axe-core/axe.min.js
+
+browser: $(AXE)
 	@command -v chromium >/dev/null 2>&1 || \
 		{ apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; }
+
+$(AXE): package.json package-lock.json
+	npm ci --no-audit --no-fund --loglevel=error
+	touch $(AXE)
 
 # Debian's PostgreSQL: the tests start a throwaway server of it (tests/postgres.py).
 postgres:
@@ -54,4 +61,4 @@ bench: install
 	$(PY) benchmarks/run_all.py
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache
+	rm -rf $(VENV) build *.egg-info .pytest_cache node_modules
