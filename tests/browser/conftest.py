@@ -209,3 +209,30 @@ class Shots:
 @pytest.fixture
 def shots(tmp_path, request):
     return Shots(tmp_path, request.config.getoption("--screenshots"))
+
+
+#: axe-core from npm (package.json at the repo root; `make browser` runs `npm ci`).
+AXE = Path(__file__).resolve().parents[2] / "node_modules" / "axe-core" / "axe.min.js"
+#: The rules of WCAG 2.0 and 2.1, levels A and AA.
+WCAG_AA = ["wcag2a", "wcag2aa", "wcag21a", "wcag21aa"]
+
+
+def assert_accessible(page: Page, where: str) -> None:
+    """axe-core's WCAG 2.1 AA rules find nothing on the page as it is now (``where`` names it
+    in the failure). Fails, never skips, when axe-core is not installed."""
+    if not AXE.is_file():
+        pytest.fail(f"axe-core is missing ({AXE}): run `make browser` (npm ci) first")
+    if not page.evaluate("() => typeof window.axe === 'object'"):
+        # Through the debugging protocol, which the page's Content-Security-Policy (script-src
+        # 'self') does not govern; a <script> tag would be refused.
+        page.evaluate(AXE.read_text() + "\n;undefined")
+    result = page.evaluate(
+        "tags => axe.run(document, {runOnly: {type: 'tag', values: tags}, resultTypes: ['violations']})",
+        WCAG_AA,
+    )
+    problems = [
+        f"{v['id']} ({v['impact']}): {v['help']}\n"
+        + "\n".join(f"    {n['target']}: {n['failureSummary']}" for n in v["nodes"][:5])
+        for v in result["violations"]
+    ]
+    assert not problems, f"{where}: axe-core finds WCAG 2.1 AA violations:\n" + "\n".join(problems)
