@@ -44,6 +44,7 @@ class StudyPublic(BaseModel):
     code: str
     title: str
     consent: str
+    language: str = Field(description="the language of the page's own words (protocol)")
     preview: bool = Field(description="the experimenter's preview of a draft: nothing counts")
 
 

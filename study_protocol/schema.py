@@ -21,6 +21,9 @@ from pydantic import (
 )
 
 OpponentType = Literal["non_te", "pos_te", "neg_te"]
+#: The languages the participant's page has its own words in (static/js/i18n/<language>.js).
+LANGUAGES: tuple[str, ...] = ("en", "de")
+Language = Literal["en", "de"]
 OPPONENT_TYPES: tuple[str, ...] = ("non_te", "pos_te", "neg_te")
 #: The most rounds a block may have (practice has fewer); the server bounds round numbers by it.
 MAX_ROUNDS = 1000
@@ -245,6 +248,9 @@ class Protocol(_Strict):
     format: Literal[1] = 1
     #: Shown to the experimenter and stored as a column: one line, no control characters.
     name: Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[^\x00-\x1f]+$")]
+    #: The language of the page's own words (buttons, headings, the timer, what a screen reader
+    #: hears) and of <html lang>; the texts below are written in it by the experimenter.
+    language: Language = "en"
     blocks: Blocks = Blocks()
     practice: Practice = Practice()
     timing: Timing = Timing()
@@ -254,6 +260,16 @@ class Protocol(_Strict):
     texts: Texts = Texts()
     completion: Completion = Completion()
     participation: Participation = Participation()
+
+    @field_validator("language", mode="before")
+    @classmethod
+    def _a_shipped_language(cls, value):
+        if value not in LANGUAGES:
+            raise ValueError(
+                f"language {value!r} is not shipped: the page has its words in"
+                f" {', '.join(repr(x) for x in LANGUAGES)}"
+            )
+        return value
 
     @model_validator(mode="after")
     def _every_block_has_an_opponent(self):

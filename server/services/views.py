@@ -172,5 +172,9 @@ def study_public(study) -> schemas.StudyPublic:
     """What anybody with the link may read: the consent page, nothing of a later page."""
     p = protocol_of(study)
     return schemas.StudyPublic(
-        code=study.code, title=p.texts.title, consent=p.texts.consent, preview=study.preview
+        code=study.code,
+        title=p.texts.title,
+        consent=p.texts.consent,
+        language=p.language,
+        preview=study.preview,
     )

@@ -12,6 +12,7 @@
 
 import { Api, ApiError, newRequestId } from "./api.js";
 import { Game } from "./game.js";
+import { setLanguage, t } from "./i18n.js";
 import { bindInput } from "./input.js";
 import * as pages from "./pages.js";
 import { GameRenderer } from "./renderer.js";
@@ -27,9 +28,8 @@ const api = new Api({
   onWaiting: (status) => {
     connection.hidden = status === null;
     if (status === null) return;
-    connection.textContent = status === 429 || status === 500
-      ? "The server is busy. Trying again… What you did so far is saved."
-      : "Connection lost. Reconnecting… What you did so far is saved.";
+    connection.textContent = status === 429 || status === 500 ? t("connection.busy")
+      : t("connection.lost");
   },
 });
 const tokens = new TokenStore(window.localStorage, code);
@@ -45,9 +45,9 @@ function urlParams() {
 
 // A failed request in plain words, for the participant.
 function explain(error) {
-  if (error.status === 0) return "The connection to the server was lost.";
-  if (error.transient) return "The server is busy or has a problem.";
-  return `The server did not accept this: ${pages.sentence(error.message)}`;
+  if (error.status === 0) return t("problem.lost");
+  if (error.transient) return t("problem.busy");
+  return t("problem.refused", { detail: pages.sentence(error.message) });
 }
 
 // Sends a request until it is answered: when api.js's retries end without an answer, a page
@@ -64,14 +64,15 @@ async function persist(request) {
 }
 
 async function main() {
-  if (!code) return pages.message(page, "No study", "This link does not name a study.");
+  if (!code) return pages.message(page, t("error.no_study"), t("error.no_study_text"));
   let study;
   try {
     study = await persist(() => api.study(code));
   } catch (error) {
     if (error.status !== 404) throw error;
-    return pages.message(page, "No such study", pages.sentence(error.message));
+    return pages.message(page, t("error.unknown_study"), pages.sentence(error.message));
   }
+  setLanguage(study.language);
   document.title = study.title;
   document.querySelector("[data-preview]").hidden = !study.preview;
   api.token = tokens.get();
@@ -115,8 +116,8 @@ async function enrol(study) {
     return enrolled.state;
   } catch (error) {
     if (!(error instanceof ApiError)) throw error;
-    const title = error.status === 429 ? "Please try again later"
-      : error.status === 409 ? "You cannot take part" : "This study link does not work";
+    const title = error.status === 429 ? t("refused.later")
+      : error.status === 409 ? t("refused.cannot") : t("refused.link");
     pages.refused(page, title, error.message);
     return null;
   }
@@ -144,11 +145,13 @@ async function stage(state, note) {
   return persist(() => api.debrief());
 }
 
-function showOverlay(html, buttonLabel, note) {
+// The prompt is the button's description: a screen reader says it with the focused button.
+function showOverlay(text, buttonLabel, note) {
   overlay.hidden = false;
-  overlay.innerHTML = `<div class="card">${html}
+  overlay.innerHTML = `<div class="card"><p id="overlay-prompt">${pages.escape(text)}</p>
     ${note ? `<p class="note" role="alert">${pages.escape(note)}</p>` : ""}
-    <button type="button" data-test="overlay-button">${buttonLabel}</button></div>`;
+    <button type="button" data-test="overlay-button"
+      aria-describedby="overlay-prompt">${buttonLabel}</button></div>`;
   const button = overlay.querySelector("button");
   button.focus();
   return new Promise((resolve) => {
@@ -203,17 +206,17 @@ async function play(state, note) {
     if (next.stage !== "play" || next.block !== block) return finish(next);
     game.load(next.game, now(), problem);
     if (next.game.status === "ready") {
-      const label = block === 0 ? "Start practice" : "Start";
+      const label = block === 0 ? t("game.start_practice") : t("game.start");
       return ask(next.game.prompt, label, problem, () => api.start());
     }
     if (next.game.status === "paused") {
-      return ask(next.game.prompt, "I am still here", problem, () => api.resume());
+      return ask(next.game.prompt, t("game.still_here"), problem, () => api.resume());
     }
     overlay.hidden = true;
     return schedule();
   };
   const ask = async (text, label, problem, request) => {
-    await showOverlay(`<p>${pages.escape(text)}</p>`, label, problem);
+    await showOverlay(text, label, problem);
     overlay.hidden = true;
     return over ? undefined : accept(await request());
   };
@@ -232,7 +235,7 @@ async function play(state, note) {
       next = await api.state();
     } catch (error) {
       if (!(error instanceof ApiError) || error.status === 401) return fail(error);
-      game.problem = `${explain(error)} Trying again…`; // the server's clock runs on meanwhile
+      game.problem = t("problem.retrying", { problem: explain(error) }); // the server's clock runs on
       timer = setTimeout(() => refresh(problem), 2000);
       return undefined;
     }
@@ -267,5 +270,5 @@ async function play(state, note) {
 
 main().catch((error) => {
   screen.hidden = true;
-  pages.message(page, "Something went wrong", error.message ?? String(error));
+  pages.message(page, t("error.crash"), error.message ?? String(error));
 });

@@ -3,14 +3,13 @@
 // only keeps the countdown display, refuses a second move for the same turn, and says when to
 // ask the server again (a turn's deadline or the next round's opening).
 
+import { t, tn } from "./i18n.js";
+
 export const ROWS = 11;
 export const COLUMNS = 5;
 export const MIDDLE_ROW = 5;
 export const ACTIONS = ["left", "straight", "right"];
 export const KEY_ACTIONS = { ArrowLeft: "left", ArrowUp: "straight", ArrowRight: "right" };
-
-/** "1 round", "2 rounds". */
-export const plural = (n, word) => `${n} ${word}${n === 1 ? "" : "s"}`;
 
 export class Game {
   constructor({ graceSeconds = 0.35 } = {}) {
@@ -100,7 +99,9 @@ export class Game {
       practice: v.practice,
       block: v.block,
       roundIndex: round ? round.index : null,
-      roundLabel: round ? `Round ${round.index} of ${v.rounds}` : plural(v.rounds, "round"),
+      rounds: v.rounds,
+      roundLabel: round ? t("game.round", { round: round.index, rounds: v.rounds })
+        : tn("game.rounds", v.rounds),
       objective: round ? round.objective : null,
       participant: mine.at(-1) ?? null,
       opponent: theirs.at(-1) ?? null,
@@ -112,6 +113,13 @@ export class Game {
       turn: v.turn,
       waiting: this.pending !== null,
       timedOut: Boolean(v.last_turn?.timed_out),
+      // The last resolved turn of the round shown: both moves, for the live region.
+      lastTurn: v.last_turn && round ? {
+        key: `${v.block}/${round.index}/${v.last_turn.index}`,
+        you: v.last_turn.participant_action,
+        opponent: v.last_turn.opponent_action,
+        timedOut: v.last_turn.timed_out,
+      } : null,
       problem: this.problem,
       result,
       reaction: v.last_round ? v.last_round.opponent_reaction : null,

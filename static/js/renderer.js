@@ -1,11 +1,8 @@
 // Draws the game screen from the plain view object that game.js gives. Nothing else here.
 
+import { Announcer, positions } from "./announcer.js";
 import { COLUMNS, MIDDLE_ROW, ROWS } from "./game.js";
-
-const OBJECTIVE_TEXT = {
-  meet: "MEET — end in the same column as your opponent",
-  pass: "PASS — end in a different column from your opponent",
-};
+import { t } from "./i18n.js";
 
 export class GameRenderer {
   constructor(root) {
@@ -23,6 +20,9 @@ export class GameRenderer {
       }
     }
     this.field = (name) => root.querySelector(`[data-field="${name}"]`);
+    this.live = root.querySelector("[data-live]");
+    this.announcer = new Announcer();
+    this.board = null;
   }
 
   cell(p) {
@@ -46,14 +46,19 @@ export class GameRenderer {
       c.classList.add("both");
       c.innerHTML = '<span class="tile you">▲</span><span class="tile opponent">▼</span>';
     } else {
-      if (view.participant) this.tile(view.participant, "you", "▲", "You");
-      if (view.opponent) this.tile(view.opponent, "opponent", "▼", "Them");
+      if (view.participant) this.tile(view.participant, "you", "▲", t("game.you"));
+      if (view.opponent) this.tile(view.opponent, "opponent", "▼", t("game.them"));
     }
+    // The board as words: the picture's description holds both positions.
+    const board = t("game.board", { rows: ROWS, columns: COLUMNS, positions: positions(view) }).trim();
+    if (board !== this.board) this.corridor.setAttribute("aria-label", (this.board = board));
+    const said = this.announcer.next(view);
+    if (said && this.live) this.live.textContent = said;
 
-    this.field("block").textContent = view.practice ? "Practice" : `Opponent ${view.block}`;
+    this.field("block").textContent = view.practice ? t("game.practice") : t("game.block", { block: view.block });
     this.field("round").textContent = view.roundLabel;
     const objective = this.field("objective");
-    objective.textContent = view.objective ? OBJECTIVE_TEXT[view.objective] : "—";
+    objective.textContent = view.objective ? t(`objective.${view.objective}`) : "—";
     objective.dataset.objective = view.objective ?? "";
     this.field("score-you").textContent = view.scores.participant;
     this.field("score-opponent").textContent = view.scores.opponent;
@@ -61,10 +66,10 @@ export class GameRenderer {
     const countdown = this.field("countdown");
     const bar = this.field("countdown-bar");
     if (view.secondsLeft === null) {
-      countdown.textContent = view.status === "outcome" ? "next round…" : "";
+      countdown.textContent = view.status === "outcome" ? t("game.next_round") : "";
       bar.style.width = "0%";
     } else {
-      countdown.textContent = view.waiting ? "…" : `${Math.ceil(view.secondsLeft)} s`;
+      countdown.textContent = view.waiting ? "…" : t("game.seconds", { n: Math.ceil(view.secondsLeft) });
       bar.style.width = `${Math.round(100 * view.fractionLeft)}%`;
       bar.classList.toggle("low", view.secondsLeft <= 2);
     }
@@ -72,21 +77,19 @@ export class GameRenderer {
     const note = this.field("note");
     note.textContent = view.problem
       ? view.problem
-      : view.timedOut ? "Time was up: you moved straight." : "";
+      : view.timedOut ? t("game.timed_out") : "";
 
     const outcome = this.field("outcome");
     if (view.result) {
       outcome.hidden = false;
       outcome.dataset.success = view.result.success ? "yes" : "no";
-      outcome.textContent = view.result.success
-        ? `✔ Success — you wanted to ${view.result.objective} and you did.`
-        : `✘ Failed — you wanted to ${view.result.objective}, but you did not.`;
+      outcome.textContent = t(`outcome.${view.result.success ? "success" : "failure"}.${view.result.objective}`);
     } else {
       outcome.hidden = true;
     }
     this.field("reaction").textContent = view.reaction
-      ? `Round ${view.reactionRound}: “${view.reaction}”`
-      : "The opponent's reaction appears here after each round.";
+      ? t("game.reaction", { round: view.reactionRound, text: view.reaction })
+      : t("game.reaction_empty");
 
     for (const button of this.root.querySelectorAll("[data-action]")) {
       button.disabled = view.status !== "turn" || view.waiting;
