@@ -381,10 +381,18 @@ async function start() {
   try {
     $("#login").hidden = true;
     await showStudies();
+    $("[data-token-error]").textContent = "";
+    $("[data-login]").token.removeAttribute("aria-invalid");
   } catch (e) {
     sessionStorage.removeItem("corridor:admin");
     $("#login").hidden = false;
     $("#studies").hidden = true;
+    const field = $("[data-login]").token;
+    if (field.value) { // a token typed here and refused: said at the field
+      $("[data-token-error]").textContent = `That token was not accepted: ${e.message}`;
+      field.setAttribute("aria-invalid", "true");
+      field.focus();
+    }
   }
 }
 

@@ -12,8 +12,11 @@ import {
 const FIELDS = new Map(GROUPS.flatMap((g) => g.fields).map((f) => [f.path, f]));
 const percent = (x) => `${Math.round(100 * x)} %`;
 
+// A field's problem slot; its id ties it to the field (aria-describedby, see showProblems).
+const slotId = (place) => `problem-${place.replace(/[^\w-]/g, "_")}`;
+
 function problemSlot(place) {
-  return `<span class="problem" data-problem="${escape(place)}" role="alert"></span>`;
+  return `<span class="problem" id="${slotId(place)}" data-problem="${escape(place)}" role="alert"></span>`;
 }
 
 function fieldMarkup(field, draft) {
@@ -157,7 +160,19 @@ export class ProtocolForm {
     for (const [place, slot] of slots) {
       const messages = byPlace.get(place) ?? [];
       slot.textContent = messages.join(" ");
-      slot.closest("[data-place]")?.classList.toggle("invalid", messages.length > 0);
+      const box = slot.closest("[data-place]");
+      box?.classList.toggle("invalid", messages.length > 0);
+      // The field's own inputs (not a nested place's) are marked and described by the slot.
+      for (const input of box?.querySelectorAll("input, textarea, select") ?? []) {
+        if (input.closest("[data-place]") !== box) continue;
+        if (messages.length) {
+          input.setAttribute("aria-invalid", "true");
+          input.setAttribute("aria-describedby", slot.id);
+        } else {
+          input.removeAttribute("aria-invalid");
+          input.removeAttribute("aria-describedby");
+        }
+      }
     }
   }
 }
