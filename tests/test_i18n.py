@@ -77,6 +77,8 @@ def test_every_key_the_page_uses_exists_and_every_key_is_used():
 
 
 def test_a_language_not_shipped_is_a_schema_error_naming_the_shipped_ones():
-    assert Protocol(name="x").language == "en" and Protocol(name="x", language="de").language == "de"
+    assert (
+        Protocol(name="x").language == "en" and Protocol(name="x", language="de").language == "de"
+    )
     with pytest.raises(ValueError, match=r"language 'fr' is not shipped.*'en', 'de'"):
         Protocol(name="x", language="fr")

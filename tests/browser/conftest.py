@@ -227,7 +227,8 @@ def assert_accessible(page: Page, where: str) -> None:
         # 'self') does not govern; a <script> tag would be refused.
         page.evaluate(AXE.read_text() + "\n;undefined")
     result = page.evaluate(
-        "tags => axe.run(document, {runOnly: {type: 'tag', values: tags}, resultTypes: ['violations']})",
+        "tags => axe.run(document, {runOnly: {type: 'tag', values: tags},"
+        " resultTypes: ['violations']})",
         WCAG_AA,
     )
     problems = [

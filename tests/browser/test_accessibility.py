@@ -11,7 +11,6 @@ from playwright.sync_api import Page, expect
 
 from tests.browser.conftest import (
     assert_accessible,
-    enter_study,
     person_query,
     play_block,
     start_server,
@@ -72,9 +71,7 @@ def test_axe_fails_a_page_with_a_violation(page: Page, server):
         assert_accessible(page, "consent with a nameless button")
 
 
-def test_the_participants_pages_pass_axe_and_the_game_is_told_as_text(
-    page: Page, server, shots
-):
+def test_the_participants_pages_pass_axe_and_the_game_is_told_as_text(page: Page, server, shots):
     s = server
     page.set_viewport_size({"width": 1100, "height": 900})
     page.goto(f"{s.base}/?study={s.study}{person_query()}")
@@ -133,7 +130,9 @@ def test_the_participants_pages_pass_axe_and_the_game_is_told_as_text(
         r"Opponent: column [1-5], 5 rows from the finish line\. [45] seconds left\.",
         said,
     ), said
-    assert re.search(r"You: column [1-5]", page.locator("[data-corridor]").get_attribute("aria-label"))
+    assert re.search(
+        r"You: column [1-5]", page.locator("[data-corridor]").get_attribute("aria-label")
+    )
     # The tiles carry a shape and a label, not colour alone.
     expect(page.locator(".cell .tile.you small")).to_have_text("You")
     expect(page.locator(".cell .tile.opponent small")).to_have_text("Them")
@@ -143,9 +142,9 @@ def test_the_participants_pages_pass_axe_and_the_game_is_told_as_text(
     # The seconds at a fixed point (2 s left), not every tick.
     texts = []
     page.expose_function("heard", texts.append)
-    page.evaluate("""() => new MutationObserver(() => window.heard(
-        document.querySelector('[data-live]').textContent)).observe(
-        document.querySelector('[data-live]'), {childList: true, characterData: true, subtree: true})""")
+    page.evaluate("""() => { const region = document.querySelector('[data-live]');
+        new MutationObserver(() => window.heard(region.textContent)).observe(
+            region, {childList: true, characterData: true, subtree: true}); }""")
     expect(live(page)).to_have_text("2 seconds left.", timeout=6000)
     assert texts == ["2 seconds left."], texts  # nothing between the turn's start and 2 s
 
@@ -153,7 +152,9 @@ def test_the_participants_pages_pass_axe_and_the_game_is_told_as_text(
     page.keyboard.press("ArrowLeft")
     wait_turn(page, "0/1/2")
     expect(live(page)).to_contain_text(
-        re.compile(r"^You moved left; the opponent moved (left|straight|right)\. Your move, step 2\.")
+        re.compile(
+            r"^You moved left; the opponent moved (left|straight|right)\. Your move, step 2\."
+        )
     )
     # A turn left to time out says so.
     expect(live(page)).to_contain_text(
@@ -164,7 +165,9 @@ def test_the_participants_pages_pass_axe_and_the_game_is_told_as_text(
         page.keyboard.press("ArrowUp")
     # The round's outcome and the score.
     expect(live(page)).to_contain_text(
-        re.compile(r"(✔ Success|✘ Failed) — you wanted to (meet|pass).*Score: you \d+, opponent \d+\.")
+        re.compile(
+            r"(✔ Success|✘ Failed) — you wanted to (meet|pass).*Score: you \d+, opponent \d+\."
+        )
     )
     shots.take(page, "a11y-game-outcome")
 
@@ -247,3 +250,115 @@ def test_the_refusal_and_ending_pages_pass_axe(page: Page, server):
     other.clock.fast_forward("02:05")
     expect(other.locator("[data-test=unanswered]")).to_be_visible()
     assert_accessible(other, "unanswered")
+
+
+def test_a_german_study_plays_through_in_german(page: Page, tmp_path, shots):
+    s = tiny(tmp_path, "de", language="de", texts={"title": "Korridor-Studie"})
+    try:
+        assert s.admin.get(f"/api/studies/{s.study}").json()["language"] == "de"
+        page.set_viewport_size({"width": 1100, "height": 900})
+        page.goto(f"{s.base}/?study={s.study}{person_query()}")
+        expect(page.locator("[data-test=agree]")).to_have_text("Ich stimme zu")
+        assert page.evaluate("document.documentElement.lang") == "de"
+        expect(page.locator("h2")).to_have_text("Information und Einwilligung")
+        assert_accessible(page, "German consent")
+        page.click("[data-test=agree]")
+        expect(page.locator("h2")).to_have_text("Angaben zu Ihrer Person")
+        page.keyboard.press("Enter")
+        expect(page.locator("#age-error")).to_have_text(
+            "Bitte geben Sie Ihr Alter in ganzen Jahren an, von 18 bis 99."
+        )
+        page.fill("input[name=age]", "33")
+        page.select_option("select[name=gender]", "Female")
+        page.click("button[type=submit]")
+        expect(page.locator("h2")).to_have_text("So wird gespielt")
+        expect(page.locator("button[type=submit]")).to_have_text("Übung beginnen")
+        page.keyboard.press("Enter")
+        expect(page.locator("[data-test=overlay-button]")).to_have_text("Übung beginnen")
+        page.keyboard.press("Enter")
+        wait_turn(page, "0/1/1")
+        expect(page.locator("[data-field=block]")).to_have_text("Übung")
+        expect(page.locator("[data-field=round]")).to_have_text("Runde 1 von 2")
+        expect(page.locator("[data-test=objective]")).to_have_text(
+            re.compile("^(TREFFEN|AUSWEICHEN) — ")
+        )
+        expect(page.locator("[data-action=left]")).to_have_text("← Links")
+        expect(live(page)).to_contain_text(
+            re.compile(r"Ihr Zug, Schritt 1\. Sie: Spalte [1-5], 5 Reihen vor der Ziellinie")
+        )
+        assert_accessible(page, "German game")
+        shots.take(page, "a11y-german-game")
+        page.keyboard.press("ArrowLeft")
+        expect(live(page)).to_contain_text(re.compile(r"^Sie sind nach links gegangen, der Gegner"))
+        for turn in range(2, 6):
+            wait_turn(page, f"0/1/{turn}")
+            page.keyboard.press("ArrowUp")
+        expect(page.locator("[data-test=outcome]")).to_contain_text(
+            re.compile("Erfolg|Nicht geschafft")
+        )
+        for turn in range(1, 6):
+            wait_turn(page, f"0/2/{turn}")
+            page.keyboard.press("ArrowUp")
+        for block in (1, 2, 3):
+            play_block(page)
+            expect(page.locator("h2")).to_have_text(f"Zu Gegner {block} von 3")
+            for item in page.locator("fieldset.likert").all():
+                item.locator("label").nth(1).click()
+            page.keyboard.press("Enter")
+        expect(page.locator("h2")).to_have_text("Aufklärung")
+        expect(page.locator("#page")).to_contain_text("Ihr Teilnahmecode lautet")
+        page.keyboard.press("Enter")
+        expect(page.locator("h2")).to_have_text("Geschafft — vielen Dank!")
+        expect(page.locator("#page")).to_contain_text("Ihr Abschlusscode: CORRIDOR-A11Y")
+        assert_accessible(page, "German done")
+        shots.take(page, "a11y-german-done")
+    finally:
+        s.stop()
+
+
+def test_the_console_passes_axe_and_ties_problems_to_fields(page: Page, server, shots):
+    s = server
+    page.set_viewport_size({"width": 1200, "height": 900})
+    page.goto(f"{s.base}/admin.html")
+    expect(page.locator("#login")).to_be_visible()
+    assert_accessible(page, "console login")
+    token = page.locator("input[name=token]")
+    token.fill("not-the-token-at-all")
+    page.keyboard.press("Enter")
+    expect(token).to_have_attribute("aria-invalid", "true")
+    expect(page.locator("#token-error")).to_contain_text("That token was not accepted")
+    assert token.get_attribute("aria-describedby") == "token-error"
+    assert_accessible(page, "console login refused")
+
+    enrolled = page.request.post(
+        f"{s.base}/api/studies/{s.study}/participants",
+        data={"consent": True, "url_params": {"PROLIFIC_PID": "a11y-1", "SESSION_ID": "se-1"}},
+    )
+    assert enrolled.ok, enrolled.text()
+    page.goto(f"{s.base}/admin.html#token={ADMIN_TOKEN}")
+    page.reload()
+    expect(page.locator("[data-monitor] tbody tr")).to_have_count(1)
+    assert_accessible(page, "console studies and monitor")
+    # The chart's opponents differ by their dashes, not colour alone.
+    dashes = page.evaluate("""() => ['non_te', 'pos_te', 'neg_te'].map(o => {
+        const line = document.querySelector(`.chart-legend line.series-${o}`);
+        return line ? getComputedStyle(line).strokeDasharray : null; })""")
+    assert None not in dashes and len(set(dashes)) == 3, dashes
+    # The upload button is reached by the keyboard (the file input is not display: none).
+    page.click("[data-new-study]")
+    rounds = page.locator("[data-path='blocks.rounds']")
+    expect(rounds).to_be_visible()
+    assert (
+        page.locator("[data-upload]").is_visible()
+        or page.evaluate("getComputedStyle(document.querySelector('[data-upload]')).display")
+        != "none"
+    )
+    rounds.fill("0")
+    slot = page.locator("[data-problem='blocks.rounds']")
+    expect(slot).not_to_be_empty()
+    expect(rounds).to_have_attribute("aria-invalid", "true")
+    assert rounds.get_attribute("aria-describedby") == slot.get_attribute("id")
+    assert_accessible(page, "console study form with a problem")
+    shots.take(page, "a11y-console-form-problem")
+    rounds.fill("20")
+    expect(rounds).not_to_have_attribute("aria-invalid", "true")
