@@ -98,6 +98,7 @@ export class GameRenderer {
 
   tile(p, who, symbol, label) {
     const c = this.cell(p);
-    c.innerHTML = `<span class="tile ${who}" title="${label}">${symbol}<small>${label}</small></span>`;
+    const long = label.length > 4 ? ' class="long"' : ""; // "Gegner": smaller, to fit the circle
+    c.innerHTML = `<span class="tile ${who}" title="${label}">${symbol}<small${long}>${label}</small></span>`;
   }
 }

@@ -17,7 +17,7 @@ from tests.browser.conftest import (
 )
 from tests.conftest import ADMIN_TOKEN
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
 def tiny(tmp_path, name, **sections):
