@@ -175,5 +175,6 @@ def study_public(study) -> schemas.StudyPublic:
         code=study.code,
         title=p.shown_texts.title,
         consent=p.shown_texts.consent,
+        language=p.language,
         preview=study.preview,
     )
