@@ -266,3 +266,25 @@ def test_simulated_participants_are_balanced_among_themselves(client, clock, stu
     orders = {p["participant_id"]: tuple(p["block_order"]) for p in rows}
     assert len({orders[b] for b in bots}) == 6  # every order once among the bots ...
     assert len({orders[p] for p in people}) == 6  # ... and among the people, as if alone
+
+
+def test_the_archive_readme_says_how_to_install_the_version_that_made_it(client, clock, study):
+    import io
+    import subprocess
+    import zipfile
+
+    from server.version import ROOT
+
+    for _ in range(2):
+        Player(client, study).finish(clock)
+    r = client.get(f"/api/admin/studies/{study}/archive.zip", headers=ADMIN)
+    assert r.status_code == 200, r.text
+    with zipfile.ZipFile(io.BytesIO(r.content)) as archive:
+        [name] = [n for n in archive.namelist() if n.endswith("README.md")]
+        readme = archive.read(name).decode()
+    head = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+    ).stdout.strip()
+    assert f"commit `{head}`" in readme
+    assert f'pip install "corridor @ git+<the Corridor repository\'s URL>@{head}"' in readme
+    assert f"git checkout {head} && pip install ." in readme
