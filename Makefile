@@ -3,17 +3,20 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 DRL    := $(VENV)/.installed-drl
+# The versions the suite passed with (tools/lock.py); `make lock` rewrites it from .venv.
+LOCK   := requirements.lock
 PYTHON ?= python3
 
-.PHONY: install drl serve test bench lint browser postgres clean
+.PHONY: install drl lock serve test bench lint browser postgres clean
 
 install: $(STAMP)
 
-# Re-install when the project file changes or a package appears (editable installs map packages).
-$(STAMP): pyproject.toml $(wildcard */__init__.py)
+# Re-install when the project file or the lock changes or a package appears (editable installs
+# map packages). The lock is a constraints file: every package at the version the suite passed with.
+$(STAMP): pyproject.toml $(LOCK) $(wildcard */__init__.py)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -c $(LOCK) -e '.[test]'
 	$(PY) -m agents.kernel  # compile the training kernel once, into numba's cache
 	touch $(STAMP)
 
@@ -22,8 +25,13 @@ $(STAMP): pyproject.toml $(wildcard */__init__.py)
 drl: $(DRL)
 
 $(DRL): $(STAMP)
-	$(PY) -m pip install --quiet -e '.[test,drl]'
+	$(PY) -m pip install --quiet -c $(LOCK) -e '.[test,drl]'
 	touch $(DRL)
+
+# After an upgrade (docs/deployment.md, "Upgrading the dependencies") and a green `make test`:
+# write the versions now in .venv to the lock.
+lock:
+	$(PY) tools/lock.py --out $(LOCK)
 
 # Migrates ./corridor.sqlite, makes a study of the default protocol (shipped opponents) if there
 # is none, prints the experimenter and participant links, and serves on HOST:PORT
