@@ -5,8 +5,10 @@ playing it for hours.
 The rows follow the rules (positions, outcomes and scores come from ``agents.rules``) with
 random moves on both sides, objectives balanced in groups of 4 and balanced block orders; they
 are added in bulk as finished participants (with their surveys) of an existing study, through
-the database driver (an ORM insert would take minutes for 450,000 turns). SQLite only: the
-benchmarks that need it run on SQLite.
+the database driver (an ORM insert would take minutes for 450,000 turns). The columns are the
+models' (``server.models``; a row that no longer fits its model is refused) and each value is
+encoded by its column's type, as the server would write it. SQLite only: the benchmarks that
+need it run on SQLite.
 """
 
 from __future__ import annotations
@@ -15,47 +17,62 @@ import itertools
 import json
 import secrets
 import sqlite3
+from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta
+from operator import itemgetter
 
 import numpy as np
+from sqlalchemy.dialects import sqlite
 
 from agents import rules
+from server.models import Base
 from server.services.assignment import OBJECTIVE_PAIRS
 from server.services.backup import sqlite_path
 from server.services.participants import token_hash
 
 TURN_SECONDS = 0.8  # how long a seeded turn took
 BATCH = 50_000  # turns per insert
-
-COLUMNS = {
-    "participants": (
-        "id public_id study_id token_sha256 arrival_index seed stage current_block block_order "
-        "url_params recruitment_id last_seen_at paused idle_rounds consent_at age gender "
-        "user_agent completed_at protocol_sha256 move_count"
-    ),
-    "blocks": (
-        "id participant_id position opponent artefact_sha256 rounds started_at finished_at "
-        "participant_score opponent_score rounds_played timed_out_turns inactive_rounds"
-    ),
-    "rounds": (
-        'id block_id "index" participant_objective opponent_objective condition '
-        "participant_start opponent_start started_at ended_at outcome participant_success "
-        "opponent_success participant_score opponent_score timed_out_turns inactive"
-    ),
-    "turns": (
-        'id round_id "index" opened_at deadline participant_x_before participant_y_before '
-        "opponent_x_before opponent_y_before resolved_at participant_action opponent_action "
-        "participant_x_after participant_y_after opponent_x_after opponent_y_after timed_out "
-        "action_received_at client_reaction_ms opponent_p_left opponent_p_straight "
-        "opponent_p_right opponent_te reopened_after_restart"
-    ),
-    "survey_responses": "id participant_id block_id item response submitted_at",
-}
+TABLES = ("participants", "blocks", "rounds", "turns", "survey_responses")  # in insert order
+_SQLITE = sqlite.dialect()
 
 
-def _when(moment: datetime) -> str:
-    """As SQLAlchemy stores a UTC datetime in SQLite."""
-    return moment.astimezone(UTC).strftime("%Y-%m-%d %H:%M:%S.%f")
+class _Table:
+    """A model's table as the seeder writes it: the columns its rows give, each checked against
+    the model, each value encoded as the model's column type encodes it for SQLite (a datetime as
+    SQLAlchemy's text, a dict or list as JSON, a bool as 0/1)."""
+
+    def __init__(self, name: str, given: list[str]):
+        table = Base.metadata.tables[name]
+        unknown = [column for column in given if column not in table.c]
+        needed = [
+            column.name
+            for column in table.c
+            if not (column.nullable or column.primary_key or column.name in given)
+            and column.default is None
+            and column.server_default is None
+        ]
+        if unknown or needed:
+            raise ValueError(
+                f"the seeder's {name} rows do not match the model: "
+                f"unknown columns {unknown}, missing columns {needed}"
+            )
+        self.columns = given
+        self.encoders = [
+            (k, encode)
+            for k, column in enumerate(given)
+            if (encode := table.c[column].type.dialect_impl(_SQLITE).bind_processor(_SQLITE))
+        ]
+        quote = _SQLITE.identifier_preparer.quote
+        self.sql = (
+            f"INSERT INTO {quote(name)} ({', '.join(quote(c) for c in given)}) "
+            f"VALUES ({', '.join('?' * len(given))})"
+        )
+
+    def encode(self, rows: list[dict]) -> Iterator[tuple]:
+        columns = list(zip(*map(itemgetter(*self.columns), rows), strict=True))
+        for k, encode in self.encoders:
+            columns[k] = map(encode, columns[k])
+        return zip(*columns, strict=True)
 
 
 def seed_finished_participants(
@@ -94,13 +111,14 @@ class _Seeder:
         self.rng = np.random.default_rng(seed)
         self.ids = {
             table: connection.execute(f"SELECT COALESCE(MAX(id), 0) + 1 FROM {table}").fetchone()[0]
-            for table in COLUMNS
+            for table in TABLES
         }
         self.arrival = connection.execute(
             "SELECT COALESCE(MAX(arrival_index), 0) FROM participants WHERE study_id = ?",
             (study_id,),
         ).fetchone()[0]
-        self.rows = {table: [] for table in COLUMNS}
+        self.rows: dict[str, list[dict]] = {table: [] for table in TABLES}
+        self.tables: dict[str, _Table] = {}
         self.turns_written = 0
         self.clock = datetime(2026, 1, 5, 9, 0, tzinfo=UTC)
 
@@ -122,11 +140,13 @@ class _Seeder:
             self.block(participant_id, position, opponent, sha256, rounds)
         public_id = "p" + secrets.token_hex(4)
         self.rows["participants"].append(
-            (participant_id, public_id, self.study_id, token_hash(secrets.token_urlsafe(24)),
-             self.arrival, int(self.rng.integers(2**31)), "complete", len(order),
-             json.dumps(order), json.dumps({"PROLIFIC_PID": f"seeded-{public_id}"}),
-             f"seeded-{public_id}", _when(self.clock), 0, 0, _when(started), 30, "Female",
-             "seeded", _when(self.clock), self.protocol_sha256, 0)
+            dict(id=participant_id, public_id=public_id, study_id=self.study_id,
+                 token_sha256=token_hash(secrets.token_urlsafe(24)), arrival_index=self.arrival,
+                 seed=int(self.rng.integers(2**31)), stage="complete", current_block=len(order),
+                 block_order=order, url_params={"PROLIFIC_PID": f"seeded-{public_id}"},
+                 recruitment_id=f"seeded-{public_id}", last_seen_at=self.clock, paused=False,
+                 idle_rounds=0, consent_at=started, age=30, gender="Female", user_agent="seeded",
+                 completed_at=self.clock, protocol_sha256=self.protocol_sha256, move_count=0)
         )  # fmt: skip
         self.clock += timedelta(minutes=1)
         if len(self.rows["turns"]) >= BATCH:
@@ -143,14 +163,18 @@ class _Seeder:
             mine, theirs = OBJECTIVE_PAIRS[pairs[index]]
             self.round(block_id, index + 1, mine, theirs, starts[index], actions[index], scores)
         self.rows["blocks"].append(
-            (block_id, participant_id, position, opponent, sha256, rounds, _when(started),
-             _when(self.clock), scores[0], scores[1], rounds, 0, 0)
+            dict(id=block_id, participant_id=participant_id, position=position,
+                 opponent=opponent, artefact_sha256=sha256, rounds=rounds, started_at=started,
+                 finished_at=self.clock, participant_score=scores[0],
+                 opponent_score=scores[1], rounds_played=rounds, timed_out_turns=0,
+                 inactive_rounds=0)
         )  # fmt: skip
         if position > 0:
             for item in self.items:
                 self.rows["survey_responses"].append(
-                    (self.next_id("survey_responses"), participant_id, block_id, item,
-                     int(self.rng.integers(1, 6)), _when(self.clock))
+                    dict(id=self.next_id("survey_responses"), participant_id=participant_id,
+                         block_id=block_id, item=item, response=int(self.rng.integers(1, 6)),
+                         submitted_at=self.clock)
                 )  # fmt: skip
 
     def round(self, block_id, index, mine, theirs, starts, actions, scores) -> None:
@@ -161,13 +185,17 @@ class _Seeder:
         for turn, (i1, i2) in enumerate(actions, start=1):
             a1, a2 = rules.ACTIONS[i1], rules.ACTIONS[i2]
             after1, after2 = rules.move("p1", p1, a1), rules.move("p2", p2, a2)
-            opened, deadline = _when(self.clock), _when(self.clock + timedelta(seconds=5))
+            opened, deadline = self.clock, self.clock + timedelta(seconds=5)
             self.clock += timedelta(seconds=TURN_SECONDS)
-            resolved = _when(self.clock)
             self.rows["turns"].append(
-                (self.next_id("turns"), round_id, turn, opened, deadline, p1.x, p1.y, p2.x, p2.y,
-                 resolved, a1, a2, after1.x, after1.y, after2.x, after2.y, 0, resolved, 700.0,
-                 1 / 3, 1 / 3, 1 / 3, 0.0, 0)
+                dict(id=self.next_id("turns"), round_id=round_id, index=turn, opened_at=opened,
+                     deadline=deadline, participant_x_before=p1.x, participant_y_before=p1.y,
+                     opponent_x_before=p2.x, opponent_y_before=p2.y, resolved_at=self.clock,
+                     participant_action=a1, opponent_action=a2, participant_x_after=after1.x,
+                     participant_y_after=after1.y, opponent_x_after=after2.x,
+                     opponent_y_after=after2.y, timed_out=False, action_received_at=self.clock,
+                     client_reaction_ms=700.0, opponent_p_left=1 / 3, opponent_p_straight=1 / 3,
+                     opponent_p_right=1 / 3, opponent_te=0.0, reopened_after_restart=False)
             )  # fmt: skip
             p1, p2 = after1, after2
         outcome = rules.outcome(p1, p2)
@@ -175,21 +203,23 @@ class _Seeder:
         scores[0] += success[0]
         scores[1] += success[1]
         self.rows["rounds"].append(
-            (round_id, block_id, index, mine, theirs, rules.condition(mine, theirs), x1, x2,
-             _when(started), _when(self.clock), outcome, int(success[0]), int(success[1]),
-             scores[0], scores[1], 0, 0)
+            dict(id=round_id, block_id=block_id, index=index, participant_objective=mine,
+                 opponent_objective=theirs, condition=rules.condition(mine, theirs),
+                 participant_start=x1, opponent_start=x2, started_at=started,
+                 ended_at=self.clock, outcome=outcome, participant_success=bool(success[0]),
+                 opponent_success=bool(success[1]), participant_score=scores[0],
+                 opponent_score=scores[1], timed_out_turns=0, inactive=False)
         )  # fmt: skip
         self.clock += timedelta(seconds=2)
 
     def flush(self) -> None:
         self.turns_written += len(self.rows["turns"])
-        for table in ("participants", "blocks", "rounds", "turns", "survey_responses"):
-            rows = self.rows[table]
+        for name in TABLES:
+            rows = self.rows[name]
             if rows:
-                columns = COLUMNS[table].split()
-                marks = ", ".join("?" * len(columns))
-                self.connection.executemany(
-                    f"INSERT INTO {table} ({', '.join(columns)}) VALUES ({marks})", rows
-                )
-            self.rows[table] = []
+                if name not in self.tables:
+                    self.tables[name] = _Table(name, list(rows[0]))
+                table = self.tables[name]
+                self.connection.executemany(table.sql, table.encode(rows))
+            self.rows[name] = []
         self.connection.commit()
