@@ -111,8 +111,11 @@ class Study(Base):
     created_at: Mapped[datetime]
     #: The study's salt: its key is derived from it and the server's secret, which is kept
     #: outside the database (``server.keys``), so that a copy of the database gives away no
-    #: token and no hashed address or recruitment id.
-    token_key: Mapped[str] = mapped_column(String(64))
+    #: token and no hashed address or recruitment id. Every study is made with one; the empty
+    #: default is migration 0004's filler for the studies before it (SQLite cannot drop a
+    #: column's default without copying the table past the views that read it); text("''")
+    #: rather than "" so that Alembic's comparison (tests/server/test_schema.py) sees it.
+    token_key: Mapped[str] = mapped_column(String(64), server_default=text("''"))
     #: A study made before the server had a secret: ``token_key`` is its key itself.
     key_in_database: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
     #: open: enrolling; paused: no new enrolments for now; closed: none any more (final). Those
