@@ -185,6 +185,10 @@ class GameView(BaseModel):
     participant_score: int
     opponent_score: int
     turn_seconds: float
+    grace_seconds: float = Field(
+        description="how long after `seconds_left` runs out a move is still accepted "
+        "(the protocol's timing.grace_seconds): the turn is decided then"
+    )
     round: RoundView | None
     turn: int | None
     seconds_left: float | None

@@ -102,6 +102,7 @@ def game_view(session: Session, participant: Row, now: datetime) -> schemas.Game
         participant_score=block.participant_score,
         opponent_score=block.opponent_score,
         turn_seconds=p.timing.turn_seconds,
+        grace_seconds=p.timing.grace_seconds,
         round=round_view(shown) if shown else None,
         turn=turn.index if status == "turn" else None,
         seconds_left=seconds_left,

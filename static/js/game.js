@@ -12,9 +12,12 @@ export const KEY_ACTIONS = { ArrowLeft: "left", ArrowUp: "straight", ArrowRight:
 /** "1 round", "2 rounds". */
 export const plural = (n, word) => `${n} ${word}${n === 1 ? "" : "s"}`;
 
+// How long after the server's grace for a late move (GameView.grace_seconds, the protocol's
+// timing.grace_seconds) the page asks for the decided turn: a margin for the network's jitter.
+export const REFRESH_MARGIN_SECONDS = 0.05;
+
 export class Game {
-  constructor({ graceSeconds = 0.35 } = {}) {
-    this.graceSeconds = graceSeconds;
+  constructor() {
     this.server = null; // the last GameView
     this.receivedAt = 0; // ms, local clock, when it arrived
     this.pending = null; // the move sent and not yet answered
@@ -79,7 +82,9 @@ export class Game {
   refreshIn(now) {
     const v = this.server;
     if (!v || this.pending) return null;
-    if (v.status === "turn") return (this.secondsLeft(now) + this.graceSeconds) * 1000;
+    if (v.status === "turn") {
+      return (this.secondsLeft(now) + v.grace_seconds + REFRESH_MARGIN_SECONDS) * 1000;
+    }
     if (v.status === "outcome") return Math.max(0, v.opens_in * 1000 - (now - this.receivedAt));
     return null;
   }

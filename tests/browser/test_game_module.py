@@ -15,6 +15,7 @@ VIEW = {
     "participant_score": 3,
     "opponent_score": 2,
     "turn_seconds": 5,
+    "grace_seconds": 0.3,
     "round": {
         "index": 7,
         "objective": "meet",
@@ -33,7 +34,7 @@ def run(page: Page, body: str, view=VIEW):
     return page.evaluate(
         f"""async (view) => {{
             const {{ Game }} = await import('/js/game.js');
-            const game = new Game({{ graceSeconds: 0.35 }});
+            const game = new Game();
             {body}
         }}""",
         view,
@@ -67,14 +68,28 @@ def test_a_move_names_the_open_turn_and_only_one_is_sent(page_on_server):
 
 
 def test_the_countdown_runs_from_the_time_the_server_gave(page_on_server):
-    left, refresh, expired, bad = run(
+    left, refresh, expired, bad, margin = run(
         page_on_server,
         """game.load(view, 1000);
+           const { REFRESH_MARGIN_SECONDS } = await import('/js/game.js');
            return [game.secondsLeft(2500), game.refreshIn(2500),
-                   game.beginMove('left', 5001), game.beginMove('up', 1200)];""",
+                   game.beginMove('left', 5001), game.beginMove('up', 1200),
+                   REFRESH_MARGIN_SECONDS];""",
     )
-    assert left == pytest.approx(2.5) and refresh == pytest.approx((2.5 + 0.35) * 1000)
+    # asked again once the server's grace is over, by a margin of at most a tenth of a second
+    assert left == pytest.approx(2.5) and 0 < margin <= 0.1
+    assert refresh == pytest.approx((2.5 + 0.3 + margin) * 1000)
     assert expired is None and bad is None
+
+
+def test_the_page_waits_out_the_grace_the_server_gives(page_on_server):
+    """The protocol's grace (up to 2 s) reaches the page in the game view."""
+    refresh = run(
+        page_on_server,
+        "game.load(view, 1000); return game.refreshIn(2500);",
+        {**VIEW, "grace_seconds": 2.0},
+    )
+    assert 2.5 + 2.0 < refresh / 1000 <= 2.5 + 2.0 + 0.1
 
 
 def test_the_view_holds_what_the_renderer_draws(page_on_server):

@@ -6,7 +6,7 @@ from sqlalchemy import select
 
 from agents import rules
 from server.models import Turn
-from tests.server.conftest import Player
+from tests.server.conftest import Player, create_study, protocol_content
 
 
 def test_a_move_is_committed_with_everything_spec_4_lists(client, study, clock, rows):
@@ -160,3 +160,18 @@ def test_three_idle_rounds_pause_the_game_and_are_flagged(client, tmp_path, cloc
     state = player.post("/api/game/resume")
     assert state["game"]["status"] == "turn" and state["game"]["round"]["index"] == 5
     assert state["game"]["seconds_left"] == 5.0
+
+
+def test_the_game_view_gives_the_protocols_grace(client, tmp_path, clock):
+    """The page asks for the decided turn once the grace is over (static/js/game.js)."""
+    code = create_study(
+        client,
+        protocol_content(tmp_path, timing={"turn_seconds": 5.0, "grace_seconds": 1.7}),
+    )
+    player = Player(client, code)
+    player.to_play()
+    assert player.start()["grace_seconds"] == 1.7
+    clock.advance(6.6)  # 1.6 s past the deadline: still within the grace
+    assert player.refresh()["game"]["turn"] == 1
+    player.move("left")  # accepted, and the answer's view gives the grace too
+    assert player.state["game"]["turn"] == 2 and player.state["game"]["grace_seconds"] == 1.7
