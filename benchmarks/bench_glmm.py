@@ -17,16 +17,19 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
+from harness import results_dir, sized, smoke  # benchmarks/, the script's folder
+
 from analysis.data import load_rounds
 from analysis.glmm import Model
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
+RESULTS = results_dir()
 FIXTURES = ROOT / "tests" / "analysis" / "fixtures"
 # The issue's two sizes: the paper's 26 participants and a large study, 300 rounds each.
 CASES = {"26 x 300": FIXTURES / "paper.csv.gz", "200 x 300": FIXTURES / "large.csv.gz"}
-PYTHON_REPEATS = 10
-R_REPEATS = 3
+CASES = sized(CASES, {"26 x 300": CASES["26 x 300"]})
+PYTHON_REPEATS = sized(10, 1)
+R_REPEATS = sized(3, 1)
 
 
 def time_python(path: Path) -> list[float]:
@@ -66,7 +69,7 @@ def time_r(path: Path) -> list[float]:
 
 
 def main() -> None:
-    r = r_version()
+    r = None if smoke() else r_version()  # a smoke run leaves lme4's seconds out
     rows = []
     for label, path in CASES.items():
         ours = time_python(path)
@@ -92,7 +95,7 @@ def main() -> None:
         # Other work on the machine slows both sides; the load says how quiet the run was.
         "load_average_1min_at_end": round(os.getloadavg()[0], 2),
         "what": "one GLMM fit (Laplace), data in memory; median of repeats; both in this one run",
-        "r_note": None if r else "Rscript with lme4 not found: R skipped",
+        "r_note": None if r else "Rscript with lme4 not found (or a smoke run): R skipped",
         "cases": rows,
     }
     (RESULTS / "glmm.json").write_text(json.dumps(meta, indent=2) + "\n")

@@ -15,10 +15,12 @@ import numpy as np
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE.parent))
 
+from harness import results_dir, sized  # noqa: E402
+
 from agents.opponent import shipped_artefacts  # noqa: E402
 from agents.rules import OBJECTIVES, TURNS, next_column  # noqa: E402
 
-DECISIONS = 20_000
+DECISIONS = sized(20_000, 200)
 
 
 def random_states(rng: np.random.Generator, n: int):
@@ -58,7 +60,7 @@ def main() -> None:
         "decide_us_p99": round(float(np.percentile(us, 99)), 1),
         "decide_us_max": round(float(us.max()), 1),
     }
-    (HERE / "results" / "opponent.json").write_text(json.dumps(results, indent=2) + "\n")
+    (results_dir() / "opponent.json").write_text(json.dumps(results, indent=2) + "\n")
     lines = [
         "# Opponent decision latency",
         "",
@@ -73,7 +75,7 @@ def main() -> None:
         f"| decide, max | {results['decide_us_max']} µs |",
         "",
     ]
-    (HERE / "results" / "opponent.md").write_text("\n".join(lines))
+    (results_dir() / "opponent.md").write_text("\n".join(lines))
     print("\n".join(lines))
 
 

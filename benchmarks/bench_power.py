@@ -12,14 +12,14 @@ import json
 import os
 import platform
 from datetime import UTC, datetime
-from pathlib import Path
 
+from harness import results_dir, sized  # benchmarks/, the script's folder
 from tqdm import tqdm
 
 from analysis.power import first_size_reaching, power_analysis
 
-RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
-SIZES, SIMS = (12, 18, 24, 30), 200
+RESULTS = results_dir()
+SIZES, SIMS = sized(((12, 18, 24, 30), 200), ((6,), 2))
 
 if __name__ == "__main__":
     with tqdm(total=len(SIZES) * SIMS, desc="power", unit="fit") as bar:

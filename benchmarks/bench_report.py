@@ -16,16 +16,18 @@ import platform
 import statistics
 import time
 from datetime import UTC, datetime
-from pathlib import Path
+
+from harness import results_dir, sized  # benchmarks/, the script's folder
 
 from analysis.data import validate_rounds, validate_surveys
 from analysis.pipeline import analyse
 from analysis.report import ReportMeta, build_report, render_report, report_figures
 from analysis.synthetic import synthetic_rounds, synthetic_surveys
 
-RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
-CASES = {"26 x 300": 26, "300 x 300": 300}
-REPEATS = 3
+RESULTS = results_dir()
+CASES = sized({"26 x 300": 26, "300 x 300": 300}, {"6 x 20": 6})
+ROUNDS = sized(100, 20)
+REPEATS = sized(3, 1)
 META = ReportMeta(title="bench", stylesheet_url="/report.css")
 
 
@@ -48,7 +50,7 @@ def main() -> None:
     rows = []
     render_report(synthetic_rounds(6, 12, seed=1), None, META)  # imports, first allocations
     for label, participants in CASES.items():
-        rounds = synthetic_rounds(participants, 100, seed=participants)
+        rounds = synthetic_rounds(participants, ROUNDS, seed=participants)
         surveys = synthetic_surveys(rounds, seed=participants)
         times = []
         for _ in range(REPEATS):

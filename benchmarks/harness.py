@@ -21,6 +21,27 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
+#: ``CORRIDOR_BENCH_SMOKE=DIR``: a smoke run (tests/test_benchmarks.py): the script runs at a tiny
+#: size, to show that it runs, and writes its results to DIR instead of benchmarks/results/.
+SMOKE_ENV = "CORRIDOR_BENCH_SMOKE"
+
+
+def smoke() -> bool:
+    return bool(os.environ.get(SMOKE_ENV))
+
+
+def sized(full, tiny):
+    """``full``, or ``tiny`` in a smoke run."""
+    return tiny if smoke() else full
+
+
+def results_dir() -> Path:
+    """Where a benchmark writes its results: benchmarks/results/, or a smoke run's folder."""
+    folder = Path(os.environ[SMOKE_ENV]) if smoke() else ROOT / "benchmarks" / "results"
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
 #: Wait before a level while others' work keeps more than this share of the cores busy.
 BUSY_LIMIT = float(os.environ.get("CORRIDOR_BENCH_BUSY_LIMIT", "0.25"))
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
