@@ -38,6 +38,7 @@ def _results_state() -> dict[str, int]:
     return {p.name: p.stat().st_mtime_ns for p in (BENCHMARKS / "results").iterdir()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script", sorted(SMOKED))
 def test_the_benchmark_runs_at_a_tiny_size(script, tmp_path):
     before = _results_state()

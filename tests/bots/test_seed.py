@@ -38,6 +38,7 @@ def _shapes(connection, table: str, where: str) -> dict[str, set[str]]:
     return shapes
 
 
+@pytest.mark.slow
 def test_seeded_rows_have_the_formats_of_played_ones(tmp_path):
     url = f"sqlite:///{tmp_path / 'study.sqlite'}"
     app = create_app(Settings(database_url=url, admin_token=ADMIN_TOKEN))
