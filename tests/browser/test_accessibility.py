@@ -213,8 +213,7 @@ def test_the_refusal_and_ending_pages_pass_axe(page: Page, server):
     expect(page.locator("h2")).to_have_text("Thank you")
     assert_accessible(page, "declined")
 
-    page.goto(link)  # no recruitment id: refused
-    page.click("[data-test=agree]")
+    page.goto(link)  # no recruitment id: refused on the first page, before the consent
     expect(page.locator("[data-test=refused]")).to_be_visible()
     assert_accessible(page, "refused")
 
