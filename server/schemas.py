@@ -283,7 +283,7 @@ class StudyAdmin(BaseModel):
     artefacts: dict[str, list[dict[str, str]]]
     created_at: datetime
     participant_link: str
-    participants: int
+    participants: int = Field(description="participants, simulated ones left out")
     status: Literal["open", "paused", "closed"]
     target_finished: int | None
 

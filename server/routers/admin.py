@@ -26,7 +26,7 @@ def _study_admin(request: Request, study: Study) -> schemas.StudyAdmin:
         artefacts=study.artefacts,
         created_at=study.created_at,
         participant_link=studies.participant_link(str(request.base_url).rstrip("/"), study),
-        participants=len(study.participants),
+        participants=sum(not p.simulated for p in study.participants),
         status=study.status,
         target_finished=studies.target_of(study),
     )

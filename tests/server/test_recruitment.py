@@ -159,6 +159,7 @@ def test_simulated_participants_are_test_data_left_out_unless_asked_for(client, 
     shown = monitor(client, code)
     assert shown["participants"] == [] and shown["statuses"]["finished"] == 0
     assert shown["simulated"] == 2 and shown["balance"]["block_orders"] == {}
+    assert client.get(f"/api/admin/studies/{code}", headers=ADMIN).json()["participants"] == 0
     every = monitor(client, code, include_simulated="true")
     assert [p["participant_id"] for p in every["participants"]] == bots
     assert all(p["simulated"] for p in every["participants"])
