@@ -114,10 +114,16 @@ def validate_rounds(frame: pd.DataFrame, source: str = "rounds") -> pd.DataFrame
 
 def validate_surveys(frame: pd.DataFrame, source: str = "surveys") -> pd.DataFrame:
     """Return the survey columns, typed; responses must be on the 5-point scale, one per
-    participant, opponent and item. Any item key is accepted (experimenters add their own); the
-    item column is categorical in the order of :func:`item_order`."""
+    participant, opponent and item. A blank response is an item the participant left unanswered:
+    its row is dropped (the analysis treats it as any missing answer), not refused. Any item key
+    is accepted (experimenters add their own); the item column is categorical in the order of
+    :func:`item_order`."""
     _require_columns(frame, SURVEY_COLUMNS, source)
     surveys = frame.loc[:, list(SURVEY_COLUMNS)].copy()
+    response = surveys["response"]
+    surveys = surveys[~(response.isna() | (response.astype(str).str.strip() == ""))]
+    if surveys.empty:
+        raise DataError(f"{source} holds no answers: every response is blank")
     _require_complete(surveys, source)
     surveys["participant_id"] = surveys["participant_id"].astype(str)
     surveys["opponent"] = _categorical(surveys["opponent"], OPPONENTS, "opponent", source)

@@ -71,6 +71,26 @@ def test_survey_responses_must_be_on_the_five_point_scale(rounds, tmp_path):
         load_surveys(path)
 
 
+def test_a_blank_survey_response_is_a_missing_answer_not_an_error(rounds, tmp_path):
+    """An empty cell (or one of spaces) is an item left unanswered: that row goes, the rest stay;
+    a file of blanks only has nothing to analyse and says so. Other missing cells still refuse."""
+    surveys = synthetic_surveys(rounds, seed=1)
+    path = tmp_path / "surveys.csv"
+    blank = surveys["response"].astype(object)
+    blank[[2, 5]] = ["", "  "]
+    surveys.assign(response=blank).to_csv(path, index=False)
+    loaded = load_surveys(path)
+    assert len(loaded) == len(surveys) - 2
+    kept = surveys.drop(index=[2, 5]).reset_index(drop=True)
+    assert (loaded["response"].to_numpy() == kept["response"].to_numpy()).all()
+    surveys.assign(response="").to_csv(path, index=False)
+    with pytest.raises(DataError, match="every response is blank"):
+        load_surveys(path)
+    surveys.assign(item=surveys["item"].where(surveys.index != 3)).to_csv(path, index=False)
+    with pytest.raises(DataError, match="item"):
+        load_surveys(path)
+
+
 def test_database_without_export_tables_says_it_is_not_supported_yet(tmp_path):
     url = f"sqlite:///{tmp_path / 'study.sqlite'}"
     with pytest.raises(DataError, match="not supported until the study database exists"):
