@@ -25,6 +25,9 @@ def register(subparsers) -> None:
     )
     survey.add_argument("--surveys", required=True, type=Path, help="long-form survey CSV")
     survey.add_argument("--json", type=Path, help="also write every number as JSON here")
+    survey.add_argument("--model", choices=["clmm"],
+                        help="also fit this model per item: clmm, the ordinal mixed model "
+                        "(ordinal::clmm, logit, random intercept per participant)")  # fmt: skip
     survey.set_defaults(run=run_survey)
 
     report = commands.add_parser("report", help="write an HTML and Markdown report with figures")
@@ -129,12 +132,80 @@ def run_survey(args) -> int:
     from analysis.report import survey_text
     from analysis.survey import survey_tests
 
-    tests = survey_tests(_load(load_surveys, args.surveys))
+    tests = survey_tests(_load(load_surveys, args.surveys), model=args.model)
     print(survey_text(tests))
+    print()
+    print(_survey_follow_ups(tests))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(survey_json(tests), indent=2) + "\n")
     return 0
+
+
+def _survey_follow_ups(tests) -> str:
+    """The paired t-tests (mean difference, its interval, d_z) beside each Wilcoxon test's r, and
+    the ordinal model when it was fitted: what the report's survey tables do not show."""
+    import pandas as pd
+    from scipy import stats
+
+    from analysis.figures import OPPONENT_LABELS, item_label
+    from analysis.report import format_p
+
+    rows = [
+        {
+            "Item": item_label(t.item),
+            "Pair": f"{OPPONENT_LABELS[pair.a]} − {OPPONENT_LABELS[pair.b]}",
+            "mean diff.": f"{pair.mean_difference:.2f}",
+            "95 % CI": f"{pair.ci_low:.2f}, {pair.ci_high:.2f}",
+            "t": f"{pair.t:.2f}",
+            "df": pair.df,
+            "p": format_p(pair.p),
+            "p (Holm)": format_p(pair.p_holm),
+            "d_z": f"{pair.d_z:.2f}",
+            "Wilcoxon r": f"{rank.r:.2f}",
+        }
+        for t in tests
+        for pair, rank in zip(t.paired_t, t.pairwise, strict=True)
+    ]
+    parts = [
+        "Survey: paired t-tests between opponents (Holm within item): the mean difference of the "
+        "answers with its 95 % interval, d_z (mean difference / SD of the differences), and the "
+        "Wilcoxon tests' matched-pairs rank-biserial r:",
+        pd.DataFrame(rows).to_string(index=False),
+    ]
+    fitted = [t for t in tests if t.clmm is not None]
+    if fitted:
+        rows = []
+        for t in fitted:
+            for name, value in t.clmm.coef.items():
+                z = value / t.clmm.se[name]
+                effect = "|" not in name  # thresholds get no test, as clmm's summary
+                rows.append({
+                    "Item": item_label(t.item), "term": name, "estimate": f"{value:.4f}",
+                    "SE": f"{t.clmm.se[name]:.4f}", "z": f"{z:.2f}" if effect else "",
+                    "p": format_p(2 * stats.norm.sf(abs(z))) if effect else "",
+                })  # fmt: skip
+        summary = "; ".join(
+            f"{item_label(t.item)}: SD participant {t.clmm.sd_participant:.4f}, logLik "
+            f"{t.clmm.loglik:.4f}, {t.clmm.n_obs} answers of {t.clmm.n_participants}"
+            + ("" if t.clmm.converged else ", NOT CONVERGED")
+            for t in fitted
+        )
+        parts += [
+            "",
+            "Survey: cumulative link mixed model per item (ordinal::clmm; logit, flexible "
+            "thresholds, random intercept per participant, Laplace; logit P(Y <= j) = "
+            "threshold_j - effect):",
+            pd.DataFrame(rows).to_string(index=False),
+            f"({summary})",
+        ]
+    skipped = [item_label(t.item) for t in tests if t.clmm is None]
+    if fitted and skipped:
+        parts.append(
+            f"(no ordinal model for {', '.join(skipped)}: it needs two response levels, "
+            "opponents and participants)"
+        )
+    return "\n".join(parts)
 
 
 def _command(args) -> str:

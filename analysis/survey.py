@@ -3,13 +3,18 @@
 Each participant rates every opponent on every item, so an item's ratings are repeated measures:
 per item, a one-way repeated-measures ANOVA (opponent within participant) with Mauchly's test and
 the Greenhouse–Geisser and Huynh–Feldt corrections, the Friedman test with Kendall's W (Likert
-answers are ordinal), pairwise Wilcoxon signed-rank tests with Holm's adjustment, and Holm across
-the items for the omnibus test (the Greenhouse–Geisser p). A participant who did not rate every
-opponent on an item is left out of that item and counted.
+answers are ordinal), pairwise Wilcoxon signed-rank tests and paired t-tests, each with Holm's
+adjustment within the item, and Holm across the items for the omnibus test (the Greenhouse–Geisser
+p). A participant who did not rate every opponent on an item is left out of that item's tests and
+counted. Effect sizes: partial and generalised eta squared and Kendall's W for the omnibus tests;
+for each pair, d_z (the mean difference over its SD) beside the t-test and the matched-pairs
+rank-biserial correlation r beside the Wilcoxon test. On request, the ordinal mixed model of
+``analysis.clmm`` too (every answer of the item, incomplete participants included).
 
 Every formula is written out on numpy/scipy to match R exactly (``aov`` with an error stratum,
 ``car::Anova`` on the multivariate lm, ``friedman.test``, ``wilcox.test(paired = TRUE)``,
-``p.adjust(method = "holm")``; see analysis/reference/survey_reference.R).
+``t.test(paired = TRUE)``, ``effectsize::rank_biserial``, ``p.adjust(method = "holm")``,
+``ordinal::clmm``; see analysis/reference/survey_reference.R).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import numpy as np
 import pandas as pd
 from scipy import linalg, stats
 
+from analysis.clmm import OrdinalFit, fit_clmm
 from analysis.data import OPPONENTS
 
 #: The omnibus p that Holm's adjustment across items is applied to.
@@ -61,6 +67,23 @@ class SignedRank:
     p: float
     p_holm: float  # Holm within the item
     exact: bool  # R's exact distribution (fewer than 50 pairs, no ties, no zero differences)
+    # Matched-pairs rank-biserial correlation: (T+ - T-) / (T+ + T-), zero differences dropped as
+    # the test drops them; -1..1, positive when a is rated above b.
+    r: float
+
+
+@dataclass(frozen=True)
+class PairedT:
+    a: str
+    b: str
+    t: float  # of the differences a - b
+    df: int
+    p: float
+    p_holm: float  # Holm within the item
+    d_z: float  # Cohen's d_z: mean difference / SD of the differences
+    mean_difference: float  # of the answers, a - b
+    ci_low: float  # t.test's 95 % interval of the mean difference
+    ci_high: float
 
 
 @dataclass(frozen=True)
@@ -72,14 +95,28 @@ class ItemTests:
     friedman: Friedman
     pairwise: tuple[SignedRank, ...]
     p_holm_items: float
+    paired_t: tuple[PairedT, ...] = ()
+    clmm: OrdinalFit | None = None  # with model="clmm" (None also when it cannot be fitted)
 
     def to_json(self) -> dict:
-        """Plain types; undefined statistics stay NaN (see analysis.pipeline.json_safe)."""
-        return asdict(self)
+        """Plain types; undefined statistics stay NaN (see analysis.pipeline.json_safe). The
+        ordinal model's key is there only when it was asked for."""
+        data = asdict(self)
+        data.pop("clmm")
+        if self.clmm is not None:
+            data["clmm"] = self.clmm.to_json()
+        return data
 
 
-def survey_tests(surveys: pd.DataFrame) -> list[ItemTests]:
-    """The tests of every item of a validated survey frame, in the frame's item order."""
+#: The models ``survey_tests`` can add to the tests.
+MODELS = ("clmm",)
+
+
+def survey_tests(surveys: pd.DataFrame, model: str | None = None) -> list[ItemTests]:
+    """The tests of every item of a validated survey frame, in the frame's item order; with
+    ``model="clmm"`` each item's ordinal mixed model too."""
+    if model not in (None, *MODELS):
+        raise ValueError(f"unknown survey model {model!r}")
     items = []
     for item, answers in surveys.groupby("item", observed=True, sort=True):
         wide = answers.pivot(index="participant_id", columns="opponent", values="response")
@@ -95,11 +132,14 @@ def survey_tests(surveys: pd.DataFrame) -> list[ItemTests]:
                 repeated_anova(ratings),
                 friedman(ratings),
                 signed_ranks(ratings, opponents),
+                paired_t_tests(ratings, opponents),
+                fit_clmm(answers) if model == "clmm" else None,
             )
         )
-    adjusted = holm([anova.p_gg for _, _, _, anova, _, _ in items])
+    adjusted = holm([anova.p_gg for _, _, _, anova, *_ in items])
     return [
-        ItemTests(*fields, p_holm_items=float(p)) for fields, p in zip(items, adjusted, strict=True)
+        ItemTests(*fields[:6], p_holm_items=float(p), paired_t=fields[6], clmm=fields[7])
+        for fields, p in zip(items, adjusted, strict=True)
     ]
 
 
@@ -183,38 +223,65 @@ def friedman(ratings: np.ndarray) -> Friedman:
 
 def signed_ranks(ratings: np.ndarray, opponents: list[str]) -> tuple[SignedRank, ...]:
     """Wilcoxon's signed-rank test for every pair of opponents, Holm-adjusted within the item."""
-    tests = [
-        (a, b, *wilcoxon(ratings[:, i] - ratings[:, j]))
-        for (i, a), (j, b) in itertools.combinations(enumerate(opponents), 2)
-    ]
+    tests = [(a, b, *wilcoxon(differences)) for a, b, differences in _pairs(ratings, opponents)]
     adjusted = holm([test[3] for test in tests])
     return tuple(
-        SignedRank(a, b, statistic, p, float(p_holm), exact)
-        for (a, b, statistic, p, exact), p_holm in zip(tests, adjusted, strict=True)
+        SignedRank(a, b, statistic, p, float(p_holm), exact, r)
+        for (a, b, statistic, p, exact, r), p_holm in zip(tests, adjusted, strict=True)
     )
 
 
-def wilcoxon(differences: np.ndarray) -> tuple[float, float, bool]:
-    """R's paired ``wilcox.test`` (two-sided, defaults): V, p and whether p is exact. Zero
-    differences are dropped; the exact null distribution is used only below 50 pairs with no ties
-    and no zeros, otherwise the normal approximation with tie-corrected variance and continuity
-    correction."""
+def paired_t_tests(ratings: np.ndarray, opponents: list[str]) -> tuple[PairedT, ...]:
+    """The paired t-test for every pair of opponents (``t.test(paired = TRUE)``) with the mean
+    difference, its 95 % interval and d_z, Holm-adjusted within the item. Differences without
+    variance have no test (R refuses them as "essentially constant")."""
+    tests = []
+    for a, b, differences in _pairs(ratings, opponents):
+        n = len(differences)
+        sd = float(np.std(differences, ddof=1)) if n > 1 else _NAN
+        mean = float(np.mean(differences)) if n else _NAN
+        if sd > 0:
+            se = sd / math.sqrt(n)
+            t, d_z, half = mean / se, mean / sd, float(stats.t.ppf(0.975, n - 1)) * se
+        else:
+            t = d_z = half = _NAN
+        p = float(2 * stats.t.sf(abs(t), n - 1))
+        tests.append((a, b, t, n - 1, p, d_z, mean, mean - half, mean + half))
+    adjusted = holm([test[4] for test in tests])
+    return tuple(
+        PairedT(a, b, t, df, p, float(p_holm), d_z, mean, low, high)
+        for (a, b, t, df, p, d_z, mean, low, high), p_holm in zip(tests, adjusted, strict=True)
+    )
+
+
+def _pairs(ratings: np.ndarray, opponents: list[str]):
+    """Every pair of opponents with the participants' differences a - b."""
+    for (i, a), (j, b) in itertools.combinations(enumerate(opponents), 2):
+        yield a, b, ratings[:, i] - ratings[:, j]
+
+
+def wilcoxon(differences: np.ndarray) -> tuple[float, float, bool, float]:
+    """R's paired ``wilcox.test`` (two-sided, defaults): V, p, whether p is exact, and the
+    rank-biserial r. Zero differences are dropped; the exact null distribution is used only below
+    50 pairs with no ties and no zeros, otherwise the normal approximation with tie-corrected
+    variance and continuity correction."""
     zeros = bool(np.any(differences == 0))
     d = differences[differences != 0]
     n = len(d)
     ranks = stats.rankdata(np.abs(d))
     statistic = float(ranks[d > 0].sum())
+    r = _ratio(2 * statistic - ranks.sum(), ranks.sum())  # (T+ - T-) / (T+ + T-)
     _, counts = np.unique(ranks, return_counts=True)
     ties = bool(np.any(counts > 1))
     if n < 50 and not ties and not zeros:
         p = stats.wilcoxon(d, method="exact").pvalue
-        return statistic, float(p), True
+        return statistic, float(p), True, r
     z = statistic - n * (n + 1) / 4
     sigma = math.sqrt(n * (n + 1) * (2 * n + 1) / 24 - np.sum(counts**3 - counts) / 48)
     if sigma == 0:  # every difference zero: no test (R returns NaN as well)
-        return statistic, _NAN, False
+        return statistic, _NAN, False, r
     z = (z - 0.5 * np.sign(z)) / sigma
-    return statistic, float(2 * stats.norm.sf(abs(z))), False
+    return statistic, float(2 * stats.norm.sf(abs(z))), False, r
 
 
 def holm(p_values) -> np.ndarray:

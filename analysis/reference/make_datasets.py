@@ -58,6 +58,19 @@ TINY_SURVEYS = pd.DataFrame(
 )
 
 
+def heldout_surveys() -> pd.DataFrame:
+    """Answers kept away from the ordinal model (analysis/clmm.py) while it was written, and
+    compared with R's clmm once it was: 40 participants leaning more (sd 1.2), nobody answering 1
+    on predictability (its first threshold is "2|3"), and three answers left blank (empty cells,
+    which the analysis reads as missing)."""
+    surveys = synthetic_surveys(synthetic_rounds(40, 4, seed=21), seed=21, leaning_sd=1.2)
+    low = (surveys["item"] == "predictability") & (surveys["response"] == 1)
+    surveys.loc[low, "response"] = 2
+    surveys["response"] = surveys["response"].astype("Int64")
+    surveys.loc[[7, 301, 555], "response"] = pd.NA
+    return surveys
+
+
 def _drop_out(rounds: pd.DataFrame, surveys: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Cut the rounds and surveys of the participants in DROPOUTS and SKIPPED."""
     keep_rounds = pd.Series(True, index=rounds.index)
@@ -99,6 +112,7 @@ def write_datasets(directory: Path = FIXTURES) -> None:
             pair = surveys[surveys["opponent"] != "non_te"]
             pair.to_csv(directory / "pair_surveys.csv.gz", index=False, compression=options)
     TINY_SURVEYS.to_csv(directory / "tiny_surveys.csv.gz", index=False, compression=options)
+    heldout_surveys().to_csv(directory / "heldout_surveys.csv.gz", index=False, compression=options)
 
 
 if __name__ == "__main__":

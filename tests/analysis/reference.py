@@ -29,6 +29,13 @@ CHISQ_ATOL = 1e-6
 LME4_DEFAULT_SE_RTOL = 2e-3
 STATISTIC_RTOL = 1e-3  # relative: p-values (they amplify the statistics' error)
 SURVEY_RTOL = 1e-6  # relative: every survey statistic (closed forms, as R computes them)
+# The ordinal mixed model (ordinal::clmm, polished as survey_reference.R says) carries the error
+# of ordinal's Laplace objective, whose log-determinant comes from the Newton iterate before the
+# last: up to 1.2e-7 in the log-likelihood and 1.5e-4 in the SEs on the fixtures.
+CLMM_ESTIMATE_TOL = 3e-6  # absolute: thresholds and coefficients
+CLMM_SD_TOL = 1e-4  # absolute: the participant SD (R stops at 3e-5-7e-5 on a boundary, we at 0)
+CLMM_LOGLIK_TOL = 3e-7  # absolute
+CLMM_SE_RTOL = 3e-4  # relative
 # Below this a p-value's relative error is its statistic's error times the statistic (d log p /
 # d chi2 = -1/2): lme4's optimum is only good to ~1e-6, so tiny p-values are compared on the log
 # scale instead.

@@ -1,6 +1,7 @@
 """Within-subject survey tests against R (aov with an error stratum, car's sphericity,
-friedman.test, wilcox.test(paired = TRUE), p.adjust) on every survey fixture, and their handling of
-real data: dropouts, experimenters' own items, two opponents."""
+friedman.test, wilcox.test(paired = TRUE) with the rank-biserial r, t.test(paired = TRUE) with d_z,
+p.adjust) on every survey fixture, and their handling of real data: dropouts, blank answers,
+experimenters' own items, two opponents."""
 
 from __future__ import annotations
 
@@ -63,6 +64,62 @@ def test_pairwise_signed_rank_tests_and_holm_match_wilcox_test_and_p_adjust(case
             for key in ("statistic", "p", "p_holm"):
                 assert _close(getattr(pair, key), theirs[key]), (row["item"], pair, key)
         assert _close(mine.p_holm_items, row["p_holm_items"])
+
+
+def test_rank_biserial_r_matches_r(case):
+    """(T+ - T-) / (T+ + T-) of the signed ranks (effectsize::rank_biserial); undefined when
+    every difference is zero."""
+    _, ours, expected = case
+    for row in expected:
+        for pair, theirs in zip(ours[row["item"]].pairwise, row["pairwise"], strict=True):
+            assert _close(pair.r, theirs["r"]), (row["item"], pair)
+
+
+def test_paired_t_tests_intervals_d_z_and_holm_match_t_test(case):
+    _, ours, expected = case
+    for row in expected:
+        mine = ours[row["item"]].paired_t
+        assert [(p.a, p.b) for p in mine] == [(p["a"], p["b"]) for p in row["paired_t"]]
+        for pair, theirs in zip(mine, row["paired_t"], strict=True):
+            assert pair.df == theirs["df"]
+            for key in ("t", "p", "p_holm", "d_z", "mean_difference", "ci_low", "ci_high"):
+                assert _close(getattr(pair, key), theirs[key]), (row["item"], pair, key)
+
+
+def test_effect_sizes_have_the_sign_of_the_first_opponent_minus_the_second():
+    """Every participant rates Pos-TE two points above Neg-TE but one: d_z and r are negative for
+    neg_te - pos_te, and r is -1 less the one reversed pair's share of the ranks."""
+    rows = []
+    for p in range(10):
+        low = 2 if p else 4
+        for opponent, answer in (("neg_te", low), ("non_te", 3), ("pos_te", 4 if p else 2)):
+            rows.append((f"P{p}", opponent, 1, "trust", answer))
+    frame = pd.DataFrame(rows, columns=["participant_id", "opponent", "block_order", "item",
+                                        "response"])  # fmt: skip
+    [test] = survey_tests(validate_surveys(frame))
+    pair = next(t for t in test.pairwise if (t.a, t.b) == ("neg_te", "pos_te"))
+    t = next(t for t in test.paired_t if (t.a, t.b) == ("neg_te", "pos_te"))
+    assert t.d_z < 0 and t.t < 0
+    # ten differences of size 2, all tied (rank 5.5); one positive: (5.5 - 49.5) / 55
+    assert pair.r == pytest.approx(-0.8)
+
+
+def test_identical_ratings_have_no_test_and_no_effect_size():
+    """Everyone rates Neg-TE and Pos-TE alike (Non-TE varies): R's t.test refuses such
+    differences as "essentially constant" and r has no ranks, so both are undefined; the mean
+    difference is 0."""
+    rows = []
+    for p, answer in enumerate((1, 2, 4, 5, 3, 2)):
+        for opponent, value in (("neg_te", 3), ("non_te", answer), ("pos_te", 3)):
+            rows.append((f"P{p}", opponent, 1, "trust", value))
+    frame = pd.DataFrame(rows, columns=["participant_id", "opponent", "block_order", "item",
+                                        "response"])  # fmt: skip
+    [test] = survey_tests(validate_surveys(frame))
+    same = next(t for t in test.paired_t if (t.a, t.b) == ("neg_te", "pos_te"))
+    assert same.mean_difference == 0
+    assert all(np.isnan(v) for v in (same.t, same.p, same.d_z, same.ci_low, same.ci_high))
+    assert np.isnan(next(t for t in test.pairwise if (t.a, t.b) == ("neg_te", "pos_te")).r)
+    assert np.isfinite(next(t for t in test.paired_t if t.b == "non_te").t)
 
 
 def test_the_fixtures_reach_both_wilcoxon_branches_and_the_two_opponent_case():
@@ -140,8 +197,9 @@ def test_the_command_writes_the_documented_json(tmp_path, capsys):
         "rm_anova",
         "friedman",
         "pairwise",
+        "paired_t",
         "p_holm_items",
-    }
+    }  # and "clmm" with --model clmm (test_clmm)
     assert set(first["rm_anova"]) >= {
         "F",
         "df1",
@@ -155,7 +213,10 @@ def test_the_command_writes_the_documented_json(tmp_path, capsys):
         "mauchly_p",
     }
     assert set(first["friedman"]) == {"chisq", "df", "p", "kendall_w"}
-    assert set(first["pairwise"][0]) >= {"a", "b", "statistic", "p", "p_holm"}
+    assert set(first["pairwise"][0]) >= {"a", "b", "statistic", "p", "p_holm", "r"}
+    assert set(first["paired_t"][0]) == {"a", "b", "t", "df", "p", "p_holm", "d_z",
+                                         "mean_difference", "ci_low", "ci_high"}  # fmt: skip
+    assert "d_z" in printed and "rank-biserial" in printed
     expected = survey_reference("dropouts_surveys")["items"]
     assert [i["n_excluded"] for i in written["items"]] == [i["n_excluded"] for i in expected]
 
