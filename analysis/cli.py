@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 
@@ -42,19 +43,39 @@ def register(subparsers) -> None:
     report.set_defaults(run=run_report)
 
     power = commands.add_parser(
-        "power", help="simulation-based power of the opponent contrasts per sample size"
+        "power",
+        help="simulation-based power: at 24, the smallest n for the target power, the effect 24 "
+        "detect",
     )
-    power.add_argument("--participants", required=True, type=_sizes,
-                       help="sample sizes to simulate, e.g. 12,18,24,30")  # fmt: skip
-    power.add_argument("--sims", type=int, default=200, help="studies per size (default 200)")
+    power.add_argument("--participants", type=_sizes,
+                       help="also a table of these sample sizes, e.g. 12,18,24,30")  # fmt: skip
+    power.add_argument("--sims", type=int, default=200, help="studies per design (default 200)")
     assumed = power.add_mutually_exclusive_group()
     assumed.add_argument("--effects", type=Path,
                          help="JSON of assumed effects (fields of analysis.synthetic.StudyEffects;"
-                         " default: near the paper's human study)")  # fmt: skip
+                         " default: the paper's table, tab:human-agent-glmm)")  # fmt: skip
     assumed.add_argument("--pilot", type=Path, help="pilot round-level CSV to fit effects from")
+    power.add_argument("--effect", action="append", default=[], metavar="STATEMENT",
+                       help="state a contrast's effect, e.g. 'collaboration: neg_te - pos_te = "
+                       "OR 0.80' or '... = log-odds -0.22' (repeatable; the others change as "
+                       "little as possible); 'paper' for the paper's table as it is")  # fmt: skip
+    power.add_argument("--tests", type=_tests,
+                       help="the tests to search, comma-separated: 'omnibus' and contrasts "
+                       "such as 'collaboration: neg_te - pos_te' (default: the omnibus test and "
+                       "the largest contrast)")  # fmt: skip
+    power.add_argument("--target-power", type=float, default=0.8,
+                       help="the power the search looks for (default 0.8)")  # fmt: skip
+    power.add_argument(
+        "--detect-at",
+        type=int,
+        default=24,
+        help="the size whose detectable effect is searched (default 24)",
+    )
     power.add_argument("--rounds", type=int, default=100, help="rounds per block (default 100)")
     power.add_argument("--alpha", type=float, default=0.05)
     power.add_argument("--seed", type=int, default=0)
+    power.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                       help="worker processes (default: one per core)")  # fmt: skip
     power.add_argument("--out", type=Path, help="write power.json, power.md and power.png here")
     power.set_defaults(run=run_power)
 
@@ -69,6 +90,16 @@ def _sizes(text: str) -> tuple[int, ...]:
     if any(n < 2 for n in sizes):
         raise argparse.ArgumentTypeError(f"each size must be at least 2 participants: {text!r}")
     return tuple(sorted(set(sizes)))
+
+
+def _tests(text: str) -> tuple[str, ...]:
+    from analysis.data import DataError
+    from analysis.power import parse_test
+
+    try:
+        return tuple(dict.fromkeys(parse_test(part) for part in text.split(",")))
+    except DataError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def _add_nagq(parser: argparse.ArgumentParser) -> None:
@@ -260,7 +291,18 @@ def run_power(args) -> int:
     from tqdm import tqdm
 
     from analysis.data import DataError, load_rounds
-    from analysis.power import effects_from_file, effects_from_fit, power_analysis
+    from analysis.power import (
+        OMNIBUS_TEST,
+        PAPER_SOURCE,
+        effects_from_file,
+        effects_from_fit,
+        largest_contrast,
+        paper_caveat,
+        parse_effect,
+        pilot_caveat,
+        power_analysis,
+        set_contrasts,
+    )
     from corridor import CommandError
 
     if args.sims < 1:
@@ -269,24 +311,56 @@ def run_power(args) -> int:
         raise CommandError(f"--rounds must be at least 4 (one objective group), not {args.rounds}")
     if not 0 < args.alpha < 1:
         raise CommandError(f"--alpha must be between 0 and 1, not {args.alpha}")
+    if not args.alpha < args.target_power < 1:
+        raise CommandError(
+            f"--target-power must be between --alpha ({args.alpha}) and 1, not {args.target_power}"
+        )
+    if args.detect_at < 2:
+        raise CommandError(f"--detect-at must be at least 2 participants, not {args.detect_at}")
+    if args.jobs < 1:
+        raise CommandError(f"--jobs must be at least 1, not {args.jobs}")
     try:
+        stated = [parse_effect(text) for text in args.effect if text.strip().lower() != "paper"]
         if args.pilot:
             # Effects read off a fit that did not converge would be noise: refuse it.
             pilot = _analyse(load_rounds(args.pilot), None, 1, strict=True)
             effects = effects_from_fit(pilot.results)
+            source = f"fitted to the pilot {args.pilot.name}"
         elif args.effects:
             effects = effects_from_file(args.effects)
+            source = f"assumed in {args.effects.name}"
         else:
             from analysis.synthetic import StudyEffects
 
-            effects = StudyEffects()
+            effects, source = StudyEffects(), PAPER_SOURCE + " (tab:human-agent-glmm)"
+        effects = set_contrasts(effects, stated)
     except (DataError, TypeError) as error:
         raise CommandError(str(error)) from None
-    with tqdm(total=len(args.participants) * args.sims, desc="power", unit="fit") as bar:
+    if stated:
+        source += "; stated: " + ", ".join(f"{t} = log-odds {v:+.3f}" for t, v in stated)
+    tests = args.tests or None
+    # Effects that are a study's own estimates get the warning, unless every searched contrast
+    # was stated (the omnibus test uses them all).
+    searched = tests or (OMNIBUS_TEST, largest_contrast(effects))
+    own = {t for t, _ in stated}
+    estimated = any(t not in own for t in searched)  # the omnibus test is never stated
+    caveat = None
+    if estimated and args.pilot:
+        unstated = [t for t in searched if t != OMNIBUS_TEST and t not in own]
+        contrast = unstated[0] if unstated else largest_contrast(effects)
+        caveat = pilot_caveat(pilot.results, contrast)
+    elif estimated and not args.effects:
+        caveat = paper_caveat(alpha=args.alpha)
+    with tqdm(desc="power", unit="fit") as bar:
         result = power_analysis(
-            args.participants, args.sims, effects, args.rounds, args.alpha, args.seed, bar.update
-        )
-    print(result.to_markdown())
+            args.participants or (), args.sims, effects, args.rounds, args.alpha, args.seed,
+            target_power=args.target_power, detect_at=args.detect_at, tests=tests,
+            source=source, caveat=caveat, jobs=args.jobs, on_fits=bar.update,
+        )  # fmt: skip
+    print(result.summary())
+    if len(result.table):
+        print()
+        print(result.table_markdown())
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "power.json").write_text(json.dumps(result.to_json(), indent=2) + "\n")

@@ -102,3 +102,65 @@ def synthetic_surveys(rounds: pd.DataFrame, seed: int = 0, leaning_sd: float = 0
     return pd.DataFrame(
         rows, columns=["participant_id", "opponent", "block_order", "item", "response"]
     )
+
+
+def nested_rounds(
+    n_participants: int,
+    rounds_per_block: int,
+    effects: StudyEffects = StudyEffects(),
+    seed: int | tuple[int, ...] = 0,
+) -> pd.DataFrame:
+    """The first ``n_participants`` of an endless seeded study, with ``synthetic_rounds``' design
+    and columns: the power analysis's common random numbers.
+
+    Participants come in groups of six (one per block order), each group drawn from its own stream
+    (``seed`` then the group's index), and every random number is drawn whatever the effects: each
+    participant's standard-normal intercept deviate (times ``participant_sd``), the order of the
+    objective pairs, and one uniform per round (a success when below the round's probability). So
+    a study of 24 is the first 24 participants of the study of 30, and raising an effect only turns
+    failures into successes. Vectorised: about 2 ms for 24 participants of 300 rounds, where
+    ``synthetic_rounds`` takes 70 ms (its stream is kept as it is: the R fixtures come from it).
+    """
+    seed = tuple(np.atleast_1d(seed).tolist())
+    groups = -(-n_participants // len(_BLOCK_ORDERS))
+    fours = -(-rounds_per_block // 4)
+    deviates, orders, uniforms = [], [], []
+    for group in range(groups):
+        rng = np.random.default_rng([*seed, group])
+        deviates.append(rng.standard_normal(len(_BLOCK_ORDERS)))
+        keys = rng.random((len(_BLOCK_ORDERS), len(OPPONENTS), fours, 4))
+        orders.append(np.argsort(keys, axis=-1).reshape(len(_BLOCK_ORDERS), len(OPPONENTS), -1))
+        uniforms.append(rng.random((len(_BLOCK_ORDERS), len(OPPONENTS), rounds_per_block)))
+    n = n_participants
+    deviate = np.concatenate(deviates)[:n]
+    pair = np.concatenate(orders)[:n, :, :rounds_per_block]  # index into _OBJECTIVE_PAIRS
+    uniform = np.concatenate(uniforms)[:n]
+    opponent_index = np.array([[OPPONENTS.index(o) for o in order] for order in _BLOCK_ORDERS])
+    opponent = np.broadcast_to(
+        opponent_index[np.arange(n) % len(_BLOCK_ORDERS)][:, :, None], pair.shape
+    )
+    own = np.array([a for a, _ in _OBJECTIVE_PAIRS])[pair]
+    competition = np.array([a != b for a, b in _OBJECTIVE_PAIRS])[pair]
+    block = np.broadcast_to(np.arange(1, len(OPPONENTS) + 1)[None, :, None], pair.shape)
+    main = np.array([effects.opponent[o] for o in OPPONENTS])
+    extra = np.array([effects.competition_by_opponent[o] for o in OPPONENTS])
+    eta = (
+        effects.intercept
+        + effects.participant_sd * deviate[:, None, None]
+        + main[opponent]
+        + effects.block_order * block
+        + competition * (effects.competition + extra[opponent])
+    )
+    success = (uniform < 1.0 / (1.0 + np.exp(-eta))).astype(int)
+    ids = np.array([f"P{p + 1:03d}" for p in range(n)])
+    return pd.DataFrame(
+        {
+            "participant_id": np.repeat(ids, pair[0].size),
+            "opponent": np.asarray(OPPONENTS)[opponent].ravel(),
+            "condition": np.asarray(CONDITIONS)[competition.astype(int)].ravel(),
+            "block_order": block.ravel(),
+            "round_index": np.broadcast_to(np.arange(1, rounds_per_block + 1), pair.shape).ravel(),
+            "own_objective": own.ravel(),
+            "success": success.ravel(),
+        }
+    )
