@@ -71,6 +71,8 @@ def register(subparsers) -> None:
         default=24,
         help="the size whose detectable effect is searched (default 24)",
     )
+    power.add_argument("--max-participants", type=int, default=200,
+                       help="the largest size the search simulates (default 200)")  # fmt: skip
     power.add_argument("--rounds", type=int, default=100, help="rounds per block (default 100)")
     power.add_argument("--alpha", type=float, default=0.05)
     power.add_argument("--seed", type=int, default=0)
@@ -317,6 +319,11 @@ def run_power(args) -> int:
         )
     if args.detect_at < 2:
         raise CommandError(f"--detect-at must be at least 2 participants, not {args.detect_at}")
+    if args.max_participants <= args.detect_at:
+        raise CommandError(
+            f"--max-participants must exceed --detect-at ({args.detect_at}), not "
+            f"{args.max_participants}"
+        )
     if args.jobs < 1:
         raise CommandError(f"--jobs must be at least 1, not {args.jobs}")
     try:
@@ -356,6 +363,7 @@ def run_power(args) -> int:
             args.participants or (), args.sims, effects, args.rounds, args.alpha, args.seed,
             target_power=args.target_power, detect_at=args.detect_at, tests=tests,
             source=source, caveat=caveat, jobs=args.jobs, on_fits=bar.update,
+            max_participants=args.max_participants,
         )  # fmt: skip
     print(result.summary())
     if len(result.table):

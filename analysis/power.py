@@ -30,6 +30,7 @@ failures mean the design itself is too small: power among the rest then flatters
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import math
@@ -45,7 +46,7 @@ import pandas as pd
 from scipy import optimize, stats
 
 from analysis.anova import wald_tests
-from analysis.contrasts import tukey_critical_value
+from analysis.contrasts import tukey_critical_value as _tukey_uncached
 from analysis.data import CONDITIONS, OPPONENTS, DataError
 from analysis.glmm import Model, Results
 from analysis.synthetic import StudyEffects, nested_rounds
@@ -298,30 +299,35 @@ def _simulate(task) -> tuple[int, list, float]:
 
 @dataclass(frozen=True)
 class Point:
-    """The simulated studies of one design: ``participants`` under ``effects``."""
+    """The simulated studies of one design: ``participants`` under ``effects``. Row s is study s
+    (the same stream at every design); a failed fit's row is NaN."""
 
     participants: int
     effects: StudyEffects
-    estimates: np.ndarray  # fits x CONTRASTS
+    estimates: np.ndarray  # sims x CONTRASTS
     ses: np.ndarray
-    chisq: np.ndarray  # fits
+    chisq: np.ndarray  # sims
     inestimable: int
     not_converged: int
 
     @property
     def fits(self) -> int:
-        return len(self.chisq)
+        return int(np.isfinite(self.chisq).sum())
 
-    def detected(self, test: str, alpha: float) -> np.ndarray:
-        """Per usable fit, whether the test's p is below alpha."""
+    def outcomes(self, test: str, alpha: float) -> np.ndarray:
+        """Per study: 1.0 when the test's p is below alpha, 0.0 when not, NaN for a failed fit."""
         if test == OMNIBUS_TEST:
-            return self.chisq > stats.chi2.isf(alpha, len(OPPONENTS) - 1)
-        # Tukey's p < alpha exactly when |z| exceeds the Tukey critical value at 1 - alpha.
-        z = self.estimates[:, CONTRASTS.index(test)] / self.ses[:, CONTRASTS.index(test)]
-        return np.abs(z) > tukey_critical_value(len(OPPONENTS), 1 - alpha)
+            hit = self.chisq > stats.chi2.isf(alpha, len(OPPONENTS) - 1)
+        else:
+            # Tukey's p < alpha exactly when |z| exceeds the Tukey critical value at 1 - alpha.
+            i = CONTRASTS.index(test)
+            with np.errstate(invalid="ignore"):
+                z = self.estimates[:, i] / self.ses[:, i]
+            hit = np.abs(z) > tukey_critical_value(len(OPPONENTS), 1 - alpha)
+        return np.where(np.isfinite(self.chisq), hit.astype(float), np.nan)
 
     def hits(self, test: str, alpha: float) -> int:
-        return int(self.detected(test, alpha).sum())
+        return int(np.nansum(self.outcomes(test, alpha)))
 
     def power(self, test: str, alpha: float) -> float:
         return self.hits(test, alpha) / self.fits if self.fits else math.nan
@@ -385,20 +391,27 @@ class Simulator:
             if self.on_fits:
                 self.on_fits(len(out))
         studies = [s for i in range(len(chunks)) for s in done[i]]
-        usable = [s for s in studies if s]
-        width = len(CONTRASTS)
+        missing = (np.full(len(CONTRASTS), np.nan), np.full(len(CONTRASTS), np.nan), np.nan)
+        filled = [s if s else missing for s in studies]
         return Point(
             participants,
             effects,
-            np.array([s[0] for s in usable]).reshape(-1, width),
-            np.array([s[1] for s in usable]).reshape(-1, width),
-            np.array([s[2] for s in usable], dtype=float),
+            np.array([s[0] for s in filled]),
+            np.array([s[1] for s in filled]),
+            np.array([s[2] for s in filled], dtype=float),
             sum(s is None for s in studies),
             sum(s is False for s in studies),
         )
 
 
 # --- curves and searches ------------------------------------------------------------------------
+
+
+@functools.lru_cache(maxsize=64)
+def tukey_critical_value(n_means: int, level: float) -> float:
+    """The studentized-range critical value, cached: each costs ~10 ms and the curve fits and
+    their bootstrap ask for the same one thousands of times."""
+    return _tukey_uncached(n_means, level)
 
 
 def _power_of(test: str, alpha: float, ncp: np.ndarray) -> np.ndarray:
@@ -412,21 +425,21 @@ def _power_of(test: str, alpha: float, ncp: np.ndarray) -> np.ndarray:
     return stats.norm.sf(c - ncp) + stats.norm.cdf(-c - ncp)
 
 
+@functools.lru_cache(maxsize=256)
 def _ncp_needed(test: str, alpha: float, power: float) -> float:
     return optimize.brentq(lambda x: _power_of(test, alpha, x) - power, 0.0, 1e4)
 
 
 @dataclass(frozen=True)
 class Curve:
-    """power = _power_of(test, scale * g(x)) fitted through simulated points (x, hits, fits):
-    g(n) = sqrt(n) or n (size), g(effect) = |effect| or effect^2 (contrast or omnibus scale)."""
+    """power = _power_of(test, scale * g(x)) fitted through simulated points (x, hits, fits) by
+    binomial maximum likelihood: g(n) = sqrt(n) or n (size), g(effect) = |effect| or effect^2
+    (a contrast's log-odds or the omnibus test's factor)."""
 
     test: str
     alpha: float
+    g: Callable[[float], float]
     scale: float
-    scale_low: float
-    scale_high: float
-    power: Callable[[np.ndarray], np.ndarray]  # of x, at the fitted scale
 
     @classmethod
     def fit(cls, test: str, alpha: float, g: Callable, points: Sequence[tuple[float, int, int]]):
@@ -434,41 +447,59 @@ class Curve:
         hits = np.array([p[1] for p in points], dtype=float)
         fits = np.array([p[2] for p in points], dtype=float)
 
-        def probability(scale: float) -> np.ndarray:
-            return np.clip(_power_of(test, alpha, scale * x), 1e-12, 1 - 1e-12)
-
-        def minus_loglik(scale: float) -> float:
-            p = probability(scale)
-            return -float(np.sum(hits * np.log(p) + (fits - hits) * np.log1p(-p)))
+        def minus_loglik(scale) -> np.ndarray:
+            p = np.clip(_power_of(test, alpha, np.multiply.outer(scale, x)), 1e-12, 1 - 1e-12)
+            return -np.sum(hits * np.log(p) + (fits - hits) * np.log1p(-p), axis=-1)
 
         # Power is flat (1) beyond these non-centralities at the largest point, and flat (alpha)
         # near 0: a log grid finds the slope between, a bounded search the optimum on it.
         top = (40.0 if test != OMNIBUS_TEST else 400.0) / max(x.max(), 1e-12)
         grid = np.r_[0.0, top * np.logspace(-6, 0, 241)]
-        best = int(np.argmin([minus_loglik(v) for v in grid]))
+        best = int(np.argmin(minus_loglik(grid)))
         low, high = grid[max(best - 1, 0)], grid[min(best + 1, len(grid) - 1)]
-        scale = optimize.minimize_scalar(minus_loglik, bounds=(low, high), method="bounded",
-                                         options={"xatol": high * 1e-9}).x  # fmt: skip
-        # Fisher information of the scale: sum of fits (dp/dscale)^2 / (p (1 - p)).
-        h = max(scale, top * 1e-6) * 1e-5
-        slope = (probability(scale + h) - probability(max(scale - h, 0.0))) / (
-            scale + h - max(scale - h, 0.0)
+        search = optimize.minimize_scalar(
+            lambda v: float(minus_loglik(v)),
+            bounds=(low, high),
+            method="bounded",
+            options={"xatol": high * 1e-9},
         )
-        p = probability(scale)
-        information = float(np.sum(fits * slope**2 / (p * (1 - p))))
-        half = 1.96 / math.sqrt(information) if information > 0 else math.inf
-        return cls(
-            test,
-            alpha,
-            float(scale),
-            float(max(scale - half, 0.0)),
-            float(scale + half),
-            lambda values: _power_of(test, alpha, scale * np.vectorize(g)(values)),
-        )
+        return cls(test, alpha, g, float(search.x))
 
-    def ncp_scale_for(self, target: float, scale: float) -> float:
-        """g(x) at which power reaches the target, for this scale (inf when the scale is 0)."""
+    def power(self, values) -> np.ndarray:
+        return _power_of(self.test, self.alpha, self.scale * np.vectorize(self.g)(values))
+
+    def g_needed(self, target: float, scale: float | None = None) -> float:
+        """g(x) at which power reaches the target (inf when the scale is 0)."""
+        scale = self.scale if scale is None else scale
         return _ncp_needed(self.test, self.alpha, target) / scale if scale > 0 else math.inf
+
+
+#: Resamples of the simulated studies behind each Monte-Carlo interval.
+BOOTSTRAP = 400
+
+
+def _bootstrap_scales(test: str, alpha: float, g: Callable, line: Sequence[tuple[float, Point]],
+                      seed: int) -> np.ndarray:  # fmt: skip
+    """The curve's scale refitted to resamples of the studies. The points share their studies
+    (common random numbers), so the studies, not the points, are what is resampled."""
+    outcomes = np.array([p.outcomes(test, alpha) for _, p in line])  # points x studies
+    rng = np.random.default_rng([seed, 29])
+    scales = []
+    for _ in range(BOOTSTRAP):
+        drawn = outcomes[:, rng.integers(0, outcomes.shape[1], outcomes.shape[1])]
+        fits = np.sum(np.isfinite(drawn), axis=1)
+        points = [(x, h, f) for (x, _), h, f in zip(line, np.nansum(drawn, axis=1), fits,
+                                                    strict=True) if f]  # fmt: skip
+        scales.append(Curve.fit(test, alpha, g, points).scale if points else 0.0)
+    return np.array(scales)
+
+
+def _interval(values: Sequence[float]) -> tuple[float, float]:
+    """The percentile 95 % interval (infinite ends allowed)."""
+    ordered = np.sort(np.asarray(values, dtype=float))
+    lo = ordered[math.floor(0.025 * (len(ordered) - 1))]
+    hi = ordered[math.ceil(0.975 * (len(ordered) - 1))]
+    return float(lo), float(hi)
 
 
 def _size_g(test: str) -> Callable[[float], float]:
@@ -485,7 +516,7 @@ class SizeNeeded:
 
     test: str
     target: float
-    participants: int | None  # None: not reached by MAX_PARTICIPANTS
+    participants: int | None  # None: not reached by the largest size searched
     low: int | None  # Monte-Carlo 95 % interval
     high: int | None  # None: unbounded (the simulation cannot rule out no power at all)
     checked_participants: int  # the simulated size nearest the answer
@@ -516,34 +547,39 @@ class EffectDetected:
 def search_size(sim: Simulator, test: str, effects: StudyEffects, alpha: float, target: float,
                 max_participants: int = MAX_PARTICIPANTS) -> SizeNeeded:  # fmt: skip
     """Simulate where the curve through the simulated sizes crosses the target, refit, repeat
-    until the crossing is a simulated size."""
+    until the crossing is within 5 % of a simulated size; the interval from resampled studies."""
+    g = _size_g(test)
 
-    def points():
+    def line() -> list[tuple[float, Point]]:
         here = [p for (_, key), p in sim.points.items() if key == _key(effects) and p.fits]
-        return sorted(here, key=lambda p: p.participants)
+        return [(p.participants, p) for p in sorted(here, key=lambda p: p.participants)]
+
+    def fitted() -> Curve:
+        return Curve.fit(test, alpha, g, [(x, p.hits(test, alpha), p.fits) for x, p in line()])
+
+    def needed(curve: Curve, scale: float | None = None) -> float:
+        n = _size_from(curve.g_needed(target, scale), test)
+        return max(math.ceil(n - 1e-9), MIN_PARTICIPANTS) if math.isfinite(n) else math.inf
 
     for _ in range(_SEARCH_STEPS):
-        curve = Curve.fit(test, alpha, _size_g(test), [(p.participants, p.hits(test, alpha),
-                                                       p.fits) for p in points()])  # fmt: skip
-        need = _size_from(curve.ncp_scale_for(target, curve.scale), test)
-        largest = max(p.participants for p in points())
-        guess = min(math.ceil(need - 1e-9) if math.isfinite(need) else math.inf, 4 * largest)
-        guess = int(min(max(guess, MIN_PARTICIPANTS), max_participants))
-        if any(abs(guess - p.participants) <= _close(guess) for p in points()):
+        largest = max(x for x, _ in line())
+        # At most four times the largest size simulated per step: a curve through points of
+        # little power extrapolates poorly.
+        guess = int(min(needed(fitted()), 4 * largest, max_participants))
+        if any(abs(guess - x) <= _close(guess) for x, _ in line()):
             break
         sim.evaluate(guess, effects)
-    curve = Curve.fit(test, alpha, _size_g(test), [(p.participants, p.hits(test, alpha), p.fits)
-                                                   for p in points()])  # fmt: skip
+    curve = fitted()
+    scales = _bootstrap_scales(test, alpha, g, line(), sim.seed)
+    low, high = _interval([needed(curve, v) for v in scales])
+    answer = needed(curve)
 
-    def needed(scale: float) -> int | None:
-        n = _size_from(curve.ncp_scale_for(target, scale), test)
-        n = max(math.ceil(n - 1e-9), MIN_PARTICIPANTS) if math.isfinite(n) else math.inf
-        return None if n > max_participants else int(n)
+    def within(n: float) -> int | None:
+        return int(n) if n <= max_participants else None
 
-    answer = needed(curve.scale)
-    near = min(points(), key=lambda p: abs(p.participants - (answer or max_participants)))
+    near = min(line(), key=lambda xp: abs(xp[0] - min(answer, max_participants)))[1]
     return SizeNeeded(
-        test, target, answer, needed(curve.scale_high), needed(curve.scale_low),
+        test, target, within(answer), within(low), within(high),
         near.participants, near.power(test, alpha), near.mcse(test, alpha),
     )  # fmt: skip
 
@@ -575,46 +611,50 @@ def search_effect(sim: Simulator, test: str, effects: StudyEffects, participants
     g = _effect_g(test)
     # Effects beyond MAX_LOG_ODDS (OR 20) are not searched: "not reached" instead.
     bound = MAX_LOG_ODDS / (abs(contrast_value(effects, shown)) if omnibus else 1.0)
+
+    def line() -> list[tuple[float, Point]]:
+        return [(x, p) for x, p in sorted(tried.items()) if p.fits]
+
+    def fitted() -> Curve:
+        return Curve.fit(test, alpha, g, [(x, p.hits(test, alpha), p.fits) for x, p in line()])
+
+    def effect(curve: Curve, scale: float | None = None) -> float:
+        """The effect with the target power; beyond the bound, infinite (with its sign)."""
+        x = _effect_from(curve.g_needed(target, scale), test)
+        return sign * (x if x <= bound else math.inf)
+
     for _ in range(_SEARCH_STEPS):
-        curve = Curve.fit(test, alpha, g, [(x, p.hits(test, alpha), p.fits)
-                                           for x, p in tried.items() if p.fits])  # fmt: skip
-        x = _effect_from(curve.ncp_scale_for(target, curve.scale), test)
         # At most twice the largest effect tried per step: a curve through points of little
         # power extrapolates poorly.
+        x = abs(effect(fitted()))
         x = sign * round(min(x, bound, 2 * max(abs(t) for t in tried)), 3)
         if any(abs(x - t) <= _TOLERANCE * abs(x) for t in tried):
             break
         tried[x] = sim.evaluate(participants, design(x))
-    curve = Curve.fit(test, alpha, g, [(x, p.hits(test, alpha), p.fits)
-                                       for x, p in tried.items() if p.fits])  # fmt: skip
+    curve = fitted()
+    scales = _bootstrap_scales(test, alpha, g, line(), sim.seed)
+    low, high = _interval([effect(curve, v) for v in scales])
+    value = effect(curve)
 
-    def effect(scale: float) -> float | None:
-        x = _effect_from(curve.ncp_scale_for(target, scale), test)
-        return float(sign * x) if x <= bound else None
+    def finite(x: float) -> float | None:
+        return float(x) if math.isfinite(x) else None
 
-    value = effect(curve.scale)
-    # The ends of the interval: a larger scale needs a smaller effect; beyond the bound the far
-    # end is unbounded (None).
-    near, far = effect(curve.scale_high), effect(curve.scale_low)
-    if far is None or near is None:
-        low, high = (near, None) if sign > 0 else (None, near)
-    else:
-        low, high = sorted((near, far))
-    checked = min(tried, key=lambda t: abs(t - (value if value is not None else sign * bound)))
+    target_x = value if math.isfinite(value) else sign * bound
+    checked = min(tried, key=lambda t: abs(t - target_x))
     point = tried[checked]
 
-    def odds(x: float | None) -> float | None:
-        if x is None:
+    def odds(x: float) -> float | None:
+        if not math.isfinite(x):
             return None
-        log_odds = contrast_value(design(x), shown) if omnibus else x
-        return float(np.exp(log_odds))
+        return float(np.exp(contrast_value(design(x), shown) if omnibus else x))
 
     or_low, or_high = odds(low), odds(high)
     if omnibus and contrast_value(effects, shown) < 0:  # its odds ratio falls as the factor rises
         or_low, or_high = or_high, or_low
     return EffectDetected(
-        test, participants, target, value, low, high, odds(value), or_low, or_high,
-        shown if omnibus else None, checked, point.power(test, alpha), point.mcse(test, alpha),
+        test, participants, target, finite(value), finite(low), finite(high), odds(value),
+        or_low, or_high, shown if omnibus else None, checked, point.power(test, alpha),
+        point.mcse(test, alpha),
     )  # fmt: skip
 
 
@@ -648,6 +688,7 @@ class PowerResult:
     points: list[Point]  # every simulated design
     wall_seconds: float
     fit_seconds: float  # CPU seconds in the fits, over all workers
+    max_participants: int = MAX_PARTICIPANTS  # the largest size the search simulates
 
     @property
     def fits(self) -> int:
@@ -704,6 +745,7 @@ class PowerResult:
                 for p in self.points
             ],
             "fits": self.fits,
+            "max_participants": self.max_participants,
             "wall_seconds": round(self.wall_seconds, 2),
             "fit_seconds": round(self.fit_seconds, 2),
         }
@@ -724,11 +766,11 @@ class PowerResult:
             if s.participants is None:
                 lines.append(
                     f"Smallest n for {target} power, {_name(s.test)}: not reached by "
-                    f"{MAX_PARTICIPANTS} participants (simulated at {s.checked_participants}: "
+                    f"{self.max_participants} participants (simulated at {s.checked_participants}: "
                     f"{100 * s.checked_power:.0f} % ± {100 * s.checked_mcse:.1f})."
                 )
                 continue
-            high = "unbounded" if s.high is None else str(s.high)
+            high = f"over {self.max_participants}" if s.high is None else str(s.high)
             lines.append(
                 f"Smallest n for {target} power, {_name(s.test)}: {s.participants} participants "
                 f"(Monte-Carlo 95 % interval {s.low}–{high}; simulated at "
@@ -1032,7 +1074,7 @@ def power_analysis(
         {p.participants: p.inestimable for p in table_points},
         {p.participants: p.not_converged for p in table_points},
         at_detect, needed, detected, list(sim.points.values()),
-        time.perf_counter() - start, sim.fit_seconds,
+        time.perf_counter() - start, sim.fit_seconds, max_participants,
     )  # fmt: skip
 
 

@@ -1,9 +1,16 @@
-"""Wall time of a full power analysis: 200 simulated studies at each of 12, 18, 24, 30
-participants (100 rounds per block), each refitted with the GLMM.
+"""The power analysis the package answers by default, timed, and the power table and curve of the
+paper's effects (tab:human-agent-glmm).
+
+Two runs, each 200 simulated studies per size and effect, 100 rounds per block, one worker per
+core: first the default search alone (``corridor analyze power``: power at 24, the smallest size
+with 80 % power and the effect 24 participants detect with it, for the omnibus opponent test and
+the largest contrast), timed once the machine is quiet; then the same search with a table of
+12 to 48 participants for the curve. The seed is the same, so the second run's searches must
+give the first's answers (common random numbers: a size's studies do not depend on which other
+sizes were simulated).
 
 Writes benchmarks/results/power.json, power.md and power.png. Run from the repository root:
-``.venv/bin/python benchmarks/bench_power.py``. Effects: the defaults of
-``analysis.synthetic.StudyEffects`` (near the paper's human study).
+``nice -n 19 .venv/bin/python benchmarks/bench_power.py`` (a few minutes).
 """
 
 from __future__ import annotations
@@ -11,36 +18,68 @@ from __future__ import annotations
 import json
 import os
 import platform
+import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
 from tqdm import tqdm
 
-from analysis.power import first_size_reaching, power_analysis
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from harness import wait_until_quiet
+
+from analysis.power import paper_caveat, power_analysis
 
 RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
-SIZES, SIMS = (12, 18, 24, 30), 200
+SIZES = (12, 18, 30, 36, 48)
+JOBS = os.cpu_count() or 1
+
+
+def _run(sizes, label):
+    cpu = os.times()
+    with tqdm(desc=label, unit="fit") as bar:
+        result = power_analysis(sizes, jobs=JOBS, caveat=paper_caveat(), on_fits=bar.update)
+    after = os.times()  # the workers have been joined: their CPU time is the children's
+    used = sum(after[i] - cpu[i] for i in range(4))
+    return result, used
+
 
 if __name__ == "__main__":
-    with tqdm(total=len(SIZES) * SIMS, desc="power", unit="fit") as bar:
-        result = power_analysis(SIZES, SIMS, on_fit=bar.update)
+    machine = wait_until_quiet()
+    default, default_cpu = _run((), "default search")
+    load_after_default = os.getloadavg()[0]
+    full, _ = _run(SIZES, "with the table")
+    answers = [(c.test, c.value) for c in default.sizes_needed + default.effects_detected]
+    again = [(c.test, c.value) for c in full.sizes_needed + full.effects_detected]
+    assert answers == again, (answers, again)
     data = {
         "measured_at": datetime.now(UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()} x{os.cpu_count()}, Python {platform.python_version()}",
-        **result.to_json(),
-        "first_size_with_80_percent": first_size_reaching(result),
-        "load_average": os.getloadavg()[0],
+        "before": machine,
+        "default_search": {
+            "wall_seconds": round(default.wall_seconds, 2),
+            "cpu_seconds": round(default_cpu, 2),
+            "fits": default.fits,
+            "jobs": JOBS,
+            "load_average_after": load_after_default,
+        },
+        **full.to_json(),
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "power.json").write_text(json.dumps(data, indent=2) + "\n")
-    reached = "\n".join(f"- {k}: {v or 'not within the sizes'}" for k, v in data[
-        "first_size_with_80_percent"].items())  # fmt: skip
+    timed = data["default_search"]
     page = (
-        f"# Power analysis: wall time and table\n\nMeasured {data['measured_at']} on "
-        f"{data['machine']}; load average (1 min) at the end {data['load_average']:.2f}.\n\n"
-        + result.to_markdown()
-        + f"\nSmallest simulated size with 80 % power:\n\n{reached}\n\n![power](power.png)\n"
+        "# Power analysis of the paper's effects\n\n"
+        f"Measured {data['measured_at']} on {data['machine']}, {JOBS} worker processes. Others' "
+        f"work kept {100 * machine['others_busy']:.0f} % of the cores busy before the runs (load "
+        f"average {machine['load_average']:.2f}; {timed['load_average_after']:.2f} after the "
+        "first).\n\n"
+        f"The default search (`corridor analyze power`: {timed['fits']} fits) took "
+        f"{timed['wall_seconds']:.1f} s, {timed['cpu_seconds']:.1f} CPU seconds. The table below "
+        "is the second run, the same search with more sizes; its answers are the first's.\n\n"
+        + full.to_markdown()
+        + "\n![power](power.png)\n"
     )
     (RESULTS / "power.md").write_text(page)
-    result.plot(RESULTS / "power.png")
+    full.plot(RESULTS / "power.png")
     print(page)
