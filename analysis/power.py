@@ -18,9 +18,11 @@ The answers are searches, not a grid: the smallest n with the target power, and 
 test by binomial maximum likelihood, the large-sample shape with one free scale (a contrast's z is
 normal with mean ∝ √n and ∝ the effect; the Wald χ² is non-central with λ ∝ n and ∝ the squared
 effect), simulates where that curve crosses the target, refits, and stops once the crossing is a
-simulated point (a few steps). The interval is Monte-Carlo only: the n (or effect) at the ends of
-the scale's 95 % interval. It says how precisely the simulation located the answer, not how
-uncertain the assumed effects are; when they are a study's own estimates, ``caveat`` says so.
+simulated point (a few steps). The interval is Monte-Carlo only: the curve refitted to BOOTSTRAP
+resamples of the simulated studies (the points share their studies, so studies are resampled, not
+points), and the 2.5 and 97.5 percentiles of its answers. It says how precisely the simulation
+located the answer, not how uncertain the assumed effects are; when they are a study's own
+estimates, ``caveat`` says so.
 
 A simulated study whose fit fails is counted, not fatal: small settings draw samples whose estimates
 do not exist (complete separation) or whose fit does not converge. Power is the share of detections
