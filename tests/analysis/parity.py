@@ -88,7 +88,8 @@ def glmm_differences() -> dict[str, tuple[float, str]]:
 def survey_differences() -> dict[str, tuple[float, str]]:
     worst: dict[str, tuple[float, str]] = {}
     for name in SURVEY_DATASETS:
-        ours = {t.item: t for t in survey_tests(load_surveys(FIXTURES / f"{name}.csv.gz"))}
+        surveys = load_surveys(FIXTURES / f"{name}.csv.gz")
+        ours = {t.item: t for t in survey_tests(surveys, model="clmm")}
         for theirs in survey_reference(name)["items"]:
             mine = ours[theirs["item"]]
             pairs = [
@@ -103,11 +104,25 @@ def survey_differences() -> dict[str, tuple[float, str]]:
                 pairs += [
                     (f"wilcoxon {k}", getattr(a, k), b[k]) for k in ("statistic", "p", "p_holm")
                 ]
+                pairs.append(("wilcoxon rank-biserial r", a.r, b["r"]))
+            for a, b in zip(mine.paired_t, theirs["paired_t"], strict=True):
+                pairs += [
+                    (f"paired t {k}", getattr(a, k), b[k])
+                    for k in ("t", "p", "p_holm", "d_z", "ci_low", "ci_high")
+                ]
             pairs.append(("Holm across items", mine.p_holm_items, theirs["p_holm_items"]))
-            for quantity, a, b in pairs:
+            fit, reference = mine.clmm, theirs["clmm"]
+            pairs += [("clmm coefficient (abs)", fit.coef[k], v, True)
+                      for k, v in reference["coef"].items()]  # fmt: skip
+            pairs += [("clmm SE", fit.se[k], v) for k, v in reference["se"].items()]
+            pairs.append(("clmm sd participant (abs)", fit.sd_participant,
+                          reference["sd_participant"], True))  # fmt: skip
+            pairs.append(("clmm log-likelihood (abs)", fit.loglik, reference["loglik"], True))
+            for quantity, a, b, *absolute in pairs:
                 if b is None:
                     continue
-                difference = _relative(a, b) if abs(b) > 1e-12 else abs(a - b)
+                relative = abs(b) > 1e-12 and not absolute
+                difference = _relative(a, b) if relative else abs(a - b)
                 if difference > worst.get(quantity, (-1.0, ""))[0]:
                     worst[quantity] = (difference, name)
     return worst
