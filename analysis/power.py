@@ -881,6 +881,9 @@ class PowerResult:
                 ax.axvline(needed.participants, color="C3", linewidth=1,
                            label=f"n = {needed.participants}")  # fmt: skip
                 ax.axvspan(needed.low, needed.high or grid[-1], color="C3", alpha=0.12)
+            elif needed:
+                ax.text(0.03, 0.9, f"{target:.0f} % not reached by {self.max_participants}",
+                        transform=ax.transAxes, fontsize=8, color="C3")  # fmt: skip
             ax.axvline(self.detect_at, color="grey", linestyle=":", linewidth=1)
             ax.axhline(target, color="grey", linestyle="--", linewidth=1)
             ax.set(title=f"{_name(test)}: {self.source_short}", xlabel="participants",
@@ -895,16 +898,25 @@ class PowerResult:
                 ax.set_axis_off()
                 continue
             shown = largest_contrast(self.effects) if omnibus else test
-            xs = [np.exp(contrast_value(p.effects, shown)) for p in along]
-            powers = [100 * p.power(test, a) for p in along]
-            errors = [196 * p.mcse(test, a) for p in along]
-            ax.errorbar(xs, powers, yerr=errors, fmt="o", capsize=3)
+            unit = contrast_value(self.effects, shown) if omnibus else 1.0  # log-odds per x
+            along.sort(key=lambda p: abs(contrast_value(p.effects, shown)))
+            xs = [contrast_value(p.effects, shown) / unit for p in along]  # the search's x
+            ax.errorbar(np.exp(np.multiply(xs, unit)), [100 * p.power(test, a) for p in along],
+                        yerr=[196 * p.mcse(test, a) for p in along], fmt="o", capsize=3,
+                        label="simulated")  # fmt: skip
+            observed = [(x, p.hits(test, a), p.fits) for x, p in zip(xs, along, strict=True)]
+            curve = Curve.fit(test, a, _effect_g(test), observed)
+            reach = max([abs(x) for x in xs] + [abs(found.value or 0) if found else 0])
+            side = math.copysign(1.0, xs[-1] if xs[-1] else 1.0)
+            grid = side * np.linspace(0.0, 1.25 * reach, 200)
+            ax.plot(np.exp(grid * unit), 100 * curve.power(grid), color="C0", linewidth=1,
+                    label="fitted curve")  # fmt: skip
             if found and found.odds_ratio is not None:
                 ax.axvline(found.odds_ratio, color="C3", linewidth=1,
                            label=f"OR {found.odds_ratio:.2f}")  # fmt: skip
                 if found.odds_ratio_low is not None and found.odds_ratio_high is not None:
                     ax.axvspan(found.odds_ratio_low, found.odds_ratio_high, color="C3", alpha=0.12)
-                ax.legend(fontsize=8)
+            ax.legend(fontsize=8)
             ax.axhline(target, color="grey", linestyle="--", linewidth=1)
             ax.axvline(1.0, color="grey", linewidth=0.5)
             what = f"{shown} (all differences scaled)" if omnibus else shown
@@ -919,13 +931,23 @@ class PowerResult:
         return self.source.split(" (")[0]
 
 
+def _values(effects: StudyEffects) -> np.ndarray:
+    """Every number of the effects, in a fixed order."""
+    flat = []
+    for value in asdict(effects).values():
+        flat += [value[k] for k in sorted(value)] if isinstance(value, dict) else [value]
+    return np.array(flat, dtype=float)
+
+
 def _on_line(effects: StudyEffects, base: StudyEffects, test: str) -> bool:
-    """Whether the effects are the base moved along the test's search line."""
+    """Whether the effects are the base moved along the test's search line (to 1e-9: the search
+    rounds its steps, and set_contrasts' least squares is not exact to the last bit)."""
     if test == OMNIBUS_TEST:
         shown = largest_contrast(base)
-        factor = contrast_value(effects, shown) / contrast_value(base, shown)
-        return _key(scale_effects(base, round(factor, 3))) == _key(effects) or factor == 1.0
-    return _key(set_contrasts(base, [(test, contrast_value(effects, test))])) == _key(effects)
+        moved = scale_effects(base, contrast_value(effects, shown) / contrast_value(base, shown))
+    else:
+        moved = set_contrasts(base, [(test, contrast_value(effects, test))])
+    return bool(np.allclose(_values(moved), _values(effects), rtol=0, atol=1e-9))
 
 
 def _name(test: str) -> str:

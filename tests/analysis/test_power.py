@@ -300,6 +300,23 @@ def test_the_detectable_effect_agrees_with_an_independent_simulation(searched):
     assert "Caveat" not in result.summary()  # no caveat was given
 
 
+def test_the_plot_finds_every_effect_the_search_simulated(searched):
+    """The curve's right panel draws the points along each search line; they are found by value
+    (to 1e-9), not by an exact key, which set_contrasts' least squares would miss."""
+    big, result = searched
+    for found in result.effects_detected:
+        along = [p for p in result.points
+                 if p.participants == 8 and P._on_line(p.effects, big, found.test)]  # fmt: skip
+        assert any(p.effects == big for p in along), found.test  # where the search starts
+        # and where it ended (log-odds of the shown contrast: the omnibus searches a factor)
+        shown = P.largest_contrast(big) if found.test == P.OMNIBUS_TEST else found.test
+        unit = P.contrast_value(big, shown) if found.test == P.OMNIBUS_TEST else 1.0
+        ended = [P.contrast_value(p.effects, shown) / unit for p in along]
+        assert min(abs(x - found.checked_value) for x in ended) < 1e-9, (found, ended)
+    other = P.set_contrasts(big, [("competition: neg_te - pos_te", 0.5)])
+    assert not P._on_line(other, big, CONTRAST) and not P._on_line(other, big, P.OMNIBUS_TEST)
+
+
 def test_workers_give_the_same_answers_as_one_process():
     big = P.set_contrasts(StudyEffects(), [(CONTRAST, -0.8)])
     kwargs = dict(rounds_per_block=12, seed=2, detect_at=6, tests=[CONTRAST], max_participants=30)
