@@ -792,7 +792,9 @@ class PowerResult:
     def paper_verdict(self) -> str | None:
         """With the paper's effects, 24 participants and 80 %: does the paper's claim hold?"""
         paper_design = self.detect_at == 24 and self.rounds_per_block == 100
-        if not (self.source.startswith(PAPER_SOURCE) and paper_design
+        # the table as it is: stated effects (a source with "; stated: ...") are another question
+        as_it_is = self.source.startswith(PAPER_SOURCE) and "; stated: " not in self.source
+        if not (as_it_is and paper_design
                 and self.target_power == 0.8 and self.at_detect is not None):  # fmt: skip
             return None
         parts = []
@@ -928,7 +930,8 @@ class PowerResult:
 
     @property
     def source_short(self) -> str:
-        return self.source.split(" (")[0]
+        short = self.source.split(" (")[0].split("; ")[0]
+        return short + (", effects stated" if "; stated: " in self.source else "")
 
 
 def _values(effects: StudyEffects) -> np.ndarray:

@@ -333,4 +333,7 @@ def test_the_papers_claim_is_judged_by_the_power_at_24():
     power = result.at_detect.power(CONTRAST, 0.05)
     assert ("not reproduced" in verdict) == (power < 0.8)
     assert f"{100 * power:.0f} % at 24" in verdict
+    stated = replace(result, source=result.source + "; stated: collaboration: x = log-odds -0.5")
+    assert stated.paper_verdict() is None  # not the paper's table any more
+    assert stated.source_short == "the paper's table, effects stated"
     assert "observed power at the study's own z is 62 %" in result.summary()
