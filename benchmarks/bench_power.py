@@ -5,9 +5,9 @@ Two runs, each 200 simulated studies per size and effect, 100 rounds per block, 
 core: first the default search alone (``corridor analyze power``: power at 24, the smallest size
 with 80 % power and the effect 24 participants detect with it, for the omnibus opponent test and
 the largest contrast), timed once the machine is quiet; then the same search with a table of
-12 to 48 participants for the curve. The seed is the same, so the second run's searches must
-give the first's answers (common random numbers: a size's studies do not depend on which other
-sizes were simulated).
+12 to 48 participants for the curve. The seed is the same, so the second run's effect searches
+must give the first's answers (common random numbers: a design's studies do not depend on which
+other designs were simulated); its size searches fit their curve through the table's sizes too.
 
 Writes benchmarks/results/power.json, power.md and power.png. Run from the repository root:
 ``nice -n 19 .venv/bin/python benchmarks/bench_power.py`` (a few minutes).
@@ -35,6 +35,14 @@ SIZES = (12, 18, 30, 36, 48)
 JOBS = os.cpu_count() or 1
 
 
+def _effect(e):
+    return (e.test, e.value, e.low, e.high)
+
+
+def _size(s):
+    return {"test": s.test, "participants": s.participants, "low": s.low, "high": s.high}
+
+
 def _run(sizes, label):
     cpu = os.times()
     with tqdm(desc=label, unit="fit") as bar:
@@ -45,13 +53,15 @@ def _run(sizes, label):
 
 
 if __name__ == "__main__":
-    machine = wait_until_quiet()
+    machine = wait_until_quiet(at_most=60)
     default, default_cpu = _run((), "default search")
     load_after_default = os.getloadavg()[0]
     full, _ = _run(SIZES, "with the table")
-    answers = [(c.test, c.value) for c in default.sizes_needed + default.effects_detected]
-    again = [(c.test, c.value) for c in full.sizes_needed + full.effects_detected]
-    assert answers == again, (answers, again)
+    # The effect searches at 24 see the same points in both runs, so the same answers; the size
+    # searches' curves also pass through the table's sizes, so they may move a little.
+    same = [_effect(e) for e in default.effects_detected] == [
+        _effect(e) for e in full.effects_detected
+    ]
     data = {
         "measured_at": datetime.now(UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()} x{os.cpu_count()}, Python {platform.python_version()}",
@@ -62,12 +72,17 @@ if __name__ == "__main__":
             "fits": default.fits,
             "jobs": JOBS,
             "load_average_after": load_after_default,
+            "sizes_needed": [_size(s) for s in default.sizes_needed],
+            "same_effects_detected": same,
         },
         **full.to_json(),
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "power.json").write_text(json.dumps(data, indent=2) + "\n")
     timed = data["default_search"]
+    before = "; ".join(
+        f"{s['test']} {s['participants']} ({s['low']}–{s['high']})" for s in timed["sizes_needed"]
+    )
     page = (
         "# Power analysis of the paper's effects\n\n"
         f"Measured {data['measured_at']} on {data['machine']}, {JOBS} worker processes. Others' "
@@ -76,10 +91,16 @@ if __name__ == "__main__":
         "first).\n\n"
         f"The default search (`corridor analyze power`: {timed['fits']} fits) took "
         f"{timed['wall_seconds']:.1f} s, {timed['cpu_seconds']:.1f} CPU seconds. The table below "
-        "is the second run, the same search with more sizes; its answers are the first's.\n\n"
+        "is the second run, the same search with more sizes: "
+        + ("the same effects detected" if same else "OTHER effects detected (a bug)")
+        + "; its "
+        "smallest n, from a curve through more sizes, against the default search's: "
+        + before
+        + ".\n\n"
         + full.to_markdown()
         + "\n![power](power.png)\n"
     )
     (RESULTS / "power.md").write_text(page)
     full.plot(RESULTS / "power.png")
     print(page)
+    assert same, "common random numbers: the effect searches differ between the runs"
