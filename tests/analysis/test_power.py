@@ -98,7 +98,8 @@ def test_an_effect_stated_for_the_searched_contrast_has_no_caveat(tmp_path, caps
     out = tmp_path / "power"
     assert corridor.main(["analyze", "power", "--sims", "3", "--rounds", "12", "--detect-at",
                           "6", "--tests", "collaboration: pos_te - neg_te", "--effect",
-                          "collaboration: neg_te - pos_te = OR 0.5", "--jobs", "1",
+                          "collaboration: neg_te - pos_te = OR 0.5", "--effect", "Paper",
+                          "--jobs", "1",
                           "--max-participants", "30", "--out", str(out)]) == 0  # fmt: skip
     data = json.loads((out / "power.json").read_text())
     assert data["caveat"] is None and data["tests"] == [CONTRAST]
