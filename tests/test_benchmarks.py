@@ -22,6 +22,7 @@ SMOKED = {
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
 PENDING = {
     "bench_power.py",  # its searches: a minute of fits even at their smallest (issue 29)
+    "bench_clmm.py",  # the CLMM fits at paper and 300-participant size, with R beside
     "bench_admin_under_load.py", "bench_console.py", "bench_driver.py", "bench_first_moves.py",
     "bench_highway.py", "bench_load.py", "bench_move_in_process.py", "bench_reproduce_all.py",
     "bench_scaleout.py", "bench_training.py", "bench_turn_latency.py", "bench_withdrawal.py",
