@@ -13,6 +13,10 @@ import pandas as pd
 
 # Levels in R's default (alphabetical) order, so treatment contrasts match lme4's.
 OPPONENTS = ("neg_te", "non_te", "pos_te")
+#: A block against another participant (two people in one corridor): an opponent level of the
+#: rounds beside the agent types, first in R's order.
+HUMAN = "human"
+PARTNER_KINDS = ("agent", "agent_fallback", "human")
 CONDITIONS = ("collaboration", "competition")
 OBJECTIVES = ("meet", "pass")
 #: The protocol's default items, in the order tables and plots show them; a study may add its own
@@ -33,6 +37,9 @@ ROUND_COLUMNS = (
     "own_objective",
     "success",
 )
+#: Columns of a study with human blocks (issue 30): who sat across the corridor. Kept when present;
+#: blank where there was no person (a model that reads them refuses blanks).
+PARTNER_COLUMNS = ("partner_id", "partner_kind")
 SURVEY_COLUMNS = ("participant_id", "opponent", "block_order", "item", "response")
 # Tables the study database is expected to expose with exactly the CSV columns.
 DB_ROUNDS_TABLE = "round_export"
@@ -96,12 +103,31 @@ def load_from_db(url: str) -> tuple[pd.DataFrame, pd.DataFrame | None]:
 
 
 def validate_rounds(frame: pd.DataFrame, source: str = "rounds") -> pd.DataFrame:
-    """Return the SPEC §4 columns, typed, with categorical levels in R's order."""
+    """Return the SPEC §4 columns (and the partner columns, if any), typed, with categorical
+    levels in R's order."""
     _require_columns(frame, ROUND_COLUMNS, source)
     rounds = frame.loc[:, list(ROUND_COLUMNS)].copy()
     _require_complete(rounds, source)
     rounds["participant_id"] = rounds["participant_id"].astype(str)
-    rounds["opponent"] = _categorical(rounds["opponent"], OPPONENTS, "opponent", source)
+    opponent = _categorical(rounds["opponent"], (HUMAN, *OPPONENTS), "opponent", source)
+    # "human" is a level only in a study that has human blocks (it would be R's reference level)
+    rounds["opponent"] = (
+        opponent if (opponent == HUMAN).any() else opponent.remove_categories(HUMAN)
+    )
+    if "partner_id" in frame.columns:
+        partner = frame["partner_id"]
+        rounds["partner_id"] = partner.where(partner.isna(), partner.astype(str)).to_numpy()
+    if "partner_kind" in frame.columns:
+        kind = frame["partner_kind"]
+        known = kind.isna().to_numpy()
+        rounds["partner_kind"] = pd.Categorical(kind.astype(str).str.strip(), PARTNER_KINDS)
+        unknown = rounds["partner_kind"].isna().to_numpy() & ~known
+        if unknown.any():
+            raise DataError(
+                f"{source} has unknown partner_kind level(s) "
+                f"{', '.join(map(repr, sorted(set(kind[unknown].astype(str)))))}; expected "
+                f"{', '.join(PARTNER_KINDS)}"
+            )
     rounds["condition"] = _categorical(rounds["condition"], CONDITIONS, "condition", source)
     rounds["own_objective"] = _categorical(
         rounds["own_objective"], OBJECTIVES, "own_objective", source

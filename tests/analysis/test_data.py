@@ -36,7 +36,7 @@ def test_valid_export_keeps_the_spec_columns_in_r_level_order(rounds, tmp_path):
     ("change", "message"),
     [
         (lambda f: f.drop(columns=["success", "condition"]), "lacks the column"),
-        (lambda f: f.assign(opponent="human"), "unknown opponent level"),
+        (lambda f: f.assign(opponent="robot"), "unknown opponent level"),
         (lambda f: f.assign(condition="coop"), "unknown condition level"),
         (lambda f: f.assign(block_order=4), "block_order must hold 1..3"),
         (lambda f: f.assign(success=2), "success must hold 0..1"),
@@ -47,6 +47,21 @@ def test_valid_export_keeps_the_spec_columns_in_r_level_order(rounds, tmp_path):
 def test_bad_rounds_are_named(rounds, change, message):
     with pytest.raises(DataError, match=message):
         validate_rounds(change(rounds))
+
+
+def test_rounds_of_human_partners_keep_their_partner_columns(rounds):
+    """A study with human blocks (SPEC section 7): "human" is an opponent level, first in R's
+    order, only where a round has it; partner_id and partner_kind are kept, blank where an agent
+    sat across; an unknown partner kind is named."""
+    assert "human" not in validate_rounds(rounds)["opponent"].cat.categories
+    paired = rounds.assign(partner_id=None, partner_kind="agent")
+    paired.loc[paired.index[:8], ["opponent", "partner_id", "partner_kind"]] = ["human", 7, "human"]
+    loaded = validate_rounds(paired)
+    assert tuple(loaded["opponent"].cat.categories) == ("human", *OPPONENTS)
+    assert loaded["partner_id"].iloc[0] == "7" and pd.isna(loaded["partner_id"].iloc[-1])
+    assert list(loaded["partner_kind"].cat.categories) == ["agent", "agent_fallback", "human"]
+    with pytest.raises(DataError, match=r"unknown partner_kind level.*'robot'"):
+        validate_rounds(paired.assign(partner_kind="robot"))
 
 
 def test_missing_and_unreadable_files_are_named(tmp_path):
