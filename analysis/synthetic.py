@@ -102,3 +102,98 @@ def synthetic_surveys(rounds: pd.DataFrame, seed: int = 0, leaning_sd: float = 0
     return pd.DataFrame(
         rows, columns=["participant_id", "opponent", "block_order", "item", "response"]
     )
+
+
+def _fixed_log_odds(rounds: pd.DataFrame, effects: StudyEffects) -> np.ndarray:
+    """The fixed part of each round's log-odds of success under ``effects`` (vectorised)."""
+    opponent = rounds["opponent"].astype(str)
+    competition = (rounds["condition"] == CONDITIONS[1]).to_numpy()
+    eta = effects.intercept + effects.block_order * rounds["block_order"].to_numpy(float)
+    eta = eta + opponent.map(effects.opponent).fillna(0.0).to_numpy(float)
+    by_opponent = opponent.map(effects.competition_by_opponent).fillna(0.0).to_numpy(float)
+    return eta + competition * (effects.competition + by_opponent)
+
+
+def with_opponent_slopes(
+    rounds: pd.DataFrame, covariance: np.ndarray, effects: StudyEffects = StudyEffects(), seed=0
+) -> pd.DataFrame:
+    """The same rounds with their successes drawn again, each participant's intercept and
+    opponent effects varying: (intercept, Non-TE - Neg-TE, Pos-TE - Neg-TE) ~ N(0, covariance),
+    the structure ``(1 + opponent | participant_id)`` estimates (Barr et al. 2013)."""
+    rng = np.random.default_rng(seed)
+    participants = pd.Categorical(rounds["participant_id"])
+    drawn = rng.multivariate_normal(np.zeros(3), covariance, len(participants.categories))
+    opponent = rounds["opponent"].astype(str).to_numpy()
+    columns = np.column_stack(
+        [np.ones(len(rounds)), opponent == OPPONENTS[1], opponent == OPPONENTS[2]]
+    )
+    eta = _fixed_log_odds(rounds, effects) + np.einsum(
+        "ij,ij->i", columns, drawn[participants.codes]
+    )
+    return rounds.assign(success=(rng.random(len(rounds)) < 1 / (1 + np.exp(-eta))).astype(int))
+
+
+def paired_rounds(
+    n_participants: int,
+    rounds_per_block: int,
+    effects: StudyEffects = StudyEffects(),
+    partner_sd: float = 0.3,
+    seed: int = 0,
+    blocks: int = 3,
+) -> pd.DataFrame:
+    """A study of two people in one corridor (SPEC §7): in each block the participants are paired
+    by arrival (a fresh shuffle per block), every round of a pair is a row for each of them from
+    their own side (their objective, their success), with ``partner_id`` and ``partner_kind``.
+    Objectives are balanced per 4 rounds as against an agent. A person's log-odds of success add
+    their own intercept (SD ``effects.participant_sd``) and their partner's effect on them (how
+    readable the partner is; SD ``partner_sd``): the crossed random intercepts
+    ``(1 | participant_id) + (1 | partner_id)`` estimate both."""
+    if n_participants < 2 or n_participants % 2:
+        raise ValueError("a paired study needs an even number of participants (at least 2)")
+    rng = np.random.default_rng(seed)
+    ids = [f"P{p + 1:03d}" for p in range(n_participants)]
+    own = dict(zip(ids, rng.normal(0.0, effects.participant_sd, n_participants), strict=True))
+    readable = dict(zip(ids, rng.normal(0.0, partner_sd, n_participants), strict=True))
+    rows = []
+    for block in range(1, blocks + 1):
+        order = rng.permutation(ids)
+        for first, second in zip(order[::2], order[1::2], strict=True):
+            for round_index in range(rounds_per_block):
+                if round_index % 4 == 0:  # each objective pair once per 4 rounds, as with agents
+                    pairs = rng.permutation(len(_OBJECTIVE_PAIRS))
+                objectives = _OBJECTIVE_PAIRS[pairs[round_index % 4]]
+                condition = CONDITIONS[0] if objectives[0] == objectives[1] else CONDITIONS[1]
+                for me, partner, objective in (
+                    (first, second, objectives[0]),
+                    (second, first, objectives[1]),
+                ):
+                    eta = effects.intercept + effects.block_order * block + own[me]
+                    eta += readable[partner] + (condition == CONDITIONS[1]) * effects.competition
+                    success = int(rng.random() < 1.0 / (1.0 + np.exp(-eta)))
+                    rows.append(
+                        (
+                            me,
+                            "human",
+                            condition,
+                            block,
+                            round_index + 1,
+                            objective,
+                            success,
+                            partner,
+                            "human",
+                        )
+                    )
+    return pd.DataFrame(
+        rows,
+        columns=[
+            "participant_id",
+            "opponent",
+            "condition",
+            "block_order",
+            "round_index",
+            "own_objective",
+            "success",
+            "partner_id",
+            "partner_kind",
+        ],
+    )

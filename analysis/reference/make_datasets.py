@@ -1,4 +1,5 @@
-"""Write the parity datasets the R reference scripts and the tests read (tests/analysis/fixtures/).
+"""Write the parity datasets the R reference scripts and the tests read (tests/analysis/fixtures/),
+and the models fitted to them (``models.json``: each case a dataset and a formula).
 
 Run from the repository root: ``python -m analysis.reference.make_datasets``. Seeded, so rerunning
 it reproduces the committed files byte for byte.
@@ -6,12 +7,22 @@ it reproduces the committed files byte for byte.
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
-from analysis.synthetic import NULL_EFFECTS, StudyEffects, synthetic_rounds, synthetic_surveys
+from analysis.formula import DEFAULT_FORMULA
+from analysis.synthetic import (
+    NULL_EFFECTS,
+    StudyEffects,
+    paired_rounds,
+    synthetic_rounds,
+    synthetic_surveys,
+    with_opponent_slopes,
+)
 
 FIXTURES = Path(__file__).resolve().parents[2] / "tests" / "analysis" / "fixtures"
 
@@ -29,6 +40,55 @@ DATASETS = {
     "agq": (40, 8, replace(StudyEffects(), participant_sd=3.0), 7, False),
     # Participants who left early (see DROPOUTS): unbalanced blocks, incomplete surveys.
     "dropouts": (26, 60, StudyEffects(), 13, True),
+}
+
+# Held-out datasets for the formulas beyond the paper's (not used while writing the code): each
+# participant's opponent effects vary (SD 0.55, 0.45, 0.4 for the intercept and the two opponent
+# contrasts; the intercept and Non-TE correlated -0.5), and a study of pairs of people (SPEC §7).
+SLOPES_COVARIANCE = np.array(
+    [[0.3025, -0.12375, 0.0], [-0.12375, 0.2025, 0.054], [0.0, 0.054, 0.16]]
+)
+EXTRA_DATASETS = {
+    "slopes": lambda: with_opponent_slopes(
+        synthetic_rounds(30, 60, seed=21), SLOPES_COVARIANCE, seed=21
+    ),
+    "block_factor": lambda: synthetic_rounds(
+        30, 60, replace(StudyEffects(), block_order=0.2), seed=22
+    ),
+    "pairs": lambda: paired_rounds(40, 60, seed=23),
+}
+# case: (dataset, formula); every round dataset is also a case of its own name with the default.
+SLOPES = "success ~ opponent * condition + block_order + (1 + opponent | participant_id)"
+MODELS = {
+    "slopes": ("slopes", SLOPES),
+    # the maximal model on data whose slopes do not vary: a boundary (singular) fit
+    "slopes_dropouts": ("dropouts", SLOPES),
+    "uncorrelated": (
+        "slopes",
+        "success ~ opponent * condition + block_order + (1 + block_order || participant_id)",
+    ),
+    # || with a factor: lme4 makes (1 | p) + (0 + opponent | p), one correlated block
+    "uncorrelated_factor": (
+        "slopes",
+        "success ~ opponent * condition + block_order + (1 + opponent || participant_id)",
+    ),
+    "block_factor": (
+        "block_factor",
+        "success ~ opponent * condition + factor(block_order) + (1 | participant_id)",
+    ),
+    "cell_means": (
+        "paper",
+        "success ~ 0 + opponent:condition + block_order + (1 | participant_id)",
+    ),
+    "crossed": (
+        "pairs",
+        "success ~ condition + block_order + (1 | participant_id) + (1 | partner_id)",
+    ),
+    "crossed_objective": (
+        "pairs",
+        "success ~ condition * own_objective + factor(block_order) + (1 | participant_id) + "
+        "(1 | partner_id)",
+    ),
 }
 
 # dropouts: participant -> (the block they left in, rounds they played in it); 0 rounds means they
@@ -99,6 +159,12 @@ def write_datasets(directory: Path = FIXTURES) -> None:
             pair = surveys[surveys["opponent"] != "non_te"]
             pair.to_csv(directory / "pair_surveys.csv.gz", index=False, compression=options)
     TINY_SURVEYS.to_csv(directory / "tiny_surveys.csv.gz", index=False, compression=options)
+    for name, make in EXTRA_DATASETS.items():
+        make().to_csv(directory / f"{name}.csv.gz", index=False, compression=options)
+    cases = {name: {"dataset": name} for name in DATASETS}
+    cases |= {name: {"dataset": data, "formula": f} for name, (data, f) in MODELS.items()}
+    manifest = {"default_formula": DEFAULT_FORMULA, "cases": cases}
+    (directory / "models.json").write_text(json.dumps(manifest, indent=2) + "\n")
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """The parity table: the largest difference from R of every quantity the tests compare, over every
-committed fixture. ``python -m tests.analysis.parity`` prints it as Markdown (docs/analysis.md
+committed fixture (every model case: the paper's model on every dataset, and the formulas of the
+held-out ones). ``python -m tests.analysis.parity`` prints it as Markdown (docs/analysis.md
 quotes it); the tolerances in tests/analysis/reference.py are set just above these."""
 
 from __future__ import annotations
@@ -8,7 +9,7 @@ from analysis.data import load_surveys
 from analysis.glmm import Model
 from analysis.survey import survey_tests
 from tests.analysis.reference import (
-    DATASETS,
+    CASES,
     FIXTURES,
     SURVEY_DATASETS,
     python_analysis,
@@ -29,7 +30,7 @@ def glmm_differences() -> dict[str, tuple[float, str]]:
         if difference > worst.get(quantity, (-1.0, ""))[0]:
             worst[quantity] = (difference, name)
 
-    for name in DATASETS:
+    for name in CASES:
         ref, analysis = reference(name), python_analysis(name)
         fixef = analysis.results.fixef_table()
         for term, row in ref["fixef"].items():
@@ -40,15 +41,38 @@ def glmm_differences() -> dict[str, tuple[float, str]]:
             stopped = max(
                 abs(default[t]["estimate"] - ref["fixef"][t]["estimate"]) for t in default
             )
-            if stopped < 1e-4:  # as the test: lme4's default fit stopped at the optimum
+            # as the test: lme4's default fit stopped at the optimum, and not singular
+            if stopped < 1e-4 and not ref["lme4_default"]["singular"]:
                 quantity = "SE vs lme4's default vcov (rel; not agq, see the test)"
                 note(quantity, _relative(fixef.loc[term, "se"], default[term]["se"]), name)
-        note(
-            "sd participant (abs)",
-            abs(analysis.results.sd_participant - ref["sd_participant"]),
-            name,
-        )
-        note("log-likelihood (abs)", abs(analysis.results.llf - ref["loglik"]), name)
+        results = analysis.results
+        if ref["sd_participant"] is not None:
+            note("sd participant (abs)", abs(results.sd_participant - ref["sd_participant"]), name)
+        note("log-likelihood (abs)", abs(results.llf - ref["loglik"]), name)
+        for ours, key in ((results.aic, "aic"), (results.bic, "bic")):
+            note("AIC and BIC (abs)", abs(ours - ref[key]), name)
+        for row, theirs in zip(results.var_corr().itertuples(), ref["var_corr"], strict=True):
+            note("random-effect variance or covariance (abs)", abs(row.vcov - theirs["vcov"]), name)
+            if theirs.get("var2") is None:
+                note("random-effect SD (abs)", abs(row.sdcor - theirs["sdcor"]), name)
+            elif theirs["sdcor"] is not None and theirs["sdcor"] ** 2 < 1 - 1e-6:
+                note("random-effect correlation (abs)", abs(row.sdcor - theirs["sdcor"]), name)
+        for row, theirs in zip(analysis.profile.itertuples(), ref["profile"], strict=True):
+            for ours, key in ((row.low, "low"), (row.high, "high")):
+                note("profile CI of an SD (abs)", abs(ours - theirs[key]), name)
+                if theirs[f"lme4_{key}"] is not None:
+                    quantity = "profile CI vs lme4's confint spline (abs)"
+                    note(quantity, abs(ours - theirs[f"lme4_{key}"]), name)
+        for group, value in results.icc().items():
+            note("ICC (abs)", abs(value - ref["icc"][group]), name)
+        models = [m for row in ref["lrt"] for m in row["models"]]
+        for row, theirs in zip(analysis.comparison.itertuples(), models, strict=True):
+            for key in ("aic", "bic", "loglik", "deviance"):
+                note(
+                    "model comparison AIC, BIC, logLik (abs)",
+                    abs(getattr(row, key) - theirs[key]),
+                    name,
+                )
         for table, key in ((analysis.wald, "anova"), (analysis.lrt, "lrt")):
             for row, theirs in zip(table.itertuples(), ref[key], strict=True):
                 if theirs["chisq"] > 0.01:
@@ -78,7 +102,9 @@ def glmm_differences() -> dict[str, tuple[float, str]]:
             for key in ("prob", "prob_low", "prob_high"):
                 note("EMM probability and CI (abs)", abs(getattr(row, key) - theirs[key]), name)
             note("EMM probability SE (rel)", _relative(row.prob_se, theirs["prob_se"]), name)
-        nagq5 = Model(analysis.rounds).fit(nagq=5)
+        if ref["nagq5"] is None:  # not a single random intercept: lme4 has no nAGQ > 1
+            continue
+        nagq5 = Model(analysis.rounds, analysis.formula).fit(nagq=5)
         for term, row in ref["nagq5"]["fixef"].items():
             note("nAGQ = 5 estimate (abs)", abs(nagq5.params[term] - row["estimate"]), name)
         note("nAGQ = 5 log-likelihood (abs)", abs(nagq5.llf - ref["nagq5"]["loglik"]), name)

@@ -10,17 +10,24 @@ import math
 from pathlib import Path
 
 from analysis.data import load_rounds, load_surveys
+from analysis.glmm import LME4_PARITY
 from analysis.pipeline import StudyAnalysis, analyse
 
 FIXTURES = Path(__file__).parent / "fixtures"
-# Round-level datasets (<name>.json) and survey datasets (<name>_surveys.json).
+# The model cases (a dataset and a formula each, analysis/reference/make_datasets.py) whose
+# reference R wrote (<case>.json), and the survey datasets (<name>_surveys.json).
+MANIFEST = json.loads((FIXTURES / "models.json").read_text())
 SURVEY_DATASETS = sorted(p.name.removesuffix(".json") for p in FIXTURES.glob("*_surveys.json"))
-DATASETS = sorted(
-    {p.name.removesuffix(".json") for p in FIXTURES.glob("*.json")} - set(SURVEY_DATASETS)
-)
+CASES = sorted(c for c in MANIFEST["cases"] if (FIXTURES / f"{c}.json").exists())
+#: The cases of the paper's model (the default formula), one per round dataset.
+DATASETS = [c for c in CASES if "formula" not in MANIFEST["cases"][c]]
+#: The cases of other formulas (random slopes, ||, factor(), crossed random intercepts, ...).
+FORMULA_CASES = [c for c in CASES if c not in DATASETS]
 
-ESTIMATE_TOL = 2e-5  # absolute: estimates, the participant sd, log-likelihoods, contrasts, EMMs
-SE_RTOL = 1e-4  # relative: standard errors (against the exact Laplace Hessian)
+# absolute: estimates, the participant sd, log-likelihoods, contrasts, EMMs (the footnote of every
+# report quotes these two: analysis.methods.software_note)
+ESTIMATE_TOL = LME4_PARITY["estimate"]
+SE_RTOL = LME4_PARITY["se"]  # relative: standard errors (against the exact Laplace Hessian)
 CHISQ_RTOL = 3e-4  # relative: Wald and likelihood-ratio chi-square
 # ... with this absolute floor: a chi-square near 0 (block order in `dropouts`, 8e-5) carries the
 # estimates' absolute error, so its relative error can exceed CHISQ_RTOL.
@@ -48,12 +55,18 @@ def reference(name: str) -> dict:
 survey_reference = reference
 
 
+def formula(case: str) -> str:
+    return MANIFEST["cases"][case].get("formula", MANIFEST["default_formula"])
+
+
 @functools.cache
-def python_analysis(name: str) -> StudyAnalysis:
-    surveys = FIXTURES / f"{name}_surveys.csv.gz"
+def python_analysis(case: str) -> StudyAnalysis:
+    dataset = MANIFEST["cases"][case]["dataset"] if case in MANIFEST["cases"] else case
+    surveys = FIXTURES / f"{dataset}_surveys.csv.gz"
     return analyse(
-        load_rounds(FIXTURES / f"{name}.csv.gz"),
-        load_surveys(surveys) if surveys.exists() else None,
+        load_rounds(FIXTURES / f"{dataset}.csv.gz"),
+        load_surveys(surveys) if surveys.exists() and dataset == case else None,
+        formula=formula(case) if case in MANIFEST["cases"] else MANIFEST["default_formula"],
     )
 
 

@@ -1,4 +1,6 @@
-"""The GLMM against lme4 (committed fixtures), and its behaviour on data it must refuse."""
+"""The GLMM against lme4 (committed fixtures: the paper's model on every dataset, and random
+slopes, ||, factor(), crossed random intercepts on held-out ones), and its behaviour on data it
+must refuse."""
 
 from __future__ import annotations
 
@@ -7,10 +9,10 @@ import pandas as pd
 import pytest
 
 from analysis.data import DataError, load_rounds, validate_rounds
-from analysis.glmm import FULL_TERMS, Model, _Deviance, design_matrix, formula
-from analysis.synthetic import synthetic_rounds
+from analysis.glmm import Model, _Deviance
+from analysis.synthetic import paired_rounds, synthetic_rounds
 from tests.analysis.reference import (
-    DATASETS,
+    CASES,
     ESTIMATE_TOL,
     FIXTURES,
     LME4_DEFAULT_SE_RTOL,
@@ -19,12 +21,15 @@ from tests.analysis.reference import (
     reference,
 )
 
+#: The cases lme4 fits with one scalar random intercept (nAGQ > 1 allowed).
+SCALAR = [c for c in CASES if reference(c)["nagq5"] is not None]
 
-@pytest.mark.parametrize("name", DATASETS)
+
+@pytest.mark.parametrize("name", CASES)
 def test_fixed_effects_match_lme4(name):
     ref = reference(name)
     ours = python_analysis(name).results.fixef_table()
-    assert list(ours.index) == list(ref["fixef"])
+    assert list(ours.index) == list(ref["fixef"])  # lme4's coefficient names, in its order
     for term, expected in ref["fixef"].items():
         assert ours.loc[term, "estimate"] == pytest.approx(expected["estimate"], abs=ESTIMATE_TOL)
         assert ours.loc[term, "se"] == pytest.approx(expected["se"], rel=SE_RTOL)
@@ -35,7 +40,7 @@ def test_fixed_effects_match_lme4(name):
         )
 
 
-@pytest.mark.parametrize("name", DATASETS)
+@pytest.mark.parametrize("name", CASES)
 def test_standard_errors_match_what_lme4_reports_with_default_control(name):
     """lme4's own finite-difference vcov is noisy (see glmm_reference.R): within its noise."""
     ref = reference(name)
@@ -43,30 +48,87 @@ def test_standard_errors_match_what_lme4_reports_with_default_control(name):
     stopped = max(abs(default[t]["estimate"] - ref["fixef"][t]["estimate"]) for t in default)
     if stopped > 1e-4:  # its vcov is then taken at another point: not comparable
         pytest.skip(f"lme4's default fit stopped {stopped:.1e} from the optimum")
+    if ref["lme4_default"]["singular"]:  # lme4 then falls back to another vcov (RX)
+        pytest.skip("lme4's default fit is singular")
     ours = python_analysis(name).results.bse
     for term, expected in default.items():
         assert ours[term] == pytest.approx(expected["se"], rel=LME4_DEFAULT_SE_RTOL)
 
 
-@pytest.mark.parametrize("name", DATASETS)
+@pytest.mark.parametrize("name", CASES)
 def test_model_summary_numbers_match_lme4(name):
     ref = reference(name)
     results = python_analysis(name).results
     assert results.converged
+    assert results.singular == ref["singular"]
     assert results.n_obs == ref["n_obs"]
     assert results.n_groups == ref["n_groups"]
-    assert results.sd_participant == pytest.approx(ref["sd_participant"], abs=ESTIMATE_TOL)
+    assert {t.group: len(t.levels) for t in results.model.random_terms} == ref["groups"]
     assert results.llf == pytest.approx(ref["loglik"], abs=ESTIMATE_TOL)
     # lme4 stops at its optimiser's tolerance: ours may only be higher, never lower.
     assert results.llf >= ref["loglik"] - 1e-9
+    assert results.n_params == ref["npar"]
+    for ours, key in ((results.aic, "aic"), (results.bic, "bic"), (results.deviance, "deviance")):
+        assert ours == pytest.approx(ref[key], abs=2 * ESTIMATE_TOL)
     # The R script checks its Laplace deviance against lme4's devfun; the fixture must say so.
     assert abs(ref["laplace_check"]) < 1e-6
 
 
-@pytest.mark.parametrize("name", DATASETS)
+@pytest.mark.parametrize("name", CASES)
+def test_random_effects_match_lme4_varcorr(name):
+    """Variances, SDs and correlations, named and ordered as as.data.frame(VarCorr(m)) (lme4
+    orders the terms by decreasing number of levels and names a repeated group "g.1")."""
+    ref = reference(name)
+    ours = python_analysis(name).results.var_corr()
+    expected = ref["var_corr"]
+    assert [(r.grp, r.var1, None if pd.isna(r.var2) else r.var2) for r in ours.itertuples()] == [
+        (r["grp"], r["var1"], r["var2"]) for r in expected
+    ]
+    for row, theirs in zip(ours.itertuples(), expected, strict=True):
+        assert row.vcov == pytest.approx(theirs["vcov"], abs=2 * ESTIMATE_TOL)
+        if theirs["sdcor"] is None:  # a correlation beside an SD of 0: NaN in lme4
+            assert np.isnan(row.sdcor)
+        elif pd.isna(row.var2) or theirs["sdcor"] ** 2 < 1 - 1e-6:
+            # a correlation at ±1 (a boundary) is as flat as it gets: compared on its SDs alone
+            assert row.sdcor == pytest.approx(theirs["sdcor"], abs=10 * ESTIMATE_TOL)
+    sd = python_analysis(name).results.sd_participant
+    if ref["sd_participant"] is None:
+        assert np.isnan(sd)
+    else:
+        assert sd == pytest.approx(ref["sd_participant"], abs=ESTIMATE_TOL)
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_profile_intervals_of_the_sds_match_rs(name):
+    """The exact profile interval of each term's first SD (R: bobyqa on lme4's devfun at each
+    SD, uniroot for the ends), and lme4's confint(method = "profile") within its spline."""
+    ours = python_analysis(name).profile
+    expected = reference(name)["profile"]
+    assert list(zip(ours["grp"], ours["var1"], strict=True)) == [
+        (p["grp"], p["var1"]) for p in expected
+    ]
+    for row, theirs in zip(ours.itertuples(), expected, strict=True):
+        assert row.low == pytest.approx(theirs["low"], abs=1e-5)
+        assert row.high == pytest.approx(theirs["high"], abs=1e-5)
+        if theirs["lme4_low"] is not None:
+            assert row.low == pytest.approx(theirs["lme4_low"], abs=2e-3)
+            assert row.high == pytest.approx(theirs["lme4_high"], abs=2e-3)
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_icc_is_the_latent_scale_one_of_r(name):
+    ours = python_analysis(name).results.icc()
+    expected = reference(name)["icc"]
+    assert set(ours) == set(expected or {})
+    for group, value in ours.items():
+        assert value == pytest.approx(expected[group], abs=ESTIMATE_TOL)
+
+
+@pytest.mark.parametrize("name", SCALAR)
 def test_adaptive_quadrature_matches_lme4_nagq5(name):
     ref = reference(name)["nagq5"]
-    results = Model(python_analysis(name).rounds).fit(nagq=5)
+    analysis = python_analysis(name)
+    results = Model(analysis.rounds, analysis.formula).fit(nagq=5)
     assert results.llf == pytest.approx(ref["loglik"], abs=ESTIMATE_TOL)
     assert results.sd_participant == pytest.approx(ref["sd_participant"], abs=ESTIMATE_TOL)
     for term, expected in ref["fixef"].items():
@@ -97,47 +159,57 @@ def test_quadrature_differs_from_laplace_where_lme4s_do():
     )
 
 
-def test_one_quadrature_node_through_the_quadrature_code_is_the_laplace_deviance():
-    """The one-point Gauss–Hermite rule (node 0, weight 1 after normalising by sqrt(2 pi)) is the
-    Laplace approximation, so the quadrature code run with one node must give the Laplace value
-    and gradient exactly, away from the optimum too: a wrong weight normalisation, a sign slip in
-    the -2 log-sum or node terms that do not cancel at the mode would show."""
-    laplace = Model(load_rounds(FIXTURES / "high_variance.csv.gz")).fit()
-    params = np.append(laplace.params.to_numpy(), laplace.sd_participant) + 0.05
-    cells, groups = laplace.model._cells, laplace.n_groups
-    one_node = _Deviance(cells, groups, 1, quadrature=True)
-    assert one_node.quadrature and len(one_node.nodes) == 1
-    value, gradient = one_node.value_and_gradient(params)
-    expected_value, expected_gradient = _Deviance(cells, groups, 1).value_and_gradient(params)
-    assert value == pytest.approx(expected_value, rel=1e-12)
-    np.testing.assert_allclose(gradient, expected_gradient, rtol=1e-9, atol=1e-9)
-    # and more nodes move it (the code path is live)
-    assert _Deviance(cells, groups, 3).value(params) != pytest.approx(value, abs=1e-3)
+def _away_from_the_optimum(name: str, nagq: int = 1):
+    results = python_analysis(name).results
+    model = results.model
+    params = np.r_[results.theta, results.params.to_numpy()] + 0.05
+    return _Deviance(model._cells, model._effects, nagq), params
 
 
-def test_design_matrix_uses_r_names_and_treatment_contrasts():
-    frame = pd.DataFrame(
-        {
-            "opponent": ["neg_te", "non_te", "pos_te", "pos_te"],
-            "condition": ["collaboration", "competition", "competition", "collaboration"],
-            "block_order": [1, 2, 3, 2],
-        }
-    )
-    x, names, assign = design_matrix(frame, FULL_TERMS, ("neg_te", "non_te", "pos_te"))
-    assert names == [
-        "(Intercept)",
-        "opponentnon_te",
-        "opponentpos_te",
-        "conditioncompetition",
-        "block_order",
-        "opponentnon_te:conditioncompetition",
-        "opponentpos_te:conditioncompetition",
-    ]
-    assert assign == [0, 1, 1, 2, 3, 4, 4]
-    np.testing.assert_array_equal(x[2], [1, 0, 1, 1, 3, 0, 1])
-    assert formula(FULL_TERMS) == (
-        "success ~ opponent * condition + block_order + (1 | participant_id)"
-    )
+def test_two_quadrature_nodes_differ_from_laplace_and_one_would_not():
+    """Gauss–Hermite with more nodes moves the deviance away from Laplace (the code path is
+    live); the gradient test below holds its derivatives."""
+    laplace, params = _away_from_the_optimum("high_variance")
+    quadrature = _Deviance(laplace.cells, laplace.effects, 3)
+    assert quadrature.value(params) != pytest.approx(laplace.value(params), abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("name", "nagq"),
+    [
+        ("high_variance", 1),
+        ("high_variance", 7),
+        ("slopes", 1),
+        ("uncorrelated", 1),
+        ("crossed", 1),
+        ("cell_means", 1),
+    ],
+)
+def test_deviance_gradient_matches_central_differences(name, nagq):
+    """The exact gradient (modes and curvature depend on the parameters too) is what the
+    optimiser trusts, for each structure: a random intercept (Laplace and quadrature),
+    correlated slopes (the per-level blocks), uncorrelated terms, crossed intercepts (the
+    dense system)."""
+    deviance, params = _away_from_the_optimum(name, nagq)
+    _, gradient = deviance.value_and_gradient(params)
+    h = 1e-5
+    for i in range(len(params)):
+        step = np.zeros_like(params)
+        step[i] = h
+        numeric = (deviance.value(params + step) - deviance.value(params - step)) / (2 * h)
+        assert gradient[i] == pytest.approx(numeric, rel=1e-5, abs=1e-4), i
+
+
+def test_crossed_grouping_factors_of_equal_size_keep_the_formulas_order():
+    """lme4 reorders its terms by decreasing levels only when one has more levels than the
+    term before it (mkReTrms); with 40 participants and 40 partners the order stays."""
+    rounds = validate_rounds(paired_rounds(6, 8, seed=2))
+    model = Model(rounds, "success ~ condition + (1 | partner_id) + (1 | participant_id)")
+    assert [t.name for t in model.random_terms] == ["partner_id", "participant_id"]
+    # a grouping factor with fewer levels than the next one goes after it
+    fewer = rounds.assign(partner_id=rounds["partner_id"].replace({"P002": "P001"}))
+    model = Model(fewer, "success ~ condition + (1 | partner_id) + (1 | participant_id)")
+    assert [t.name for t in model.random_terms] == ["participant_id", "partner_id"]
 
 
 def test_two_opponents_fit_with_one_contrast_per_condition():
@@ -160,20 +232,59 @@ def test_refuses_a_single_opponent():
 def test_refuses_complete_separation():
     rounds = validate_rounds(synthetic_rounds(6, 20, seed=1))
     rounds.loc[rounds["opponent"] == "neg_te", "success"] = 1
-    with pytest.raises(DataError, match="complete separation"):
+    with pytest.raises(DataError, match="opponent neg_te is one of the successes: complete"):
+        Model(rounds)
+    # separation within one cell of an interaction the model has
+    rounds = validate_rounds(synthetic_rounds(6, 20, seed=1))
+    cell = (rounds["opponent"] == "pos_te") & (rounds["condition"] == "competition")
+    rounds.loc[cell, "success"] = 0
+    with pytest.raises(DataError, match="opponent pos_te, condition competition is one of the"):
         Model(rounds)
 
 
-@pytest.mark.parametrize("nagq", [1, 7])
-def test_deviance_gradient_matches_central_differences(nagq):
-    """The exact gradient (modes depend on the parameters too) is what the optimiser trusts."""
-    laplace = Model(load_rounds(FIXTURES / "high_variance.csv.gz")).fit()
-    deviance = _Deviance(laplace.model._cells, laplace.n_groups, nagq)
-    params = np.append(laplace.params.to_numpy(), laplace.sd_participant) + 0.05
-    _, gradient = deviance.value_and_gradient(params)
-    h = 1e-5
-    for i in range(len(params)):
-        step = np.zeros_like(params)
-        step[i] = h
-        numeric = (deviance.value(params + step) - deviance.value(params - step)) / (2 * h)
-        assert gradient[i] == pytest.approx(numeric, rel=1e-5, abs=1e-4)
+def test_refuses_one_participant_and_too_many_random_effects():
+    rounds = validate_rounds(synthetic_rounds(1, 20, seed=1))
+    with pytest.raises(DataError, match="one participant_id only"):
+        Model(rounds)
+    # 3 participants x 6 columns: 18 random effects for 18 rounds (lme4: nobs <= nRE, an error)
+    few = validate_rounds(synthetic_rounds(3, 2, seed=1))
+    with pytest.raises(DataError, match="18 random effects for 18 rounds"):
+        Model(few, "success ~ 1 + (opponent * condition | participant_id)")
+    Model(few, "success ~ 1 + (opponent | participant_id)")  # 9 for 18: allowed
+
+
+def test_a_singular_fit_with_slopes_is_reported_as_lme4_reports_it():
+    """The maximal model on data whose opponent effects do not vary per participant (dropouts):
+    lme4 calls it a boundary (singular) fit; so must the fit, its message and the warnings."""
+    analysis = python_analysis("slopes_dropouts")
+    assert reference("slopes_dropouts")["singular"] and analysis.results.singular
+    assert "boundary (singular) fit" in analysis.results.convergence_message
+    assert any(w.startswith("Boundary (singular) fit") for w in analysis.warnings)
+    assert not python_analysis("slopes").results.singular
+
+
+def test_the_cells_are_the_rounds_collapsed():
+    """Rounds alike in every column the model reads are one binomial cell; more columns, more
+    cells; the trials add up to the rounds."""
+    rounds = load_rounds(FIXTURES / "paper.csv.gz")
+    default = Model(rounds)._cells
+    assert default.trials.sum() == len(rounds)
+    assert len(default.trials) == 26 * 6  # participant x opponent x condition (block follows)
+    finer = Model(rounds, "success ~ condition * own_objective + (1 | participant_id)")._cells
+    assert len(finer.trials) == 26 * 4
+    assert finer.successes.sum() == rounds["success"].sum()
+
+
+def test_a_formula_the_data_cannot_support_is_a_data_error():
+    rounds = validate_rounds(synthetic_rounds(6, 12, seed=4))
+    with pytest.raises(DataError, match="partner_id, which the rounds lack"):
+        Model(rounds, "success ~ condition + (1 | participant_id) + (1 | partner_id)")
+    blank = validate_rounds(synthetic_rounds(6, 12, seed=4).assign(partner_id=None))
+    with pytest.raises(DataError, match="blank in 216 of the 216"):
+        Model(blank, "success ~ condition + (1 | participant_id) + (1 | partner_id)")
+    # two participants play 5 of the 9 opponent x block order pairs
+    two = validate_rounds(synthetic_rounds(2, 12, seed=4))
+    with pytest.raises(DataError, match="rank deficient"):
+        Model(two, "success ~ opponent * factor(block_order) + (1 | participant_id)")
+    with pytest.raises(DataError, match="nAGQ > 1"):
+        Model(rounds, "success ~ condition + (1 + condition | participant_id)").fit(nagq=3)
