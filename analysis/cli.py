@@ -16,6 +16,7 @@ def register(subparsers) -> None:
     glmm = commands.add_parser("glmm", help="fit the GLMM and print an R-like summary")
     glmm.add_argument("--rounds", required=True, type=Path, help="round-level CSV (SPEC §4)")
     glmm.add_argument("--json", type=Path, help="also write every number as JSON here")
+    _add_formula(glmm)
     _add_nagq(glmm)
     _add_strict(glmm)
     glmm.set_defaults(run=run_glmm)
@@ -34,6 +35,7 @@ def register(subparsers) -> None:
     report.add_argument("--surveys", type=Path, help="long-form survey CSV (with --rounds)")
     report.add_argument("--out", required=True, type=Path, help="directory for the report")
     report.add_argument("--title", default="Corridor study analysis", help="the report's title")
+    _add_formula(report)
     _add_nagq(report)
     _add_strict(report)
     report.set_defaults(run=run_report)
@@ -68,6 +70,18 @@ def _sizes(text: str) -> tuple[int, ...]:
     return tuple(sorted(set(sizes)))
 
 
+def _add_formula(parser: argparse.ArgumentParser) -> None:
+    from analysis.formula import DEFAULT_FORMULA
+
+    parser.add_argument(
+        "--formula",
+        default=DEFAULT_FORMULA,
+        help="the GLMM in lme4's syntax: any fixed effects of the rounds' columns (*, +, :, "
+        "factor(block_order)), random intercepts and slopes, || for uncorrelated, crossed "
+        f"(1 | participant_id) + (1 | partner_id) (default: {DEFAULT_FORMULA!r})",
+    )
+
+
 def _add_nagq(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--nagq",
@@ -85,16 +99,25 @@ def _add_strict(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _analyse(rounds, surveys, nagq: int, strict: bool):
+def _analyse(rounds, surveys, nagq: int, strict: bool, formula=None, describe=False):
+    """The analysis, or a one-line error; ``describe``: a model that cannot be fitted leaves the
+    descriptive part (the report), unless ``strict``."""
     from analysis.data import DataError
+    from analysis.formula import DEFAULT_FORMULA, FormulaError
     from analysis.pipeline import analyse
     from corridor import CommandError
 
     if nagq < 1:
         raise CommandError(f"--nagq must be at least 1, not {nagq}")
     try:
-        analysis = analyse(rounds, surveys, nagq=nagq)
-    except DataError as error:
+        analysis = analyse(
+            rounds,
+            surveys,
+            nagq=nagq,
+            formula=formula or DEFAULT_FORMULA,
+            describe_if_unfit=describe and not strict,
+        )
+    except (DataError, FormulaError) as error:
         raise CommandError(str(error)) from error
     if strict and not analysis.results.converged:
         raise CommandError(f"the GLMM did not converge: {analysis.results.convergence_message}")
@@ -115,7 +138,8 @@ def run_glmm(args) -> int:
     from analysis.data import load_rounds
     from analysis.report import glmm_text
 
-    analysis = _analyse(_load(load_rounds, args.rounds), None, args.nagq, args.strict)
+    rounds = _load(load_rounds, args.rounds)
+    analysis = _analyse(rounds, None, args.nagq, args.strict, args.formula)
     print(glmm_text(analysis))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
@@ -146,7 +170,8 @@ def _command(args) -> str:
     words += ["--db", args.db] if args.db else ["--rounds", str(args.rounds)]
     if args.surveys:
         words += ["--surveys", str(args.surveys)]
-    words += ["--out", str(args.out), "--title", args.title, "--nagq", str(args.nagq)]
+    words += ["--out", str(args.out), "--title", args.title, "--formula", args.formula]
+    words += ["--nagq", str(args.nagq)]
     words += ["--strict"] if args.strict else []
     return shlex.join(words)
 
@@ -171,7 +196,7 @@ def run_report(args) -> int:
         inputs = {str(args.rounds): file_sha256(args.rounds)}
         if args.surveys:
             inputs[str(args.surveys)] = file_sha256(args.surveys)
-    analysis = _analyse(rounds, surveys, args.nagq, args.strict)
+    analysis = _analyse(rounds, surveys, args.nagq, args.strict, args.formula, describe=True)
     meta = ReportMeta(
         title=args.title,
         command=_command(args),
@@ -181,6 +206,8 @@ def run_report(args) -> int:
     paths = write_report(build_report(analysis, meta), args.out)
     for warning in analysis.warnings:
         print(f"WARNING: {warning}")
+    if analysis.model_error:
+        print(f"WARNING: no model, the report is descriptive only: {analysis.model_error}")
     print(f"wrote {paths['html']} and {paths['markdown']} ({len(paths) - 2} more files)")
     return 0
 

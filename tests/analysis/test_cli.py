@@ -53,7 +53,60 @@ def test_glmm_prints_an_r_like_summary_and_writes_json(tmp_path, capsys):
         set(m) >= set(r)
         for m, r in zip(written["marginal_means"], ref["marginal_means"], strict=True)
     ] == [True] * 6
-    assert written["warnings"] == [] and "χ²(2) = " in written["methods"]
+    assert written["warnings"] == [] and "χ²(2) = " in written["results"]
+    assert "Type II Wald" in written["methods"] and "χ²(2) = " not in written["methods"]
+    # the random effects as VarCorr, the fit's criteria, the nested models' table
+    (participants,) = written["random_effects"]
+    assert participants["group"] == "participant_id" and participants["terms"] == ["(Intercept)"]
+    assert participants["sd"]["(Intercept)"] == pytest.approx(ref["sd_participant"], abs=1e-5)
+    assert participants["variance"]["(Intercept)"] == pytest.approx(
+        ref["sd_participant"] ** 2, abs=1e-5
+    )
+    low, high = participants["profile_ci"]["low"], participants["profile_ci"]["high"]
+    assert (low, high) == pytest.approx(
+        (ref["profile"][0]["low"], ref["profile"][0]["high"]), abs=1e-5
+    )
+    assert written["aic"] == pytest.approx(ref["aic"], abs=1e-4) and written["singular"] is False
+    assert written["icc"]["participant_id"] == pytest.approx(ref["icc"]["participant_id"], abs=1e-5)
+    assert len(written["model_comparison"]) == 2 * len(ref["lrt"])
+
+
+@pytest.mark.parametrize("case", ["slopes", "crossed", "uncorrelated", "block_factor"])
+def test_glmm_fits_any_lme4_formula_and_writes_its_random_effects(tmp_path, capsys, case):
+    """The issue's interface: --formula in lme4's syntax (random slopes, ||, factor(), crossed
+    random intercepts), OUT with lme4's coefficient names and every random effect's SD."""
+    from tests.analysis.reference import MANIFEST
+
+    spec = MANIFEST["cases"][case]
+    out = tmp_path / "glmm.json"
+    rounds = FIXTURES / f"{spec['dataset']}.csv.gz"
+    argv = ["analyze", "glmm", "--rounds", str(rounds), "--formula", spec["formula"]]
+    assert main([*argv, "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert f"Formula: {spec['formula']}" in printed and "Random effects:" in printed
+    written = json.loads(out.read_text())
+    ref = reference(case)
+    assert list(written["fixef"]) == list(ref["fixef"])
+    for term, expected in ref["fixef"].items():
+        assert written["fixef"][term]["estimate"] == pytest.approx(
+            expected["estimate"], abs=ESTIMATE_TOL
+        )
+    assert written["loglik"] == pytest.approx(ref["loglik"], abs=ESTIMATE_TOL)
+    sds = {(r["grp"], r["var1"]): r["sdcor"] for r in ref["var_corr"] if r.get("var2") is None}
+    ours = {
+        (t["group"], name): sd for t in written["random_effects"] for name, sd in t["sd"].items()
+    }
+    assert ours == pytest.approx(sds, abs=2 * ESTIMATE_TOL)
+
+
+def test_an_unreadable_formula_is_a_one_line_error(tmp_path, capsys):
+    path = str(FIXTURES / "small.csv.gz")
+    error = _fails(["analyze", "glmm", "--rounds", path, "--formula", "success ~ opponent"], capsys)
+    assert "no random-effect term" in error
+    error = _fails(
+        ["analyze", "glmm", "--rounds", path, "--formula", "success ~ (1 | partner_id)"], capsys
+    )
+    assert "partner_id, which the rounds lack" in error
 
 
 def _write(frame: pd.DataFrame, tmp_path) -> str:
@@ -162,6 +215,21 @@ def _separated_by_block(tmp_path) -> str:
     rounds = synthetic_rounds(6, 12, seed=9)
     rounds["success"] = (rounds["block_order"] == 3).astype(int)
     return _write(rounds, tmp_path)
+
+
+def test_a_report_of_data_no_model_fits_yet_is_descriptive_and_says_why(tmp_path, capsys):
+    """One participant: no random intercept can be estimated; the report still shows success
+    by opponent and condition, and the survey, with the reason at its top (--strict refuses)."""
+    one = _write(synthetic_rounds(1, 20, seed=3), tmp_path)
+    out = tmp_path / "r"
+    assert main(["analyze", "report", "--rounds", one, "--out", str(out)]) == 0
+    assert "WARNING: no model, the report is descriptive only" in capsys.readouterr().out
+    markdown = (out / "report.md").read_text()
+    assert "No model yet" in markdown and "one participant_id only" in markdown
+    assert (out / "success_rates.csv").exists() and not (out / "fixed_effects.csv").exists()
+    assert "Fixed effects" not in markdown and "## Model" not in markdown
+    strict = ["analyze", "report", "--rounds", one, "--out", str(tmp_path / "s"), "--strict"]
+    assert "one participant_id only" in _fails(strict, capsys)
 
 
 def test_a_fit_that_did_not_converge_is_reported_with_warnings(tmp_path, capsys):

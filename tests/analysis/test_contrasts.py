@@ -8,7 +8,7 @@ from scipy import integrate, stats
 
 from analysis.contrasts import estimated_marginal_means, tukey_critical_value, tukey_p
 from tests.analysis.reference import (
-    DATASETS,
+    CASES,
     ESTIMATE_TOL,
     SE_RTOL,
     close_tukey_p,
@@ -17,12 +17,15 @@ from tests.analysis.reference import (
 )
 
 
-@pytest.mark.parametrize("name", DATASETS)
+@pytest.mark.parametrize("name", CASES)
 def test_contrasts_match_emmeans(name):
+    """emmeans(m, pairwise ~ opponent | condition) where the model has both (~ opponent where it
+    has no condition, nothing where it has no opponent), whatever else the formula holds: other
+    factors averaged with equal weights, numeric covariates at their mean."""
     expected = reference(name)["contrasts"]
     ours = python_analysis(name).contrasts
     assert list(zip(ours["condition"], ours["contrast"], strict=True)) == [
-        (row["condition"], row["contrast"]) for row in expected
+        (row.get("condition"), row["contrast"]) for row in expected
     ]
     for row, theirs in zip(ours.itertuples(), expected, strict=True):
         assert row.estimate == pytest.approx(theirs["estimate"], abs=ESTIMATE_TOL)
@@ -36,12 +39,13 @@ def test_contrasts_match_emmeans(name):
             assert getattr(row, key) == pytest.approx(theirs[key], rel=ESTIMATE_TOL)
 
 
-@pytest.mark.parametrize("name", DATASETS)
+@pytest.mark.parametrize("name", CASES)
 def test_marginal_means_match_emmeans_on_both_scales(name):
     expected = reference(name)["marginal_means"]
     ours = python_analysis(name).marginal_means
-    assert list(zip(ours["opponent"], ours["condition"], strict=True)) == [
-        (row["opponent"], row["condition"]) for row in expected
+    keys = [k for k in ("opponent", "condition") if k in ours.columns]
+    assert [tuple(row[k] for k in keys) for _, row in ours.iterrows()] == [
+        tuple(row[k] for k in keys) for row in expected
     ]
     for row, theirs in zip(ours.itertuples(), expected, strict=True):
         assert row.emmean == pytest.approx(theirs["emmean"], abs=ESTIMATE_TOL)
