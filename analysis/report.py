@@ -23,6 +23,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from scipy import special
 
 from analysis.data import validate_rounds, validate_surveys
 from analysis.figures import (
@@ -33,9 +34,16 @@ from analysis.figures import (
     success_over_rounds_figure,
     success_rates,
     survey_figure,
-    survey_means,
+    survey_summary,
 )
-from analysis.methods import methods_paragraph, software_versions
+from analysis.formula import DEFAULT_FORMULA
+from analysis.methods import (
+    methods_paragraph,
+    results_paragraph,
+    software_note,
+    software_versions,
+    term_name,
+)
 from analysis.pipeline import StudyAnalysis, analyse
 from analysis.survey import ItemTests
 
@@ -90,6 +98,26 @@ class Table:
     note: str | None = None
     labels: int = 1  # leading columns that hold names, not numbers (aligned left)
     on_page: bool = True  # False: a CSV only (the same numbers are on the page in another form)
+    sample: dict[str, int] = field(default_factory=dict)  # what it was computed from
+
+    @property
+    def caption(self) -> str:
+        """The title with the sample: "…, 26 participants, 7,800 rounds"."""
+        if not self.sample:
+            return self.title
+        counts = ", ".join(
+            f"{n:,} {k.removeprefix('n_').removesuffix('s' if n == 1 else '')}"
+            for k, n in self.sample.items()
+        )
+        return f"{self.title} ({counts})"
+
+    def csv(self) -> pd.DataFrame:
+        """The numbers, with the sample as columns where a row does not say it already."""
+        data = self.data.copy()
+        for column, n in self.sample.items():
+            if column not in data.columns:
+                data[column] = n
+        return data
 
 
 @dataclass
@@ -115,18 +143,24 @@ def render_report(
     surveys: pd.DataFrame | None = None,
     meta: ReportMeta = ReportMeta(),
     nagq: int = 1,
+    formula: str = DEFAULT_FORMULA,
 ) -> Report:
-    """Analyse round (and survey) frames in the export format and render the report. Raises
-    :class:`analysis.data.DataError` naming any problem in the data."""
+    """Analyse round (and survey) frames in the export format and render the report. Frames
+    that cannot be read raise :class:`analysis.data.DataError` naming the problem; data the
+    model cannot be fitted to yet (one participant, complete separation) still get a report:
+    its descriptive part, and why the model is missing."""
     rounds = validate_rounds(rounds)
     surveys = None if surveys is None or surveys.empty else validate_surveys(surveys)
-    return build_report(analyse(rounds, surveys, nagq=nagq), meta)
+    analysis = analyse(rounds, surveys, nagq=nagq, formula=formula, describe_if_unfit=True)
+    return build_report(analysis, meta)
 
 
 def build_report(analysis: StudyAnalysis, meta: ReportMeta = ReportMeta()) -> Report:
     tables = report_tables(analysis)
     figures = report_figures(analysis)
-    latex = {"contrast_table": contrast_latex(analysis.contrasts, meta.contrast_label)}
+    latex = {}
+    if analysis.contrasts is not None and len(analysis.contrasts):
+        latex["contrast_table"] = contrast_latex(analysis.contrasts, meta.contrast_label)
     return Report(
         analysis=analysis,
         meta=meta,
@@ -148,10 +182,11 @@ def write_report(report: Report, out: Path) -> dict[str, Path]:
         paths[figure.stem].write_bytes(figure.png)
     for table in report.tables:
         paths[table.stem] = out / f"{table.stem}.csv"
-        table.data.to_csv(paths[table.stem], index=False)
-    contrast = next(t for t in report.tables if t.stem == "contrast_table")
-    paths["contrast_table_md"] = out / "contrast_table.md"
-    paths["contrast_table_md"].write_text(_markdown_table(contrast) + "\n")
+        table.csv().to_csv(paths[table.stem], index=False)
+    contrast = next((t for t in report.tables if t.stem == "contrast_table"), None)
+    if contrast is not None:
+        paths["contrast_table_md"] = out / "contrast_table.md"
+        paths["contrast_table_md"].write_text(_markdown_table(contrast) + "\n")
     for stem, text in report.latex.items():
         paths[f"{stem}_tex"] = out / f"{stem}.tex"
         paths[f"{stem}_tex"].write_text(text)
@@ -216,13 +251,18 @@ def _generic(stem: str, title: str, data: pd.DataFrame, note: str | None = None)
 
 def _paper_label(contrast: str) -> str:
     first, second = contrast.split(" - ")
-    return f"{OPPONENT_LABELS[first]} − {OPPONENT_LABELS[second]}"
+    return f"{OPPONENT_LABELS.get(first, first)} − {OPPONENT_LABELS.get(second, second)}"
+
+
+def _condition_label(condition) -> str:
+    """A condition as a table shows it; "All rounds" where the model has no condition."""
+    return condition.capitalize() if isinstance(condition, str) else "All rounds"
 
 
 def contrast_table(contrasts: pd.DataFrame) -> Table:
     """`tab:human-agent-glmm` / `tab:sim-glmm`: the paper's contrast table, with intervals."""
     data = contrasts.assign(
-        condition=contrasts["condition"].str.capitalize(),
+        condition=contrasts["condition"].map(_condition_label),
         contrast=contrasts["contrast"].map(_paper_label),
     )
     cells = []
@@ -297,27 +337,238 @@ def contrast_latex(contrasts: pd.DataFrame, label: str = CONTRAST_LABEL) -> str:
 
 
 def marginal_means_table(means: pd.DataFrame) -> Table:
+    labels = [c for c in ("condition", "opponent") if c in means.columns]
+    shown = means.sort_values(labels) if labels else means
     cells = [
         [
-            row.condition.capitalize(),
-            OPPONENT_LABELS[row.opponent],
+            *[
+                _condition_label(row.condition)
+                if c == "condition"
+                else OPPONENT_LABELS.get(row.opponent, row.opponent)
+                for c in labels
+            ],
             _number(row.prob, 3),
             _number(row.prob_se, 3),
             _interval(row.prob_low, row.prob_high, 3),
             _number(row.emmean, 3),
             _number(row.se, 3),
         ]
-        for row in means.sort_values(["condition", "opponent"]).itertuples()
+        for row in shown.itertuples()
     ]
+    by = " | ".join(["~ opponent", "condition"][: len(labels)]) if labels else "~ 1"
     return Table(
         "marginal_means",
         "Estimated marginal means: probability of success per opponent and condition",
         means,
-        ["Condition", "Opponent", "P(success)", "SE", "95 % CI", "log-odds", "SE (log-odds)"],
+        [
+            *(c.capitalize() for c in labels),
+            "P(success)",
+            "SE",
+            "95 % CI",
+            "log-odds",
+            "SE (log-odds)",
+        ],
         cells,
-        'As emmeans(m, ~ opponent | condition, type = "response"): block order at its mean; '
-        "SE by the delta method; the interval computed on the log-odds scale and back-transformed.",
+        f'As emmeans(m, {by}, type = "response"): numeric covariates at their mean, other '
+        "factors averaged with equal weights; SE by the delta method; the interval computed on "
+        "the log-odds scale and back-transformed (so it stays within 0 to 1).",
+        labels=len(labels),
+    )
+
+
+def random_effects_table(analysis: StudyAnalysis) -> Table:
+    """The random effects as lme4's VarCorr (variance, SD, correlation), each term's first SD
+    with its profile interval, and the ICC of a model of random intercepts."""
+    r = analysis.results
+    data = r.var_corr()
+    profile = analysis.profile.set_index(["grp", "var1"])
+    icc = r.icc()
+    data["profile_low"] = [
+        profile.loc[(g, v), "low"] if pd.isna(w) and (g, v) in profile.index else np.nan
+        for g, v, w in zip(data["grp"], data["var1"], data["var2"], strict=True)
+    ]
+    data["profile_high"] = [
+        profile.loc[(g, v), "high"] if pd.isna(w) and (g, v) in profile.index else np.nan
+        for g, v, w in zip(data["grp"], data["var1"], data["var2"], strict=True)
+    ]
+    data["icc"] = [
+        icc.get(g, np.nan) if pd.isna(w) else np.nan
+        for g, w in zip(data["grp"], data["var2"], strict=True)
+    ]
+    cells = []
+    for row in data.itertuples():
+        if pd.isna(row.var2):
+            cells.append(
+                [
+                    row.grp,
+                    row.var1,
+                    _number(row.vcov, 4),
+                    _number(row.sdcor, 4),
+                    "",
+                    _interval(row.profile_low, row.profile_high, 3)
+                    if np.isfinite(row.profile_low)
+                    else "",
+                    _number(row.icc, 3) if np.isfinite(row.icc) else "",
+                ]
+            )
+        else:
+            cells.append(
+                [
+                    row.grp,
+                    f"{row.var1} × {row.var2}",
+                    _number(row.vcov, 4),
+                    "",
+                    _number(row.sdcor, 3),
+                    "",
+                    "",
+                ]
+            )
+    return Table(
+        "random_effects",
+        "Random effects",
+        data,
+        ["Group", "Term", "Variance", "SD", "Correlation", "SD 95 % profile CI", "ICC"],
+        cells,
+        "Log-odds scale, as lme4's VarCorr (a covariance row gives the covariance and the "
+        "correlation). The interval of each term's first SD is profile likelihood (as "
+        'confint(method = "profile")); the ICC is on the latent scale, the variance over itself '
+        "plus the others and π²/3 (shown for a model of random intercepts only).",
         labels=2,
+    )
+
+
+def comparison_table(comparison: pd.DataFrame) -> Table:
+    """The nested models of the likelihood-ratio tests, as R's anova() prints each pair."""
+    cells = [
+        [
+            term_name(row.term),
+            row.model,
+            str(row.npar),
+            _number(row.aic, 1),
+            _number(row.bic, 1),
+            _number(row.loglik, 2),
+            _number(row.deviance, 2),
+            _number(row.chisq, 2),
+            "" if pd.isna(row.df) else str(row.df),
+            format_p(row.p) if np.isfinite(row.p) else "",
+        ]
+        for row in comparison.itertuples()
+    ]
+    return Table(
+        "model_comparison",
+        "Model comparison: the nested models of the likelihood-ratio tests",
+        comparison,
+        ["Term tested", "Model", "npar", "AIC", "BIC", "logLik", "deviance", "χ²", "df", "p"],
+        cells,
+        "Each pair as anova(smaller, larger) prints it: the model without the term, then the "
+        "model with it (both without the terms that contain it); χ² = 2 ΔlogLik on the "
+        "difference in parameters.",
+        labels=2,
+    )
+
+
+def model_tidy(analysis: StudyAnalysis) -> pd.DataFrame:
+    """The fit as broom.mixed's ``tidy(m, conf.int = TRUE)``: a row per fixed effect (Wald
+    interval) and per random-effect SD, variance and correlation (``sd__``, ``var__``,
+    ``cor__``; profile interval for each term's first SD)."""
+    r = analysis.results
+    z = float(np.sqrt(2) * special.erfinv(0.95))
+    table = r.fixef_table()
+    rows = [
+        (
+            "fixed",
+            None,
+            name,
+            row.estimate,
+            row.se,
+            row.z,
+            row.p,
+            row.estimate - z * row.se,
+            row.estimate + z * row.se,
+        )
+        for name, row in table.iterrows()
+    ]
+    profile = analysis.profile.set_index(["grp", "var1"])
+    for row in r.var_corr().itertuples():
+        if pd.isna(row.var2):
+            low, high = (
+                profile.loc[(row.grp, row.var1), ["low", "high"]]
+                if (row.grp, row.var1) in profile.index
+                else (np.nan, np.nan)
+            )
+            rows.append(
+                (
+                    "ran_pars",
+                    row.grp,
+                    f"sd__{row.var1}",
+                    row.sdcor,
+                    np.nan,
+                    np.nan,
+                    np.nan,
+                    low,
+                    high,
+                )
+            )
+            rows.append(
+                (
+                    "ran_pars",
+                    row.grp,
+                    f"var__{row.var1}",
+                    row.vcov,
+                    np.nan,
+                    np.nan,
+                    np.nan,
+                    low**2,
+                    high**2,
+                )
+            )
+        else:
+            rows.append(
+                (
+                    "ran_pars",
+                    row.grp,
+                    f"cor__{row.var1}.{row.var2}",
+                    row.sdcor,
+                    np.nan,
+                    np.nan,
+                    np.nan,
+                    np.nan,
+                    np.nan,
+                )
+            )
+    columns = [
+        "effect",
+        "group",
+        "term",
+        "estimate",
+        "std_error",
+        "statistic",
+        "p_value",
+        "conf_low",
+        "conf_high",
+    ]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def model_glance(analysis: StudyAnalysis) -> pd.DataFrame:
+    """The fit's one-row summary, as broom.mixed's ``glance``, with how it converged."""
+    r = analysis.results
+    return pd.DataFrame(
+        [
+            {
+                "formula": r.model.formula,
+                "nobs": r.n_obs,
+                "npar": r.n_params,
+                "logLik": r.llf,
+                "AIC": r.aic,
+                "BIC": r.bic,
+                "deviance": r.deviance,
+                "nagq": r.nagq,
+                "converged": r.converged,
+                "singular": r.singular,
+                "convergence": r.convergence_message,
+            }
+        ]
     )
 
 
@@ -439,17 +690,19 @@ def survey_text(tests: list[ItemTests]) -> str:
 
 
 def _survey_tables(analysis: StudyAnalysis) -> list[Table]:
-    """The survey section: the tests, the means per item and opponent, the paper's ANOVA."""
-    means = survey_means(analysis.surveys)
-    means_cells = [
+    """The survey section: the tests, the answers per item and opponent, the paper's ANOVA."""
+    summary = survey_summary(analysis.surveys)
+    summary_cells = [
         [
             item_label(row.item),
-            OPPONENT_LABELS[row.opponent],
+            OPPONENT_LABELS.get(row.opponent, row.opponent),
             str(row.n),
+            _number(row.median, 1),
+            f"{_number(row.q1, 1)}–{_number(row.q3, 1)}",
             _number(row.mean),
             _interval(row.ci_low, row.ci_high),
         ]
-        for row in means.itertuples()
+        for row in summary.itertuples()
     ]
     oneway = analysis.survey_oneway
     oneway_cells = [
@@ -464,11 +717,13 @@ def _survey_tables(analysis: StudyAnalysis) -> list[Table]:
     return [
         *survey_test_tables(analysis.survey),
         Table(
-            "survey_means",
-            "Survey: mean response per item and opponent",
-            means,
-            ["Item", "Opponent", "n", "mean", "95 % CI"],
-            means_cells,
+            "survey_summary",
+            "Survey: answers per item and opponent",
+            summary,
+            ["Item", "Opponent", "n", "median", "IQR", "mean", "95 % CI of the mean"],
+            summary_cells,
+            "Median and interquartile range (quartiles as R's quantile, type 7) of the 1–5 "
+            "answers; the mean's t interval is cut at the ends of the scale.",
             labels=2,
         ),
         Table(
@@ -483,36 +738,92 @@ def _survey_tables(analysis: StudyAnalysis) -> list[Table]:
     ]
 
 
-def report_tables(analysis: StudyAnalysis) -> list[Table]:
-    """Every table of the report, in page order."""
-    tables = [
-        contrast_table(analysis.contrasts),
-        marginal_means_table(analysis.marginal_means),
-        _generic("wald_type2", "Type II Wald chi-square tests (car::Anova)", analysis.wald),
-        _generic(
-            "likelihood_ratio",
-            "Type II likelihood-ratio tests",
-            analysis.lrt,
-            "Each term: the model without the terms containing it, against that model without "
-            "the term too; converged says whether both refits converged.",
-        ),
-        _generic(
-            "fixed_effects",
-            "Fixed effects",
-            analysis.results.fixef_table().rename_axis("term").reset_index(),
-        ),
-        replace(
-            _generic("contrasts", "Pairwise contrasts as emmeans names them", analysis.contrasts),
-            on_page=False,
-        ),
-        _generic(
-            "success_rates",
-            "Success rate by opponent and condition",
-            success_rates(analysis.rounds),
-        ),
+def _success_rates_table(rounds: pd.DataFrame) -> Table:
+    rates = success_rates(rounds)
+    cells = [
+        [
+            _condition_label(row.condition),
+            OPPONENT_LABELS.get(row.opponent, row.opponent),
+            str(row.n_participants),
+            f"{row.n_rounds:,}",
+            _number(row.success_rate, 3),
+            _interval(row.ci_low, row.ci_high, 3),
+            _number(row.participant_mean, 3),
+            _number(row.participant_sd, 3),
+        ]
+        for row in rates.itertuples()
     ]
+    return Table(
+        "success_rates",
+        "Success by opponent and condition (descriptive)",
+        rates,
+        [
+            "Condition",
+            "Opponent",
+            "participants",
+            "rounds",
+            "success rate",
+            "Wilson 95 % CI",
+            "participants' mean",
+            "SD",
+        ],
+        cells,
+        "Rounds pooled: the share of successes with Wilson's interval, which treats rounds as "
+        "independent (too narrow when participants differ; the model's marginal means allow for "
+        "them). Participants' mean and SD: of each participant's own success rate.",
+        labels=2,
+    )
+
+
+def report_tables(analysis: StudyAnalysis) -> list[Table]:
+    """Every table of the report, in page order, each with the sample it was computed from."""
+    rounds = analysis.rounds
+    sample = {"n_participants": rounds["participant_id"].nunique(), "n_rounds": len(rounds)}
+    tables = []
+    if analysis.results is not None:
+        r = analysis.results
+        if len(analysis.contrasts):
+            tables.append(contrast_table(analysis.contrasts))
+        if len(analysis.marginal_means.columns) > 6:  # by opponent and/or condition
+            tables.append(marginal_means_table(analysis.marginal_means))
+        tables += [
+            random_effects_table(analysis),
+            _generic("wald_type2", "Type II Wald chi-square tests (car::Anova)", analysis.wald),
+            _generic(
+                "likelihood_ratio",
+                "Type II likelihood-ratio tests",
+                analysis.lrt,
+                "Each term: the model without the terms containing it, against that model "
+                "without the term too (so main effects are tested without their interaction); "
+                "converged says whether both refits converged.",
+            ),
+            comparison_table(analysis.comparison),
+            _generic(
+                "fixed_effects",
+                "Fixed effects",
+                r.fixef_table().rename_axis("term").reset_index(),
+            ),
+            replace(
+                _generic(
+                    "contrasts", "Pairwise contrasts as emmeans names them", analysis.contrasts
+                ),
+                on_page=False,
+            ),
+            replace(
+                _generic("model_tidy", "The fit, tidy (broom.mixed)", model_tidy(analysis)),
+                on_page=False,
+            ),
+            replace(_generic("model_glance", "The fit", model_glance(analysis)), on_page=False),
+        ]
+    tables.append(_success_rates_table(rounds))
+    for table in tables:
+        table.sample = dict(sample)
     if analysis.survey is not None:
-        tables += _survey_tables(analysis)
+        surveys = analysis.surveys
+        answers = {"n_participants": surveys["participant_id"].nunique(), "n_answers": len(surveys)}
+        for table in _survey_tables(analysis):
+            table.sample = dict(answers)
+            tables.append(table)
     return tables
 
 
@@ -524,43 +835,69 @@ def _png(figure: plt.Figure) -> bytes:
 
 
 def report_figures(analysis: StudyAnalysis) -> list[Figure]:
-    figures = [
-        Figure(
+    rounds = analysis.rounds
+    people = rounds["participant_id"].nunique()
+    sample = f"{people} participant{'' if people == 1 else 's'}, {len(rounds):,} rounds"
+    means = analysis.marginal_means
+    if means is not None and "opponent" in means.columns:
+        cc_us = Figure(
             "fig_cc_us",
-            "Success rate by opponent within condition (fig:cc_us): dots are means over "
-            "participants, bars 95 % confidence intervals",
-            _png(success_figure(success_rates(analysis.rounds))),
-        ),
+            "Probability of success by opponent within condition (fig:cc_us): the model's "
+            "marginal means with 95 % confidence intervals (logit scale, back-transformed); grey "
+            f"dots are the participants' own success rates ({sample})",
+            _png(success_figure(means, rounds)),
+        )
+    else:
+        cc_us = Figure(
+            "fig_cc_us",
+            "Success rate by opponent within condition (fig:cc_us), rounds pooled with Wilson "
+            "95 % intervals (no model estimates: see the note above); grey dots are the "
+            f"participants' own success rates ({sample})",
+            _png(success_figure(success_rates(rounds), rounds)),
+        )
+    figures = [
+        cc_us,
         Figure(
             "fig_success_over_rounds",
-            "Success rate over the rounds of a block, per opponent and condition (means over "
-            "participants of each stretch of rounds, bands 95 % confidence intervals)",
-            _png(success_over_rounds_figure(success_over_rounds(analysis.rounds))),
+            "Success rate over the rounds of a block, per opponent and condition (the rounds of "
+            f"each stretch pooled, bands Wilson 95 % intervals; {sample})",
+            _png(success_over_rounds_figure(success_over_rounds(rounds))),
         ),
     ]
     if analysis.surveys is not None:
+        surveys = analysis.surveys
         figures.append(
             Figure(
                 "fig_survey",
-                "Survey results per item and opponent (fig:survey), means marked",
-                _png(survey_figure(analysis.surveys)),
+                "Survey answers per item and opponent (fig:survey): the share of each answer, "
+                "disagreement to the left of the neutral middle, agreement to the right "
+                f"({surveys['participant_id'].nunique()} participants, {len(surveys):,} answers)",
+                _png(survey_figure(surveys)),
             )
         )
     return figures
 
 
 def glmm_text(analysis: StudyAnalysis) -> str:
-    """What `corridor analyze glmm` prints: warnings first, the model summary, the tests, the
-    contrasts and the marginal means."""
+    """What `corridor analyze glmm` prints: warnings first, the model summary, the random
+    effects, the tests, the contrasts and the marginal means."""
     parts = [f"WARNING: {w}" for w in analysis.warnings]
     if parts:
         parts.append("")
     parts.append(analysis.results.summary())
     tables = {t.stem: t for t in report_tables(analysis)}
-    for stem in ("wald_type2", "likelihood_ratio", "contrasts", "marginal_means"):
+    stems = (
+        "random_effects",
+        "wald_type2",
+        "likelihood_ratio",
+        "model_comparison",
+        "contrasts",
+        "marginal_means",
+    )
+    for stem in (s for s in stems if s in tables):
         table = tables[stem]
         shown = pd.DataFrame(table.cells, columns=table.headers)
-        parts += ["", table.title + ":", shown.to_string(index=False)]
+        parts += ["", table.caption + ":", shown.to_string(index=False)]
     return "\n".join(parts)
 
 
@@ -591,52 +928,90 @@ def _footer_items(meta: ReportMeta) -> list[tuple[str, str]]:
 
 
 def _sections(analysis: StudyAnalysis, tables: list[Table], figures: list[Figure]):
-    """The page, in order: (heading, tables, figures) per section."""
+    """The page after the text, in order: (heading, tables, figures) per section, each with
+    what this analysis has (no model: the descriptive part only)."""
     by_stem = {t.stem: t for t in tables}
     by_figure = {f.stem: f for f in figures}
+    modelled = analysis.results is not None
     sections = [
         ("Contrasts of opponents (the paper's table)", ["contrast_table"], []),
-        ("Marginal means", ["marginal_means"], ["fig_cc_us", "fig_success_over_rounds"]),
-        ("Tests of the model's terms", ["wald_type2", "likelihood_ratio"], []),
-        ("Fixed effects and descriptive rates", ["fixed_effects", "success_rates"], []),
+        (
+            "Marginal means" if modelled else "Success by opponent and condition",
+            ["marginal_means"] if modelled else ["success_rates"],
+            ["fig_cc_us", "fig_success_over_rounds"],
+        ),
+        ("Random effects", ["random_effects"], []),
+        ("Tests of the model's terms", ["wald_type2", "likelihood_ratio", "model_comparison"], []),
+        (
+            "Fixed effects and descriptive rates",
+            ["fixed_effects", "success_rates"] if modelled else [],
+            [],
+        ),
+        (
+            "Survey",
+            [
+                "survey_repeated",
+                "survey_friedman",
+                "survey_pairwise",
+                "survey_summary",
+                "survey_oneway",
+            ],
+            ["fig_survey"],
+        ),
     ]
-    if analysis.survey is not None:
-        sections.append(
-            (
-                "Survey",
-                [
-                    "survey_repeated",
-                    "survey_friedman",
-                    "survey_pairwise",
-                    "survey_means",
-                    "survey_oneway",
-                ],
-                ["fig_survey"],
-            )
+    shown = []
+    for heading, stems, stems_f in sections:
+        part = (
+            [by_stem[s] for s in stems if s in by_stem],
+            [by_figure[s] for s in stems_f if s in by_figure],
         )
-    return [
-        (heading, [by_stem[s] for s in stems], [by_figure[s] for s in stems_f])
-        for heading, stems, stems_f in sections
-    ]
+        if part[0] or part[1]:
+            shown.append((heading, *part))
+    return shown
+
+
+def _missing_model(analysis: StudyAnalysis) -> str | None:
+    if analysis.model_error is None:
+        return None
+    return (
+        f"No model yet: {analysis.formula} cannot be fitted to these data ("
+        f"{analysis.model_error}). The report shows the descriptive part only; the model, its "
+        "tests and contrasts appear once the data allow it."
+    )
 
 
 def _markdown(analysis, meta, tables, figures) -> str:
     lines = [f"# {meta.title}", ""]
-    for warning in analysis.warnings:
-        lines += [f"> **Warning:** {warning}", ">"]
-    if analysis.warnings:
+    notes = [*(f"**Warning:** {w}" for w in analysis.warnings)]
+    if analysis.model_error:
+        notes.append(f"**{_missing_model(analysis)}**")
+    for note in notes:
+        lines += [f"> {note}", ">"]
+    if notes:
         lines[-1] = ""
     lines += ["## Methods", "", methods_paragraph(analysis), ""]
-    lines += ["## Model", "", "```", analysis.results.summary(), "```", ""]
+    if analysis.results is not None:
+        lines += [f"¹ {software_note()}", ""]
+    text = results_paragraph(analysis)
+    if text:
+        lines += ["## Results", "", text, ""]
+    if analysis.results is not None:
+        lines += ["## Model", "", "```", analysis.results.summary(), "```", ""]
     for heading, section_tables, section_figures in _sections(analysis, tables, figures):
         lines += [f"## {heading}", ""]
         for table in section_tables:
-            lines += [f"### {table.title}", "", _markdown_table(table), ""]
+            lines += [f"### {table.caption}", "", _markdown_table(table), ""]
             if table.note:
                 lines += [f"*{table.note}*", ""]
             lines += [f"([{table.stem}.csv]({table.stem}.csv))", ""]
         for figure in section_figures:
             lines += [f"![{figure.caption}]({figure.stem}.png)", "", f"*{figure.caption}*", ""]
+    others = [t for t in tables if not t.on_page]
+    if others:
+        lines += [
+            "More tables, as CSV: " + ", ".join(f"[{t.stem}.csv]({t.stem}.csv)" for t in others),
+            "",
+        ]
     lines += ["## Reproducibility", ""]
     lines += [f"- {name}: `{value}`" for name, value in _footer_items(meta)]
     return "\n".join(lines) + "\n"
@@ -661,7 +1036,7 @@ def _html_table(table: Table) -> str:
     body = "".join(_html_row(row, "td", table.labels) for row in table.cells)
     note = f'<p class="note">{html.escape(table.note)}</p>' if table.note else ""
     return (
-        f'<section id="{table.stem}"><h3>{html.escape(table.title)}</h3><div class="scroll">'
+        f'<section id="{table.stem}"><h3>{html.escape(table.caption)}</h3><div class="scroll">'
         f"<table><thead>{head}</thead><tbody>{body}</tbody></table></div>{note}</section>"
     )
 
@@ -682,17 +1057,28 @@ def _html(analysis, meta, tables, figures) -> str:
         "</head><body><main>",
         f"<h1>{title}</h1>",
     ]
-    if analysis.warnings:
+    notes = [f"<strong>Warning:</strong> {html.escape(w)}" for w in analysis.warnings]
+    if analysis.model_error:
+        notes.append(f"<strong>{html.escape(_missing_model(analysis))}</strong>")
+    if notes:
         page.append('<div class="warnings" role="alert">')
-        page += [f"<p><strong>Warning:</strong> {html.escape(w)}</p>" for w in analysis.warnings]
+        page += [f"<p>{note}</p>" for note in notes]
         page.append("</div>")
     page.append('<section id="methods"><h2>Methods</h2>')
     page += [f"<p>{html.escape(p)}</p>" for p in methods_paragraph(analysis).split("\n\n")]
+    if analysis.results is not None:
+        page.append(f'<p class="note" id="software">¹ {html.escape(software_note())}</p>')
     page.append("</section>")
-    page.append(
-        f'<section id="model"><h2>Model</h2><pre>{html.escape(analysis.results.summary())}</pre>'
-        "</section>"
-    )
+    text = results_paragraph(analysis)
+    if text:
+        page.append('<section id="results"><h2>Results</h2>')
+        page += [f"<p>{html.escape(p)}</p>" for p in text.split("\n\n")]
+        page.append("</section>")
+    if analysis.results is not None:
+        page.append(
+            f'<section id="model"><h2>Model</h2><pre>{html.escape(analysis.results.summary())}'
+            "</pre></section>"
+        )
     for heading, section_tables, section_figures in _sections(analysis, tables, figures):
         page.append(f"<section><h2>{html.escape(heading)}</h2>")
         page += [_html_table(t) for t in section_tables]

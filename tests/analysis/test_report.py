@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from analysis.data import DataError
+from analysis.methods import apa_p
 from analysis.report import (
     ReportMeta,
     build_report,
@@ -38,7 +39,9 @@ def test_report_without_surveys_leaves_out_their_sections(tmp_path):
     markdown = paths["markdown"].read_text()
     assert "Survey" not in markdown and "![" in markdown
     table = pd.read_csv(paths["likelihood_ratio"])
-    assert list(table.columns) == ["term", "chisq", "df", "p", "converged"]
+    assert list(table.columns) == [
+        "term", "chisq", "df", "p", "converged", "n_participants", "n_rounds"
+    ]  # fmt: skip
     assert paths["html"].read_text().count("data:image/png;base64,") == 2
 
 
@@ -84,8 +87,84 @@ def test_the_methods_paragraph_words_the_tests_as_the_paper_does(served):
         served.markdown
     )
     assert f"{analysis.results.n_obs:,} rounds from 26 participants" in served.markdown
-    # the dropouts left some items: the survey paragraph says how many were left out
-    assert "left out of that item (intent clarity: 3" in served.markdown
+    # the dropouts left some items: the survey paragraph says so, and how many were left out
+    assert "not everyone rated every opponent" in served.markdown
+    assert "Each participant rated every opponent" not in served.markdown
+    assert "the others left out of that item (intent clarity: 3" in served.markdown
+
+
+def _section(markdown: str, heading: str) -> str:
+    return markdown.split(f"## {heading}\n", 1)[1].split("\n## ", 1)[0]
+
+
+def test_methods_say_what_was_done_and_results_what_came_out(served):
+    """The numbers are in the results; the methods say how main effects were tested (without
+    their interaction); the agreement with lme4 is a footnote about the software."""
+    methods, results = _section(served.markdown, "Methods"), _section(served.markdown, "Results")
+    assert "χ²(" not in methods and "χ²(2) = " in results and "SD 0." in results
+    assert "so opponent and condition without opponent × condition" in methods
+    assert "lme4's to 2e-5" not in served.markdown
+    assert "¹ The GLMM, its tests and contrasts are computed by Corridor's own code" in methods
+    assert "not a check of this data set" in methods
+    assert served.html.index('id="methods"') < served.html.index('id="results"')
+
+
+def test_p_values_near_alpha_keep_three_significant_figures():
+    assert apa_p(0.0496) == "p = .0496" and apa_p(0.0504) == "p = .0504"
+    assert apa_p(0.0449) == "p = .045" and apa_p(0.012) == "p = .012"
+    assert apa_p(0.0004) == "p < .001" and apa_p(0.9996) == "p > .999"
+
+
+def test_every_table_says_how_many_participants_and_rounds(served, tmp_path):
+    paths = write_report(served, tmp_path)
+    for table in served.tables:
+        assert "26 participants" in table.caption, table.stem
+        assert ("rounds" in table.caption) != ("answers" in table.caption), table.stem
+        written = pd.read_csv(paths[table.stem])
+        assert "n_participants" in written.columns, table.stem
+        assert {"n_rounds", "n_answers"} & set(written.columns), table.stem
+        assert f"### {table.caption}" in served.markdown or not table.on_page
+    tidy = pd.read_csv(paths["model_tidy"])
+    assert set(tidy["effect"]) == {"fixed", "ran_pars"}
+    assert list(tidy.loc[tidy["effect"] == "ran_pars", "term"]) == [
+        "sd__(Intercept)", "var__(Intercept)"
+    ]  # fmt: skip
+    assert tidy["conf_low"].notna().all()  # Wald for fixed effects, profile for the SD
+
+
+def test_a_boundary_fit_is_called_one_in_the_text():
+    analysis = python_analysis("singular")
+    report = build_report(analysis)
+    results = _section(report.markdown, "Results")
+    assert "converged on the boundary of the parameter space (a singular fit" in results
+    assert "SD 0.00" in results and "estimated as 0: the boundary" in results
+    assert report.markdown.count("Boundary (singular) fit") == 1  # the warning, once
+
+
+def test_a_report_of_data_no_model_fits_is_descriptive_not_an_error():
+    """A pilot of one participant (issue 26): success by opponent and condition, the survey's
+    medians, and why the model is missing; no model section, no LaTeX contrast table."""
+    rounds = pd.read_csv(FIXTURES / "small.csv.gz")
+    surveys = pd.read_csv(FIXTURES / "small_surveys.csv.gz")
+    one = rounds[rounds["participant_id"] == "P001"]
+    report = render_report(one, surveys[surveys["participant_id"] == "P001"])
+    assert report.analysis.results is None and "one participant_id only" in report.markdown
+    assert "No model yet" in report.html and "## Model" not in report.markdown
+    assert [t.stem for t in report.tables][:1] == ["success_rates"]
+    assert "survey_summary" in [t.stem for t in report.tables] and report.latex == {}
+    assert report.html.count("data:image/png;base64,") == 3
+
+
+def test_a_report_fits_the_formula_it_is_given():
+    rounds = pd.read_csv(FIXTURES / "pairs.csv.gz")
+    formula = "success ~ condition + block_order + (1 | participant_id) + (1 | partner_id)"
+    report = render_report(rounds, None, formula=formula)
+    assert f"Formula: {formula}" in report.markdown
+    assert "a random intercept per participant and a random intercept per partner" in (
+        report.markdown
+    )
+    effects = next(t for t in report.tables if t.stem == "random_effects")
+    assert list(effects.data["grp"]) == ["participant_id", "partner_id"]
 
 
 def test_the_contrast_table_is_the_papers_in_latex():
@@ -112,3 +191,47 @@ def test_bad_frames_raise_a_data_error_naming_the_problem():
     # a study with no survey answers yet: the report leaves the survey out
     empty = pd.DataFrame(columns=["participant_id", "opponent", "block_order", "item", "response"])
     assert "Survey" not in render_report(rounds, empty).markdown
+
+
+def test_a_pilot_of_three_keeps_every_interval_and_axis_in_its_range(tmp_path):
+    """Three participants (issue 26): every interval of a proportion stays in [0, 1] (Wilson, or
+    the model's logit-scale interval back-transformed), every interval of a mean answer within
+    the 1–5 scale, and the figures' axes are the quantity's whole range, whatever the data."""
+    from analysis.figures import (
+        success_figure,
+        success_over_rounds,
+        success_over_rounds_figure,
+        success_rates,
+        survey_figure,
+    )
+
+    rounds = pd.read_csv(FIXTURES / "small.csv.gz")
+    surveys = pd.read_csv(FIXTURES / "small_surveys.csv.gz")
+    three = ["P001", "P002", "P003"]
+    report = render_report(
+        rounds[rounds["participant_id"].isin(three)], surveys[surveys["participant_id"].isin(three)]
+    )
+    analysis = report.analysis
+    assert analysis.results is not None and analysis.results.n_groups == 3
+    tables = {t.stem: t.data for t in report.tables}
+    proportions = [
+        tables["marginal_means"][["prob_low", "prob_high"]],
+        tables["success_rates"][["ci_low", "ci_high"]],
+        success_over_rounds(analysis.rounds)[["ci_low", "ci_high"]],
+    ]
+    for frame in proportions:
+        assert frame.notna().all().all() and ((frame >= 0) & (frame <= 1)).all().all()
+    means = tables["survey_summary"]
+    assert (means[["ci_low", "ci_high", "median", "q1", "q3"]] >= 1).all().all()
+    assert (means[["ci_low", "ci_high", "median", "q1", "q3"]] <= 5).all().all()
+    # the unclipped t interval of some cell of three answers would leave the scale
+    assert (means["ci_high"] == 5).any() or (means["ci_low"] == 1).any()
+    assert tables["random_effects"]["profile_low"].iloc[0] >= 0
+    for figure in (
+        success_figure(analysis.marginal_means, analysis.rounds),
+        success_figure(success_rates(analysis.rounds), analysis.rounds),
+        success_over_rounds_figure(success_over_rounds(analysis.rounds)),
+    ):
+        assert all(axis.get_ylim() == (0, 1) for axis in figure.axes)
+    assert all(axis.get_xlim() == (-100, 100) for axis in survey_figure(analysis.surveys).axes)
+    assert any("Only 3 levels of participant_id" in w for w in analysis.warnings)
