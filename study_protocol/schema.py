@@ -20,6 +20,8 @@ from pydantic import (
     model_validator,
 )
 
+from analysis.formula import DEFAULT_FORMULA, FormulaError, parse  # pure Python, no pandas
+
 OpponentType = Literal["non_te", "pos_te", "neg_te"]
 OPPONENT_TYPES: tuple[str, ...] = ("non_te", "pos_te", "neg_te")
 #: The most rounds a block may have (practice has fewer); the server bounds round numbers by it.
@@ -230,6 +232,23 @@ class Participation(_Strict):
     target_finished: Annotated[int, Field(ge=1, le=100_000)] | None = None
 
 
+class Analysis(_Strict):
+    """How the study's report analyses it."""
+
+    #: The GLMM of the report, in lme4's syntax over the round export's columns (the paper's
+    #: model by default; `corridor analyze glmm --formula` takes the same).
+    formula: Annotated[str, Field(min_length=1, max_length=500)] = DEFAULT_FORMULA
+
+    @field_validator("formula")
+    @classmethod
+    def _readable(cls, value):
+        try:
+            parse(value)
+        except FormulaError as error:
+            raise ValueError(str(error)) from None
+        return value
+
+
 class Protocol(_Strict):
     format: Literal[1] = 1
     #: Shown to the experimenter and stored as a column: one line, no control characters.
@@ -243,6 +262,7 @@ class Protocol(_Strict):
     texts: Texts = Texts()
     completion: Completion = Completion()
     participation: Participation = Participation()
+    analysis: Analysis = Analysis()
 
     @model_validator(mode="after")
     def _every_block_has_an_opponent(self):

@@ -9,7 +9,8 @@ so the report can be made again elsewhere, the same to the last digit: the foote
 names the inputs' sha256.
 
 Both jobs write their answer to ``out``; the report's first line is its HTTP status (200, or
-409 when the data cannot be analysed yet, with the reason). The analysis package (pandas,
+409 when the data cannot be read yet, with the reason; data the protocol's model cannot be fitted
+to yet still get a report, its descriptive part). The analysis package (pandas,
 matplotlib, SciPy: a second to import, and memory) is imported where it is used, so that the
 server process never loads it; the fork server preloads it for the children.
 """
@@ -43,12 +44,21 @@ def title(study: Study) -> str:
     return f"{study.name} (study {study.code})"
 
 
+def formula(study: Study) -> str:
+    """The GLMM of the study's protocol (``analysis.formula``; a study stored before protocols
+    had the section gets the paper's model)."""
+    from analysis.formula import DEFAULT_FORMULA
+
+    return json.loads(study.protocol_json).get("analysis", {}).get("formula", DEFAULT_FORMULA)
+
+
 def command(study: Study, surveys: bool) -> str:
     """The command that makes the report again from the archive (as `corridor analyze report`
     writes its own into the footer)."""
     words = ["corridor", "analyze", "report", "--rounds", ROUNDS]
     words += ["--surveys", SURVEYS] if surveys else []
-    return shlex.join([*words, "--out", "report", "--title", title(study), "--nagq", "1"])
+    words += ["--out", "report", "--title", title(study), "--formula", formula(study)]
+    return shlex.join([*words, "--nagq", "1"])
 
 
 def analysis_inputs(
@@ -102,7 +112,7 @@ def render(
         stylesheet_url=stylesheet_url,
     )
     frames = [None if data is None else pd.read_csv(io.BytesIO(data)) for data in (rounds, surveys)]
-    return render_report(*frames, meta).html
+    return render_report(*frames, meta, formula=formula(study)).html
 
 
 def _snapshot(database_url: str, code: str, work: Callable[[Connection, Study], None]) -> None:

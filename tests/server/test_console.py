@@ -299,6 +299,40 @@ def test_no_report_before_the_data_allow_one(client, study):
     assert r.status_code == 409 and r.json()["detail"].startswith("no report yet: ")
 
 
+def _seeded_study(client, db_url, tmp_path, participants: int, **sections) -> str:
+    if not db_url.startswith("sqlite"):
+        pytest.skip("the seeder writes SQLite")
+    from bots.seed import seed_finished_participants
+
+    code = create_study(client, protocol_content(tmp_path, blocks={"rounds": 20}, **sections))
+    seed_finished_participants(db_url, code, participants, seed=3)
+    return code
+
+
+def test_the_report_fits_the_model_the_protocol_names(client, db_url, tmp_path):
+    """The protocol's analysis.formula is the report's model, and the archive's command says it."""
+    formula = "success ~ opponent + condition + factor(block_order) + (1 | participant_id)"
+    code = _seeded_study(client, db_url, tmp_path, 12, analysis={"formula": formula})
+    page = client.get(f"/api/admin/studies/{code}/report.html", headers=ADMIN)
+    assert page.status_code == 200, page.text
+    assert f"Formula: {formula}" in page.text and "factor(block_order)2" in page.text
+    assert "opponent × condition" not in page.text  # not the paper's model
+    r = client.get(f"/api/admin/studies/{code}/archive.zip", headers=ADMIN)
+    with zipfile.ZipFile(io.BytesIO(r.content)) as archive:
+        readme = archive.read(f"corridor-{code}/README.md").decode()
+    assert shlex.quote(formula) in readme
+
+
+def test_a_pilot_no_model_fits_yet_gets_the_descriptive_report(client, db_url, tmp_path):
+    """One finished participant (issue 26): a page, not a 409; success by opponent and
+    condition, and why there is no model yet."""
+    code = _seeded_study(client, db_url, tmp_path, 1)
+    page = client.get(f"/api/admin/studies/{code}/report.html", headers=ADMIN)
+    assert page.status_code == 200, page.text
+    assert "No model yet" in page.text and "one participant_id only" in page.text
+    assert "Success by opponent and condition" in page.text and "Fixed effects" not in page.text
+
+
 def test_the_archive_makes_the_same_report_again(client, seeded, clock, tmp_path):
     import corridor
 

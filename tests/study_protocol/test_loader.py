@@ -59,6 +59,11 @@ def test_hash_is_of_the_content_not_the_layout(tmp_path):
         ({"survey": {"items": []}}, "at least one item"),
         ({"colour": "red"}, "colour: Extra inputs are not permitted"),
         ({"completion": {"redirect_url": "not a url"}}, "completion.redirect_url"),
+        ({"analysis": {"formula": "success ~ opponent"}}, "no random-effect term"),
+        (
+            {"analysis": {"formula": "success ~ speed + (1 | participant_id)"}},
+            "analysis.formula: the formula uses 'speed'",
+        ),
     ],
 )
 def test_invalid_protocols_name_the_problem(tmp_path, change, message):
@@ -66,6 +71,21 @@ def test_invalid_protocols_name_the_problem(tmp_path, change, message):
     data = {"name": "x", "opponents": {k: {"artefacts": v} for k, v in files.items()}, **change}
     with pytest.raises(ProtocolError, match=message.replace(".", r"\.")):
         parse_protocol(data, tmp_path)
+
+
+def test_the_analysis_section_holds_the_reports_formula(tmp_path):
+    """The paper's model unless the protocol names another (lme4's syntax, checked on load)."""
+    assert Protocol(name="x").analysis.formula == (
+        "success ~ opponent * condition + block_order + (1 | participant_id)"
+    )
+    files = make_artefacts(tmp_path)
+    slopes = "success ~ opponent * factor(block_order) + (1 + opponent | participant_id)"
+    data = {
+        "name": "x",
+        "opponents": {k: {"artefacts": v} for k, v in files.items()},
+        "analysis": {"formula": slopes},
+    }
+    assert parse_protocol(data, tmp_path).protocol.analysis.formula == slopes
 
 
 def test_an_artefact_of_the_wrong_type_is_refused(tmp_path):
