@@ -777,14 +777,20 @@ class Results:
         effects = self.model._effects
         at = int(np.flatnonzero(effects.theta_cols == effects.offsets[index])[0])
         free = np.arange(len(self._optimum.params)) != at
+        others = np.flatnonzero(effects.diagonal)
+        others = others[others != at]
         target = np.sqrt(stats.chi2.ppf(level, 1))
         best = self._optimum.params.copy()
         state = {"params": best}
         deviance = _Deviance(self.model._cells, effects, self.nagq)
 
         def rise(sd: float) -> tuple[float, float]:
-            """sqrt(deviance rise) - target at ``sd``, and its slope."""
+            """sqrt(deviance rise) - target at ``sd``, and its slope. Another term's SD at 0 is
+            moved off it first: the deviance is even in it, so its gradient there is 0 and a
+            quasi-Newton search would stay on that saddle where the profile leaves the bound."""
             params = state["params"].copy()
+            bound = others[np.abs(params[others]) < 1e-3]
+            params[bound] = 0.05
 
             def objective(rest):
                 params[free], params[at] = rest, sd

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from analysis.data import DataError, load_rounds, validate_rounds
-from analysis.glmm import Model, _Deviance
+from analysis.glmm import SINGULAR_TOLERANCE, Model, _Deviance
 from analysis.synthetic import paired_rounds, synthetic_rounds
 from tests.analysis.reference import (
     CASES,
@@ -60,7 +60,7 @@ def test_model_summary_numbers_match_lme4(name):
     ref = reference(name)
     results = python_analysis(name).results
     assert results.converged
-    assert results.singular == ref["singular"]
+    assert_singular_as_lme4(results, ref)
     assert results.n_obs == ref["n_obs"]
     assert results.n_groups == ref["n_groups"]
     assert {t.group: len(t.levels) for t in results.model.random_terms} == ref["groups"]
@@ -260,7 +260,21 @@ def test_a_singular_fit_with_slopes_is_reported_as_lme4_reports_it():
     assert reference("slopes_dropouts")["singular"] and analysis.results.singular
     assert "boundary (singular) fit" in analysis.results.convergence_message
     assert any(w.startswith("Boundary (singular) fit") for w in analysis.warnings)
-    assert not python_analysis("slopes").results.singular
+    # slopes: lme4 stops with T's last diagonal at 1.9e-4, just above its tolerance 1e-4 (so not
+    # singular); the optimum is at 0 (a log-likelihood 1.6e-8 higher): that case is compared by
+    # assert_singular_as_lme4's near-boundary rule.
+
+
+def assert_singular_as_lme4(results, ref):
+    """isSingular as lme4 says, except where lme4 stopped within 10 tolerances of the bound (its
+    optimiser's precision): there the fit must be at least as good and its diagonal no larger."""
+    theirs = np.asarray(ref["theta"])[results.model._effects.diagonal]
+    if ref["singular"] or theirs.min() >= 10 * SINGULAR_TOLERANCE:
+        assert results.singular == ref["singular"]
+    else:
+        ours = results.theta[results.model._effects.diagonal]
+        assert results.llf >= ref["loglik"] - 1e-9
+        assert ours.min() <= theirs.min()
 
 
 def test_the_cells_are_the_rounds_collapsed():
