@@ -168,7 +168,8 @@ def methods_paragraph(analysis) -> str:
         else f"{low} to {high} each, median {per_participant.median():g}"
     )
     data_text = (
-        f"The data were {len(rounds):,} rounds from {len(per_participant)} participants ({each})."
+        f"The data were {_count(len(rounds), 'round')} from "
+        f"{_count(len(per_participant), 'participant')} ({each})."
     )
     r = analysis.results
     if r is None:
