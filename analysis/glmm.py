@@ -693,6 +693,14 @@ class Results:
         except np.linalg.LinAlgError:
             return np.full(schur.shape, np.nan)
 
+    @property
+    def messages(self) -> list[str]:
+        """What lme4 would say of this fit, in its words: "boundary (singular) fit: see
+        help('isSingular')" for a singular fit, and a failure to converge (with this fit's own
+        reason: its criteria are tighter than lme4's gradient check)."""
+        out = [] if self.converged else [f"Model failed to converge: {self._optimum.message}"]
+        return out + (["boundary (singular) fit: see help('isSingular')"] if self.singular else [])
+
     def cov_params(self) -> pd.DataFrame:
         return self._cov
 
@@ -908,7 +916,7 @@ class Results:
                 f"{name:<{width}} {row.estimate:10.5f} {row.se:10.5f} {row.z:8.3f} "
                 f"{_format_p(row.p):>10}"
             )
-        lines += ["", f"Convergence: {self.convergence_message}"]
+        lines += ["", f"Convergence: {self.convergence_message}", *self.messages]
         return "\n".join(lines)
 
     def _random_effects_lines(self) -> list[str]:

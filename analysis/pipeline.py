@@ -68,6 +68,7 @@ class StudyAnalysis:
                 "converged": r.converged,
                 "singular": r.singular,
                 "convergence_message": r.convergence_message,
+                "messages": r.messages,
                 "fixef": {
                     name: {k: float(v) for k, v in row.items()}
                     for name, row in r.fixef_table().iterrows()

@@ -101,16 +101,21 @@ def test_random_effects_match_lme4_varcorr(name):
 @pytest.mark.parametrize("name", CASES)
 def test_profile_intervals_of_the_sds_match_rs(name):
     """The exact profile interval of each term's first SD (R: bobyqa on lme4's devfun at each
-    SD, uniroot for the ends), and lme4's confint(method = "profile") within its spline."""
-    ours = python_analysis(name).profile
+    SD, uniroot for the ends), and lme4's confint(method = "profile") within its spline, except
+    where another SD sits at the bound 0: there lme4's profile misses (slopes: its lower end
+    0.3997 where the profile crosses at 0.3696)."""
+    analysis = python_analysis(name)
+    ours = analysis.profile
     expected = reference(name)["profile"]
+    diagonal = analysis.results.theta[analysis.results.model._effects.diagonal]
+    at_bound = bool((diagonal < 1e-3).any())
     assert list(zip(ours["grp"], ours["var1"], strict=True)) == [
         (p["grp"], p["var1"]) for p in expected
     ]
     for row, theirs in zip(ours.itertuples(), expected, strict=True):
         assert row.low == pytest.approx(theirs["low"], abs=1e-5)
         assert row.high == pytest.approx(theirs["high"], abs=1e-5)
-        if theirs["lme4_low"] is not None:
+        if theirs["lme4_low"] is not None and not at_bound:
             assert row.low == pytest.approx(theirs["lme4_low"], abs=2e-3)
             assert row.high == pytest.approx(theirs["lme4_high"], abs=2e-3)
 
@@ -259,6 +264,10 @@ def test_a_singular_fit_with_slopes_is_reported_as_lme4_reports_it():
     analysis = python_analysis("slopes_dropouts")
     assert reference("slopes_dropouts")["singular"] and analysis.results.singular
     assert "boundary (singular) fit" in analysis.results.convergence_message
+    lme4_says = "boundary (singular) fit: see help('isSingular')"
+    assert lme4_says in reference("slopes_dropouts")["messages"]
+    assert analysis.results.messages == [lme4_says]
+    assert analysis.results.summary().endswith(lme4_says)
     assert any(w.startswith("Boundary (singular) fit") for w in analysis.warnings)
     # slopes: lme4 stops with T's last diagonal at 1.9e-4, just above its tolerance 1e-4 (so not
     # singular); the optimum is at 0 (a log-likelihood 1.6e-8 higher): that case is compared by
@@ -268,7 +277,7 @@ def test_a_singular_fit_with_slopes_is_reported_as_lme4_reports_it():
 def assert_singular_as_lme4(results, ref):
     """isSingular as lme4 says, except where lme4 stopped within 10 tolerances of the bound (its
     optimiser's precision): there the fit must be at least as good and its diagonal no larger."""
-    theirs = np.asarray(ref["theta"])[results.model._effects.diagonal]
+    theirs = np.atleast_1d(ref["theta"])[results.model._effects.diagonal]
     if ref["singular"] or theirs.min() >= 10 * SINGULAR_TOLERANCE:
         assert results.singular == ref["singular"]
     else:
