@@ -510,6 +510,15 @@ class Model:
         # busy 2-core machine a crossed fit took 1.06 s with it, 0.18 s without).
         with _one_blas_thread():
             optimum = _minimise_deviance(deviance, self._start())
+            if optimum.boundary.any():
+                # The deviance is even in each diagonal of T, so 0 is a stationary point of it
+                # whatever the data: a fit ending there is searched again from off the bound, in
+                # case it stopped on a saddle (as lme4's derivative-free optimiser cannot).
+                nudged = optimum.params.copy()
+                nudged[optimum.boundary] = 0.1
+                other = _minimise_deviance(deviance, nudged)
+                if other.deviance < optimum.deviance - 1e-9:
+                    optimum = other
         return Results(self, optimum, nagq, deviance)
 
     def _start(self) -> np.ndarray:
