@@ -38,6 +38,12 @@ export const GROUPS = [
     ],
   },
   {
+    title: "Analysis (the report's model)",
+    fields: [
+      { path: "analysis.formula", label: "GLMM formula, lme4's syntax (e.g. random slopes: (1 + opponent | participant_id))", kind: "text", wide: true },
+    ],
+  },
+  {
     title: "Survey scale",
     fields: [
       { path: "survey.scale_min_label", label: "Label of 1", kind: "text" },
