@@ -9,6 +9,8 @@ import json
 import math
 from pathlib import Path
 
+import pytest
+
 from analysis.data import load_rounds, load_surveys
 from analysis.glmm import LME4_PARITY
 from analysis.pipeline import StudyAnalysis, analyse
@@ -23,6 +25,10 @@ CASES = sorted(c for c in MANIFEST["cases"] if (FIXTURES / f"{c}.json").exists()
 DATASETS = [c for c in CASES if "formula" not in MANIFEST["cases"][c]]
 #: The cases of other formulas (random slopes, ||, factor(), crossed random intercepts, ...).
 FORMULA_CASES = [c for c in CASES if c not in DATASETS]
+#: Every case of the manifest, written by R or not: the tests of what only today's
+#: glmm_reference.R writes (VarCorr, AIC, profile intervals, anova() tables, ...) run on these
+#: through current(), which skips, naming the command, a case R has not (re)written yet.
+ALL_CASES = sorted(MANIFEST["cases"])
 
 # absolute: estimates, the participant sd, log-likelihoods, contrasts, EMMs (the footnote of every
 # report quotes these two: analysis.methods.software_note)
@@ -53,6 +59,28 @@ def reference(name: str) -> dict:
 
 
 survey_reference = reference
+
+
+def _rerun(name: str) -> str:
+    return f"Rscript analysis/reference/glmm_reference.R {name}"
+
+
+def written(name: str) -> dict:
+    """The case's R fixture; skips, naming the command that writes it, where R has not yet (the
+    suite needs no R)."""
+    if not (FIXTURES / f"{name}.json").exists():
+        pytest.skip(f"no R reference for {name!r} yet: {_rerun(name)}")
+    return reference(name)
+
+
+def current(name: str) -> dict:
+    """The case's fixture as today's glmm_reference.R writes it (with a "case" key; those of older
+    versions of the script lack it and most of today's keys: VarCorr, AIC, profiles, anova()
+    tables). Skips, naming the command, where R has not (re)written it."""
+    ref = written(name)
+    if "case" not in ref:
+        pytest.skip(f"{name}.json predates today's glmm_reference.R: {_rerun(name)}")
+    return ref
 
 
 def formula(case: str) -> str:

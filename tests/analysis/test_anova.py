@@ -8,13 +8,14 @@ import math
 import pytest
 
 from tests.analysis.reference import (
-    CASES,
+    ALL_CASES,
     CHISQ_ATOL,
     CHISQ_RTOL,
     ESTIMATE_TOL,
     close_p,
+    current,
     python_analysis,
-    reference,
+    written,
 )
 
 
@@ -26,24 +27,26 @@ def _compare(ours, theirs):
         assert close_p(row.p, expected["p"]), (row.term, row.p, expected["p"])
 
 
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name", ALL_CASES)
 def test_type2_wald_chisq_matches_car_anova(name):
-    _compare(python_analysis(name).wald, reference(name)["anova"])
+    expected = written(name)["anova"]
+    _compare(python_analysis(name).wald, expected)
 
 
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name", ALL_CASES)
 def test_likelihood_ratio_tests_match_anova_of_refitted_glmer_models(name):
+    expected = written(name)["lrt"]
     lrt = python_analysis(name).lrt
-    _compare(lrt, reference(name)["lrt"])
+    _compare(lrt, expected)
     assert lrt["converged"].dtype == bool and lrt["converged"].all()
 
 
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name", ALL_CASES)
 def test_the_model_comparison_table_is_rs_anova_of_each_pair(name):
     """Two rows per term (the model without it, then with it), as anova(smaller, larger):
     npar, AIC, BIC, logLik, deviance; chi-square, df and p on the second row only."""
+    expected = [model for row in current(name)["lrt"] for model in row["models"]]
     ours = python_analysis(name).comparison
-    expected = [model for row in reference(name)["lrt"] for model in row["models"]]
     assert len(ours) == len(expected)
     for row, theirs in zip(ours.itertuples(), expected, strict=True):
         assert row.npar == theirs["npar"]

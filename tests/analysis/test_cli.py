@@ -11,7 +11,14 @@ import pytest
 
 from analysis.synthetic import synthetic_rounds
 from corridor import main
-from tests.analysis.reference import ESTIMATE_TOL, FIXTURES, reference, survey_reference
+from tests.analysis.reference import (
+    ESTIMATE_TOL,
+    FIXTURES,
+    current,
+    reference,
+    survey_reference,
+)
+from tests.analysis.reference import written as written_reference
 
 
 def _fails(argv, capsys) -> str:
@@ -62,13 +69,14 @@ def test_glmm_prints_an_r_like_summary_and_writes_json(tmp_path, capsys):
     assert participants["variance"]["(Intercept)"] == pytest.approx(
         ref["sd_participant"] ** 2, abs=1e-5
     )
+    assert len(written["model_comparison"]) == 2 * len(ref["lrt"])
+    ref = current("paper")  # what only today's R script writes (profile, AIC, ICC)
     low, high = participants["profile_ci"]["low"], participants["profile_ci"]["high"]
     assert (low, high) == pytest.approx(
         (ref["profile"][0]["low"], ref["profile"][0]["high"]), abs=1e-5
     )
     assert written["aic"] == pytest.approx(ref["aic"], abs=1e-4) and written["singular"] is False
     assert written["icc"]["participant_id"] == pytest.approx(ref["icc"]["participant_id"], abs=1e-5)
-    assert len(written["model_comparison"]) == 2 * len(ref["lrt"])
 
 
 @pytest.mark.parametrize("case", ["slopes", "crossed", "uncorrelated", "block_factor"])
@@ -77,6 +85,7 @@ def test_glmm_fits_any_lme4_formula_and_writes_its_random_effects(tmp_path, caps
     random intercepts), OUT with lme4's coefficient names and every random effect's SD."""
     from tests.analysis.reference import MANIFEST
 
+    ref = written_reference(case)
     spec = MANIFEST["cases"][case]
     out = tmp_path / "glmm.json"
     rounds = FIXTURES / f"{spec['dataset']}.csv.gz"
@@ -85,7 +94,6 @@ def test_glmm_fits_any_lme4_formula_and_writes_its_random_effects(tmp_path, caps
     printed = capsys.readouterr().out
     assert f"Formula: {spec['formula']}" in printed and "Random effects:" in printed
     written = json.loads(out.read_text())
-    ref = reference(case)
     assert list(written["fixef"]) == list(ref["fixef"])
     for term, expected in ref["fixef"].items():
         assert written["fixef"][term]["estimate"] == pytest.approx(

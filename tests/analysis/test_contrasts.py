@@ -8,21 +8,21 @@ from scipy import integrate, stats
 
 from analysis.contrasts import estimated_marginal_means, tukey_critical_value, tukey_p
 from tests.analysis.reference import (
-    CASES,
+    ALL_CASES,
     ESTIMATE_TOL,
     SE_RTOL,
     close_tukey_p,
     python_analysis,
-    reference,
+    written,
 )
 
 
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name", ALL_CASES)
 def test_contrasts_match_emmeans(name):
     """emmeans(m, pairwise ~ opponent | condition) where the model has both (~ opponent where it
     has no condition, nothing where it has no opponent), whatever else the formula holds: other
     factors averaged with equal weights, numeric covariates at their mean."""
-    expected = reference(name)["contrasts"]
+    expected = written(name)["contrasts"]
     ours = python_analysis(name).contrasts
     assert list(zip(ours["condition"], ours["contrast"], strict=True)) == [
         (row.get("condition"), row["contrast"]) for row in expected
@@ -39,9 +39,9 @@ def test_contrasts_match_emmeans(name):
             assert getattr(row, key) == pytest.approx(theirs[key], rel=ESTIMATE_TOL)
 
 
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name", ALL_CASES)
 def test_marginal_means_match_emmeans_on_both_scales(name):
-    expected = reference(name)["marginal_means"]
+    expected = written(name)["marginal_means"]
     ours = python_analysis(name).marginal_means
     keys = [k for k in ("opponent", "condition") if k in ours.columns]
     assert [tuple(row[k] for k in keys) for _, row in ours.iterrows()] == [

@@ -12,22 +12,25 @@ from analysis.data import DataError, load_rounds, validate_rounds
 from analysis.glmm import SINGULAR_TOLERANCE, Model, _Deviance
 from analysis.synthetic import paired_rounds, synthetic_rounds
 from tests.analysis.reference import (
+    ALL_CASES,
     CASES,
     ESTIMATE_TOL,
     FIXTURES,
     LME4_DEFAULT_SE_RTOL,
     SE_RTOL,
+    current,
     python_analysis,
     reference,
+    written,
 )
 
 #: The cases lme4 fits with one scalar random intercept (nAGQ > 1 allowed).
 SCALAR = [c for c in CASES if reference(c)["nagq5"] is not None]
 
 
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name", ALL_CASES)
 def test_fixed_effects_match_lme4(name):
-    ref = reference(name)
+    ref = written(name)
     ours = python_analysis(name).results.fixef_table()
     assert list(ours.index) == list(ref["fixef"])  # lme4's coefficient names, in its order
     for term, expected in ref["fixef"].items():
@@ -48,7 +51,9 @@ def test_standard_errors_match_what_lme4_reports_with_default_control(name):
     stopped = max(abs(default[t]["estimate"] - ref["fixef"][t]["estimate"]) for t in default)
     if stopped > 1e-4:  # its vcov is then taken at another point: not comparable
         pytest.skip(f"lme4's default fit stopped {stopped:.1e} from the optimum")
-    if ref["lme4_default"]["singular"]:  # lme4 then falls back to another vcov (RX)
+    # lme4 then falls back to another vcov (RX); fixtures of older versions of the R script do
+    # not say, and none of their default fits was singular
+    if ref["lme4_default"].get("singular"):
         pytest.skip("lme4's default fit is singular")
     ours = python_analysis(name).results.bse
     for term, expected in default.items():
@@ -60,25 +65,26 @@ def test_model_summary_numbers_match_lme4(name):
     ref = reference(name)
     results = python_analysis(name).results
     assert results.converged
-    assert_singular_as_lme4(results, ref)
     assert results.n_obs == ref["n_obs"]
     assert results.n_groups == ref["n_groups"]
-    assert {t.group: len(t.levels) for t in results.model.random_terms} == ref["groups"]
     assert results.llf == pytest.approx(ref["loglik"], abs=ESTIMATE_TOL)
     # lme4 stops at its optimiser's tolerance: ours may only be higher, never lower.
     assert results.llf >= ref["loglik"] - 1e-9
+    # The R script checks its Laplace deviance against lme4's devfun; the fixture must say so.
+    assert abs(ref["laplace_check"]) < 1e-6
+    ref = current(name)  # what only today's R script writes
+    assert_singular_as_lme4(results, ref)
+    assert {t.group: len(t.levels) for t in results.model.random_terms} == ref["groups"]
     assert results.n_params == ref["npar"]
     for ours, key in ((results.aic, "aic"), (results.bic, "bic"), (results.deviance, "deviance")):
         assert ours == pytest.approx(ref[key], abs=2 * ESTIMATE_TOL)
-    # The R script checks its Laplace deviance against lme4's devfun; the fixture must say so.
-    assert abs(ref["laplace_check"]) < 1e-6
 
 
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name", ALL_CASES)
 def test_random_effects_match_lme4_varcorr(name):
     """Variances, SDs and correlations, named and ordered as as.data.frame(VarCorr(m)) (lme4
     orders the terms by decreasing number of levels and names a repeated group "g.1")."""
-    ref = reference(name)
+    ref = current(name)
     ours = python_analysis(name).results.var_corr()
     expected = ref["var_corr"]
     assert [(r.grp, r.var1, None if pd.isna(r.var2) else r.var2) for r in ours.itertuples()] == [
@@ -98,15 +104,15 @@ def test_random_effects_match_lme4_varcorr(name):
         assert sd == pytest.approx(ref["sd_participant"], abs=ESTIMATE_TOL)
 
 
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name", ALL_CASES)
 def test_profile_intervals_of_the_sds_match_rs(name):
     """The exact profile interval of each term's first SD (R: bobyqa on lme4's devfun at each
     SD, uniroot for the ends), and lme4's confint(method = "profile") within its spline, except
     where another SD sits at the bound 0: there lme4's profile misses (slopes: its lower end
     0.3997 where the profile crosses at 0.3696)."""
+    expected = current(name)["profile"]
     analysis = python_analysis(name)
     ours = analysis.profile
-    expected = reference(name)["profile"]
     diagonal = analysis.results.theta[analysis.results.model._effects.diagonal]
     at_bound = bool((diagonal < 1e-3).any())
     assert list(zip(ours["grp"], ours["var1"], strict=True)) == [
@@ -120,10 +126,10 @@ def test_profile_intervals_of_the_sds_match_rs(name):
             assert row.high == pytest.approx(theirs["lme4_high"], abs=2e-3)
 
 
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name", ALL_CASES)
 def test_icc_is_the_latent_scale_one_of_r(name):
+    expected = current(name)["icc"]
     ours = python_analysis(name).results.icc()
-    expected = reference(name)["icc"]
     assert set(ours) == set(expected or {})
     for group, value in ours.items():
         assert value == pytest.approx(expected[group], abs=ESTIMATE_TOL)
@@ -261,11 +267,12 @@ def test_refuses_one_participant_and_too_many_random_effects():
 def test_a_singular_fit_with_slopes_is_reported_as_lme4_reports_it():
     """The maximal model on data whose opponent effects do not vary per participant (dropouts):
     lme4 calls it a boundary (singular) fit; so must the fit, its message and the warnings."""
+    ref = current("slopes_dropouts")
     analysis = python_analysis("slopes_dropouts")
-    assert reference("slopes_dropouts")["singular"] and analysis.results.singular
+    assert ref["singular"] and analysis.results.singular
     assert "boundary (singular) fit" in analysis.results.convergence_message
     lme4_says = "boundary (singular) fit: see help('isSingular')"
-    assert lme4_says in reference("slopes_dropouts")["messages"]
+    assert lme4_says in ref["messages"]
     assert analysis.results.messages == [lme4_says]
     assert analysis.results.summary().endswith(lme4_says)
     assert any(w.startswith("Boundary (singular) fit") for w in analysis.warnings)
