@@ -179,9 +179,20 @@ def methods_paragraph(analysis) -> str:
         ]
     else:
         paragraphs = [_model_methods(analysis, data_text), _test_methods(analysis)]
-    if analysis.survey:
+    if analysis.survey and _survey_untested(analysis.survey):
+        paragraphs.append(
+            "No survey item had the participants (at least two who rated every opponent) for "
+            "the within-subject tests, so only each item's answers per opponent are reported "
+            "(median, IQR, mean)."
+        )
+    elif analysis.survey:
         paragraphs.append(_survey_methods(analysis.survey))
     return "\n\n".join(paragraphs)
+
+
+def _survey_untested(tests) -> bool:
+    """No item had the participants for its repeated-measures tests (a pilot)."""
+    return all(not np.isfinite(t.rm_anova.p_gg) for t in tests)
 
 
 def _model_methods(analysis, data_text: str) -> str:
@@ -345,7 +356,7 @@ def _number(value: float) -> str:
 
 
 def _survey_results(tests) -> str:
-    if all(not np.isfinite(t.rm_anova.p_gg) for t in tests):
+    if _survey_untested(tests):
         return "Survey: too few participants rated every opponent for the within-subject tests."
     results = "; ".join(
         f"{item_label(t.item).lower()} F({_number(t.rm_anova.epsilon_gg * t.rm_anova.df1)}, "

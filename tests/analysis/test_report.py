@@ -153,6 +153,10 @@ def test_a_report_of_data_no_model_fits_is_descriptive_not_an_error():
     assert [t.stem for t in report.tables][:1] == ["success_rates"]
     assert "survey_summary" in [t.stem for t in report.tables] and report.latex == {}
     assert report.html.count("data:image/png;base64,") == 3
+    # the methods do not describe survey tests the results cannot give
+    methods = _section(report.markdown, "Methods")
+    assert "repeated-measures ANOVA" not in methods and "only each item's answers" in methods
+    assert "too few participants rated every opponent" in _section(report.markdown, "Results")
 
 
 def test_a_report_fits_the_formula_it_is_given():

@@ -13,14 +13,17 @@ from tests.analysis.reference import FIXTURES
 pytestmark = pytest.mark.browser
 
 
-def test_wide_tables_scroll_in_their_box_not_the_page(page: Page, tmp_path):
+def _pilot(participants: list[str]):
     rounds = pd.read_csv(FIXTURES / "small.csv.gz")
     surveys = pd.read_csv(FIXTURES / "small_surveys.csv.gz")
-    three = ["P001", "P002", "P003"]  # a pilot, as an experimenter checks it
-    report = render_report(
-        rounds[rounds["participant_id"].isin(three)], surveys[surveys["participant_id"].isin(three)]
+    return render_report(
+        rounds[rounds["participant_id"].isin(participants)],
+        surveys[surveys["participant_id"].isin(participants)],
     )
-    paths = write_report(report, tmp_path)
+
+
+def test_wide_tables_scroll_in_their_box_not_the_page(page: Page, tmp_path, shots):
+    paths = write_report(_pilot(["P001", "P002", "P003"]), tmp_path)  # as an experimenter checks
     page.set_viewport_size({"width": 400, "height": 800})
     page.goto(paths["html"].as_uri())
     width = page.evaluate("window.innerWidth")
@@ -41,3 +44,21 @@ def test_wide_tables_scroll_in_their_box_not_the_page(page: Page, tmp_path):
         "[...document.images].map(i => i.getBoundingClientRect().right <= window.innerWidth)"
     )
     assert images and all(images)
+    page.locator("#model_comparison").scroll_into_view_if_needed()
+    shots.take(page, "report-pilot-phone", full_page=False)
+    page.set_viewport_size({"width": 1100, "height": 1400})
+    page.goto(paths["html"].as_uri())
+    shots.take(page, "report-pilot", full_page=False)
+
+
+def test_a_report_without_a_model_says_why_at_its_top(page: Page, tmp_path, shots):
+    """One participant (issue 26): the note is the first thing on the page, then the methods and
+    the descriptive figures and tables; no model section."""
+    paths = write_report(_pilot(["P001"]), tmp_path)
+    page.set_viewport_size({"width": 1100, "height": 1400})
+    page.goto(paths["html"].as_uri())
+    note = page.locator(".warnings[role=alert]")
+    assert "No model yet" in note.inner_text() and "one participant_id only" in note.inner_text()
+    assert note.bounding_box()["y"] < page.locator("#methods").bounding_box()["y"]
+    assert page.locator("#model").count() == 0 and page.locator("img").count() == 3
+    shots.take(page, "report-descriptive", full_page=False)
