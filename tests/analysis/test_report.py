@@ -159,6 +159,25 @@ def test_a_report_of_data_no_model_fits_is_descriptive_not_an_error():
     assert "too few participants rated every opponent" in _section(report.markdown, "Results")
 
 
+def test_a_pilot_with_complete_separation_gets_the_descriptive_report():
+    """Two participants left of three, one cell all failures (issue 26): no model (its estimates
+    would run off to infinity), the note says which cell, the cell's Wilson interval stays in
+    [0, 1] with its upper end above 0."""
+    rounds = pd.read_csv(FIXTURES / "small.csv.gz")
+    two = rounds[rounds["participant_id"].isin(["P001", "P002"])].copy()
+    cell = (two["condition"] == "competition") & (two["opponent"] == "neg_te")
+    two.loc[cell, "success"] = 0
+    report = render_report(two)
+    assert report.analysis.results is None
+    assert "opponent neg_te, condition competition" in report.markdown
+    assert "complete separation" in report.markdown and "## Model" not in report.markdown
+    rates = next(t.data for t in report.tables if t.stem == "success_rates").set_index(
+        ["condition", "opponent"]
+    )
+    empty = rates.loc[("competition", "neg_te")]
+    assert empty["success_rate"] == 0 and empty["ci_low"] == 0 and 0 < empty["ci_high"] < 0.2
+
+
 def test_a_report_fits_the_formula_it_is_given():
     rounds = pd.read_csv(FIXTURES / "pairs.csv.gz")
     formula = "success ~ condition + block_order + (1 | participant_id) + (1 | partner_id)"
