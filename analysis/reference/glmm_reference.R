@@ -268,7 +268,8 @@ profile_intervals <- function(m, f, d) {
     top <- sd + 0.5
     while (profiled(top) < 0) top <- top * 2
     high <- end(sd, top, lme4_ci[1, 2])
-    list(grp = names(cnms)[k], var1 = cnms[[k]][1], sd = unname(sd), low = low, high = high,
+    # grp as as.data.frame(VarCorr(m)) names it (a repeated group, as from ||, is "g.1")
+    list(grp = make.unique(names(cnms))[k], var1 = cnms[[k]][1], sd = unname(sd), low = low, high = high,
          lme4_low = unname(lme4_ci[1, 1]), lme4_high = unname(lme4_ci[1, 2]),
          lme4_name = sig_names[i])
   })
