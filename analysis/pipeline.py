@@ -166,10 +166,11 @@ def fit_warnings(results: Results, lrt: pd.DataFrame) -> list[str]:
         edge = (
             f"the SD of {', '.join(zero)} is estimated as 0"
             if zero
-            else "a correlation of the random effects is estimated at ±1"
+            else "the covariance matrix of correlated random effects is estimated as singular "
+            "(some combination of them has variance 0; for two, a correlation at ±1)"
         )
         warnings.append(
-            f'Boundary (singular) fit: {edge}, on the edge of its range (lme4: "boundary '
+            f'Boundary (singular) fit: {edge}, the edge of the parameter space (lme4: "boundary '
             '(singular) fit"). The random-effects structure is more than these data support; '
             "its estimates and the tests that use it should be read with that in mind."
         )

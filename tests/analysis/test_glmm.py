@@ -281,6 +281,21 @@ def test_a_singular_fit_with_slopes_is_reported_as_lme4_reports_it():
     # assert_singular_as_lme4's near-boundary rule.
 
 
+def test_a_singular_covariance_of_three_terms_is_not_called_a_correlation_at_one():
+    """slopes: T's last diagonal is 0 at the optimum, yet no SD is 0 and no correlation is near
+    ±1 (-0.65, 0.94, -0.35): the warning names a singular covariance matrix, not a ±1 one."""
+    analysis = python_analysis("slopes")
+    table = analysis.results.var_corr()
+    correlations = table.loc[table["var2"].notna(), "sdcor"]
+    assert analysis.results.singular and len(correlations) == 3
+    assert (correlations.abs() < 0.95).all() and (
+        table.loc[table["var2"].isna(), "sdcor"] > 0.1
+    ).all()
+    (warning,) = [w for w in analysis.warnings if w.startswith("Boundary (singular) fit")]
+    assert "covariance matrix of correlated random effects is estimated as singular" in warning
+    assert "estimated as 0," not in warning
+
+
 def assert_singular_as_lme4(results, ref):
     """isSingular as lme4 says, except where lme4 stopped within 10 tolerances of the bound (its
     optimiser's precision): there the fit must be at least as good and its diagonal no larger."""
