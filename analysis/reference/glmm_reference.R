@@ -78,6 +78,11 @@ with_terms <- function(f, terms) {
 
 fit <- function(f, d, nAGQ = 1) {
   m <- glmer(f, data = d, family = binomial, nAGQ = nAGQ, control = tight)
+  # lme4's default control takes another path and can reach a higher optimum where the tight
+  # one stops on a boundary (dropouts, the random-slopes model without condition: -2892.252
+  # tight, -2890.892 default, lme4's devfun agreeing): restart from the better of the two.
+  default <- glmer(f, data = d, family = binomial, nAGQ = nAGQ)
+  if (logLik(default) > logLik(m)) m <- default
   # Restart from the optimum: bobyqa's trust region is rebuilt, so it confirms or improves it.
   start <- list(theta = getME(m, "theta"), fixef = fixef(m))
   glmer(f, data = d, family = binomial, nAGQ = nAGQ, control = tight, start = start)
