@@ -42,31 +42,37 @@ def glmm_differences() -> dict[str, tuple[float, str]]:
                 abs(default[t]["estimate"] - ref["fixef"][t]["estimate"]) for t in default
             )
             # as the test: lme4's default fit stopped at the optimum, and not singular
-            if stopped < 1e-4 and not ref["lme4_default"]["singular"]:
+            if stopped < 1e-4 and not ref["lme4_default"].get("singular"):
                 quantity = "SE vs lme4's default vcov (rel; not agq, see the test)"
                 note(quantity, _relative(fixef.loc[term, "se"], default[term]["se"]), name)
         results = analysis.results
         if ref["sd_participant"] is not None:
             note("sd participant (abs)", abs(results.sd_participant - ref["sd_participant"]), name)
         note("log-likelihood (abs)", abs(results.llf - ref["loglik"]), name)
-        for ours, key in ((results.aic, "aic"), (results.bic, "bic")):
+        # fixtures of older versions of glmm_reference.R (no "case" key) lack what follows
+        current = "case" in ref
+        for ours, key in ((results.aic, "aic"), (results.bic, "bic")) if current else ():
             note("AIC and BIC (abs)", abs(ours - ref[key]), name)
-        for row, theirs in zip(results.var_corr().itertuples(), ref["var_corr"], strict=True):
+        for row, theirs in (
+            zip(results.var_corr().itertuples(), ref["var_corr"], strict=True) if current else ()
+        ):
             note("random-effect variance or covariance (abs)", abs(row.vcov - theirs["vcov"]), name)
             if theirs.get("var2") is None:
                 note("random-effect SD (abs)", abs(row.sdcor - theirs["sdcor"]), name)
             elif theirs["sdcor"] is not None and theirs["sdcor"] ** 2 < 1 - 1e-6:
                 note("random-effect correlation (abs)", abs(row.sdcor - theirs["sdcor"]), name)
-        for row, theirs in zip(analysis.profile.itertuples(), ref["profile"], strict=True):
+        for row, theirs in (
+            zip(analysis.profile.itertuples(), ref["profile"], strict=True) if current else ()
+        ):
             for ours, key in ((row.low, "low"), (row.high, "high")):
                 note("profile CI of an SD (abs)", abs(ours - theirs[key]), name)
                 if theirs[f"lme4_{key}"] is not None:
                     quantity = "profile CI vs lme4's confint spline (abs)"
                     note(quantity, abs(ours - theirs[f"lme4_{key}"]), name)
-        for group, value in results.icc().items():
+        for group, value in results.icc().items() if current else ():
             note("ICC (abs)", abs(value - ref["icc"][group]), name)
-        models = [m for row in ref["lrt"] for m in row["models"]]
-        for row, theirs in zip(analysis.comparison.itertuples(), models, strict=True):
+        models = [m for row in ref["lrt"] for m in row["models"]] if current else []
+        for row, theirs in zip(analysis.comparison.itertuples(), models, strict=current):
             for key in ("aic", "bic", "loglik", "deviance"):
                 note(
                     "model comparison AIC, BIC, logLik (abs)",
