@@ -100,6 +100,10 @@ def test_random_effects_match_lme4_varcorr(name):
     sd = python_analysis(name).results.sd_participant
     if ref["sd_participant"] is None:
         assert np.isnan(sd)
+    elif ref["sd_participant"] < 10 * SINGULAR_TOLERANCE:
+        # lme4 stopped within its optimiser's precision of the bound 0 (uncorrelated_factor:
+        # 1.2e-4, a direction the opponent columns make nearly flat): ours no further from it
+        assert 0 <= sd <= ref["sd_participant"] + ESTIMATE_TOL
     else:
         assert sd == pytest.approx(ref["sd_participant"], abs=ESTIMATE_TOL)
 
