@@ -21,6 +21,7 @@ from pydantic import (
     model_validator,
 )
 
+from analysis.formula import DEFAULT_FORMULA, FormulaError, parse  # pure Python, no pandas
 from study_protocol import texts as placeholders
 
 OpponentType = Literal["non_te", "pos_te", "neg_te"]
@@ -265,6 +266,23 @@ class Participation(_Strict):
     bonus_per_point: Annotated[float, Field(gt=0, le=100)] | None = None
 
 
+class Analysis(_Strict):
+    """How the study's report analyses it."""
+
+    #: The GLMM of the report, in lme4's syntax over the round export's columns (the paper's
+    #: model by default; `corridor analyze glmm --formula` takes the same).
+    formula: Annotated[str, Field(min_length=1, max_length=500)] = DEFAULT_FORMULA
+
+    @field_validator("formula")
+    @classmethod
+    def _readable(cls, value):
+        try:
+            parse(value)
+        except FormulaError as error:
+            raise ValueError(str(error)) from None
+        return value
+
+
 class Protocol(_Strict):
     format: Literal[1] = 1
     #: Shown to the experimenter and stored as a column: one line, no control characters.
@@ -281,6 +299,7 @@ class Protocol(_Strict):
     texts: Texts = Texts()
     completion: Completion = Completion()
     participation: Participation = Participation()
+    analysis: Analysis = Analysis()
 
     @field_validator("language", mode="before")
     @classmethod

@@ -15,12 +15,12 @@ BENCHMARKS = ROOT / "benchmarks"
 
 #: script: the result files it writes.
 SMOKED = {
-    "bench_glmm.py": ["glmm.json", "glmm.md"],
     "bench_opponent.py": ["opponent.json", "opponent.md"],
     "bench_report.py": ["report.json", "report.md"],
 }
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
 PENDING = {
+    "bench_glmm.py",  # issue 29's cases (slopes, pairs of 100) take minutes even without R
     "bench_power.py",  # its searches: a minute of fits even at their smallest (issue 29)
     "bench_clmm.py",  # the CLMM fits at paper and 300-participant size, with R beside
     "bench_admin_under_load.py", "bench_console.py", "bench_driver.py", "bench_first_moves.py",

@@ -9,18 +9,31 @@ import json
 import math
 from pathlib import Path
 
+import pytest
+
 from analysis.data import load_rounds, load_surveys
+from analysis.glmm import LME4_PARITY
 from analysis.pipeline import StudyAnalysis, analyse
 
 FIXTURES = Path(__file__).parent / "fixtures"
-# Round-level datasets (<name>.json) and survey datasets (<name>_surveys.json).
+# The model cases (a dataset and a formula each, analysis/reference/make_datasets.py) whose
+# reference R wrote (<case>.json), and the survey datasets (<name>_surveys.json).
+MANIFEST = json.loads((FIXTURES / "models.json").read_text())
 SURVEY_DATASETS = sorted(p.name.removesuffix(".json") for p in FIXTURES.glob("*_surveys.json"))
-DATASETS = sorted(
-    {p.name.removesuffix(".json") for p in FIXTURES.glob("*.json")} - set(SURVEY_DATASETS)
-)
+CASES = sorted(c for c in MANIFEST["cases"] if (FIXTURES / f"{c}.json").exists())
+#: The cases of the paper's model (the default formula), one per round dataset.
+DATASETS = [c for c in CASES if "formula" not in MANIFEST["cases"][c]]
+#: The cases of other formulas (random slopes, ||, factor(), crossed random intercepts, ...).
+FORMULA_CASES = [c for c in CASES if c not in DATASETS]
+#: Every case of the manifest, written by R or not: the tests of what only today's
+#: glmm_reference.R writes (VarCorr, AIC, profile intervals, anova() tables, ...) run on these
+#: through current(), which skips, naming the command, a case R has not (re)written yet.
+ALL_CASES = sorted(MANIFEST["cases"])
 
-ESTIMATE_TOL = 2e-5  # absolute: estimates, the participant sd, log-likelihoods, contrasts, EMMs
-SE_RTOL = 1e-4  # relative: standard errors (against the exact Laplace Hessian)
+# absolute: estimates, the participant sd, log-likelihoods, contrasts, EMMs (the footnote of every
+# report quotes these two: analysis.methods.software_note)
+ESTIMATE_TOL = LME4_PARITY["estimate"]
+SE_RTOL = LME4_PARITY["se"]  # relative: standard errors (against the exact Laplace Hessian)
 CHISQ_RTOL = 3e-4  # relative: Wald and likelihood-ratio chi-square
 # ... with this absolute floor: a chi-square near 0 (block order in `dropouts`, 8e-5) carries the
 # estimates' absolute error, so its relative error can exceed CHISQ_RTOL.
@@ -55,12 +68,40 @@ def reference(name: str) -> dict:
 survey_reference = reference
 
 
+def _rerun(name: str) -> str:
+    return f"Rscript analysis/reference/glmm_reference.R {name}"
+
+
+def written(name: str) -> dict:
+    """The case's R fixture; skips, naming the command that writes it, where R has not yet (the
+    suite needs no R)."""
+    if not (FIXTURES / f"{name}.json").exists():
+        pytest.skip(f"no R reference for {name!r} yet: {_rerun(name)}")
+    return reference(name)
+
+
+def current(name: str) -> dict:
+    """The case's fixture as today's glmm_reference.R writes it (with a "case" key; those of older
+    versions of the script lack it and most of today's keys: VarCorr, AIC, profiles, anova()
+    tables). Skips, naming the command, where R has not (re)written it."""
+    ref = written(name)
+    if "case" not in ref:
+        pytest.skip(f"{name}.json predates today's glmm_reference.R: {_rerun(name)}")
+    return ref
+
+
+def formula(case: str) -> str:
+    return MANIFEST["cases"][case].get("formula", MANIFEST["default_formula"])
+
+
 @functools.cache
-def python_analysis(name: str) -> StudyAnalysis:
-    surveys = FIXTURES / f"{name}_surveys.csv.gz"
+def python_analysis(case: str) -> StudyAnalysis:
+    dataset = MANIFEST["cases"][case]["dataset"] if case in MANIFEST["cases"] else case
+    surveys = FIXTURES / f"{dataset}_surveys.csv.gz"
     return analyse(
-        load_rounds(FIXTURES / f"{name}.csv.gz"),
-        load_surveys(surveys) if surveys.exists() else None,
+        load_rounds(FIXTURES / f"{dataset}.csv.gz"),
+        load_surveys(surveys) if surveys.exists() and dataset == case else None,
+        formula=formula(case) if case in MANIFEST["cases"] else MANIFEST["default_formula"],
     )
 
 
