@@ -66,6 +66,12 @@ def register(subparsers) -> None:
     build = action.add_parser("build", help="regenerate the shipped agents bit for bit")
     build.add_argument("--out", type=Path, help="folder (default: agents/pretrained)")
     build.set_defaults(run=_build_opponents)
+    p1_types = action.add_parser(
+        "build-p1-types",
+        help="regenerate the Pos-/Neg-TE P1 agents trained against each shipped opponent "
+        "(the type inference's hypotheses, simulated Pos-/Neg-TE participants)",
+    )
+    p1_types.set_defaults(run=_build_p1_types)
     verify = action.add_parser("verify", help="check the shipped files against their manifest")
     verify.add_argument("--dir", type=Path, help="folder (default: agents/pretrained)")
     verify.set_defaults(run=_verify_opponents)
@@ -152,7 +158,21 @@ def _verify_opponents(args) -> int:
     if not (directory / "manifest.json").exists():
         raise CommandError(f"no manifest.json in {directory}")
     problems = shipped.verify(directory)
+    if args.dir is None:
+        from agents import p1_types
+
+        problems += p1_types.verify()
     if problems:
         raise CommandError("; ".join(problems))
     print(f"all artefacts in {directory} match their manifest hashes")
+    return 0
+
+
+def _build_p1_types(args) -> int:
+    from agents import p1_types
+
+    manifest = p1_types.build()
+    print(
+        f"wrote {len(manifest['artefacts'])} P1 artefacts and manifest.json in {p1_types.DIRECTORY}"
+    )
     return 0

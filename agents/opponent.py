@@ -84,6 +84,14 @@ class QTableOpponent:
     def agent_type(self) -> str:
         return self.meta["agent_type"]
 
+    def probabilities(self, objective, own_path, other_path) -> np.ndarray:
+        """The policy's (left, straight, right) probabilities in a state, as ``decide`` uses."""
+        o = objective_index(objective)
+        t = _turn_of(own_path, other_path)
+        own = self._history.id_of(t, own_path)
+        other = self._history.id_of(t, other_path)
+        return self._policies[o][t][0][:, own, other]
+
     def decide(self, objective, own_path, other_path, rng):
         o = objective_index(objective)
         t = _turn_of(own_path, other_path)

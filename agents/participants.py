@@ -85,6 +85,39 @@ def _matched(turn: Turn, rng: np.random.Generator) -> str:
     return _play_agent(partner_of(turn.opponent_sha256), turn, rng)
 
 
+def _typed(agent_type: str) -> Chooser:
+    """The P1 agent of a type trained against the block's opponent (:mod:`agents.p1_types`);
+    in practice (random opponent) the one against the Non-TE pair's seed 0."""
+
+    def choose(turn: Turn, rng: np.random.Generator) -> str:
+        from agents.p1_types import p1_policy
+
+        sha = turn.opponent_sha256
+        if sha is None or sha == "random":
+            sha = _practice_opponent()
+        agent = p1_policy(agent_type, sha)
+        return agent.decide(turn.objective, turn.own_path, turn.other_path, rng).action
+
+    return choose
+
+
+@cache
+def _practice_opponent() -> str:
+    return next(i for i in shipped_artefacts("non_te") if i.pair == "non_te-non_te").sha256
+
+
+def artefact_policy(path: str) -> Policy:
+    """A P1 artefact file (a trained Q-table) playing the participant's seat in every block."""
+    from agents.p1_types import load_p1_artefact
+
+    agent = load_p1_artefact(path)
+
+    def choose(turn: Turn, rng: np.random.Generator) -> str:
+        return agent.decide(turn.objective, turn.own_path, turn.other_path, rng).action
+
+    return Policy(f"artefact:{agent.sha256[:12]}", f"the P1 artefact {path}", choose)
+
+
 def _one_agent(turn: Turn, rng: np.random.Generator) -> str:
     return _play_agent(_single_agent(), turn, rng)
 
@@ -127,6 +160,18 @@ POLICIES: dict[str, Policy] = {
             "non_te",
             "the Non-TE P1 agent co-trained with the opponent faced (the paper's design)",
             _matched,
+            needs_opponent=True,
+        ),
+        Policy(
+            "pos_te",
+            "the Pos-TE P1 agent trained against the opponent faced (agents/p1_types.py)",
+            _typed("pos_te"),
+            needs_opponent=True,
+        ),
+        Policy(
+            "neg_te",
+            "the Neg-TE P1 agent trained against the opponent faced (agents/p1_types.py)",
+            _typed("neg_te"),
             needs_opponent=True,
         ),
         Policy("non_te_one", "one Non-TE P1 agent (of the Non-TE pair) against all", _one_agent),

@@ -38,6 +38,29 @@ def register(subparsers) -> None:
     _add_strict(report)
     report.set_defaults(run=run_report)
 
+    types = commands.add_parser(
+        "types",
+        help="which agent type (Non-, Pos-, Neg-TE, random) each participant plays like",
+        description="Posterior over agent types from each participant's moves (P1's seat, the "
+        "opponent they faced), and the transfer entropy between the two players' moves both "
+        "ways with a permutation test. Reads the rounds export beside the turns export for "
+        "the objectives and opponents when there is one.",
+    )
+    types.add_argument("--turns", required=True, type=Path, help="turns export (turns.csv)")
+    types.add_argument("--rounds", type=Path,
+                       help="rounds export (default: rounds.csv beside the turns)")  # fmt: skip
+    types.add_argument("--json", required=True, type=Path, help="write the results as JSON here")
+    types.add_argument("--csv", type=Path, help="CSV per participant (default: beside --json)")
+    types.add_argument("--figure", type=Path, help="posterior figure (default: beside --json)")
+    types.add_argument("--lapse", type=float, default=0.05,
+                       help="share of moves scored as random slips (default 0.05)")  # fmt: skip
+    types.add_argument("--permutations", type=int, default=200,
+                       help="permutations of the TE test (default 200)")  # fmt: skip
+    types.add_argument("--p1-artefact", type=Path, action="append", default=[],
+                       help="a further P1 Q-table (.npz) to compare with (repeatable)")  # fmt: skip
+    types.add_argument("--seed", type=int, default=0)
+    types.set_defaults(run=run_types)
+
     power = commands.add_parser(
         "power", help="simulation-based power of the opponent contrasts per sample size"
     )
@@ -222,4 +245,46 @@ def run_power(args) -> int:
         (args.out / "power.md").write_text(result.to_markdown())
         result.plot(args.out / "power.png")
         print(f"wrote power.json, power.md and power.png in {args.out}")
+    return 0
+
+
+def run_types(args) -> int:
+    from agents.p1_types import load_p1_artefact
+    from analysis.data import DataError
+    from analysis.types import infer_types, load_turns, plot_posteriors, to_frame
+    from corridor import CommandError
+
+    if args.permutations < 0:
+        raise CommandError(f"--permutations must be 0 or more, not {args.permutations}")
+    extra = {}
+    for path in args.p1_artefact:
+        try:
+            extra[path.stem] = load_p1_artefact(str(path))
+        except (OSError, ValueError, KeyError) as error:
+            raise CommandError(f"cannot read the P1 artefact {path}: {error}") from None
+    try:
+        result = infer_types(
+            load_turns(args.turns, args.rounds),
+            lapse=args.lapse,
+            permutations=args.permutations,
+            seed=args.seed,
+            extra=extra,
+        )
+    except DataError as error:
+        raise CommandError(str(error)) from None
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(result, indent=2) + "\n")
+    csv = args.csv or args.json.with_suffix(".csv")
+    to_frame(result).to_csv(csv, index=False)
+    figure = plot_posteriors(result, args.figure or args.json.with_suffix(".png"))
+    shares = result["share_closest"]
+    print(
+        f"{len(result['participants'])} participants; closest type: "
+        + ", ".join(
+            f"{name} {v['count']} ({100 * v['share']:.0f} %, 95 % CI {100 * v['ci95'][0]:.0f}-"
+            f"{100 * v['ci95'][1]:.0f} %)"
+            for name, v in shares.items()
+        )
+    )
+    print(f"wrote {args.json}, {csv} and {figure}")
     return 0

@@ -41,8 +41,10 @@ def register(subparsers) -> None:
     simulate.add_argument("--url", required=True,
                           help="the participant link, http://HOST:PORT/?study=CODE")  # fmt: skip
     simulate.add_argument("--participants", type=_positive, required=True)
-    simulate.add_argument("--policy", default="non_te", metavar="POLICY",
-                          help=f"one of {', '.join(POLICIES)} (default non_te)")  # fmt: skip
+    simulate.add_argument("--policy", "--participant-policy", dest="policy", default="non_te",
+                          metavar="POLICY",
+                          help=f"the participant's seat: one of {', '.join(POLICIES)}, or a P1 "
+                          "artefact file (.npz) (default non_te)")  # fmt: skip
     simulate.add_argument("--concurrency", type=_positive, default=10,
                           help="participants playing at once (default 10)")  # fmt: skip
     simulate.add_argument("--seed", type=int, default=0)

@@ -563,6 +563,16 @@ def simulate(sim: Simulation, on_progress=None) -> tuple[list[ParticipantRecord]
 
 
 def policy_named(name: str) -> Policy:
+    """A policy by name, or a P1 artefact file (``.npz``) playing the participant's seat."""
+    if name.endswith(".npz"):
+        from agents.participants import artefact_policy
+
+        try:
+            return artefact_policy(name)
+        except (OSError, ValueError, KeyError) as error:
+            raise SimulationError(f"cannot play the P1 artefact {name}: {error}") from None
     if name not in POLICIES:
-        raise SimulationError(f"no policy {name!r}; choose one of {', '.join(POLICIES)}")
+        raise SimulationError(
+            f"no policy {name!r}; choose one of {', '.join(POLICIES)} or a P1 artefact (.npz)"
+        )
     return POLICIES[name]
