@@ -1,0 +1,239 @@
+"""Type inference where the truth is known: simulated Non-, Pos-, Neg-TE and random participants
+play a real server over HTTP (bots/local.py), their exports (include_simulated) go through
+analysis/types.py, and the inferred type is compared with the one that played.
+
+Accuracy per block (one opponent, its first k rounds) and per participant (their three blocks,
+the first k rounds of each), the confusion matrices at k = 10, 25, 50, 100, and the fewest
+rounds per block with 90 % accuracy. Each truth's exports are kept under ``--work`` so a rerun
+only analyses (resumable). Run at ``nice -n 19``:
+
+    nice -n 19 python benchmarks/bench_types.py --participants 8 --rounds 100
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+TRUTHS = ("non_te", "pos_te", "neg_te", "random")
+CHECKPOINTS = (10, 25, 50, 100)
+CURVE = (5, 10, 15, 20, 25, 35, 50, 75, 100)
+
+
+def play(truth: str, participants: int, rounds: int, folder: Path, seed: int) -> None:
+    """One server per truth; the participants' exports written to ``folder``."""
+    from bots.driver import Simulation, policy_named, simulate
+    from bots.local import LocalServer
+    from bots.sim_study import sim_protocol
+
+    if (folder / "turns.csv").exists():
+        return
+    with LocalServer(folder / "server", sim_protocol(rounds, practice=2)) as server:
+        sim = Simulation(
+            server.base_url, server.study, participants, policy_named(truth),
+            concurrency=min(participants, 8), seed=seed, time_scale=0.0,
+            admin_token=server.admin_token,
+        )  # fmt: skip
+        _, tally = simulate(sim, None)
+        if tally.finished < participants:
+            raise SystemExit(f"{truth}: {tally.finished} of {participants} finished")
+        rounds_csv, turns_csv = server.export("rounds"), server.export("turns")
+    (folder / "rounds.csv").write_text(rounds_csv)
+    (folder / "turns.csv").write_text(turns_csv)
+
+
+def play_in_process(truth: str, participants: int, rounds: int, seed: int):
+    """The same participants without the server: P1 of ``truth`` against one shipped opponent
+    of each type per participant (seed drawn), as the exports write the moves."""
+    from agents.opponent import shipped_artefacts
+    from agents.p1_types import p1_policy
+    from agents.rules import ACTIONS, OBJECTIVES, TURNS, next_column
+    from analysis.types import block_log_likelihoods, blocks_from_frames
+
+    rng = np.random.default_rng(seed)
+    turns, meta = [], []
+    for person in range(participants):
+        for order, kind in enumerate(rng.permutation(["non_te", "pos_te", "neg_te"]), 1):
+            choices = shipped_artefacts(str(kind))
+            opponent = choices[int(rng.integers(len(choices)))]
+            p2 = opponent.load()
+            p1 = None if truth == "random" else p1_policy(truth, opponent.sha256)
+            for index in range(1, rounds + 1):
+                objective, theirs_objective = (OBJECTIVES[int(rng.integers(2))] for _ in "ab")
+                mine, theirs = [int(rng.integers(5))], [int(rng.integers(5))]
+                for t in range(TURNS):
+                    a1 = (ACTIONS[int(rng.integers(3))] if p1 is None
+                          else p1.decide(objective, mine, theirs, rng).action)  # fmt: skip
+                    a2 = p2.decide(theirs_objective, theirs, mine, rng).action
+                    turns.append((f"{truth}-{person}", str(kind), order, index, t + 1, a1, a2,
+                                  mine[-1], theirs[-1], 0))  # fmt: skip
+                    mine.append(next_column(mine[-1], ACTIONS.index(a1)))
+                    theirs.append(next_column(theirs[-1], ACTIONS.index(a2)))
+                meta.append((f"{truth}-{person}", order, index, objective, theirs_objective,
+                             opponent.sha256))  # fmt: skip
+    from analysis.types import TURN_COLUMNS
+
+    frame = pd.DataFrame(turns, columns=list(TURN_COLUMNS))
+    rounds_frame = pd.DataFrame(meta, columns=["participant_id", "block_order", "round_index",
+                                               "own_objective", "opponent_objective",
+                                               "artefact_sha256"])  # fmt: skip
+    blocks = blocks_from_frames(frame, rounds_frame)
+    return [(b.participant_id, b.block_order, block_log_likelihoods(b)) for b in blocks]
+
+
+def per_round_tables(folder: Path):
+    """Per block: the rounds' log-likelihoods under each type (rows in round order)."""
+    from analysis.types import block_log_likelihoods, load_turns
+
+    blocks = load_turns(folder / "turns.csv", folder / "rounds.csv")
+    return [(b.participant_id, b.block_order, block_log_likelihoods(b)) for b in blocks]
+
+
+def classify(tables, k: int, names: list[str]):
+    """Closest type per block and per participant from the first k rounds of each block."""
+    from analysis.types import posterior
+
+    per_block, per_person = [], {}
+    for pid, _order, table in tables:
+        total = table.to_numpy()[:k].sum(axis=0)
+        per_block.append(names[int(posterior(total).argmax())])
+        per_person[pid] = per_person.get(pid, 0) + total
+    return per_block, [names[int(posterior(v).argmax())] for v in per_person.values()]
+
+
+def evaluate(tables: dict, rounds: int) -> dict:
+    """Accuracy curve, confusion matrices and rounds needed for 90 %, per block and person."""
+    names = list(next(iter(tables.values()))[0][2].columns)
+    curve, confusion = {}, {}
+    for k in sorted({*CURVE, *CHECKPOINTS}):
+        if k > rounds:
+            continue
+        hits = {"block": [], "participant": []}
+        matrix = {"block": {}, "participant": {}}
+        for truth in TRUTHS:
+            blocks, people = classify(tables[truth], k, names)
+            for scope, got in (("block", blocks), ("participant", people)):
+                hits[scope] += [g == truth for g in got]
+                matrix[scope][truth] = {n: got.count(n) for n in names}
+        curve[str(k)] = {scope: float(np.mean(v)) for scope, v in hits.items()}
+        if k in CHECKPOINTS:
+            confusion[str(k)] = matrix
+    needed = {
+        scope: next((int(k) for k in curve if curve[k][scope] >= 0.9), None)
+        for scope in ("block", "participant")
+    }
+    return {"accuracy": curve, "confusion": confusion, "rounds_for_90_percent": needed,
+            "hypotheses": names}  # fmt: skip
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--participants", type=int, default=2,
+                        help="per truth, over HTTP (default 2)")  # fmt: skip
+    parser.add_argument("--rounds", type=int, default=50, help="rounds per block over HTTP")
+    parser.add_argument("--in-process", type=int, default=30,
+                        help="participants per truth played without the server, 100 rounds "
+                        "per block (default 30; 0: none)")  # fmt: skip
+    parser.add_argument("--work", type=Path, default=RESULTS / "types_work")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    start = time.perf_counter()
+    tables, play_seconds, local = {}, {}, {}
+    for k, truth in enumerate(TRUTHS):
+        t0 = time.perf_counter()
+        folder = args.work / f"{truth}-{args.participants}x{args.rounds}"
+        folder.mkdir(parents=True, exist_ok=True)
+        play(truth, args.participants, args.rounds, folder, args.seed + 1000 * k)
+        play_seconds[truth] = round(time.perf_counter() - t0, 1)
+        tables[truth] = per_round_tables(folder)
+        print(f"{truth}: {len(tables[truth])} blocks over HTTP ({play_seconds[truth]} s)")
+        if args.in_process:
+            local[truth] = play_in_process(truth, args.in_process, 100, args.seed + 7 + k)
+    result = {
+        "machine": {
+            "cores": 2,
+            "python": platform.python_version(),
+            "load_average_end": os.getloadavg()[0],
+        },
+        "lapse": 0.05,
+        "http": {
+            "participants_per_truth": args.participants,
+            "rounds_per_block": args.rounds,
+            **evaluate(tables, args.rounds),
+            "play_seconds": play_seconds,
+        },
+        "in_process": None
+        if not args.in_process
+        else {
+            "participants_per_truth": args.in_process,
+            "rounds_per_block": 100,
+            **evaluate(local, 100),
+        },
+        "wall_seconds": round(time.perf_counter() - start, 1),
+    }
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "types.json").write_text(json.dumps(result, indent=2) + "\n")
+    (RESULTS / "types.md").write_text(markdown(result))
+    print(markdown(result))
+    return 0
+
+
+def markdown(result: dict) -> str:
+    lines = [
+        "# Which type does a participant play like: validation where the truth is known",
+        "",
+        "Simulated participants of each type — Non-TE: the shipped P1 partner of each opponent; "
+        "Pos-/Neg-TE: P1 agents trained against each opponent (agents/p1_types.py); random: "
+        "uniform keys — play 3 blocks against the shipped opponents; `analysis/types.py` "
+        "(lapse 0.05, uniform prior) infers the type from the first k rounds of each block. "
+        "**Over HTTP**: a real server (SQLite, bots/local.py), the exports read with "
+        "include_simulated. **In process**: the same policies and analysis without the server "
+        "(more participants, 100 rounds). `benchmarks/bench_types.py` at nice 19, "
+        f"{result['wall_seconds']:.0f} s on 2 shared cores (load average at the end "
+        f"{result['machine']['load_average_end']:.0f}).",
+        "",
+    ]
+    for label, key in (("Over HTTP", "http"), ("In process", "in_process")):
+        part = result[key]
+        if part is None:
+            continue
+        names = part["hypotheses"]
+        n, rounds = part["participants_per_truth"], part["rounds_per_block"]
+        need = part["rounds_for_90_percent"]
+        lines += [
+            f"## {label}: {n} participants per type, {rounds} rounds per block",
+            "",
+            "| k rounds per block | accuracy per block (one opponent) | per participant "
+            "(3 blocks x k) |",
+            "|---:|---:|---:|",
+        ]
+        for k, v in part["accuracy"].items():
+            lines.append(f"| {k} | {100 * v['block']:.1f} % | {100 * v['participant']:.1f} % |")
+        lines += [
+            "",
+            f"Fewest rounds per block (of those tried) for 90 % accuracy: per block "
+            f"{need['block']}, per participant {need['participant']}.",
+            "",
+        ]
+        for k, matrix in part["confusion"].items():
+            scope = "block"
+            lines += [f"Confusion per block at {k} rounds (rows: played, columns: inferred):",
+                      "", "| played \\ inferred | " + " | ".join(names) + " |",
+                      "|---|" + "---:|" * len(names)]  # fmt: skip
+            for truth, row in matrix[scope].items():
+                lines.append(f"| {truth} | " + " | ".join(str(row[n]) for n in names) + " |")
+            lines.append("")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
