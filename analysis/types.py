@@ -125,6 +125,15 @@ def blocks_from_frames(
                 f"expected one of {', '.join(ACTIONS)}"
             )
     frame["participant_id"] = frame["participant_id"].astype(str)
+    key = ["participant_id", "block_order", "round_index", "turn_index"]
+    repeated = frame.duplicated(key)
+    if repeated.any():
+        first = frame[repeated].iloc[0]
+        raise DataError(
+            f"{source} holds {int(repeated.sum())} repeated turn(s), e.g. participant "
+            f"{first['participant_id']}, block {first['block_order']}, round "
+            f"{first['round_index']}, turn {first['turn_index']}"
+        )
     info = {}
     if rounds is not None:
         need = ("participant_id", "block_order", "round_index", "own_objective")
@@ -494,7 +503,7 @@ def plot_posteriors(result: dict, path: Path) -> Path:
         f"[{100 * shares[n]['ci95'][0]:.0f}, {100 * shares[n]['ci95'][1]:.0f}]"
         for n in names
     )
-    ax.set_title(f"Closest type (95 % CI): {title}", fontsize=8)
+    ax.set_title(f"Share of participants closest to each type (95 % CI)\n{title}", fontsize=8)
     ax.set_xlabel(f"participant ({len(people)}, grouped by closest type)")
     ax.set_ylabel("posterior probability")
     ax.set_ylim(0, 1)

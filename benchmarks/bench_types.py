@@ -26,7 +26,9 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 TRUTHS = ("non_te", "pos_te", "neg_te", "random")
 CHECKPOINTS = (10, 25, 50, 100)
-CURVE = (5, 10, 15, 20, 25, 35, 50, 75, 100)
+CURVE = (1, 2, 3, 5, 10, 15, 20, 25, 35, 50, 75, 100)
+#: In process, each type also with this share of keys pressed at random (a person's slips).
+SLIPS = (0.0, 0.1, 0.3)
 
 
 def play(truth: str, participants: int, rounds: int, folder: Path, seed: int) -> None:
@@ -51,9 +53,10 @@ def play(truth: str, participants: int, rounds: int, folder: Path, seed: int) ->
     (folder / "turns.csv").write_text(turns_csv)
 
 
-def play_in_process(truth: str, participants: int, rounds: int, seed: int):
+def play_in_process(truth: str, participants: int, rounds: int, seed: int, slip: float = 0.0):
     """The same participants without the server: P1 of ``truth`` against one shipped opponent
-    of each type per participant (seed drawn), as the exports write the moves."""
+    of each type per participant (seed drawn), as the exports write the moves; a ``slip``
+    share of the keys is pressed at random."""
     from agents.opponent import shipped_artefacts
     from agents.p1_types import p1_policy
     from agents.rules import ACTIONS, OBJECTIVES, TURNS, next_column
@@ -71,7 +74,7 @@ def play_in_process(truth: str, participants: int, rounds: int, seed: int):
                 objective, theirs_objective = (OBJECTIVES[int(rng.integers(2))] for _ in "ab")
                 mine, theirs = [int(rng.integers(5))], [int(rng.integers(5))]
                 for t in range(TURNS):
-                    a1 = (ACTIONS[int(rng.integers(3))] if p1 is None
+                    a1 = (ACTIONS[int(rng.integers(3))] if p1 is None or rng.random() < slip
                           else p1.decide(objective, mine, theirs, rng).action)  # fmt: skip
                     a2 = p2.decide(theirs_objective, theirs, mine, rng).action
                     turns.append((f"{truth}-{person}", str(kind), order, index, t + 1, a1, a2,
@@ -96,6 +99,22 @@ def per_round_tables(folder: Path):
 
     blocks = load_turns(folder / "turns.csv", folder / "rounds.csv")
     return [(b.participant_id, b.block_order, block_log_likelihoods(b)) for b in blocks]
+
+
+def measured_te(folder: Path) -> dict:
+    """Per participant TE both ways (all blocks): mean bias-corrected value, share p < 0.05."""
+    from analysis.types import infer_types, load_turns
+
+    people = infer_types(load_turns(folder / "turns.csv", folder / "rounds.csv"), draws=10)
+    out = {}
+    for direction in ("opponent_to_participant", "participant_to_opponent"):
+        values = [p["te"][direction] for p in people["participants"]]
+        out[direction] = {
+            "te_plug_in": float(np.mean([v["te"] for v in values])),
+            "te_corrected": float(np.mean([v["te_corrected"] for v in values])),
+            "share_p_below_05": float(np.mean([v["p_value"] < 0.05 for v in values])),
+        }
+    return out
 
 
 def classify(tables, k: int, names: list[str]):
@@ -147,7 +166,7 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     start = time.perf_counter()
-    tables, play_seconds, local = {}, {}, {}
+    tables, play_seconds, local, te = {}, {}, {}, {}
     for k, truth in enumerate(TRUTHS):
         t0 = time.perf_counter()
         folder = args.work / f"{truth}-{args.participants}x{args.rounds}"
@@ -155,9 +174,12 @@ def main() -> int:
         play(truth, args.participants, args.rounds, folder, args.seed + 1000 * k)
         play_seconds[truth] = round(time.perf_counter() - t0, 1)
         tables[truth] = per_round_tables(folder)
+        te[truth] = measured_te(folder)
         print(f"{truth}: {len(tables[truth])} blocks over HTTP ({play_seconds[truth]} s)")
-        if args.in_process:
-            local[truth] = play_in_process(truth, args.in_process, 100, args.seed + 7 + k)
+        for slip in SLIPS if args.in_process else ():
+            local.setdefault(slip, {})[truth] = play_in_process(
+                truth, args.in_process, 100, args.seed + 7 + k, slip
+            )
     result = {
         "machine": {
             "cores": 2,
@@ -169,14 +191,17 @@ def main() -> int:
             "participants_per_truth": args.participants,
             "rounds_per_block": args.rounds,
             **evaluate(tables, args.rounds),
+            "measured_te": te,
             "play_seconds": play_seconds,
         },
-        "in_process": None
-        if not args.in_process
-        else {
-            "participants_per_truth": args.in_process,
-            "rounds_per_block": 100,
-            **evaluate(local, 100),
+        **{
+            f"in_process_slip_{slip:g}": {
+                "participants_per_truth": args.in_process,
+                "rounds_per_block": 100,
+                "slip": slip,
+                **evaluate(local[slip], 100),
+            }
+            for slip in local
         },
         "wall_seconds": round(time.perf_counter() - start, 1),
     }
@@ -197,15 +222,20 @@ def markdown(result: dict) -> str:
         "(lapse 0.05, uniform prior) infers the type from the first k rounds of each block. "
         "**Over HTTP**: a real server (SQLite, bots/local.py), the exports read with "
         "include_simulated. **In process**: the same policies and analysis without the server "
-        "(more participants, 100 rounds). `benchmarks/bench_types.py` at nice 19, "
+        "(more participants, 100 rounds; each type also with 10 % and 30 % of its keys pressed at "
+        "random, which the hypotheses do not know beyond their 5 % lapse). "
+        "`benchmarks/bench_types.py` at nice 19, "
         f"{result['wall_seconds']:.0f} s on 2 shared cores (load average at the end "
         f"{result['machine']['load_average_end']:.0f}).",
         "",
     ]
-    for label, key in (("Over HTTP", "http"), ("In process", "in_process")):
+    parts = [("Over HTTP", "http")] + [
+        (f"In process, {100 * result[key]['slip']:.0f} % of keys at random", key)
+        for key in result
+        if key.startswith("in_process")
+    ]
+    for label, key in parts:
         part = result[key]
-        if part is None:
-            continue
         names = part["hypotheses"]
         n, rounds = part["participants_per_truth"], part["rounds_per_block"]
         need = part["rounds_for_90_percent"]
@@ -224,6 +254,23 @@ def markdown(result: dict) -> str:
             f"{need['block']}, per participant {need['participant']}.",
             "",
         ]
+        if "measured_te" in part:
+            lines += [
+                "Transfer entropy measured from the moves (per participant, all blocks; bits; "
+                "plug-in, bias-corrected by the permutation null, share with p < 0.05):",
+                "",
+                "| played | TE opponent → participant | corrected | p < 0.05 | "
+                "TE participant → opponent | corrected | p < 0.05 |",
+                "|---|---:|---:|---:|---:|---:|---:|",
+            ]
+            for truth, row in part["measured_te"].items():
+                cells = [
+                    f"{row[d]['te_plug_in']:.3f} | {row[d]['te_corrected']:.3f} | "
+                    f"{100 * row[d]['share_p_below_05']:.0f} %"
+                    for d in ("opponent_to_participant", "participant_to_opponent")
+                ]
+                lines.append(f"| {truth} | " + " | ".join(cells) + " |")
+            lines.append("")
         for k, matrix in part["confusion"].items():
             scope = "block"
             lines += [f"Confusion per block at {k} rounds (rows: played, columns: inferred):",

@@ -160,3 +160,50 @@ def test_bad_turns_are_named():
     unknown = rounds.assign(artefact_sha256="f" * 64)
     with pytest.raises(DataError, match="not a shipped artefact"):
         types.infer_types(types.blocks_from_frames(turns, unknown), permutations=0, draws=5)
+
+
+def test_corridor_analyze_types_writes_json_csv_and_figure(tmp_path, capsys):
+    import corridor
+
+    frames = [play(t, opponent_of(kind, 1), 12, seed=s, pid=f"P-{t}", order=1 + (s == 2))
+              for s, (t, kind) in enumerate([("neg_te", "pos_te"), ("non_te", "pos_te"),
+                                             ("neg_te", "non_te")])]  # fmt: skip
+    pd.concat([f[0] for f in frames]).to_csv(tmp_path / "turns.csv", index=False)
+    pd.concat([f[1] for f in frames]).to_csv(tmp_path / "rounds.csv", index=False)
+    out = tmp_path / "out" / "types.json"
+    code = corridor.main(["analyze", "types", "--turns", str(tmp_path / "turns.csv"),
+                          "--json", str(out), "--permutations", "20"])  # fmt: skip
+    assert code == 0
+    result = json.loads(out.read_text())
+    people = {p["participant_id"]: p for p in result["participants"]}
+    assert {k: p["closest"] for k, p in people.items()} == {
+        "P-neg_te": "neg_te",
+        "P-non_te": "non_te",
+    }  # the third is the first's second block: one participant of 24 rounds
+    assert people["P-neg_te"]["rounds"] == 24 and sum(people["P-non_te"]["posterior"].values()) == (
+        pytest.approx(1.0)
+    )
+    assert set(people["P-non_te"]["te"]) == {"opponent_to_participant", "participant_to_opponent"}
+    assert result["share_closest"]["neg_te"]["count"] == 1
+    table = pd.read_csv(out.with_suffix(".csv"))
+    assert set(table["block_order"].astype(str)) == {"all", "1", "2"}
+    with pytest.raises(SystemExit) as stop:  # the same turns twice
+        pd.concat([f[0] for f in frames] * 2).to_csv(tmp_path / "turns.csv", index=False)
+        corridor.main(["analyze", "types", "--turns", str(tmp_path / "turns.csv"), "--json",
+                       str(out)])  # fmt: skip
+    assert stop.value.code == 2 and "repeated turn" in capsys.readouterr().err
+    assert out.with_suffix(".png").stat().st_size > 10_000
+
+
+def test_corridor_analyze_types_names_bad_input(tmp_path, capsys):
+    import corridor
+
+    (tmp_path / "turns.csv").write_text("participant_id,round_index\na,1\n")
+    for turns, message in ((tmp_path / "nope.csv", "turns file not found"),
+                           (tmp_path / "turns.csv", "lacks the column")):  # fmt: skip
+        with pytest.raises(SystemExit) as stop:
+            corridor.main(["analyze", "types", "--turns", str(turns), "--json",
+                           str(tmp_path / "o.json")])  # fmt: skip
+        assert stop.value.code == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err

@@ -172,3 +172,44 @@ def test_sim_study_small_runs_both_variants_beside_the_paper(tmp_path):
     assert "tab:sim-glmm" in page and "-14.62" in page  # the paper's column beside ours
     data = json.loads(paths[0].read_text())
     assert set(data["variants"]) == {"matched", "one agent"}
+
+
+@pytest.mark.parametrize("server", ["sqlite"], indirect=True)
+def test_participants_of_a_type_are_inferred_as_that_type_from_the_export(server):
+    """Pos-TE simulated participants over HTTP; the exports (with the simulated ones) go through
+    the type inference, which names the type they played."""
+    from analysis.types import blocks_from_frames, infer_types
+
+    sim = Simulation(
+        server.base_url, server.study, 2, policy_named("pos_te"),
+        concurrency=2, seed=21, time_scale=0.0, admin_token=server.admin_token,
+    )  # fmt: skip
+    records, tally = simulate(sim)
+    assert tally.finished == 2
+    ids = {r.participant_id for r in records}
+    turns, rounds = read_csv(server.export("turns")), read_csv(server.export("rounds"))
+    mine = turns[turns["participant_id"].isin(ids)]
+    result = infer_types(blocks_from_frames(mine, rounds), permutations=10, draws=10)
+    assert {p["participant_id"] for p in result["participants"]} == ids
+    assert [p["closest"] for p in result["participants"]] == ["pos_te", "pos_te"]
+    assert all(p["rounds"] == 3 * ROUNDS for p in result["participants"])
+
+
+@pytest.mark.parametrize("server", ["sqlite"], indirect=True)
+def test_corridor_simulate_plays_a_p1_artefact_in_the_participants_seat(server, tmp_path, capsys):
+    from agents.p1_types import DIRECTORY
+
+    artefact = sorted(DIRECTORY.glob("neg_te_*.npz"))[0]
+    code = corridor.main(
+        ["simulate", "--url", server.participant_link, "--participants", "1",
+         "--participant-policy", str(artefact), "--time-scale", "0"]
+    )  # fmt: skip
+    assert code == 0
+    assert "1 of 1 participants finished" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as stop:
+        corridor.main(
+            ["simulate", "--url", server.participant_link, "--participants", "1",
+             "--participant-policy", str(tmp_path / "missing.npz")]
+        )  # fmt: skip
+    assert stop.value.code == 2
+    assert "cannot play the P1 artefact" in capsys.readouterr().err
