@@ -520,3 +520,59 @@ def _label(name: str) -> str:
     return {"non_te": "Non-TE", "pos_te": "Pos-TE", "neg_te": "Neg-TE", "random": "Random"}.get(
         name, name
     )
+
+
+def report_section(result: dict, figure: str | None = None) -> str:
+    """Markdown for the report: does the paper's "typical human ≈ Non-TE" hold in this data?
+
+    For the lead to call from analysis/report.py (not wired in here: that file is being edited
+    elsewhere). The verdict: *supported* when Non-TE's share of closest participants has a 95 %
+    interval above every other type's; *not contradicted* when Non-TE is the most common type
+    but the intervals overlap; *not supported* otherwise.
+    """
+    shares = result["share_closest"]
+    people = result["participants"]
+    names = result["method"]["hypotheses"]
+    mean_posterior = {n: float(np.mean([p["posterior"][n] for p in people])) for n in names}
+    modal = max(names, key=lambda n: shares[n]["share"])
+    others = [n for n in names if n != "non_te"]
+    if "non_te" not in shares:
+        verdict = "cannot be judged (no Non-TE hypothesis)"
+    elif all(shares["non_te"]["ci95"][0] > shares[n]["ci95"][1] for n in others):
+        verdict = "**supported**"
+    elif all(shares["non_te"]["share"] > shares[n]["share"] for n in others):
+        verdict = "**not contradicted** (Non-TE is the most common type, but not clearly)"
+    else:
+        tied = [_label(n) for n in names if shares[n]["share"] == shares[modal]["share"]]
+        verdict = f"**not supported** (the most common type: {', '.join(tied)})"
+    lines = [
+        "## Which agent does each participant play like?",
+        "",
+        'The paper assumes that a Non-TE agent "would most accurately represent the typical '
+        "human\". Each participant's moves were scored under each agent type playing their seat "
+        "against the opponent they faced (Non-TE: the opponent's co-trained partner; Pos-/Neg-TE: "
+        f"agents trained against it; random keys), lapse {result['method']['lapse']}, uniform "
+        f"prior. {len(people)} participants.",
+        "",
+        "| type | closest for | share (95 % CI) | mean posterior |",
+        "|---|---:|---:|---:|",
+    ]
+    for n in names:
+        s = shares[n]
+        lines.append(
+            f"| {_label(n)} | {s['count']} | {100 * s['share']:.0f} % "
+            f"({100 * s['ci95'][0]:.0f}–{100 * s['ci95'][1]:.0f} %) | {mean_posterior[n]:.2f} |"
+        )
+    te = [p["te"]["opponent_to_participant"] for p in people if p["te"]["opponent_to_participant"]]
+    if te:
+        lines += [
+            "",
+            f"Transfer entropy from the opponent's position to the participant's move, measured "
+            f"from the turns: mean {np.mean([t['te_corrected'] for t in te]):.3f} bits after the "
+            f"permutation correction; {sum(t['p_value'] < 0.05 for t in te)} of {len(te)} "
+            "participants with p < 0.05.",
+        ]
+    lines += ["", f"The paper's \"typical human ≈ Non-TE\": {verdict} in this study's data."]
+    if figure:
+        lines += ["", f"![Posterior over agent types per participant]({figure})"]
+    return "\n".join(lines) + "\n"

@@ -207,3 +207,29 @@ def test_corridor_analyze_types_names_bad_input(tmp_path, capsys):
         assert stop.value.code == 2
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err
+
+
+def _result(closest: list[str]) -> dict:
+    names = list(types.TYPES)
+    people = [
+        {"participant_id": str(i), "closest": c, "posterior": {n: float(n == c) for n in names},
+         "te": {"opponent_to_participant": {"te_corrected": 0.01, "p_value": 0.5}}}
+        for i, c in enumerate(closest)
+    ]  # fmt: skip
+    return {"method": {"hypotheses": names, "lapse": 0.05}, "participants": people,
+            "share_closest": types.share_closest(people, names)}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("closest", "verdict"),
+    [
+        (["non_te"] * 40 + ["pos_te"] * 5 + ["neg_te"] * 3, "**supported**"),
+        (["non_te"] * 4 + ["pos_te"] * 3 + ["random"], "**not contradicted**"),
+        (["non_te"] * 3 + ["neg_te"] * 3, "**not supported** (the most common type: Non-TE, Neg"),
+        (["pos_te"] * 9 + ["non_te"], "**not supported** (the most common type: Pos-TE)"),
+    ],
+)
+def test_report_section_judges_the_typical_human_claim_from_the_shares(closest, verdict):
+    text = types.report_section(_result(closest), "types.png")
+    assert f'Non-TE": {verdict}' in text
+    assert f"{closest.count('non_te')} | " in text and "![Posterior" in text
