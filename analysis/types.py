@@ -391,7 +391,7 @@ def infer_types(
                     "block_order": block.block_order,
                     "opponent": block.opponent,
                     "artefact_sha256": block.artefact_sha256,
-                    **_summary(table.to_numpy(), names, draws, rng),
+                    **_summary(table.to_numpy(), names, draws, rng, _scored(block.rounds)),
                     "te": te_both_ways(block.rounds, permutations, int(rng.integers(2**31))),
                 }
             )
@@ -400,7 +400,7 @@ def infer_types(
         participants.append(
             {
                 "participant_id": pid,
-                **_summary(everything, names, draws, rng),
+                **_summary(everything, names, draws, rng, _scored(rounds)),
                 "te": te_both_ways(rounds, permutations, int(rng.integers(2**31))),
                 "blocks": entries,
             }
@@ -419,7 +419,11 @@ def infer_types(
     }
 
 
-def _summary(per_round: np.ndarray, names: list[str], draws: int, rng) -> dict:
+def _scored(rounds: Sequence[RoundMoves]) -> int:
+    return sum(not out for r in rounds for out in r.timed_out)
+
+
+def _summary(per_round: np.ndarray, names: list[str], draws: int, rng, moves: int) -> dict:
     total = per_round.sum(axis=0)
     post = posterior(total)
     boot = bootstrap(per_round, draws, rng)
@@ -427,7 +431,11 @@ def _summary(per_round: np.ndarray, names: list[str], draws: int, rng) -> dict:
         "posterior": dict(zip(names, post.round(6).tolist(), strict=True)),
         "closest": names[int(post.argmax())],
         "rounds": int(per_round.shape[0]),
+        "moves": moves,
         "log_likelihood": dict(zip(names, total.round(4).tolist(), strict=True)),
+        "log_likelihood_per_move": dict(
+            zip(names, (total / max(moves, 1)).round(4).tolist(), strict=True)
+        ),
         "posterior_interval_90": {
             n: [round(float(lo), 4), round(float(hi), 4)]
             for n, lo, hi in zip(names, boot["low"], boot["high"], strict=True)
@@ -466,6 +474,7 @@ def to_frame(result: dict) -> pd.DataFrame:
             }
             for name, value in scope["posterior"].items():
                 row[f"posterior_{name}"] = value
+            row["moves"] = scope["moves"]
             for name, value in scope["log_likelihood"].items():
                 row[f"loglik_{name}"] = value
             for direction, te in scope["te"].items():
