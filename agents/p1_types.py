@@ -5,7 +5,7 @@ The manifest ships only Non-TE P1 agents (the partners co-trained with each oppo
 opponent the participant faced: Pos-TE and Neg-TE P1 agents are trained here against each
 shipped P2 artefact held frozen (30000 episodes, the opponent's seed, the shipped training
 settings). Non-TE is the shipped partner; ``random`` is uniform play. ``build`` regenerates the
-files bit for bit; their hashes are in ``p1_types/manifest.json``.
+files bit for bit; their hashes are in ``agents/pretrained_p1/manifest.json``.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.metrics import pair_metrics
-from agents.opponent import PRETRAINED, ArtefactInfo, QTableOpponent, shipped_artefacts
+from agents.opponent import ArtefactInfo, QTableOpponent, shipped_artefacts
 from agents.qtable import as_stored, layout, load_artefact, save_artefact, sha256_of
 from agents.selfplay import AgentSpec, TrainConfig, _Batch, _empty_logs, _logs_of
 from agents.training import json_safe
@@ -25,7 +25,7 @@ from agents.training import json_safe
 #: The types inferred, in the order tables list them.
 TYPES = ("non_te", "pos_te", "neg_te", "random")
 TRAINED_TYPES = ("pos_te", "neg_te")
-DIRECTORY = PRETRAINED / "p1_types"
+DIRECTORY = Path(__file__).parent / "pretrained_p1"
 MANIFEST_NAME = "manifest.json"
 CHECK_EPISODES = 5_000
 
