@@ -162,6 +162,9 @@ def main() -> int:
     parser.add_argument("--in-process", type=int, default=30,
                         help="participants per truth played without the server, 100 rounds "
                         "per block (default 30; 0: none)")  # fmt: skip
+    parser.add_argument("--others", default="human",
+                        help="comma-separated further policies over HTTP, whose true type is "
+                        "none of the four: what the inference calls them")  # fmt: skip
     parser.add_argument("--work", type=Path, default=RESULTS / "types_work")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
@@ -180,6 +183,19 @@ def main() -> int:
             local.setdefault(slip, {})[truth] = play_in_process(
                 truth, args.in_process, 100, args.seed + 7 + k, slip
             )
+    others = {}
+    for k, policy in enumerate(p for p in args.others.split(",") if p):
+        folder = args.work / f"{policy}-{args.participants}x{args.rounds}"
+        folder.mkdir(parents=True, exist_ok=True)
+        play(policy, args.participants, args.rounds, folder, args.seed + 100 + k)
+        names = list(next(iter(tables.values()))[0][2].columns)
+        blocks, people = classify(per_round_tables(folder), args.rounds, names)
+        others[policy] = {
+            "block": {n: blocks.count(n) for n in names},
+            "participant": {n: people.count(n) for n in names},
+            "measured_te": measured_te(folder),
+        }
+        print(f"{policy}: closest per block {others[policy]['block']}")
     result = {
         "machine": {
             "cores": 2,
@@ -192,6 +208,7 @@ def main() -> int:
             "rounds_per_block": args.rounds,
             **evaluate(tables, args.rounds),
             "measured_te": te,
+            "others": others,
             "play_seconds": play_seconds,
         },
         **{
@@ -271,6 +288,16 @@ def markdown(result: dict) -> str:
                 ]
                 lines.append(f"| {truth} | " + " | ".join(cells) + " |")
             lines.append("")
+        for policy, row in part.get("others", {}).items():
+            lines += [
+                f"`{policy}` participants (over HTTP; none of the four types — "
+                f"agents/participants.py), the closest type from all {rounds} rounds: per block "
+                + ", ".join(f"{n} {c}" for n, c in row["block"].items())
+                + "; per participant "
+                + ", ".join(f"{n} {c}" for n, c in row["participant"].items())
+                + ".",
+                "",
+            ]
         for k, matrix in part["confusion"].items():
             scope = "block"
             lines += [f"Confusion per block at {k} rounds (rows: played, columns: inferred):",
