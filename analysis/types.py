@@ -321,10 +321,13 @@ def te_from_moves(action, own_state, other, permutations: int = PERMUTATIONS, rn
         shuffled = np.empty_like(other)
         shuffled[by_state] = other[order]
         null[k] = h_minus - _conditional_entropy(action, _codes(own_state, shuffled))
+    if not permutations:
+        return {"te": observed, "te_corrected": None, "null_mean": None, "p_value": None,
+                "moves": len(action)}  # fmt: skip
     return {
         "te": observed,
-        "te_corrected": observed - float(null.mean()) if permutations else float("nan"),
-        "null_mean": float(null.mean()) if permutations else float("nan"),
+        "te_corrected": observed - float(null.mean()),
+        "null_mean": float(null.mean()),
         "p_value": float((1 + (null >= observed - 1e-12).sum()) / (1 + permutations)),
         "moves": len(action),
     }
@@ -572,7 +575,8 @@ def report_section(result: dict, figure: str | None = None) -> str:
             f"| {_label(n)} | {s['count']} | {100 * s['share']:.0f} % "
             f"({100 * s['ci95'][0]:.0f}–{100 * s['ci95'][1]:.0f} %) | {mean_posterior[n]:.2f} |"
         )
-    te = [p["te"]["opponent_to_participant"] for p in people if p["te"]["opponent_to_participant"]]
+    te = [p["te"]["opponent_to_participant"] for p in people]
+    te = [t for t in te if t and t["p_value"] is not None]
     if te:
         lines += [
             "",

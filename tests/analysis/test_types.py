@@ -125,6 +125,8 @@ def test_without_rounds_export_objective_is_mixed_and_opponent_found_from_probab
     assert blocks[0].rounds[0].objective is None
     result = types.infer_types(blocks, permutations=0, draws=20)
     assert result["participants"][0]["closest"] == "neg_te"
+    json.dumps(result, allow_nan=False)  # strict JSON without the permutation test too
+    assert "Transfer entropy" not in types.report_section(result)
 
 
 def test_te_from_moves_follows_the_agents_definition_and_its_permutation_test():
