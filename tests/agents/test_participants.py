@@ -62,3 +62,22 @@ def test_survey_answers_rise_with_how_the_block_went():
     bad = [np.mean(list(survey_answers(items, 0.1, 0.0, rng).values())) for _ in range(200)]
     assert np.mean(good) > np.mean(bad) + 1
     assert all(1 <= v <= 5 for v in survey_answers(items, 1.0, 3.0, rng).values())
+
+
+@pytest.mark.parametrize("agent_type", ["pos_te", "neg_te"])
+def test_typed_policies_play_the_p1_agent_of_their_type_against_the_opponent_faced(agent_type):
+    from agents.p1_types import p1_policy
+
+    opponent = shipped_artefacts("neg_te")[1]
+    agent = p1_policy(agent_type, opponent.sha256)
+    assert agent.agent_type == agent_type and agent.meta["opponent_sha256"] == opponent.sha256
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        turn = Turn(("meet", "pass")[int(rng.integers(2))], [int(rng.integers(5))],
+                    [int(rng.integers(5))], opponent.sha256)  # fmt: skip
+        seed = int(rng.integers(1000))
+        got = POLICIES[agent_type].choose(turn, np.random.default_rng(seed))
+        want = agent.decide(turn.objective, turn.own_path, turn.other_path,
+                            np.random.default_rng(seed)).action  # fmt: skip
+        assert got == want
+    assert POLICIES[agent_type].needs_opponent
