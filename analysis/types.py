@@ -501,7 +501,10 @@ def plot_posteriors(result: dict, path: Path) -> Path:
         result["participants"],
         key=lambda p: (names.index(p["closest"]), -p["posterior"][p["closest"]]),
     )
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.12 * len(people) + 2), 3.6))
+    fig, (ax, fit) = plt.subplots(
+        2, 1, figsize=(max(6.0, 0.12 * len(people) + 2), 6.0), sharex=True,
+        gridspec_kw={"height_ratios": [3, 2]},
+    )  # fmt: skip
     x = np.arange(len(people))
     bottom = np.zeros(len(people))
     for name in names:
@@ -516,11 +519,18 @@ def plot_posteriors(result: dict, path: Path) -> Path:
         for n in names
     )
     ax.set_title(f"Share of participants closest to each type (95 % CI)\n{title}", fontsize=8)
-    ax.set_xlabel(f"participant ({len(people)}, grouped by closest type)")
     ax.set_ylabel("posterior probability")
     ax.set_ylim(0, 1)
-    ax.set_xticks([])
     ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
+    # How well each type fits, per scored move, against uniform keys (log 1/3): a "closest" type
+    # barely above zero explains the moves little better than random keys.
+    for name in names:
+        gain = [p["log_likelihood_per_move"][name] - math.log(1 / 3) for p in people]
+        fit.plot(x, gain, "o", ms=4, color=colours.get(name), label=_label(name))
+    fit.axhline(0.0, color="black", lw=0.6)
+    fit.set_ylabel("log-lik. per move\nminus random's (nats)", fontsize=8)
+    fit.set_xlabel(f"participant ({len(people)}, grouped by closest type)")
+    fit.set_xticks([])
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130)
