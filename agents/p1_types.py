@@ -30,18 +30,22 @@ MANIFEST_NAME = "manifest.json"
 CHECK_EPISODES = 5_000
 
 
-def train_against(opponent: ArtefactInfo, agent_type: str, config: TrainConfig) -> tuple:
-    """A P1 table of ``agent_type`` trained against ``opponent`` (frozen), and its evaluation."""
+def train_against(
+    opponent: ArtefactInfo, agent_type: str, config: TrainConfig, seed: int | None = None
+) -> tuple:
+    """A P1 table of ``agent_type`` trained against ``opponent`` (frozen), and its evaluation;
+    seeded by the opponent's seed unless ``seed`` is given (a held-out agent)."""
+    seed = opponent.seed if seed is None else seed
     q_opponent, meta = load_artefact(opponent.path)
     lay = layout(meta["history"])
     seats = [(AgentSpec(agent_type), AgentSpec(opponent.agent_type, learns=False))]
     q = np.zeros((1, 2, lay.q_size))
     q[0, 1] = q_opponent
-    batch = _Batch(seats, [opponent.seed], lay, q)
+    batch = _Batch(seats, [seed], lay, q)
     training = _empty_logs(1, config.episodes)
     batch.play(0, config.episodes, config.episodes, config, training, True, None)
     q1 = as_stored(batch.q[0, 0])
-    check = _Batch(seats, [opponent.seed], lay, np.stack([[q1, q_opponent]]))
+    check = _Batch(seats, [seed], lay, np.stack([[q1, q_opponent]]))
     logs = _empty_logs(1, CHECK_EPISODES)
     check.play(0, CHECK_EPISODES, 0, config, logs, False, None)
     return batch.q[0, 0], json_safe(pair_metrics(_logs_of(logs, 0)))

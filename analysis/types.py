@@ -595,7 +595,24 @@ def report_section(result: dict, figure: str | None = None) -> str:
             f"permutation correction; {sum(t['p_value'] < 0.05 for t in te)} of {len(te)} "
             "participants with p < 0.05.",
         ]
-    lines += ["", f"The paper's \"typical human ≈ Non-TE\": {verdict} in this study's data."]
+    fit = [p["log_likelihood_per_move"][p["closest"]] - math.log(1 / 3) for p in people
+           if "log_likelihood_per_move" in p]  # fmt: skip
+    if fit:
+        lines += [
+            "",
+            f"The closest type explains the moves by {np.mean(fit):.2f} nats per move more than "
+            "random keys on average (0: no better).",
+        ]
+    lines += [
+        "",
+        f"The paper's \"typical human ≈ Non-TE\": {verdict} in this study's data.",
+        "",
+        "Caution (docs/types.md): the hypotheses are particular trained agents. Agents of the same "
+        "types trained from other seeds were read as random, and among the three TE types as "
+        "Non-TE (the softest policy), whatever their type: a Non-TE majority is weak evidence "
+        "for the paper's assumption, and a random majority says the people play like none of "
+        "these agents.",
+    ]
     if figure:
         lines += ["", f"![Posterior over agent types per participant]({figure})"]
     return "\n".join(lines) + "\n"

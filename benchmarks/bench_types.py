@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from agents.rules import TURNS
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 TRUTHS = ("non_te", "pos_te", "neg_te", "random")
@@ -91,6 +93,67 @@ def play_in_process(truth: str, participants: int, rounds: int, seed: int, slip:
                                                "artefact_sha256"])  # fmt: skip
     blocks = blocks_from_frames(frame, rounds_frame)
     return [(b.participant_id, b.block_order, block_log_likelihoods(b)) for b in blocks]
+
+
+def held_out(participants: int, rounds: int, seed: int, folder: Path) -> dict:
+    """Agents of each type the hypotheses have never seen: P1 agents trained against each
+    shipped opponent from another seed (100 + k), played in process, classified per block."""
+    from agents.opponent import QTableOpponent, shipped_artefacts
+    from agents.p1_types import TRAINED_TYPES, train_against
+    from agents.qtable import save_artefact
+    from agents.selfplay import TrainConfig
+
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    out = {}
+    for agent_type in ("non_te", *TRAINED_TYPES):
+        tables = []
+        for opponent in shipped_artefacts():
+            path = folder / f"{agent_type}_{opponent.sha256[:12]}_held_out.npz"
+            if not path.exists():
+                q, _ = train_against(opponent, agent_type, TrainConfig(), seed=100 + opponent.seed)
+                save_artefact(path, q, {"agent_type": agent_type, "history": 5, "role": "p1"})
+            tables.append((opponent, QTableOpponent(path)))
+        blocks = []
+        for _ in range(participants):
+            opponent, agent = tables[int(rng.integers(len(tables)))]
+            blocks.append(_play_block(agent, opponent, rounds, rng))
+        names = list(blocks[0][2].columns)
+        closest, _ = classify(blocks, rounds, names)
+        te_types = [n for n in names if n != "random"]
+        among, _ = classify([(p, o, t[te_types]) for p, o, t in blocks], rounds, te_types)
+        gain = np.mean([(t.sum() - t["random"].sum()) / (TURNS * rounds) for _, _, t in blocks],
+                       axis=0)  # fmt: skip
+        out[agent_type] = {
+            "closest": {n: closest.count(n) for n in names},
+            "closest_among_te_types": {n: among.count(n) for n in te_types},
+            "log_likelihood_per_move_minus_random": dict(
+                zip(names, gain.round(3).tolist(), strict=True)
+            ),
+        }
+    return out
+
+
+def _play_block(agent, opponent, rounds: int, rng):
+    from agents.rules import ACTIONS, OBJECTIVES, TURNS, next_column
+    from analysis.types import Block, RoundMoves, block_log_likelihoods
+
+    p2 = opponent.load()
+    block = Block("held-out", 1, opponent.agent_type, opponent.sha256)
+    for index in range(1, rounds + 1):
+        objective, theirs_objective = (OBJECTIVES[int(rng.integers(2))] for _ in "ab")
+        mine, theirs, a1s, a2s = [int(rng.integers(5))], [int(rng.integers(5))], [], []
+        for _t in range(TURNS):
+            a1 = agent.decide(objective, mine, theirs, rng).action
+            a2 = p2.decide(theirs_objective, theirs, mine, rng).action
+            a1s.append(a1)
+            a2s.append(a2)
+            mine.append(next_column(mine[-1], ACTIONS.index(a1)))
+            theirs.append(next_column(theirs[-1], ACTIONS.index(a2)))
+        block.rounds.append(RoundMoves("held-out", 1, opponent.agent_type, index, mine[:TURNS],
+                                       theirs[:TURNS], a1s, a2s, [False] * TURNS, objective,
+                                       theirs_objective, opponent.sha256))  # fmt: skip
+    return ("held-out", 1, block_log_likelihoods(block))
 
 
 def per_round_tables(folder: Path):
@@ -183,6 +246,8 @@ def main() -> int:
             local.setdefault(slip, {})[truth] = play_in_process(
                 truth, args.in_process, 100, args.seed + 7 + k, slip
             )
+    unseen = held_out(args.in_process or 30, 100, args.seed + 5, args.work / "held_out")
+    print(f"held-out agents: {unseen}")
     others = {}
     for k, policy in enumerate(p for p in args.others.split(",") if p):
         folder = args.work / f"{policy}-{args.participants}x{args.rounds}"
@@ -220,6 +285,7 @@ def main() -> int:
             }
             for slip in local
         },
+        "held_out_agents": unseen,
         "wall_seconds": round(time.perf_counter() - start, 1),
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
@@ -306,6 +372,38 @@ def markdown(result: dict) -> str:
             for truth, row in matrix[scope].items():
                 lines.append(f"| {truth} | " + " | ".join(str(row[n]) for n in names) + " |")
             lines.append("")
+    unseen = result.get("held_out_agents")
+    if unseen:
+        names = list(next(iter(unseen.values()))["closest"])
+        lines += [
+            "## Agents the hypotheses have not seen",
+            "",
+            "P1 agents of each type trained against each shipped opponent from another seed, "
+            "100 rounds per block, in process: the closest type (all four hypotheses; among the "
+            "three TE types only) and the mean log-likelihood per move minus random keys'.",
+            "",
+            "| played | closest: "
+            + " / ".join(names)
+            + " | among TE types: "
+            + " / ".join(n for n in names if n != "random")
+            + " | per move vs random: "
+            + " / ".join(names)
+            + " |",
+            "|---|---|---|---|",
+        ]
+        for truth, row in unseen.items():
+            lines.append(
+                f"| {truth} | "
+                + " / ".join(str(v) for v in row["closest"].values())
+                + " | "
+                + " / ".join(str(v) for v in row["closest_among_te_types"].values())
+                + " | "
+                + " / ".join(
+                    f"{v:.2f}" for v in row["log_likelihood_per_move_minus_random"].values()
+                )
+                + " |"
+            )
+        lines.append("")
     return "\n".join(lines)
 
 
