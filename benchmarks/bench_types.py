@@ -7,7 +7,7 @@ the first k rounds of each), the confusion matrices at k = 10, 25, 50, 100, and 
 rounds per block with 90 % accuracy. Each truth's exports are kept under ``--work`` so a rerun
 only analyses (resumable). Run at ``nice -n 19``:
 
-    nice -n 19 python benchmarks/bench_types.py --participants 8 --rounds 100
+    nice -n 19 python benchmarks/bench_types.py --participants 3 --rounds 100 --in-process 30
 """
 
 from __future__ import annotations
