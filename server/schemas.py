@@ -44,6 +44,7 @@ class StudyPublic(BaseModel):
     code: str
     title: str
     consent: str
+    language: str = Field(description="the language of the page's own words (protocol)")
     preview: bool = Field(description="the experimenter's preview of a draft: nothing counts")
 
 
@@ -185,6 +186,10 @@ class GameView(BaseModel):
     participant_score: int
     opponent_score: int
     turn_seconds: float
+    grace_seconds: float = Field(
+        description="how long after `seconds_left` runs out a move is still accepted "
+        "(the protocol's timing.grace_seconds): the turn is decided then"
+    )
     round: RoundView | None
     turn: int | None
     seconds_left: float | None
@@ -278,7 +283,7 @@ class StudyAdmin(BaseModel):
     artefacts: dict[str, list[dict[str, str]]]
     created_at: datetime
     participant_link: str
-    participants: int
+    participants: int = Field(description="participants, simulated ones left out")
     status: Literal["open", "paused", "closed"]
     target_finished: int | None
 

@@ -3,18 +3,20 @@
 // only keeps the countdown display, refuses a second move for the same turn, and says when to
 // ask the server again (a turn's deadline or the next round's opening).
 
+import { t, tn } from "./i18n.js";
+
 export const ROWS = 11;
 export const COLUMNS = 5;
 export const MIDDLE_ROW = 5;
 export const ACTIONS = ["left", "straight", "right"];
 export const KEY_ACTIONS = { ArrowLeft: "left", ArrowUp: "straight", ArrowRight: "right" };
 
-/** "1 round", "2 rounds". */
-export const plural = (n, word) => `${n} ${word}${n === 1 ? "" : "s"}`;
+// How long after the server's grace for a late move (GameView.grace_seconds, the protocol's
+// timing.grace_seconds) the page asks for the decided turn: a margin for the network's jitter.
+export const REFRESH_MARGIN_SECONDS = 0.05;
 
 export class Game {
-  constructor({ graceSeconds = 0.35 } = {}) {
-    this.graceSeconds = graceSeconds;
+  constructor() {
     this.server = null; // the last GameView
     this.receivedAt = 0; // ms, local clock, when it arrived
     this.pending = null; // the move sent and not yet answered
@@ -79,7 +81,9 @@ export class Game {
   refreshIn(now) {
     const v = this.server;
     if (!v || this.pending) return null;
-    if (v.status === "turn") return (this.secondsLeft(now) + this.graceSeconds) * 1000;
+    if (v.status === "turn") {
+      return (this.secondsLeft(now) + v.grace_seconds + REFRESH_MARGIN_SECONDS) * 1000;
+    }
     if (v.status === "outcome") return Math.max(0, v.opens_in * 1000 - (now - this.receivedAt));
     return null;
   }
@@ -100,7 +104,9 @@ export class Game {
       practice: v.practice,
       block: v.block,
       roundIndex: round ? round.index : null,
-      roundLabel: round ? `Round ${round.index} of ${v.rounds}` : plural(v.rounds, "round"),
+      rounds: v.rounds,
+      roundLabel: round ? t("game.round", { round: round.index, rounds: v.rounds })
+        : tn("game.rounds", v.rounds),
       objective: round ? round.objective : null,
       participant: mine.at(-1) ?? null,
       opponent: theirs.at(-1) ?? null,
@@ -112,6 +118,13 @@ export class Game {
       turn: v.turn,
       waiting: this.pending !== null,
       timedOut: Boolean(v.last_turn?.timed_out),
+      // The last resolved turn of the round shown: both moves, for the live region.
+      lastTurn: v.last_turn && round ? {
+        key: `${v.block}/${round.index}/${v.last_turn.index}`,
+        you: v.last_turn.participant_action,
+        opponent: v.last_turn.opponent_action,
+        timedOut: v.last_turn.timed_out,
+      } : null,
       problem: this.problem,
       result,
       reaction: v.last_round ? v.last_round.opponent_reaction : null,

@@ -12,8 +12,11 @@ import {
 const FIELDS = new Map(GROUPS.flatMap((g) => g.fields).map((f) => [f.path, f]));
 const percent = (x) => `${Math.round(100 * x)} %`;
 
+// A field's problem slot; its id ties it to the field (aria-describedby, see showProblems).
+const slotId = (place) => `problem-${place.replace(/[^\w-]/g, "_")}`;
+
 function problemSlot(place) {
-  return `<span class="problem" data-problem="${escape(place)}" role="alert"></span>`;
+  return `<span class="problem" id="${slotId(place)}" data-problem="${escape(place)}" role="alert"></span>`;
 }
 
 function fieldMarkup(field, draft) {
@@ -63,7 +66,7 @@ export class ProtocolForm {
     this.shipped = shipped;
     const groups = GROUPS.map((group, n) => `<fieldset class="group">
         <legend>${escape(group.title)}</legend>
-        ${group.note ? `<p class="muted note">${escape(group.note)}</p>` : ""}
+        ${group.note ? `<p class="muted hint">${escape(group.note)}</p>` : ""}
         ${group.fields.map((f) => fieldMarkup(f, draft)).join("")}
       </fieldset>${n === 1 ? this.opponentsMarkup() : ""}${n === 3 ? this.itemsMarkup() : ""}`);
     this.root.innerHTML = `${groups.join("")}
@@ -166,6 +169,14 @@ export class ProtocolForm {
       const box = slot.closest("[data-place]");
       box?.classList.toggle("invalid", messages.length > 0);
       box?.classList.toggle("warned", messages.length === 0 && warned.length > 0);
+      // The field's own inputs (not a nested place's) are marked and described by the slot.
+      for (const input of box?.querySelectorAll("input, textarea, select") ?? []) {
+        if (input.closest("[data-place]") !== box) continue;
+        if (messages.length || warned.length) input.setAttribute("aria-describedby", slot.id);
+        else input.removeAttribute("aria-describedby");
+        if (messages.length) input.setAttribute("aria-invalid", "true");
+        else input.removeAttribute("aria-invalid");
+      }
     }
   }
 }
