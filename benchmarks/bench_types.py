@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from harness import results_dir, sized, smoke
 
 from agents.rules import TURNS
 
@@ -111,7 +112,8 @@ def held_out(participants: int, rounds: int, seed: int, folder: Path) -> dict:
         for opponent in shipped_artefacts():
             path = folder / f"{agent_type}_{opponent.sha256[:12]}_held_out.npz"
             if not path.exists():
-                q, _ = train_against(opponent, agent_type, TrainConfig(), seed=100 + opponent.seed)
+                config = TrainConfig(episodes=sized(30_000, 300))
+                q, _ = train_against(opponent, agent_type, config, seed=100 + opponent.seed)
                 save_artefact(path, q, {"agent_type": agent_type, "history": 5, "role": "p1"})
             tables.append((opponent, QTableOpponent(path)))
         blocks = []
@@ -231,6 +233,10 @@ def main() -> int:
     parser.add_argument("--work", type=Path, default=RESULTS / "types_work")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
+    out = results_dir()
+    if smoke():  # tests/test_benchmarks.py: that it runs, not what it finds
+        args.participants, args.rounds, args.in_process, args.others = 1, 2, 1, ""
+        args.work = out / "types_work"
     start = time.perf_counter()
     tables, play_seconds, local, te = {}, {}, {}, {}
     for k, truth in enumerate(TRUTHS):
@@ -288,9 +294,8 @@ def main() -> int:
         "held_out_agents": unseen,
         "wall_seconds": round(time.perf_counter() - start, 1),
     }
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "types.json").write_text(json.dumps(result, indent=2) + "\n")
-    (RESULTS / "types.md").write_text(markdown(result))
+    (out / "types.json").write_text(json.dumps(result, indent=2) + "\n")
+    (out / "types.md").write_text(markdown(result))
     print(markdown(result))
     return 0
 

@@ -15,6 +15,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from harness import results_dir, sized
 
 from agents.opponent import QTableOpponent, shipped_artefacts
 from agents.p1_types import train_against
@@ -23,15 +24,15 @@ from agents.rules import ACTIONS, OBJECTIVES, TURNS, next_column
 from agents.selfplay import TrainConfig
 from analysis.types import RoundMoves, _logmeanexp, round_log_likelihood
 
-RESULTS = Path(__file__).resolve().parent / "results"
 TYPES = ("non_te", "pos_te", "neg_te")
-K, ROUNDS, HELD_OUT = 5, 50, (900, 901)
+K, ROUNDS, HELD_OUT = sized(5, 1), sized(50, 2), sized((900, 901), (900,))
+EPISODES = sized(30_000, 300)
 
 
 def table(folder: Path, opponent, agent_type: str, seed: int) -> QTableOpponent:
     path = folder / f"{agent_type}_{opponent.sha256[:12]}_{seed}.npz"
     if not path.exists():
-        q, _ = train_against(opponent, agent_type, TrainConfig(), seed=seed)
+        q, _ = train_against(opponent, agent_type, TrainConfig(episodes=EPISODES), seed=seed)
         save_artefact(path, q, {"agent_type": agent_type, "history": 5, "role": "p1"})
     return QTableOpponent(path)
 
@@ -54,12 +55,13 @@ def rounds_of(agent, opponent, n: int, rng) -> list[RoundMoves]:
 
 
 def main(folder: Path | None = None) -> dict:
-    folder = folder or Path(tempfile.gettempdir()) / "corridor-type-populations"
+    out = results_dir()
+    folder = folder or Path(tempfile.gettempdir()) / f"corridor-type-populations-{EPISODES}"
     folder.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(1)
     confusion = {m: {t: dict.fromkeys((*TYPES, "random"), 0) for t in TYPES}
                  for m in ("block", "round")}  # fmt: skip
-    for opponent in shipped_artefacts():
+    for opponent in sized(shipped_artefacts(), shipped_artefacts()[:1]):
         population = {t: [table(folder, opponent, t, 200 + s) for s in range(K)] for t in TYPES}
         for truth in TYPES:
             for seed in HELD_OUT:
@@ -76,8 +78,7 @@ def main(folder: Path | None = None) -> dict:
     result = {"population_size": K, "rounds": ROUNDS, "held_out_seeds": HELD_OUT,
               "blocks_per_type": len(HELD_OUT) * len(shipped_artefacts()),
               "confusion": confusion}  # fmt: skip
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "types_populations.json").write_text(json.dumps(result, indent=2) + "\n")
+    (out / "types_populations.json").write_text(json.dumps(result, indent=2) + "\n")
     lines = [
         "# Populations of agents as type hypotheses (exploratory)",
         "",
@@ -94,7 +95,7 @@ def main(folder: Path | None = None) -> dict:
         for truth, row in confusion[mode].items():
             lines.append(f"| {truth} | " + " | ".join(str(v) for v in row.values()) + " |")
         lines.append("")
-    (RESULTS / "types_populations.md").write_text("\n".join(lines))
+    (out / "types_populations.md").write_text("\n".join(lines))
     print("\n".join(lines))
     return result
 

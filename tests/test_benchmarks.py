@@ -18,6 +18,8 @@ SMOKED = {
     "bench_glmm.py": ["glmm.json", "glmm.md"],
     "bench_opponent.py": ["opponent.json", "opponent.md"],
     "bench_report.py": ["report.json", "report.md"],
+    "bench_types.py": ["types.json", "types.md"],
+    "bench_types_populations.py": ["types_populations.json", "types_populations.md"],
 }
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
 PENDING = {
