@@ -39,6 +39,9 @@ def register(subparsers) -> None:
     report.add_argument("--surveys", type=Path, help="long-form survey CSV (with --rounds)")
     report.add_argument("--out", required=True, type=Path, help="directory for the report")
     report.add_argument("--title", default="Corridor study analysis", help="the report's title")
+    report.add_argument("--funnel", type=Path,
+                        help="the study's funnel CSV (step, reached, active, abandoned, withdrawn, "
+                        "finished), as the study server's archive holds it")  # fmt: skip
     _add_formula(report)
     _add_nagq(report)
     _add_strict(report)
@@ -297,6 +300,7 @@ def _command(args) -> str:
     words += ["--db", args.db] if args.db else ["--rounds", str(args.rounds)]
     if args.surveys:
         words += ["--surveys", str(args.surveys)]
+    words += ["--funnel", str(args.funnel)] if args.funnel else []
     words += ["--out", str(args.out), "--title", args.title, "--formula", args.formula]
     words += ["--nagq", str(args.nagq)]
     words += ["--strict"] if args.strict else []
@@ -306,7 +310,7 @@ def _command(args) -> str:
 def run_report(args) -> int:
     from datetime import UTC, datetime
 
-    from analysis.data import load_from_db, load_rounds, load_surveys
+    from analysis.data import DataError, load_from_db, load_rounds, load_surveys
     from analysis.report import ReportMeta, build_report, file_sha256, frame_sha256, write_report
     from corridor import CommandError
 
@@ -323,14 +327,28 @@ def run_report(args) -> int:
         inputs = {str(args.rounds): file_sha256(args.rounds)}
         if args.surveys:
             inputs[str(args.surveys)] = file_sha256(args.surveys)
+    funnel = None
+    if args.funnel:
+        import pandas as pd
+
+        try:
+            funnel = pd.read_csv(args.funnel)
+        except (OSError, ValueError) as error:
+            raise CommandError(f"cannot read the funnel {args.funnel}: {error}") from None
+        inputs[str(args.funnel)] = file_sha256(args.funnel)
     analysis = _analyse(rounds, surveys, args.nagq, args.strict, args.formula, describe=True)
     meta = ReportMeta(
         title=args.title,
         command=_command(args),
         inputs=inputs,
         generated_at=datetime.now(UTC).isoformat(timespec="seconds"),
+        funnel=funnel,
     )
-    paths = write_report(build_report(analysis, meta), args.out)
+    try:
+        report = build_report(analysis, meta)
+    except DataError as error:
+        raise CommandError(str(error)) from None
+    paths = write_report(report, args.out)
     for warning in analysis.warnings:
         print(f"WARNING: {warning}")
     if analysis.model_error:

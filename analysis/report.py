@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 from scipy import special
 
-from analysis.data import validate_rounds, validate_surveys
+from analysis.data import DataError, validate_rounds, validate_surveys
 from analysis.figures import (
     OPPONENT_LABELS,
     item_label,
@@ -82,6 +82,9 @@ class ReportMeta:
     generated_at: str | None = None  # when (the data's "as of", for a live study)
     stylesheet_url: str | None = None  # link this CSS instead of inlining it
     contrast_label: str = CONTRAST_LABEL  # LaTeX label of the contrast table
+    #: Who got how far (the study's funnel: step, reached, active, abandoned, withdrawn,
+    #: finished), when the report is of a study: its enrolments, not only its analysed rounds.
+    funnel: pd.DataFrame | None = None
 
 
 class Strong(str):
@@ -155,8 +158,30 @@ def render_report(
     return build_report(analysis, meta)
 
 
+FUNNEL_COLUMNS = ("step", "reached", "active", "abandoned", "withdrawn", "finished")
+
+
+def funnel_table(funnel: pd.DataFrame) -> Table:
+    """The study's funnel as a table: per step, who reached it and how many stopped there."""
+    missing = [c for c in FUNNEL_COLUMNS if c not in funnel.columns]
+    if missing:
+        raise DataError(
+            f"the funnel has no column {', '.join(missing)} ({', '.join(FUNNEL_COLUMNS)})"
+        )
+    data = funnel[list(FUNNEL_COLUMNS)].reset_index(drop=True)
+    cells = [[str(v) for v in row] for row in data.itertuples(index=False)]
+    headers = ["Step", "Reached", "Here now", "Abandoned here", "Withdrawn here", "Finished"]
+    note = (
+        "Every participant who consented, by how far they got: the withdrawn count where they "
+        "stopped, their data deleted."
+    )
+    return Table("funnel", "Participants: who got how far", data, headers, cells, note)
+
+
 def build_report(analysis: StudyAnalysis, meta: ReportMeta = ReportMeta()) -> Report:
     tables = report_tables(analysis)
+    if meta.funnel is not None:
+        tables.append(funnel_table(meta.funnel))
     figures = report_figures(analysis)
     latex = {}
     if analysis.contrasts is not None and len(analysis.contrasts):
@@ -947,6 +972,7 @@ def _sections(analysis: StudyAnalysis, tables: list[Table], figures: list[Figure
             ["fixed_effects", "success_rates"] if modelled else [],
             [],
         ),
+        ("Participants", ["funnel"], []),
         (
             "Survey",
             [

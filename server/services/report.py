@@ -37,6 +37,7 @@ from server.services.export import EXPORTS, neutralise, status_column, write_csv
 
 #: The analysis inputs as the archive names them (and the report's footer does).
 ROUNDS, SURVEYS = "analysis/rounds.csv", "analysis/surveys.csv"
+FUNNEL = "analysis/funnel.csv"
 WITHDRAWAL_COLUMNS = ("participant_id", "withdrawn_at", "reason", "step", "rows_deleted")
 
 
@@ -57,6 +58,7 @@ def command(study: Study, surveys: bool) -> str:
     writes its own into the footer)."""
     words = ["corridor", "analyze", "report", "--rounds", ROUNDS]
     words += ["--surveys", SURVEYS] if surveys else []
+    words += ["--funnel", FUNNEL]
     words += ["--out", "report", "--title", title(study), "--formula", formula(study)]
     return shlex.join([*words, "--nagq", "1"])
 
@@ -95,6 +97,20 @@ def analysis_inputs(
     return files[0], files[1]
 
 
+def funnel_csv(connection: Connection, study: Study, now: datetime) -> bytes:
+    """The monitor's funnel of the study (real participants; the withdrawn where they stopped)
+    as the report's and the archive's CSV."""
+    from server.services.admin import monitor
+
+    steps = monitor(Session(connection), study, now).funnel
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["step", "reached", "active", "abandoned", "withdrawn", "finished"])
+    for f in steps:
+        writer.writerow([f.step, f.reached, f.active, f.abandoned, f.withdrawn, f.finished])
+    return out.getvalue().encode()
+
+
 def _sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
@@ -117,12 +133,15 @@ def render(
     inputs = {ROUNDS: _sha256(rounds)}
     if surveys is not None:
         inputs[SURVEYS] = _sha256(surveys)
+    funnel = funnel_csv(connection, study, now)
+    inputs[FUNNEL] = _sha256(funnel)
     meta = ReportMeta(
         title=title(study),
         command=command(study, surveys is not None),
         inputs=inputs,
         generated_at=now.isoformat(timespec="seconds"),
         stylesheet_url=stylesheet_url,
+        funnel=pd.read_csv(io.BytesIO(funnel)),
     )
     frames = [None if data is None else pd.read_csv(io.BytesIO(data)) for data in (rounds, surveys)]
     return render_report(*frames, meta, formula=formula(study)).html
@@ -275,7 +294,8 @@ report's footer names the inputs' too).
 
 - `rounds.csv`, `turns.csv`, `surveys.csv`, `participants.csv`: the study's exports, of the
   participants above (column `participant_status` / `status`: finished, active or abandoned).
-- `analysis/`: the rows the analysis reads.
+- `analysis/`: the rows the analysis reads, and the study's funnel (`funnel.csv`: who got
+  how far, the withdrawn where they stopped).
 - `protocol.json`: the study's protocol, every field (its sha256 is the one above).
 - `opponents.json`: per opponent type, the artefacts served (sha256, file, and the shipped
   opponents' manifest entry: type, φ, history, seed, episodes, metrics).
@@ -331,6 +351,8 @@ def write_archive(
                 )
             rounds, surveys = analysis_inputs(connection, study, moment, include_unfinished)
             add(ROUNDS, lambda f: f.write(rounds))
+            funnel = funnel_csv(connection, study, moment)
+            add(FUNNEL, lambda f: f.write(funnel))
             if surveys is not None:
                 add(SURVEYS, lambda f: f.write(surveys))
             protocol = json.dumps(json.loads(study.protocol_json), indent=2, ensure_ascii=False)

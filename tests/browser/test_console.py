@@ -221,8 +221,8 @@ def test_an_experimenter_runs_a_study_from_the_browser(page: Page, server, shots
         files = {n.split("/", 1)[1]: archive.read(n) for n in archive.namelist()}
     assert set(files) == {
         "rounds.csv", "turns.csv", "surveys.csv", "participants.csv", "analysis/rounds.csv",
-        "analysis/surveys.csv", "protocol.json", "opponents.json", "withdrawals.csv",
-        "README.md", "SHA256SUMS",
+        "analysis/surveys.csv", "analysis/funnel.csv", "protocol.json", "opponents.json",
+        "withdrawals.csv", "README.md", "SHA256SUMS",
     }  # fmt: skip
     assert json.loads(files["protocol.json"]) == protocol
     rounds = files["rounds.csv"].decode().splitlines()

@@ -332,8 +332,8 @@ def test_the_archive_makes_the_same_report_again(client, seeded, clock, tmp_path
         names = sorted(n.removeprefix(folder + "/") for n in archive.namelist())
     assert names == sorted(
         ["rounds.csv", "turns.csv", "surveys.csv", "participants.csv", "analysis/rounds.csv",
-         "analysis/surveys.csv", "protocol.json", "opponents.json", "withdrawals.csv",
-         "README.md", "SHA256SUMS"]
+         "analysis/surveys.csv", "analysis/funnel.csv", "protocol.json", "opponents.json",
+         "withdrawals.csv", "README.md", "SHA256SUMS"]
     )  # fmt: skip
     root = tmp_path / folder
     for line in (root / "SHA256SUMS").read_text().splitlines():
@@ -353,6 +353,11 @@ def test_the_archive_makes_the_same_report_again(client, seeded, clock, tmp_path
 
     page = client.get(f"/api/admin/studies/{seeded}/report.html", headers=ADMIN).text
     assert command.startswith("corridor analyze report --rounds analysis/rounds.csv ")
+    assert "--funnel analysis/funnel.csv" in command
+    funnel = (root / "analysis" / "funnel.csv").read_text().splitlines()
+    assert funnel[0] == "step,reached,active,abandoned,withdrawn,finished"
+    assert funnel[1].startswith("enrolled,13,") and funnel[-1] == "finished,12,0,0,0,12"
+    assert '<section id="funnel">' in page  # the report shows who got how far
     cwd = os.getcwd()
     os.chdir(root)
     try:
