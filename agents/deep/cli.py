@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import re
+from pathlib import Path
 
 EXTRA = ("jax", "optax", "gymnasium", "highway_env")
 
@@ -32,17 +33,35 @@ def _positive(text: str) -> int:
     return value
 
 
+def _shard(text: str) -> tuple[int, int]:
+    from agents.experiments.highway import parse_shard
+
+    try:
+        return parse_shard(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def add_reproduce_options(reproduce: argparse.ArgumentParser) -> None:
-    """highway's own options (it reads --seeds and --eval-episodes too: default 3 and 10)."""
+    """highway's own options (it reads --seeds and --eval-episodes too: default 3 and 30)."""
     add = reproduce.add_argument
     add("--d", type=_d_values, metavar="D,D,...",
         help="highway: TE coefficients (default -10,-6,-2,0,2,6,10)")  # fmt: skip
-    add("--steps", type=_positive, help="highway: training steps per run (default 6000)")
+    add("--steps", type=_positive, help="highway: training steps per run (default 20000)")
+    add("--curve-every", type=_positive, metavar="STEPS",
+        help="highway: training steps between learning-curve evaluations "
+             "(default 5000)")  # fmt: skip
     add("--env", default="highway-fast-v0", metavar="ID",
         help="highway: highway-env id (default highway-fast-v0)")  # fmt: skip
     add("--workers", type=_positive, default=2, help="highway: runs trained at once (default 2)")
     add("--no-train", action="store_true",
         help="highway: report on the runs already in --out, train none")  # fmt: skip
+    add("--shard", type=_shard, default=(1, 1), metavar="I/N",
+        help="highway: train only the I-th of every N runs (N machines share a sweep; "
+             "gather their --out folders with --merge)")  # fmt: skip
+    add("--merge", type=Path, nargs="+", metavar="DIR",
+        help="highway: copy the runs of these --out folders (shards) into --out, "
+             "and report")  # fmt: skip
     # So that `--d -10,-6,0` reads as a value, not as an option (argparse only knows "-10").
     reproduce._negative_number_matcher = re.compile(r"^-\d[\d.,-]*$")
 
@@ -73,13 +92,26 @@ def reproduce(args) -> int:
         steps=args.steps or defaults.steps,
         eval_episodes=args.eval_episodes or defaults.eval_episodes,
         env_id=args.env,
+        curve_every=args.curve_every or defaults.curve_every,
     )
+    sharded = args.shard != (1, 1)
+    if sharded and args.merge:
+        raise CommandError("--shard trains a part of a sweep, --merge gathers parts: not both")
     try:
-        result = highway.run(config, args.out, workers=args.workers, train=not args.no_train)
+        if args.merge:
+            result = highway.merge(config, args.merge, args.out)
+        else:
+            result = highway.run(config, args.out, workers=args.workers,
+                                 train=not args.no_train, shard=args.shard)  # fmt: skip
     except highway.SweepError as error:
         raise CommandError(str(error)) from None
     if not result.runs:
         raise CommandError(f"no finished runs of this sweep in {args.out}")
+    if sharded:
+        i, n = args.shard
+        print(f"shard {i}/{n}: {len(result.runs)} runs of the sweep in {args.out}; gather the "
+              f"shards with: corridor reproduce highway --merge DIR... --out OUT")  # fmt: skip
+        return 0
     paths = result.write(args.out)
     print(result.to_markdown())
     print("wrote " + ", ".join(str(p) for p in paths))

@@ -1,10 +1,15 @@
 """§6's Highway experiment (`fig:highway-eval`, `fig:te_vs_distance`): a DQN sweep over d.
 
 Each (d, seed) trains a double DQN with reward `eq:highway-reward` + d · r_TE on highway-env,
-then plays greedy evaluation episodes on traffic that every agent shares. Each run is written
-to ``OUT/highway-runs/`` as soon as it ends, so an interrupted sweep resumes where it stopped
-and a finished run is never trained again. The paper prints no numbers, only trends; we test
-each trend as the sign of a least-squares slope across every (d, seed) point, with its p.
+evaluating it greedily at checkpoints (its learning curve) and at the end, on traffic that
+every agent and three baselines (always IDLE, always SLOWER, uniformly random) share. r_TE at
+evaluation marginalises over one common pool: the others' part of every observation the
+baselines saw, so every agent's r_TE is read against the same p(s). Each run is written to
+``OUT/highway-runs/`` as soon as it ends, so an interrupted sweep resumes where it stopped and
+a finished run is never trained again; ``shard`` splits a sweep between machines and ``merge``
+gathers their folders. The paper prints no numbers, only trends; we test each trend as the
+sign of a least-squares slope (or of a quadratic term, where it describes a U) across every
+(d, seed) point, with its p.
 
 Training needs the deep-RL extra; reading and rendering finished runs does not.
 """
@@ -13,10 +18,13 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import queue
+import shutil
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
+from importlib import metadata
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -28,7 +36,8 @@ from agents.experiments.common import Claim, claims_markdown, figure
 from agents.training import json_safe
 
 D_VALUES = (-10.0, -6.0, -2.0, 0.0, 2.0, 6.0, 10.0)
-#: The six panels of `fig:highway-eval`, then the mean TE: key, label, unit.
+#: The six panels of `fig:highway-eval`, then the mean TE and the TE term's share: key,
+#: label, unit.
 METRICS = (
     ("reward", "episodic reward (no TE term)", ""),
     ("front_gap", "distance to the vehicle in front", "m"),
@@ -37,7 +46,14 @@ METRICS = (
     ("collision_rate", "collision rate", ""),
     ("right_lane_rate", "right-lane rate", ""),
     ("te", "mean r_TE", ""),
+    ("te_share", "|d · r_TE| / task reward per step", ""),
 )
+#: What a learning curve follows at each checkpoint.
+CURVE = ("reward", "collision_rate", "speed", "right_lane_rate", "te", "te_share")
+BASELINES = ("idle", "slower", "random")
+PACKAGES = ("numpy", "jax", "jaxlib", "optax", "gymnasium", "highway-env")
+LOG_BIN = 1000  # training steps per row of a run's binned training log
+RANDOM_SEEDS = 3  # the random baseline's seeds, whatever the sweep's
 
 
 class SweepError(ValueError):
@@ -50,9 +66,10 @@ class SweepConfig:
 
     d_values: tuple[float, ...] = D_VALUES
     seeds: int = 3
-    steps: int = 6_000  # training steps per run
-    eval_episodes: int = 10
+    steps: int = 20_000  # training steps per run (highway-env's recipe)
+    eval_episodes: int = 30
     env_id: str = "highway-fast-v0"
+    curve_every: int = 5_000  # training steps between the learning curve's evaluations
 
     def run_config(self) -> dict:
         """Everything a stored run must match to be reused (not the list of d or seeds), as JSON
@@ -61,16 +78,74 @@ class SweepConfig:
 
         dqn = asdict(DQNConfig(steps=self.steps))
         del dqn["te_coefficient"]
-        run = {"env": self.env_id, "eval_episodes": self.eval_episodes, "dqn": dqn}
+        run = {"env": self.env_id, "eval_episodes": self.eval_episodes, "dqn": dqn,
+               "curve_every": self.curve_every, "te_pool": "baselines"}  # fmt: skip
         return json.loads(json.dumps(run))
+
+    def baselines_config(self) -> dict:
+        return {"env": self.env_id, "eval_episodes": self.eval_episodes}
+
+    def runs(self) -> list[tuple[float, int]]:
+        """Every (d, seed), seed by seed, so a sweep stopped early already covers every d."""
+        return [(d, s) for s in range(self.seeds) for d in self.d_values]
+
+
+def versions() -> dict:
+    """The packages a run's numbers depend on, as installed."""
+    found = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            found[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            found[name] = None
+    return found
 
 
 def run_path(out: Path, d: float, seed: int) -> Path:
     return out / "highway-runs" / f"d{d:+g}-seed{seed}.json"
 
 
-def train_and_evaluate(config: SweepConfig, d: float, seed: int, path: Path, progress) -> None:
-    """One (d, seed): train, evaluate, write ``path`` (atomically, so a kill leaves no half)."""
+def baselines_path(out: Path) -> Path:
+    return out / "highway-runs" / "baselines.json"
+
+
+def pool_path(out: Path) -> Path:
+    """The evaluation pool, kept so that a resumed sweep need not replay the baselines (it is
+    not needed to report, and replaying them makes it again)."""
+    return out / "highway-runs" / "pool.npy"
+
+
+def _write(path: Path, record: dict) -> None:
+    """Atomically, so a kill leaves no half-written file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_suffix(".part")
+    partial.write_text(json.dumps(json_safe(record)) + "\n")
+    partial.replace(path)
+
+
+def play_baselines(config: SweepConfig) -> tuple[dict, np.ndarray]:
+    """Every baseline on the common traffic (the random one with RANDOM_SEEDS seeds), and the
+    evaluation pool: the others' part of every observation they saw."""
+    from agents.deep import highway
+
+    env = highway.make_env(config.env_id)
+    split = highway.split_of(env)
+    record, seen = {"config": config.baselines_config(), "versions": versions()}, []
+    for name in BASELINES:
+        runs = []
+        for seed in range(RANDOM_SEEDS if name == "random" else 1):
+            evaluation, observations = highway.evaluate_baseline(
+                name, env, config.eval_episodes, seed
+            )
+            runs.append({"seed": seed, **{k: evaluation[k] for k in ("metrics", "episodes")}})
+            seen.append(observations)
+        record[name] = runs
+    return record, split.others_of(np.concatenate(seen))
+
+
+def train_and_evaluate(config: SweepConfig, d: float, seed: int, pool: np.ndarray,
+                       progress) -> dict:  # fmt: skip
+    """One (d, seed): train with its learning curve, evaluate, return the run's record."""
     os.environ.setdefault(
         "XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
     )
@@ -78,83 +153,140 @@ def train_and_evaluate(config: SweepConfig, d: float, seed: int, path: Path, pro
 
     start, load_before = time.perf_counter(), os.getloadavg()
     env = highway.make_env(config.env_id)
+    eval_env = highway.make_env(config.env_id)  # checkpoints must not disturb training's env
+    curve = []
+
+    def checkpoint(step, agent):
+        measured = highway.evaluate(agent, eval_env, config.eval_episodes, pool, d)["metrics"]
+        curve.append({"step": step, **{k: measured[k] for k in CURVE}})
+        progress(config.eval_episodes)
+
     dqn_config = dqn.DQNConfig(steps=config.steps, te_coefficient=d)
-    agent = dqn.train(env, highway.split_of(env), dqn_config, seed, progress)
-    evaluation = highway.evaluate(agent, env, config.eval_episodes)
+    every = config.curve_every if config.curve_every < config.steps else 0
+    agent = dqn.train(env, highway.split_of(env), dqn_config, seed, progress,
+                      checkpoint_every=every, on_checkpoint=checkpoint)  # fmt: skip
+    evaluation = highway.evaluate(agent, eval_env, config.eval_episodes, pool, d)
     progress(config.eval_episodes)
-    record = {
+    log = agent.training["log"]
+    curve.append({"step": config.steps, **{k: evaluation["metrics"][k] for k in CURVE}})
+    return {
         "d": d,
         "seed": seed,
         "config": config.run_config(),
-        "training": agent.training,
+        "training": dqn.training_summary(log, d) | {"log": binned_log(log)},
+        "curve": curve,
         **evaluation,
+        "pool": {"size": len(pool), "checksum": round(float(pool.sum(dtype=np.float64)), 3)},
+        "versions": versions(),
         "wall_seconds": round(time.perf_counter() - start, 1),
         "load_average": {"start": load_before, "end": os.getloadavg()},
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_suffix(".part")
-    partial.write_text(json.dumps(json_safe(record)) + "\n")
-    partial.replace(path)
 
 
-def _worker(config, d, seed, path, messages):
-    train_and_evaluate(config, d, seed, path, messages.put)
+def binned_log(log: list[list[float]], every: int = LOG_BIN) -> list[dict]:
+    """The training log per ``every`` steps: episodes ended, their mean task return, length
+    and r_TE."""
+    rows = []
+    for end in range(every, int(log[-1][0]) + every, every) if log else []:
+        inside = [row for row in log if end - every < row[0] <= end]
+        if inside:
+            _, returns, lengths, te = np.array(inside, float).T
+            rows.append({"step": end, "episodes": len(inside), "return": float(returns.mean()),
+                         "length": float(lengths.mean()), "te": float(te.mean())})  # fmt: skip
+    return rows
+
+
+def _worker(config, d, seed, pool, messages):
+    return train_and_evaluate(config, d, seed, pool, messages.put)
+
+
+def _read_run(path: Path, wanted: dict) -> dict:
+    record = json.loads(path.read_text())
+    if record["config"] != wanted:
+        raise SweepError(
+            f"{path} was trained with another configuration; use another --out "
+            "(or delete that folder's highway-runs/ to retrain)"
+        )
+    return record
 
 
 def finished_runs(config: SweepConfig, out: Path) -> dict[tuple[float, int], dict]:
     """The runs of this sweep already in ``out``; a run of another configuration is an error."""
     wanted = config.run_config()
-    runs = {}
-    for d in config.d_values:
-        for seed in range(config.seeds):
-            path = run_path(out, d, seed)
-            if not path.exists():
-                continue
-            record = json.loads(path.read_text())
-            if record["config"] != wanted:
-                raise SweepError(
-                    f"{path} was trained with another configuration; use another --out "
-                    "(or delete that folder's highway-runs/ to retrain)"
-                )
-            runs[(d, seed)] = record
-    return runs
+    return {
+        (d, seed): _read_run(run_path(out, d, seed), wanted)
+        for d, seed in config.runs()
+        if run_path(out, d, seed).exists()
+    }
 
 
-def run(config: SweepConfig, out: Path, workers: int = 2, train: bool = True) -> HighwayResult:
-    """Train whatever (d, seed) is missing, ``workers`` at a time, then read every run.
+def read_baselines(config: SweepConfig, out: Path) -> dict | None:
+    path = baselines_path(out)
+    if not path.exists():
+        return None
+    record = json.loads(path.read_text())
+    if record["config"] != config.baselines_config():
+        raise SweepError(f"{path} was played with another configuration; use another --out")
+    return record
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """'i/N' (1 ≤ i ≤ N) -> (i, N)."""
+    try:
+        i, n = (int(part) for part in text.split("/"))
+    except ValueError:
+        raise ValueError(f"--shard takes i/N, e.g. 1/4; got {text!r}") from None
+    if not 1 <= i <= n:
+        raise ValueError(f"--shard {text}: i must lie in 1..N")
+    return i, n
+
+
+def run(config: SweepConfig, out: Path, workers: int = 2, train: bool = True,
+        shard: tuple[int, int] = (1, 1)) -> HighwayResult:  # fmt: skip
+    """Play the baselines, train whatever (d, seed) is missing, ``workers`` at a time, then read
+    every run. ``shard`` (i, N) trains only the i-th of every N runs of the sweep's order, so
+    N machines can share a sweep (``merge`` gathers their folders).
 
     ``train=False`` reads only the runs already there: a look at a sweep still running.
     """
     start = time.perf_counter()
     done = finished_runs(config, out)
-    # Seed by seed, so a sweep stopped early already covers every d.
-    todo = [(d, s) for s in range(config.seeds) for d in config.d_values if (d, s) not in done]
+    i, n = shard
+    todo = [key for k, key in enumerate(config.runs()) if k % n == i - 1 and key not in done]
     todo = todo if train else []
-    per_run = config.steps + config.eval_episodes
+    baselines = read_baselines(config, out)
+    if train and todo and baselines is not None and pool_path(out).exists():
+        pool = np.load(pool_path(out))
+    elif train and (todo or baselines is None):
+        baselines, pool = play_baselines(config)
+        _write(baselines_path(out), baselines)
+        np.save(pool_path(out), pool)
+    per_run = config.steps + config.eval_episodes * (1 + config.steps // config.curve_every)
     with tqdm(total=per_run * len(todo), desc=f"highway: {len(todo)} runs to train",
               unit="step", disable=None, smoothing=0.05) as bar:  # fmt: skip
         if workers == 1 or len(todo) <= 1:
             for d, seed in todo:
-                train_and_evaluate(config, d, seed, run_path(out, d, seed), bar.update)
+                _write(run_path(out, d, seed),
+                       train_and_evaluate(config, d, seed, pool, bar.update))  # fmt: skip
         else:
-            _run_parallel(config, out, todo, workers, bar.update)
+            _run_parallel(config, out, todo, pool, workers, bar.update)
     runs = finished_runs(config, out)
-    return HighwayResult(config, [runs[key] for key in sorted(runs)], time.perf_counter() - start)
+    return HighwayResult(config, [runs[key] for key in sorted(runs)], baselines,
+                         time.perf_counter() - start)  # fmt: skip
 
 
-def _run_parallel(config, out, todo, workers, update) -> None:
+def _run_parallel(config, out, todo, pool, workers, update) -> None:
     """Fresh (spawned) processes, since JAX is not fork-safe; steps come back on a queue."""
     context = get_context("spawn")
-    with context.Manager() as manager, ProcessPoolExecutor(workers, mp_context=context) as pool:
+    with context.Manager() as manager, ProcessPoolExecutor(workers, mp_context=context) as pool_:
         messages = manager.Queue()
         pending = {
-            pool.submit(_worker, config, d, seed, run_path(out, d, seed), messages)
-            for d, seed in todo
+            pool_.submit(_worker, config, d, seed, pool, messages): (d, seed) for d, seed in todo
         }
         while pending:
-            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            finished, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
             for future in finished:
-                future.result()  # a failed run stops the sweep with its error
+                _write(run_path(out, *pending.pop(future)), future.result())
             while True:
                 try:
                     update(messages.get_nowait())
@@ -162,10 +294,50 @@ def _run_parallel(config, out, todo, workers, update) -> None:
                     break
 
 
+def merge(config: SweepConfig, sources: list[Path], out: Path) -> HighwayResult:
+    """Gather the run files of shards (each folder an --out of ``run``) into ``out``; a run
+    found twice must be the same run, and every run must be of this sweep's configuration."""
+    start = time.perf_counter()
+    wanted = config.run_config()
+    for source in sources:
+        if not (source / "highway-runs").is_dir():
+            raise SweepError(f"{source} holds no highway-runs/ folder")
+        found = read_baselines(config, source)
+        if found and read_baselines(config, out) is None:
+            _write(baselines_path(out), found)
+        for d, seed in config.runs():
+            path, target = run_path(source, d, seed), run_path(out, d, seed)
+            if not path.exists() or path.resolve() == target.resolve():
+                continue
+            record = _read_run(path, wanted)
+            if target.exists():
+                if json.loads(target.read_text())["metrics"] != record["metrics"]:
+                    raise SweepError(f"{path} and {target} are different runs of the same "
+                                     "(d, seed)")  # fmt: skip
+                continue
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(path, target)
+    runs = finished_runs(config, out)
+    return HighwayResult(config, [runs[key] for key in sorted(runs)],
+                         read_baselines(config, out), time.perf_counter() - start)  # fmt: skip
+
+
+def _summary(runs: list[dict]) -> dict:
+    """Mean and std across runs (seeds) of every metric: a row of the table."""
+    row = {"seeds": len(runs)}
+    for key, *_ in METRICS:
+        ys = np.array([r["metrics"][key] for r in runs], float)
+        ys = ys[np.isfinite(ys)]
+        row[key] = float(ys.mean()) if len(ys) else None
+        row[key + "_std"] = float(ys.std(ddof=1)) if len(ys) > 1 else None
+    return row
+
+
 @dataclass
 class HighwayResult:
     config: SweepConfig
     runs: list[dict]
+    baselines: dict | None
     invocation_seconds: float  # of this invocation (runs trained before it cost nothing)
     name: str = field(default="highway")
 
@@ -178,14 +350,29 @@ class HighwayResult:
         return d[keep], y[keep]
 
     def per_d(self) -> list[dict]:
+        ds = sorted({r["d"] for r in self.runs})
+        return [{"d": d} | _summary([r for r in self.runs if r["d"] == d]) for d in ds]
+
+    def baseline_rows(self) -> dict[str, dict]:
+        """Each baseline's row, with the same keys as a row of ``per_d`` but d."""
+        if not self.baselines:
+            return {}
+        return {name: _summary(self.baselines[name]) for name in BASELINES}
+
+    def against(self, baseline: str = "idle") -> list[dict]:
+        """Per d: the mean per-episode difference from ``baseline`` on the same episodes (each
+        episode's value averaged over seeds first), with a paired t-test's p over episodes."""
+        if not self.baselines:
+            return []
+        reference = self.baselines[baseline][0]["episodes"]
         rows = []
         for d in sorted({r["d"] for r in self.runs}):
-            row = {"d": d, "seeds": sum(r["d"] == d for r in self.runs)}
-            for key, *_ in METRICS:
-                xs, ys = self.values(key)
-                ys = ys[xs == d]
-                row[key] = float(ys.mean()) if len(ys) else None
-                row[key + "_std"] = float(ys.std(ddof=1)) if len(ys) > 1 else None
+            row = {"d": d}
+            for key, column in (("reward", "reward"), ("crashed", "collisions")):
+                ours = np.mean([r["episodes"][key] for r in self.runs if r["d"] == d], axis=0)
+                diff = ours - np.array(reference[key], float)
+                p = stats.ttest_rel(ours, reference[key]).pvalue if np.ptp(diff) else np.nan
+                row[column], row[column + "_p"] = float(diff.mean()), float(p)
             rows.append(row)
         return rows
 
@@ -195,7 +382,7 @@ class HighwayResult:
         for r in self.runs:
             points = np.array(r["te_distance"], float)
             points = points[np.isfinite(points).all(axis=1)]
-            if len(points) > 2 and np.ptp(points[:, 0]) > 0:
+            if len(points) > 2 and np.ptp(points[:, 0]) > 0 and np.ptp(points[:, 1]) > 0:
                 out.append((r["d"], stats.linregress(points[:, 0], points[:, 1]).slope))
         return np.array(out).reshape(-1, 2)
 
@@ -204,9 +391,8 @@ class HighwayResult:
         neg, pos = (-np.inf, 0.0), (0.0, np.inf)
         checks = [
             ("Pos-TE keeps a shorter gap to the vehicle in front", "front_gap", d_all, -1),
-            ("Pos-TE drives faster", "speed", d_all, +1),
-            ("Pos-TE matches the others' speed less well (v_target − v_ego falls)",
-             "speed_diff", d_all, -1),
+            ("Pos-TE drives faster, so matches the others' speed less well (v_target − v_ego "
+             "is 25 − speed: the same test)", "speed", d_all, +1),
             ("Pos-TE collides more", "collision_rate", d_all, +1),
             ("Pos-TE uses the right lane less", "right_lane_rate", d_all, -1),
             ("Neg-TE is more conservative: slower as d falls below 0", "speed", neg, +1),
@@ -217,7 +403,15 @@ class HighwayResult:
             ("The reward falls as d falls below 0", "reward", neg, +1),
         ]  # fmt: skip
         claims = [self._trend(text, key, span, sign) for text, key, span, sign in checks]
-        claims += [self._flat_reward(), self._reward_peak()]
+        claims += [
+            self._flat_reward(),
+            self._u_shape("The episodic reward falls for d beyond ±2 (a negative quadratic term)",
+                          "reward", -1),
+            self._u_shape("The collision rate is U-shaped: it rises again for d < −4 (a positive "
+                          "quadratic term)", "collision_rate", +1),
+            self._u_shape("The right-lane rate falls again for d < −4 (a negative quadratic term)",
+                          "right_lane_rate", -1),
+        ]  # fmt: skip
         slopes = self.te_distance_slopes()
         if len(slopes) > 2:
             t = stats.ttest_1samp(slopes[:, 1], 0.0)
@@ -261,20 +455,21 @@ class HighwayResult:
                      f"(p = {fit.pvalue:.2g}, "
                      f"n = {keep.sum()}); no slope found is weak evidence of none")  # fmt: skip
 
-    def _reward_peak(self) -> Claim:
-        """The reward falls outside −2 ≤ d ≤ 2: a negative d² term of a quadratic fit."""
-        d, y = self.values("reward")
-        text = "The episodic reward falls for d beyond ±2 (a negative quadratic term)"
+    def _u_shape(self, text: str, key: str, sign: int) -> Claim:
+        """Holds when the d² term of a least-squares quadratic has ``sign`` at p < 0.05."""
+        d, y = self.values(key)
         if len(np.unique(d)) < 4:
             return Claim(text, False, "fewer than four values of d")
         x = np.column_stack([np.ones_like(d), d, d**2])
         params, rss, *_ = np.linalg.lstsq(x, y, rcond=None)
         dof = len(y) - 3
+        if not len(rss) or rss[0] == 0:
+            return Claim(text, False, f"{key}: a perfect fit, no test")
         se = np.sqrt(rss[0] / dof * np.linalg.inv(x.T @ x)[2, 2])
         c2 = params[2]
         p2 = 2 * stats.t.sf(abs(c2 / se), dof)
-        return Claim(text, bool(c2 < 0 and p2 < 0.05),
-                     f"reward ≈ {params[0]:.3g} {params[1]:+.3g} d {c2:+.3g} d² "
+        return Claim(text, bool(np.sign(c2) == sign and p2 < 0.05),
+                     f"{key} ≈ {params[0]:.3g} {params[1]:+.3g} d {c2:+.3g} d² "
                      f"(p of d² = {p2:.2g})")  # fmt: skip
 
     def to_json(self) -> dict:
@@ -285,55 +480,110 @@ class HighwayResult:
             "invocation_seconds": round(self.invocation_seconds, 1),
             "train_seconds": round(sum(r["wall_seconds"] for r in self.runs), 1),
             "per_d": self.per_d(),
+            "baselines": self.baseline_rows(),
+            "against_idle": self.against("idle"),
+            "training_te_share": self.training_shares(),
             "claims": [c.to_json() for c in self.claims()],
-            "runs": [{k: r[k] for k in ("d", "seed", "metrics", "training", "wall_seconds",
-                                         "load_average")} for r in self.runs],
+            "versions": self.versions(),
+            "runs": [{k: r[k] for k in ("d", "seed", "metrics", "training", "curve",
+                                        "wall_seconds", "load_average")} for r in self.runs],
         })  # fmt: skip
+
+    def versions(self) -> list[dict]:
+        """The distinct package versions the runs were made with (one, unless mixed)."""
+        seen = {json.dumps(r["versions"], sort_keys=True) for r in self.runs}
+        return [json.loads(v) for v in sorted(seen)]
+
+    def training_shares(self) -> list[dict]:
+        """Per d: mean r_TE and the TE term's share of the reward in training (every episode,
+        ε-greedy) beside the greedy evaluation's."""
+        rows = []
+        for row in self.per_d():
+            mine = [r for r in self.runs if r["d"] == row["d"]]
+            rows.append({
+                "d": row["d"],
+                "training_te": float(np.mean([r["training"]["mean_te"] for r in mine])),
+                "training_te_share": float(np.mean([r["training"]["te_share"] for r in mine])),
+                "greedy_te": row["te"],
+                "greedy_te_share": row["te_share"],
+            })  # fmt: skip
+        return rows
 
     def to_markdown(self) -> str:
         c = self.config
-        header = ["d", "seeds"] + [f"{label}" + (f" ({unit})" if unit else "")
-                                   for _, label, unit in METRICS]  # fmt: skip
+        header = ["policy", "seeds"] + [f"{label}" + (f" ({unit})" if unit else "")
+                                        for _, label, unit in METRICS]  # fmt: skip
         lines = [
             "# Highway: the TE reward in deep Q-learning (`fig:highway-eval`)",
             "",
             f"{len(self.runs)} runs ({len({r['d'] for r in self.runs})} values of d x up to "
             f"{c.seeds} seeds) on {c.env_id}, three lanes, {c.steps} training steps each; "
-            f"each agent evaluated greedily on the same {c.eval_episodes} episodes of traffic. "
-            "Mean ± std across seeds. Training took "
+            f"each agent evaluated greedily on the same {c.eval_episodes} episodes of traffic "
+            "as the three baselines below it. Mean ± std across seeds (the random baseline: "
+            "across its seeds). r_TE is read against one pool for every agent: the others' "
+            "part of every observation the baselines saw. Training took "
             f"{sum(r['wall_seconds'] for r in self.runs) / 60:.0f} min of run time in all.",
             "",
             "| " + " | ".join(header) + " |",
             "|" + "---|" * len(header),
         ]
-        for row in self.per_d():
-            cells = [f"{row['d']:+g}", str(row["seeds"])]
+        named = [(f"d = {row['d']:+g}", row) for row in self.per_d()]
+        named += [(name.upper(), row) for name, row in self.baseline_rows().items()]
+        for label, row in named:
+            cells = [label, str(row["seeds"])]
             for key, *_ in METRICS:
                 mean, std = row[key], row[key + "_std"]
                 cells.append("–" if mean is None else f"{mean:.3g}"
                              + ("" if std is None else f" ± {std:.2g}"))  # fmt: skip
             lines.append("| " + " | ".join(cells) + " |")
+        if self.baselines:
+            lines += ["", "## Against always-IDLE, on the same episodes", "",
+                      "Each episode's value averaged over the seeds of a d, minus IDLE's on that "
+                      "episode; p of a paired t-test over the episodes.", "",
+                      "| d | reward − IDLE's | p | collisions − IDLE's | p |",
+                      "|---|---|---|---|---|"]  # fmt: skip
+            for row in self.against("idle"):
+                lines.append(f"| {row['d']:+g} | {row['reward']:+.3g} | {row['reward_p']:.2g} | "
+                             f"{row['collisions']:+.3g} | {row['collisions_p']:.2g} |")  # fmt: skip
+        lines += ["", "## The TE term's share of the reward", "",
+                  "Mean |d · r_TE| per step over the mean task reward per step: in training (every "
+                  "episode, ε-greedy, r_TE from the buffer's samples) and in the greedy "
+                  "evaluation (the common pool).", "",
+                  "| d | mean r_TE, training | share, training | mean r_TE, greedy | "
+                  "share, greedy |", "|---|---|---|---|---|"]  # fmt: skip
+        for row in self.training_shares():
+            lines.append(f"| {row['d']:+g} | {row['training_te']:.3g} | "
+                         f"{row['training_te_share']:.3g} | {row['greedy_te']:.3g} | "
+                         f"{row['greedy_te_share']:.3g} |")  # fmt: skip
         lines += ["", "## The paper's trends at this scale", "", claims_markdown(self.claims())]
-        lines += [
-            f"![highway]({self.name}.png)",
-            "",
-            f"![te vs distance]({self.name}-te-distance.png)",
-            "",
-        ]
+        lines += [f"![highway]({self.name}.png)", "",
+                  f"![learning curves]({self.name}-curves.png)", "",
+                  f"![te vs distance]({self.name}-te-distance.png)", ""]  # fmt: skip
         return "\n".join(lines)
 
     def write(self, out: Path) -> list[Path]:
         out.mkdir(parents=True, exist_ok=True)
-        paths = [out / f"{self.name}.json", out / f"{self.name}.md",
-                 out / f"{self.name}.png", out / f"{self.name}-te-distance.png"]  # fmt: skip
+        tails = (".json", ".md", ".png", "-curves.png", "-te-distance.png")
+        paths = [out / f"{self.name}{tail}" for tail in tails]
         paths[0].write_text(json.dumps(self.to_json(), indent=2, ensure_ascii=False) + "\n")
         paths[1].write_text(self.to_markdown())
         self.draw_metrics(paths[2])
-        self.draw_te_distance(paths[3])
+        self.draw_curves(paths[3])
+        self.draw_te_distance(paths[4])
         return paths
 
+    def _draw_baselines(self, ax, key) -> None:
+        styles = {"idle": ("tab:green", "--"), "slower": ("tab:orange", ":"),
+                  "random": ("tab:gray", "-.")}  # fmt: skip
+        for name, row in self.baseline_rows().items():
+            if row[key] is not None:
+                color, style = styles[name]
+                ax.axhline(row[key], color=color, linestyle=style, linewidth=1.2,
+                           label=name.upper())  # fmt: skip
+
     def draw_metrics(self, path: Path) -> None:
-        """Six panels as `fig:highway-eval`: every seed's point, and a quadratic fit in red."""
+        """Six panels as `fig:highway-eval`: every seed's point, a quadratic fit in red, and
+        the baselines as horizontal lines."""
         plt = figure()
         fig, axes = plt.subplots(2, 3, figsize=(12, 6.5), dpi=110)
         for ax, (key, label, unit) in zip(axes.flat, METRICS[:6], strict=True):
@@ -343,15 +593,42 @@ class HighwayResult:
             ax.plot(levels, [y[d == x].mean() for x in levels], "D", color="black",
                     markersize=4, label="mean")  # fmt: skip
             _quadratic(ax, d, y)
+            self._draw_baselines(ax, key)
             ax.set_title(label, fontsize=10)
             ax.set_xlabel("TE coefficient d")
             if unit:
                 ax.set_ylabel(unit)
             ax.set_xticks(sorted(set(d.tolist())))
             ax.grid(alpha=0.3)
-        axes.flat[0].legend(fontsize=8)
+        axes.flat[0].legend(fontsize=7)
         fig.suptitle(f"Highway ({self.config.env_id}, {self.config.steps} steps per run, "
-                     f"{len(self.runs)} runs): quadratic fits in red", fontsize=11)  # fmt: skip
+                     f"{len(self.runs)} runs): quadratic fits in red, baselines as lines",
+                     fontsize=11)  # fmt: skip
+        fig.tight_layout()
+        fig.savefig(path)
+        plt.close(fig)
+
+    def draw_curves(self, path: Path) -> None:
+        """Learning curves: each d's mean over seeds at every checkpoint, baselines as lines."""
+        plt = figure()
+        keys = ("reward", "collision_rate", "speed", "te")
+        fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6), dpi=110)
+        ds = sorted({r["d"] for r in self.runs})
+        colors = plt.get_cmap("coolwarm")(np.linspace(0, 1, max(2, len(ds))))
+        for ax, key in zip(axes, keys, strict=True):
+            for d, color in zip(ds, colors, strict=False):
+                curves = [r["curve"] for r in self.runs if r["d"] == d]
+                steps = sorted({p["step"] for c in curves for p in c})
+                means = [np.mean([p[key] for c in curves for p in c if p["step"] == s])
+                         for s in steps]  # fmt: skip
+                ax.plot(steps, means, "o-", color=color, markersize=3, label=f"d = {d:+g}")
+            self._draw_baselines(ax, key)
+            ax.set_title(dict((k, label) for k, label, _ in METRICS)[key], fontsize=10)
+            ax.set_xlabel("training steps")
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7)
+        fig.suptitle("Learning curves: greedy evaluation on the common episodes, mean over seeds",
+                     fontsize=11)  # fmt: skip
         fig.tight_layout()
         fig.savefig(path)
         plt.close(fig)
