@@ -1,11 +1,12 @@
-"""Wall time of the default `corridor reproduce highway` sweep, with the load it ran under.
+"""Wall time of `corridor reproduce highway`: the default sweep's, and the paper's protocol's.
 
-Runs the real command in a fresh process (into --out, by default a temporary folder, so every
-run is trained), samples the load average every 30 s, and writes results/highway.json and
-results/highway.md. The sweep takes about an hour on 2 quiet cores: run it under `nice -n 19`
-on a shared machine. `--from-runs DIR` instead summarises the run files of a sweep that was
-stopped early (each holds its own wall time and the load at its start and end). Needs the
-deep-RL extra (`make drl`); without it, says so and exits.
+Default: runs the real command in a fresh process (into --out, by default a temporary folder, so
+every run is trained) and times it. The default sweep takes hours on 2 shared cores: run it
+under `nice -n 19`. `--from-runs DIR` instead reads the run files of a sweep, finished or
+stopped early (each holds its own wall time and the load average at its start and end), and
+scales the measured rate up to the whole default sweep and to the paper's protocol
+(11 values of d x 30 seeds). Both write results/highway.json and results/highway.md, next to
+the per-part CPU times of bench_highway_parts.py. Needs the deep-RL extra (`make drl`).
 """
 
 from __future__ import annotations
@@ -18,48 +19,29 @@ import platform
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 HERE = Path(__file__).parent
 ROOT = HERE.parent
+PAPER_D = "-10,-8,-6,-4,-2,0,2,4,6,8,10"
+PAPER_SEEDS = 30
 
 
-def sample_load(samples: list, stop: threading.Event, every: float = 30.0) -> None:
-    while not stop.wait(every):
-        samples.append(os.getloadavg()[0])
-
-
-def measure(out: Path) -> tuple[float, list[float], int]:
-    """(wall seconds, 1-min load averages seen, runs already there) of the whole command."""
-    before = len(list((out / "highway-runs").glob("*.json")))
+def measure(out: Path) -> float:
+    """Wall seconds of the whole default command."""
     command = [sys.executable, "-c", "import corridor, sys; sys.exit(corridor.main())",
                "reproduce", "highway", "--out", str(out)]  # fmt: skip
-    loads, stop = [os.getloadavg()[0]], threading.Event()
-    threading.Thread(target=sample_load, args=(loads, stop), daemon=True).start()
     start = time.perf_counter()
     subprocess.run(command, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
-    wall = time.perf_counter() - start
-    stop.set()
-    return wall, [*loads, os.getloadavg()[0]], before
-
-
-def from_runs(out: Path) -> tuple[float, list[float], list[dict]]:
-    """(span from the first run's start to the last one's end, loads at their ends, runs)."""
-    paths = sorted((out / "highway-runs").glob("*.json"))
-    runs = [json.loads(p.read_text()) for p in paths]
-    ends = [p.stat().st_mtime for p in paths]
-    span = max(ends) - min(e - r["wall_seconds"] for e, r in zip(ends, runs, strict=True))
-    loads = [r["load_average"][when][0] for r in runs for when in ("start", "end")]
-    return span, loads, runs
+    return time.perf_counter() - start
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, help="sweep folder (default: a temporary one)")
     parser.add_argument("--from-runs", type=Path, metavar="DIR",
-                        help="summarise DIR/highway-runs/ instead of running")  # fmt: skip
+                        help="read DIR/highway-runs/ instead of running")  # fmt: skip
     args = parser.parse_args()
     if importlib.util.find_spec("jax") is None:
         print("bench_highway: skipped, the deep-RL extra is not installed (make drl)")
@@ -68,63 +50,94 @@ def main() -> None:
 
     config = SweepConfig()
     if args.from_runs:
-        wall, loads, runs = from_runs(args.from_runs)
-        how, before = f"stopped after {len(runs)} of {config.seeds * len(config.d_values)} runs", 0
+        wall = None
+        paths = sorted((args.from_runs / "highway-runs").glob("d*-seed*.json"))
+        runs = [json.loads(p.read_text()) for p in paths]
+        runs = [r for r in runs if r["config"] == config.run_config()]
     else:
         with tempfile.TemporaryDirectory() as tmp:
             out = args.out or Path(tmp)
-            wall, loads, before = measure(out)
+            wall = measure(out)
             runs = json.loads((out / "highway.json").read_text())["runs"]
-        how = "the whole default sweep"
+    if not runs:
+        sys.exit(f"bench_highway: no runs of the default configuration in {args.from_runs}")
     seconds = [r["wall_seconds"] for r in runs]
-    trained = len(runs) - before
+    loads = [r["load_average"][when][0] for r in runs for when in ("start", "end")]
+    mean_run = sum(seconds) / len(seconds)
+    per_sweep = len(config.d_values) * config.seeds
+    parts = json.loads((HERE / "results" / "highway_parts.json").read_text())
+    quiet_ms = parts["training_step_ms"]["after"]
+    eval_steps = config.eval_episodes * 25 * (1 + config.steps // config.curve_every)
+    quiet_run = (config.steps + eval_steps) * quiet_ms / 1e3
+    paper_runs = len(PAPER_D.split(",")) * PAPER_SEEDS
     results = {
         "machine": {"cores": os.cpu_count(), "python": platform.python_version()},
-        "command": "corridor reproduce highway (defaults), 2 worker processes, nice -n 19",
-        "what": how,
         "config": {
             "d_values": config.d_values,
             "seeds": config.seeds,
             "steps": config.steps,
             "eval_episodes": config.eval_episodes,
+            "curve_every": config.curve_every,
             "env_id": config.env_id,
         },
+        "what": "the whole default sweep" if wall else f"{len(runs)} of its {per_sweep} runs",
+        "wall_seconds": wall,
         "runs": len(runs),
-        "runs_already_there": before,
-        "wall_seconds": round(wall, 1),
         "run_seconds": seconds,
-        "training_steps_per_second_all_workers": round(trained * config.steps / wall, 1),
         "load_average_1min": {
             "min": min(loads),
-            "mean": round(sum(loads) / len(loads), 2),
+            "mean": sum(loads) / len(loads),
             "max": max(loads),
         },
+        "default_sweep_hours_2_workers_at_measured_rate": per_sweep * mean_run / 2 / 3600,
+        "quiet_core_run_seconds": quiet_run,
+        "paper_protocol_core_hours_quiet": paper_runs * quiet_run / 3600,
+        "paper_protocol_core_hours_measured": paper_runs * mean_run / 3600,
     }
     (HERE / "results" / "highway.json").write_text(json.dumps(results, indent=2) + "\n")
     load = results["load_average_1min"]
     lines = [
-        "# `corridor reproduce highway`: wall time of the default sweep",
+        "# `corridor reproduce highway`: where the time goes, and how long a sweep takes",
         "",
-        f"{how.capitalize()}: {len(config.d_values)} values of d x {config.seeds} seeds on "
-        f"{config.env_id}, {config.steps} training steps + {config.eval_episodes} evaluation "
-        f"episodes per run, 2 worker processes at niceness 19, "
-        f"{results['machine']['cores']} cores shared with other engineers' jobs.",
+        "## A training step, part by part (bench_highway_parts.py)",
+        "",
+        *(HERE / "results" / "highway_parts.md").read_text().splitlines()[2:],
+        "## The sweep (bench_highway.py)",
+        "",
+        f"Default sweep: {len(config.d_values)} values of d x {config.seeds} seeds on "
+        f"{config.env_id}, {config.steps} training steps per run, a greedy evaluation on "
+        f"{config.eval_episodes} common episodes every {config.curve_every} steps and at the end, "
+        f"2 worker processes at niceness 19 on {os.cpu_count()} cores shared with other "
+        f"engineers' jobs. Measured: {results['what']}.",
         "",
         "| measure | value |",
         "|---|---|",
-        f"| wall time ({'first run start to last run end' if args.from_runs else 'the command'})"
-        f" | {wall / 60:.1f} min for {len(runs)} runs |",
-        f"| one run (train + evaluate), min / mean / max | {min(seconds):.0f} / "
-        f"{sum(seconds) / len(seconds):.0f} / {max(seconds):.0f} s |",
-        f"| training steps per second, both workers together | "
-        f"{results['training_steps_per_second_all_workers']} |",
-        f"| 1-min load average during the sweep, min / mean / max | {load['min']:.1f} / "
-        f"{load['mean']:.1f} / {load['max']:.1f} |",
+        *([f"| wall time of the command | {wall / 60:.1f} min |"] if wall else []),
+        f"| one run (train + evaluate), min / mean / max | {min(seconds) / 60:.0f} / "
+        f"{mean_run / 60:.0f} / {max(seconds) / 60:.0f} min |",
+        f"| 1-min load average at the runs' starts and ends, min / mean / max | "
+        f"{load['min']:.1f} / {load['mean']:.1f} / {load['max']:.1f} |",
+        f"| the whole default sweep ({per_sweep} runs, 2 workers) at that rate | "
+        f"{results['default_sweep_hours_2_workers_at_measured_rate']:.1f} h |",
+        f"| one run on a quiet core, from the per-part CPU times above | "
+        f"{quiet_run / 60:.0f} min |",
+        f"| the paper's protocol ({paper_runs} runs), core-hours on quiet cores | "
+        f"{results['paper_protocol_core_hours_quiet']:.0f} |",
+        f"| the paper's protocol, core-hours at this machine's measured rate | "
+        f"{results['paper_protocol_core_hours_measured']:.0f} |",
         "",
         "The load average counts other engineers' jobs on the same 2 cores; at niceness 19 the "
-        "sweep yields to them, so its wall time says as much about the machine as about the "
-        "code. An estimate, not measured here: at the ~48 steps/s highway-fast-v0 makes on one "
-        "quiet core, 21 runs of 6300 steps on 2 cores take about 25 minutes.",
+        "sweep yields to them, so the measured rate says as much about the machine as about "
+        "the code. The paper's protocol, on one machine of N cores (wall time about the "
+        "core-hours above / N), or on M machines of N cores each, then gathered:",
+        "",
+        "```sh",
+        f"corridor reproduce highway --d={PAPER_D} --seeds {PAPER_SEEDS} --workers N --out OUT",
+        f"corridor reproduce highway --d={PAPER_D} --seeds {PAPER_SEEDS} --workers N "
+        "--shard i/M --out OUT-i   # on machine i",
+        f"corridor reproduce highway --d={PAPER_D} --seeds {PAPER_SEEDS} --merge OUT-1 ... OUT-M "
+        "--out OUT",
+        "```",
         "",
     ]  # fmt: skip
     (HERE / "results" / "highway.md").write_text("\n".join(lines))
