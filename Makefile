@@ -18,11 +18,12 @@ $(STAMP): pyproject.toml $(wildcard */__init__.py)
 	touch $(STAMP)
 
 # The optional deep-RL extra (JAX CPU, optax, gymnasium, highway-env): `corridor reproduce
-# highway` and tests/agents/deep. Not needed to serve a study.
+# highway` and tests/agents/deep; with Dask's distributed for its --dask runs. Not needed to
+# serve a study.
 drl: $(DRL)
 
 $(DRL): $(STAMP)
-	$(PY) -m pip install --quiet -e '.[test,drl]'
+	$(PY) -m pip install --quiet -e '.[test,drl,cluster]'
 	touch $(DRL)
 
 # Migrates ./corridor.sqlite, makes a study of the default protocol (shipped opponents) if there

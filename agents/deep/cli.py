@@ -62,6 +62,9 @@ def add_reproduce_options(reproduce: argparse.ArgumentParser) -> None:
     add("--merge", type=Path, nargs="+", metavar="DIR",
         help="highway: copy the runs of these --out folders (shards) into --out, "
              "and report")  # fmt: skip
+    add("--dask", metavar="ADDRESS",
+        help="highway: train on a Dask cluster (a scheduler's address, or 'local' for --workers "
+             "processes here); needs the extra: pip install -e '.[cluster]'")  # fmt: skip
     # So that `--d -10,-6,0` reads as a value, not as an option (argparse only knows "-10").
     reproduce._negative_number_matcher = re.compile(r"^-\d[\d.,-]*$")
 
@@ -94,6 +97,9 @@ def reproduce(args) -> int:
         env_id=args.env,
         curve_every=args.curve_every or defaults.curve_every,
     )
+    if args.dask and importlib.util.find_spec("distributed") is None:
+        raise CommandError("--dask needs the cluster extra (distributed missing): "
+                           "pip install -e '.[cluster]'")  # fmt: skip
     sharded = args.shard != (1, 1)
     if sharded and args.merge:
         raise CommandError("--shard trains a part of a sweep, --merge gathers parts: not both")
@@ -102,7 +108,8 @@ def reproduce(args) -> int:
             result = highway.merge(config, args.merge, args.out)
         else:
             result = highway.run(config, args.out, workers=args.workers,
-                                 train=not args.no_train, shard=args.shard)  # fmt: skip
+                                 train=not args.no_train, shard=args.shard,
+                                 dask=args.dask)  # fmt: skip
     except highway.SweepError as error:
         raise CommandError(str(error)) from None
     if not result.runs:

@@ -242,10 +242,11 @@ def parse_shard(text: str) -> tuple[int, int]:
 
 
 def run(config: SweepConfig, out: Path, workers: int = 2, train: bool = True,
-        shard: tuple[int, int] = (1, 1)) -> HighwayResult:  # fmt: skip
+        shard: tuple[int, int] = (1, 1), dask: str | None = None) -> HighwayResult:  # fmt: skip
     """Play the baselines, train whatever (d, seed) is missing, ``workers`` at a time, then read
     every run. ``shard`` (i, N) trains only the i-th of every N runs of the sweep's order, so
-    N machines can share a sweep (``merge`` gathers their folders).
+    N machines can share a sweep (``merge`` gathers their folders). ``dask`` sends the runs to
+    a Dask cluster instead: a scheduler's address, or "local" for ``workers`` processes here.
 
     ``train=False`` reads only the runs already there: a look at a sweep still running.
     """
@@ -264,7 +265,9 @@ def run(config: SweepConfig, out: Path, workers: int = 2, train: bool = True,
     per_run = config.steps + config.eval_episodes * (1 + config.steps // config.curve_every)
     with tqdm(total=per_run * len(todo), desc=f"highway: {len(todo)} runs to train",
               unit="step", disable=None, smoothing=0.05) as bar:  # fmt: skip
-        if workers == 1 or len(todo) <= 1:
+        if dask and todo:
+            _run_dask(config, out, todo, pool, dask, workers, lambda: bar.update(per_run))
+        elif workers == 1 or len(todo) <= 1:
             for d, seed in todo:
                 _write(run_path(out, d, seed),
                        train_and_evaluate(config, d, seed, pool, bar.update))  # fmt: skip
@@ -292,6 +295,30 @@ def _run_parallel(config, out, todo, pool, workers, update) -> None:
                     update(messages.get_nowait())
                 except queue.Empty:
                     break
+
+
+def _silent(steps: int) -> None:
+    """A run's progress on a cluster: not reported back step by step."""
+
+
+def _run_dask(config, out, todo, pool, address, workers, finished) -> None:
+    """Each (d, seed) a task on a Dask cluster (the optional extra ``cluster``). The records
+    come back here and are written as they arrive, so workers need no shared file system,
+    only the project installed with its ``drl`` extra."""
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = (LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None)
+               if address == "local" else None)  # fmt: skip
+    with Client(cluster or address) as client:
+        shared = client.scatter(pool, broadcast=True)
+        futures = {client.submit(train_and_evaluate, config, d, seed, shared, _silent,
+                                 key=f"highway-d{d:+g}-seed{seed}", pure=False): (d, seed)
+                   for d, seed in todo}  # fmt: skip
+        for future in as_completed(futures):
+            _write(run_path(out, *futures[future]), future.result())
+            finished()
+    if cluster:
+        cluster.close()
 
 
 def merge(config: SweepConfig, sources: list[Path], out: Path) -> HighwayResult:

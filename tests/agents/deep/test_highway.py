@@ -166,6 +166,19 @@ def test_reproduce_highway_in_shards_merges_resumes_and_refuses_another_config(t
     assert "different runs of the same (d, seed)" in capsys.readouterr().err
 
 
+@pytest.mark.slow
+def test_reproduce_highway_on_a_local_dask_cluster(tmp_path):
+    pytest.importorskip("distributed", reason="the cluster extra is not installed")
+    sweep = ["--d", "2", "--seeds", "1", "--steps", "210", "--curve-every", "100",
+             "--eval-episodes", "1", "--workers", "1", "--dask", "local"]  # fmt: skip
+    assert corridor("reproduce", "highway", "--out", str(tmp_path), *sweep) == 0
+    record = json.loads((tmp_path / "highway-runs" / "d+2-seed0.json").read_text())
+    assert (record["d"], record["seed"]) == (2.0, 0)
+    assert [point["step"] for point in record["curve"]] == [100, 200, 210]
+    written = json.loads((tmp_path / "highway.json").read_text())
+    assert [(r["d"], r["seed"]) for r in written["runs"]] == [(2.0, 0)]
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
