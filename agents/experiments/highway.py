@@ -21,6 +21,7 @@ import os
 import platform
 import queue
 import shutil
+import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
@@ -264,21 +265,34 @@ def run(config: SweepConfig, out: Path, workers: int = 2, train: bool = True,
         np.save(pool_path(out), pool)
     per_run = config.steps + config.eval_episodes * (1 + config.steps // config.curve_every)
     with tqdm(total=per_run * len(todo), desc=f"highway: {len(todo)} runs to train",
-              unit="step", disable=None, smoothing=0.05) as bar:  # fmt: skip
+              unit="step", disable=False, smoothing=0.05,
+              mininterval=1 if sys.stderr.isatty() else 60) as bar:  # fmt: skip
+
+        def wrote(d, seed, record):
+            _write(run_path(out, d, seed), record)
+            bar.write(_finished_line(record), file=sys.stderr)
+
         if dask and todo:
-            _run_dask(config, out, todo, pool, dask, workers, lambda: bar.update(per_run))
+            _run_dask(config, todo, pool, dask, workers, wrote, lambda: bar.update(per_run))
         elif workers == 1 or len(todo) <= 1:
             for d, seed in todo:
-                _write(run_path(out, d, seed),
-                       train_and_evaluate(config, d, seed, pool, bar.update))  # fmt: skip
+                wrote(d, seed, train_and_evaluate(config, d, seed, pool, bar.update))
         else:
-            _run_parallel(config, out, todo, pool, workers, bar.update)
+            _run_parallel(config, todo, pool, workers, wrote, bar.update)
     runs = finished_runs(config, out)
     return HighwayResult(config, [runs[key] for key in sorted(runs)], baselines,
                          time.perf_counter() - start)  # fmt: skip
 
 
-def _run_parallel(config, out, todo, pool, workers, update) -> None:
+def _finished_line(record: dict) -> str:
+    """One line for the log when a run is written: a sweep's progress readable in a file."""
+    m = record["metrics"]
+    return (f"run d = {record['d']:+g}, seed {record['seed']}: {record['wall_seconds']:.0f} s; "
+            f"reward {m['reward']:.2f}, collisions {m['collision_rate']:.2f}, "
+            f"speed {m['speed']:.1f}, mean r_TE {m['te']:.3g}")  # fmt: skip
+
+
+def _run_parallel(config, todo, pool, workers, wrote, update) -> None:
     """Fresh (spawned) processes, since JAX is not fork-safe; steps come back on a queue."""
     context = get_context("spawn")
     with context.Manager() as manager, ProcessPoolExecutor(workers, mp_context=context) as pool_:
@@ -289,7 +303,7 @@ def _run_parallel(config, out, todo, pool, workers, update) -> None:
         while pending:
             finished, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
             for future in finished:
-                _write(run_path(out, *pending.pop(future)), future.result())
+                wrote(*pending.pop(future), future.result())
             while True:
                 try:
                     update(messages.get_nowait())
@@ -301,7 +315,7 @@ def _silent(steps: int) -> None:
     """A run's progress on a cluster: not reported back step by step."""
 
 
-def _run_dask(config, out, todo, pool, address, workers, finished) -> None:
+def _run_dask(config, todo, pool, address, workers, wrote, finished) -> None:
     """Each (d, seed) a task on a Dask cluster (the optional extra ``cluster``). The records
     come back here and are written as they arrive, so workers need no shared file system,
     only the project installed with its ``drl`` extra."""
@@ -315,7 +329,7 @@ def _run_dask(config, out, todo, pool, address, workers, finished) -> None:
                                  key=f"highway-d{d:+g}-seed{seed}", pure=False): (d, seed)
                    for d, seed in todo}  # fmt: skip
         for future in as_completed(futures):
-            _write(run_path(out, *futures[future]), future.result())
+            wrote(*futures[future], future.result())
             finished()
     if cluster:
         cluster.close()
