@@ -109,9 +109,12 @@ def test_reproduce_highway_in_shards_merges_resumes_and_refuses_another_config(t
     sweep = ["--d", "-2,2", "--seeds", "1", "--steps", "210", "--curve-every", "100",
              "--eval-episodes", "1", "--workers", "1"]  # fmt: skip
     shards = [tmp_path / "shard1", tmp_path / "shard2"]
-    for i, folder in enumerate(shards, start=1):
+    for i, (folder, d) in enumerate(zip(shards, ("-2", "+2"), strict=True), start=1):
         assert corridor("reproduce", "highway", "--out", str(folder), *sweep, "--shard",
                         f"{i}/2") == 0  # fmt: skip
+        # the log names each run as it is written, with its reward (stderr may be a file)
+        log = capsys.readouterr().err
+        assert f"run d = {d}, seed 0:" in log and "reward" in log and "1 runs to train" in log
     assert [p.name for p in sorted((shards[1] / "highway-runs").glob("d*.json"))] == [
         "d+2-seed0.json"
     ]  # the second of the sweep's order: d = -2, then d = +2
