@@ -42,6 +42,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help="sweep folder (default: a temporary one)")
     parser.add_argument("--from-runs", type=Path, metavar="DIR",
                         help="read DIR/highway-runs/ instead of running")  # fmt: skip
+    parser.add_argument("--conditions", default="2 worker processes at niceness 19",
+                        help="how the measured sweep ran (workers, niceness)")  # fmt: skip
     args = parser.parse_args()
     if importlib.util.find_spec("jax") is None:
         print("bench_highway: skipped, the deep-RL extra is not installed (make drl)")
@@ -84,6 +86,8 @@ def main() -> None:
         "wall_seconds": wall,
         "runs": len(runs),
         "run_seconds": seconds,
+        "conditions": args.conditions,
+        "run_steps_per_second": config.steps / mean_run,
         "load_average_1min": {
             "min": min(loads),
             "mean": sum(loads) / len(loads),
@@ -106,15 +110,17 @@ def main() -> None:
         "",
         f"Default sweep: {len(config.d_values)} values of d x {config.seeds} seeds on "
         f"{config.env_id}, {config.steps} training steps per run, a greedy evaluation on "
-        f"{config.eval_episodes} common episodes every {config.curve_every} steps and at the end, "
-        f"2 worker processes at niceness 19 on {os.cpu_count()} cores shared with other "
-        f"engineers' jobs. Measured: {results['what']}.",
+        f"{config.eval_episodes} common episodes every {config.curve_every} steps and at the end. "
+        f"Measured: {results['what']}, {args.conditions} on {os.cpu_count()} cores shared "
+        "with other engineers' jobs; each run's wall time as its run file records it.",
         "",
         "| measure | value |",
         "|---|---|",
         *([f"| wall time of the command | {wall / 60:.1f} min |"] if wall else []),
         f"| one run (train + evaluate), min / mean / max | {min(seconds) / 60:.0f} / "
         f"{mean_run / 60:.0f} / {max(seconds) / 60:.0f} min |",
+        f"| training steps per second of a run (its steps over its wall time, evaluations "
+        f"included) | {results['run_steps_per_second']:.1f} |",
         f"| 1-min load average at the runs' starts and ends, min / mean / max | "
         f"{load['min']:.1f} / {load['mean']:.1f} / {load['max']:.1f} |",
         f"| the whole default sweep ({per_sweep} runs, 2 workers) at that rate | "
