@@ -93,7 +93,7 @@ def main() -> None:
             "mean": sum(loads) / len(loads),
             "max": max(loads),
         },
-        "default_sweep_hours_2_workers_at_measured_rate": per_sweep * mean_run / 2 / 3600,
+        "default_sweep_hours_1_worker_at_measured_rate": per_sweep * mean_run / 3600,
         "quiet_core_run_seconds": quiet_run,
         "paper_protocol_core_hours_quiet": paper_runs * quiet_run / 3600,
         "paper_protocol_core_hours_measured": paper_runs * mean_run / 3600,
@@ -123,8 +123,8 @@ def main() -> None:
         f"included) | {results['run_steps_per_second']:.1f} |",
         f"| 1-min load average at the runs' starts and ends, min / mean / max | "
         f"{load['min']:.1f} / {load['mean']:.1f} / {load['max']:.1f} |",
-        f"| the whole default sweep ({per_sweep} runs, 2 workers) at that rate | "
-        f"{results['default_sweep_hours_2_workers_at_measured_rate']:.1f} h |",
+        f"| the whole default sweep ({per_sweep} runs) at that rate, one run at a time | "
+        f"{results['default_sweep_hours_1_worker_at_measured_rate']:.1f} h |",
         f"| one run on a quiet core, from the per-part CPU times above | "
         f"{quiet_run / 60:.0f} min |",
         f"| the paper's protocol ({paper_runs} runs), core-hours on quiet cores | "
