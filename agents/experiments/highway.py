@@ -406,16 +406,33 @@ class HighwayResult:
         if not self.baselines:
             return []
         reference = self.baselines[baseline][0]["episodes"]
-        rows = []
-        for d in sorted({r["d"] for r in self.runs}):
-            row = {"d": d}
-            for key, column in (("reward", "reward"), ("crashed", "collisions")):
-                ours = np.mean([r["episodes"][key] for r in self.runs if r["d"] == d], axis=0)
-                diff = ours - np.array(reference[key], float)
-                p = stats.ttest_rel(ours, reference[key]).pvalue if np.ptp(diff) else np.nan
-                row[column], row[column + "_p"] = float(diff.mean()), float(p)
-            rows.append(row)
-        return rows
+        return [self._paired(d, reference) for d in sorted({r["d"] for r in self.runs})]
+
+    def against_d(self, reference: float = 0.0) -> list[dict]:
+        """Per d other than ``reference``: as ``against``, but the reference is d = ``reference``'s
+        agents on the same episodes (their per-episode mean over seeds). A within-traffic test of
+        the paper's "Pos-TE collides more" and "the reward falls": with one seed it compares
+        two agents, not the spread of agents a d trains. Empty without a run at ``reference``."""
+        if not any(r["d"] == reference for r in self.runs):
+            return []
+        ours = self._episodes(reference)
+        return [self._paired(d, ours) for d in sorted({r["d"] for r in self.runs})
+                if d != reference]  # fmt: skip
+
+    def _episodes(self, d: float) -> dict[str, np.ndarray]:
+        """d's per-episode reward and collision, each episode's mean over seeds."""
+        mine = [r for r in self.runs if r["d"] == d]
+        return {key: np.mean([r["episodes"][key] for r in mine], axis=0)
+                for key in ("reward", "crashed")}  # fmt: skip
+
+    def _paired(self, d: float, reference: dict) -> dict:
+        row, ours = {"d": d}, self._episodes(d)
+        for key, column in (("reward", "reward"), ("crashed", "collisions")):
+            theirs = np.asarray(reference[key], float)
+            diff = ours[key] - theirs
+            p = stats.ttest_rel(ours[key], theirs).pvalue if np.ptp(diff) else np.nan
+            row[column], row[column + "_p"] = float(diff.mean()), float(p)
+        return row
 
     def te_distance_slopes(self) -> np.ndarray:
         """Per run: the slope of r_TE on the distance to the nearest vehicle, and its d."""
@@ -523,6 +540,7 @@ class HighwayResult:
             "per_d": self.per_d(),
             "baselines": self.baseline_rows(),
             "against_idle": self.against("idle"),
+            "against_d0": self.against_d(0.0),
             "training_te_share": self.training_shares(),
             "claims": [c.to_json() for c in self.claims()],
             "versions": self.versions(),
@@ -584,6 +602,16 @@ class HighwayResult:
                       "| d | reward − IDLE's | p | collisions − IDLE's | p |",
                       "|---|---|---|---|---|"]  # fmt: skip
             for row in self.against("idle"):
+                lines.append(f"| {row['d']:+g} | {row['reward']:+.3g} | {row['reward_p']:.2g} | "
+                             f"{row['collisions']:+.3g} | {row['collisions_p']:.2g} |")  # fmt: skip
+        if self.against_d(0.0):
+            lines += ["", "## Against d = 0, on the same episodes", "",
+                      "As above, with d = 0's agents in IDLE's place: does the TE term change "
+                      "what an agent does on the same traffic? (With one seed per d this compares "
+                      "single agents; the seed-to-seed spread is not in the p.)", "",
+                      "| d | reward − d = 0's | p | collisions − d = 0's | p |",
+                      "|---|---|---|---|---|"]  # fmt: skip
+            for row in self.against_d(0.0):
                 lines.append(f"| {row['d']:+g} | {row['reward']:+.3g} | {row['reward_p']:.2g} | "
                              f"{row['collisions']:+.3g} | {row['collisions_p']:.2g} |")  # fmt: skip
         lines += ["", "## The TE term's share of the reward", "",

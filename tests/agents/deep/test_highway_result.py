@@ -1,7 +1,10 @@
 """The sweep's verdicts on made-up runs whose trends are known, so a flipped sign shows."""
 
+import json
+
 import numpy as np
 import pytest
+from scipy import stats
 
 from agents.experiments.highway import D_VALUES, HighwayResult, SweepConfig
 
@@ -111,3 +114,27 @@ def test_per_d_means_baselines_with_the_same_keys_and_the_paired_comparison(tmp_
                      "highway-te-distance.png"]  # fmt: skip
     page = (tmp_path / "highway.md").read_text()
     assert "| d = -10 | 3 |" in page and "| IDLE | 1 |" in page
+
+
+def test_against_d0_pairs_each_d_with_d0_on_the_same_episodes(tmp_path):
+    runs = made_up_runs()
+    crashes = {0.0: [0.0, 0.0, 1.0, 0.0] * 2, 10.0: [1.0, 0.0, 1.0, 1.0] * 2}
+    for run in runs:  # every seed alike, so the per-episode mean over seeds is these
+        if run["d"] in crashes:
+            run["episodes"]["crashed"] = crashes[run["d"]]
+    result = HighwayResult(SweepConfig(), runs, made_up_baselines(), 0.0)
+    rows = {row["d"]: row for row in result.against_d(0.0)}
+    assert 0.0 not in rows and set(rows) == set(D_VALUES) - {0}
+    assert rows[10.0]["collisions"] == pytest.approx(0.5)  # d = 10 minus d = 0, not reversed
+    assert rows[10.0]["collisions_p"] < 0.05
+    zero = np.mean([r["episodes"]["reward"] for r in runs if r["d"] == 0], axis=0)
+    ten = np.mean([r["episodes"]["reward"] for r in runs if r["d"] == 10], axis=0)
+    assert rows[10.0]["reward"] == pytest.approx((ten - zero).mean())
+    assert rows[10.0]["reward_p"] == pytest.approx(stats.ttest_rel(ten, zero).pvalue)
+    assert (
+        HighwayResult(SweepConfig(), [r for r in runs if r["d"] != 0], None, 0.0).against_d(0.0)
+        == []
+    )
+    result.write(tmp_path)
+    assert "| +10 | " in (tmp_path / "highway.md").read_text().split("## Against d = 0")[1]
+    assert len(json.loads((tmp_path / "highway.json").read_text())["against_d0"]) == 6
