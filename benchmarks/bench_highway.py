@@ -69,7 +69,7 @@ def main() -> None:
     per_sweep = len(config.d_values) * config.seeds
     parts = json.loads((HERE / "results" / "highway_parts.json").read_text())
     quiet_ms = parts["training_step_ms"]["after"]
-    eval_steps = config.eval_episodes * 25 * (1 + config.steps // config.curve_every)
+    eval_steps = config.eval_episodes * 25 * config.evaluations()
     quiet_run = (config.steps + eval_steps) * quiet_ms / 1e3
     paper_runs = len(PAPER_D.split(",")) * PAPER_SEEDS
     results = {

@@ -86,6 +86,11 @@ class SweepConfig:
     def baselines_config(self) -> dict:
         return {"env": self.env_id, "eval_episodes": self.eval_episodes}
 
+    def evaluations(self) -> int:
+        """Greedy evaluations per run: the learning curve's checkpoints before the last step,
+        and the final one (a checkpoint at the last step would repeat it)."""
+        return 1 + (self.steps - 1) // self.curve_every
+
     def runs(self) -> list[tuple[float, int]]:
         """Every (d, seed), seed by seed, so a sweep stopped early already covers every d."""
         return [(d, s) for s in range(self.seeds) for d in self.d_values]
@@ -158,6 +163,8 @@ def train_and_evaluate(config: SweepConfig, d: float, seed: int, pool: np.ndarra
     curve = []
 
     def checkpoint(step, agent):
+        if step == config.steps:
+            return  # the final evaluation below is this one
         measured = highway.evaluate(agent, eval_env, config.eval_episodes, pool, d)["metrics"]
         curve.append({"step": step, **{k: measured[k] for k in CURVE}})
         progress(config.eval_episodes)
@@ -263,7 +270,7 @@ def run(config: SweepConfig, out: Path, workers: int = 2, train: bool = True,
         baselines, pool = play_baselines(config)
         _write(baselines_path(out), baselines)
         np.save(pool_path(out), pool)
-    per_run = config.steps + config.eval_episodes * (1 + config.steps // config.curve_every)
+    per_run = config.steps + config.eval_episodes * config.evaluations()
     with tqdm(total=per_run * len(todo), desc=f"highway: {len(todo)} runs to train",
               unit="step", disable=False, smoothing=0.05,
               mininterval=1 if sys.stderr.isatty() else 60) as bar:  # fmt: skip

@@ -104,9 +104,9 @@ def corridor(*args) -> int:
 
 @pytest.mark.slow
 def test_reproduce_highway_in_shards_merges_resumes_and_refuses_another_config(tmp_path, capsys):
-    # 210 steps: past the first updates (learning starts at step 200), on the real task; two
+    # 300 steps: past the first updates (learning starts at step 200), on the real task; two
     # shards of one run each, as two machines would train them, then gathered.
-    sweep = ["--d", "-2,2", "--seeds", "1", "--steps", "210", "--curve-every", "100",
+    sweep = ["--d", "-2,2", "--seeds", "1", "--steps", "300", "--curve-every", "100",
              "--eval-episodes", "1", "--workers", "1"]  # fmt: skip
     shards = [tmp_path / "shard1", tmp_path / "shard2"]
     for i, (folder, d) in enumerate(zip(shards, ("-2", "+2"), strict=True), start=1):
@@ -128,7 +128,8 @@ def test_reproduce_highway_in_shards_merges_resumes_and_refuses_another_config(t
         assert 0 <= metrics["collision_rate"] <= 1 and 0 <= metrics["right_lane_rate"] <= 1
         assert metrics["speed_diff"] == pytest.approx(V_TARGET - metrics["speed"])
         assert -1 <= metrics["te"] <= 1
-        assert [point["step"] for point in run["curve"]] == [100, 200, 210]
+        # a checkpoint at the last step is the final evaluation, not a second one beside it
+        assert [point["step"] for point in run["curve"]] == [100, 200, 300]
         assert run["training"]["episodes"] == sum(row["episodes"] for row in run["training"]["log"])
     assert [row["d"] for row in written["per_d"]] == [-2.0, 2.0]
     assert set(written["baselines"]) == {"idle", "slower", "random"}
@@ -154,7 +155,7 @@ def test_reproduce_highway_in_shards_merges_resumes_and_refuses_another_config(t
 
     # Another configuration in the same folder is refused, naming the run in the way.
     capsys.readouterr()
-    assert corridor(*[a if a != "210" else "300" for a in args]) == 2
+    assert corridor(*[a if a != "300" else "400" for a in args]) == 2
     error = capsys.readouterr().err
     assert "trained with another configuration" in error and "seed0.json" in error
 

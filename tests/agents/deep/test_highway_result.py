@@ -138,3 +138,11 @@ def test_against_d0_pairs_each_d_with_d0_on_the_same_episodes(tmp_path):
     result.write(tmp_path)
     assert "| +10 | " in (tmp_path / "highway.md").read_text().split("## Against d = 0")[1]
     assert len(json.loads((tmp_path / "highway.json").read_text())["against_d0"]) == 6
+
+
+@pytest.mark.parametrize(("steps", "every", "evaluations"),
+                         [(20_000, 5_000, 4), (210, 100, 3), (100, 5_000, 1)])  # fmt: skip
+def test_a_run_evaluates_at_each_checkpoint_before_its_last_step_and_once_at_the_end(
+    steps, every, evaluations
+):
+    assert SweepConfig(steps=steps, curve_every=every).evaluations() == evaluations
