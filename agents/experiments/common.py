@@ -335,7 +335,7 @@ class Claim:
     """A statement of the paper's text (where it prints no numbers) checked on our runs."""
 
     claim: str
-    holds: bool
+    holds: bool | None  # None: the runs cannot test it (too few points), not evidence against
     evidence: str
 
     def to_json(self) -> dict:
@@ -344,7 +344,8 @@ class Claim:
 
 def claims_markdown(claims: Sequence[Claim]) -> str:
     lines = ["| The paper says | Ours | Agrees |", "|---|---|---|"]
-    lines += [f"| {c.claim} | {c.evidence} | {'yes' if c.holds else 'no'} |" for c in claims]
+    verdict = {True: "yes", False: "no", None: "not tested"}
+    lines += [f"| {c.claim} | {c.evidence} | {verdict[c.holds]} |" for c in claims]
     return "\n".join(lines) + "\n"
 
 

@@ -500,9 +500,13 @@ class HighwayResult:
 
     @staticmethod
     def _fit_claim(text, x, y, sign, what) -> Claim:
-        """Holds when the least-squares slope has ``sign`` and differs from 0 at p < 0.05."""
-        if len(np.unique(x)) < 2 or np.ptp(y) == 0:
-            return Claim(text, False, f"{what}: too few distinct points, or flat")
+        """Holds when the least-squares slope has ``sign`` and differs from 0 at p < 0.05; not
+        tested (None) on fewer than 3 points, where a line fits exactly and scipy's p is 0."""
+        if len(x) < 3 or len(np.unique(x)) < 2:
+            return Claim(text, None, f"{what}: {len(x)} points over {len(np.unique(x))} values "
+                                     "of d, too few to test a slope")  # fmt: skip
+        if np.ptp(y) == 0:
+            return Claim(text, False, f"{what}: the same at every d")
         fit = stats.linregress(x, y)
         holds = bool(np.sign(fit.slope) == sign and fit.pvalue < 0.05)
         return Claim(text, holds, f"{what}: slope {fit.slope:+.3g} per unit d "
@@ -512,8 +516,9 @@ class HighwayResult:
         d, y = self.values("reward")
         keep = np.abs(d) <= 2
         text = "The episodic reward is flat for −2 ≤ d ≤ 2"
-        if len(np.unique(d[keep])) < 2:
-            return Claim(text, False, "fewer than two values of d in −2..2")
+        if len(np.unique(d[keep])) < 2 or keep.sum() < 3:
+            return Claim(text, None, f"{keep.sum()} runs over {len(np.unique(d[keep]))} values "
+                                     "of d in −2..2, too few to test a slope")  # fmt: skip
         fit = stats.linregress(d[keep], y[keep])
         return Claim(text, bool(fit.pvalue >= 0.05),
                      f"reward on −2 ≤ d ≤ 2: slope {fit.slope:+.3g} per unit d "
@@ -524,12 +529,13 @@ class HighwayResult:
         """Holds when the d² term of a least-squares quadratic has ``sign`` at p < 0.05."""
         d, y = self.values(key)
         if len(np.unique(d)) < 4:
-            return Claim(text, False, "fewer than four values of d")
+            return Claim(text, None, f"{len(np.unique(d))} values of d, fewer than the four "
+                                     "a quadratic term needs to be tested")  # fmt: skip
         x = np.column_stack([np.ones_like(d), d, d**2])
         params, rss, *_ = np.linalg.lstsq(x, y, rcond=None)
         dof = len(y) - 3
         if not len(rss) or rss[0] == 0:
-            return Claim(text, False, f"{key}: a perfect fit, no test")
+            return Claim(text, None, f"{key}: a perfect fit, no test")
         se = np.sqrt(rss[0] / dof * np.linalg.inv(x.T @ x)[2, 2])
         c2 = params[2]
         p2 = 2 * stats.t.sf(abs(c2 / se), dof)

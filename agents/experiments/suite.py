@@ -31,7 +31,7 @@ def run_all(seeds: int, config: TrainConfig, out: Path) -> dict:
             "cells": len(cells),
             "cells_within": sum(c["within"] for c in cells),
             "claims": len(result.claims),
-            "claims_hold": sum(c.holds for c in result.claims),
+            "claims_hold": sum(c.holds is True for c in result.claims),
         }
     forget_trained()
     summary = {

@@ -146,3 +146,19 @@ def test_a_run_evaluates_at_each_checkpoint_before_its_last_step_and_once_at_the
     steps, every, evaluations
 ):
     assert SweepConfig(steps=steps, curve_every=every).evaluations() == evaluations
+
+
+def test_too_few_runs_leave_a_trend_untested_not_held_nor_refuted(tmp_path):
+    # one seed at d = -10, 0, 10: two points on each side of 0, where a line fits exactly and
+    # scipy's p is 0, so a slope "holds" at p < 0.05 unless the claim is left untested
+    runs = [r for r in made_up_runs(seeds=1) if r["d"] in (-10, 0, 10)]
+    result = HighwayResult(SweepConfig(), runs, None, 0.0)
+    held = {c.claim: c.holds for c in result.claims()}
+    assert held["The reward falls as d rises above 0 (faster than below 0)"] is None
+    assert held["Neg-TE is more conservative: a larger front gap as d falls below 0"] is None
+    assert held["The episodic reward is flat for −2 ≤ d ≤ 2"] is None
+    assert held["The episodic reward falls for d beyond ±2 (a negative quadratic term)"] is None
+    # three points over the whole range: tested (here the made-up r_TE rises tightly with d)
+    assert held["(not a claim of the paper) the TE term raises the TE it rewards"] is True
+    result.write(tmp_path)
+    assert "| not tested |" in (tmp_path / "highway.md").read_text()
