@@ -106,6 +106,7 @@ def main() -> None:
         "## A training step, part by part (bench_highway_parts.py)",
         "",
         *(HERE / "results" / "highway_parts.md").read_text().splitlines()[2:],
+        "",
         "## The sweep (bench_highway.py)",
         "",
         f"Default sweep: {len(config.d_values)} values of d x {config.seeds} seeds on "
