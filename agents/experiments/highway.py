@@ -684,7 +684,8 @@ class HighwayResult:
             ax.grid(alpha=0.3)
         axes.flat[0].legend(fontsize=7)
         fig.suptitle(f"Highway ({self.config.env_id}, {self.config.steps} steps per run, "
-                     f"{len(self.runs)} runs): quadratic fits in red, baselines as lines",
+                     f"{len(self.runs)} runs): least-squares fits in red (quadratic on 4+ values "
+                     "of d, else a line), baselines as lines",
                      fontsize=11)  # fmt: skip
         fig.tight_layout()
         fig.savefig(path)
@@ -739,9 +740,16 @@ class HighwayResult:
         plt.close(fig)
 
 
+def fit_degree(x) -> int:
+    """The red curve's degree: quadratic on 4 or more distinct x, else a line (a quadratic
+    through 3 values would pass through their means exactly and read as a trend); 0 for none."""
+    distinct = len(np.unique(x))
+    return 2 if distinct >= 4 else 1 if distinct >= 2 else 0
+
+
 def _quadratic(ax, x, y) -> None:
-    """The red least-squares curve: quadratic, or a line where x takes only two values."""
-    degree = min(2, len(np.unique(x)) - 1)
+    """The red least-squares curve (``fit_degree``)."""
+    degree = fit_degree(x)
     if degree < 1:
         return
     grid = np.linspace(x.min(), x.max(), 100)

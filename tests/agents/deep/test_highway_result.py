@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from agents.experiments.highway import D_VALUES, HighwayResult, SweepConfig
+from agents.experiments.highway import D_VALUES, HighwayResult, SweepConfig, fit_degree
 
 EPISODES = 8
 
@@ -162,3 +162,10 @@ def test_too_few_runs_leave_a_trend_untested_not_held_nor_refuted(tmp_path):
     assert held["(not a claim of the paper) the TE term raises the TE it rewards"] is True
     result.write(tmp_path)
     assert "| not tested |" in (tmp_path / "highway.md").read_text()
+
+
+def test_the_red_curve_is_a_quadratic_only_where_it_is_not_an_exact_fit():
+    assert fit_degree([-10, 0, 10, -10, 0, 10]) == 1  # 3 values of d: a quadratic interpolates
+    assert fit_degree([-10, -2, 2, 10]) == 2
+    assert fit_degree(np.linspace(0, 0.5, 50)) == 2  # r_TE against distance
+    assert fit_degree([0, 0]) == 0
