@@ -21,7 +21,8 @@ $(STAMP): pyproject.toml $(LOCK) $(wildcard */__init__.py)
 	touch $(STAMP)
 
 # The optional deep-RL extra (JAX CPU, optax, gymnasium, highway-env): `corridor reproduce
-# highway` and tests/agents/deep. Not needed to serve a study.
+# highway` and tests/agents/deep; with Dask's distributed for its --dask runs. Not needed to
+# serve a study.
 drl: $(DRL)
 
 $(DRL): $(STAMP)

@@ -55,7 +55,7 @@ def _run(seeds: int, config: TrainConfig, out: Path) -> tuple[dict, list[str]]:
             "wall_seconds": round(result.wall_seconds, 2),
             **_counts(main),
             "claims": len(result.claims),
-            "claims_hold": sum(c.holds for c in result.claims),
+            "claims_hold": sum(c.holds is True for c in result.claims),
             "variants": {t.variant: _counts(t.comparisons()) for t in result.tables if t.variant},
         }
     forget_trained()
