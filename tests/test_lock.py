@@ -40,9 +40,9 @@ def test_the_unlocked_extras_are_the_documented_ones():
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
         "optional-dependencies"
     ]
-    assert set(extras) - set(LOCKED_EXTRAS) == {"mutation", "profile"}
+    assert set(extras) - set(LOCKED_EXTRAS) == {"mutation", "profile", "cluster"}
     assert lock.EXTRAS == LOCKED_EXTRAS
-    assert "`mutation` and `profile` are not" in (ROOT / "docs/deployment.md").read_text()
+    assert "`mutation`, `profile` and `cluster`" in (ROOT / "docs/deployment.md").read_text()
 
 
 def test_pip_resolves_the_named_dependencies_from_this_environment_under_the_lock():

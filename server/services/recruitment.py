@@ -100,12 +100,15 @@ def import_statuses(session: Session, study: Study, text: str) -> Imported:
     """Mark the study's participants with the platform's status of their submission, from the
     platform's export (CSV with a participant id and a status column). A later import
     overwrites an earlier one's status of the same person."""
-    reader = csv.reader(io.StringIO(text.lstrip("\ufeff")))
-    header = next(reader, [])
+    try:
+        rows = list(csv.reader(io.StringIO(text.lstrip("\ufeff"), newline="")))
+    except csv.Error as error:
+        raise ServiceError(f"the file is not CSV as the platform writes it: {error}") from None
+    header = rows[0] if rows else []
     id_at = _column(header, ID_COLUMNS, "participant id")
     status_at = _column(header, STATUS_COLUMNS, "status")
     wanted: dict[str, str] = {}
-    for n, row in enumerate(reader, start=2):
+    for n, row in enumerate(rows[1:], start=2):
         if n > MAX_IMPORT_ROWS + 1:
             raise ServiceError(f"the file has more than {MAX_IMPORT_ROWS} rows")
         if not any(cell.strip() for cell in row):
