@@ -22,6 +22,7 @@ SMOKED = {
 }
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
 PENDING = {
+    "bench_highway_parts.py",  # Highway's steps/s per part: a deep-RL run (issue 33)
     "bench_glmm.py",  # issue 29's cases (slopes, pairs of 100) take minutes even without R
     "bench_power.py",  # its searches: a minute of fits even at their smallest (issue 29)
     "bench_clmm.py",  # the CLMM fits at paper and 300-participant size, with R beside
