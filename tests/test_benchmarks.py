@@ -17,11 +17,11 @@ BENCHMARKS = ROOT / "benchmarks"
 SMOKED = {
     "bench_opponent.py": ["opponent.json", "opponent.md"],
     "bench_report.py": ["report.json", "report.md"],
-    "bench_types.py": ["types.json", "types.md"],
     "bench_types_populations.py": ["types_populations.json", "types_populations.md"],
 }
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
 PENDING = {
+    "bench_types.py",  # a real server and HTTP bots: 47 s even at its smoke size (issue 32)
     "bench_highway_parts.py",  # Highway's steps/s per part: a deep-RL run (issue 33)
     "bench_glmm.py",  # issue 29's cases (slopes, pairs of 100) take minutes even without R
     "bench_power.py",  # its searches: a minute of fits even at their smallest (issue 29)
