@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
+from agents import shipped
 from agents.metrics import pair_metrics
 from agents.opponent import ArtefactInfo, QTableOpponent, shipped_artefacts
-from agents.qtable import as_stored, layout, load_artefact, save_artefact, sha256_of
+from agents.qtable import as_stored, layout, load_artefact, save_artefact
 from agents.selfplay import AgentSpec, TrainConfig, _Batch, _empty_logs, _logs_of
 from agents.training import json_safe
 
@@ -82,16 +83,9 @@ def build(out: Path = DIRECTORY, config: TrainConfig = TrainConfig()) -> dict:
 
 
 def verify(directory: Path = DIRECTORY) -> list[str]:
-    """Missing files or hashes differing from the manifest (empty if none)."""
-    manifest = json.loads((directory / MANIFEST_NAME).read_text())
-    problems = []
-    for entry in manifest["artefacts"]:
-        path = directory / entry["file"]
-        if not path.exists():
-            problems.append(f"{entry['file']}: missing")
-        elif sha256_of(path) != entry["sha256"]:
-            problems.append(f"{entry['file']}: sha256 differs from the manifest")
-    return problems
+    """Missing files or hashes differing from the manifest (empty if none): the shipped
+    opponents' check, the manifests having one format."""
+    return shipped.verify(directory)
 
 
 @cache

@@ -19,6 +19,23 @@ async def read_study(code: str, db: DatabaseDep):
     return await db.run(work)
 
 
+def _counted(session, code, network, now, settings, keys, decide):
+    """The study locked, one enrolment request of ``network`` counted against its limit, then
+    ``decide(study)``: ``(study, its answer)``. A refusal is committed with its count (and the
+    refusal's log row) before it is raised, so refused requests count against the limit too."""
+    study = study_by_code(session, code)
+    participants.lock_study(session, study)
+    try:
+        ratelimit.spend_enrolment(
+            session, study, keys.keyed_hash(study, "address", network), now,
+            settings.enrol_rate_limit, settings.enrol_rate_window_seconds,
+        )  # fmt: skip
+        return study, decide(study)
+    except ServiceError:
+        session.commit()
+        raise
+
+
 @router.post(
     "/studies/{code}/participants",
     response_model=schemas.ParticipantEnrolled,
@@ -43,20 +60,13 @@ async def enroll(
     network = ratelimit.client_network(request.client.host if request.client else "unknown")
 
     def work(session):
-        study = study_by_code(session, code)
-        participants.lock_study(session, study)
-        try:
-            ratelimit.spend_enrolment(
-                session, study, keys.keyed_hash(study, "address", network), now,
-                settings.enrol_rate_limit, settings.enrol_rate_window_seconds,
-            )  # fmt: skip
-            enrolment = participants.enroll(
+        _, enrolment = _counted(
+            session, code, network, now, settings, keys,
+            lambda study: participants.enroll(
                 session, keys, study, body.url_params, body.request_id, user_agent, now,
                 simulated=body.simulated,
-            )  # fmt: skip
-        except ServiceError:
-            session.commit()  # refused enrolments count against the limit too
-            raise
+            ),
+        )  # fmt: skip
         if not enrolment.new:
             response.status_code = 200
         return schemas.ParticipantEnrolled(
@@ -136,17 +146,10 @@ async def arrive(
     network = ratelimit.client_network(request.client.host if request.client else "unknown")
 
     def work(session):
-        study = study_by_code(session, code)
-        participants.lock_study(session, study)
-        try:
-            ratelimit.spend_enrolment(
-                session, study, keys.keyed_hash(study, "address", network), now,
-                settings.enrol_rate_limit, settings.enrol_rate_window_seconds,
-            )  # fmt: skip
-            returning = participants.admit(session, keys, study, body.url_params, None, now)
-        except ServiceError:
-            session.commit()  # refusals are logged and counted
-            raise
+        study, returning = _counted(
+            session, code, network, now, settings, keys,
+            lambda study: participants.admit(session, keys, study, body.url_params, None, now),
+        )  # fmt: skip
         if returning is None:
             session.commit()
             return schemas.Arrived(returning=False)

@@ -156,11 +156,9 @@ def enroll(
     (:func:`lock_study`). ``simulated``: test data (``corridor simulate``).
     """
     returning = admit(session, keys, study, url_params, request_id, now)
-    url_params = as_sent(study, url_params)
     if returning is not None:
-        seen(returning, now)
-        session.commit()
-        return _enrolment(session, keys, study, returning, new=False)
+        return returner(session, keys, study, returning, now)
+    url_params = as_sent(study, url_params)
     p = protocol_of(study)
     participant = _new_participant(session, keys, study, p, url_params, user_agent, now, simulated)
     participant.recruitment_id = _recruitment_id(p, url_params)
