@@ -52,12 +52,22 @@ def test_a_lost_connection_is_retried_shown_and_counted_once(page: Page, patient
             route.continue_()
 
     page.route("**/api/game/moves", flaky)
+    # Every change of the banner, as the page saw it: a poll of the page could miss a banner
+    # shown for a few seconds on a busy machine.
+    page.evaluate("""() => {
+      const banner = document.querySelector("[data-connection]");
+      window.bannerSeen = [];
+      new MutationObserver(() => window.bannerSeen.push(banner.hidden ? null : banner.textContent))
+        .observe(banner, { attributes: true, childList: true, characterData: true, subtree: true });
+    }""")
     page.keyboard.press("ArrowLeft")
-    expect(banner).to_be_visible(timeout=20000)  # after the first answer is lost
-    expect(banner).to_contain_text("Reconnecting")
     expect(page.locator("#game")).to_have_attribute("data-turn", "0/1/2", timeout=30000)
     expect(banner).to_be_hidden()
     assert lost == ["answer", "request", "request", "request"]
+    seen = page.evaluate("window.bannerSeen")
+    shown = [text for text in seen if text is not None]
+    assert shown and all("Reconnecting" in text for text in shown), seen  # after the answer lost
+    assert seen[-1] is None  # and hidden once the server answered
     page.unroute("**/api/game/moves")
 
     turns = list(csv.DictReader(io.StringIO(
