@@ -2,6 +2,7 @@
 previews, links, monitor, withdrawals."""
 
 import json
+import logging
 import os
 import threading
 
@@ -244,7 +245,7 @@ def start_simulation(
     """Test the study (or a preview of a draft) with a handful of simulated participants, who
     play it through over this server's own HTTP API in the background (``corridor simulate``'s
     bots, marked as test data: the monitor shows them with "include simulated")."""
-    from bots.driver import Simulation, policy_named, simulate
+    from bots.driver import Simulation, SimulationError, policy_named, simulate
 
     with db.read() as session:
         study = studies.study_by_code(session, code)
@@ -260,7 +261,14 @@ def start_simulation(
         time_scale=TEST_TIME_SCALE,
         admin_token=settings.admin_token,
     )
-    threading.Thread(target=simulate, args=(sim,), daemon=True, name="console-test").start()
+
+    def run() -> None:
+        try:
+            simulate(sim)
+        except SimulationError as error:  # the server's log says why; the monitor shows who played
+            logging.getLogger("corridor.console").warning("the test of study %s: %s", code, error)
+
+    threading.Thread(target=run, daemon=True, name="console-test").start()
     return schemas.SimulationStarted(
         participants=body.participants,
         message=f"{body.participants} simulated participants are playing study {code}",

@@ -289,3 +289,25 @@ def test_the_archive_readme_says_how_to_install_the_version_that_made_it(client,
     assert f"commit `{head}`" in readme
     assert f'pip install "corridor @ git+<the Corridor repository\'s URL>@{head}"' in readme
     assert f"git checkout {head} && pip install ." in readme
+
+
+def test_a_console_test_that_cannot_reach_the_server_is_logged_not_raised(
+    client, tmp_path, caplog
+):
+    """The console's test run plays over the server's own address; one it cannot reach (here
+    TestClient's ``testserver``) is a warning in the server's log, not a thread's traceback."""
+    import threading
+    import time
+
+    code = create_study(client, protocol_content(tmp_path, **ONE_ROUND))
+    caplog.set_level("WARNING", logger="corridor.console")
+    r = client.post(
+        f"/api/admin/studies/{code}/simulations", json={"participants": 1}, headers=ADMIN
+    )
+    assert r.status_code == 202, r.text
+    deadline = time.monotonic() + 30
+    while any(t.name == "console-test" for t in threading.enumerate()):
+        assert time.monotonic() < deadline, "the test run never ended"
+        time.sleep(0.05)
+    (record,) = [r for r in caplog.records if r.name == "corridor.console"]
+    assert f"the test of study {code}: cannot reach http://testserver" in record.getMessage()
