@@ -44,6 +44,7 @@ class PostgresCluster:
             shutil.chown(self.folder, "postgres", "postgres")
             self.as_user = ["runuser", "-u", "postgres", "--"]
         self._names = count(1)
+        self._migrated: str | None = None
 
     def _run(self, *args: str) -> None:
         done = subprocess.run(
@@ -66,16 +67,32 @@ class PostgresCluster:
     def url(self, database: str = "postgres") -> str:
         return f"postgresql://postgres@127.0.0.1:{self.port}/{database}"
 
-    def new_database(self, **settings: str) -> str:
-        """The URL of a new, empty database; ``settings`` are its own (``ALTER DATABASE SET``)."""
+    def new_database(self, migrated: bool = False, **settings: str) -> str:
+        """The URL of a new, empty database; ``settings`` are its own (``ALTER DATABASE SET``).
+
+        ``migrated``: a copy of one database Alembic migrated once for the session (``CREATE
+        DATABASE ... TEMPLATE``, a fortieth of a migration's time), as the app finds it after
+        its first start."""
         import psycopg
 
         name = f"t{os.getpid()}_{next(self._names)}"
+        template = f' TEMPLATE "{self._template()}"' if migrated else ""
         with psycopg.connect(self.url(), autocommit=True) as connection:
-            connection.execute(f'CREATE DATABASE "{name}"')
+            connection.execute(f'CREATE DATABASE "{name}"{template}')
             for key, value in settings.items():
                 connection.execute(f'ALTER DATABASE "{name}" SET {key} = {value}')
         return self.url(name)
+
+    def _template(self) -> str:
+        """The session's migrated database (no connection stays open on it: a template must
+        have none while it is copied)."""
+        if self._migrated is None:
+            from server.db import migrate
+
+            name = self.new_database().rsplit("/", 1)[1]
+            migrate(self.url(name))
+            self._migrated = name
+        return self._migrated
 
     @property
     def pid(self) -> int:

@@ -8,14 +8,17 @@ without sleeping, so deadlines are tested exactly.
 from __future__ import annotations
 
 import json
+import sqlite3
 from contextlib import contextmanager
 from datetime import UTC, datetime, timedelta
+from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import text
 
 from server.app import create_app
+from server.db import migrate
 from server.deps import get_now
 from server.services.participants import token_hash
 from server.settings import Settings
@@ -49,12 +52,30 @@ def clock():
     return Clock()
 
 
+@pytest.fixture(scope="session")
+def migrated_sqlite(tmp_path_factory) -> Path:
+    """A SQLite file Alembic migrated once for the session (per test process)."""
+    path = tmp_path_factory.mktemp("template") / "study.sqlite"
+    migrate(f"sqlite:///{path}")
+    return path
+
+
 @pytest.fixture(params=["sqlite", "postgresql"])
 def db_url(request, tmp_path):
-    """Every API test runs on a SQLite file and on a PostgreSQL database of its own."""
+    """Every API test runs on a SQLite file and on a PostgreSQL database of its own: a copy of
+    one migrated for the session, which the app's start brings to head again (a no-op), rather
+    than a full Alembic run per test."""
     if request.param == "postgresql":
-        return request.getfixturevalue("postgres").new_database()
-    return f"sqlite:///{tmp_path / 'study.sqlite'}"
+        return request.getfixturevalue("postgres").new_database(migrated=True)
+    path = tmp_path / "study.sqlite"
+    source = sqlite3.connect(request.getfixturevalue("migrated_sqlite"))
+    target = sqlite3.connect(path)
+    try:
+        source.backup(target)  # the whole database, whatever its write-ahead log still holds
+    finally:
+        source.close()
+        target.close()
+    return f"sqlite:///{path}"
 
 
 @pytest.fixture
