@@ -291,9 +291,7 @@ def test_the_archive_readme_says_how_to_install_the_version_that_made_it(client,
     assert f"git checkout {head} && pip install ." in readme
 
 
-def test_a_console_test_that_cannot_reach_the_server_is_logged_not_raised(
-    client, tmp_path, caplog
-):
+def test_a_console_test_that_cannot_reach_the_server_is_logged_not_raised(client, tmp_path, caplog):
     """The console's test run plays over the server's own address; one it cannot reach (here
     TestClient's ``testserver``) is a warning in the server's log, not a thread's traceback."""
     import threading
