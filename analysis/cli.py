@@ -42,6 +42,9 @@ def register(subparsers) -> None:
     report.add_argument("--funnel", type=Path,
                         help="the study's funnel CSV (step, reached, active, abandoned, withdrawn, "
                         "finished), as the study server's archive holds it")  # fmt: skip
+    report.add_argument("--turns", type=Path,
+                        help="the turns export (turns.csv): adds which agent type each "
+                        "participant plays like (as `corridor analyze types`)")  # fmt: skip
     _add_formula(report)
     _add_nagq(report)
     _add_strict(report)
@@ -301,6 +304,7 @@ def _command(args) -> str:
     if args.surveys:
         words += ["--surveys", str(args.surveys)]
     words += ["--funnel", str(args.funnel)] if args.funnel else []
+    words += ["--turns", str(args.turns)] if args.turns else []
     words += ["--out", str(args.out), "--title", args.title, "--formula", args.formula]
     words += ["--nagq", str(args.nagq)]
     words += ["--strict"] if args.strict else []
@@ -336,6 +340,15 @@ def run_report(args) -> int:
         except (OSError, ValueError) as error:
             raise CommandError(f"cannot read the funnel {args.funnel}: {error}") from None
         inputs[str(args.funnel)] = file_sha256(args.funnel)
+    types = None
+    if args.turns:
+        from analysis.types import infer_types, load_turns
+
+        try:
+            types = infer_types(load_turns(args.turns, None if args.db else args.rounds))
+        except DataError as error:
+            raise CommandError(str(error)) from None
+        inputs[str(args.turns)] = file_sha256(args.turns)
     analysis = _analyse(rounds, surveys, args.nagq, args.strict, args.formula, describe=True)
     meta = ReportMeta(
         title=args.title,
@@ -343,6 +356,7 @@ def run_report(args) -> int:
         inputs=inputs,
         generated_at=datetime.now(UTC).isoformat(timespec="seconds"),
         funnel=funnel,
+        types=types,
     )
     try:
         report = build_report(analysis, meta)

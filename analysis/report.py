@@ -85,6 +85,9 @@ class ReportMeta:
     #: Who got how far (the study's funnel: step, reached, active, abandoned, withdrawn,
     #: finished), when the report is of a study: its enrolments, not only its analysed rounds.
     funnel: pd.DataFrame | None = None
+    #: Which agent type each participant plays like (``analysis.types.infer_types``' result),
+    #: when the turns were given: the report's types section.
+    types: dict | None = None
 
 
 class Strong(str):
@@ -178,11 +181,50 @@ def funnel_table(funnel: pd.DataFrame) -> Table:
     return Table("funnel", "Participants: who got how far", data, headers, cells, note)
 
 
+def types_table(result: dict) -> Table:
+    """Per agent type, the participants closest to it (analysis/types.py), with the verdict on
+    the paper's "typical human ≈ Non-TE" in its note."""
+    from analysis.types import findings, method_text, share_rows
+
+    data = pd.DataFrame(share_rows(result))
+    cells = [
+        [
+            row.type,
+            str(row.closest_for),
+            f"{100 * row.share:.0f} %",
+            f"{100 * row.ci95_low:.0f}–{100 * row.ci95_high:.0f} %",
+            _number(row.mean_posterior),
+        ]
+        for row in data.itertuples(index=False)
+    ]
+    headers = ["Type", "Closest for", "Share", "95 % CI", "Mean posterior"]
+    note = " ".join([method_text(result), *findings(result, plain=True)])
+    sample = {"participants": len(result["participants"])}
+    return Table(
+        "types", "Participants by the agent type they play like", data, headers, cells, note,
+        sample=sample,
+    )  # fmt: skip
+
+
+def types_figure(result: dict) -> Figure:
+    from analysis.types import posterior_figure
+
+    return Figure(
+        "fig_types",
+        "Each participant's posterior over the agent types (bars, grouped by the closest type) "
+        "and how much better than random keys each type fits their moves (dots, nats per move)",
+        _png(posterior_figure(result)),
+    )
+
+
 def build_report(analysis: StudyAnalysis, meta: ReportMeta = ReportMeta()) -> Report:
     tables = report_tables(analysis)
     if meta.funnel is not None:
         tables.append(funnel_table(meta.funnel))
     figures = report_figures(analysis)
+    if meta.types is not None:
+        tables.append(types_table(meta.types))
+        figures.append(types_figure(meta.types))
     latex = {}
     if analysis.contrasts is not None and len(analysis.contrasts):
         latex["contrast_table"] = contrast_latex(analysis.contrasts, meta.contrast_label)
@@ -973,6 +1015,7 @@ def _sections(analysis: StudyAnalysis, tables: list[Table], figures: list[Figure
             [],
         ),
         ("Participants", ["funnel"], []),
+        ("Which agent does each participant play like?", ["types"], ["fig_types"]),
         (
             "Survey",
             [

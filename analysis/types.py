@@ -488,6 +488,17 @@ def to_frame(result: dict) -> pd.DataFrame:
 
 
 def plot_posteriors(result: dict, path: Path) -> Path:
+    """:func:`posterior_figure`, written to ``path`` (PNG)."""
+    import matplotlib.pyplot as plt
+
+    fig = posterior_figure(result)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def posterior_figure(result: dict):
     """Stacked bars: each participant's posterior over the types, grouped by closest type."""
     import matplotlib
 
@@ -532,10 +543,7 @@ def plot_posteriors(result: dict, path: Path) -> Path:
     fit.set_xlabel(f"participant ({len(people)}, grouped by closest type)")
     fit.set_xticks([])
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return fig
 
 
 def _label(name: str) -> str:
@@ -544,75 +552,105 @@ def _label(name: str) -> str:
     )
 
 
-def report_section(result: dict, figure: str | None = None) -> str:
-    """Markdown for the report: does the paper's "typical human ≈ Non-TE" hold in this data?
-
-    For the lead to call from analysis/report.py (not wired in here: that file is being edited
-    elsewhere). The verdict: *supported* when Non-TE's share of closest participants has a 95 %
-    interval above every other type's; *not contradicted* when Non-TE is the most common type
-    but the intervals overlap; *not supported* otherwise.
-    """
+def verdict(result: dict) -> str:
+    """Does the paper's "typical human ≈ Non-TE" hold? *supported* when Non-TE's share of
+    closest participants has a 95 % interval above every other type's; *not contradicted* when
+    Non-TE is the most common type but the intervals overlap; *not supported* otherwise."""
     shares = result["share_closest"]
-    people = result["participants"]
     names = result["method"]["hypotheses"]
-    mean_posterior = {n: float(np.mean([p["posterior"][n] for p in people])) for n in names}
     modal = max(names, key=lambda n: shares[n]["share"])
     others = [n for n in names if n != "non_te"]
     if "non_te" not in shares:
-        verdict = "cannot be judged (no Non-TE hypothesis)"
-    elif all(shares["non_te"]["ci95"][0] > shares[n]["ci95"][1] for n in others):
-        verdict = "**supported**"
-    elif all(shares["non_te"]["share"] > shares[n]["share"] for n in others):
-        verdict = "**not contradicted** (Non-TE is the most common type, but not clearly)"
-    else:
-        tied = [_label(n) for n in names if shares[n]["share"] == shares[modal]["share"]]
-        verdict = f"**not supported** (the most common type: {', '.join(tied)})"
-    lines = [
-        "## Which agent does each participant play like?",
-        "",
+        return "cannot be judged (no Non-TE hypothesis)"
+    if all(shares["non_te"]["ci95"][0] > shares[n]["ci95"][1] for n in others):
+        return "**supported**"
+    if all(shares["non_te"]["share"] > shares[n]["share"] for n in others):
+        return "**not contradicted** (Non-TE is the most common type, but not clearly)"
+    tied = [_label(n) for n in names if shares[n]["share"] == shares[modal]["share"]]
+    return f"**not supported** (the most common type: {', '.join(tied)})"
+
+
+def share_rows(result: dict) -> list[dict]:
+    """Per type: how many participants it is closest for, that share with its 95 % interval,
+    and the mean posterior."""
+    shares = result["share_closest"]
+    people = result["participants"]
+    return [
+        {
+            "type": _label(n),
+            "closest_for": shares[n]["count"],
+            "share": shares[n]["share"],
+            "ci95_low": shares[n]["ci95"][0],
+            "ci95_high": shares[n]["ci95"][1],
+            "mean_posterior": float(np.mean([p["posterior"][n] for p in people])),
+        }
+        for n in result["method"]["hypotheses"]
+    ]
+
+
+def method_text(result: dict) -> str:
+    return (
         'The paper assumes that a Non-TE agent "would most accurately represent the typical '
         "human\". Each participant's moves were scored under each agent type playing their seat "
         "against the opponent they faced (Non-TE: the opponent's co-trained partner; Pos-/Neg-TE: "
         f"agents trained against it; random keys), lapse {result['method']['lapse']}, uniform "
-        f"prior. {len(people)} participants.",
-        "",
-        "| type | closest for | share (95 % CI) | mean posterior |",
-        "|---|---:|---:|---:|",
-    ]
-    for n in names:
-        s = shares[n]
-        lines.append(
-            f"| {_label(n)} | {s['count']} | {100 * s['share']:.0f} % "
-            f"({100 * s['ci95'][0]:.0f}–{100 * s['ci95'][1]:.0f} %) | {mean_posterior[n]:.2f} |"
-        )
+        f"prior. {len(result['participants'])} participants."
+    )
+
+
+def findings(result: dict, plain: bool = False) -> list[str]:
+    """The paragraphs after the table: TE measured from the turns, how much better than random
+    keys the closest type fits, the verdict (``plain``: without Markdown's bold), the caution."""
+    people = result["participants"]
+    paragraphs = []
     te = [p["te"]["opponent_to_participant"] for p in people]
     te = [t for t in te if t and t["p_value"] is not None]
     if te:
-        lines += [
-            "",
+        paragraphs.append(
             f"Transfer entropy from the opponent's position to the participant's move, measured "
             f"from the turns: mean {np.mean([t['te_corrected'] for t in te]):.3f} bits after the "
             f"permutation correction; {sum(t['p_value'] < 0.05 for t in te)} of {len(te)} "
-            "participants with p < 0.05.",
-        ]
+            "participants with p < 0.05."
+        )
     fit = [p["log_likelihood_per_move"][p["closest"]] - math.log(1 / 3) for p in people
            if "log_likelihood_per_move" in p]  # fmt: skip
     if fit:
-        lines += [
-            "",
+        paragraphs.append(
             f"The closest type explains the moves by {np.mean(fit):.2f} nats per move more than "
-            "random keys on average (0: no better).",
-        ]
-    lines += [
-        "",
-        f"The paper's \"typical human ≈ Non-TE\": {verdict} in this study's data.",
-        "",
+            "random keys on average (0: no better)."
+        )
+    paragraphs += [
+        f"The paper's \"typical human ≈ Non-TE\": {verdict(result)} in this study's data.".replace(
+            "**", "" if plain else "**"
+        ),
         "Caution (docs/types.md): the hypotheses are particular trained agents. Agents of the same "
         "types trained from other seeds were read as random, and among the three TE types as "
         "Non-TE (the softest policy), whatever their type: a Non-TE majority is weak evidence "
         "for the paper's assumption, and a random majority says the people play like none of "
         "these agents.",
     ]
+    return paragraphs
+
+
+def report_section(result: dict, figure: str | None = None) -> str:
+    """The types section as Markdown (`corridor analyze report` renders the same parts as its
+    table and figure: analysis.report.types_table)."""
+    lines = [
+        "## Which agent does each participant play like?",
+        "",
+        method_text(result),
+        "",
+        "| type | closest for | share (95 % CI) | mean posterior |",
+        "|---|---:|---:|---:|",
+    ]
+    for row in share_rows(result):
+        lines.append(
+            f"| {row['type']} | {row['closest_for']} | {100 * row['share']:.0f} % "
+            f"({100 * row['ci95_low']:.0f}–{100 * row['ci95_high']:.0f} %) | "
+            f"{row['mean_posterior']:.2f} |"
+        )
+    for paragraph in findings(result):
+        lines += ["", paragraph]
     if figure:
         lines += ["", f"![Posterior over agent types per participant]({figure})"]
     return "\n".join(lines) + "\n"

@@ -235,3 +235,42 @@ def test_report_section_judges_the_typical_human_claim_from_the_shares(closest, 
     text = types.report_section(_result(closest), "types.png")
     assert f'Non-TE": {verdict}' in text
     assert f"{closest.count('non_te')} | " in text and "![Posterior" in text
+
+
+def test_corridor_analyze_report_with_turns_has_the_types_section(tmp_path):
+    """`analyze report --turns`: the types table (its CSV), the figure and the verdict, on the
+    page and in the Markdown; without --turns, no such section."""
+    import corridor
+
+    rng = np.random.default_rng(5)
+    frames = [
+        play(truth, opponent_of(kind, 0), 10, seed=10 * i + j, pid=f"P{i}", order=j + 1)
+        for i, truth in enumerate(["neg_te", "neg_te", "non_te", "random"])
+        for j, kind in enumerate(["pos_te", "neg_te", "non_te"])
+    ]
+    turns = pd.concat([f[0] for f in frames])
+    rounds = pd.concat([f[1] for f in frames])
+    rounds["opponent"] = rounds["block_order"].map({1: "pos_te", 2: "neg_te", 3: "non_te"})
+    rounds["condition"] = [
+        "collaboration" if a == b else "competition"
+        for a, b in zip(rounds["own_objective"], rounds["opponent_objective"], strict=True)
+    ]
+    rounds["success"] = rng.integers(0, 2, len(rounds))
+    turns.to_csv(tmp_path / "turns.csv", index=False)
+    rounds.to_csv(tmp_path / "rounds.csv", index=False)
+    base = ["analyze", "report", "--rounds", str(tmp_path / "rounds.csv")]
+    assert corridor.main([*base, "--turns", str(tmp_path / "turns.csv"),
+                          "--out", str(tmp_path / "with")]) == 0  # fmt: skip
+    markdown = (tmp_path / "with" / "report.md").read_text()
+    assert "## Which agent does each participant play like?" in markdown
+    assert 'The paper\'s "typical human ≈ Non-TE": not supported' in markdown
+    table = pd.read_csv(tmp_path / "with" / "types.csv").set_index("type")
+    assert table.loc["Neg-TE", "closest_for"] == 2 and table["closest_for"].sum() == 4
+    assert (tmp_path / "with" / "fig_types.png").stat().st_size > 10_000
+    assert (
+        "Participants by the agent type they play like"
+        in (tmp_path / "with" / "report.html").read_text()
+    )
+    assert f"--turns {tmp_path / 'turns.csv'}" in markdown  # the command that remakes it
+    assert corridor.main([*base, "--out", str(tmp_path / "without")]) == 0
+    assert "play like" not in (tmp_path / "without" / "report.md").read_text()
