@@ -63,7 +63,7 @@ postgres:
 # fixtures are built once, and most tests wait on real clocks, servers and browsers. The files
 # go out in the order tests/conftest.py gives them: those with slow tests first.
 test: drl browser postgres
-	$(PY) -m pytest -n auto --maxprocesses 4 --dist loadfile --no-loadscope-reorder
+	$(PY) -m pytest -n auto --maxprocesses 4 --dist loadfile --no-loadscope-reorder --durations=30
 
 lint: install
 	$(VENV)/bin/ruff check .

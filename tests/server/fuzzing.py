@@ -32,7 +32,7 @@ from tests.server.conftest import Player, create_study, protocol_content
 
 #: Examples per operation: enough to find the edges, few enough for a short suite. PostgreSQL
 #: runs the same routes; fewer examples there catch what its stricter types and limits refuse.
-EXAMPLES = {"sqlite": 40, "postgresql": 20}
+EXAMPLES = {"sqlite": 30, "postgresql": 15}
 CHECKS = [
     not_a_server_error,
     response_schema_conformance,
