@@ -78,6 +78,32 @@ def register(subparsers) -> None:
     check_parser.add_argument("--json", action="store_true", help="print the report as JSON")
     check_parser.set_defaults(run=run_check)
 
+    export_parser = subparsers.add_parser(
+        "export",
+        help="write a study's exports (rounds, turns, surveys, participants) or its archive",
+        description="The study's exports as the console's download buttons give them, from one "
+        "snapshot of the database (the server may keep running): rounds.csv, turns.csv, "
+        "surveys.csv and participants.csv into --out; or, with --archive, the ZIP archive "
+        "from which `corridor analyze report` makes the study's report again.",
+    )
+    export_parser.add_argument("--study", required=True, metavar="CODE", help="the study's code")
+    export_parser.add_argument("--db", help="database URL (default: CORRIDOR_DATABASE_URL)")
+    target = export_parser.add_mutually_exclusive_group(required=True)
+    target.add_argument("--out", type=Path, help="folder for the four CSV files")
+    target.add_argument("--archive", type=Path, help="ZIP file to write (de-identified)")
+    export_parser.add_argument(
+        "--include-unfinished",
+        action="store_true",
+        help="also the participants who did not finish (the CSVs hold everybody's rows anyway; "
+        "this is for --archive, whose analysis/ holds the finished participants' by default)",
+    )
+    export_parser.add_argument(
+        "--include-simulated",
+        action="store_true",
+        help="also simulated participants (test data; marked in participants.csv)",
+    )
+    export_parser.set_defaults(run=run_export)
+
 
 def settings_problem(error) -> str:
     """A settings validation error (an option or CORRIDOR_* variable) in one line."""
@@ -275,3 +301,50 @@ def run_check(args: argparse.Namespace) -> int:
             report = check(session)
     print(json.dumps(report.to_dict(), indent=2) if args.json else report.to_text())
     return 0 if report.ok else 1
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from sqlalchemy import inspect, select
+    from sqlalchemy.orm import Session
+
+    from corridor import CommandError
+    from server.db import make_engine
+    from server.models import Study
+    from server.services import report
+    from server.services.backup import display, sqlite_path
+    from server.services.export import EXPORTS, real_participants, write_csv
+
+    url = _database_url(args)
+    now = datetime.now(UTC)
+    with database_errors(url, "read"):
+        if url.startswith("sqlite") and not sqlite_path(url).is_file():
+            raise CommandError(f"no database file {sqlite_path(url)}")
+        engine = make_engine(url, read_only=True)
+        try:
+            if "studies" not in inspect(engine).get_table_names():
+                raise CommandError(f"{display(url)} is not a Corridor database (no studies table)")
+            with engine.connect() as connection, connection.begin():
+                study = Session(connection).scalar(select(Study).where(Study.code == args.study))
+                if study is None:
+                    raise CommandError(f"{display(url)} has no study {args.study!r}")
+                if args.archive is None:
+                    keep = None if args.include_simulated else real_participants(connection, study)
+                    args.out.mkdir(parents=True, exist_ok=True)
+                    counts = {}
+                    for kind in EXPORTS:
+                        with open(args.out / f"{kind}.csv", "wb") as out:
+                            counts[kind] = write_csv(connection, study, kind, now, out, keep)
+        finally:
+            engine.dispose()
+    if args.archive is not None:
+        if args.include_simulated:
+            raise CommandError("--include-simulated goes with --out: the archive is of real data")
+        args.archive.parent.mkdir(parents=True, exist_ok=True)
+        with open(args.archive, "wb") as out:
+            report.write_archive(out, url, args.study, now.isoformat(), args.include_unfinished)
+        print(f"wrote {args.archive}")
+        return 0
+    print(
+        f"wrote {', '.join(f'{kind}.csv ({n} rows)' for kind, n in counts.items())} in {args.out}"
+    )
+    return 0
