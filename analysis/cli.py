@@ -217,8 +217,10 @@ def run_survey(args) -> int:
 
     tests = survey_tests(_load(load_surveys, args.surveys), model=args.model)
     print(survey_text(tests))
-    print()
-    print(_survey_follow_ups(tests))
+    follow_ups = _survey_follow_ups(tests)
+    if follow_ups:
+        print()
+        print(follow_ups)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(survey_json(tests), indent=2) + "\n")
@@ -233,6 +235,7 @@ def _survey_follow_ups(tests) -> str:
 
     from analysis.figures import OPPONENT_LABELS, item_label
     from analysis.report import format_p
+    from analysis.survey import is_paired
 
     rows = [
         {
@@ -256,6 +259,8 @@ def _survey_follow_ups(tests) -> str:
         "Wilcoxon tests' matched-pairs rank-biserial r:",
         pd.DataFrame(rows).to_string(index=False),
     ]
+    if is_paired(tests):  # two opponents: the table above is already the paired comparison
+        parts = []
     fitted = [t for t in tests if t.clmm is not None]
     if fitted:
         rows = []
@@ -275,7 +280,7 @@ def _survey_follow_ups(tests) -> str:
             for t in fitted
         )
         parts += [
-            "",
+            *([""] if parts else []),
             "Survey: cumulative link mixed model per item (ordinal::clmm; logit, flexible "
             "thresholds, random intercept per participant, Laplace; logit P(Y <= j) = "
             "threshold_j - effect):",

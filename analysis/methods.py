@@ -14,6 +14,7 @@ import numpy as np
 from analysis.figures import OPPONENT_LABELS, item_label
 from analysis.formula import column_of
 from analysis.glmm import LME4_PARITY, relatives
+from analysis.survey import is_paired, paired_comparison
 
 #: Significance level the text calls significant.
 ALPHA = 0.05
@@ -234,6 +235,15 @@ def _test_methods(analysis) -> str:
     if analysis.contrasts is not None and len(analysis.contrasts):
         n_means = len(model.opponents)
         by = " within each condition" if analysis.contrasts["condition"].notna().all() else ""
+        if n_means == 2:
+            first, second = (OPPONENT_LABELS.get(o, o) for o in model.opponents)
+            return text + (
+                f" The two opponents were contrasted ({first} − {second}){by} on the log-odds "
+                "scale from the model's marginal means (as emmeans; numeric covariates at their "
+                "mean, other factors averaged with equal weights), with two-sided z-tests and "
+                "95 % confidence intervals (one contrast per condition, so Tukey's adjustment "
+                "changes nothing); odds ratios and their intervals are the exponentials."
+            )
         text += (
             f" Opponents were compared pairwise{by} on the log-odds scale from the model's "
             "marginal means (as emmeans; numeric covariates at their mean, other factors "
@@ -312,6 +322,9 @@ def _contrast_results(contrasts) -> str:
     if contrasts is None or not len(contrasts):
         return ""
     significant = contrasts[contrasts["p_tukey"] < ALPHA]
+    opponents = {o for pair in contrasts["contrast"] for o in pair.split(" - ")}
+    if not len(significant) and len(opponents) == 2:
+        return " No contrast of the two opponents was significant."
     if not len(significant):
         return " No pairwise contrast of opponents was significant after Tukey's adjustment."
     parts = []
@@ -322,10 +335,14 @@ def _contrast_results(contrasts) -> str:
             f"{where}{first} vs {second} OR {row.odds_ratio:.2f} [{row.or_low:.2f}, "
             f"{row.or_high:.2f}], {apa_p(row.p_tukey)}"
         )
+    if len(opponents) == 2:
+        return f" Significant contrasts of the two opponents: {'; '.join(parts)}."
     return f" Significant pairwise contrasts (Tukey): {'; '.join(parts)}."
 
 
 def _survey_methods(tests) -> str:
+    if is_paired(tests):
+        return _paired_methods(tests)
     excluded = [t for t in tests if t.n_excluded]
     items = f"{len(tests)} five-point item{'s' if len(tests) > 1 else ''}"
     if excluded:
@@ -351,6 +368,29 @@ def _survey_methods(tests) -> str:
     )
 
 
+def _paired_methods(tests) -> str:
+    (pair,) = next(t.paired_t for t in tests if t.paired_t)
+    first, second = OPPONENT_LABELS.get(pair.a, pair.a), OPPONENT_LABELS.get(pair.b, pair.b)
+    items = f"{len(tests)} five-point item{'s' if len(tests) > 1 else ''}"
+    excluded = [t for t in tests if t.n_excluded]
+    left = (
+        " (participants who rated one policy only left out of that item: "
+        + ", ".join(f"{item_label(t.item).lower()}: {t.n_excluded}" for t in excluded)
+        + ")"
+        if excluded
+        else ""
+    )
+    return (
+        f"Participants rated each of the two policies on {items} after its block. Each item was "
+        f"compared between the policies within participant{left}: the paired t-test of the "
+        f"differences ({first} − {second}) with the mean difference, its 95 % interval and "
+        "d_z (the mean over the SD of the differences), and the Wilcoxon signed-rank test with "
+        "the matched-pairs rank-biserial correlation r for the ordinal reading. Each test's "
+        "p-values were Holm-adjusted across the items. With two policies an ANOVA or Friedman "
+        "test would restate these tests (F = t²) and is not reported."
+    )
+
+
 def _number(value: float) -> str:
     return f"{value:.2f}" if value is not None and np.isfinite(value) else "n/a"
 
@@ -358,6 +398,8 @@ def _number(value: float) -> str:
 def _survey_results(tests) -> str:
     if _survey_untested(tests):
         return "Survey: too few participants rated every opponent for the within-subject tests."
+    if is_paired(tests):
+        return _paired_results(tests)
     results = "; ".join(
         f"{item_label(t.item).lower()} F({_number(t.rm_anova.epsilon_gg * t.rm_anova.df1)}, "
         f"{_number(t.rm_anova.epsilon_gg * t.rm_anova.df2)}) = {_number(t.rm_anova.F)}, "
@@ -370,5 +412,28 @@ def _survey_results(tests) -> str:
         f"After Holm's adjustment across items, {_listing(significant)} differed between opponents."
         if significant
         else "After Holm's adjustment across items, no item differed between opponents."
+    )
+    return f"Survey: {results}. {verdict}"
+
+
+def _paired_results(tests) -> str:
+    table = paired_comparison(tests)
+    results = "; ".join(
+        f"{item_label(row.item).lower()} mean difference {_number(row.mean_difference)} "
+        f"[{_number(row.ci_low)}, {_number(row.ci_high)}], t({row.df}) = {_number(row.t)}, "
+        f"{apa_p(row.p_t)}, d_z = {_number(row.d_z)}; V = {row.v:g}, {apa_p(row.p_wilcoxon)}, "
+        f"r = {_number(row.r)}"
+        for row in table.itertuples()
+    )
+    significant = [
+        item_label(row.item).lower()
+        for row in table.itertuples()
+        if row.p_t_holm_items < ALPHA or row.p_wilcoxon_holm_items < ALPHA
+    ]
+    verdict = (
+        f"After Holm's adjustment across items, {_listing(significant)} differed between the "
+        "policies (by either test)."
+        if significant
+        else "After Holm's adjustment across items, no item differed between the policies."
     )
     return f"Survey: {results}. {verdict}"

@@ -12,7 +12,15 @@ from analysis.contrasts import estimated_marginal_means, opponent_contrasts
 from analysis.data import DataError
 from analysis.formula import DEFAULT_FORMULA, FormulaError
 from analysis.glmm import Model, Results
-from analysis.survey import ITEMS_ADJUSTED, ItemTests, survey_oneway, survey_tests
+from analysis.survey import (
+    ITEMS_ADJUSTED,
+    PAIRED_ADJUSTED,
+    ItemTests,
+    is_paired,
+    paired_comparison,
+    survey_oneway,
+    survey_tests,
+)
 
 
 @dataclass
@@ -36,7 +44,7 @@ class StudyAnalysis:
     model_error: str | None = None
     surveys: pd.DataFrame | None = None
     survey: list[ItemTests] | None = None
-    survey_oneway: pd.DataFrame | None = None
+    survey_oneway: pd.DataFrame | None = None  # not with two opponents (an ANOVA of two levels)
     warnings: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict:
@@ -44,11 +52,13 @@ class StudyAnalysis:
         coefficients, the random effects as ``VarCorr`` gives them (variances, SDs,
         correlations) with each term's profile interval, and the tests."""
         from analysis.methods import methods_paragraph, results_paragraph
+        from analysis.paper import opponents_in, paper_json
 
         data = {
             "formula": self.formula,
             "n_obs": len(self.rounds),
             "n_participants": int(self.rounds["participant_id"].nunique()),
+            "opponents": list(opponents_in(self.rounds)),
             "warnings": list(self.warnings),
             "model_error": self.model_error,
         }
@@ -82,6 +92,9 @@ class StudyAnalysis:
                 "contrasts": _records(self.contrasts),
                 "marginal_means": _records(self.marginal_means),
             }
+        paper = paper_json(self)
+        if paper is not None:
+            data["paper"] = paper
         data["methods"] = methods_paragraph(self)
         data["results"] = results_paragraph(self)
         if self.survey is not None:
@@ -123,8 +136,33 @@ def random_effects_json(results: Results, profile: pd.DataFrame | None) -> list[
 
 
 def survey_json(tests: list[ItemTests]) -> dict:
-    """What `corridor analyze survey --json` writes (and the report's JSON holds)."""
-    return json_safe({"holm_items_of": ITEMS_ADJUSTED, "items": [t.to_json() for t in tests]})
+    """What `corridor analyze survey --json` writes (and the report's JSON holds). With two
+    opponents (``design: "paired"``) each item is one paired comparison: its t and Wilcoxon
+    tests with effect sizes and Holm across items (``paired``), no ANOVA or Friedman test of two
+    levels."""
+    if is_paired(tests):
+        items = []
+        for t in tests:
+            item = t.to_json()
+            for key in ("rm_anova", "friedman", "p_holm_items"):
+                item.pop(key)
+            items.append(item)
+        paired = _records(paired_comparison(tests))
+        return json_safe(
+            {
+                "design": "paired",
+                "holm_items_of": list(PAIRED_ADJUSTED),
+                "items": items,
+                "paired": paired,
+            }
+        )
+    return json_safe(
+        {
+            "design": "repeated",
+            "holm_items_of": ITEMS_ADJUSTED,
+            "items": [t.to_json() for t in tests],
+        }
+    )
 
 
 def json_safe(value):
@@ -220,5 +258,6 @@ def analyse(
     if surveys is not None:
         analysis.surveys = surveys
         analysis.survey = survey_tests(surveys)
-        analysis.survey_oneway = survey_oneway(surveys)
+        if not is_paired(analysis.survey):
+            analysis.survey_oneway = survey_oneway(surveys)
     return analysis

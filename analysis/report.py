@@ -44,16 +44,31 @@ from analysis.methods import (
     software_versions,
     term_name,
 )
+from analysis.paper import (
+    PaperDesign,
+    is_two_opponent,
+    paper_contrasts,
+    paper_design,
+    paper_tests,
+)
 from analysis.pipeline import StudyAnalysis, analyse
-from analysis.survey import ItemTests
+from analysis.survey import ItemTests, is_paired, paired_comparison
 
 STYLESHEET = Path(__file__).with_name("report.css")
 #: The label of the paper's table of the human study (`tab:sim-glmm` for the simulated one).
 CONTRAST_LABEL = "tab:human-agent-glmm"
+#: ... and of its in-person study's, for a design of two opponents.
+TWO_OPPONENT_LABEL = "tab:human-robot-glmm"
 CONTRAST_CAPTION = (
     "Pairwise contrasts of opponent type within each condition from the GLMM. Estimates are on "
     "the log-odds scale, with Tukey-adjusted 95 % confidence intervals; odds ratios (OR) are "
     "their exponentials. P-values are Tukey-adjusted for multiple comparisons."
+)
+TWO_OPPONENT_CAPTION = (
+    "The contrast of the two opponents within each condition from the GLMM. Estimates are on "
+    "the log-odds scale, with 95 % confidence intervals; odds ratios (OR) are their "
+    "exponentials. With two opponents each condition has one contrast, so Tukey's adjustment "
+    "leaves p as the two-sided z-test's."
 )
 _DPI = 120
 
@@ -81,7 +96,9 @@ class ReportMeta:
     inputs: dict[str, str] = field(default_factory=dict)  # input name -> sha256
     generated_at: str | None = None  # when (the data's "as of", for a live study)
     stylesheet_url: str | None = None  # link this CSS instead of inlining it
-    contrast_label: str = CONTRAST_LABEL  # LaTeX label of the contrast table
+    #: LaTeX label of the contrast table (None: the paper's for the design,
+    #: tab:human-agent-glmm, or tab:human-robot-glmm with two opponents)
+    contrast_label: str | None = None
     #: Who got how far (the study's funnel: step, reached, active, abandoned, withdrawn,
     #: finished), when the report is of a study: its enrolments, not only its analysed rounds.
     funnel: pd.DataFrame | None = None
@@ -185,7 +202,9 @@ def build_report(analysis: StudyAnalysis, meta: ReportMeta = ReportMeta()) -> Re
     figures = report_figures(analysis)
     latex = {}
     if analysis.contrasts is not None and len(analysis.contrasts):
-        latex["contrast_table"] = contrast_latex(analysis.contrasts, meta.contrast_label)
+        two = is_two_opponent(analysis.rounds)
+        label = meta.contrast_label or (TWO_OPPONENT_LABEL if two else CONTRAST_LABEL)
+        latex["contrast_table"] = contrast_latex(analysis.contrasts, label)
     return Report(
         analysis=analysis,
         meta=meta,
@@ -323,8 +342,93 @@ def contrast_table(contrasts: pd.DataFrame) -> Table:
         data,
         headers,
         cells,
-        CONTRAST_CAPTION,
+        _contrast_caption(contrasts),
         labels=2,
+    )
+
+
+def _contrast_caption(contrasts: pd.DataFrame) -> str:
+    """The paper's caption; with two opponents, saying that there is nothing to adjust."""
+    opponents = {o for pair in contrasts["contrast"] for o in pair.split(" - ")}
+    return TWO_OPPONENT_CAPTION if len(opponents) == 2 else CONTRAST_CAPTION
+
+
+def _printed(value: float) -> str:
+    """A number as the paper printed it (its own rounding)."""
+    return f"{value:g}"
+
+
+def paper_contrast_table(analysis: StudyAnalysis, design: PaperDesign) -> Table:
+    """Our contrasts beside the paper's (its table, as printed) for data of its design."""
+    data = paper_contrasts(analysis, design)
+    cells = [
+        [
+            _condition_label(row.condition),
+            _paper_label(row.contrast),
+            _number(row.estimate),
+            _printed(row.paper_estimate),
+            _number(row.se, 3),
+            _number(row.paper_se, 3),
+            _number(row.z),
+            _printed(row.paper_z),
+            format_p(row.p_tukey),
+            _printed(row.paper_p),
+            _number(row.odds_ratio),
+            _printed(row.paper_odds_ratio),
+        ]
+        for row in data.itertuples()
+    ]
+    return Table(
+        "paper_contrasts",
+        f"These data's contrasts beside the paper's {design.label}, of its "
+        f"{design.participants} participants × {design.trials_per_block} trials per policy",
+        data,
+        [
+            "Condition",
+            "Contrast",
+            "Estimate (ours)",
+            "Estimate (paper)",
+            "SE (ours)",
+            "SE (paper, estimate / z)",
+            "z (ours)",
+            "z (paper)",
+            "p (ours)",
+            "p (paper)",
+            "OR (ours)",
+            "OR (paper)",
+        ],
+        cells,
+        f"The paper's numbers as it prints them (rounded), from {design.name}; it prints no "
+        "SE, so its column is |estimate / z| from those rounded numbers. Ours are of the data "
+        "above, with the paper's model: they agree with the paper's only as far as these data "
+        "resemble its participants.",
+        labels=2,
+    )
+
+
+def paper_tests_table(analysis: StudyAnalysis, design: PaperDesign) -> Table:
+    """Our Type II Wald tests beside the χ² tests the paper's text gives."""
+    data = paper_tests(analysis, design)
+    cells = [
+        [
+            term_name(row.term),
+            _number(row.chisq, 3),
+            str(row.df),
+            format_p(row.p),
+            _printed(row.paper_chisq),
+            _printed(row.paper_p),
+        ]
+        for row in data.itertuples()
+    ]
+    return Table(
+        "paper_tests",
+        "These data's tests beside the paper's, from its text",
+        data,
+        ["Term", "χ² (ours, Wald Type II)", "df", "p (ours)", "χ² (paper)", "p (paper)"],
+        cells,
+        "The paper's text: \"no significant difference between the two opponent types "
+        "(χ² = 3.293, p = 0.07), and no significant effect ... for trial order (χ² = 1.827, "
+        "p = 0.176)\"; its trial order is read as block order (1 or 2), the model's term.",
     )
 
 
@@ -343,7 +447,7 @@ def contrast_latex(contrasts: pd.DataFrame, label: str = CONTRAST_LABEL) -> str:
         r"% Needs \usepackage{booktabs} and \usepackage{multirow}.",
         r"\begin{table}[ht]",
         r"\centering",
-        rf"\caption{{{_tex(CONTRAST_CAPTION)}}}",
+        rf"\caption{{{_tex(table.note)}}}",
         rf"\label{{{label}}}",
         r"\begin{tabular}{" + "c" * len(table.headers) + "}",
         r"\toprule",
@@ -354,7 +458,9 @@ def contrast_latex(contrasts: pd.DataFrame, label: str = CONTRAST_LABEL) -> str:
         condition = conditions[i]
         first = i == 0 or conditions[i - 1] != condition
         last = i + 1 == len(conditions) or conditions[i + 1] != condition
-        lead = rf"\multirow{{{conditions.count(condition)}}}{{*}}{{{condition}}}" if first else ""
+        rows = conditions.count(condition)
+        lead = rf"\multirow{{{rows}}}{{*}}{{{condition}}}" if first and rows > 1 else ""
+        lead = condition if rows == 1 else lead  # one contrast per condition: plain rows
         rule = r" \bottomrule" if i + 1 == len(conditions) else (r" \midrule" if last else "")
         lines.append(" & ".join([lead, *map(cell, cells[1:])]) + r" \\" + rule)
     lines += [r"\end{tabular}", r"\end{table}", ""]
@@ -704,10 +810,72 @@ def survey_test_tables(tests: list[ItemTests]) -> list[Table]:
     ]
 
 
+def survey_paired_table(tests: list[ItemTests]) -> Table:
+    """Two opponents: per item the paired t-test and the Wilcoxon signed-rank test of the two
+    policies, with their effect sizes (d_z, rank-biserial r) and Holm across the items."""
+    data = paired_comparison(tests)
+    cells = []
+    for row in data.itertuples():
+        cells.append(
+            [
+                item_label(row.item),
+                f"{OPPONENT_LABELS.get(row.a, row.a)} − {OPPONENT_LABELS.get(row.b, row.b)}",
+                str(row.n_participants),
+                str(row.n_excluded),
+                _number(row.mean_difference),
+                _interval(row.ci_low, row.ci_high),
+                _number(row.t),
+                str(row.df),
+                format_p(row.p_t),
+                _number(row.d_z),
+                _number(row.v, 1),
+                format_p(row.p_wilcoxon),
+                _number(row.r),
+                (Strong if row.p_t_holm_items < 0.05 else str)(format_p(row.p_t_holm_items)),
+                (Strong if row.p_wilcoxon_holm_items < 0.05 else str)(
+                    format_p(row.p_wilcoxon_holm_items)
+                ),
+            ]
+        )
+    return Table(
+        "survey_paired",
+        "Survey: the two policies compared per item (paired t-test and Wilcoxon signed-rank test)",
+        data,
+        [
+            "Item",
+            "Pair",
+            "n",
+            "left out",
+            "mean diff.",
+            "95 % CI",
+            "t",
+            "df",
+            "p (t)",
+            "d_z",
+            "V",
+            "p (Wilcoxon)",
+            "r",
+            "p (t), Holm (items)",
+            "p (Wilcoxon), Holm (items)",
+        ],
+        cells,
+        "Differences are first minus second policy, per participant who rated both on the item "
+        '("left out": who rated one only). t.test(paired = TRUE): the mean difference with its '
+        "95 % interval, d_z = mean / SD of the differences. wilcox.test(paired = TRUE): V is the "
+        "sum of the ranks of the positive differences, zero differences dropped (exact below 50 "
+        "pairs without ties, else normal with continuity correction); r is the matched-pairs "
+        "rank-biserial correlation. Each test's p is Holm-adjusted across the items. With two "
+        "policies an ANOVA or Friedman test would only restate these (F = t²).",
+        labels=2,
+    )
+
+
 def survey_text(tests: list[ItemTests]) -> str:
-    """What `corridor analyze survey` prints: the three tables of tests."""
+    """What `corridor analyze survey` prints: the tables of tests (with two opponents, the
+    paired comparison)."""
     parts = []
-    for table in survey_test_tables(tests):
+    tables = [survey_paired_table(tests)] if is_paired(tests) else survey_test_tables(tests)
+    for table in tables:
         shown = pd.DataFrame(table.cells, columns=table.headers)
         parts += [table.title + ":", shown.to_string(index=False)]
         parts += [f"({table.note})", ""] if table.note else [""]
@@ -715,7 +883,8 @@ def survey_text(tests: list[ItemTests]) -> str:
 
 
 def _survey_tables(analysis: StudyAnalysis) -> list[Table]:
-    """The survey section: the tests, the answers per item and opponent, the paper's ANOVA."""
+    """The survey section: the tests, the answers per item and opponent, the paper's ANOVA (with
+    two opponents: the paired comparison and the answers)."""
     summary = survey_summary(analysis.surveys)
     summary_cells = [
         [
@@ -729,6 +898,18 @@ def _survey_tables(analysis: StudyAnalysis) -> list[Table]:
         ]
         for row in summary.itertuples()
     ]
+    summary_table = Table(
+        "survey_summary",
+        "Survey: answers per item and opponent",
+        summary,
+        ["Item", "Opponent", "n", "median", "IQR", "mean", "95 % CI of the mean"],
+        summary_cells,
+        "Median and interquartile range (quartiles as R's quantile, type 7) of the 1–5 "
+        "answers; the mean's t interval is cut at the ends of the scale.",
+        labels=2,
+    )
+    if is_paired(analysis.survey):
+        return [survey_paired_table(analysis.survey), summary_table]
     oneway = analysis.survey_oneway
     oneway_cells = [
         [
@@ -741,16 +922,7 @@ def _survey_tables(analysis: StudyAnalysis) -> list[Table]:
     ]
     return [
         *survey_test_tables(analysis.survey),
-        Table(
-            "survey_summary",
-            "Survey: answers per item and opponent",
-            summary,
-            ["Item", "Opponent", "n", "median", "IQR", "mean", "95 % CI of the mean"],
-            summary_cells,
-            "Median and interquartile range (quartiles as R's quantile, type 7) of the 1–5 "
-            "answers; the mean's t interval is cut at the ends of the scale.",
-            labels=2,
-        ),
+        summary_table,
         Table(
             "survey_oneway",
             "Survey: the paper's one-way ANOVA across opponents (for comparison only)",
@@ -809,6 +981,9 @@ def report_tables(analysis: StudyAnalysis) -> list[Table]:
         r = analysis.results
         if len(analysis.contrasts):
             tables.append(contrast_table(analysis.contrasts))
+        design = paper_design(analysis)
+        if design is not None:
+            tables += [paper_contrast_table(analysis, design), paper_tests_table(analysis, design)]
         if len(analysis.marginal_means.columns) > 6:  # by opponent and/or condition
             tables.append(marginal_means_table(analysis.marginal_means))
         tables += [
@@ -864,18 +1039,24 @@ def report_figures(analysis: StudyAnalysis) -> list[Figure]:
     people = rounds["participant_id"].nunique()
     sample = f"{people} participant{'' if people == 1 else 's'}, {len(rounds):,} rounds"
     means = analysis.marginal_means
+    # the paper's figure of the design: fig:cc_us, or fig:cc_human_robot_exp for two policies
+    stem, label = (
+        ("fig_cc_human_robot_exp", "fig:cc_human_robot_exp")
+        if is_two_opponent(rounds)
+        else ("fig_cc_us", "fig:cc_us")
+    )
     if means is not None and "opponent" in means.columns:
         cc_us = Figure(
-            "fig_cc_us",
-            "Probability of success by opponent within condition (fig:cc_us): the model's "
+            stem,
+            f"Probability of success by opponent within condition ({label}): the model's "
             "marginal means with 95 % confidence intervals (logit scale, back-transformed); grey "
             f"dots are the participants' own success rates ({sample})",
             _png(success_figure(means, rounds)),
         )
     else:
         cc_us = Figure(
-            "fig_cc_us",
-            "Success rate by opponent within condition (fig:cc_us), rounds pooled with Wilson "
+            stem,
+            f"Success rate by opponent within condition ({label}), rounds pooled with Wilson "
             "95 % intervals (no model estimates: see the note above); grey dots are the "
             f"participants' own success rates ({sample})",
             _png(success_figure(success_rates(rounds), rounds)),
@@ -891,10 +1072,11 @@ def report_figures(analysis: StudyAnalysis) -> list[Figure]:
     ]
     if analysis.surveys is not None:
         surveys = analysis.surveys
+        label = "fig:survey_human-robot" if is_two_opponent(surveys) else "fig:survey"
         figures.append(
             Figure(
                 "fig_survey",
-                "Survey answers per item and opponent (fig:survey): the share of each answer, "
+                f"Survey answers per item and opponent ({label}): the share of each answer, "
                 "disagreement to the left of the neutral middle, agreement to the right "
                 f"({surveys['participant_id'].nunique()} participants, {len(surveys):,} answers)",
                 _png(survey_figure(surveys)),
@@ -919,6 +1101,8 @@ def glmm_text(analysis: StudyAnalysis) -> str:
         "contrasts",
         "marginal_means",
     )
+    if is_two_opponent(analysis.rounds):  # the paper's two-row table, and its numbers beside
+        stems = (*stems, "contrast_table", "paper_contrasts", "paper_tests")
     for stem in (s for s in stems if s in tables):
         table = tables[stem]
         shown = pd.DataFrame(table.cells, columns=table.headers)
@@ -959,11 +1143,15 @@ def _sections(analysis: StudyAnalysis, tables: list[Table], figures: list[Figure
     by_figure = {f.stem: f for f in figures}
     modelled = analysis.results is not None
     sections = [
-        ("Contrasts of opponents (the paper's table)", ["contrast_table"], []),
+        (
+            "Contrasts of opponents (the paper's table)",
+            ["contrast_table", "paper_contrasts", "paper_tests"],
+            [],
+        ),
         (
             "Marginal means" if modelled else "Success by opponent and condition",
             ["marginal_means"] if modelled else ["success_rates"],
-            ["fig_cc_us", "fig_success_over_rounds"],
+            ["fig_cc_us", "fig_cc_human_robot_exp", "fig_success_over_rounds"],
         ),
         ("Random effects", ["random_effects"], []),
         ("Tests of the model's terms", ["wald_type2", "likelihood_ratio", "model_comparison"], []),
@@ -976,6 +1164,7 @@ def _sections(analysis: StudyAnalysis, tables: list[Table], figures: list[Figure
         (
             "Survey",
             [
+                "survey_paired",
                 "survey_repeated",
                 "survey_friedman",
                 "survey_pairwise",

@@ -315,3 +315,53 @@ def survey_oneway(surveys: pd.DataFrame) -> pd.DataFrame:
         n = sum(len(g) for g in groups)
         rows.append((item, float(f), len(groups) - 1, n - len(groups), float(p)))
     return pd.DataFrame(rows, columns=["item", "f", "df_between", "df_within", "p"])
+
+
+def is_paired(tests: list[ItemTests]) -> bool:
+    """Two opponents (the paper's in-person study): each item is one paired comparison, and its
+    repeated-measures ANOVA and Friedman test only restate the paired t-test (F = t²) and a sign
+    test; the report shows the paired tests instead."""
+    return (
+        bool(tests) and all(len(t.paired_t) <= 1 for t in tests) and any(t.paired_t for t in tests)
+    )
+
+
+#: The p-values Holm's adjustment across items is applied to, with two opponents.
+PAIRED_ADJUSTED = ("paired_t.p", "wilcoxon.p")
+
+
+def paired_comparison(tests: list[ItemTests]) -> pd.DataFrame:
+    """Per item, the two policies compared as R's ``t.test(paired = TRUE)`` and
+    ``wilcox.test(paired = TRUE)`` compare them (differences first minus second opponent, in R's
+    order): the mean difference with its 95 % interval, t, df, p and d_z; V, p and the
+    rank-biserial r; and each test's p Holm-adjusted across the items."""
+    rows = []
+    for t in tests:
+        if not t.paired_t:
+            continue
+        (pair,), (rank,) = t.paired_t, t.pairwise
+        rows.append(
+            {
+                "item": t.item,
+                "a": pair.a,
+                "b": pair.b,
+                "n_participants": t.n_participants,
+                "n_excluded": t.n_excluded,
+                "mean_difference": pair.mean_difference,
+                "ci_low": pair.ci_low,
+                "ci_high": pair.ci_high,
+                "t": pair.t,
+                "df": pair.df,
+                "p_t": pair.p,
+                "d_z": pair.d_z,
+                "v": rank.statistic,
+                "p_wilcoxon": rank.p,
+                "exact": rank.exact,
+                "r": rank.r,
+            }
+        )
+    table = pd.DataFrame(rows)
+    if len(table):
+        table["p_t_holm_items"] = holm(table["p_t"])
+        table["p_wilcoxon_holm_items"] = holm(table["p_wilcoxon"])
+    return table

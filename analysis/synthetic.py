@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.data import CONDITIONS, OPPONENTS, SURVEY_ITEMS
+from analysis.paper import ROBOT_OPPONENTS
 
 # Every (participant objective, opponent objective) pair once per 4 rounds (SPEC §3).
 _OBJECTIVE_PAIRS = (("pass", "pass"), ("pass", "meet"), ("meet", "pass"), ("meet", "meet"))
@@ -83,14 +84,24 @@ def synthetic_rounds(
     )
 
 
-def synthetic_surveys(rounds: pd.DataFrame, seed: int = 0, leaning_sd: float = 0.8) -> pd.DataFrame:
+#: How far each opponent moves the answers on the latent scale (``synthetic_surveys``).
+SURVEY_SHIFT = {"neg_te": -0.2, "non_te": 0.0, "pos_te": 0.3}
+
+
+def synthetic_surveys(
+    rounds: pd.DataFrame,
+    seed: int = 0,
+    leaning_sd: float = 0.8,
+    shift: dict[str, float] | None = None,
+) -> pd.DataFrame:
     """Likert answers (1..5) for each participant, opponent and item, in the long survey format.
 
     Each participant leans up or down on every answer (sd ``leaning_sd`` on the latent scale), as
-    people do: that between-participant variance is what a within-subject test removes.
+    people do: that between-participant variance is what a within-subject test removes. ``shift``:
+    each opponent's move on the latent scale (default :data:`SURVEY_SHIFT`).
     """
     rng = np.random.default_rng(seed)
-    shift = {"neg_te": -0.2, "non_te": 0.0, "pos_te": 0.3}
+    shift = SURVEY_SHIFT if shift is None else shift
     blocks = rounds[["participant_id", "opponent", "block_order"]].drop_duplicates()
     leaning = {p: rng.normal(0.0, leaning_sd) for p in blocks["participant_id"].unique()}
     rows = []
@@ -259,3 +270,117 @@ def paired_rounds(
             "partner_kind",
         ],
     )
+
+
+# --- the paper's in-person (human-robot) design -------------------------------------------------
+
+#: True log-odds of the in-person study: the paper's contrasts (tab:human-robot-glmm) as the true
+#: effects, Neg-TE − Pos-TE −0.21 in collaboration and −0.07 in competition, and a higher success
+#: rate than against the virtual agents ("much better" in the paper; its levels are not given).
+ROBOT_EFFECTS = StudyEffects(
+    intercept=1.3,
+    opponent={"neg_te": 0.0, "pos_te": 0.21},
+    competition=-0.9,
+    competition_by_opponent={"neg_te": 0.0, "pos_te": -0.14},
+    block_order=0.08,
+    participant_sd=0.35,
+)
+#: The study server's rounds.csv columns (server/services/export.py), in its order.
+EXPORT_ROUND_COLUMNS = (
+    "participant_id",
+    "opponent",
+    "condition",
+    "block_order",
+    "round_index",
+    "own_objective",
+    "success",
+    "opponent_objective",
+    "outcome",
+    "opponent_success",
+    "participant_score",
+    "opponent_score",
+    "timed_out_turns",
+    "inactive",
+    "artefact_sha256",
+    "started_at",
+    "ended_at",
+    "participant_status",
+)
+#: Seconds a trial of the in-person study takes (a 6.5 m walk), and the pause between blocks.
+_TRIAL_SECONDS, _BLOCK_PAUSE_SECONDS = 24, 600
+
+
+def robot_rounds(
+    n_participants: int = 21,
+    trials_per_block: int = 80,
+    effects: StudyEffects = ROBOT_EFFECTS,
+    seed: int = 0,
+) -> pd.DataFrame:
+    """The paper's in-person study: each participant walks ``trials_per_block`` trials against
+    each of the two robot policies (Pos-TE and Neg-TE), the order counterbalanced by arrival as
+    the web study does, objectives balanced per 4 trials; one row per trial in the study
+    server's rounds.csv columns (:data:`EXPORT_ROUND_COLUMNS`), outcomes, the robot's success
+    and the running scores following from the objectives as the rules make them."""
+    rng = np.random.default_rng(seed)
+    orders = tuple(itertools.permutations(ROBOT_OPPONENTS))
+    artefact = {o: f"{i + 1:x}" * 64 for i, o in enumerate(ROBOT_OPPONENTS)}
+    session = pd.Timestamp("2026-03-02T09:00:00", tz="UTC")
+    rows = []
+    for p in range(n_participants):
+        participant_id = f"R{p + 1:03d}"
+        intercept = effects.intercept + rng.normal(0.0, effects.participant_sd)
+        clock = session + pd.Timedelta(hours=2 * p)
+        for block, opponent in enumerate(orders[p % len(orders)], start=1):
+            mine = theirs = 0
+            for trial in range(trials_per_block):
+                if trial % 4 == 0:
+                    pairs = rng.permutation(len(_OBJECTIVE_PAIRS))
+                own, other = _OBJECTIVE_PAIRS[pairs[trial % 4]]
+                condition = CONDITIONS[0] if own == other else CONDITIONS[1]
+                eta = intercept + effects.opponent[opponent] + effects.block_order * block
+                if condition == CONDITIONS[1]:
+                    eta += effects.competition + effects.competition_by_opponent[opponent]
+                success = int(rng.random() < 1.0 / (1.0 + np.exp(-eta)))
+                outcome = own if success else ("pass" if own == "meet" else "meet")
+                robot_success = int(outcome == other)
+                mine, theirs = mine + success, theirs + robot_success
+                started = clock + pd.Timedelta(seconds=trial * _TRIAL_SECONDS)
+                ended = started + pd.Timedelta(seconds=_TRIAL_SECONDS - 4)
+                rows.append(
+                    (
+                        participant_id,
+                        opponent,
+                        condition,
+                        block,
+                        trial + 1,
+                        own,
+                        success,
+                        other,
+                        outcome,
+                        robot_success,
+                        mine,
+                        theirs,
+                        0,
+                        0,
+                        artefact[opponent],
+                        started.isoformat(timespec="microseconds"),
+                        ended.isoformat(timespec="microseconds"),
+                        "finished",
+                    )
+                )
+            clock += pd.Timedelta(seconds=trials_per_block * _TRIAL_SECONDS + _BLOCK_PAUSE_SECONDS)
+    return pd.DataFrame(rows, columns=list(EXPORT_ROUND_COLUMNS))
+
+
+#: The in-person study's survey: subtle differences only ("Statistical tests did not reveal
+#: significant differences", the paper).
+ROBOT_SURVEY_SHIFT = {"neg_te": 0.0, "pos_te": 0.15}
+
+
+def robot_surveys(rounds: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
+    """The survey after each policy of :func:`robot_rounds`, in the survey export's columns
+    (with ``submitted_at``: when the block's last trial ended)."""
+    surveys = synthetic_surveys(rounds, seed=seed, shift=ROBOT_SURVEY_SHIFT)
+    ended = rounds.groupby(["participant_id", "block_order"])["ended_at"].max()
+    keys = pd.MultiIndex.from_frame(surveys[["participant_id", "block_order"]])
+    return surveys.assign(submitted_at=ended.reindex(keys).to_numpy())

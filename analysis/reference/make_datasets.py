@@ -19,6 +19,8 @@ from analysis.synthetic import (
     NULL_EFFECTS,
     StudyEffects,
     paired_rounds,
+    robot_rounds,
+    robot_surveys,
     synthetic_rounds,
     synthetic_surveys,
     with_opponent_slopes,
@@ -56,7 +58,12 @@ EXTRA_DATASETS = {
         30, 60, replace(StudyEffects(), block_order=0.2), seed=22
     ),
     "pairs": lambda: paired_rounds(40, 60, seed=23),
+    # the paper's in-person study: 21 participants, 80 trials against each of two robot policies,
+    # in the study server's rounds.csv columns (its survey: robot_surveys)
+    "robot": lambda: robot_rounds(21, 80, seed=28),
 }
+#: The extra datasets fitted with the paper's model (cases of their own name, as DATASETS).
+DEFAULT_MODEL_EXTRAS = ("robot",)
 # case: (dataset, formula); every round dataset is also a case of its own name with the default.
 SLOPES = "success ~ opponent * condition + block_order + (1 + opponent | participant_id)"
 MODELS = {
@@ -174,8 +181,13 @@ def write_datasets(directory: Path = FIXTURES) -> None:
     TINY_SURVEYS.to_csv(directory / "tiny_surveys.csv.gz", index=False, compression=options)
     heldout_surveys().to_csv(directory / "heldout_surveys.csv.gz", index=False, compression=options)
     for name, make in EXTRA_DATASETS.items():
-        make().to_csv(directory / f"{name}.csv.gz", index=False, compression=options)
-    cases = {name: {"dataset": name} for name in DATASETS}
+        frame = make()
+        frame.to_csv(directory / f"{name}.csv.gz", index=False, compression=options)
+        if name == "robot":
+            robot_surveys(frame, seed=28).to_csv(
+                directory / "robot_surveys.csv.gz", index=False, compression=options
+            )
+    cases = {name: {"dataset": name} for name in (*DATASETS, *DEFAULT_MODEL_EXTRAS)}
     cases |= {name: {"dataset": data, "formula": f} for name, (data, f) in MODELS.items()}
     manifest = {"default_formula": DEFAULT_FORMULA, "cases": cases}
     (directory / "models.json").write_text(json.dumps(manifest, indent=2) + "\n")

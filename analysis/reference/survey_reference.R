@@ -3,7 +3,7 @@
 #
 # Rerun (from the repository root) after changing the datasets or the tests:
 #   .venv/bin/python -m analysis.reference.make_datasets      # writes tests/analysis/fixtures/*.csv.gz
-#   Rscript analysis/reference/survey_reference.R              # writes *_surveys.json (a minute)
+#   Rscript analysis/reference/survey_reference.R [NAME ...]   # writes *_surveys.json (a minute)
 #
 # A blank response (an empty cell) is a missing answer: its row is dropped before anything else.
 # Every tests/analysis/fixtures/<name>_surveys.csv.gz (long form: participant_id, opponent,
@@ -198,7 +198,11 @@ item_tests <- function(d) {
   )
 }
 
-for (path in Sys.glob(file.path(fixture_dir, "*_surveys.csv.gz"))) {
+# Datasets named on the command line (e.g. Rscript survey_reference.R robot_surveys), or every one.
+names_given <- commandArgs(trailingOnly = TRUE)
+paths <- if (length(names_given)) file.path(fixture_dir, paste0(names_given, ".csv.gz")) else
+  Sys.glob(file.path(fixture_dir, "*_surveys.csv.gz"))
+for (path in paths) {
   s <- read.csv(gzfile(path), stringsAsFactors = FALSE)
   s$participant_id <- as.character(s$participant_id)
   items <- unique(s$item)
