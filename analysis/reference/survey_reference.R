@@ -23,7 +23,8 @@
 #   (zero differences dropped; the fixtures' JSON says which: "rank_biserial");
 # - t.test(paired = TRUE) for each pair, Holm within the item, its 95 % interval of the mean
 #   difference, and d_z = mean / sd of the differences;
-# and across items, Holm of the Greenhouse-Geisser p. Also the paper's one-way ANOVA across
+# and across items, Holm of the Greenhouse-Geisser p (with two opponents also of the paired t-test's
+# and of the Wilcoxon test's p: paired_holm_items). Also the paper's one-way ANOVA across
 # opponents (every answer, as independent groups), kept for comparison.
 #
 # And, on every answer of the item (participants who rated some opponents only included), the
@@ -209,6 +210,13 @@ for (path in paths) {
   tests <- lapply(items, function(item) c(list(item = item), item_tests(s[s$item == item, ])))
   p_items <- p.adjust(sapply(tests, function(t) t$rm_anova$p_gg), method = "holm")
   for (i in seq_along(tests)) tests[[i]]$p_holm_items <- p_items[i]
+  # Two opponents (one pair per item): each paired test's p Holm-adjusted across the items.
+  if (all(sapply(tests, function(t) length(t$paired_t) == 1))) {
+    p_t <- p.adjust(sapply(tests, function(t) t$paired_t[[1]]$p), method = "holm")
+    p_w <- p.adjust(sapply(tests, function(t) t$pairwise[[1]]$p), method = "holm")
+    for (i in seq_along(tests))
+      tests[[i]]$paired_holm_items <- list(paired_t = p_t[i], wilcoxon = p_w[i])
+  }
   reference <- list(dataset = basename(path), r_version = R.version.string,
                     car = as.character(packageVersion("car")),
                     rank_biserial = if (has_effectsize)

@@ -1,0 +1,217 @@
+"""A design of two opponents, as the paper's in-person study (Pos-TE and Neg-TE robots, 21
+participants, 80 trials each; issue 28): the synthetic study in the server's export columns, the
+contrast table in the layout of tab:human-robot-glmm with the paper's numbers beside ours, the
+success figure, and the survey as paired tests (no ANOVA of two levels), each against R."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import matplotlib.pyplot as plt
+import pandas as pd
+import pytest
+from matplotlib.collections import PathCollection
+
+from analysis.data import load_rounds, load_surveys, validate_rounds, validate_surveys
+from analysis.figures import success_figure
+from analysis.paper import HUMAN_ROBOT, paper_design
+from analysis.pipeline import analyse
+from analysis.report import build_report, render_report, survey_text, write_report
+from analysis.survey import is_paired, paired_comparison, survey_tests
+from analysis.synthetic import robot_rounds, robot_surveys, synthetic_rounds
+from corridor import main
+from tests.analysis.reference import (
+    ESTIMATE_TOL,
+    FIXTURES,
+    SE_RTOL,
+    SURVEY_RTOL,
+    close_p,
+    survey_reference,
+)
+from tests.analysis.reference import reference as glmm_reference
+
+
+@pytest.fixture(scope="module")
+def robot():
+    """The committed two-opponent fixture, analysed with its survey."""
+    return analyse(
+        load_rounds(FIXTURES / "robot.csv.gz"), load_surveys(FIXTURES / "robot_surveys.csv.gz")
+    )
+
+
+def test_the_synthetic_in_person_study_has_the_papers_design_in_the_export_columns():
+    from server.services.export import ROUND_COLUMNS, SURVEY_COLUMNS
+
+    rounds = robot_rounds(21, 80, seed=4)
+    assert tuple(rounds.columns) == ROUND_COLUMNS  # what the robot server will export
+    assert len(rounds) == 21 * 2 * 80 and set(rounds["opponent"]) == {"pos_te", "neg_te"}
+    blocks = rounds.groupby("participant_id")[["opponent", "block_order"]].apply(
+        lambda f: tuple(f.drop_duplicates().sort_values("block_order")["opponent"])
+    )
+    assert len(blocks) == 21 and blocks.value_counts().to_dict() == {
+        ("neg_te", "pos_te"): 11,
+        ("pos_te", "neg_te"): 10,
+    }  # counterbalanced by arrival
+    # the outcome is what both objectives are judged against; the scores add up per block
+    assert (rounds["success"] == (rounds["outcome"] == rounds["own_objective"])).all()
+    assert (rounds["opponent_success"] == (rounds["outcome"] == rounds["opponent_objective"])).all()
+    collaboration = rounds["own_objective"] == rounds["opponent_objective"]
+    assert (collaboration == (rounds["condition"] == "collaboration")).all()
+    by_block = rounds.groupby(["participant_id", "block_order"])
+    assert (rounds["participant_score"] == by_block["success"].cumsum()).all()
+    assert (rounds["opponent_score"] == by_block["opponent_success"].cumsum()).all()
+    assert (pd.to_datetime(rounds["ended_at"]) > pd.to_datetime(rounds["started_at"])).all()
+    validate_rounds(rounds)
+    surveys = robot_surveys(rounds, seed=4)
+    assert tuple(surveys.columns) == SURVEY_COLUMNS and len(surveys) == 21 * 2 * 5
+    validate_surveys(surveys)
+    pd.testing.assert_frame_equal(rounds, robot_rounds(21, 80, seed=4))
+
+
+def test_the_two_row_contrast_table_is_rs_emmeans(robot):
+    theirs = glmm_reference("robot")["contrasts"]
+    ours = robot.contrasts
+    assert list(ours["condition"]) == ["collaboration", "competition"]
+    assert list(ours["contrast"]) == ["neg_te - pos_te"] * 2
+    for row, ref in zip(ours.itertuples(), theirs, strict=True):
+        assert row.estimate == pytest.approx(ref["estimate"], abs=ESTIMATE_TOL)
+        assert row.se == pytest.approx(ref["se"], rel=SE_RTOL)
+        assert close_p(row.p_tukey, ref["p_tukey"])
+        # with two means Tukey's adjustment is none: the two-sided z-test
+        assert row.p_tukey == pytest.approx(math.erfc(abs(row.z) / math.sqrt(2)), rel=1e-12)
+
+
+def test_the_report_shows_the_papers_table_with_its_numbers_beside_ours(robot, tmp_path):
+    report = build_report(robot)
+    tables = {t.stem: t for t in report.tables}
+    contrast = tables["contrast_table"]
+    assert [row[:2] for row in contrast.cells] == [
+        ["Collaboration", "Neg-TE − Pos-TE"],
+        ["Competition", "Neg-TE − Pos-TE"],
+    ]
+    assert "Tukey's adjustment leaves p as the two-sided z-test's" in contrast.note
+    beside = tables["paper_contrasts"]
+    r = glmm_reference("robot")["contrasts"]
+    # ours (R's, to the table's two decimals) and the paper's as it prints them, one row each
+    ours = [[f"{c['estimate']:.2f}", f"{c['z']:.2f}", f"{c['odds_ratio']:.2f}"] for c in r]
+    assert [[row[2], row[6], row[10]] for row in beside.cells] == ours
+    assert [row[8] for row in beside.cells] == ["0.0077", "0.2222"]
+    # the paper's, as it prints them
+    assert [[row[i] for i in (3, 7, 9, 11)] for row in beside.cells] == [
+        ["-0.21", "-1.9", "0.057", "0.81"],
+        ["-0.07", "-0.66", "0.51", "0.93"],
+    ]
+    anova = {a["term"]: a for a in glmm_reference("robot")["anova"]}
+    tests = tables["paper_tests"].data.set_index("term")
+    assert tests.loc["opponent", "chisq"] == pytest.approx(anova["opponent"]["chisq"], rel=3e-4)
+    assert tests.loc["opponent", "paper_chisq"] == 3.293
+    assert tests.loc["block_order", "paper_p"] == 0.176
+    latex = report.latex["contrast_table"]
+    assert r"\label{tab:human-robot-glmm}" in latex and r"\multirow" not in latex.split("\n", 1)[1]
+    assert "\nCollaboration & Neg-TE $-$ Pos-TE & " in latex
+    paths = write_report(report, tmp_path)
+    assert "fig_cc_human_robot_exp" in paths and "fig_cc_us" not in paths
+    page = paths["html"].read_text()
+    assert page.index('id="contrast_table"') < page.index('id="paper_contrasts"')
+    assert "(fig:cc_human_robot_exp)" in page and "(fig:survey_human-robot)" in page
+    saved = json.loads(paths["json"].read_text())
+    assert saved["opponents"] == ["neg_te", "pos_te"]
+    assert saved["paper"]["label"] == "tab:human-robot-glmm"
+    assert saved["paper"]["contrasts"][0]["paper_z"] == -1.9
+
+
+def test_the_survey_compares_the_two_policies_by_paired_tests_as_r(robot, tmp_path):
+    assert is_paired(robot.survey) and robot.survey_oneway is None
+    for name in ("robot_surveys", "pair_surveys"):
+        tests = survey_tests(load_surveys(FIXTURES / f"{name}.csv.gz"))
+        table = paired_comparison(tests).set_index("item")
+        items = survey_reference(name)["items"]
+        assert list(table.index) == [i["item"] for i in items]
+        for item in items:
+            row, (t,), (w,) = table.loc[item["item"]], item["paired_t"], item["pairwise"]
+            for ours, theirs in (
+                ("mean_difference", t["mean_difference"]),
+                ("ci_low", t["ci_low"]),
+                ("ci_high", t["ci_high"]),
+                ("t", t["t"]),
+                ("p_t", t["p"]),
+                ("d_z", t["d_z"]),
+                ("v", w["statistic"]),
+                ("p_wilcoxon", w["p"]),
+                ("r", w["r"]),
+                ("p_t_holm_items", item["paired_holm_items"]["paired_t"]),
+                ("p_wilcoxon_holm_items", item["paired_holm_items"]["wilcoxon"]),
+            ):
+                assert row[ours] == pytest.approx(theirs, rel=SURVEY_RTOL, abs=1e-14), ours
+            assert row["df"] == t["df"] and bool(row["exact"]) == w["exact"]
+    report = build_report(robot)
+    stems = [t.stem for t in report.tables]
+    assert "survey_paired" in stems and "survey_summary" in stems
+    for anova in ("survey_repeated", "survey_friedman", "survey_oneway", "survey_pairwise"):
+        assert anova not in stems
+    assert "paired t-test" in report.markdown and "repeated-measures ANOVA" not in report.markdown
+    survey = robot.to_json()["survey"]
+    assert survey["design"] == "paired" and len(survey["paired"]) == 5
+    assert all("rm_anova" not in item and "friedman" not in item for item in survey["items"])
+
+
+def test_three_opponents_keep_the_human_agent_layout():
+    """The paper's web study: tab:human-agent-glmm, Tukey over three means, the RM-ANOVA."""
+    rounds = pd.read_csv(FIXTURES / "small.csv.gz")
+    report = render_report(rounds, pd.read_csv(FIXTURES / "small_surveys.csv.gz"))
+    stems = [t.stem for t in report.tables]
+    assert "paper_contrasts" not in stems and "survey_repeated" in stems
+    assert "survey_paired" not in stems and "survey_oneway" in stems
+    assert r"\label{tab:human-agent-glmm}" in report.latex["contrast_table"]
+    assert report.figures[0].stem == "fig_cc_us"
+    assert "paper" not in report.analysis.to_json()
+
+
+def test_the_papers_numbers_only_beside_data_of_its_design():
+    rounds = validate_rounds(pd.read_csv(FIXTURES / "robot.csv.gz"))
+    other = "success ~ opponent * condition + factor(block_order) + (1 | participant_id)"
+    assert paper_design(analyse(rounds, formula=other)) is None  # another model
+    assert paper_design(analyse(rounds)) is HUMAN_ROBOT
+    # two opponents, but not the paper's two: the two-opponent layout, no paper beside it
+    web = synthetic_rounds(12, 40, seed=5)
+    web = web[web["opponent"] != "neg_te"].copy()
+    web["block_order"] = web.groupby("participant_id")["block_order"].rank(method="dense")
+    report = render_report(web)
+    assert "paper_contrasts" not in [t.stem for t in report.tables]
+    assert r"\label{tab:human-robot-glmm}" in report.latex["contrast_table"]
+    assert report.analysis.contrasts["contrast"].tolist() == ["non_te - pos_te"] * 2
+
+
+def test_the_success_figure_has_a_point_and_interval_per_policy_and_condition(robot):
+    figure = success_figure(robot.marginal_means, robot.rounds)
+    axes = figure.axes
+    assert [a.get_title() for a in axes] == ["Collaboration", "Competition"]
+    for axis, condition in zip(axes, ("collaboration", "competition"), strict=True):
+        assert [t.get_text() for t in axis.get_xticklabels()] == ["Neg-TE", "Pos-TE"]
+        means = robot.marginal_means.loc[robot.marginal_means["condition"] == condition, "prob"]
+        points = [line.get_ydata()[0] for line in axis.get_lines() if line.get_marker() == "o"]
+        assert points == pytest.approx(means.to_list())
+        # the 21 participants' own rates behind them, per policy
+        dots = [c for c in axis.collections if isinstance(c, PathCollection)]
+        assert sum(len(c.get_offsets()) for c in dots) == 42
+    plt.close(figure)
+
+
+def test_glmm_and_survey_commands_print_the_two_policy_tables(tmp_path, capsys):
+    out = tmp_path / "glmm.json"
+    rounds = str(FIXTURES / "robot.csv.gz")
+    assert main(["analyze", "glmm", "--rounds", rounds, "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    table = printed[printed.index("Pairwise contrasts of opponent within condition (") :]
+    rows = [" ".join(line.split()[:4]) for line in table.splitlines()[2:4]]
+    assert rows == ["Collaboration Neg-TE − Pos-TE", "Competition Neg-TE − Pos-TE"]
+    assert "beside the paper's tab:human-robot-glmm" in printed and "0.057" in printed
+    assert json.loads(out.read_text())["paper"]["tests"][0]["paper_chisq"] == 3.293
+    surveys = str(FIXTURES / "robot_surveys.csv.gz")
+    assert main(["analyze", "survey", "--surveys", surveys, "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "paired t-test and Wilcoxon" in printed and "repeated-measures" not in printed
+    assert printed.count("Neg-TE − Pos-TE") == 5
+    assert survey_text(robot_tests := survey_tests(load_surveys(surveys))) in printed
+    assert json.loads(out.read_text())["paired"][0]["item"] == robot_tests[0].item
