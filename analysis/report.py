@@ -359,50 +359,47 @@ def _printed(value: float) -> str:
 
 
 def paper_contrast_table(analysis: StudyAnalysis, design: PaperDesign) -> Table:
-    """Our contrasts beside the paper's (its table, as printed) for data of its design."""
+    """Our contrasts beside the paper's (its table, as printed) for data of its design: per
+    contrast a row of ours and under it the paper's (the CSV: one row, the paper's columns
+    beside)."""
     data = paper_contrasts(analysis, design)
-    cells = [
-        [
-            _condition_label(row.condition),
-            _paper_label(row.contrast),
-            _number(row.estimate),
-            _printed(row.paper_estimate),
-            _number(row.se, 3),
-            _number(row.paper_se, 3),
-            _number(row.z),
-            _printed(row.paper_z),
-            format_p(row.p_tukey),
-            _printed(row.paper_p),
-            _number(row.odds_ratio),
-            _printed(row.paper_odds_ratio),
+    cells = []
+    for row in data.itertuples():
+        condition, contrast = _condition_label(row.condition), _paper_label(row.contrast)
+        cells += [
+            [
+                condition,
+                contrast,
+                "these data",
+                _number(row.estimate),
+                _number(row.se, 3),
+                _number(row.z),
+                format_p(row.p_tukey),
+                _number(row.odds_ratio),
+            ],
+            [
+                condition,
+                contrast,
+                "the paper",
+                _printed(row.paper_estimate),
+                f"({_number(row.paper_se, 3)})",
+                _printed(row.paper_z),
+                _printed(row.paper_p),
+                _printed(row.paper_odds_ratio),
+            ],
         ]
-        for row in data.itertuples()
-    ]
     return Table(
         "paper_contrasts",
         f"These data's contrasts beside the paper's {design.label}, of its "
         f"{design.participants} participants × {design.trials_per_block} trials per policy",
         data,
-        [
-            "Condition",
-            "Contrast",
-            "Estimate (ours)",
-            "Estimate (paper)",
-            "SE (ours)",
-            "SE (paper, estimate / z)",
-            "z (ours)",
-            "z (paper)",
-            "p (ours)",
-            "p (paper)",
-            "OR (ours)",
-            "OR (paper)",
-        ],
+        ["Condition", "Contrast", "Source", "Estimate (log-odds)", "SE", "z", "p", "OR"],
         cells,
         f"The paper's numbers as it prints them (rounded), from {design.name}; it prints no "
-        "SE, so its column is |estimate / z| from those rounded numbers. Ours are of the data "
-        "above, with the paper's model: they agree with the paper's only as far as these data "
-        "resemble its participants.",
-        labels=2,
+        "SE, so its SE, in brackets, is |estimate / z| from those rounded numbers. Ours are of "
+        "the data above, with the paper's model: they agree with the paper's only as far as "
+        "these data resemble its participants.",
+        labels=3,
     )
 
 

@@ -93,15 +93,24 @@ def test_the_report_shows_the_papers_table_with_its_numbers_beside_ours(robot, t
     assert "Tukey's adjustment leaves p as the two-sided z-test's" in contrast.note
     beside = tables["paper_contrasts"]
     r = glmm_reference("robot")["contrasts"]
-    # ours (R's, to the table's two decimals) and the paper's as it prints them, one row each
-    ours = [[f"{c['estimate']:.2f}", f"{c['z']:.2f}", f"{c['odds_ratio']:.2f}"] for c in r]
-    assert [[row[2], row[6], row[10]] for row in beside.cells] == ours
-    assert [row[8] for row in beside.cells] == ["0.0077", "0.2222"]
-    # the paper's, as it prints them
-    assert [[row[i] for i in (3, 7, 9, 11)] for row in beside.cells] == [
-        ["-0.21", "-1.9", "0.057", "0.81"],
-        ["-0.07", "-0.66", "0.51", "0.93"],
+    # per contrast a row of ours (R's, to the table's digits) and under it the paper's, as printed
+    lead = [["Collaboration", "Neg-TE − Pos-TE"], ["Competition", "Neg-TE − Pos-TE"]]
+    ours = [
+        [
+            "these data",
+            f"{c['estimate']:.2f}",
+            f"{c['se']:.3f}",
+            f"{c['z']:.2f}",
+            p,
+            f"{c['odds_ratio']:.2f}",
+        ]
+        for c, p in zip(r, ("0.0077", "0.2222"), strict=True)
     ]
+    paper = [
+        ["the paper", "-0.21", "(0.111)", "-1.9", "0.057", "0.81"],
+        ["the paper", "-0.07", "(0.106)", "-0.66", "0.51", "0.93"],
+    ]
+    assert beside.cells == [[*lead[i], *row] for i in range(2) for row in (ours[i], paper[i])]
     anova = {a["term"]: a for a in glmm_reference("robot")["anova"]}
     tests = tables["paper_tests"].data.set_index("term")
     assert tests.loc["opponent", "chisq"] == pytest.approx(anova["opponent"]["chisq"], rel=3e-4)

@@ -62,3 +62,34 @@ def test_a_report_without_a_model_says_why_at_its_top(page: Page, tmp_path, shot
     assert note.bounding_box()["y"] < page.locator("#methods").bounding_box()["y"]
     assert page.locator("#model").count() == 0 and page.locator("img").count() == 3
     shots.take(page, "report-descriptive", full_page=False)
+
+
+def test_a_two_policy_report_puts_the_papers_table_beside_ours(page: Page, tmp_path, shots):
+    """The paper's in-person design (issue 28): the two-row table, the paper's numbers beside in
+    their own box (wider than a phone: it scrolls there, not the page), then the figure."""
+    report = render_report(
+        pd.read_csv(FIXTURES / "robot.csv.gz"), pd.read_csv(FIXTURES / "robot_surveys.csv.gz")
+    )
+    paths = write_report(report, tmp_path)
+    page.set_viewport_size({"width": 400, "height": 800})
+    page.goto(paths["html"].as_uri())
+    assert page.evaluate("document.documentElement.scrollWidth") <= page.evaluate(
+        "window.innerWidth"
+    )
+    for stem in ("paper_contrasts", "survey_paired"):
+        box = page.locator(f"#{stem} .scroll")
+        assert box.evaluate("b => b.scrollWidth > b.clientWidth"), stem
+    page.set_viewport_size({"width": 1100, "height": 1400})
+    page.goto(paths["html"].as_uri())
+    ours, paper = (
+        page.locator("#contrast_table tbody tr"),
+        page.locator("#paper_contrasts tbody tr"),
+    )
+    assert ours.count() == 2 and paper.count() == 4  # ours, then the paper's, per contrast
+    assert paper.nth(1).locator("td").nth(2).inner_text() == "the paper"
+    assert paper.nth(1).locator("td").nth(3).inner_text() == "-0.21"
+    figure = page.locator("#fig_cc_human_robot_exp img")
+    assert figure.evaluate("i => i.complete && i.naturalWidth > 0")
+    assert page.locator("#paper_contrasts").bounding_box()["y"] < figure.bounding_box()["y"]
+    page.locator("#contrast_table").scroll_into_view_if_needed()
+    shots.take(page, "report-two-policies", full_page=False)

@@ -47,7 +47,7 @@ def test_the_console_report_of_two_policies_is_the_papers_and_the_archive_remake
         part = page[page.index(f'<section id="{section}">') :]
         return part[: part.index("</section>")].count('<td class="label">Neg-TE − Pos-TE</td>')
 
-    assert [rows(s) for s in ("contrast_table", "paper_contrasts", "survey_paired")] == [2, 2, 5]
+    assert [rows(s) for s in ("contrast_table", "paper_contrasts", "survey_paired")] == [2, 4, 5]
 
     r = client.get(f"/api/admin/studies/{code}/archive.zip", headers=ADMIN)
     assert r.status_code == 200
