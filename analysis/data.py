@@ -40,6 +40,10 @@ ROUND_COLUMNS = (
 #: Columns of a study with human blocks (issue 30): who sat across the corridor. Kept when present;
 #: blank where there was no person (a model that reads them refuses blanks).
 PARTNER_COLUMNS = ("partner_id", "partner_kind")
+#: Columns of an in-person (robot) study's trials (issue 28; server/robot/export.py), kept when
+#: present: the outcome as judged from the track (``success`` follows the final outcome, which
+#: the experimenter may have changed) and whether the tracker lost the person for too long.
+TRACK_COLUMNS = ("judged_outcome", "gap_too_long")
 SURVEY_COLUMNS = ("participant_id", "opponent", "block_order", "item", "response")
 # Tables the study database is expected to expose with exactly the CSV columns.
 DB_ROUNDS_TABLE = "round_export"
@@ -128,6 +132,23 @@ def validate_rounds(frame: pd.DataFrame, source: str = "rounds") -> pd.DataFrame
                 f"{', '.join(map(repr, sorted(set(kind[unknown].astype(str)))))}; expected "
                 f"{', '.join(PARTNER_KINDS)}"
             )
+    if "judged_outcome" in frame.columns:
+        judged = frame["judged_outcome"]
+        text = judged.astype(str).str.strip()
+        blank = judged.isna().to_numpy() | (text == "").to_numpy()
+        unknown = sorted(set(text[~blank]) - set(OBJECTIVES))
+        if unknown:
+            raise DataError(
+                f"{source} has unknown judged_outcome level(s) {', '.join(map(repr, unknown))}; "
+                f"expected {', '.join(OBJECTIVES)} or blank"
+            )
+        rounds["judged_outcome"] = pd.Categorical(text.where(~blank), OBJECTIVES)
+    if "gap_too_long" in frame.columns:
+        gap = frame["gap_too_long"]
+        blank = gap.isna() | (gap.astype(str).str.strip() == "")
+        rounds["gap_too_long"] = _integers(
+            gap.where(~blank, 0), "gap_too_long", source, 0, 1
+        ).to_numpy()
     rounds["condition"] = _categorical(rounds["condition"], CONDITIONS, "condition", source)
     rounds["own_objective"] = _categorical(
         rounds["own_objective"], OBJECTIVES, "own_objective", source
@@ -218,5 +239,6 @@ def _integers(values: pd.Series, name: str, source: str, low: int, high: int | N
     if bad.any():
         allowed = f"{low}..{high}" if high is not None else f"integers from {low}"
         example = values[bad].iloc[0]
+        example = example.item() if hasattr(example, "item") else example  # 2, not np.int64(2)
         raise DataError(f"{source} column {name} must hold {allowed}; found {example!r}")
     return numbers.astype(np.int64)

@@ -180,6 +180,26 @@ def methods_paragraph(analysis) -> str:
         ]
     else:
         paragraphs = [_model_methods(analysis, data_text), _test_methods(analysis)]
+    judged = analysis.judged
+    if judged is not None:
+        changed = (
+            f"The experimenter changed the outcome of {_count(judged.n_changed, 'trial')} from "
+            "the one judged from the tracked positions; the analysis uses the final outcomes"
+            + (
+                ", and the model was refitted on the judged ones as a sensitivity analysis."
+                if judged.contrasts is not None
+                else "."
+            )
+            if judged.n_changed
+            else "No outcome judged from the tracked positions was changed by the experimenter."
+        )
+        gaps = (
+            f" The tracker lost the participant for longer than the protocol allows in "
+            f"{_count(judged.n_gaps, 'trial')} (kept, flagged)."
+            if judged.n_gaps
+            else ""
+        )
+        paragraphs.append(changed + gaps)
     if analysis.survey and _survey_untested(analysis.survey):
         paragraphs.append(
             "No survey item had the participants (at least two who rated every opponent) for "

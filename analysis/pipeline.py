@@ -12,6 +12,7 @@ from analysis.contrasts import estimated_marginal_means, opponent_contrasts
 from analysis.data import DataError
 from analysis.formula import DEFAULT_FORMULA, FormulaError
 from analysis.glmm import Model, Results
+from analysis.judged import JudgedOutcomes, judged_outcomes
 from analysis.survey import (
     ITEMS_ADJUSTED,
     PAIRED_ADJUSTED,
@@ -45,6 +46,8 @@ class StudyAnalysis:
     surveys: pd.DataFrame | None = None
     survey: list[ItemTests] | None = None
     survey_oneway: pd.DataFrame | None = None  # not with two opponents (an ANOVA of two levels)
+    #: an in-person study's outcomes as judged from the track, beside the final ones
+    judged: JudgedOutcomes | None = None
     warnings: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict:
@@ -92,6 +95,8 @@ class StudyAnalysis:
                 "contrasts": _records(self.contrasts),
                 "marginal_means": _records(self.marginal_means),
             }
+        if self.judged is not None:
+            data["judged_outcomes"] = self.judged.to_json()
         paper = paper_json(self)
         if paper is not None:
             data["paper"] = paper
@@ -255,6 +260,7 @@ def analyse(
         analysis.marginal_means = estimated_marginal_means(results)
         analysis.profile = results.profile_intervals()
         analysis.warnings = fit_warnings(results, analysis.lrt)
+    analysis.judged = judged_outcomes(rounds, formula, nagq=nagq, fit=analysis.results is not None)
     if surveys is not None:
         analysis.surveys = surveys
         analysis.survey = survey_tests(surveys)

@@ -429,6 +429,104 @@ def paper_tests_table(analysis: StudyAnalysis, design: PaperDesign) -> Table:
     )
 
 
+def judged_tables(analysis: StudyAnalysis) -> list[Table]:
+    """An in-person study's outcomes as judged from the track beside the final ones, and the
+    contrasts of the model refitted on the judged outcomes (when any was changed)."""
+    judged = analysis.judged
+    data = judged.table
+    cells = [
+        [
+            _condition_label(row.condition),
+            OPPONENT_LABELS.get(row.opponent, row.opponent),
+            f"{row.n_trials:,}",
+            f"{row.n_judged:,}",
+            f"{row.n_changed:,}",
+            _number(row.success_final, 3),
+            _number(row.success_judged, 3),
+            f"{row.n_gap_too_long:,}",
+        ]
+        for row in data.itertuples()
+    ]
+    tables = [
+        Table(
+            "outcomes_judged",
+            "Outcomes as judged from the track and as final (the experimenter's override)",
+            data,
+            [
+                "Condition",
+                "Opponent",
+                "trials",
+                "judged",
+                "changed",
+                "success (final)",
+                "success (judged)",
+                "tracker gap too long",
+            ],
+            cells,
+            "The robot server judges each trial's outcome from the tracked positions; the "
+            "experimenter may change it (the paper: proxemics can make the system label a trial "
+            "differently from what the participant meant). The analysis uses the final outcome; "
+            "a trial without a judgement counts as final in the judged column. Tracker gap too "
+            "long: trials in which the tracker lost the person for longer than the protocol "
+            "allows (kept in the analysis, flagged)."
+            + (
+                f" No refit on the judged outcomes: {judged.error}."
+                if judged.contrasts is None and judged.error
+                else ""
+            ),
+            labels=2,
+        )
+    ]
+    if judged.contrasts is not None:
+        final = analysis.contrasts.set_index(["condition", "contrast"])
+        rows, shown = [], []
+        for row in judged.contrasts.itertuples():
+            mine = final.loc[(row.condition, row.contrast)]
+            rows.append(
+                {
+                    "condition": row.condition,
+                    "contrast": row.contrast,
+                    "estimate_final": mine["estimate"],
+                    "estimate_judged": row.estimate,
+                    "se_judged": row.se,
+                    "z_judged": row.z,
+                    "p_judged": row.p_tukey,
+                    "odds_ratio_judged": row.odds_ratio,
+                }
+            )
+            for source, values in (("final", mine), ("as judged", row._asdict())):
+                shown.append(
+                    [
+                        _condition_label(row.condition),
+                        _paper_label(row.contrast),
+                        source,
+                        _number(values["estimate"]),
+                        _number(values["se"], 3),
+                        _number(values["z"]),
+                        format_p(values["p_tukey"]),
+                        _number(values["odds_ratio"]),
+                    ]
+                )
+        note = (
+            f"The same model refitted with the {judged.n_changed:,} changed trials' outcomes as "
+            "judged from the track (a sensitivity analysis)."
+        )
+        if judged.error:
+            note += f" Warning: {judged.error}."
+        tables.append(
+            Table(
+                "contrasts_judged",
+                "Contrasts with the final outcomes and with the outcomes as judged",
+                pd.DataFrame(rows),
+                ["Condition", "Contrast", "Outcomes", "Estimate (log-odds)", "SE", "z", "p", "OR"],
+                shown,
+                note,
+                labels=3,
+            )
+        )
+    return tables
+
+
 def _tex(text: str) -> str:
     return text.replace(" %", r"\,\%").replace("−", "$-$").replace("<", "$<$")
 
@@ -981,6 +1079,8 @@ def report_tables(analysis: StudyAnalysis) -> list[Table]:
         design = paper_design(analysis)
         if design is not None:
             tables += [paper_contrast_table(analysis, design), paper_tests_table(analysis, design)]
+    if analysis.judged is not None:
+        tables += judged_tables(analysis)
         if len(analysis.marginal_means.columns) > 6:  # by opponent and/or condition
             tables.append(marginal_means_table(analysis.marginal_means))
         tables += [
@@ -1145,6 +1245,7 @@ def _sections(analysis: StudyAnalysis, tables: list[Table], figures: list[Figure
             ["contrast_table", "paper_contrasts", "paper_tests"],
             [],
         ),
+        ("Outcomes judged from the track", ["outcomes_judged", "contrasts_judged"], []),
         (
             "Marginal means" if modelled else "Success by opponent and condition",
             ["marginal_means"] if modelled else ["success_rates"],

@@ -315,12 +315,20 @@ def robot_rounds(
     trials_per_block: int = 80,
     effects: StudyEffects = ROBOT_EFFECTS,
     seed: int = 0,
+    changed: float = 0.0,
+    gaps: float = 0.0,
 ) -> pd.DataFrame:
     """The paper's in-person study: each participant walks ``trials_per_block`` trials against
     each of the two robot policies (Pos-TE and Neg-TE), the order counterbalanced by arrival as
     the web study does, objectives balanced per 4 trials; one row per trial in the study
     server's rounds.csv columns (:data:`EXPORT_ROUND_COLUMNS`), outcomes, the robot's success
-    and the running scores following from the objectives as the rules make them."""
+    and the running scores following from the objectives as the rules make them.
+
+    With ``changed`` or ``gaps`` (shares of trials) the robot server's columns
+    ``judged_outcome`` and ``gap_too_long`` follow (drawn from a stream of their own, so the
+    trials are the same): a trial where the participant met the robot is judged a pass from the
+    track with probability ``changed`` (they stopped further away than the threshold: the
+    paper's proxemics) and the experimenter's override is the final outcome."""
     rng = np.random.default_rng(seed)
     orders = tuple(itertools.permutations(ROBOT_OPPONENTS))
     artefact = {o: f"{i + 1:x}" * 64 for i, o in enumerate(ROBOT_OPPONENTS)}
@@ -369,7 +377,14 @@ def robot_rounds(
                     )
                 )
             clock += pd.Timedelta(seconds=trials_per_block * _TRIAL_SECONDS + _BLOCK_PAUSE_SECONDS)
-    return pd.DataFrame(rows, columns=list(EXPORT_ROUND_COLUMNS))
+    frame = pd.DataFrame(rows, columns=list(EXPORT_ROUND_COLUMNS))
+    if changed or gaps:
+        track = np.random.default_rng([seed, 1])
+        met = (frame["outcome"] == "meet").to_numpy()
+        judged_pass = met & (track.random(len(frame)) < changed)
+        frame["judged_outcome"] = np.where(judged_pass, "pass", frame["outcome"])
+        frame["gap_too_long"] = (track.random(len(frame)) < gaps).astype(int)
+    return frame
 
 
 #: The in-person study's survey: subtle differences only ("Statistical tests did not reveal

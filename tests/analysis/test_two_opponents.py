@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import matplotlib.pyplot as plt
 import pandas as pd
 import pytest
 from matplotlib.collections import PathCollection
 
-from analysis.data import load_rounds, load_surveys, validate_rounds, validate_surveys
+from analysis.data import DataError, load_rounds, load_surveys, validate_rounds, validate_surveys
 from analysis.figures import success_figure
 from analysis.paper import HUMAN_ROBOT, paper_design
 from analysis.pipeline import analyse
@@ -224,3 +225,55 @@ def test_glmm_and_survey_commands_print_the_two_policy_tables(tmp_path, capsys):
     assert printed.count("Neg-TE − Pos-TE") == 5
     assert survey_text(robot_tests := survey_tests(load_surveys(surveys))) in printed
     assert json.loads(out.read_text())["paired"][0]["item"] == robot_tests[0].item
+
+
+def test_outcomes_judged_from_the_track_beside_the_final_ones_and_a_refit_on_them():
+    """The robot server's export keeps the outcome judged from the track beside the final one
+    (the experimenter may change it); the report counts the changes and refits on the judged."""
+    exported = robot_rounds(21, 80, seed=28, changed=0.08, gaps=0.01)
+    base = robot_rounds(21, 80, seed=28)
+    pd.testing.assert_frame_equal(exported[base.columns], base)  # the same trials
+    rounds = validate_rounds(exported)
+    assert list(rounds.columns[-2:]) == ["judged_outcome", "gap_too_long"]
+    analysis = analyse(rounds)
+    judged = analysis.judged
+    changed = exported["judged_outcome"] != exported["outcome"]
+    assert judged.n_changed == int(changed.sum()) > 50
+    assert judged.n_gaps == int(exported["gap_too_long"].sum())
+    assert judged.table["n_changed"].sum() == judged.n_changed
+    # the refit is the model of the rounds with the judged outcome as the outcome
+    as_judged = exported.assign(
+        success=(exported["judged_outcome"] == exported["own_objective"]).astype(int)
+    )
+    direct = analyse(validate_rounds(as_judged[base.columns])).contrasts
+    pd.testing.assert_frame_equal(judged.contrasts, direct)
+    assert (judged.contrasts["estimate"] - analysis.contrasts["estimate"]).abs().max() > 0.01
+    report = build_report(analysis)
+    tables = {t.stem: t for t in report.tables}
+    assert [row[2] for row in tables["contrasts_judged"].cells] == ["final", "as judged"] * 2
+    assert f"changed the outcome of {judged.n_changed} trials" in report.markdown
+    assert report.analysis.to_json()["judged_outcomes"]["n_changed"] == judged.n_changed
+    # nothing changed: counted, no refit; a web study's rounds: no such section
+    unchanged = analyse(validate_rounds(base.assign(judged_outcome=base["outcome"])))
+    assert unchanged.judged.n_changed == 0 and unchanged.judged.contrasts is None
+    assert (
+        "No outcome judged from the tracked positions was changed"
+        in build_report(unchanged).markdown
+    )
+    assert analyse(validate_rounds(base)).judged is None
+
+
+@pytest.mark.parametrize(
+    ("column", "value", "message"),
+    [
+        ("judged_outcome", "met", "unknown judged_outcome level(s) 'met'; expected meet, pass"),
+        ("gap_too_long", 2, "column gap_too_long must hold 0..1; found 2"),
+    ],
+)
+def test_bad_track_columns_are_named(column, value, message):
+    rounds = robot_rounds(2, 4, seed=1, changed=0.5, gaps=0.5)
+    rounds.loc[3, column] = value
+    with pytest.raises(DataError, match=re.escape(message)):
+        validate_rounds(rounds)
+    rounds.loc[3, column] = None  # blank: no judgement (the final outcome counts), no gap
+    validate_rounds(rounds)
