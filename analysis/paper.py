@@ -5,8 +5,8 @@ the text of § Human-Robot Experiment).
 A study is of that design when its rounds have exactly the opponents Neg-TE and Pos-TE, both
 conditions, and it is fitted with the paper's model (``DEFAULT_FORMULA``): then its contrasts and
 tests are the same quantities as the paper's and the report puts them side by side. The paper
-gives its numbers rounded (two decimals, p to two or three); differences below that rounding
-are no difference."""
+gives its numbers rounded (two decimals, p to two or three), kept here as it prints them;
+differences below that rounding are no difference."""
 
 from __future__ import annotations
 
@@ -30,10 +30,10 @@ class PaperDesign:
     survey_figure: str
     participants: int
     trials_per_block: int
-    #: (condition, contrast as emmeans names it) -> estimate, z, p, odds ratio
-    contrasts: dict[tuple[str, str], dict[str, float]]
-    #: model term -> Wald chi-square and p (the text's "χ² = 3.293, p = 0.07")
-    tests: dict[str, dict[str, float]]
+    #: (condition, contrast as emmeans names it) -> estimate, z, p, odds ratio, as printed
+    contrasts: dict[tuple[str, str], dict[str, str]]
+    #: model term -> Wald chi-square and p, as printed (the text's "χ² = 3.293, p = 0.07")
+    tests: dict[str, dict[str, str]]
 
 
 HUMAN_ROBOT = PaperDesign(
@@ -45,19 +45,22 @@ HUMAN_ROBOT = PaperDesign(
     trials_per_block=80,
     contrasts={
         ("collaboration", "neg_te - pos_te"): {
-            "estimate": -0.21,
-            "z": -1.90,
-            "p": 0.057,
-            "odds_ratio": 0.81,
+            "estimate": "-0.21",
+            "z": "-1.90",
+            "p": "0.057",
+            "odds_ratio": "0.81",
         },
         ("competition", "neg_te - pos_te"): {
-            "estimate": -0.07,
-            "z": -0.66,
-            "p": 0.51,
-            "odds_ratio": 0.93,
+            "estimate": "-0.07",
+            "z": "-0.66",
+            "p": "0.51",
+            "odds_ratio": "0.93",
         },
     },
-    tests={"opponent": {"chisq": 3.293, "p": 0.07}, "block_order": {"chisq": 1.827, "p": 0.176}},
+    tests={
+        "opponent": {"chisq": "3.293", "p": "0.07"},
+        "block_order": {"chisq": "1.827", "p": "0.176"},
+    },
 )
 
 
@@ -90,8 +93,9 @@ def paper_contrasts(analysis, design: PaperDesign) -> pd.DataFrame:
     at full precision, the paper's as printed, and the difference of the estimates."""
     ours = analysis.contrasts.set_index(["condition", "contrast"])
     rows = []
-    for (condition, contrast), theirs in design.contrasts.items():
+    for (condition, contrast), printed in design.contrasts.items():
         row = ours.loc[(condition, contrast)]
+        theirs = {k: float(v) for k, v in printed.items()}
         rows.append(
             {
                 "condition": condition,
@@ -124,7 +128,9 @@ def paper_tests(analysis, design: PaperDesign) -> pd.DataFrame:
             "paper_chisq": theirs["chisq"],
             "paper_p": theirs["p"],
         }
-        for term, theirs in design.tests.items()
+        for term, theirs in (
+            (t, {k: float(v) for k, v in x.items()}) for t, x in design.tests.items()
+        )
         if term in wald.index
     ]
     return pd.DataFrame(rows)

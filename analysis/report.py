@@ -353,11 +353,6 @@ def _contrast_caption(contrasts: pd.DataFrame) -> str:
     return TWO_OPPONENT_CAPTION if len(opponents) == 2 else CONTRAST_CAPTION
 
 
-def _printed(value: float) -> str:
-    """A number as the paper printed it (its own rounding)."""
-    return f"{value:g}"
-
-
 def paper_contrast_table(analysis: StudyAnalysis, design: PaperDesign) -> Table:
     """Our contrasts beside the paper's (its table, as printed) for data of its design: per
     contrast a row of ours and under it the paper's (the CSV: one row, the paper's columns
@@ -366,6 +361,7 @@ def paper_contrast_table(analysis: StudyAnalysis, design: PaperDesign) -> Table:
     cells = []
     for row in data.itertuples():
         condition, contrast = _condition_label(row.condition), _paper_label(row.contrast)
+        printed = design.contrasts[(row.condition, row.contrast)]
         cells += [
             [
                 condition,
@@ -381,11 +377,11 @@ def paper_contrast_table(analysis: StudyAnalysis, design: PaperDesign) -> Table:
                 condition,
                 contrast,
                 "the paper",
-                _printed(row.paper_estimate),
+                printed["estimate"],
                 f"({_number(row.paper_se, 3)})",
-                _printed(row.paper_z),
-                _printed(row.paper_p),
-                _printed(row.paper_odds_ratio),
+                printed["z"],
+                printed["p"],
+                printed["odds_ratio"],
             ],
         ]
     return Table(
@@ -412,8 +408,8 @@ def paper_tests_table(analysis: StudyAnalysis, design: PaperDesign) -> Table:
             _number(row.chisq, 3),
             str(row.df),
             format_p(row.p),
-            _printed(row.paper_chisq),
-            _printed(row.paper_p),
+            design.tests[row.term]["chisq"],
+            design.tests[row.term]["p"],
         ]
         for row in data.itertuples()
     ]
@@ -1079,8 +1075,6 @@ def report_tables(analysis: StudyAnalysis) -> list[Table]:
         design = paper_design(analysis)
         if design is not None:
             tables += [paper_contrast_table(analysis, design), paper_tests_table(analysis, design)]
-    if analysis.judged is not None:
-        tables += judged_tables(analysis)
         if len(analysis.marginal_means.columns) > 6:  # by opponent and/or condition
             tables.append(marginal_means_table(analysis.marginal_means))
         tables += [
@@ -1112,6 +1106,8 @@ def report_tables(analysis: StudyAnalysis) -> list[Table]:
             ),
             replace(_generic("model_glance", "The fit", model_glance(analysis)), on_page=False),
         ]
+    if analysis.judged is not None:
+        tables += judged_tables(analysis)
     tables.append(_success_rates_table(rounds))
     for table in tables:
         table.sample = dict(sample)

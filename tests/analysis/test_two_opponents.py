@@ -108,7 +108,7 @@ def test_the_report_shows_the_papers_table_with_its_numbers_beside_ours(robot, t
         for c, p in zip(r, ("0.0077", "0.2222"), strict=True)
     ]
     paper = [
-        ["the paper", "-0.21", "(0.111)", "-1.9", "0.057", "0.81"],
+        ["the paper", "-0.21", "(0.111)", "-1.90", "0.057", "0.81"],
         ["the paper", "-0.07", "(0.106)", "-0.66", "0.51", "0.93"],
     ]
     assert beside.cells == [[*lead[i], *row] for i in range(2) for row in (ours[i], paper[i])]
