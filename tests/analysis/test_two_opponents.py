@@ -86,6 +86,11 @@ def test_the_two_row_contrast_table_is_rs_emmeans(robot):
 def test_the_report_shows_the_papers_table_with_its_numbers_beside_ours(robot, tmp_path):
     report = build_report(robot)
     tables = {t.stem: t for t in report.tables}
+    assert list(tables) == [
+        "contrast_table", "paper_contrasts", "paper_tests", "marginal_means", "random_effects",
+        "wald_type2", "likelihood_ratio", "model_comparison", "fixed_effects", "contrasts",
+        "model_tidy", "model_glance", "success_rates", "survey_paired", "survey_summary",
+    ]  # fmt: skip
     contrast = tables["contrast_table"]
     assert [row[:2] for row in contrast.cells] == [
         ["Collaboration", "Neg-TE − Pos-TE"],
