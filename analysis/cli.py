@@ -403,7 +403,17 @@ def run_power(args) -> int:
         stated = [parse_effect(text) for text in args.effect if text.strip().lower() != "paper"]
         if args.pilot:
             # Effects read off a fit that did not converge would be noise: refuse it.
-            pilot = _analyse(load_rounds(args.pilot), None, 1, strict=True)
+            rounds = load_rounds(args.pilot)
+            if rounds["opponent"].nunique() == 2:
+                from analysis.paper import opponents_in
+
+                raise CommandError(
+                    f"--pilot {args.pilot.name} has the opponents "
+                    f"{', '.join(opponents_in(rounds))}: power simulates the web study's design "
+                    "of three opponents (Neg-, Non- and Pos-TE) only; a design of two (the "
+                    "in-person study) is not simulated yet"
+                )
+            pilot = _analyse(rounds, None, 1, strict=True)
             effects = effects_from_fit(pilot.results)
             source = f"fitted to the pilot {args.pilot.name}"
         elif args.effects:

@@ -282,3 +282,14 @@ def test_bad_track_columns_are_named(column, value, message):
         validate_rounds(rounds)
     rounds.loc[3, column] = None  # blank: no judgement (the final outcome counts), no gap
     validate_rounds(rounds)
+
+
+def test_power_refuses_a_two_opponent_pilot_rather_than_simulate_three(capsys):
+    """`analyze power` simulates the web study's three opponents: a robot pilot would be
+    read as three opponents of 100 rounds (its numbers meaningless), so it is a named refusal."""
+    with pytest.raises(SystemExit) as stop:
+        main(["analyze", "power", "--pilot", str(FIXTURES / "robot.csv.gz"), "--sims", "2"])
+    assert stop.value.code == 2
+    error = capsys.readouterr().err
+    assert "has the opponents neg_te, pos_te: power simulates the web study's design" in error
+    assert "Traceback" not in error and error.count("\n") == 1
