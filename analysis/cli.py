@@ -220,8 +220,10 @@ def run_survey(args) -> int:
 
     tests = survey_tests(_load(load_surveys, args.surveys), model=args.model)
     print(survey_text(tests))
-    print()
-    print(_survey_follow_ups(tests))
+    follow_ups = _survey_follow_ups(tests)
+    if follow_ups:
+        print()
+        print(follow_ups)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(survey_json(tests), indent=2) + "\n")
@@ -236,6 +238,7 @@ def _survey_follow_ups(tests) -> str:
 
     from analysis.figures import OPPONENT_LABELS, item_label
     from analysis.report import format_p
+    from analysis.survey import is_paired
 
     rows = [
         {
@@ -259,6 +262,8 @@ def _survey_follow_ups(tests) -> str:
         "Wilcoxon tests' matched-pairs rank-biserial r:",
         pd.DataFrame(rows).to_string(index=False),
     ]
+    if is_paired(tests):  # two opponents: the table above is already the paired comparison
+        parts = []
     fitted = [t for t in tests if t.clmm is not None]
     if fitted:
         rows = []
@@ -278,7 +283,7 @@ def _survey_follow_ups(tests) -> str:
             for t in fitted
         )
         parts += [
-            "",
+            *([""] if parts else []),
             "Survey: cumulative link mixed model per item (ordinal::clmm; logit, flexible "
             "thresholds, random intercept per participant, Laplace; logit P(Y <= j) = "
             "threshold_j - effect):",
@@ -412,7 +417,17 @@ def run_power(args) -> int:
         stated = [parse_effect(text) for text in args.effect if text.strip().lower() != "paper"]
         if args.pilot:
             # Effects read off a fit that did not converge would be noise: refuse it.
-            pilot = _analyse(load_rounds(args.pilot), None, 1, strict=True)
+            rounds = load_rounds(args.pilot)
+            if rounds["opponent"].nunique() == 2:
+                from analysis.paper import opponents_in
+
+                raise CommandError(
+                    f"--pilot {args.pilot.name} has the opponents "
+                    f"{', '.join(opponents_in(rounds))}: power simulates the web study's design "
+                    "of three opponents (Neg-, Non- and Pos-TE) only; a design of two (the "
+                    "in-person study) is not simulated yet"
+                )
+            pilot = _analyse(rounds, None, 1, strict=True)
             effects = effects_from_fit(pilot.results)
             source = f"fitted to the pilot {args.pilot.name}"
         elif args.effects:
