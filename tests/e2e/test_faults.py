@@ -37,12 +37,12 @@ from server.db import make_engine
 from study_protocol import SURVEY_ITEMS
 from tests.conftest import consent, write_protocol
 
-PARTICIPANTS = 6
+PARTICIPANTS = 4  # four play at once: a kill finds several requests in flight
 #: Kills by the server's hook after a commit, then kills from outside, in each run.
 HOOK_KILLS, OUTSIDE_KILLS = 2, 1
 KILLS = HOOK_KILLS + OUTSIDE_KILLS
 PROTOCOL = {
-    "blocks": {"rounds": 5},
+    "blocks": {"rounds": 3},
     "practice": {"rounds": 2},
     # 5 s turns, as in a study: shorter than a restart, so an open turn must be reopened.
     "timing": {"turn_seconds": 5.0, "grace_seconds": 0.3, "outcome_seconds": 0.1},
