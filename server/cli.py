@@ -123,9 +123,11 @@ def warn_without_completion(sessions) -> None:
 
     with sessions() as session:
         for study in list_studies(session):
-            completion = protocol_of(study).completion
+            protocol = protocol_of(study)
+            completion = protocol.completion
             if (
-                study.status != "closed"
+                not protocol.is_robot  # a lab session: the experimenter sees it through
+                and study.status != "closed"
                 and completion.code is None
                 and completion.redirect_url is None
             ):
@@ -194,7 +196,10 @@ def serve(args: argparse.Namespace) -> int:
     token = "***" if settings.admin_token else app.state.admin_token
     mask = " (the token in CORRIDOR_ADMIN_TOKEN)" if settings.admin_token else ""
     print(f"Experimenter: {base}/admin.html#token={token}{mask}", flush=True)
-    print(f"Participants: {participant_link(base, study)}", flush=True)
+    if loaded.protocol.is_robot:
+        print(f"Trial runner (tablet): {base}/robot.html#token={token}{mask}", flush=True)
+    else:
+        print(f"Participants: {participant_link(base, study)}", flush=True)
     # Browsers and bots keep connections open between turns; do not drop them after 5 s idle.
     # Warnings only, and no access log: below that level it was never shown, yet each answer
     # still built its line's parts.

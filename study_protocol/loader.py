@@ -66,7 +66,12 @@ class LoadedProtocol:
 
 
 def canonical_json(protocol: Protocol) -> str:
-    return json.dumps(protocol.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+    """The protocol as sorted, compact JSON. A web study leaves out ``kind`` and ``robot``
+    (defaults it does not use), so its hash is the one it had before robot studies existed."""
+    data = protocol.model_dump(mode="json")
+    if not protocol.is_robot:
+        del data["kind"], data["robot"]
+    return json.dumps(data, sort_keys=True, separators=(",", ":"))
 
 
 def _problems(error: ValidationError) -> tuple[Problem, ...]:

@@ -283,8 +283,86 @@ class Analysis(_Strict):
         return value
 
 
+Kind = Literal["web", "in_person_robot"]
+#: What a robot study takes when its protocol leaves these out (the paper's in-person study:
+#: Pos-TE and Neg-TE, 80 trials each, no practice, a lab with no recruitment platform).
+ROBOT_DEFAULTS = {
+    "blocks": {"rounds": 80, "opponents": ["pos_te", "neg_te"]},
+    "practice": {"rounds": 0},
+    "participation": {"id_parameter": None, "id_required": False, "session_parameter": None},
+    "completion": {"code": None, "redirect_url": None},
+}
+
+
+class Region(_Strict):
+    """The walking region and how its metres map to the 11 x 5 grid.
+
+    Positions reach the server in ``frame`` (the tracker's and the robot's map frame). The
+    region's origin is the corner of the robot's start line on column 0's side, in that frame;
+    ``heading_deg`` is the direction, in that frame, of the region's long axis from the robot's
+    start line toward the participant's; the lateral axis (column 0 to column 4) is that
+    direction turned 90 degrees clockwise. Default: the region's own frame (x lateral, y long).
+    """
+
+    width_m: Annotated[float, Field(gt=0.5, le=20)] = 2.5
+    length_m: Annotated[float, Field(gt=1, le=50)] = 6.5
+    frame: Annotated[str, Field(pattern=r"^[A-Za-z0-9_/.-]{1,64}$")] = "corridor"
+    origin_m: tuple[float, float] = (0.0, 0.0)
+    heading_deg: Annotated[float, Field(ge=-360, le=360)] = 90.0
+    #: The grid is the game's: 11 rows along the region, 5 columns across it.
+    rows: Literal[11] = 11
+    columns: Literal[5] = 5
+    #: How far outside the region a tracked position may be and still count (tracker noise).
+    tolerance_m: Annotated[float, Field(ge=0, le=2)] = 0.3
+
+
+class MeetRule(_Strict):
+    """How a trial's outcome is judged from the track when the robot reaches the finish line
+    (the middle row): the same column, or a lateral distance at most ``lateral_threshold_m``."""
+
+    rule: Literal["same_column", "lateral_distance"] = "same_column"
+    lateral_threshold_m: Annotated[float, Field(gt=0, le=5)] = 0.5
+
+
+class Robot(_Strict):
+    """An in-person session's settings (``kind: in_person_robot``; SPEC §6)."""
+
+    region: Region = Region()
+    #: The participant's start positions 0..4 are the columns of their start line.
+    start_positions: tuple[Annotated[int, Field(ge=0, le=4)], ...] = (0, 1, 2, 3, 4)
+    #: The robot's start column: drawn for each trial (``random``) or always this one.
+    robot_start: Literal["random"] | Annotated[int, Field(ge=0, le=4)] = "random"
+    meet: MeetRule = MeetRule()
+    #: The robot's planned walking pace (the simulated lab walks at it; the participant is asked
+    #: to keep to it).
+    pace_mps: Annotated[float, Field(gt=0, le=2)] = 0.5
+    #: The position stream's expected rate (10-20 Hz).
+    stream_hz: Annotated[float, Field(ge=1, le=50)] = 10.0
+    #: A position whose timestamp is this much older than the newest seen is refused as late.
+    late_after_seconds: Annotated[float, Field(gt=0, le=10)] = 0.5
+    #: A tracker gap (the participant not seen) longer than this marks the trial.
+    max_gap_seconds: Annotated[float, Field(gt=0, le=30)] = 1.0
+    #: A started trial with no message from the robot for this long is interrupted.
+    link_timeout_seconds: Annotated[float, Field(gt=0, le=120)] = 5.0
+    #: The survey after each block (policy); the items are the protocol's ``survey``.
+    survey_after_each_block: bool = True
+    #: The rest between blocks before the next policy's first trial (fatigue: the paper's 160
+    #: trials took about 90 minutes).
+    pause_between_blocks_minutes: Annotated[float, Field(ge=0, le=60)] = 5.0
+
+    @field_validator("start_positions")
+    @classmethod
+    def _distinct_starts(cls, value):
+        if not value or len(set(value)) != len(value):
+            raise ValueError("give distinct start positions (columns 0..4), at least one")
+        return value
+
+
 class Protocol(_Strict):
     format: Literal[1] = 1
+    #: ``web``: participants play online; ``in_person_robot``: a participant walks the region
+    #: against a robot (the ``robot`` section), the experimenter runs the trials on a tablet.
+    kind: Kind = "web"
     #: Shown to the experimenter and stored as a column: one line, no control characters.
     name: Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[^\x00-\x1f]+$")]
     #: The language of the page's own words (buttons, headings, the timer, what a screen reader
@@ -300,6 +378,23 @@ class Protocol(_Strict):
     completion: Completion = Completion()
     participation: Participation = Participation()
     analysis: Analysis = Analysis()
+    robot: Robot = Robot()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _robot_defaults(cls, data):
+        """A robot study's defaults differ where the paper's in-person study did."""
+        if isinstance(data, dict) and data.get("kind") == "in_person_robot":
+            data = dict(data)
+            for section, defaults in ROBOT_DEFAULTS.items():
+                given = data.get(section)
+                if given is None or isinstance(given, dict):
+                    data[section] = {**defaults, **(given or {})}
+        return data
+
+    @property
+    def is_robot(self) -> bool:
+        return self.kind == "in_person_robot"
 
     @field_validator("language", mode="before")
     @classmethod

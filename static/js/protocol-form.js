@@ -28,7 +28,11 @@ function fieldMarkup(field, draft) {
     return `<label class="field check" data-place="${path}">${input} ${escape(field.label)}
       ${problemSlot(field.path)}</label>`;
   }
-  if (field.kind === "textarea" || field.kind === "lines") {
+  if (field.kind === "choice") {
+    const options = field.options.map(([v, label]) => `<option value="${escape(v)}"
+      ${v === value ? "selected" : ""}>${escape(label)}</option>`).join("");
+    input = `<select data-path="${path}">${options}</select>`;
+  } else if (field.kind === "textarea" || field.kind === "lines") {
     input = `<textarea data-path="${path}" rows="${field.rows ?? 4}">${escape(value)}</textarea>`;
   } else {
     const number = field.kind === "integer" || field.kind === "number";

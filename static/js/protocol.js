@@ -14,6 +14,10 @@ export const GROUPS = [
     title: "Study",
     fields: [
       { path: "name", label: "Name (for you; participants see the title below)", kind: "text" },
+      {
+        path: "kind", label: "Kind of study", kind: "choice", default: "web",
+        options: [["web", "Web: participants play online"], ["in_person_robot", "In person: a participant walks against a robot (the robot section below)"]],
+      },
     ],
   },
   {
@@ -77,6 +81,30 @@ export const GROUPS = [
       { path: "texts.debrief", label: "Debrief", kind: "textarea", rows: 6 },
     ],
   },
+  {
+    title: "In-person robot sessions (kind: in person; rounds per block above are its trials)",
+    note: "The region in metres, in the tracker's frame: its origin is the corner of the robot's "
+      + "start line on column 0's side; the heading is the direction of its long axis. The grid is "
+      + "the game's 11 x 5.",
+    fields: [
+      { path: "robot.region.width_m", label: "Region width (m)", kind: "number", step: "0.1" },
+      { path: "robot.region.length_m", label: "Region length (m)", kind: "number", step: "0.1" },
+      { path: "robot.region.frame", label: "Frame the positions come in", kind: "text" },
+      { path: "robot.region.heading_deg", label: "Heading of the long axis (degrees)", kind: "number", step: "1" },
+      { path: "robot.region.tolerance_m", label: "Tolerance outside the region (m)", kind: "number", step: "0.05" },
+      {
+        path: "robot.meet.rule", label: "A meet is judged by", kind: "choice", default: "same_column",
+        options: [["same_column", "the same column at the finish line"], ["lateral_distance", "a lateral distance at most the threshold"]],
+      },
+      { path: "robot.meet.lateral_threshold_m", label: "Lateral threshold (m)", kind: "number", step: "0.05" },
+      { path: "robot.pace_mps", label: "Robot pace (m/s)", kind: "number", step: "0.05" },
+      { path: "robot.stream_hz", label: "Position stream rate (Hz)", kind: "number", step: "1" },
+      { path: "robot.max_gap_seconds", label: "Longest tracker gap before a trial is marked (s)", kind: "number", step: "0.1" },
+      { path: "robot.link_timeout_seconds", label: "Robot silent this long: trial interrupted (s)", kind: "number", step: "0.5" },
+      { path: "robot.survey_after_each_block", label: "Survey after each policy", kind: "boolean" },
+      { path: "robot.pause_between_blocks_minutes", label: "Pause between policies (minutes)", kind: "number", step: "1" },
+    ],
+  },
 ];
 
 export function getPath(object, path) {
@@ -102,6 +130,7 @@ export function parseValue(field, text) {
 
 export function formatValue(field, value) {
   if (field.kind === "boolean") return Boolean(value);
+  if (field.kind === "choice") return value ?? field.default;
   if (field.kind === "lines") return (value ?? []).join("\n");
   return value === null || value === undefined ? "" : String(value);
 }

@@ -16,12 +16,13 @@ from study_protocol import (
     load_protocol,
     parse_protocol,
 )
+from study_protocol.loader import canonical_json
 from tests.conftest import make_artefacts, write_protocol
 
 
 def test_the_default_file_holds_exactly_the_schema_defaults():
     data = json.loads(DEFAULT_PROTOCOL.read_text())
-    assert Protocol(name=data["name"]).model_dump(mode="json") == data
+    assert json.loads(canonical_json(Protocol(name=data["name"]))) == data
 
 
 def test_spec_3_defaults():
