@@ -359,3 +359,8 @@ class ServerHeartbeat(Base):
     alive_at: Mapped[datetime]
     #: The start (of ``corridor serve``) whose first worker reopened the interrupted turns.
     start_id: Mapped[str | None] = mapped_column(String(32))
+
+
+# The robot sessions' tables (server/robot/models.py) share this metadata: the migrations and
+# the schema check see them whenever the models are imported.
+from server.robot import models as _robot_models  # noqa: E402, F401
