@@ -19,6 +19,7 @@ from server.errors import ServiceError, TooManyRequests
 from server.keys import ServerKey
 from server.offload import Jobs
 from server.opponents import OpponentPool
+from server.robot import router as robot_routes
 from server.routers import admin, exports, game, participants
 from server.schemas import Message
 from server.security import AdminGate, SecurityMiddleware
@@ -170,6 +171,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # moves.
     for router in (game.router, participants.router, admin.router, exports.router, exports.public):
         app.include_router(router, responses=ERROR_RESPONSES)
+    robot_routes.mount(app, ERROR_RESPONSES)
 
     @app.get("/admin", include_in_schema=False)
     def _admin_page():

@@ -40,7 +40,7 @@ async def _current(code: str, db, pool, now) -> Study:
 )
 async def export_csv(
     code: str,
-    kind: Literal["rounds", "turns", "surveys", "participants"],
+    kind: Literal["rounds", "turns", "surveys", "participants", "track"],
     db: DatabaseDep,
     pool: PoolDep,
     now: NowDep,
@@ -52,6 +52,8 @@ async def export_csv(
     Simulated participants (test data) only with ``include_simulated``, marked in
     participants.csv's ``simulated`` column."""
     study = await _current(code, db, pool, now)
+    if kind not in export.sources_of(study):
+        raise Conflict(f"study {code} is a web study: it has no {kind} export (a robot study's)")
     rows = jobs.stream(
         export.write_export,
         settings.database_url,

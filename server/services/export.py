@@ -111,6 +111,8 @@ PARTICIPANT_COLUMNS = (
     "platform_status",
 )
 EXPORTS = ("rounds", "turns", "surveys", "participants")
+#: A robot study's exports: also the streamed positions.
+ROBOT_EXPORTS = (*EXPORTS, "track")
 #: The participants export's columns that identify a person outside the study (the
 #: recruitment platform's ids, every URL parameter, the browser's user agent): left out of a
 #: de-identified copy (the archive's default).
@@ -277,6 +279,16 @@ _SOURCES = {
 }
 
 
+def sources_of(study: Study) -> dict:
+    """The exports of a study: a robot study's trials, decisions and track in place of rounds
+    and turns (server/robot/export.py), in the round columns where they mean the same."""
+    if not protocol_of(study).is_robot:
+        return _SOURCES
+    from server.robot.export import sources
+
+    return {**_SOURCES, **sources(ROUND_COLUMNS)}
+
+
 #: A cell starting with one of these is a formula to a spreadsheet (CSV injection).
 FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r", "\n", "|")
 
@@ -303,7 +315,7 @@ def write_csv(
     """One export as UTF-8 CSV into ``out``, a batch of rows at a time; returns the rows.
     ``participants``: only the rows of these (public ids), e.g. the finished ones;
     ``identifiers=False``: without the :data:`IDENTIFYING` columns."""
-    columns, rows, outside_text = _SOURCES[kind]
+    columns, rows, outside_text = sources_of(study)[kind]
     records: Iterable[tuple] = rows(connection, study, now)
     if participants is not None:
         records = (row for row in records if row[0] in participants)

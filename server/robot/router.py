@@ -1,0 +1,275 @@
+"""The robot study's routes.
+
+- ``/api/robot/sessions/{id}/...``: the robot's, with the session's own bearer token (made at
+  enrolment, shown once; never the experimenter's): its current trial, a decision per grid
+  row, the tracked positions (a batch over HTTP, or a 10-20 Hz stream over a WebSocket).
+- ``/api/admin/robot/...``: the trial runner's (the experimenter's tablet), behind the
+  experimenter token like the rest of ``/api/admin/``.
+"""
+
+from __future__ import annotations
+
+import json
+from datetime import UTC, datetime
+from typing import Annotated
+
+from fastapi import APIRouter, Header, Query, WebSocket, WebSocketDisconnect
+from pydantic import ValidationError
+
+from server.deps import DatabaseDep, NowDep, PoolDep
+from server.errors import ServiceError
+from server.robot import schemas, service
+from server.security import bearer
+from server.services.studies import protocol_of, study_by_code
+
+robot = APIRouter(prefix="/api/robot", tags=["robot"])
+runner = APIRouter(prefix="/api/admin/robot", tags=["robot trial runner"])
+
+Authorization = Annotated[str | None, Header()]
+
+
+# --- the robot's ------------------------------------------------------------------------------
+
+
+@robot.get("/sessions/{session_id}")
+async def robot_session(
+    session_id: int, db: DatabaseDep, now: NowDep, authorization: Authorization = None
+) -> dict:
+    """The trial the robot runs now (its start cell in the frame) and the stream's settings."""
+
+    def work(session):
+        ctx = service.by_robot_token(session, session_id, bearer(authorization))
+        return service.robot_view(session, ctx, now)
+
+    return await db.run(work)
+
+
+@robot.post("/sessions/{session_id}/decisions", response_model=schemas.Decision)
+async def decision(
+    session_id: int,
+    body: schemas.DecisionRequest,
+    db: DatabaseDep,
+    pool: PoolDep,
+    now: NowDep,
+    authorization: Authorization = None,
+) -> schemas.Decision:
+    """The policy's action at the robot's grid step, the next waypoint in metres, the policy's
+    probabilities and TE. Idempotent per (trial, step)."""
+
+    def work(session):
+        ctx = service.by_robot_token(session, session_id, bearer(authorization))
+        return service.decide(session, pool, ctx, body, now)
+
+    return await db.run(work)
+
+
+@robot.post("/sessions/{session_id}/track", response_model=schemas.TrackAccepted)
+async def track(
+    session_id: int,
+    body: schemas.TrackRequest,
+    db: DatabaseDep,
+    now: NowDep,
+    authorization: Authorization = None,
+) -> schemas.TrackAccepted:
+    """Tracked positions (the participant's may be null: a tracker dropout, the last one held)."""
+
+    def work(session):
+        ctx = service.by_robot_token(session, session_id, bearer(authorization))
+        return service.track(session, ctx, body, now)
+
+    return await db.run(work)
+
+
+def _problem(error: ValidationError) -> str:
+    return "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in error.errors())
+
+
+@robot.websocket("/sessions/{session_id}/stream")
+async def stream(websocket: WebSocket, session_id: int, token: str | None = Query(None)):
+    """The position stream: one JSON message per sample, ``{"type": "track", "trial", "frame",
+    "unit", "t", "human", "robot"}``, or a decision request ``{"type": "decision", ...}`` (the
+    body of POST .../decisions). Each gets an answer: ``{"type": "ack", "t"}``, the decision,
+    or ``{"type": "error", "status", "detail"}`` naming the field; bad data never closes it."""
+    app = websocket.app
+    db, pool = app.state.sessions, app.state.pool
+    token = token or bearer(websocket.headers.get("authorization"))
+
+    def authorise(session):
+        service.by_robot_token(session, session_id, token)
+
+    try:
+        await db.run(authorise)
+    except ServiceError as error:
+        await websocket.close(code=4401, reason=error.message[:120])
+        return
+    await websocket.accept()
+    while True:
+        try:
+            text = await websocket.receive_text()
+        except WebSocketDisconnect:
+            return
+        now = datetime.now(UTC)
+        try:
+            answer = await db.run(
+                lambda session, text=text, now=now: _message(
+                    session, pool, session_id, token, text, now
+                )
+            )
+        except ServiceError as error:
+            answer = {"type": "error", "status": error.status_code, "detail": error.message}
+        await websocket.send_text(json.dumps(answer))
+
+
+def parse_message(text: str):
+    """A stream message as ("decision" | "track", its checked body)."""
+    try:
+        message = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise service.Invalid(f"message: not JSON ({error.msg})") from None
+    if not isinstance(message, dict):
+        raise service.Invalid("message: send a JSON object")
+    kind = message.pop("type", None)
+    try:
+        if kind == "decision":
+            return kind, schemas.DecisionRequest.model_validate(message)
+        if kind == "track":
+            batch = {key: message.pop(key) for key in ("trial", "frame", "unit") if key in message}
+            return kind, schemas.TrackRequest.model_validate({**batch, "samples": [message]})
+    except ValidationError as error:
+        raise service.Invalid(_problem(error).replace("samples.0.", "")) from None
+    raise service.Invalid(f"type: 'track' or 'decision', not {kind!r}")
+
+
+def _message(session, pool, session_id: int, token: str | None, text: str, now: datetime):
+    kind, body = parse_message(text)
+    ctx = service.by_robot_token(session, session_id, token)
+    if kind == "decision":
+        return {"type": "decision", **service.decide(session, pool, ctx, body, now).model_dump()}
+    accepted = service.track(session, ctx, body, now)
+    return {"type": "ack", "t": body.samples[0].t, **accepted.model_dump()}
+
+
+# --- the trial runner's -----------------------------------------------------------------------
+
+
+def _study(session, code: str):
+    study = study_by_code(session, code)
+    service.robot_protocol(study)
+    return study
+
+
+@runner.get("/studies")
+def robot_studies(db: DatabaseDep) -> list[dict]:
+    """The robot studies, newest first."""
+    from server.services.studies import list_studies
+
+    with db.read() as session:
+        return [
+            {"code": s.code, "name": s.name, "status": s.status}
+            for s in list_studies(session)
+            if protocol_of(s).is_robot
+        ]
+
+
+@runner.post("/studies/{code}/sessions", status_code=201)
+def enrol(code: str, body: schemas.Enrol, db: DatabaseDep, now: NowDep) -> dict:
+    """A participant who consented on the tablet, and the robot's session for them: the
+    robot's token is in this answer only."""
+    with db() as session:
+        enrolled = service.enrol(session, _study(session, code), body, now)
+        ctx = service.by_id(session, enrolled.session.id)
+        return {"robot_token": enrolled.token, **service.state(session, ctx, now)}
+
+
+@runner.get("/studies/{code}/sessions")
+def sessions(code: str, db: DatabaseDep, now: NowDep) -> list[dict]:
+    """Every session of the study with its stage (a restarted tablet picks its own again)."""
+    with db() as session:
+        out = []
+        for robot_session in service.sessions_of(session, _study(session, code)):
+            ctx = service.by_id(session, robot_session.id)
+            link, _ = service.link_state(ctx, now)
+            out.append(
+                {
+                    "session": robot_session.id,
+                    "participant_id": ctx.participant.public_id,
+                    "stage": ctx.participant.stage,
+                    "current_block": ctx.participant.current_block,
+                    "simulated": ctx.participant.simulated,
+                    "link": link,
+                }
+            )
+        return out
+
+
+@runner.get("/sessions/{session_id}")
+def session_state(session_id: int, db: DatabaseDep, now: NowDep) -> dict:
+    with db() as session:
+        return service.state(session, service.by_id(session, session_id), now)
+
+
+@runner.post("/sessions/{session_id}/trials")
+def next_trial(session_id: int, db: DatabaseDep, now: NowDep) -> dict:
+    """The trial to run now, set up (start position and objective to read out): the open one,
+    the repeat of an interrupted one, or the block's next."""
+    with db() as session:
+        ctx = service.by_id(session, session_id)
+        return service.trial_view(session, ctx, service.next_trial(session, ctx, now))
+
+
+@runner.post("/sessions/{session_id}/pause/end")
+def end_pause(session_id: int, db: DatabaseDep, now: NowDep) -> dict:
+    with db() as session:
+        ctx = service.by_id(session, session_id)
+        service.end_pause(ctx, now)
+        session.commit()
+        return service.state(session, ctx, now)
+
+
+@runner.post("/sessions/{session_id}/survey")
+def survey(session_id: int, body: schemas.Survey, db: DatabaseDep, now: NowDep) -> dict:
+    with db() as session:
+        ctx = service.by_id(session, session_id)
+        service.record_survey(session, ctx, body, now)
+        return service.state(session, ctx, now)
+
+
+@runner.post("/trials/{trial_id}/start")
+def start(trial_id: int, db: DatabaseDep, now: NowDep) -> dict:
+    with db() as session:
+        ctx, trial = service.trial_by_id(session, trial_id)
+        return service.trial_view(session, ctx, service.start_trial(session, ctx, trial, now))
+
+
+@runner.post("/trials/{trial_id}/end")
+def end(trial_id: int, db: DatabaseDep, now: NowDep, body: schemas.EndTrial | None = None) -> dict:
+    """End a trial: the outcome judged from the track (both judged and final kept)."""
+    with db() as session:
+        ctx, trial = service.trial_by_id(session, trial_id)
+        trial = service.end_trial(session, ctx, trial, body or schemas.EndTrial(), now)
+        return service.trial_view(session, ctx, trial)
+
+
+@runner.post("/trials/{trial_id}/outcome")
+def outcome(trial_id: int, body: schemas.Outcome, db: DatabaseDep, now: NowDep) -> dict:
+    """The one-tap override: the final outcome, with who set it."""
+    with db() as session:
+        ctx, trial = service.trial_by_id(session, trial_id)
+        return service.trial_view(session, ctx, service.override(session, ctx, trial, body, now))
+
+
+@runner.post("/trials/{trial_id}/interrupt")
+def interrupt(
+    trial_id: int, db: DatabaseDep, now: NowDep, body: schemas.Interrupt | None = None
+) -> dict:
+    """Stop a trial: it counts for nothing, and the next trial repeats it."""
+    with db() as session:
+        ctx, trial = service.trial_by_id(session, trial_id)
+        reason = (body or schemas.Interrupt()).reason
+        return service.trial_view(session, ctx, service.interrupt(session, ctx, trial, reason, now))
+
+
+def mount(app, responses: dict) -> None:
+    """The robot's and the trial runner's routes on the app (server.app's one line)."""
+    for router in (robot, runner):
+        app.include_router(router, responses=responses)

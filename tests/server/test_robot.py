@@ -1,0 +1,253 @@
+"""In-person robot sessions through the API: a whole session, the decision rule, idempotence,
+bad input, the robot's own credential, the export (SQLite and PostgreSQL, real migrations)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+
+import pytest
+
+from agents.rules import next_column
+from server.services.export import ROUND_COLUMNS
+from tests.server.conftest import ADMIN, create_study
+from tests.server.robot_helpers import ROW_M, Lab, centre, robot_protocol
+
+
+@pytest.fixture
+def code(client, tmp_path):
+    return create_study(client, robot_protocol(tmp_path / "protocol"))
+
+
+def _csv(client, code, kind):
+    r = client.get(f"/api/admin/studies/{code}/export/{kind}.csv", headers=ADMIN)
+    assert r.status_code == 200, r.text
+    return list(csv.DictReader(io.StringIO(r.text)))
+
+
+def test_a_whole_session_two_policies_surveys_and_the_export(client, code):
+    lab = Lab(client, code)
+    order = [b["opponent"] for b in lab.state["blocks"]]
+    assert sorted(order) == ["neg_te", "pos_te"]
+    for block in (1, 2):
+        for _ in range(3):
+            ended = lab.run_trial()
+            assert ended["status"] == "ended" and ended["judged_outcome"] in ("meet", "pass")
+        state = lab.admin("GET", f"/sessions/{lab.session}")
+        assert state["stage"] == "survey" and state["survey"]["block"] == block
+        lab.admin("POST", f"/sessions/{lab.session}/trials", expect=409)  # survey first
+        items = {i["key"]: 4 for i in state["survey"]["items"]}
+        state = lab.admin(
+            "POST", f"/sessions/{lab.session}/survey", {"block": block, "responses": items}
+        )
+    assert state["stage"] == "complete"
+    rounds = _csv(client, code, "rounds")
+    assert len(rounds) == 6 and list(rounds[0])[: len(ROUND_COLUMNS)] == list(ROUND_COLUMNS)
+    assert [r["opponent"] for r in rounds] == [order[0]] * 3 + [order[1]] * 3
+    assert {r["participant_status"] for r in rounds} == {"finished"}
+    for r in rounds:
+        assert r["success"] == str(int(r["own_objective"] == r["outcome"]))
+        assert r["condition"] == (
+            "collaboration" if r["own_objective"] == r["opponent_objective"] else "competition"
+        )
+    steps = _csv(client, code, "turns")
+    assert len(steps) == 6 * 5
+    assert [int(s["ideal_participant_y"]) for s in steps[:5]] == [10, 9, 8, 7, 6]
+    surveys = _csv(client, code, "surveys")
+    assert len(surveys) == 2 * len(items)
+
+
+def test_the_decision_maps_metres_to_cells_and_keeps_the_human_level(client, code):
+    lab = Lab(client, code)
+    trial = lab.next_trial()
+    lab.start(trial)
+    column = trial["robot_start"]["column"]
+    # the participant lags two rows behind (still on row 10): the policy is given row 10 - step
+    for step in range(5):
+        human = centre(1, 10)
+        d = lab.decide(lab.decision_body(trial, step, centre(column, step), human))
+        assert d["robot_cell"] == {"column": column, "row": step}
+        assert d["human_cell"] == {"column": 1, "row": 10}
+        assert d["ideal_human_row"] == 10 - step
+        probabilities = d["probabilities"]
+        assert math.isclose(sum(probabilities.values()), 1.0, abs_tol=1e-6)
+        assert d["action"] in probabilities and d["te"] >= -1e-9
+        nxt = next_column(column, ["left", "straight", "right"].index(d["action"]))
+        assert d["waypoint_cell"] == {"column": nxt, "row": step + 1}
+        assert d["waypoint"]["y"] == pytest.approx((step + 1.5) * ROW_M)
+        assert d["waypoint"]["x"] == pytest.approx((nxt + 0.5) * 0.5)
+        column = nxt
+
+
+def test_a_retried_decision_gets_the_same_answer(client, code, rows):
+    lab = Lab(client, code)
+    trial = lab.next_trial()
+    lab.start(trial)
+    body = lab.decision_body(trial, 0, centre(trial["robot_start"]["column"], 0), centre(2, 10))
+    first = lab.decide(body)
+    again = lab.decide({**body, "human": centre(0, 10)})  # even with other positions
+    assert again.pop("repeated") and not first.pop("repeated")
+    assert again == first
+    assert rows("SELECT count(*) FROM robot_steps") == [(1,)]
+    # a step ahead of the next one is refused
+    skip = lab.decision_body(trial, 2, centre(0, 2), centre(2, 8))
+    r = client.post(f"/api/robot/sessions/{lab.session}/decisions", json=skip, headers=lab.robot)
+    assert r.status_code == 409 and "step 1" in r.json()["detail"]
+
+
+BAD = [
+    ({"human": {"x": 1.0, "y": 9.5}}, "human"),  # beyond the participant's end
+    ({"robot": {"x": -1.0, "y": 0.3}}, "robot"),
+    ({"human": {"x": "NaN", "y": 6.0}}, "human.x"),
+    ({"robot": {"x": 0.25, "y": "Infinity"}}, "robot.y"),
+    ({"unit": "mm"}, "unit"),
+    ({"frame": "map"}, "frame"),
+    ({"t": -1}, "t"),
+    ({"step": 5}, "step"),
+    ({"robot": {"x": 0.25, "y": 2.0}}, "robot.y"),  # row 3, not step 0's row
+]
+
+
+@pytest.mark.parametrize(("change", "field"), BAD)
+def test_bad_input_is_a_422_naming_the_field_and_makes_no_decision(
+    client, code, rows, change, field
+):
+    lab = Lab(client, code)
+    trial = lab.next_trial()
+    lab.start(trial)
+    body = lab.decision_body(trial, 0, centre(trial["robot_start"]["column"], 0), centre(2, 10))
+    body = {**body, **change}
+    r = client.post(f"/api/robot/sessions/{lab.session}/decisions", json=body, headers=lab.robot)
+    assert r.status_code == 422, r.text
+    assert field in r.json()["detail"].split(":")[0], r.json()["detail"]
+    assert rows("SELECT count(*) FROM robot_steps") == [(0,)]
+
+
+def test_a_late_position_is_refused(client, code, rows):
+    lab = Lab(client, code)
+    trial = lab.next_trial()
+    lab.start(trial)
+    column = trial["robot_start"]["column"]
+    lab.track(trial, [{"t": 10.0, "robot": centre(column, 0), "human": centre(2, 10)}])
+    late = lab.decision_body(trial, 0, centre(column, 0), centre(2, 10), t=9.0)
+    r = client.post(f"/api/robot/sessions/{lab.session}/decisions", json=late, headers=lab.robot)
+    assert r.status_code == 422 and r.json()["detail"].startswith("t:")
+    # out of order within the stream: refused, and none of the batch is kept
+    r = client.post(
+        f"/api/robot/sessions/{lab.session}/track",
+        json={
+            "trial": trial["id"],
+            "frame": "corridor",
+            "samples": [
+                {"t": 10.2, "robot": centre(column, 0), "human": centre(2, 10)},
+                {"t": 10.1, "robot": centre(column, 0), "human": centre(2, 10)},
+            ],
+        },
+        headers=lab.robot,
+    )
+    assert r.status_code == 422 and r.json()["detail"].startswith("samples.1.t:")
+    assert rows("SELECT count(*) FROM robot_track") == [(1,)]
+    assert rows("SELECT count(*) FROM robot_steps") == [(0,)]
+
+
+def test_the_robot_has_its_own_credential(client, code):
+    lab = Lab(client, code)
+    other = Lab(client, code)
+    trial = lab.next_trial()
+    lab.start(trial)
+    body = lab.decision_body(trial, 0, centre(trial["robot_start"]["column"], 0), centre(2, 10))
+    url = f"/api/robot/sessions/{lab.session}/decisions"
+    assert client.post(url, json=body).status_code == 401
+    assert client.post(url, json=body, headers=ADMIN).status_code == 401
+    assert client.post(url, json=body, headers=other.robot).status_code == 401
+    # another session's trial, with that session's own token: not found there
+    r = client.post(
+        f"/api/robot/sessions/{other.session}/decisions", json=body, headers=other.robot
+    )
+    assert r.status_code == 404
+    # the trial runner is the experimenter's
+    assert (
+        client.get(f"/api/admin/robot/sessions/{lab.session}", headers=lab.robot).status_code == 401
+    )
+
+
+def test_the_override_keeps_the_judged_outcome_and_who_changed_it(client, code):
+    lab = Lab(client, code)
+    ended = lab.run_trial()
+    flipped = "pass" if ended["judged_outcome"] == "meet" else "meet"
+    changed = lab.admin("POST", f"/trials/{ended['id']}/outcome", {"outcome": flipped, "by": "HJ"})
+    assert changed["judged_outcome"] == ended["judged_outcome"]
+    assert changed["final_outcome"] == flipped and changed["overridden_by"] == "HJ"
+    assert changed["success"] == (changed["objective"] == flipped)
+    [row] = _csv(client, code, "rounds")
+    assert row["outcome"] == flipped and row["judged_outcome"] == ended["judged_outcome"]
+    assert row["overridden_by"] == "HJ"
+
+
+def test_the_meet_rule_from_the_track(client, tmp_path):
+    code = create_study(
+        client,
+        robot_protocol(
+            tmp_path / "p",
+            robot={
+                "pause_between_blocks_minutes": 0,
+                "meet": {"rule": "lateral_distance", "lateral_threshold_m": 0.3},
+            },
+        ),
+    )
+    lab = Lab(client, code)
+    trial = lab.next_trial()
+    lab.start(trial)
+    lab.walk(trial)
+    robot_x = centre(lab.robot_column, 5)["x"]
+    body = {
+        "frame": "corridor",
+        "positions": {
+            "t": lab.t + 1,
+            "robot": centre(lab.robot_column, 5),
+            # 0.25 m beside the robot, maybe in the next column: a meet by 0.3 m
+            "human": {"x": robot_x + (0.25 if robot_x < 2 else -0.25), "y": 3.3},
+        },
+    }
+    assert lab.admin("POST", f"/trials/{trial['id']}/end", body)["judged_outcome"] == "meet"
+
+
+def test_a_trial_ends_only_at_the_finish_line(client, code):
+    lab = Lab(client, code)
+    trial = lab.next_trial()
+    lab.start(trial)
+    lab.walk(trial, stop=3)
+    lab.end(trial, expect=409)
+
+
+def test_the_robot_reads_its_trial_and_start(client, code):
+    lab = Lab(client, code)
+    r = client.get(f"/api/robot/sessions/{lab.session}", headers=lab.robot)
+    assert r.status_code == 200 and r.json()["trial"] is None
+    trial = lab.next_trial()
+    view = client.get(f"/api/robot/sessions/{lab.session}", headers=lab.robot).json()
+    assert view["trial"]["id"] == trial["id"] and view["trial"]["next_step"] == 0
+    assert view["trial"]["start"]["column"] == trial["robot_start"]["column"]
+    state = lab.admin("GET", f"/sessions/{lab.session}")
+    assert state["link"]["state"] == "connected"
+
+
+def test_a_web_study_has_no_robot_sessions(client, study):
+    r = client.post(
+        f"/api/admin/robot/studies/{study}/sessions",
+        json={"consent": True, "age": 30, "gender": "Female"},
+        headers=ADMIN,
+    )
+    assert r.status_code == 409 and "web study" in r.json()["detail"]
+    r = client.get(f"/api/admin/studies/{study}/export/track.csv", headers=ADMIN)
+    assert r.status_code == 409
+
+
+def test_no_session_without_consent_or_with_a_bad_age(client, code, rows):
+    url = f"/api/admin/robot/studies/{code}/sessions"
+    r = client.post(url, json={"consent": False, "age": 30, "gender": "Male"}, headers=ADMIN)
+    assert r.status_code == 400 and r.json()["detail"].startswith("consent")
+    r = client.post(url, json={"consent": True, "age": 12, "gender": "Male"}, headers=ADMIN)
+    assert r.status_code == 400 and r.json()["detail"].startswith("age")
+    assert rows("SELECT count(*) FROM participants") == [(0,)]
