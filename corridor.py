@@ -9,7 +9,7 @@ import argparse
 import importlib
 
 # Packages that contribute sub-commands, in the order `corridor --help` lists them.
-COMMAND_MODULES = ("agents.cli", "server.cli", "analysis.cli", "bots.cli")
+COMMAND_MODULES = ("agents.cli", "server.cli", "server.robot.cli", "analysis.cli", "bots.cli")
 
 
 class CommandError(Exception):
