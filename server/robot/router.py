@@ -18,7 +18,7 @@ from pydantic import ValidationError
 
 from server.deps import DatabaseDep, NowDep, PoolDep
 from server.errors import ServiceError
-from server.robot import schemas, service
+from server.robot import live, schemas, service
 from server.security import bearer
 from server.services.studies import protocol_of, study_by_code
 
@@ -57,8 +57,7 @@ async def decision(
     probabilities and TE. Idempotent per (trial, step)."""
 
     def work(session):
-        ctx = service.by_robot_token(session, session_id, bearer(authorization))
-        return service.decide(session, pool, ctx, body, now)
+        return live.decide(session, pool, session_id, bearer(authorization), body, now)
 
     return await db.run(work)
 
@@ -74,8 +73,7 @@ async def track(
     """Tracked positions (the participant's may be null: a tracker dropout, the last one held)."""
 
     def work(session):
-        ctx = service.by_robot_token(session, session_id, bearer(authorization))
-        return service.track(session, ctx, body, now)
+        return live.track(session, session_id, bearer(authorization), body, now)
 
     return await db.run(work)
 
@@ -142,10 +140,10 @@ def parse_message(text: str):
 
 def _message(session, pool, session_id: int, token: str | None, text: str, now: datetime):
     kind, body = parse_message(text)
-    ctx = service.by_robot_token(session, session_id, token)
     if kind == "decision":
-        return {"type": "decision", **service.decide(session, pool, ctx, body, now).model_dump()}
-    accepted = service.track(session, ctx, body, now)
+        decision = live.decide(session, pool, session_id, token, body, now)
+        return {"type": "decision", **decision.model_dump()}
+    accepted = live.track(session, session_id, token, body, now)
     return {"type": "ack", "t": body.samples[0].t, **accepted.model_dump()}
 
 

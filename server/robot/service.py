@@ -25,16 +25,14 @@ from datetime import datetime, timedelta
 
 import numpy as np
 from sqlalchemy import func, select
-from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from agents.rules import ACTIONS, COLUMNS, TURNS, action_index, condition, next_column, success
 from server.errors import Conflict, NotFound, ServiceError, Unauthorized
 from server.models import Block, Participant, Study, SurveyResponse
-from server.opponents import OpponentPool
 from server.robot import schemas
 from server.robot.geometry import Grid
-from server.robot.models import RobotSession, Step, TrackSample, Trial
+from server.robot.models import RobotSession, Step, Trial
 from server.services.assignment import choose_artefact, choose_block_order, round_setup
 from server.services.studies import protocol_of
 from study_protocol.schema import Protocol
@@ -532,61 +530,6 @@ def _apply(ctx: Context, trial: Trial, t: float, human, robot) -> bool:
     return held
 
 
-def _running(session: Session, ctx: Context, trial: Trial, now: datetime) -> None:
-    if _expire(session, ctx, trial, now):
-        raise Conflict(
-            f"trial {trial.id} was interrupted: the robot link was silent for more than "
-            f"{ctx.protocol.robot.link_timeout_seconds:g} s; repeat it"
-        )
-    if trial.status != "running":
-        raise Conflict(f"trial {trial.id} is {trial.status}, not running")
-
-
-def track(
-    session: Session, ctx: Context, body: schemas.TrackRequest, now: datetime
-) -> schemas.TrackAccepted:
-    """Streamed positions, checked all before any is kept (a bad one refuses the batch)."""
-    trial = _trial(session, ctx, body.trial)
-    _running(session, ctx, trial, now)
-    _check_frame(ctx, body.frame, body.unit, "")
-    checked = []
-    last = trial.last_t
-    for i, sample in enumerate(body.samples):
-        field = f"samples.{i}"
-        human, robot = _checked(ctx, sample, f"{field}.")
-        if last is not None and sample.t <= last:
-            raise Invalid(
-                f"{field}.t: {sample.t:g} s is not after the previous position ({last:g} s):"
-                " out of order"
-            )
-        last = sample.t
-        checked.append((sample, human, robot))
-    held = 0
-    for sample, human, robot in checked:
-        was_held = _apply(ctx, trial, sample.t, human, robot)
-        held += was_held
-        session.add(
-            TrackSample(
-                trial_id=trial.id,
-                t=sample.t,
-                human_x_m=None if sample.human is None else sample.human.x,
-                human_y_m=None if sample.human is None else sample.human.y,
-                robot_x_m=sample.robot.x,
-                robot_y_m=sample.robot.y,
-                held=was_held,
-            )
-        )
-    ctx.robot.link_seen_at = now
-    session.commit()
-    return schemas.TrackAccepted(
-        trial=trial.id,
-        accepted=len(checked),
-        held=held,
-        longest_gap_s=trial.longest_gap_s,
-        gap_too_long=trial.gap_too_long,
-    )
-
-
 # --- decisions -------------------------------------------------------------------------------
 
 
@@ -609,102 +552,6 @@ def _answer(ctx: Context, step: Step, repeated: bool) -> schemas.Decision:
         human_held=step.human_held,
         repeated=repeated,
     )
-
-
-def _locate(study: Study, sha256: str):
-    def locate():
-        for entries in study.artefacts.values():
-            for entry in entries:
-                if entry["sha256"] == sha256:
-                    return entry.get("path")
-        return None
-
-    return locate
-
-
-def decide(
-    session: Session,
-    pool: OpponentPool,
-    ctx: Context,
-    body: schemas.DecisionRequest,
-    now: datetime,
-) -> schemas.Decision:
-    """The policy's action at the robot's step: both positions to cells, the participant's row
-    replaced by the ideal one (level with the robot), the opponent artefact asked, the next
-    cell's centre answered as the waypoint. A retry of a (trial, step) gets the stored answer."""
-    trial = _trial(session, ctx, body.trial)
-    stored = session.scalar(select(Step).where(Step.trial_id == trial.id, Step.step == body.step))
-    if stored is not None:
-        ctx.robot.link_seen_at = now
-        session.commit()
-        return _answer(ctx, stored, repeated=True)
-    _running(session, ctx, trial, now)
-    _check_frame(ctx, body.frame, body.unit, "")
-    human, robot = _checked(ctx, body, "")
-    _check_time(ctx, trial, body.t, "t")
-    steps = list(session.scalars(select(Step).where(Step.trial_id == trial.id).order_by(Step.step)))
-    if body.step != len(steps):
-        raise Conflict(
-            f"step {body.step} of trial {trial.id} comes after step {len(steps)}, "
-            "which has not been decided"
-        )
-    robot_cell = ctx.grid.cell(*robot)
-    if robot_cell.row != body.step:
-        raise Invalid(
-            f"robot.y: the robot is in grid row {robot_cell.row}; step {body.step} is decided "
-            f"in row {body.step} (one decision per grid unit along the region)"
-        )
-    if human is None and trial.human_lateral_m is None:
-        raise Invalid("human: the participant has not been tracked in this trial yet")
-    held = _apply(ctx, trial, body.t, human, robot)
-    human_cell = ctx.grid.cell(trial.human_lateral_m, trial.human_long_m)
-    held_at = ctx.grid.to_frame(trial.human_lateral_m, trial.human_long_m)
-    block = session.get(Block, trial.block_id)
-    opponent = pool.get(block.artefact_sha256, _locate(ctx.study, block.artefact_sha256))
-    own_path = [s.robot_column for s in steps] + [robot_cell.column]
-    other_path = [s.human_column for s in steps] + [human_cell.column]
-    rng = np.random.default_rng(
-        [ctx.participant.seed, block.position, trial.index, trial.attempt, body.step]
-    )
-    decision = opponent.decide(trial.opponent_objective, own_path, other_path, rng)
-    column = next_column(robot_cell.column, action_index(decision.action))
-    waypoint = ctx.grid.to_frame(*ctx.grid.centre(column, body.step + 1))
-    left, straight, right = decision.probabilities
-    step = Step(
-        trial_id=trial.id,
-        step=body.step,
-        t=body.t,
-        received_at=now,
-        # the position the decision used: as sent, or the last one seen (held), in the frame
-        human_x_m=body.human.x if not held else held_at[0],
-        human_y_m=body.human.y if not held else held_at[1],
-        robot_x_m=body.robot.x,
-        robot_y_m=body.robot.y,
-        human_held=held,
-        human_column=human_cell.column,
-        human_row=human_cell.row,
-        ideal_human_row=Grid.ideal_human_row(body.step),
-        robot_column=robot_cell.column,
-        robot_row=robot_cell.row,
-        action=decision.action,
-        p_left=left,
-        p_straight=straight,
-        p_right=right,
-        te=decision.te,
-        waypoint_x_m=waypoint[0],
-        waypoint_y_m=waypoint[1],
-    )
-    session.add(step)
-    ctx.robot.link_seen_at = now
-    try:
-        session.commit()
-    except IntegrityError:  # the same (trial, step) decided at once elsewhere: that answer
-        session.rollback()
-        stored = session.scalar(
-            select(Step).where(Step.trial_id == body.trial, Step.step == body.step)
-        )
-        return _answer(ctx, stored, repeated=True)
-    return _answer(ctx, step, repeated=False)
 
 
 # --- what the tablet and the robot read ------------------------------------------------------
