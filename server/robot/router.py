@@ -169,6 +169,27 @@ def robot_studies(db: DatabaseDep) -> list[dict]:
         ]
 
 
+@runner.get("/studies/{code}")
+def robot_study(code: str, db: DatabaseDep) -> dict:
+    """What the tablet shows: the texts filled in, the demographics asked, the survey."""
+    with db.read() as session:
+        study = _study(session, code)
+    p = protocol_of(study)
+    texts = p.shown_texts
+    return {
+        "code": study.code,
+        "name": study.name,
+        "status": study.status,
+        "texts": {"title": texts.title, "consent": texts.consent,
+                  "instructions": texts.instructions, "debrief": texts.debrief},
+        "demographics": {"min_age": p.demographics.min_age, "max_age": p.demographics.max_age,
+                         "genders": list(p.demographics.genders)},
+        "trials_per_block": p.blocks.rounds,
+        "opponents": list(p.blocks.opponents),
+        "stream_hz": p.robot.stream_hz,
+    }  # fmt: skip
+
+
 @runner.post("/studies/{code}/sessions", status_code=201)
 def enrol(code: str, body: schemas.Enrol, db: DatabaseDep, now: NowDep) -> dict:
     """A participant who consented on the tablet, and the robot's session for them: the
