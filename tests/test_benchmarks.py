@@ -17,6 +17,7 @@ BENCHMARKS = ROOT / "benchmarks"
 SMOKED = {
     "bench_opponent.py": ["opponent.json", "opponent.md"],
     "bench_report.py": ["report.json", "report.md"],
+    "bench_robot.py": ["robot.json", "robot.md"],
     "bench_types_populations.py": ["types_populations.json", "types_populations.md"],
 }
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
