@@ -16,7 +16,7 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Query, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 
-from server.deps import DatabaseDep, NowDep, PoolDep
+from server.deps import DatabaseDep, NowDep, PoolDep, get_now
 from server.errors import ServiceError
 from server.robot import live, schemas, service
 from server.security import bearer
@@ -106,7 +106,7 @@ async def stream(websocket: WebSocket, session_id: int, token: str | None = Quer
             text = await websocket.receive_text()
         except WebSocketDisconnect:
             return
-        now = datetime.now(UTC)
+        now = _now(app)
         try:
             answer = await db.run(
                 lambda session, text=text, now=now: _message(
@@ -116,6 +116,12 @@ async def stream(websocket: WebSocket, session_id: int, token: str | None = Quer
         except ServiceError as error:
             answer = {"type": "error", "status": error.status_code, "detail": error.message}
         await websocket.send_text(json.dumps(answer))
+
+
+def _now(app) -> datetime:
+    """The time, by a test's clock if it replaced the routes' (``get_now``)."""
+    clock = app.dependency_overrides.get(get_now)
+    return clock() if clock is not None else datetime.now(UTC)
 
 
 def parse_message(text: str):
@@ -143,7 +149,10 @@ def _message(session, pool, session_id: int, token: str | None, text: str, now: 
     if kind == "decision":
         decision = live.decide(session, pool, session_id, token, body, now)
         return {"type": "decision", **decision.model_dump()}
-    accepted = live.track(session, session_id, token, body, now)
+    try:
+        accepted = live.track(session, session_id, token, body, now)
+    except service.Invalid as error:  # a stream message is one sample: name its own field
+        raise service.Invalid(error.message.removeprefix("samples.0.")) from None
     return {"type": "ack", "t": body.samples[0].t, **accepted.model_dump()}
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 
 import pytest
@@ -251,3 +252,42 @@ def test_no_session_without_consent_or_with_a_bad_age(client, code, rows):
     r = client.post(url, json={"consent": True, "age": 12, "gender": "Male"}, headers=ADMIN)
     assert r.status_code == 400 and r.json()["detail"].startswith("age")
     assert rows("SELECT count(*) FROM participants") == [(0,)]
+
+
+def test_the_position_stream_over_the_websocket(client, code, rows):
+    from starlette.websockets import WebSocketDisconnect
+
+    lab = Lab(client, code)
+    trial = lab.next_trial()
+    lab.start(trial)
+    column = trial["robot_start"]["column"]
+    url = f"/api/robot/sessions/{lab.session}/stream"
+    with client.websocket_connect(url, headers=lab.robot) as ws:
+        base = {"trial": trial["id"], "frame": "corridor", "robot": centre(column, 0)}
+        for k in range(3):
+            ws.send_text(json.dumps({"type": "track", "t": 0.05 * (k + 1), **base,
+                                     "human": centre(2, 10)}))  # fmt: skip
+            ack = json.loads(ws.receive_text())
+            assert ack["type"] == "ack" and ack["accepted"] == 1, ack
+        # bad data is answered, named, and the stream goes on
+        nan = json.dumps({"type": "track", "t": 0.2, **base, "human": {"x": float("nan"), "y": 6}})
+        assert "NaN" in nan  # Python writes JSON's NaN extension, as a C++ client may
+        ws.send_text(nan)
+        error = json.loads(ws.receive_text())
+        assert error["type"] == "error" and error["status"] == 422
+        assert error["detail"].startswith("human.x")
+        ws.send_text(json.dumps({"type": "track", "t": 0.1, **base, "human": centre(2, 10)}))
+        error = json.loads(ws.receive_text())
+        assert error["status"] == 422 and error["detail"].startswith("t:")  # out of order
+        ws.send_text("not json")
+        assert json.loads(ws.receive_text())["detail"].startswith("message:")
+        ws.send_text(json.dumps({"type": "decision", "step": 0, "t": 0.3, **base,
+                                 "human": centre(2, 10)}))  # fmt: skip
+        decision = json.loads(ws.receive_text())
+        assert decision["type"] == "decision" and decision["step"] == 0
+        assert decision["ideal_human_row"] == 10
+    assert rows("SELECT count(*) FROM robot_track") == [(3,)]
+    assert rows("SELECT count(*) FROM robot_steps") == [(1,)]
+    with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect(url) as ws:
+        ws.receive_text()
+    assert refused.value.code == 4401
