@@ -42,6 +42,40 @@ def register(subparsers) -> None:
     sim.add_argument("--export", type=Path, help="also save the study's CSV exports here")
     sim.set_defaults(run=run_simulate)
 
+    bridge = commands.add_parser(
+        "bridge",
+        help="bridge a robot's rosbridge_server and a session of the policy service",
+        description="Subscribes to the people tracker and the robot's pose through rosbridge's "
+        "JSON protocol (roslibpy; the optional extra 'robot'), streams them to the study "
+        "server, asks for a decision each grid row and publishes the waypoint (docs/robot.md).",
+    )
+    bridge.add_argument("--url", required=True, help="the study server")
+    bridge.add_argument("--session", required=True, type=int, help="the robot session's id")
+    bridge.add_argument("--token", required=True, help="the robot session's token")
+    bridge.add_argument("--ros-host", default="localhost")
+    bridge.add_argument("--ros-port", type=int, default=9090)
+    for name, default in (
+        ("people", "/people_tracked"), ("people-type", "leg_tracker/PersonArray"),
+        ("pose", "/amcl_pose"), ("pose-type", "geometry_msgs/PoseWithCovarianceStamped"),
+        ("goal", "/move_base_simple/goal"),
+    ):  # fmt: skip
+        bridge.add_argument(f"--{name}", default=default, help=f"default {default}")
+    bridge.add_argument("--seconds", type=float, help="stop after this long (default: never)")
+    bridge.set_defaults(run=run_bridge)
+
+    bag = commands.add_parser(
+        "bag",
+        help="read a recorded bag (ROS 1 or 2) back into trials",
+        description="The trials the bridge published in a bag, with the track recorded beside "
+        "them, judged again by the protocol's meet rule (docs/robot.md).",
+    )
+    bag.add_argument("bag", type=Path, help="a rosbag2 folder or a ROS 1 .bag file")
+    bag.add_argument("--protocol", type=Path, required=True, help="the study's protocol file")
+    bag.add_argument("--out", type=Path, required=True, help="folder for trials.csv, track.csv")
+    bag.add_argument("--people", default="/people_tracked")
+    bag.add_argument("--pose", default="/amcl_pose")
+    bag.set_defaults(run=run_bag)
+
 
 def _positive(name: str, value, low=1):
     from corridor import CommandError
@@ -113,3 +147,47 @@ def _export(args, code: str) -> None:
         )
         r.raise_for_status()
         (args.export / f"{kind}.csv").write_bytes(r.content)
+
+
+def run_bridge(args: argparse.Namespace) -> int:
+    from corridor import CommandError
+
+    try:
+        from server.robot.bridge import Topics, run
+    except ImportError as error:  # pragma: no cover - the extra missing
+        raise CommandError(f"the ROS bridge needs the 'robot' extra: {error}") from None
+    topics = Topics(
+        people=args.people, people_type=args.people_type, pose=args.pose,
+        pose_type=args.pose_type, goal=args.goal,
+    )  # fmt: skip
+    try:
+        core = run(args.url, args.session, args.token, args.ros_host, args.ros_port, topics,
+                   args.seconds)  # fmt: skip
+    except KeyboardInterrupt:
+        return 0
+    except Exception as error:  # a connection that failed: one line
+        raise CommandError(f"bridge stopped: {type(error).__name__}: {error}") from None
+    print(f"{len(core.decisions)} decisions; {len(core.errors)} refused", flush=True)
+    for detail in core.errors[:5]:
+        print(f"  refused: {detail}", flush=True)
+    return 0
+
+
+def run_bag(args: argparse.Namespace) -> int:
+    from corridor import CommandError
+    from server.robot.bags import BagError, read_bag, write_trials
+    from study_protocol import ProtocolError, load_protocol
+
+    try:
+        protocol = load_protocol(args.protocol).protocol
+    except ProtocolError as error:
+        raise CommandError(str(error)) from None
+    if not protocol.is_robot:
+        raise CommandError(f"{args.protocol} is a web study's protocol, not a robot study's")
+    try:
+        trials = read_bag(args.bag, protocol, people=args.people, pose=args.pose)
+    except BagError as error:
+        raise CommandError(str(error)) from None
+    write_trials(trials, args.out)
+    print(f"{len(trials)} trials from {args.bag} into {args.out}", flush=True)
+    return 0

@@ -695,6 +695,7 @@ def robot_view(session: Session, ctx: Context, now: datetime) -> dict:
         "unit": "m",
         "stream_hz": ctx.protocol.robot.stream_hz,
         "pace_mps": ctx.protocol.robot.pace_mps,
+        "region": region.model_dump(mode="json"),
         "trial": None,
     }
     if trial is not None:
