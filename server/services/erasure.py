@@ -29,6 +29,7 @@ from sqlalchemy.orm import Session
 from server.errors import ServiceError
 from server.keys import private_file
 from server.models import Block, Participant, Round, Study, SurveyResponse, Turn, Withdrawal
+from server.robot.models import RobotSession, Step, TrackSample, Trial
 
 logger = logging.getLogger(__name__)
 
@@ -74,10 +75,21 @@ class Entry:
 
 
 def delete_rows(session: Session, participant_id: int) -> dict[str, int]:
-    """Delete the participant's turns, rounds, survey answers, blocks and row (uncommitted)."""
+    """Delete the participant's turns, rounds, survey answers, blocks and row, and a robot
+    session's rows (uncommitted)."""
     block_ids = select(Block.id).where(Block.participant_id == participant_id)
     round_ids = select(Round.id).where(Round.block_id.in_(block_ids))
+    robot_sessions = select(RobotSession.id).where(RobotSession.participant_id == participant_id)
+    trial_ids = select(Trial.id).where(Trial.session_id.in_(robot_sessions))
     statements = (
+        # an in-person robot session's (server/robot/): its track, decisions, trials, session
+        ("robot_track", delete(TrackSample).where(TrackSample.trial_id.in_(trial_ids))),
+        ("robot_steps", delete(Step).where(Step.trial_id.in_(trial_ids))),
+        ("robot_trials", delete(Trial).where(Trial.session_id.in_(robot_sessions))),
+        (
+            "robot_sessions",
+            delete(RobotSession).where(RobotSession.participant_id == participant_id),
+        ),
         ("turns", delete(Turn).where(Turn.round_id.in_(round_ids))),
         ("rounds", delete(Round).where(Round.block_id.in_(block_ids))),
         (

@@ -13,6 +13,8 @@ from tests.server.conftest import ADMIN, Player
 
 #: The tables a withdrawal deletes from, as ``rows_deleted`` counts them.
 ERASED = ("turns", "rounds", "survey_responses", "blocks", "participants")
+#: ... and those of an in-person robot session (none for a web participant).
+ROBOT_ERASED = ("robot_track", "robot_steps", "robot_trials", "robot_sessions")
 
 
 @contextmanager
@@ -180,7 +182,10 @@ def test_withdrawal_deletes_every_row_and_logs_it(client, study, clock, rows):
         headers=ADMIN,
     )
     assert r.status_code == 200, r.text
-    assert r.json()["rows_deleted"] == {t: counts[t] for t in ERASED}
+    assert r.json()["rows_deleted"] == {
+        **dict.fromkeys(ROBOT_ERASED, 0),
+        **{t: counts[t] for t in ERASED},
+    }
     after = _tables(rows)
     log = after.pop("withdrawals")
     assert before.pop("withdrawals") == [] and len(log) == 1

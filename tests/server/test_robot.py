@@ -291,3 +291,32 @@ def test_the_position_stream_over_the_websocket(client, code, rows):
     with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect(url) as ws:
         ws.receive_text()
     assert refused.value.code == 4401
+
+
+def test_a_withdrawal_deletes_the_robot_sessions_rows(client, code, rows):
+    lab = Lab(client, code)
+    other = Lab(client, code)
+    lab.run_trial()
+    other.run_trial()
+    trial = lab.next_trial()
+    lab.start(trial)
+    lab.walk(trial, stop=2)
+    lab.track(trial, [{"t": lab.t + 0.1, "robot": centre(0, 1), "human": None}])
+    pid = lab.state["participant_id"]
+    r = client.request(
+        "DELETE", f"/api/admin/studies/{code}/participants/{pid}", json={"reason": "asked"},
+        headers=ADMIN,
+    )  # fmt: skip
+    assert r.status_code == 200, r.text
+    deleted = r.json()["rows_deleted"]
+    assert deleted["robot_sessions"] == 1 and deleted["robot_trials"] == 2
+    assert deleted["robot_steps"] == 7 and deleted["robot_track"] == 1
+    assert rows("SELECT count(*) FROM robot_sessions") == [(1,)]
+    assert rows("SELECT count(*) FROM robot_steps") == [(5,)]
+    # the robot's token of the withdrawn session opens nothing any more
+    body = lab.decision_body(trial, 2, centre(0, 2), centre(2, 8))
+    r = client.post(f"/api/robot/sessions/{lab.session}/decisions", json=body, headers=lab.robot)
+    assert r.status_code in (401, 404)
+    assert [row["participant_id"] for row in _csv(client, code, "rounds")] == [
+        other.state["participant_id"]
+    ]
