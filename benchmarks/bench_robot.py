@@ -81,10 +81,13 @@ async def robot(
                                 f"/api/robot/sessions/{sid}/decisions", json=body, headers=headers
                             )
                             answer = r.json() if r.status_code == 200 else {"error": r.text}
+                            timing = r.headers.get("server-timing", "app;dur=nan")
+                            answer["server_ms"] = float(timing.rsplit("=", 1)[1])
                         else:
                             await ws.send(json.dumps({"type": "decision", **body}))
                             answer = json.loads(await ws.recv())
                         out["decision"].append(1e3 * (time.perf_counter() - start))
+                        out["server"].append(answer.get("server_ms", float("nan")))
                         if "waypoint_cell" not in answer:
                             out["errors"].append(str(answer)[:200])
                             break
@@ -116,19 +119,24 @@ def pct(values, q) -> float:
 
 async def level(server: LocalServer, robots: int, transport: str) -> dict:
     admin = {"Authorization": f"Bearer {server.admin_token}"}
-    outs = [{"decision": [], "stream": [], "errors": [], "trials": 0} for _ in range(robots)]
+    outs = [
+        {"decision": [], "server": [], "stream": [], "errors": [], "trials": 0}
+        for _ in range(robots)
+    ]
     stop_at = time.monotonic() + SECONDS
     await asyncio.gather(
         *(robot(server.base_url, admin, server.study, stop_at, out, transport) for out in outs)
     )
     decision = [v for o in outs for v in o["decision"]]
     stream = [v for o in outs for v in o["stream"]]
+    server = [v for o in outs for v in o["server"] if v == v]
     return {
         "robots": robots,
         "transport": transport,
         "decisions": len(decision),
         "decision_ms": {"p50": pct(decision, 50), "p99": pct(decision, 99),
                         "max": round(max(decision), 2) if decision else None},
+        "server_decision_ms": {"p50": pct(server, 50), "p99": pct(server, 99)},
         "stream_messages": len(stream),
         "stream_ms": {"p50": pct(stream, 50), "p99": pct(stream, 99)},
         "trials": sum(o["trials"] for o in outs),
@@ -162,16 +170,19 @@ def main() -> None:
         "client round trips on loopback "
         "(`benchmarks/bench_robot.py`). Target: decision p99 < 10 ms.",
         "",
-        "| robots | decisions over | decisions | p50 (ms) | p99 (ms) | max (ms) | stream msgs "
+        "| robots | decisions over | decisions | p50 (ms) | p99 (ms) | max (ms) "
+        "| server's own p50 / p99 (ms) | stream msgs "
         "| stream p50 (ms) | stream p99 (ms) | server cores | load avg | others busy "
         "| p99 < 10 ms |",
-        "|---:|:--|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:--|",
+        "|---:|:--|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:--|",
     ]
     for r in rows:
         ok = r["decision_ms"]["p99"] < TARGET_P99_MS
         lines.append(
             f"| {r['robots']} | {r['transport']} | {r['decisions']} | {r['decision_ms']['p50']} | "
-            f"{r['decision_ms']['p99']} | {r['decision_ms']['max']} | {r['stream_messages']} | "
+            f"{r['decision_ms']['p99']} | {r['decision_ms']['max']} | "
+            f"{r['server_decision_ms']['p50']} / {r['server_decision_ms']['p99']} | "
+            f"{r['stream_messages']} | "
             f"{r['stream_ms']['p50']} | {r['stream_ms']['p99']} | {r['server_cores']} | "
             f"{r['machine']['load_average']:.2f} | {r['machine']['others_busy']:.0%} | "
             f"{'yes' if ok else 'no'} |"

@@ -16,7 +16,7 @@ from datetime import datetime
 from types import SimpleNamespace
 
 import numpy as np
-from sqlalchemy import Connection, insert, select, update
+from sqlalchemy import Connection, bindparam, insert, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -47,6 +47,26 @@ LIVE = (
     "robot_long_m", "human_seen_t", "longest_gap_s", "held_positions", "gap_too_long",
 )  # fmt: skip
 CHANGED = LIVE[8:]
+
+# Built once: building a statement (and its cache key) cost more than running it.
+_TRIAL = (
+    select(*(TRIALS.c[name] for name in LIVE), RobotSession.link_seen_at)
+    .join(RobotSession, RobotSession.id == TRIALS.c.session_id)
+    .where(TRIALS.c.id == bindparam("trial"), TRIALS.c.session_id == bindparam("session"))
+)
+_STEPS = select(STEPS).where(STEPS.c.trial_id == bindparam("trial")).order_by(STEPS.c.step)
+_SEEN = (
+    update(RobotSession)
+    .where(RobotSession.id == bindparam("session"))
+    .values(link_seen_at=bindparam("now"))
+)
+_SAVE = (
+    update(TRIALS)
+    .where(TRIALS.c.id == bindparam("trial"))
+    .values({name: bindparam(f"new_{name}") for name in CHANGED})
+)
+_INSERT_STEP = insert(STEPS)
+_INSERT_TRACK = insert(TrackSample.__table__)
 
 
 @dataclass(frozen=True)
@@ -119,11 +139,7 @@ def authorised(connection: Connection, session_id: int, token: str | None) -> In
 
 
 def _live_trial(connection: Connection, found: Info, trial_id: int) -> SimpleNamespace:
-    row = connection.execute(
-        select(*(TRIALS.c[name] for name in LIVE), RobotSession.link_seen_at)
-        .join(RobotSession, RobotSession.id == TRIALS.c.session_id)
-        .where(TRIALS.c.id == trial_id, TRIALS.c.session_id == found.id)
-    ).one_or_none()
+    row = connection.execute(_TRIAL, {"trial": trial_id, "session": found.id}).one_or_none()
     if row is None:
         raise NotFound(f"no trial {trial_id} in robot session {found.id}")
     return SimpleNamespace(**row._mapping)
@@ -153,13 +169,9 @@ def _running(connection: Connection, found: Info, trial: SimpleNamespace, now: d
 
 def _save(connection: Connection, trial: SimpleNamespace, session_id: int, now: datetime):
     connection.execute(
-        update(TRIALS)
-        .where(TRIALS.c.id == trial.id)
-        .values({name: getattr(trial, name) for name in CHANGED})
+        _SAVE, {"trial": trial.id, **{f"new_{name}": getattr(trial, name) for name in CHANGED}}
     )
-    connection.execute(
-        update(RobotSession).where(RobotSession.id == session_id).values(link_seen_at=now)
-    )
+    connection.execute(_SEEN, {"session": session_id, "now": now})
 
 
 def decide(
@@ -177,13 +189,9 @@ def decide(
     connection = session.connection()
     found = authorised(connection, session_id, token)
     trial = _live_trial(connection, found, body.trial)
-    steps = connection.execute(
-        select(STEPS).where(STEPS.c.trial_id == trial.id).order_by(STEPS.c.step)
-    ).all()
+    steps = connection.execute(_STEPS, {"trial": trial.id}).all()
     if body.step < len(steps):
-        connection.execute(
-            update(RobotSession).where(RobotSession.id == session_id).values(link_seen_at=now)
-        )
+        connection.execute(_SEEN, {"session": session_id, "now": now})
         session.commit()
         return _answer(found, steps[body.step], repeated=True)
     _running(connection, found, trial, now)
@@ -230,7 +238,7 @@ def decide(
         "te": decision.te, "waypoint_x_m": waypoint[0], "waypoint_y_m": waypoint[1],
     }  # fmt: skip
     try:
-        connection.execute(insert(STEPS).values(values))
+        connection.execute(_INSERT_STEP, values)
         _save(connection, trial, session_id, now)
         session.commit()
     except IntegrityError:  # the same (trial, step) decided at once elsewhere: that answer
@@ -282,7 +290,7 @@ def track(
                 "held": was_held,
             }
         )
-    connection.execute(insert(TrackSample.__table__), rows)
+    connection.execute(_INSERT_TRACK, rows)
     _save(connection, trial, session_id, now)
     session.commit()
     return schemas.TrackAccepted(

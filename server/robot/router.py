@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import json
+import time
 from datetime import UTC, datetime
 from typing import Annotated
 
@@ -87,7 +88,8 @@ async def stream(websocket: WebSocket, session_id: int, token: str | None = Quer
     """The position stream: one JSON message per sample, ``{"type": "track", "trial", "frame",
     "unit", "t", "human", "robot"}``, or a decision request ``{"type": "decision", ...}`` (the
     body of POST .../decisions). Each gets an answer: ``{"type": "ack", "t"}``, the decision,
-    or ``{"type": "error", "status", "detail"}`` naming the field; bad data never closes it."""
+    or ``{"type": "error", "status", "detail"}`` naming the field, each with ``server_ms`` (the
+    server's own time); bad data never closes it."""
     app = websocket.app
     db, pool = app.state.sessions, app.state.pool
     token = token or bearer(websocket.headers.get("authorization"))
@@ -107,6 +109,7 @@ async def stream(websocket: WebSocket, session_id: int, token: str | None = Quer
         except WebSocketDisconnect:
             return
         now = _now(app)
+        started = time.perf_counter()
         try:
             answer = await db.run(
                 lambda session, text=text, now=now: _message(
@@ -115,6 +118,7 @@ async def stream(websocket: WebSocket, session_id: int, token: str | None = Quer
             )
         except ServiceError as error:
             answer = {"type": "error", "status": error.status_code, "detail": error.message}
+        answer["server_ms"] = round(1e3 * (time.perf_counter() - started), 3)
         await websocket.send_text(json.dumps(answer))
 
 
