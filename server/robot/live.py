@@ -25,7 +25,7 @@ from server.errors import Conflict, NotFound, Unauthorized
 from server.models import Block, Participant, Study
 from server.opponents import OpponentPool
 from server.robot import schemas
-from server.robot.geometry import Grid
+from server.robot.geometry import Cell, Grid
 from server.robot.models import RobotSession, Step, TrackSample, Trial
 from server.robot.service import (
     Invalid,
@@ -174,6 +174,14 @@ def _save(connection: Connection, trial: SimpleNamespace, session_id: int, now: 
     connection.execute(_SEEN, {"session": session_id, "now": now})
 
 
+def reachable(previous: int, column: int) -> int:
+    """The column nearest ``column`` that one step can reach from ``previous`` (a lateral move
+    is one column at most). A participant who crossed two columns within a row, or a noisy
+    tracker, would otherwise give the policy a history it has no state for; the metres are
+    kept as sent."""
+    return min(max(column, previous - 1), previous + 1)
+
+
 def decide(
     session: Session,
     pool: OpponentPool,
@@ -214,6 +222,9 @@ def decide(
         raise Invalid("human: the participant has not been tracked in this trial yet")
     held = _apply(found, trial, body.t, human, robot)
     human_cell = grid.cell(trial.human_lateral_m, trial.human_long_m)
+    if steps:  # the policy's state: columns the rules can reach from the last step's
+        robot_cell = Cell(reachable(steps[-1].robot_column, robot_cell.column), robot_cell.row)
+        human_cell = Cell(reachable(steps[-1].human_column, human_cell.column), human_cell.row)
     position, sha256 = found.blocks[trial.block_id]
     opponent = pool.get(sha256, lambda: found.paths.get(sha256))
     own_path = [s.robot_column for s in steps] + [robot_cell.column]

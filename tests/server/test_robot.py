@@ -320,3 +320,21 @@ def test_a_withdrawal_deletes_the_robot_sessions_rows(client, code, rows):
     assert [row["participant_id"] for row in _csv(client, code, "rounds")] == [
         other.state["participant_id"]
     ]
+
+
+def test_a_column_jump_is_given_to_the_policy_as_the_nearest_reachable_column(client, code, rows):
+    lab = Lab(client, code)
+    trial = lab.next_trial()
+    lab.start(trial)
+    column = trial["robot_start"]["column"]
+    first = lab.decide(lab.decision_body(trial, 0, centre(column, 0), centre(0, 10)))
+    column = first["waypoint_cell"]["column"]
+    # the participant crossed from column 0 to 3 within one row (two columns too far)
+    second = lab.decide(lab.decision_body(trial, 1, centre(column, 1), centre(3, 9)))
+    assert second["human_cell"] == {"column": 1, "row": 9}
+    assert rows("SELECT human_x_m FROM robot_steps WHERE step = 1") == [(centre(3, 9)["x"],)]
+    # the robot two columns off its path: its reachable column, the waypoint from there
+    far = 4 if second["waypoint_cell"]["column"] <= 1 else 0
+    third = lab.decide(lab.decision_body(trial, 2, centre(far, 2), centre(1, 8)))
+    previous = second["waypoint_cell"]["column"]
+    assert abs(third["robot_cell"]["column"] - previous) <= 1
