@@ -20,9 +20,11 @@ def register(subparsers) -> None:
         help="a simulated lab runs participants through a robot study over HTTP",
         description="A continuous 10 Hz world (the robot at its pace, smoothed motion, a "
         "walking participant, a leg tracker with noise and dropouts) drives a running robot "
-        "study through the robot's API and the trial runner's endpoints. With --trials "
-        "other than the study's trials per block, a rehearsal study of that many is made from "
-        "its protocol; its rounds.csv then holds participants x 2 x trials rows.",
+        "study through the robot's API and the trial runner's endpoints. It runs in a "
+        "rehearsal study of --trials per policy made from the newest robot study's protocol "
+        "(printed, and in --json), so no real study gets rows; its rounds.csv then holds "
+        "participants x 2 x trials rows. --study CODE with its own number of trials runs in "
+        "that study, the participants flagged as test data.",
     )
     sim.add_argument("--url", required=True, help="the server, e.g. http://127.0.0.1:8000")
     sim.add_argument("--admin-token", required=True, help="the experimenter's token")
@@ -117,6 +119,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     except httpx.HTTPError as error:
         raise CommandError(f"cannot reach {args.url}: {error}") from None
     out = summary.as_dict()
+    out["rounds_csv"] = f"{args.url.rstrip('/')}/api/admin/studies/{out['study']}/export/rounds.csv"
     print(
         f"Study {out['study']}: {out['participants']} participants, {out['trials']} trials "
         f"({out['interrupted_attempts']} interrupted attempts repeated), {out['decisions']} "

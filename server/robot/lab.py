@@ -98,28 +98,40 @@ class Api:
         return self.call(method, f"/api/admin/robot{path}", body)
 
 
-def rehearsal_study(api: Api, code: str | None, trials: int) -> tuple[str, dict]:
-    """The study to run: ``code``'s (or the newest robot study's) if it has ``trials`` per
-    block, else a rehearsal study made from its protocol with that many."""
+#: The name a rehearsal study gets after its template's.
+REHEARSAL = "(simulated lab"
+
+
+def rehearsal_study(api: Api, code: str | None, trials: int) -> tuple[str, dict, bool]:
+    """(study code, protocol, whether its participants are test data) to run.
+
+    Without ``code``: a rehearsal study of ``trials`` per block made from the newest robot
+    study's protocol (not a rehearsal itself), so that no real study gets rows; its
+    participants are its data. With ``code``: that study itself if it has ``trials`` per
+    block (its participants flagged as test data, ``simulated``), else a rehearsal made
+    from it."""
     studies = api.admin("GET", "/studies")
     if code is None:
-        if not studies:
+        real = [s for s in studies if REHEARSAL not in s["name"]] or studies
+        if not real:
             raise LabError("the server has no robot study (serve study_protocol/robot.json)")
-        code = studies[0]["code"]
+        template = real[-1]["code"]
     elif code not in {s["code"] for s in studies}:
         raise LabError(f"study {code} is no robot study of this server")
-    protocol = api.call("GET", f"/api/admin/studies/{code}/protocol.json")
-    if protocol["blocks"]["rounds"] == trials:
-        return code, protocol
-    study = api.call("GET", f"/api/admin/studies/{code}")
+    else:
+        template = code
+    protocol = api.call("GET", f"/api/admin/studies/{template}/protocol.json")
+    if code is not None and protocol["blocks"]["rounds"] == trials:
+        return code, protocol, True
+    study = api.call("GET", f"/api/admin/studies/{template}")
     protocol["blocks"]["rounds"] = trials
-    protocol["name"] = f"{protocol['name']} (simulated lab, {trials} trials)"[:100]
+    protocol["name"] = f"{protocol['name']} {REHEARSAL}, {trials} trials)"[:100]
     protocol["opponents"] = {
         kind: {"artefacts": [a["sha256"] for a in entries]}
         for kind, entries in study["artefacts"].items()
     }
     made = api.call("POST", "/api/admin/studies", {"protocol": protocol})
-    return made["code"], protocol
+    return made["code"], protocol, False
 
 
 class Walker:
@@ -322,9 +334,9 @@ def simulate(
     """Run ``participants`` simulated participants, ``trials`` per policy, through the API."""
     api = Api(url, admin_token, client)
     started = time.perf_counter()
-    study, protocol = rehearsal_study(api, code, trials)
+    study, protocol, test_data = rehearsal_study(api, code, trials)
     lab = Lab(api, study, protocol, world)
     for _ in range(participants):
-        lab.participant(simulated=code is not None and study == code)
+        lab.participant(simulated=test_data)
     lab.summary.seconds = time.perf_counter() - started
     return lab.summary

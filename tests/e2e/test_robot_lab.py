@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import httpx
 import pandas as pd
 import pytest
 
@@ -32,7 +33,24 @@ def lab(tmp_path_factory):
             ]
         )  # fmt: skip
         assert code == 0
-        yield server, json.loads(out.read_text()), folder / "export"
+        summary = json.loads(out.read_text())
+        headers = {"Authorization": f"Bearer {server.admin_token}"}
+        summary["served_rounds"] = httpx.get(
+            f"{server.base_url}/api/admin/studies/{server.study}/export/rounds.csv",
+            headers=headers, timeout=60,
+        ).text  # fmt: skip
+        summary["default_rounds"] = httpx.get(
+            summary["rounds_csv"], headers=headers, timeout=60
+        ).text
+        yield server, summary, folder / "export"
+
+
+def test_a_rehearsal_study_of_its_own_leaves_the_served_study_untouched(lab):
+    server, summary, _ = lab
+    assert summary["study"] != server.study
+    assert summary["served_rounds"].count("\n") == 1  # the header only
+    # the rehearsal's participants are its data: the default export holds them all
+    assert summary["default_rounds"].count("\n") == 1 + PARTICIPANTS * 2 * TRIALS
 
 
 def test_every_participant_walks_both_policies(lab):
