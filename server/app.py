@@ -16,10 +16,12 @@ from fastapi.staticfiles import StaticFiles
 
 from server.db import Checkpointer, Sessions, make_engine, migrate
 from server.errors import ServiceError, TooManyRequests
+from server.faults import CrashAfterMoves
 from server.keys import ServerKey
 from server.offload import Jobs
 from server.opponents import OpponentPool
-from server.routers import admin, exports, game, participants
+from server.play import routes as play
+from server.routers import admin, exports, participants
 from server.schemas import Message
 from server.security import AdminGate, SecurityMiddleware
 from server.services import studies
@@ -166,9 +168,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
         return JSONResponse({"detail": detail or "invalid request"}, status_code=422)
 
-    # The game's routes first: a request is matched against the routes in order, and most are
-    # moves.
-    for router in (game.router, participants.router, admin.router, exports.router, exports.public):
+    # The participant's routes first: a request is matched against the routes in order, and
+    # most are moves.
+    for router in (play.router, participants.router, admin.router, exports.router, exports.public):
         app.include_router(router, responses=ERROR_RESPONSES)
 
     @app.get("/admin", include_in_schema=False)
@@ -176,6 +178,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return RedirectResponse("/admin.html")
 
     app.mount("/", StaticFiles(directory=settings.static_dir, html=True), name="static")
+    if settings.test_crash_after_moves is not None:  # tests only (server.faults)
+        app.add_middleware(CrashAfterMoves, n=settings.test_crash_after_moves)
     # The last added is the outermost: the security headers go on the gate's answers too.
     app.add_middleware(AdminGate, token=app.state.admin_token, limit=settings.admin_token_failures)
     app.add_middleware(SecurityMiddleware, max_body_bytes=settings.max_body_bytes)

@@ -28,7 +28,6 @@ from sqlalchemy import Connection, Engine, create_engine, event, make_url
 from sqlalchemy.exc import DisconnectionError
 from sqlalchemy.orm import Session, sessionmaker
 
-from server import rows
 from server.keys import private_file
 
 T = TypeVar("T")
@@ -182,50 +181,6 @@ class WriterTurns:
         self._thread_lock.release()
 
 
-class Transaction:
-    """A request's transaction on a Core connection, with the part of an ORM session that the
-    game's services use (``execute``, ``connection()``, ``info``, ``commit()``): they work on
-    :class:`server.rows.Row` objects and Core statements, and a session's own begin, commit
-    and close took longer than the move's statements (a tenth of its server time).
-
-    ``commit()`` writes the changed rows first, as a session's ``before_commit`` hook does;
-    leaving the ``with`` block rolls back what was not committed.
-    """
-
-    def __init__(self, connection: Connection):
-        self._connection = connection
-        self.info: dict = {}
-
-    def connection(self) -> Connection:
-        """The connection, in a transaction (begun now if none is)."""
-        if not self._connection.in_transaction():
-            self._connection.begin()
-        return self._connection
-
-    def get_transaction(self):
-        return self._connection.get_transaction()
-
-    def get_bind(self) -> Engine:
-        return self._connection.engine
-
-    def execute(self, statement, parameters=None):
-        return self.connection().execute(statement, parameters)
-
-    def commit(self) -> None:
-        with self._together():
-            rows.write_changed(self)
-        if self._connection.in_transaction():
-            self._connection.commit()
-
-    def _together(self):
-        """On PostgreSQL, the changed rows' UPDATEs go to the server in one round trip
-        (psycopg's pipeline mode) rather than one each; SQLite has no round trips to save."""
-        changed = sum(1 for row in self.info.get("rows", ()) if row._changed)
-        if changed < 2 or self._connection.dialect.name != "postgresql":
-            return nullcontext()
-        return self._connection.connection.driver_connection.pipeline()
-
-
 #: How many requests' work a process runs at once in the thread pool (PostgreSQL): more threads
 #: only contend for the GIL. In three runs of 32 participants as fast as answered, 8 (or 4)
 #: moved 17-24 % more turns per second than anyio's default 40 threads, with p99 a third to a
@@ -235,28 +190,28 @@ GAME_THREADS = 8
 
 
 class Sessions:
-    """Where routes get their sessions: ``with db() as session``, or ``await db.run(work)``
-    (the game's routes: ``await db.run_core(work)``, in a :class:`Transaction`).
+    """Where routes get their database work done.
 
-    On SQLite, sessions take turns on the database (:class:`WriterTurns`), within a process
-    and across the workers of one server.
+    - ``with db() as session``: an ORM session (the experimenter's pages, enrolment);
+    - ``with db.read() as session``: a session for work that only reads (the monitor): a
+      snapshot on the read-only engine, outside the writers' turns, so it never holds up a move;
+    - ``with db.connection() as connection``: a Core connection for the participant's unit of
+      work (``server.play.unit``), which begins and commits its transaction itself;
+    - ``await db.offload(work)``: ``work()`` where the app runs database work, and
+      ``await db.run(work)``: ``work(session)`` there, in an ORM session.
 
-    ``run`` does a route's work in one session and commits nothing itself. For SQLite the work
-    runs on the event loop: it is serial anyway, and handing every request to a worker thread
-    and back (a GIL hand-over each way) doubled the turn latency under load. For PostgreSQL,
-    whose sessions work in parallel, it runs in the thread pool, at most
-    :data:`GAME_THREADS` at once. Long work (exports) stays in
-    sync routes, which FastAPI runs in the thread pool, under the same lock.
-
-    ``read()`` is a session for work that only reads (the monitor): a snapshot on the read-only
-    engine, outside the lock, so it never holds up a move.
+    On SQLite, writers take turns on the database (:class:`WriterTurns`), within a process and
+    across the workers of one server, and work runs on the event loop: it is serial anyway,
+    and handing every request to a worker thread and back (a GIL hand-over each way) doubled
+    the turn latency under load. For PostgreSQL, whose sessions work in parallel, it runs in
+    the thread pool, at most :data:`GAME_THREADS` at once. Long work (exports) stays in sync
+    routes, which FastAPI runs in the thread pool, under the same turns.
     """
 
     def __init__(self, engine: Engine, read_engine: Engine | None = None):
         self._engine = engine
         self._kept = None
         self._factory = sessionmaker(engine, expire_on_commit=False)
-        event.listen(self._factory, "before_commit", rows.write_changed)
         self._read_factory = sessionmaker(read_engine or engine)
         self.serial = engine.dialect.name == "sqlite"
         self._turns = WriterTurns(engine.url.database) if self.serial else nullcontext()
@@ -273,48 +228,40 @@ class Sessions:
             yield session
 
     @contextmanager
-    def transaction(self) -> Iterator[Transaction]:
-        with self._turns, self._core_connection() as connection:
-            yield Transaction(connection)
+    def connection(self) -> Iterator[Connection]:
+        """A Core connection, its writer's turn taken; what it did not commit is rolled back.
 
-    @contextmanager
-    def _core_connection(self) -> Iterator[Connection]:
-        """On SQLite the process's writers take turns anyway, so they keep one connection (a
+        On SQLite the process's writers take turns anyway, so they keep one connection (a
         pool's checkout and return cost more than the BEGIN); elsewhere, one from the pool."""
-        if not self.serial:
-            with self._engine.connect() as connection:
-                yield connection
-            return
-        if self._kept is None or self._kept.invalidated or self._kept.closed:
-            self._kept = self._engine.connect()
-        try:
-            yield self._kept
-        finally:
-            if self._kept.in_transaction():
-                self._kept.rollback()
+        with self._turns:
+            if not self.serial:
+                with self._engine.connect() as connection:
+                    yield connection
+                return
+            if self._kept is None or self._kept.invalidated or self._kept.closed:
+                self._kept = self._engine.connect()
+            try:
+                yield self._kept
+            finally:
+                if self._kept.in_transaction():
+                    self._kept.rollback()
 
-    async def run(self, work: Callable[[Session], T]) -> T:
-        return await self._run(self._work, work)
-
-    async def run_core(self, work: Callable[[Transaction], T]) -> T:
-        """``run`` in a :class:`Transaction`: for work on rows and Core statements only."""
-        return await self._run(self._core_work, work)
-
-    async def _run(self, how, work):
+    async def offload(self, work: Callable[[], T]) -> T:
         if self.serial:
-            return how(work)
+            return work()
         loop = asyncio.get_running_loop()
         if self._threads_loop is not loop:  # a limiter belongs to one event loop
             self._threads, self._threads_loop = anyio.CapacityLimiter(GAME_THREADS), loop
-        return await anyio.to_thread.run_sync(how, work, limiter=self._threads)
+        return await anyio.to_thread.run_sync(work, limiter=self._threads)
 
-    def _work(self, work: Callable[[Session], T]) -> T:
-        with self() as session:
-            return work(session)
+    async def run(self, work: Callable[[Session], T]) -> T:
+        """``work(session)`` in an ORM session, offloaded; the work commits what it keeps."""
 
-    def _core_work(self, work: Callable[[Transaction], T]) -> T:
-        with self.transaction() as transaction:
-            return work(transaction)
+        def in_session():
+            with self() as session:
+                return work(session)
+
+        return await self.offload(in_session)
 
 
 def alembic_config(url: str) -> Config:

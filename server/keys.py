@@ -24,6 +24,12 @@ from pathlib import Path
 
 from sqlalchemy.engine import make_url
 
+
+def token_hash(token: str) -> str:
+    """What the database keeps of a participant's token: its SHA-256, in hex."""
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
 #: Bytes of a new secret; a secret given in the environment must be at least this long.
 SECRET_BYTES = 32
 

@@ -41,34 +41,34 @@ class UTCDateTime(TypeDecorator):
 
     def process_bind_param(self, value, dialect):
         if value is not None:
-            value = _naive_utc(value)
+            value = naive_utc(value)
         return value
 
     def process_result_value(self, value, dialect):
-        return _aware_utc(value)
+        return aware_utc(value)
 
     def bind_processor(self, dialect):
         if dialect.name == "sqlite":
-            return _sqlite_text
+            return sqlite_text
         return super().bind_processor(dialect)
 
     def result_processor(self, dialect, coltype):
         if dialect.name == "sqlite":
-            return _from_sqlite_text
+            return from_sqlite_text
         return super().result_processor(dialect, coltype)
 
 
-def _require_aware(value: datetime) -> None:
+def require_aware(value: datetime) -> None:
     if value.tzinfo is None:
         raise ValueError("naive datetime given; use UTC-aware datetimes")
 
 
-def _naive_utc(value: datetime) -> datetime:
-    _require_aware(value)
+def naive_utc(value: datetime) -> datetime:
+    require_aware(value)
     return value.astimezone(UTC).replace(tzinfo=None)
 
 
-def _aware_utc(value: datetime | None) -> datetime | None:
+def aware_utc(value: datetime | None) -> datetime | None:
     if value is None:
         return None
     if value.tzinfo is not None:
@@ -76,11 +76,11 @@ def _aware_utc(value: datetime | None) -> datetime | None:
     return datetime.combine(value.date(), value.time(), UTC)  # 4x faster than replace()
 
 
-def _sqlite_text(value: datetime | None) -> str | None:
+def sqlite_text(value: datetime | None) -> str | None:
     """SQLAlchemy's SQLite ``DateTime`` text of the UTC time."""
     if value is None:
         return None
-    _require_aware(value)
+    require_aware(value)
     if value.utcoffset():
         value = value.astimezone(UTC)
     return "%04d-%02d-%02d %02d:%02d:%02d.%06d" % (  # noqa: UP031 (a quarter faster than an f-string)
@@ -89,7 +89,7 @@ def _sqlite_text(value: datetime | None) -> str | None:
     )  # fmt: skip
 
 
-def _from_sqlite_text(value: str | None) -> datetime | None:
+def from_sqlite_text(value: str | None) -> datetime | None:
     return datetime.fromisoformat(value + "+00:00") if value is not None else None
 
 

@@ -1,11 +1,13 @@
-"""Enrolment and the participant's pages: demographics, instructions, survey, debrief."""
+"""A study's public page, a link's arrival and enrolment (the participant's later requests:
+``server.play.routes``)."""
 
 from fastapi import APIRouter, Header, Request, Response
 
 from server import schemas
-from server.deps import DatabaseDep, KeysDep, NowDep, PoolDep, SettingsDep, TokenDep
+from server.deps import DatabaseDep, KeysDep, NowDep, PoolDep, SettingsDep
 from server.errors import ServiceError
-from server.services import game, participants, ratelimit, views
+from server.play import unit, views
+from server.services import participants, ratelimit
 from server.services.studies import study_by_code
 
 router = APIRouter(prefix="/api", tags=["participant"])
@@ -48,6 +50,7 @@ async def enroll(
     request: Request,
     response: Response,
     db: DatabaseDep,
+    pool: PoolDep,
     now: NowDep,
     settings: SettingsDep,
     keys: KeysDep,
@@ -67,65 +70,13 @@ async def enroll(
                 simulated=body.simulated,
             ),
         )  # fmt: skip
-        if not enrolment.new:
-            response.status_code = 200
-        return schemas.ParticipantEnrolled(
-            token=enrolment.token,
-            state=views.participant_state(session, enrolment.participant, now),
-        )
+        return enrolment
 
-    return await db.run(work)
-
-
-@router.get("/participant", response_model=schemas.ParticipantState)
-async def read_state(token: TokenDep, db: DatabaseDep, pool: PoolDep, now: NowDep):
-    def work(session):
-        participant = participants.by_token(session, token, now)
-        game.advance(session, pool, participant, now, commit=False)
-        session.commit()  # the timeouts resolved and the participant's activity
-        return views.participant_state(session, participant, now)
-
-    return await db.run_core(work)
-
-
-@router.post("/participant/demographics", response_model=schemas.ParticipantState)
-async def demographics(body: schemas.Demographics, token: TokenDep, db: DatabaseDep, now: NowDep):
-    def work(session):
-        participant = participants.by_token(session, token, now)
-        participants.record_demographics(session, participant, body.age, body.gender)
-        return views.participant_state(session, participant, now)
-
-    return await db.run(work)
-
-
-@router.post("/participant/instructions", response_model=schemas.ParticipantState)
-async def instructions(token: TokenDep, db: DatabaseDep, now: NowDep):
-    def work(session):
-        participant = participants.by_token(session, token, now)
-        participants.finish_instructions(session, participant)
-        return views.participant_state(session, participant, now)
-
-    return await db.run(work)
-
-
-@router.post("/participant/survey", response_model=schemas.ParticipantState)
-async def survey(body: schemas.SurveySubmit, token: TokenDep, db: DatabaseDep, now: NowDep):
-    def work(session):
-        participant = participants.by_token(session, token, now)
-        participants.record_survey(session, participant, body.block, body.responses, now)
-        return views.participant_state(session, participant, now)
-
-    return await db.run(work)
-
-
-@router.post("/participant/debrief", response_model=schemas.ParticipantState)
-async def debrief(token: TokenDep, db: DatabaseDep, now: NowDep):
-    def work(session):
-        participant = participants.by_token(session, token, now)
-        participants.finish_debrief(session, participant, now)
-        return views.participant_state(session, participant, now)
-
-    return await db.run(work)
+    enrolment = await db.run(work)
+    if not enrolment.new:
+        response.status_code = 200
+    state = await unit.run(db, pool, enrolment.token, now, views.participant_state)
+    return schemas.ParticipantEnrolled(token=enrolment.token, state=state)
 
 
 @router.post("/studies/{code}/arrivals", response_model=schemas.Arrived)
@@ -134,6 +85,7 @@ async def arrive(
     body: schemas.Arrival,
     request: Request,
     db: DatabaseDep,
+    pool: PoolDep,
     now: NowDep,
     settings: SettingsDep,
     keys: KeysDep,
@@ -152,12 +104,11 @@ async def arrive(
         )  # fmt: skip
         if returning is None:
             session.commit()
-            return schemas.Arrived(returning=False)
-        enrolment = participants.returner(session, keys, study, returning, now)
-        return schemas.Arrived(
-            returning=True,
-            token=enrolment.token,
-            state=views.participant_state(session, enrolment.participant, now),
-        )
+            return None
+        return participants.returner(session, keys, study, returning, now)
 
-    return await db.run(work)
+    enrolment = await db.run(work)
+    if enrolment is None:
+        return schemas.Arrived(returning=False)
+    state = await unit.run(db, pool, enrolment.token, now, views.participant_state)
+    return schemas.Arrived(returning=True, token=enrolment.token, state=state)

@@ -19,9 +19,11 @@ from server.db import Sessions
 from server.keys import ServerKey
 from server.models import Block, EnrolmentRefusal, Participant, Study, Turn, Withdrawal
 from server.opponents import OpponentPool
+from server.play import machine
+from server.play.store import with_open_turn
+from server.play.unit import participant_work
 from server.services import erasure, ratelimit
 from server.services.assignment import abandoned_before, is_abandoned
-from server.services.game import advance, lock_participant, with_open_turn
 from server.services.studies import protocol_of, target_of
 from study_protocol import OPPONENT_TYPES
 
@@ -70,10 +72,9 @@ def resolve_overdue(db: Sessions, pool: OpponentPool, study: Study, now: datetim
     with db.read() as session:
         due = overdue(session, study, now)
     for participant_id in due:
-        with db() as session:
-            participant = lock_participant(session, id=participant_id)
-            if participant is not None:  # withdrawn meanwhile
-                advance(session, pool, participant, now)
+        with participant_work(db, pool, participant_id, now) as unit:
+            if unit is not None:  # withdrawn meanwhile
+                machine.advance(unit)
     return len(due)
 
 

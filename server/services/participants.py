@@ -10,33 +10,24 @@ A study that is paused or closed enrols nobody new; those already in go on.
 
 from __future__ import annotations
 
-import hashlib
 import hmac
 import re
 import secrets
 import unicodedata
 from dataclasses import dataclass
-from datetime import datetime, timedelta
+from datetime import datetime
 
 import numpy as np
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from server.errors import Conflict, NotFound, ServiceError, Unauthorized
-from server.keys import ServerKey
-from server.models import Block, EnrolmentRefusal, Participant, Study, SurveyResponse, Withdrawal
+from server.errors import Conflict, NotFound, ServiceError
+from server.keys import ServerKey, token_hash
+from server.models import Block, EnrolmentRefusal, Participant, Study, Withdrawal
 from server.opponents import PRACTICE
-from server.rows import Row
-from server.services import game
+from server.play.unit import seen
 from server.services.assignment import choose_artefact, choose_block_order
-from server.services.studies import close_when_full, participant_protocol, protocol_of, refusal
-
-#: ``last_seen_at`` is written at most this often by requests that change nothing else.
-SEEN_RESOLUTION = timedelta(seconds=30)
-
-
-def token_hash(token: str) -> str:
-    return hashlib.sha256(token.encode()).hexdigest()
+from server.services.studies import protocol_of, refusal
 
 
 def normalise_id(value: str) -> str:
@@ -45,28 +36,10 @@ def normalise_id(value: str) -> str:
     return unicodedata.normalize("NFKC", unicodedata.normalize("NFKC", value).strip().casefold())
 
 
-def seen(participant: Participant | Row, now: datetime) -> None:
-    """Note a request of the participant's (the abandonment clock starts again)."""
-    last = participant.last_seen_at
-    if last is None or now - last >= SEEN_RESOLUTION or now < last:
-        participant.last_seen_at = now
-
-
-def by_token(session: Session, token: str | None, now: datetime) -> Row:
-    """The participant of this bearer token, locked, with what their requests read (see
-    :func:`game.lock_participant`); their activity noted."""
-    if not token:
-        raise Unauthorized("missing participant token (Authorization: Bearer <token>)")
-    participant = game.lock_participant(session, token_sha256=token_hash(token))
-    if participant is None:
-        raise Unauthorized("unknown participant token (withdrawn, or from another database)")
-    seen(participant, now)
-    return participant
-
-
 @dataclass(frozen=True)
 class Enrolment:
-    participant: Row  # as :func:`by_token` reads it
+    """A participant enrolled (committed): their token, for the requests that follow."""
+
     token: str
     #: False: a participant already enrolled came back (a second tab, device, or a retry).
     new: bool
@@ -239,7 +212,7 @@ def _refused(session: Session, study: Study, reason: str, participant, now: date
 def _enrolment(
     session: Session, keys: ServerKey, study: Study, participant: Participant, new: bool
 ) -> Enrolment:
-    """The enrolment of a committed participant, read again as every later request reads it.
+    """The enrolment of a committed participant.
 
     A token is derived again for one who comes back; if the server's secret changed since
     (a restore with another key file), the stored hash follows, so the token handed out works.
@@ -248,8 +221,7 @@ def _enrolment(
     if participant.token_sha256 != token_hash(token):
         participant.token_sha256 = token_hash(token)
         session.commit()
-    row = game.lock_participant(session, id=participant.id)
-    return Enrolment(row, token, new)
+    return Enrolment(token, new)
 
 
 def _withdrawn(
@@ -313,66 +285,6 @@ def _new_participant(
         )
         session.flush()
     return participant
-
-
-def _expect(participant: Row, stage: str) -> None:
-    if participant.stage != stage:
-        raise Conflict(f"the participant is at {participant.stage}, not {stage}")
-
-
-def record_demographics(session: Session, participant: Row, age: int, gender: str):
-    _expect(participant, "demographics")
-    d = participant_protocol(participant).demographics
-    if not d.min_age <= age <= d.max_age:
-        raise ServiceError(f"age must be between {d.min_age} and {d.max_age}")
-    if gender not in d.genders:
-        raise ServiceError(f"gender must be one of {list(d.genders)}")
-    participant.age, participant.gender = age, gender
-    participant.stage = "instructions"
-    session.commit()
-
-
-def finish_instructions(session: Session, participant: Row) -> None:
-    _expect(participant, "instructions")
-    participant.stage = "play"
-    session.commit()
-
-
-def record_survey(
-    session: Session, participant: Row, block: int, responses: dict[str, int], now
-) -> None:
-    _expect(participant, "survey")
-    if block != participant.current_block:
-        raise Conflict(f"the survey open is about block {participant.current_block}, not {block}")
-    items = [i.key for i in participant_protocol(participant).survey.items]
-    if sorted(responses) != sorted(items):
-        raise ServiceError(f"answer exactly these items: {items}")
-    row = next(b for b in participant.blocks if b.position == block)
-    for item in items:
-        session.add(
-            SurveyResponse(
-                participant_id=participant.id,
-                block_id=row.id,
-                item=item,
-                response=responses[item],
-                submitted_at=now,
-            )
-        )
-    if block < max(b.position for b in participant.blocks):
-        participant.current_block = block + 1
-        participant.stage = "play"
-    else:
-        participant.stage = "debrief"
-    session.commit()
-
-
-def finish_debrief(session: Session, participant: Row, now: datetime) -> None:
-    _expect(participant, "debrief")
-    participant.stage = "complete"
-    participant.completed_at = now
-    session.commit()
-    target = participant_protocol(participant).participation.target_finished
-    close_when_full(session, participant.study_id, target)
 
 
 def find(session: Session, study: Study, public_id: str) -> Participant:

@@ -1,10 +1,10 @@
 """Rate limits, fixed windows counted in the database (so they hold across worker processes
 and restarts).
 
-- Moves, per participant: the count lives in the participant's row, which the move's
-  transaction holds locked from the moment the token is read (``SELECT ... FOR UPDATE``;
-  SQLite's ``BEGIN IMMEDIATE``), so the count is written with the move. The move route commits
-  it also when the move is refused, so refused moves count too.
+- Moves, per participant: the count lives in the participant's row, which the move's unit of
+  work holds locked from the moment the token is read (``SELECT ... FOR UPDATE``; SQLite's
+  ``BEGIN IMMEDIATE``), so the count is written with the move; the unit of work commits it
+  also when the move is refused, so refused moves count too (``server.play.machine``).
 - Enrolments, per client address and study: a row per (study, keyed hash of the address),
   written under the study's lock that enrolment takes anyway. The address itself is not kept,
   and a row goes once its window has passed (at the next enrolment, or a withdrawal). An IPv6
@@ -20,21 +20,7 @@ from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from server.errors import TooManyRequests
-from server.models import EnrolmentLimit, Participant, Study
-
-
-def spend_move(participant: Participant, now: datetime, limit: int, window: float) -> None:
-    """Count a move of the locked ``participant``; 429 once ``limit`` came within ``window`` s."""
-    start = participant.move_window_start
-    if start is None or start <= now - timedelta(seconds=window):
-        participant.move_window_start, participant.move_count = now, 1
-    else:
-        participant.move_count += 1
-    if participant.move_count > limit:
-        raise TooManyRequests(
-            f"too many moves: at most {limit} in {window:g} s; wait and send the move again",
-            _until_next_window(participant.move_window_start, now, window),
-        )
+from server.models import EnrolmentLimit, Study
 
 
 def client_network(host: str) -> str:

@@ -27,17 +27,28 @@ from sqlalchemy.orm import Session
 
 from server.models import Participant, ServerHeartbeat
 from server.opponents import OpponentPool
-from server.services.game import (
-    advance,
-    current_block,
-    latest_round,
-    lock_participant,
-    open_turn,
-    with_open_turn,
-)
-from server.services.studies import participant_protocol
+from server.play import machine, unit
+from server.play.store import with_open_turn
 
 HEARTBEAT_SECONDS = 2.0
+
+
+def _reopen(work: unit.Unit, stopped: datetime) -> int:
+    """Resolve what expired before ``stopped``, then reopen the turn open then in full from
+    the unit's time; 1 if a turn was reopened."""
+    machine.advance(work, stopped)
+    participant, now = work.participant, work.now
+    if participant.paused or participant.stage != "play":
+        return 0
+    block = machine.current_block(participant)
+    round_ = machine.latest_round(work, block) if block is not None else None
+    turn = machine.open_turn(round_) if round_ is not None else None
+    if turn is None or turn.opened_at >= now:
+        return 0  # a turn still to open (the outcome on screen) keeps its time
+    turn.opened_at = now
+    turn.deadline = now + timedelta(seconds=work.protocol.timing.turn_seconds)
+    turn.reopened_after_restart = True
+    return 1
 
 
 def beat(session: Session, now: datetime) -> None:
@@ -64,20 +75,10 @@ def reopen_interrupted_turns(
     ).all()
     reopened = 0
     for participant_id in playing:
-        participant = lock_participant(session, id=participant_id)
-        advance(session, pool, participant, min(stopped, now), commit=False)
-        if participant.paused or participant.stage != "play":
-            continue
-        block = current_block(participant)
-        round_ = latest_round(session, block) if block is not None else None
-        turn = open_turn(round_) if round_ is not None else None
-        if turn is None or turn.opened_at >= now:
-            continue  # a turn still to open (the outcome on screen) keeps its time
-        turn.opened_at = now
-        seconds = participant_protocol(participant).timing.turn_seconds
-        turn.deadline = now + timedelta(seconds=seconds)
-        turn.reopened_after_restart = True
-        reopened += 1
+        # In this session's transaction (its heartbeat row locked), written before it commits.
+        work = unit.begin(session.connection(), pool, now, id=participant_id)
+        reopened += _reopen(work, min(stopped, now))
+        work.store.write()
     row.start_id = start_id
     beat(session, now)
     return reopened

@@ -216,33 +216,6 @@ def protocol_of(study: Study) -> Protocol:
     return _parse(study.protocol_json)
 
 
-_BY_SHA256: dict[str, Protocol] = {}
-
-
-def study_of(session, participant):
-    """The study's row (its columns as attributes) for a participant read with Core, in an ORM
-    session or a game's :class:`server.db.Transaction`."""
-    table = Study.__table__
-    return session.execute(select(table).where(table.c.id == participant.study_id)).one()
-
-
-def know_protocol(session, participant) -> None:
-    """Have :func:`participant_protocol` know the protocol of the participant (a row read with
-    Core): the study's row is read for it once per process."""
-    if participant.protocol_sha256 not in _BY_SHA256:
-        study = study_of(session, participant)
-        _BY_SHA256.setdefault(participant.protocol_sha256, protocol_of(study))
-
-
-def participant_protocol(participant) -> Protocol:
-    """The protocol the participant enrolled under, found by the hash recorded at enrolment.
-
-    A hash names one canonical protocol text, so the parsed protocol is kept per process
-    (:func:`know_protocol` reads it the first time): a move need not load the study at all.
-    """
-    return _BY_SHA256[participant.protocol_sha256]
-
-
 def artefact_path(study: Study, opponent: str, sha256: str) -> str | None:
     for entry in study.artefacts.get(opponent, []):
         if entry["sha256"] == sha256:

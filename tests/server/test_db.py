@@ -132,17 +132,18 @@ def test_postgresql_work_runs_at_most_game_threads_at_once(postgres):
     sessions = db.Sessions(engine)
     lock, running, most = threading.Lock(), [0], [0]
 
-    def work(transaction):
+    def work():
         with lock:
             running[0] += 1
             most[0] = max(most[0], running[0])
         time.sleep(0.05)
         with lock:
             running[0] -= 1
-        return transaction.execute(select(literal(1))).scalar()
+        with sessions.connection() as connection:
+            return connection.execute(select(literal(1))).scalar()
 
     async def many():
-        return await asyncio.gather(*(sessions.run_core(work) for _ in range(3 * db.GAME_THREADS)))
+        return await asyncio.gather(*(sessions.offload(work) for _ in range(3 * db.GAME_THREADS)))
 
     assert run_on_own_loop(many()) == [1] * (3 * db.GAME_THREADS)
     assert most[0] == db.GAME_THREADS

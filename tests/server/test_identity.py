@@ -21,11 +21,11 @@ from server.app import create_app
 from server.deps import get_now
 from server.keys import ServerKey
 from server.models import EnrolmentLimit, Study
+from server.play.views import PREVIEW_CODE
 from server.services import ratelimit
 from server.services.export import IDENTIFYING
 from server.services.participants import normalise_id
 from server.services.studies import PREVIEW_LIFETIME
-from server.services.views import PREVIEW_CODE
 from server.settings import Settings
 from study_protocol.schema import Protocol
 from tests.conftest import ADMIN_TOKEN, make_artefacts

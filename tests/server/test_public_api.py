@@ -13,11 +13,8 @@ import re
 from functools import cache
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[2]
 LIBRARIES = ("sqlalchemy", "fastapi", "starlette")
-REDESIGN = "issue 27's redesign of the move path"
 
 
 def _private(name: str) -> bool:
@@ -161,13 +158,12 @@ def test_server_imports_no_private_name_of_sqlalchemy_or_fastapi():
     assert private_imports(ROOT / "server") == []
 
 
-@pytest.mark.xfail(strict=True, reason=REDESIGN)
 def test_server_uses_no_private_attribute_of_sqlalchemy_or_fastapi():
-    """Today server/rows.py compiles its statements through SQLAlchemy's internals."""
+    """server/play/store.py compiles its statements with ``compile()`` and converts values by
+    its own table, not through SQLAlchemy's internals."""
     assert private_attributes(ROOT / "server") == []
 
 
-@pytest.mark.xfail(strict=True, reason=REDESIGN)
 def test_no_route_class_overrides_get_route_handler():
-    """Today server/deps.py's GameRoute serves the game's routes past FastAPI's handler."""
+    """The participant's routes are plain FastAPI routes (server/play/routes.py)."""
     assert route_handler_overrides(ROOT / "server") == []

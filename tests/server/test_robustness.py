@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from sqlalchemy import select
 
+from server import schemas
 from server.models import Study
 from tests.server.conftest import ADMIN, Player
 
@@ -46,11 +47,13 @@ def test_every_api_route_is_described_with_a_response(app):
 
 
 def test_the_game_routes_are_documented_as_they_are_served(app, client, study):
-    """The game's routes skip FastAPI's per-request machinery (deps.GameRoute): their schema
+    """The game's routes read their body themselves (server/play/routes.py): their schema
     still names the body and the token, and what they answer matches it."""
     move = app.openapi()["paths"]["/api/game/moves"]["post"]
     body = move["requestBody"]["content"]["application/json"]["schema"]
-    assert body["$ref"].endswith("/MoveCreate")
+    assert body["title"] == "MoveCreate"
+    assert set(body["properties"]) == set(schemas.MoveCreate.model_fields)
+    assert body["properties"]["action"]["enum"] == ["left", "straight", "right"]
     assert "authorization" in [p["name"].lower() for p in move["parameters"]]
     assert "MoveResult" in move["responses"]["200"]["content"]["application/json"]["schema"]["$ref"]
     player = Player(client, study)

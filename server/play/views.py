@@ -1,17 +1,14 @@
-"""What a participant may see of their own state, built from the rows (never the reverse): the
-rows of :func:`server.services.game.lock_participant`."""
+"""What a participant may see of their own state, built from the unit's rows (never the
+reverse)."""
 
 from __future__ import annotations
 
 import re
-from datetime import datetime
-
-from sqlalchemy.orm import Session
 
 from server import schemas
-from server.rows import Row
-from server.services.game import current_block, latest_ended_round, latest_round, open_turn
-from server.services.studies import participant_protocol, protocol_of, study_of
+from server.play.machine import current_block, latest_ended_round, latest_round, open_turn
+from server.play.unit import Unit
+from server.services.studies import protocol_of
 
 #: The completion code a preview shows in place of the study's own.
 PREVIEW_CODE = "PREVIEW-NOT-A-CODE"
@@ -19,7 +16,7 @@ PREVIEW_CODE = "PREVIEW-NOT-A-CODE"
 PARAGRAPHS = re.compile(r"\n\s*\n")
 
 
-def turn_public(turn: Row) -> schemas.TurnPublic:
+def turn_public(turn) -> schemas.TurnPublic:
     return schemas.TurnPublic(
         index=turn.index,
         participant_action=turn.participant_action,
@@ -34,8 +31,8 @@ def turn_public(turn: Row) -> schemas.TurnPublic:
     )
 
 
-def round_result(participant: Row, round_: Row) -> schemas.RoundResult:
-    texts = participant_protocol(participant).shown_texts
+def round_result(unit: Unit, round_) -> schemas.RoundResult:
+    texts = unit.protocol.shown_texts
     return schemas.RoundResult(
         index=round_.index,
         objective=round_.participant_objective,
@@ -51,7 +48,7 @@ def round_result(participant: Row, round_: Row) -> schemas.RoundResult:
     )
 
 
-def round_view(round_: Row) -> schemas.RoundView:
+def round_view(round_) -> schemas.RoundView:
     resolved = [t for t in round_.turns if t.resolved_at is not None]
     first = round_.turns[0]
     mine = [schemas.Position(x=first.participant_x_before, y=first.participant_y_before)]
@@ -67,16 +64,16 @@ def round_view(round_: Row) -> schemas.RoundView:
     )
 
 
-def _last_resolved(round_: Row | None) -> Row | None:
+def _last_resolved(round_):
     resolved = [t for t in round_.turns if t.resolved_at is not None] if round_ else []
     return resolved[-1] if resolved else None
 
 
-def game_view(session: Session, participant: Row, now: datetime) -> schemas.GameView:
-    p = participant_protocol(participant)
+def game_view(unit: Unit) -> schemas.GameView:
+    p, participant, now = unit.protocol, unit.participant, unit.now
     block = current_block(participant)
-    current = latest_round(session, block) if block.started_at else None
-    ended = latest_ended_round(session, block) if block.started_at else None
+    current = latest_round(unit, block) if block.started_at else None
+    ended = latest_ended_round(unit, block) if block.started_at else None
     turn = open_turn(current) if current else None
     shown, status, seconds_left, opens_in = current, "turn", None, None
     if block.started_at is None:
@@ -108,7 +105,7 @@ def game_view(session: Session, participant: Row, now: datetime) -> schemas.Game
         seconds_left=seconds_left,
         opens_in=opens_in,
         last_turn=turn_public(last_turn) if last_turn else None,
-        last_round=round_result(participant, ended) if ended else None,
+        last_round=round_result(unit, ended) if ended else None,
         prompt=prompt,
     )
 
@@ -123,11 +120,11 @@ def _start_prompt(p, position: int) -> str:
     return p.shown_texts.block_start
 
 
-def page(participant: Row) -> schemas.Page | None:
+def page(unit: Unit) -> schemas.Page | None:
     """The texts of the participant's current page, and only of it: nothing reaches the
     browser before the participant reaches the page that shows it."""
-    p = participant_protocol(participant)
-    stage = participant.stage
+    p = unit.protocol
+    stage = unit.participant.stage
     if stage == "demographics":
         d = p.demographics
         return schemas.DemographicsPage(
@@ -148,13 +145,12 @@ def page(participant: Row) -> schemas.Page | None:
     return None
 
 
-def participant_state(
-    session: Session, participant: Row, now: datetime
-) -> schemas.ParticipantState:
+def participant_state(unit: Unit) -> schemas.ParticipantState:
+    participant = unit.participant
     completion = None
     if participant.stage == "complete":
-        c = participant_protocol(participant).completion
-        preview = study_of(session, participant).preview
+        c = unit.protocol.completion
+        preview = unit.study().preview
         if preview and c.code is not None:  # a preview link passed around earns nothing
             c = c.model_copy(update={"code": PREVIEW_CODE})
         completion = schemas.Completion(code=c.code, redirect_url=c.redirect(), preview=preview)
@@ -163,9 +159,9 @@ def participant_state(
         stage=participant.stage,
         block=participant.current_block,
         blocks=sum(1 for b in participant.blocks if b.position > 0),
-        game=game_view(session, participant, now) if participant.stage == "play" else None,
+        game=game_view(unit) if participant.stage == "play" else None,
         completion=completion,
-        page=page(participant),
+        page=page(unit),
     )
 
 

@@ -1,0 +1,224 @@
+"""The participant's routes once enrolled: the state, the pages, the game.
+
+Each route is FastAPI's plain way: the ``Request`` in (and the time, ``NowDep``), a
+``Response`` out. The body is validated from its JSON in one step
+(``Model.model_validate_json``; a bad one is the same 422 as any route's), the work runs in the
+participant's unit of work (:func:`server.play.unit.run`), and the answer's model is encoded
+once (``model_dump_json``). FastAPI's usual way (the body parsed to Python, then validated, the
+returned model validated again before it is encoded, a dependency per argument) was a fifth of
+a move's server time. The OpenAPI schema still names the body, the token and the answer
+(``openapi_extra``, ``response_model``), so clients and the fuzzer see what is served.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TypeVar
+
+from fastapi import APIRouter, Request, Response
+from fastapi.exceptions import RequestValidationError
+from pydantic import BaseModel, ValidationError
+
+from agents.rules import TURNS
+from server import schemas
+from server.deps import NowDep
+from server.errors import Conflict
+from server.play import machine, unit, views
+from server.security import bearer
+from server.services.studies import close_when_full
+
+router = APIRouter(prefix="/api")
+
+#: The participant's bearer token, as the schema names it.
+_TOKEN = {
+    "name": "authorization",
+    "in": "header",
+    "required": False,
+    "schema": {"type": "string"},
+    "description": "Bearer <the participant's token>",
+}
+
+
+def documented(body: type[BaseModel] | None = None) -> dict:
+    """The OpenAPI of what a route reads itself: the token header, and the body's model."""
+    extra: dict = {"parameters": [_TOKEN]}
+    if body is not None:
+        schema = body.model_json_schema(ref_template="#/components/schemas/{model}")
+        extra["requestBody"] = {
+            "required": True,
+            "content": {"application/json": {"schema": schema}},
+        }
+    return extra
+
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def parsed(model: type[M], body: bytes) -> M:
+    """The body validated from its JSON; a 422 as FastAPI gives (``body.<field>: ...``)."""
+    try:
+        return model.model_validate_json(body)
+    except ValidationError as error:
+        errors = [{"loc": ("body", *e["loc"]), "msg": e["msg"], "type": e["type"]}
+                  for e in error.errors(include_url=False)]  # fmt: skip
+        raise RequestValidationError(errors) from None
+
+
+async def answer(request: Request, now, work: Callable[[unit.Unit], BaseModel]) -> Response:
+    """``work`` in the unit of work of the request's participant, its answer encoded."""
+    state = request.app.state
+    token = bearer(request.headers.get("authorization"))
+    result = await unit.run(state.sessions, state.pool, token, now, work)
+    return Response(result.model_dump_json(), media_type="application/json")
+
+
+# -- the game ----------------------------------------------------------------------------------
+
+
+@router.get("/game", tags=["game"], response_model=schemas.GameView, openapi_extra=documented())
+async def read_game(request: Request, now: NowDep) -> Response:
+    def work(u: unit.Unit):
+        machine.advance(u)
+        if u.participant.stage != "play":
+            raise Conflict(f"the participant is at {u.participant.stage}, not playing")
+        return views.game_view(u)
+
+    return await answer(request, now, work)
+
+
+@router.post(
+    "/game/start",
+    tags=["game"],
+    response_model=schemas.ParticipantState,
+    openapi_extra=documented(),
+)
+async def start_block(request: Request, now: NowDep) -> Response:
+    def work(u: unit.Unit):
+        machine.start_block(u)
+        return views.participant_state(u)
+
+    return await answer(request, now, work)
+
+
+@router.post(
+    "/game/resume",
+    tags=["game"],
+    response_model=schemas.ParticipantState,
+    openapi_extra=documented(),
+)
+async def resume(request: Request, now: NowDep) -> Response:
+    def work(u: unit.Unit):
+        machine.resume(u)
+        return views.participant_state(u)
+
+    return await answer(request, now, work)
+
+
+@router.post(
+    "/game/moves",
+    tags=["game"],
+    response_model=schemas.MoveResult,
+    responses={409: {"model": schemas.Message, "description": "the turn is not open"}},
+    openapi_extra=documented(schemas.MoveCreate),
+)
+async def move(request: Request, now: NowDep) -> Response:
+    body = parsed(schemas.MoveCreate, await request.body())
+    settings = request.app.state.settings
+
+    def work(u: unit.Unit):
+        round_, turn = machine.play_move(
+            u, body, settings.move_rate_limit, settings.move_rate_window_seconds
+        )
+        ended = turn.index == TURNS and round_.ended_at is not None
+        return schemas.MoveResult(
+            turn=views.turn_public(turn),
+            round_result=views.round_result(u, round_) if ended else None,
+            state=views.participant_state(u),
+        )
+
+    return await answer(request, now, work)
+
+
+# -- the participant's state and pages ---------------------------------------------------------
+
+
+@router.get(
+    "/participant",
+    tags=["participant"],
+    response_model=schemas.ParticipantState,
+    openapi_extra=documented(),
+)
+async def read_state(request: Request, now: NowDep) -> Response:
+    def work(u: unit.Unit):
+        machine.advance(u)
+        return views.participant_state(u)
+
+    return await answer(request, now, work)
+
+
+@router.post(
+    "/participant/demographics",
+    tags=["participant"],
+    response_model=schemas.ParticipantState,
+    openapi_extra=documented(schemas.Demographics),
+)
+async def demographics(request: Request, now: NowDep) -> Response:
+    body = parsed(schemas.Demographics, await request.body())
+
+    def work(u: unit.Unit):
+        machine.record_demographics(u, body.age, body.gender)
+        return views.participant_state(u)
+
+    return await answer(request, now, work)
+
+
+@router.post(
+    "/participant/instructions",
+    tags=["participant"],
+    response_model=schemas.ParticipantState,
+    openapi_extra=documented(),
+)
+async def instructions(request: Request, now: NowDep) -> Response:
+    def work(u: unit.Unit):
+        machine.finish_instructions(u)
+        return views.participant_state(u)
+
+    return await answer(request, now, work)
+
+
+@router.post(
+    "/participant/survey",
+    tags=["participant"],
+    response_model=schemas.ParticipantState,
+    openapi_extra=documented(schemas.SurveySubmit),
+)
+async def survey(request: Request, now: NowDep) -> Response:
+    body = parsed(schemas.SurveySubmit, await request.body())
+
+    def work(u: unit.Unit):
+        machine.record_survey(u, body.block, body.responses)
+        return views.participant_state(u)
+
+    return await answer(request, now, work)
+
+
+@router.post(
+    "/participant/debrief",
+    tags=["participant"],
+    response_model=schemas.ParticipantState,
+    openapi_extra=documented(),
+)
+async def debrief(request: Request, now: NowDep) -> Response:
+    """The last page: complete; then, in a transaction of its own (so that of two finishing
+    at once, the one committing last counts both), the study closes if that met its target."""
+    finished = []
+
+    def work(u: unit.Unit):
+        machine.finish_debrief(u)
+        finished.append((u.participant.study_id, u.protocol.participation.target_finished))
+        return views.participant_state(u)
+
+    response = await answer(request, now, work)
+    sessions = request.app.state.sessions
+    await sessions.run(lambda session: close_when_full(session, *finished[0]))
+    return response
