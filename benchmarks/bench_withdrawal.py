@@ -35,7 +35,6 @@ from tqdm import tqdm  # noqa: E402
 
 from server.app import create_app  # noqa: E402
 from server.cli import ensure_study  # noqa: E402
-from server.deps import get_now  # noqa: E402
 from server.models import Block, Participant, Round, SurveyResponse, Turn  # noqa: E402
 from server.services import erasure  # noqa: E402
 from server.settings import Settings  # noqa: E402
@@ -128,7 +127,7 @@ def copy_participant(session, copies: int) -> None:
 def measure(url: str, folder: Path) -> dict:
     clock = Clock()
     app = create_app(Settings(database_url=url, admin_token=TOKEN))
-    app.dependency_overrides[get_now] = clock
+    app.state.clock = clock
     study = ensure_study(app.state.sessions, load_protocol(None))
     result: dict = {}
     with TestClient(app) as client:

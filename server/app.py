@@ -15,6 +15,7 @@ from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
 from server.db import Checkpointer, Sessions, make_engine, migrate
+from server.deps import system_clock
 from server.errors import ServiceError, TooManyRequests
 from server.faults import CrashAfterMoves
 from server.keys import ServerKey
@@ -137,6 +138,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=_lifespan,
     )
     app.state.settings = settings
+    app.state.clock = system_clock  # what a request's time is (tests set their own clock)
     app.state.engine = make_engine(settings.database_url)
     app.state.sessions = Sessions(
         app.state.engine, make_engine(settings.database_url, read_only=True)

@@ -51,8 +51,13 @@ async def get_keys(request: Request) -> ServerKey:
     return request.app.state.keys
 
 
-async def get_now() -> datetime:
+def system_clock() -> datetime:
     return datetime.now(UTC)
+
+
+async def get_now(request: Request) -> datetime:
+    """The time of the request: ``app.state.clock()`` (the system's; a test sets its own)."""
+    return request.app.state.clock()
 
 
 DatabaseDep = Annotated[Sessions, Depends(get_sessions)]

@@ -1,7 +1,7 @@
 """The participant's routes once enrolled: the state, the pages, the game.
 
-Each route is FastAPI's plain way: the ``Request`` in (and the time, ``NowDep``), a
-``Response`` out. The body is validated from its JSON in one step
+Each route is FastAPI's plain way: the ``Request`` in, a ``Response`` out (no dependency:
+solving even one, the time, cost a move 20 µs). The body is validated from its JSON in one step
 (``Model.model_validate_json``; a bad one is the same 422 as any route's), the work runs in the
 participant's unit of work (:func:`server.play.unit.run`), and the answer's model is encoded
 once (``model_dump_json``). FastAPI's usual way (the body parsed to Python, then validated, the
@@ -21,7 +21,6 @@ from pydantic import BaseModel, ValidationError
 
 from agents.rules import TURNS
 from server import schemas
-from server.deps import NowDep
 from server.errors import Conflict
 from server.play import machine, unit, views
 from server.security import bearer
@@ -64,11 +63,12 @@ def parsed(model: type[M], body: bytes) -> M:
         raise RequestValidationError(errors) from None
 
 
-async def answer(request: Request, now, work: Callable[[unit.Unit], BaseModel]) -> Response:
-    """``work`` in the unit of work of the request's participant, its answer encoded."""
+async def answer(request: Request, work: Callable[[unit.Unit], BaseModel]) -> Response:
+    """``work`` in the unit of work of the request's participant at the app's time
+    (``app.state.clock``), its answer encoded."""
     state = request.app.state
     token = bearer(request.headers.get("authorization"))
-    result = await unit.run(state.sessions, state.pool, token, now, work)
+    result = await unit.run(state.sessions, state.pool, token, state.clock(), work)
     return Response(result.model_dump_json(), media_type="application/json")
 
 
@@ -76,14 +76,14 @@ async def answer(request: Request, now, work: Callable[[unit.Unit], BaseModel]) 
 
 
 @router.get("/game", tags=["game"], response_model=schemas.GameView, openapi_extra=documented())
-async def read_game(request: Request, now: NowDep) -> Response:
+async def read_game(request: Request) -> Response:
     def work(u: unit.Unit):
         machine.advance(u)
         if u.participant.stage != "play":
             raise Conflict(f"the participant is at {u.participant.stage}, not playing")
         return views.game_view(u)
 
-    return await answer(request, now, work)
+    return await answer(request, work)
 
 
 @router.post(
@@ -92,12 +92,12 @@ async def read_game(request: Request, now: NowDep) -> Response:
     response_model=schemas.ParticipantState,
     openapi_extra=documented(),
 )
-async def start_block(request: Request, now: NowDep) -> Response:
+async def start_block(request: Request) -> Response:
     def work(u: unit.Unit):
         machine.start_block(u)
         return views.participant_state(u)
 
-    return await answer(request, now, work)
+    return await answer(request, work)
 
 
 @router.post(
@@ -106,12 +106,12 @@ async def start_block(request: Request, now: NowDep) -> Response:
     response_model=schemas.ParticipantState,
     openapi_extra=documented(),
 )
-async def resume(request: Request, now: NowDep) -> Response:
+async def resume(request: Request) -> Response:
     def work(u: unit.Unit):
         machine.resume(u)
         return views.participant_state(u)
 
-    return await answer(request, now, work)
+    return await answer(request, work)
 
 
 @router.post(
@@ -121,7 +121,7 @@ async def resume(request: Request, now: NowDep) -> Response:
     responses={409: {"model": schemas.Message, "description": "the turn is not open"}},
     openapi_extra=documented(schemas.MoveCreate),
 )
-async def move(request: Request, now: NowDep) -> Response:
+async def move(request: Request) -> Response:
     body = parsed(schemas.MoveCreate, await request.body())
     settings = request.app.state.settings
 
@@ -136,7 +136,7 @@ async def move(request: Request, now: NowDep) -> Response:
             state=views.participant_state(u),
         )
 
-    return await answer(request, now, work)
+    return await answer(request, work)
 
 
 # -- the participant's state and pages ---------------------------------------------------------
@@ -148,12 +148,12 @@ async def move(request: Request, now: NowDep) -> Response:
     response_model=schemas.ParticipantState,
     openapi_extra=documented(),
 )
-async def read_state(request: Request, now: NowDep) -> Response:
+async def read_state(request: Request) -> Response:
     def work(u: unit.Unit):
         machine.advance(u)
         return views.participant_state(u)
 
-    return await answer(request, now, work)
+    return await answer(request, work)
 
 
 @router.post(
@@ -162,14 +162,14 @@ async def read_state(request: Request, now: NowDep) -> Response:
     response_model=schemas.ParticipantState,
     openapi_extra=documented(schemas.Demographics),
 )
-async def demographics(request: Request, now: NowDep) -> Response:
+async def demographics(request: Request) -> Response:
     body = parsed(schemas.Demographics, await request.body())
 
     def work(u: unit.Unit):
         machine.record_demographics(u, body.age, body.gender)
         return views.participant_state(u)
 
-    return await answer(request, now, work)
+    return await answer(request, work)
 
 
 @router.post(
@@ -178,12 +178,12 @@ async def demographics(request: Request, now: NowDep) -> Response:
     response_model=schemas.ParticipantState,
     openapi_extra=documented(),
 )
-async def instructions(request: Request, now: NowDep) -> Response:
+async def instructions(request: Request) -> Response:
     def work(u: unit.Unit):
         machine.finish_instructions(u)
         return views.participant_state(u)
 
-    return await answer(request, now, work)
+    return await answer(request, work)
 
 
 @router.post(
@@ -192,14 +192,14 @@ async def instructions(request: Request, now: NowDep) -> Response:
     response_model=schemas.ParticipantState,
     openapi_extra=documented(schemas.SurveySubmit),
 )
-async def survey(request: Request, now: NowDep) -> Response:
+async def survey(request: Request) -> Response:
     body = parsed(schemas.SurveySubmit, await request.body())
 
     def work(u: unit.Unit):
         machine.record_survey(u, body.block, body.responses)
         return views.participant_state(u)
 
-    return await answer(request, now, work)
+    return await answer(request, work)
 
 
 @router.post(
@@ -208,7 +208,7 @@ async def survey(request: Request, now: NowDep) -> Response:
     response_model=schemas.ParticipantState,
     openapi_extra=documented(),
 )
-async def debrief(request: Request, now: NowDep) -> Response:
+async def debrief(request: Request) -> Response:
     """The last page: complete; then, in a transaction of its own (so that of two finishing
     at once, the one committing last counts both), the study closes if that met its target."""
     finished = []
@@ -218,7 +218,7 @@ async def debrief(request: Request, now: NowDep) -> Response:
         finished.append((u.participant.study_id, u.protocol.participation.target_finished))
         return views.participant_state(u)
 
-    response = await answer(request, now, work)
+    response = await answer(request, work)
     sessions = request.app.state.sessions
     await sessions.run(lambda session: close_when_full(session, *finished[0]))
     return response

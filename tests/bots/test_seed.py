@@ -12,7 +12,6 @@ from fastapi.testclient import TestClient
 
 from bots.seed import TABLES, _Table, seed_finished_participants
 from server.app import create_app
-from server.deps import get_now
 from server.models import Base
 from server.settings import Settings
 from tests.conftest import ADMIN_TOKEN
@@ -43,7 +42,7 @@ def test_seeded_rows_have_the_formats_of_played_ones(tmp_path):
     url = f"sqlite:///{tmp_path / 'study.sqlite'}"
     app = create_app(Settings(database_url=url, admin_token=ADMIN_TOKEN))
     clock = Clock()
-    app.dependency_overrides[get_now] = clock
+    app.state.clock = clock
     with TestClient(app) as client:
         code = create_study(client, protocol_content(tmp_path / "protocol", **ONE_ROUND))
         player = Player(client, code)

@@ -16,7 +16,6 @@ from fastapi.testclient import TestClient
 from sqlalchemy import text
 
 from server.app import create_app
-from server.deps import get_now
 from server.services.participants import token_hash
 from server.settings import Settings
 from study_protocol import SURVEY_ITEMS, load_protocol
@@ -63,7 +62,7 @@ def app(db_url, clock, request):
     marker = request.node.get_closest_marker("settings")
     extra = marker.kwargs if marker else {}
     app = create_app(Settings(database_url=db_url, admin_token=ADMIN_TOKEN, **extra))
-    app.dependency_overrides[get_now] = clock
+    app.state.clock = clock
     return app
 
 
@@ -94,7 +93,7 @@ def two_workers(db_url: str, clock: Clock, **settings):
     both = Settings(database_url=db_url, admin_token=ADMIN_TOKEN, **settings)
     apps = [create_app(both), create_app(both)]
     for app in apps:
-        app.dependency_overrides[get_now] = clock
+        app.state.clock = clock
     with TestClient(apps[0]) as a, TestClient(apps[1]) as b:
         yield a, b
 

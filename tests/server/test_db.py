@@ -15,7 +15,6 @@ from sqlalchemy import literal, select
 from server import db
 from server.app import create_app
 from server.db import MIGRATIONS, Checkpointer, WriterTurns, make_engine
-from server.deps import get_now
 from server.settings import Settings
 from tests.conftest import ADMIN_TOKEN, run_on_own_loop
 from tests.server.conftest import Player
@@ -45,7 +44,7 @@ def test_a_restart_resumes_the_same_turn(client, study, clock, db_url):
     player.move("left")
     clock.advance(2.0)
     app = create_app(Settings(database_url=db_url, admin_token=ADMIN_TOKEN))  # a new process
-    app.dependency_overrides[get_now] = clock
+    app.state.clock = clock
     with TestClient(app) as again:
         game = again.get("/api/participant", headers=player.headers).json()["game"]
     assert game["turn"] == 2 and abs(game["seconds_left"] - 3.0) < 1e-6

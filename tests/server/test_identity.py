@@ -18,7 +18,6 @@ from sqlalchemy import select
 
 from agents.qtable import sha256_of
 from server.app import create_app
-from server.deps import get_now
 from server.keys import ServerKey
 from server.models import EnrolmentLimit, Study
 from server.play.views import PREVIEW_CODE
@@ -309,7 +308,7 @@ def guarded(db_url, clock, tmp_path):
     files = make_artefacts(folder, seeds=1)
     settings = Settings(database_url=db_url, admin_token=ADMIN_TOKEN, artefacts_dir=folder)
     app = create_app(settings)
-    app.dependency_overrides[get_now] = clock
+    app.state.clock = clock
     with TestClient(app) as client:
         yield client, folder, files
     app.state.engine.dispose()

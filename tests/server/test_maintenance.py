@@ -21,7 +21,6 @@ from bots.driver import Simulation, policy_named, simulate
 from bots.local import LocalServer, free_port
 from server.app import create_app
 from server.db import make_engine, migrate
-from server.deps import get_now
 from server.services import erasure
 from server.settings import Settings
 from study_protocol import SURVEY_ITEMS
@@ -328,7 +327,7 @@ def test_backup_of_a_live_postgresql_database_restores_to_the_same_rows(postgres
     url = postgres.new_database()
     clock = Clock()
     app = create_app(Settings(database_url=url, admin_token=ADMIN_TOKEN))
-    app.dependency_overrides[get_now] = clock
+    app.state.clock = clock
     with TestClient(app) as client:
         code = create_study(client, protocol_content(tmp_path / "protocol"))
         done, stopped, gone = (Player(client, code) for _ in range(3))
