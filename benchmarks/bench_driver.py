@@ -159,8 +159,8 @@ def _fresh_database(cluster: PostgresCluster) -> str:
 
 
 def pg_move(db, p: int) -> None:
-    """The move's round trips as the server makes them (``rows.fetch_together``,
-    ``db.Transaction.commit``): the BEGIN, both reads in one pipeline, the INSERT, both UPDATEs
+    """The move's round trips as the server makes them (``server.play.store.Store``'s
+    ``participant`` and ``write``): the BEGIN, both reads in one pipeline, the INSERT, both UPDATEs
     in one pipeline, the COMMIT."""
     with db.pipeline():
         first, second = db.cursor(), db.cursor()

@@ -55,17 +55,18 @@ PARTS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("psycopg (PostgreSQL's driver: send, wait, parse)",
      ("(psycopg/", "(psycopg_c", "(psycopg_binary")),
     # Through Core the driver's calls sit under do_execute; on the move's own path
-    # (server.rows.Statement, the BEGIN hook) under ours: py-spy gives C time to its caller.
+    # (server.play.store.Statement, the BEGIN hook) under ours: py-spy gives C time to its
+    # caller.
     ("SQL statements in SQLite (execute, fetch)",
      ("do_execute ", "do_executemany", "do_execute_no_params", "CursorFetchStrategy.fetch",
-      "Statement.execute (server/rows.py", "Statement.rows_of (server/rows.py",
+      "Statement.run (server/play/store.py", "Statement.rows_of (server/play/store.py",
       "_begin (server/db.py")),
     ("opponent's decision (agents/)", ("(agents/",)),
     ("JSON encoding", ("(json/", "orjson", "jsonable_encoder", "dump_json")),
     ("pydantic (validation, serialisation)", ("(pydantic/", "(pydantic_core")),
     ("SQLAlchemy (compile, execute, rows)", ("(sqlalchemy/",)),
     ("dependency resolution (FastAPI)", ("solve_dependencies", "(fastapi/dependencies")),
-    ("our code (server/: routes, the turn state machine, rows)", ("(server/",)),
+    ("our code (server/: routes, the state machine, the store)", ("(server/",)),
     # The hand-over of PostgreSQL's work to the thread pool and back (anyio, the worker loop).
     ("thread pool hand-over (anyio, threading)", ("(anyio/", "(threading.py", "(queue.py",
                                                    "(concurrent/")),
