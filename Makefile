@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml $(LOCK) $(wildcard */__init__.py)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -c $(LOCK) -e '.[test]'
-	$(PY) -m agents.kernel  # compile the training kernel once, into numba's cache
+	$(PY) -m agents.selfplay  # compile the training kernel once, into numba's cache
 	touch $(STAMP)
 
 # The optional deep-RL extra (JAX CPU, optax, gymnasium, highway-env): `corridor reproduce

@@ -177,13 +177,3 @@ def play(
                 log_h_minus[r, e, i] = hm_sum[i] / TURNS
             log_met[r, e] = did_meet
 
-
-def warm_up() -> None:
-    """Compile ``play`` into numba's on-disk cache (``make install`` does this once)."""
-    from agents.selfplay import AgentSpec, TrainConfig, train_runs
-
-    train_runs([(AgentSpec("non_te"), AgentSpec("pos_te"))], [0], TrainConfig(10, 1))
-
-
-if __name__ == "__main__":
-    warm_up()

@@ -232,3 +232,13 @@ def evaluate(
     logs = _empty_logs(len(seats), episodes)
     batch.play(0, episodes, 0, config, logs, learns=False, progress=None)
     return [_logs_of(logs, r) for r in range(len(seats))]
+
+
+def warm_up() -> None:
+    """Compile the kernel's ``play`` into numba's on-disk cache (``make install`` does this
+    once): a short training run of one pair."""
+    train_runs([(AgentSpec("non_te"), AgentSpec("pos_te"))], [0], TrainConfig(10, 1))
+
+
+if __name__ == "__main__":
+    warm_up()

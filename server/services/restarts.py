@@ -77,8 +77,9 @@ def reopen_interrupted_turns(
     for participant_id in playing:
         # In this session's transaction (its heartbeat row locked), written before it commits.
         work = unit.begin(session.connection(), pool, now, id=participant_id)
-        reopened += _reopen(work, min(stopped, now))
-        work.store.write()
+        if work is not None:
+            reopened += _reopen(work, min(stopped, now))
+            work.store.write()
     row.start_id = start_id
     beat(session, now)
     return reopened
