@@ -67,6 +67,24 @@ def _naive_utc(value: datetime | None):
     return None if value is None else models.naive_utc(value)
 
 
+def _remembered(convert: Callable, most: int = 10_000) -> Callable:
+    """``convert``, its answers kept (up to ``most``, then forgotten at once): a move reads
+    some sixty datetimes, nearly all of them read by the moves before it too (the latest
+    rounds' turns), and a dict lookup costs a third of a parse. Datetimes are immutable, so
+    sharing one is safe."""
+    kept: dict = {}
+
+    def remembered(value):
+        found = kept.get(value)
+        if found is None and value is not None:
+            if len(kept) >= most:
+                kept.clear()
+            found = kept[value] = convert(value)
+        return found
+
+    return remembered
+
+
 def _pg_json(value):
     from psycopg.types.json import Json
 
@@ -76,10 +94,10 @@ def _pg_json(value):
 #: (dialect name, column type) -> (to the driver, from the driver); None: as it is. Every
 #: other type (integers, floats, strings) the drivers take and give as Python has them.
 CONVERTERS: dict[tuple[str, type], tuple[Callable | None, Callable | None]] = {
-    ("sqlite", UTCDateTime): (models.sqlite_text, models.from_sqlite_text),
+    ("sqlite", UTCDateTime): (models.sqlite_text, _remembered(models.from_sqlite_text)),
     ("sqlite", JSON): (_json_text, _json_value),
     ("sqlite", Boolean): (None, _bool),
-    ("postgresql", UTCDateTime): (_naive_utc, models.aware_utc),
+    ("postgresql", UTCDateTime): (_naive_utc, _remembered(models.aware_utc)),
     ("postgresql", JSON): (_pg_json, None),  # psycopg parses json itself
     ("postgresql", Boolean): (None, None),
 }
