@@ -32,13 +32,13 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+from harness import write_json, write_markdown
 
 from bots.driver import Simulation, policy_named, simulate
 from bots.local import LocalServer
 from bots.seed import seed_finished_participants
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 GOAL_P99_MS = 50.0
 EXPORT_AFTER_SECONDS = 20.0
 MONITOR_EVERY_SECONDS = 3.0
@@ -226,9 +226,8 @@ def main() -> None:
         print(json.dumps(phase, default=float), flush=True)
         result["phases"].append(phase)
     result["load_average"] = os.getloadavg()[0]
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "admin_under_load.json").write_text(json.dumps(result, indent=2) + "\n")
-    (RESULTS / "admin_under_load.md").write_text(markdown(result))
+    write_json("admin_under_load", result)
+    write_markdown("admin_under_load", markdown(result))
     print(markdown(result))
 
 

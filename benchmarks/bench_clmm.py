@@ -10,7 +10,6 @@ skipped and the results say so.
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import shutil
@@ -24,14 +23,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from harness import wait_until_quiet
+from harness import wait_until_quiet, write_json, write_markdown
 
 from analysis.clmm import fit_clmm
 from analysis.data import load_surveys, validate_surveys
 from analysis.synthetic import synthetic_rounds, synthetic_surveys
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 FIXTURES = ROOT / "tests" / "analysis" / "fixtures"
 REPEATS = 5
 R_CODE = """
@@ -98,8 +96,7 @@ if __name__ == "__main__":
         "repeats": REPEATS,
         "cases": rows,
     }
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "clmm.json").write_text(json.dumps(data, indent=2) + "\n")
+    write_json("clmm", data)
     lines = [
         "# Ordinal mixed model (CLMM) fit time\n",
         f"Measured {data['measured_at']} on {data['machine']}; others kept "
@@ -114,5 +111,5 @@ if __name__ == "__main__":
         shown = "no Rscript" if r["r_seconds"] is None else f"{r['r_seconds']:.3f}"
         lines.append(f"| {r['case']} | {r['items']} | {r['answers']} | {r['ours_seconds']:.3f} "
                      f"| {shown} |")  # fmt: skip
-    (RESULTS / "clmm.md").write_text("\n".join(lines) + "\n")
+    write_markdown("clmm", "\n".join(lines) + "\n")
     print("\n".join(lines))

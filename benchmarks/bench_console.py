@@ -30,6 +30,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import httpx
+from harness import write_json, write_markdown
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -40,7 +41,6 @@ from server.models import Study
 from server.services.progress import success_over_rounds
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 
 
 class Ticker(threading.Thread):
@@ -147,10 +147,10 @@ def main() -> None:
             "archive_bytes": len(archive.content),
         }
     print(json.dumps(data, indent=2))
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "console.json").write_text(json.dumps(data, indent=2) + "\n")
+    write_json("console", data)
     q = data["plot_query"]
-    (RESULTS / "console.md").write_text(
+    write_markdown(
+        "console",
         f"""# The experimenter's console on a {args.seeded}-participant study
 
 Measured {data["measured"]} on {data["machine"]}; `corridor serve` on SQLite, default protocol,
@@ -171,7 +171,7 @@ While the aggregate runs, another Python thread of the same process waits at mos
 the scan with the GIL released. Report page: {data["report_bytes"] / 1e3:.0f} kB.
 
 Load average (1 min) at the end of the run: {data["load_average_1min_at_end"]} (2 cores).
-"""
+""",
     )
 
 

@@ -44,7 +44,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import tree_cpu_seconds, wait_until_quiet  # noqa: E402
+from harness import tree_cpu_seconds, wait_until_quiet, write_json, write_markdown  # noqa: E402
 
 from server.db import GAME_THREADS  # noqa: E402
 from tests.postgres import PostgresCluster, binaries  # noqa: E402
@@ -374,9 +374,8 @@ def main() -> None:
             for (name, gap), rows in latency.items()
         ],
     }
-    out = HERE / "results"
-    (out / "driver.json").write_text(json.dumps(results, indent=2) + "\n")
-    (out / "driver.md").write_text(markdown(results))
+    write_json("driver", results)
+    write_markdown("driver", markdown(results))
     print(markdown(results))
 
 

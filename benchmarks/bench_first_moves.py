@@ -26,7 +26,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import served_versions, wait_until_quiet  # noqa: E402
+from harness import served_versions, wait_until_quiet, write_json, write_markdown  # noqa: E402
 
 from agents.participants import Timing  # noqa: E402
 from bots import sim_study  # noqa: E402
@@ -106,8 +106,8 @@ def main() -> None:
             runs[version] = run(Path(tmp) / f"run-{k}", source)
             print(version, json.dumps(runs[version]), flush=True)
     out = {"load_average": machine["load_average"], "runs": runs}
-    (HERE / "results" / "first_moves.json").write_text(json.dumps(out, indent=2) + "\n")
-    (HERE / "results" / "first_moves.md").write_text(markdown(out))
+    write_json("first_moves", out)
+    write_markdown("first_moves", markdown(out))
     print(markdown(out))
 
 

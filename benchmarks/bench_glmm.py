@@ -27,7 +27,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import checkout, results_dir, wait_until_quiet  # noqa: E402
+from harness import checkout, results_dir, wait_until_quiet, write_json, write_markdown  # noqa: E402
 
 from analysis.data import load_rounds  # noqa: E402
 from analysis.formula import DEFAULT_FORMULA  # noqa: E402
@@ -156,7 +156,7 @@ def main() -> None:
         "r_note": None if r else "Rscript with lme4 not found: R skipped",
         "cases": rows,
     }
-    (RESULTS / "glmm.json").write_text(json.dumps(meta, indent=2) + "\n")
+    write_json("glmm", meta)
     lines = [
         "# GLMM fit time: ours vs lme4",
         "",
@@ -182,7 +182,7 @@ def main() -> None:
     ]
     if meta["r_note"]:
         lines += ["", meta["r_note"]]
-    (RESULTS / "glmm.md").write_text("\n".join(lines) + "\n")
+    write_markdown("glmm", "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

@@ -22,6 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from harness import write_json, write_markdown
+
 HERE = Path(__file__).parent
 ROOT = HERE.parent
 PAPER_D = "-10,-8,-6,-4,-2,0,2,4,6,8,10"
@@ -98,7 +100,7 @@ def main() -> None:
         "paper_protocol_core_hours_quiet": paper_runs * quiet_run / 3600,
         "paper_protocol_core_hours_measured": paper_runs * mean_run / 3600,
     }
-    (HERE / "results" / "highway.json").write_text(json.dumps(results, indent=2) + "\n")
+    write_json("highway", results)
     load = results["load_average_1min"]
     lines = [
         "# `corridor reproduce highway`: where the time goes, and how long a sweep takes",
@@ -147,7 +149,7 @@ def main() -> None:
         "```",
         "",
     ]  # fmt: skip
-    (HERE / "results" / "highway.md").write_text("\n".join(lines))
+    write_markdown("highway", "\n".join(lines))
     print("\n".join(lines))
 
 

@@ -19,13 +19,13 @@ Writes results/highway_parts.json and results/highway_parts.md. Needs the deep-R
 from __future__ import annotations
 
 import importlib.util
-import json
 import os
 import platform
 import time
 from pathlib import Path
 
 import numpy as np
+from harness import write_json, write_markdown
 
 HERE = Path(__file__).parent
 os.environ.setdefault(
@@ -159,7 +159,7 @@ def main() -> None:
         ],
         "training_step_ms": {"before": before, "after_d0": after_d0, "after": after},
     }
-    (HERE / "results" / "highway_parts.json").write_text(json.dumps(results, indent=2) + "\n")
+    write_json("highway_parts", results)
     lines = [
         "# Highway: a training step's CPU time, part by part",
         "",
@@ -184,7 +184,7 @@ def main() -> None:
         f"(it was {env['simulation'] / before:.0%}): what is left to cut is highway-env's own.",
         "",
     ]  # fmt: skip
-    (HERE / "results" / "highway_parts.md").write_text("\n".join(lines))
+    write_markdown("highway_parts", "\n".join(lines))
     print("\n".join(lines))
 
 

@@ -31,14 +31,20 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from harness import BUSY_LIMIT, CpuSampler, served_versions, wait_until_quiet
+from harness import (
+    BUSY_LIMIT,
+    CpuSampler,
+    served_versions,
+    wait_until_quiet,
+    write_json,
+    write_markdown,
+)
 
 from bots.check import check_export, read_csv
 from bots.driver import Simulation, policy_named, simulate
 from bots.local import LocalServer
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 #: The issue's goals: move p99 under these many ms at these many participants.
 GOALS_P99_MS = {100: 50.0, 250: 100.0, 500: 250.0}
 
@@ -217,9 +223,8 @@ def main() -> None:
             level["version"] = version
             print(json.dumps(level, default=float), flush=True)
             result["levels"].append(level)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / f"{args.out}.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
-    (RESULTS / f"{args.out}.md").write_text(markdown(result))
+    write_json(f"{args.out}", result)
+    write_markdown(f"{args.out}", markdown(result))
     print(markdown(result))
 
 

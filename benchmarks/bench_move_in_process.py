@@ -28,7 +28,7 @@ from pathlib import Path
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
-from harness import served_versions, tree_cpu_seconds, wait_until_quiet  # noqa: E402
+from harness import served_versions, tree_cpu_seconds, wait_until_quiet, write_json, write_markdown  # noqa: E402
 
 MOVES = 3000
 IDLE_MOVES = 600  # moves of a run with idle gaps (50 ms each: half a minute)
@@ -228,9 +228,8 @@ def main() -> None:
         "machine_after_idle": after_idle,
         "runs": runs,
     }
-    out = HERE / "results"
-    (out / "move_in_process.json").write_text(json.dumps(results, indent=2) + "\n")
-    (out / "move_in_process.md").write_text(markdown(results))
+    write_json("move_in_process", results)
+    write_markdown("move_in_process", markdown(results))
     print(markdown(results))
 
 

@@ -5,7 +5,6 @@ Writes results/opponent.json and results/opponent.md.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -15,7 +14,7 @@ import numpy as np
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE.parent))
 
-from harness import results_dir, sized  # noqa: E402
+from harness import sized, write_json, write_markdown  # noqa: E402
 
 from agents.opponent import shipped_artefacts  # noqa: E402
 from agents.rules import OBJECTIVES, TURNS, next_column  # noqa: E402
@@ -60,7 +59,7 @@ def main() -> None:
         "decide_us_p99": round(float(np.percentile(us, 99)), 1),
         "decide_us_max": round(float(us.max()), 1),
     }
-    (results_dir() / "opponent.json").write_text(json.dumps(results, indent=2) + "\n")
+    write_json("opponent", results)
     lines = [
         "# Opponent decision latency",
         "",
@@ -75,7 +74,7 @@ def main() -> None:
         f"| decide, max | {results['decide_us_max']} µs |",
         "",
     ]
-    (results_dir() / "opponent.md").write_text("\n".join(lines))
+    write_markdown("opponent", "\n".join(lines))
     print("\n".join(lines))
 
 

@@ -15,12 +15,16 @@ Writes benchmarks/results/power.json, power.md and power.png. Run from the repos
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 from datetime import UTC, datetime
 
-from harness import results_dir, wait_until_quiet  # benchmarks/, the script's folder
+from harness import (  # benchmarks/, the script's folder
+    results_dir,
+    wait_until_quiet,
+    write_json,
+    write_markdown,
+)
 from tqdm import tqdm
 
 from analysis.power import paper_caveat, power_analysis
@@ -73,7 +77,7 @@ if __name__ == "__main__":
         **full.to_json(),
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "power.json").write_text(json.dumps(data, indent=2) + "\n")
+    write_json("power", data)
     timed = data["default_search"]
     before = "; ".join(
         f"{s['test']} {s['participants']} ({s['low']}–{s['high']})" for s in timed["sizes_needed"]
@@ -95,7 +99,7 @@ if __name__ == "__main__":
         + full.to_markdown()
         + "\n![power](power.png)\n"
     )
-    (RESULTS / "power.md").write_text(page)
+    write_markdown("power", page)
     full.plot(RESULTS / "power.png")
     print(page)
     assert same, "common random numbers: the effect searches differ between the runs"

@@ -17,7 +17,12 @@ import statistics
 import time
 from datetime import UTC, datetime
 
-from harness import results_dir, sized  # benchmarks/, the script's folder
+from harness import (  # benchmarks/, the script's folder
+    results_dir,
+    sized,
+    write_json,
+    write_markdown,
+)
 
 from analysis.data import validate_rounds, validate_surveys
 from analysis.pipeline import analyse
@@ -80,7 +85,7 @@ def main() -> None:
         "cases": rows,
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "report.json").write_text(json.dumps(data, indent=2) + "\n")
+    write_json("report", data)
     lines = [
         "# Report render time",
         "",
@@ -106,7 +111,7 @@ def main() -> None:
         f"Load average (1 min) at the end of the run: {data['load_average_1min_at_end']} "
         "(2 cores).",
     ]
-    (RESULTS / "report.md").write_text("\n".join(lines) + "\n")
+    write_markdown("report", "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from harness import wait_until_quiet
+from harness import wait_until_quiet, write_json, write_markdown
 
 HERE = Path(__file__).parent
 ROOT = HERE.parent
@@ -76,8 +76,7 @@ def main() -> None:
         "goal_seconds_per_reading": GOAL_SECONDS,
         "meets_goal": all(s["wall_seconds"] < GOAL_SECONDS for s in summaries),
     }
-    (HERE / "results").mkdir(exist_ok=True)
-    (HERE / "results" / "reproduce_all.json").write_text(json.dumps(results, indent=2) + "\n")
+    write_json("reproduce_all", results)
     readings = results["readings"]
     experiments = next(iter(readings.values()))["experiment_wall_seconds"]
     lines = [
@@ -109,7 +108,7 @@ def main() -> None:
         f"that needs them. Goal: under {GOAL_SECONDS} s per reading.",
         "",
     ]
-    (HERE / "results" / "reproduce_all.md").write_text("\n".join(lines))
+    write_markdown("reproduce_all", "\n".join(lines))
     print("\n".join(lines))
 
 

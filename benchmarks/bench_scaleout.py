@@ -16,7 +16,6 @@ Writes results/scaleout.json and results/scaleout.md.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -29,7 +28,14 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import BUSY_LIMIT, served_versions, tree_cpu_seconds, wait_until_quiet  # noqa: E402
+from harness import (  # noqa: E402
+    BUSY_LIMIT,
+    served_versions,
+    tree_cpu_seconds,
+    wait_until_quiet,
+    write_json,
+    write_markdown,
+)
 
 from agents.participants import Timing  # noqa: E402
 from bots import sim_study  # noqa: E402
@@ -105,8 +111,8 @@ def main() -> None:
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
         "results": results,
     }
-    (HERE / "results" / "scaleout.json").write_text(json.dumps(out, indent=2) + "\n")
-    (HERE / "results" / "scaleout.md").write_text(markdown(out))
+    write_json("scaleout", out)
+    write_markdown("scaleout", markdown(out))
     print(markdown(out))
 
 

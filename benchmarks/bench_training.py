@@ -6,7 +6,6 @@ seconds move with the machine's load. Writes results/training.json and results/t
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import subprocess
@@ -18,6 +17,8 @@ from pathlib import Path
 HERE = Path(__file__).parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
+
+from harness import write_json, write_markdown  # noqa: E402
 
 from agents.selfplay import AgentSpec, TrainConfig, _stream_seed, train_runs  # noqa: E402
 from tests.agents.reference import self_play  # noqa: E402
@@ -78,7 +79,7 @@ def main() -> None:
         "speedup_36_runs_vs_plain_python": round(batch * plain),
         "goal": "corridor reproduce table1 --seeds 6 under 20 s wall time",
     }
-    (HERE / "results" / "training.json").write_text(json.dumps(results, indent=2) + "\n")
+    write_json("training", results)
     plain_run = results["plain_python_seconds_per_30000_episode_run"]
     speedup = results["speedup_36_runs_vs_plain_python"]
     lines = [
@@ -102,7 +103,7 @@ def main() -> None:
         "Goal: Table I in under 20 s of wall time.",
         "",
     ]  # fmt: skip
-    (HERE / "results" / "training.md").write_text("\n".join(lines))
+    write_markdown("training", "\n".join(lines))
     print("\n".join(lines))
 
 

@@ -31,7 +31,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import BUSY_LIMIT, served_versions, wait_until_quiet  # noqa: E402
+from harness import BUSY_LIMIT, served_versions, wait_until_quiet, write_json, write_markdown  # noqa: E402
 
 from bots.driver import Api, Tally, client_session, consent, run_loop  # noqa: E402
 from bots.local import LocalServer  # noqa: E402
@@ -146,10 +146,8 @@ def main() -> None:
     finally:
         if cluster is not None:
             cluster.stop()
-    out = HERE / "results"
-    out.mkdir(exist_ok=True)
-    (out / "turn_latency.json").write_text(json.dumps(results, indent=2) + "\n")
-    (out / "turn_latency.md").write_text(markdown(results))
+    write_json("turn_latency", results)
+    write_markdown("turn_latency", markdown(results))
     print(markdown(results))
 
 

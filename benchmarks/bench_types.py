@@ -13,7 +13,6 @@ only analyses (resumable). Run at ``nice -n 19``:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -21,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from harness import results_dir, sized, smoke
+from harness import results_dir, sized, smoke, write_json, write_markdown
 
 from agents.rules import TURNS
 
@@ -294,8 +293,8 @@ def main() -> int:
         "held_out_agents": unseen,
         "wall_seconds": round(time.perf_counter() - start, 1),
     }
-    (out / "types.json").write_text(json.dumps(result, indent=2) + "\n")
-    (out / "types.md").write_text(markdown(result))
+    write_json("types", result)
+    write_markdown("types", markdown(result))
     print(markdown(result))
     return 0
 

@@ -10,12 +10,11 @@ draw each round (``round``), against random keys. Writes benchmarks/results/type
 
 from __future__ import annotations
 
-import json
 import tempfile
 from pathlib import Path
 
 import numpy as np
-from harness import results_dir, sized
+from harness import sized, write_json, write_markdown
 
 from agents.opponent import QTableOpponent, shipped_artefacts
 from agents.p1_types import train_against
@@ -55,7 +54,6 @@ def rounds_of(agent, opponent, n: int, rng) -> list[RoundMoves]:
 
 
 def main(folder: Path | None = None) -> dict:
-    out = results_dir()
     folder = folder or Path(tempfile.gettempdir()) / f"corridor-type-populations-{EPISODES}"
     folder.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(1)
@@ -78,7 +76,7 @@ def main(folder: Path | None = None) -> dict:
     result = {"population_size": K, "rounds": ROUNDS, "held_out_seeds": HELD_OUT,
               "blocks_per_type": len(HELD_OUT) * len(shipped_artefacts()),
               "confusion": confusion}  # fmt: skip
-    (out / "types_populations.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_json("types_populations", result)
     lines = [
         "# Populations of agents as type hypotheses (exploratory)",
         "",
@@ -95,7 +93,7 @@ def main(folder: Path | None = None) -> dict:
         for truth, row in confusion[mode].items():
             lines.append(f"| {truth} | " + " | ".join(str(v) for v in row.values()) + " |")
         lines.append("")
-    (out / "types_populations.md").write_text("\n".join(lines))
+    write_markdown("types_populations", "\n".join(lines))
     print("\n".join(lines))
     return result
 

@@ -16,7 +16,6 @@ Writes results/withdrawal.json and results/withdrawal.md.
 from __future__ import annotations
 
 import itertools
-import json
 import os
 import platform
 import sqlite3
@@ -30,6 +29,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE.parent))
 
 from fastapi.testclient import TestClient  # noqa: E402
+from harness import write_json, write_markdown  # noqa: E402
 from sqlalchemy import insert, select  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
@@ -197,9 +197,8 @@ def main() -> None:
     finally:
         cluster.stop()
     results["load_average_1min_after"] = round(os.getloadavg()[0], 2)
-    out = HERE / "results"
-    (out / "withdrawal.json").write_text(json.dumps(results, indent=2) + "\n")
-    (out / "withdrawal.md").write_text(render(results))
+    write_json("withdrawal", results)
+    write_markdown("withdrawal", render(results))
 
 
 def render(results: dict) -> str:

@@ -11,6 +11,7 @@ server as readily as any other.
 from __future__ import annotations
 
 import io
+import json
 import os
 import subprocess
 import tarfile
@@ -40,6 +41,20 @@ def results_dir() -> Path:
     folder = Path(os.environ[SMOKE_ENV]) if smoke() else ROOT / "benchmarks" / "results"
     folder.mkdir(parents=True, exist_ok=True)
     return folder
+
+
+def write_json(name: str, data) -> Path:
+    """``data`` as ``<name>.json`` in :func:`results_dir` (indented; numpy numbers as floats)."""
+    path = results_dir() / f"{name}.json"
+    path.write_text(json.dumps(data, indent=2, default=float) + "\n")
+    return path
+
+
+def write_markdown(name: str, text: str) -> Path:
+    """``text`` as ``<name>.md`` in :func:`results_dir`."""
+    path = results_dir() / f"{name}.md"
+    path.write_text(text)
+    return path
 
 
 #: Wait before a level while others' work keeps more than this share of the cores busy.

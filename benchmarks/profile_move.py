@@ -35,7 +35,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import served_versions, wait_until_quiet  # noqa: E402
+from harness import served_versions, wait_until_quiet, write_json, write_markdown  # noqa: E402
 
 from agents.participants import Timing  # noqa: E402
 from bots import sim_study  # noqa: E402
@@ -216,8 +216,8 @@ def main() -> None:
             cluster.stop()
     out = {"backend": args.backend, "load_average": machine["load_average"], "runs": runs}
     name = "profile_move" + ("_postgresql" if args.backend == "postgresql" else "")
-    (HERE / "results" / f"{name}.json").write_text(json.dumps(out, indent=2) + "\n")
-    (HERE / "results" / f"{name}.md").write_text(markdown(out))
+    write_json(f"{name}", out)
+    write_markdown(f"{name}", markdown(out))
     print(markdown(out))
 
 

@@ -14,14 +14,13 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated
 
-from fastapi import Depends, Header, Request
+from fastapi import Depends, Request
 from fastapi.security import HTTPBearer
 
 from server.db import Sessions
 from server.keys import ServerKey
 from server.offload import Jobs
 from server.opponents import OpponentPool
-from server.security import bearer
 from server.services.progress import Recent
 from server.settings import Settings
 
@@ -67,14 +66,6 @@ SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 JobsDep = Annotated[Jobs, Depends(get_jobs)]
 KeysDep = Annotated[ServerKey, Depends(get_keys)]
 RecentDep = Annotated[Recent, Depends(get_recent)]
-
-
-async def get_token(authorization: Annotated[str | None, Header()] = None) -> str | None:
-    """The participant's bearer token; checked against the database inside the route."""
-    return bearer(authorization)
-
-
-TokenDep = Annotated[str | None, Depends(get_token)]
 
 
 #: The experimenter's routes: the token is checked by ``security.AdminGate`` before the route
