@@ -62,7 +62,8 @@ class Settings(BaseSettings):
     #: turns a stop cut off (``services.restarts``). None (the app in tests): it does not.
     start_id: str | None = None
     #: Tests only: after committing this many moves, the server kills its own process group
-    #: before answering, so that a lost answer is tested every time (tests/e2e/test_faults.py).
+    #: before answering, so that a lost answer is tested every time (tests/e2e/test_faults.py;
+    #: a middleware, ``server.faults.CrashAfterMoves``, installed only when this is set).
     test_crash_after_moves: int | None = None
 
     @field_validator("admin_token")
