@@ -176,4 +176,3 @@ def play(
                 log_h_plus[r, e, i] = hp_sum[i] / TURNS
                 log_h_minus[r, e, i] = hm_sum[i] / TURNS
             log_met[r, e] = did_meet
-
