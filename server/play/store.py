@@ -231,7 +231,8 @@ def _make(cls, values: tuple):
 
 
 def changed(row) -> dict[str, Any]:
-    """The row's columns whose values differ from those last read or written."""
+    """The row's columns whose values differ from those last read or written (compared by
+    value, so a JSON value changed in place would not show: set a new one)."""
     now = row.values(row)
     if now == row.saved:
         return {}
