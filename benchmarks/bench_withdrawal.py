@@ -16,7 +16,6 @@ Writes results/withdrawal.json and results/withdrawal.md.
 from __future__ import annotations
 
 import itertools
-import json
 import os
 import platform
 import sqlite3
@@ -30,12 +29,12 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE.parent))
 
 from fastapi.testclient import TestClient  # noqa: E402
+from harness import write_json, write_markdown  # noqa: E402
 from sqlalchemy import insert, select  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from server.app import create_app  # noqa: E402
 from server.cli import ensure_study  # noqa: E402
-from server.deps import get_now  # noqa: E402
 from server.models import Block, Participant, Round, SurveyResponse, Turn  # noqa: E402
 from server.services import erasure  # noqa: E402
 from server.settings import Settings  # noqa: E402
@@ -128,7 +127,7 @@ def copy_participant(session, copies: int) -> None:
 def measure(url: str, folder: Path) -> dict:
     clock = Clock()
     app = create_app(Settings(database_url=url, admin_token=TOKEN))
-    app.dependency_overrides[get_now] = clock
+    app.state.clock = clock
     study = ensure_study(app.state.sessions, load_protocol(None))
     result: dict = {}
     with TestClient(app) as client:
@@ -198,9 +197,8 @@ def main() -> None:
     finally:
         cluster.stop()
     results["load_average_1min_after"] = round(os.getloadavg()[0], 2)
-    out = HERE / "results"
-    (out / "withdrawal.json").write_text(json.dumps(results, indent=2) + "\n")
-    (out / "withdrawal.md").write_text(render(results))
+    write_json("withdrawal", results)
+    write_markdown("withdrawal", render(results))
 
 
 def render(results: dict) -> str:

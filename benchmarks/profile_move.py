@@ -35,7 +35,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import served_versions, wait_until_quiet  # noqa: E402
+from harness import served_versions, wait_until_quiet, write_json, write_markdown  # noqa: E402
 
 from agents.participants import Timing  # noqa: E402
 from bots import sim_study  # noqa: E402
@@ -55,17 +55,18 @@ PARTS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("psycopg (PostgreSQL's driver: send, wait, parse)",
      ("(psycopg/", "(psycopg_c", "(psycopg_binary")),
     # Through Core the driver's calls sit under do_execute; on the move's own path
-    # (server.rows.Statement, the BEGIN hook) under ours: py-spy gives C time to its caller.
+    # (server.play.store.Statement, the BEGIN hook) under ours: py-spy gives C time to its
+    # caller.
     ("SQL statements in SQLite (execute, fetch)",
      ("do_execute ", "do_executemany", "do_execute_no_params", "CursorFetchStrategy.fetch",
-      "Statement.execute (server/rows.py", "Statement.rows_of (server/rows.py",
+      "Statement.run (server/play/store.py", "Statement.rows_of (server/play/store.py",
       "_begin (server/db.py")),
     ("opponent's decision (agents/)", ("(agents/",)),
     ("JSON encoding", ("(json/", "orjson", "jsonable_encoder", "dump_json")),
     ("pydantic (validation, serialisation)", ("(pydantic/", "(pydantic_core")),
     ("SQLAlchemy (compile, execute, rows)", ("(sqlalchemy/",)),
     ("dependency resolution (FastAPI)", ("solve_dependencies", "(fastapi/dependencies")),
-    ("our code (server/: routes, the turn state machine, rows)", ("(server/",)),
+    ("our code (server/: routes, the state machine, the store)", ("(server/",)),
     # The hand-over of PostgreSQL's work to the thread pool and back (anyio, the worker loop).
     ("thread pool hand-over (anyio, threading)", ("(anyio/", "(threading.py", "(queue.py",
                                                    "(concurrent/")),
@@ -215,8 +216,8 @@ def main() -> None:
             cluster.stop()
     out = {"backend": args.backend, "load_average": machine["load_average"], "runs": runs}
     name = "profile_move" + ("_postgresql" if args.backend == "postgresql" else "")
-    (HERE / "results" / f"{name}.json").write_text(json.dumps(out, indent=2) + "\n")
-    (HERE / "results" / f"{name}.md").write_text(markdown(out))
+    write_json(f"{name}", out)
+    write_markdown(f"{name}", markdown(out))
     print(markdown(out))
 
 

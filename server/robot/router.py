@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import json
 import time
-from datetime import UTC, datetime
+from datetime import datetime
 from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 
-from server.deps import DatabaseDep, NowDep, PoolDep, get_now
+from server.deps import DatabaseDep, NowDep, PoolDep
 from server.errors import ServiceError
 from server.robot import live, schemas, service
 from server.security import bearer
@@ -123,9 +123,8 @@ async def stream(websocket: WebSocket, session_id: int, token: str | None = Quer
 
 
 def _now(app) -> datetime:
-    """The time, by a test's clock if it replaced the routes' (``get_now``)."""
-    clock = app.dependency_overrides.get(get_now)
-    return clock() if clock is not None else datetime.now(UTC)
+    """The time of a stream message: the app's clock (``app.state.clock``, as ``get_now``)."""
+    return app.state.clock()
 
 
 def parse_message(text: str):

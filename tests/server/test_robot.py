@@ -73,7 +73,9 @@ def test_the_decision_maps_metres_to_cells_and_keeps_the_human_level(client, cod
         assert d["ideal_human_row"] == 10 - step
         probabilities = d["probabilities"]
         assert math.isclose(sum(probabilities.values()), 1.0, abs_tol=1e-6)
-        assert d["action"] in probabilities and d["te"] >= -1e-9
+        # TE is H(P-) - H(P+) in bits (agents/te.py): negative where the opponent's column
+        # makes the policy less sure
+        assert d["action"] in probabilities and abs(d["te"]) <= math.log2(3)
         nxt = next_column(column, ["left", "straight", "right"].index(d["action"]))
         assert d["waypoint_cell"] == {"column": nxt, "row": step + 1}
         assert d["waypoint"]["y"] == pytest.approx((step + 1.5) * ROW_M)
@@ -333,8 +335,9 @@ def test_a_column_jump_is_given_to_the_policy_as_the_nearest_reachable_column(cl
     second = lab.decide(lab.decision_body(trial, 1, centre(column, 1), centre(3, 9)))
     assert second["human_cell"] == {"column": 1, "row": 9}
     assert rows("SELECT human_x_m FROM robot_steps WHERE step = 1") == [(centre(3, 9)["x"],)]
-    # the robot two columns off its path: its reachable column, the waypoint from there
-    far = 4 if second["waypoint_cell"]["column"] <= 1 else 0
+    # the robot two or more columns from where it was a row ago: the reachable column nearest
+    # (one step towards it from its last cell)
+    last = second["robot_cell"]["column"]
+    far = 4 if last <= 1 else 0
     third = lab.decide(lab.decision_body(trial, 2, centre(far, 2), centre(1, 8)))
-    previous = second["waypoint_cell"]["column"]
-    assert abs(third["robot_cell"]["column"] - previous) <= 1
+    assert third["robot_cell"]["column"] == last + (1 if far > last else -1)

@@ -10,7 +10,6 @@ import pytest
 from fastapi.testclient import TestClient
 
 from server.app import create_app
-from server.deps import get_now
 from server.settings import Settings
 from tests.conftest import ADMIN_TOKEN
 from tests.server.conftest import ADMIN, create_study
@@ -127,7 +126,7 @@ def test_no_decision_before_the_participant_was_ever_tracked(client, code, rows)
 def test_a_restarted_server_resumes_the_session_at_its_trial(db_url, clock, tmp_path):
     settings = Settings(database_url=db_url, admin_token=ADMIN_TOKEN)
     first = create_app(settings)
-    first.dependency_overrides[get_now] = clock
+    first.state.clock = clock
     with TestClient(first) as client:
         code = create_study(client, robot_protocol(tmp_path / "protocol"))
         lab = Lab(client, code)
@@ -139,7 +138,7 @@ def test_a_restarted_server_resumes_the_session_at_its_trial(db_url, clock, tmp_
     # the server stops and starts again within the link timeout: the same trial goes on
     clock.advance(2.0)
     second = create_app(settings)
-    second.dependency_overrides[get_now] = clock
+    second.state.clock = clock
     with TestClient(second) as client:
         lab.client = client
         state = lab.admin("GET", f"/sessions/{lab.session}")
