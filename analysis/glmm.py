@@ -784,27 +784,22 @@ class Results:
         total = sum(variances.values()) + np.pi**2 / 3
         return {name: v / total for name, v in variances.items()}
 
-    def profile_interval(self, index: int, level: float = 0.95) -> tuple[float, float]:
-        """The profile-likelihood interval of the SD of term ``index``'s first column (its
-        T[0, 0]), as lme4's ``confint(method = "profile")``: where the deviance, minimised over
-        every other parameter, rises by the chi-square quantile. lme4 interpolates a spline
-        through its profile; the ends here are solved for (Newton on the signed root of the
-        rise, whose slope is the deviance's gradient at the profiled optimum, kept in a
-        bracket), with 0 as the lower end where the rise at 0 is below the quantile."""
+    def _profiler(self, index: int):
+        """The profiled deviance of term ``index``'s first SD (its T[0, 0]): a function of the
+        SD returning the deviance minimised over every other parameter and its gradient in the
+        SD there, each search starting where the last one ended (``state["params"]``)."""
         effects = self.model._effects
         at = int(np.flatnonzero(effects.theta_cols == effects.offsets[index])[0])
         free = np.arange(len(self._optimum.params)) != at
         others = np.flatnonzero(effects.diagonal)
         others = others[others != at]
-        target = np.sqrt(stats.chi2.ppf(level, 1))
-        best = self._optimum.params.copy()
-        state = {"params": best}
+        state = {"params": self._optimum.params.copy()}
         deviance = _Deviance(self.model._cells, effects, self.nagq)
 
-        def rise(sd: float) -> tuple[float, float]:
-            """sqrt(deviance rise) - target at ``sd``, and its slope. Another term's SD at 0 is
-            moved off it first: the deviance is even in it, so its gradient there is 0 and a
-            quasi-Newton search would stay on that saddle where the profile leaves the bound."""
+        def profiled(sd: float) -> tuple[float, float]:
+            """Another term's SD at 0 is moved off it first: the deviance is even in it, so its
+            gradient there is 0 and a quasi-Newton search would stay on that saddle where the
+            profile leaves the bound."""
             params = state["params"].copy()
             bound = others[np.abs(params[others]) < 1e-3]
             params[bound] = 0.05
@@ -820,8 +815,32 @@ class Results:
             params[free], params[at] = rest, sd
             value, gradient = deviance.value_and_gradient(params)
             state["params"] = params
+            return value, gradient[at]
+
+        return profiled, state, at
+
+    def profile_rise(self, index: int, sd: float) -> float:
+        """How far the profiled deviance of term ``index``'s first SD rises above the optimum's at
+        ``sd`` (a profile interval's ends are where it reaches the chi-square quantile)."""
+        profiled, _, _ = self._profiler(index)
+        return profiled(sd)[0] - self.deviance
+
+    def profile_interval(self, index: int, level: float = 0.95) -> tuple[float, float]:
+        """The profile-likelihood interval of the SD of term ``index``'s first column (its
+        T[0, 0]), as lme4's ``confint(method = "profile")``: where the deviance, minimised over
+        every other parameter, rises by the chi-square quantile. lme4 interpolates a spline
+        through its profile; the ends here are solved for (Newton on the signed root of the
+        rise, whose slope is the deviance's gradient at the profiled optimum, kept in a
+        bracket), with 0 as the lower end where the rise at 0 is below the quantile."""
+        profiled, state, at = self._profiler(index)
+        target = np.sqrt(stats.chi2.ppf(level, 1))
+        best = self._optimum.params.copy()
+
+        def rise(sd: float) -> tuple[float, float]:
+            """sqrt(deviance rise) - target at ``sd``, and its slope."""
+            value, slope = profiled(sd)
             root = np.sqrt(max(value - self.deviance, 1e-300))
-            return root - target, gradient[at] / (2.0 * root)
+            return root - target, slope / (2.0 * root)
 
         def solve(low: float, high: float, guess: float) -> float:
             """The root of ``rise`` in [low, high] (it changes sign there)."""

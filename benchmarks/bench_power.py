@@ -11,16 +11,29 @@ other designs were simulated); its size searches fit their curve through the tab
 
 Writes benchmarks/results/power.json, power.md and power.png. Run from the repository root:
 ``nice -n 19 .venv/bin/python benchmarks/bench_power.py`` (a few minutes).
+
+``--timing [--repeat N]``: only the docs' "under a minute" claim, measured as a user meets it: the
+command ``corridor analyze power`` with its defaults, run N times (default 2) in a child process;
+per run the wall time, the CPU seconds of the command and its workers, the load average before
+and after, and the share of the cores others' work took during the run (from /proc/stat, less
+the command's own CPU). Writes power_timing.json and power_timing.md.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
 from datetime import UTC, datetime
+from pathlib import Path
 
-from harness import results_dir, wait_until_quiet  # benchmarks/, the script's folder
+from harness import ROOT, _cpu_times, others_busy, results_dir, wait_until_quiet
 from tqdm import tqdm
 
 from analysis.power import paper_caveat, power_analysis
@@ -47,7 +60,85 @@ def _run(sizes, label):
     return result, used
 
 
+def _time_command() -> dict:
+    """One run of ``corridor analyze power`` (its defaults) in a child process."""
+    load_before = os.getloadavg()
+    busy_before = others_busy()
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    jiffies = _cpu_times()
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory() as out:
+        run = subprocess.run(
+            [sys.executable, "-c", "import sys; from corridor import main; sys.exit(main())",
+             "analyze", "power", "--out", out],
+            cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True,
+            text=True, check=False,
+        )  # fmt: skip
+        wall = time.perf_counter() - start
+        answers = json.loads((Path(out) / "power.json").read_text()) if run.returncode == 0 else {}
+    busy, total = (b - a for a, b in zip(jiffies, _cpu_times(), strict=True))
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - children.ru_utime) + (after.ru_stime - children.ru_stime)
+    if run.returncode != 0:
+        raise SystemExit(f"corridor analyze power failed:\n{run.stderr[-3000:]}")
+    cores = os.cpu_count() or 1
+    all_busy = busy / max(1, total) * cores * wall  # core-seconds of work during the run
+    return {
+        "wall_seconds": round(wall, 2),
+        "cpu_seconds": round(cpu, 2),
+        "load_average_before": [round(v, 2) for v in load_before],
+        "load_average_after": [round(v, 2) for v in os.getloadavg()],
+        "others_busy_before": round(busy_before, 3),
+        "others_busy_during": round(max(0.0, all_busy - cpu) / (cores * wall), 3),
+        "fits": answers.get("fits"),
+        "sizes_needed": answers.get("sizes_needed"),
+    }
+
+
+def timing(repeat: int) -> None:
+    machine = wait_until_quiet(at_most=60)
+    runs = []
+    for i in range(repeat):
+        runs.append(_time_command())
+        print(f"run {i + 1}: {runs[-1]}", flush=True)
+    data = {
+        "measured_at": datetime.now(UTC).isoformat(timespec="seconds"),
+        "machine": f"{platform.machine()} x{os.cpu_count()}, Python {platform.python_version()}",
+        "command": "corridor analyze power (its defaults: 200 studies per design, 2 workers)",
+        "before": machine,
+        "runs": runs,
+    }
+    (RESULTS / "power_timing.json").write_text(json.dumps(data, indent=2) + "\n")
+    lines = [
+        "# Time of the default power search",
+        "",
+        f"Measured {data['measured_at']} on {data['machine']}: `corridor analyze power` with its "
+        f"defaults, {repeat} runs in a child process (import, {runs[0]['fits']} fits over "
+        f"{os.cpu_count()} workers, the searches, power.json/md/png written). The machine is "
+        "shared: others' share of the cores is from /proc/stat, less the command's own CPU.",
+        "",
+        "| run | wall s | CPU s | load before (1, 5, 15 min) | others' share of the cores "
+        "before / during |",
+        "|---|---|---|---|---|",
+    ]
+    for i, r in enumerate(runs, 1):
+        lines.append(
+            f"| {i} | {r['wall_seconds']:.1f} | {r['cpu_seconds']:.1f} | "
+            + ", ".join(f"{v:.2f}" for v in r["load_average_before"])
+            + f" | {100 * r['others_busy_before']:.0f} % / {100 * r['others_busy_during']:.0f} % |"
+        )
+    (RESULTS / "power_timing.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
 if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--timing", action="store_true", help="time the default command only")
+    parser.add_argument("--repeat", type=int, default=2, help="runs of --timing (default 2)")
+    options = parser.parse_args()
+    if options.timing:
+        timing(options.repeat)
+        raise SystemExit(0)
     machine = wait_until_quiet(at_most=60)
     default, default_cpu = _run((), "default search")
     load_after_default = os.getloadavg()[0]

@@ -231,7 +231,9 @@ marginal_means <- function(m, spec, V) {
 # Profile-likelihood 95 % interval of the first SD of each random-effect term (T[1, 1], theta's
 # first entry of the term): exactly (the deviance minimised over every other parameter at each SD,
 # by bobyqa on lme4's tightly converged devfun; the ends found by uniroot where it rises by
-# qchisq(0.95, 1)), and as confint(method = "profile") gives it (a spline through its profile).
+# qchisq(0.95, 1)), and as confint(method = "profile") gives it (a spline through its profile),
+# with the exact profile's rise at lme4's ends minus the quantile (lme4_low_miss, lme4_high_miss:
+# how far the spline's ends are off the profile; agq's high end 3.1447 misses by -0.021).
 profile_intervals <- function(m, f, d) {
   devfun <- glmer(f, data = d, family = binomial, control = tight, devFunOnly = TRUE)
   optimum <- c(getME(m, "theta"), fixef(m))
@@ -273,9 +275,21 @@ profile_intervals <- function(m, f, d) {
     top <- sd + 0.5
     while (profiled(top) < 0) top <- top * 2
     high <- end(sd, top, lme4_ci[1, 2])
+    # How far the exact profile at lme4's spline ends is from the quantile (0 if the spline found
+    # the crossing): the rise of the Laplace deviance there, minimised over the other parameters,
+    # minus qchisq(0.95, 1). The exact deviance, not lme4's devfun: at agq's upper end devfun's
+    # one-iteration-behind error is 2.9e-5 (5.2e-7 at the optimum), at tolPwrss 1e-13 5e-11.
+    exact <- laplace_deviance(m)
+    miss <- function(at) {
+      if (is.na(at) || at <= 0) return(NULL)
+      o <- bobyqa(optimum[-i], function(r) exact(append(r, at, after = i - 1)),
+                  control = list(rhobeg = 1e-2, rhoend = 1e-9, maxfun = 1e5))
+      o$fval - exact(optimum) - cutoff
+    }
     # grp as as.data.frame(VarCorr(m)) names it (a repeated group, as from ||, is "g.1")
     list(grp = make.unique(names(cnms))[k], var1 = cnms[[k]][1], sd = unname(sd), low = low, high = high,
          lme4_low = unname(lme4_ci[1, 1]), lme4_high = unname(lme4_ci[1, 2]),
+         lme4_low_miss = miss(lme4_ci[1, 1]), lme4_high_miss = miss(lme4_ci[1, 2]),
          lme4_name = sig_names[i])
   })
 }

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 from analysis.data import DataError, load_rounds, validate_rounds
 from analysis.glmm import SINGULAR_TOLERANCE, Model, _Deviance
@@ -26,6 +27,10 @@ from tests.analysis.reference import (
 
 #: The cases lme4 fits with one scalar random intercept (nAGQ > 1 allowed).
 SCALAR = [c for c in CASES if reference(c)["nagq5"] is not None]
+#: How far (deviance rise less the chi-square quantile) R's exact profile may be from the quantile
+#: at lme4's confint spline end for that end to be compared with ours at 2e-3 (at agq's upper end
+#: the rise grows by 7.4 per unit of SD: 2e-3 off in SD misses by 0.015).
+PROFILE_MISS = 1e-2
 
 
 @pytest.mark.parametrize("name", ALL_CASES)
@@ -113,7 +118,10 @@ def test_profile_intervals_of_the_sds_match_rs(name):
     """The exact profile interval of each term's first SD (R: bobyqa on lme4's devfun at each
     SD, uniroot for the ends), and lme4's confint(method = "profile") within its spline, except
     where another SD sits at the bound 0: there lme4's profile misses (slopes: its lower end
-    0.3997 where the profile crosses at 0.3696)."""
+    0.3997 where the profile crosses at 0.3696), and where R's own exact profile shows that the
+    spline's end is off the profile (agq, an SD of 2.3: lme4's upper end 3.1447 is 2.9e-3 below
+    the crossing at 3.1476; the deviance rise there falls short of the quantile by 0.021), where
+    the profile at lme4's end is compared with R's instead."""
     expected = current(name)["profile"]
     analysis = python_analysis(name)
     ours = analysis.profile
@@ -122,12 +130,22 @@ def test_profile_intervals_of_the_sds_match_rs(name):
     assert list(zip(ours["grp"], ours["var1"], strict=True)) == [
         (p["grp"], p["var1"]) for p in expected
     ]
-    for row, theirs in zip(ours.itertuples(), expected, strict=True):
+    quantile = stats.chi2.ppf(0.95, 1)
+    for index, (row, theirs) in enumerate(zip(ours.itertuples(), expected, strict=True)):
         assert row.low == pytest.approx(theirs["low"], abs=1e-5)
         assert row.high == pytest.approx(theirs["high"], abs=1e-5)
-        if theirs["lme4_low"] is not None and not at_bound:
-            assert row.low == pytest.approx(theirs["lme4_low"], abs=2e-3)
-            assert row.high == pytest.approx(theirs["lme4_high"], abs=2e-3)
+        for end in ("low", "high"):
+            spline = theirs[f"lme4_{end}"]
+            if spline is None or at_bound or (end == "low" and spline <= 0):
+                continue
+            # R's exact profile at lme4's end, less the quantile (fixtures of today's script)
+            miss = theirs.get(f"lme4_{end}_miss")
+            if miss is not None:  # the profile agrees with R's at lme4's end too
+                ours_miss = analysis.results.profile_rise(index, spline) - quantile
+                assert ours_miss == pytest.approx(miss, abs=1e-5)
+                if abs(miss) > PROFILE_MISS:  # lme4's spline end is off its own profile
+                    continue
+            assert getattr(row, end) == pytest.approx(spline, abs=2e-3)
 
 
 @pytest.mark.parametrize("name", ALL_CASES)
