@@ -60,6 +60,19 @@ def _run(sizes, label):
     return result, used
 
 
+#: The command, which writes its own CPU seconds and its workers' (joined by then) at exit.
+_COMMAND = """
+import atexit, json, resource, sys
+from corridor import main
+def usage(who):
+    r = resource.getrusage(who)
+    return r.ru_utime + r.ru_stime
+atexit.register(lambda: print("CPU " + json.dumps(
+    [usage(resource.RUSAGE_SELF), usage(resource.RUSAGE_CHILDREN)]), file=sys.stderr))
+sys.exit(main())
+"""
+
+
 def _time_command() -> dict:
     """One run of ``corridor analyze power`` (its defaults) in a child process."""
     load_before = os.getloadavg()
@@ -69,8 +82,7 @@ def _time_command() -> dict:
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as out:
         run = subprocess.run(
-            [sys.executable, "-c", "import sys; from corridor import main; sys.exit(main())",
-             "analyze", "power", "--out", out],
+            [sys.executable, "-c", _COMMAND, "analyze", "power", "--out", out],
             cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True,
             text=True, check=False,
         )  # fmt: skip
@@ -81,11 +93,16 @@ def _time_command() -> dict:
     cpu = (after.ru_utime - children.ru_utime) + (after.ru_stime - children.ru_stime)
     if run.returncode != 0:
         raise SystemExit(f"corridor analyze power failed:\n{run.stderr[-3000:]}")
+    own, workers = json.loads(run.stderr.rsplit("CPU ", 1)[1])
     cores = os.cpu_count() or 1
     all_busy = busy / max(1, total) * cores * wall  # core-seconds of work during the run
     return {
         "wall_seconds": round(wall, 2),
         "cpu_seconds": round(cpu, 2),
+        "cpu_seconds_command": round(own, 2),  # the command's own (serial) part
+        "cpu_seconds_workers": round(workers, 2),
+        # on idle cores: the serial part, and the workers' shared out evenly (an estimate)
+        "idle_estimate_seconds": round(own + workers / cores, 1),
         "load_average_before": [round(v, 2) for v in load_before],
         "load_average_after": [round(v, 2) for v in os.getloadavg()],
         "others_busy_before": round(busy_before, 3),
@@ -117,15 +134,20 @@ def timing(repeat: int) -> None:
         f"{os.cpu_count()} workers, the searches, power.json/md/png written). The machine is "
         "shared: others' share of the cores is from /proc/stat, less the command's own CPU.",
         "",
-        "| run | wall s | CPU s | load before (1, 5, 15 min) | others' share of the cores "
-        "before / during |",
-        "|---|---|---|---|---|",
+        "The last column is an estimate, not a measurement: the command's own CPU seconds "
+        "(import, searches, writing) plus its workers' shared out evenly over the cores.",
+        "",
+        "| run | wall s | CPU s (command + workers) | load before (1, 5, 15 min) | others' share "
+        "of the cores before / during | idle-core estimate s |",
+        "|---|---|---|---|---|---|",
     ]
     for i, r in enumerate(runs, 1):
         lines.append(
-            f"| {i} | {r['wall_seconds']:.1f} | {r['cpu_seconds']:.1f} | "
+            f"| {i} | {r['wall_seconds']:.1f} | {r['cpu_seconds']:.1f} "
+            f"({r['cpu_seconds_command']:.1f} + {r['cpu_seconds_workers']:.1f}) | "
             + ", ".join(f"{v:.2f}" for v in r["load_average_before"])
-            + f" | {100 * r['others_busy_before']:.0f} % / {100 * r['others_busy_during']:.0f} % |"
+            + f" | {100 * r['others_busy_before']:.0f} % / {100 * r['others_busy_during']:.0f} % "
+            f"| {r['idle_estimate_seconds']:.1f} |"
         )
     (RESULTS / "power_timing.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

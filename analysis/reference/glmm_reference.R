@@ -112,13 +112,19 @@ laplace_deviance <- function(m) {
       mu <- plogis(offset + drop(crossprod(LtZt, v)))
       forceSymmetric(tcrossprod(LtZt %*% Diagonal(x = sqrt(mu * (1 - mu))))) + identity
     }
+    # Converged when the full Newton step is below 1e-13 (not a halved one: a step halved 30 times
+    # is not convergence). A step may raise the penalised deviance by its rounding, 1e-12 relative:
+    # with an absolute 1e-12 the large case's 75131.87 (rounding about 1e-11) failed the halving at
+    # some perturbed points, stopping the modes up to 1e-4 short, and the Hessian's entries moved
+    # by up to 0.47 (its SEs by up to 9e-4 relative).
     for (it in 1:200) {
       mu <- plogis(offset + drop(crossprod(LtZt, u)))
-      step <- drop(solve(system(u), u - drop(LtZt %*% (y - mu))))
+      newton <- step <- drop(solve(system(u), u - drop(LtZt %*% (y - mu))))
       before <- penalised(u)
-      for (halving in 1:30) if (penalised(u - step) <= before + 1e-12) break else step <- step / 2
+      for (halving in 1:30)
+        if (penalised(u - step) <= before + 1e-12 * max(1, abs(before))) break else step <- step / 2
       u <<- u - step
-      if (max(abs(step)) < 1e-13) break
+      if (max(abs(newton)) < 1e-13) break
     }
     penalised(u) + as.numeric(determinant(system(u), logarithm = TRUE)$modulus)
   }

@@ -5,12 +5,15 @@ quotes it); the tolerances in tests/analysis/reference.py are set just above the
 
 from __future__ import annotations
 
+from scipy import stats
+
 from analysis.data import load_surveys
 from analysis.glmm import Model
 from analysis.survey import survey_tests
 from tests.analysis.reference import (
     CASES,
     FIXTURES,
+    PROFILE_MISS,
     SURVEY_DATASETS,
     python_analysis,
     reference,
@@ -61,14 +64,23 @@ def glmm_differences() -> dict[str, tuple[float, str]]:
                 note("random-effect SD (abs)", abs(row.sdcor - theirs["sdcor"]), name)
             elif theirs["sdcor"] is not None and theirs["sdcor"] ** 2 < 1 - 1e-6:
                 note("random-effect correlation (abs)", abs(row.sdcor - theirs["sdcor"]), name)
-        for row, theirs in (
+        # as the test: lme4's spline ends are compared where no other SD is at 0 and R's exact
+        # profile puts them on the profile; the exact profile at those ends is compared with R's
+        at_bound = bool((results.theta[results.model._effects.diagonal] < 1e-3).any())
+        for index, (row, theirs) in enumerate(
             zip(analysis.profile.itertuples(), ref["profile"], strict=True) if current else ()
         ):
             for ours, key in ((row.low, "low"), (row.high, "high")):
                 note("profile CI of an SD (abs)", abs(ours - theirs[key]), name)
-                if theirs[f"lme4_{key}"] is not None:
+                spline, miss = theirs[f"lme4_{key}"], theirs.get(f"lme4_{key}_miss")
+                if spline is None or at_bound or (key == "low" and spline <= 0):
+                    continue
+                if miss is not None:
+                    rise = results.profile_rise(index, spline) - stats.chi2.ppf(0.95, 1)
+                    note("profile deviance at lme4's spline ends (abs)", abs(rise - miss), name)
+                if miss is None or abs(miss) <= PROFILE_MISS:
                     quantity = "profile CI vs lme4's confint spline (abs)"
-                    note(quantity, abs(ours - theirs[f"lme4_{key}"]), name)
+                    note(quantity, abs(ours - spline), name)
         for group, value in results.icc().items() if current else ():
             note("ICC (abs)", abs(value - ref["icc"][group]), name)
         models = [m for row in ref["lrt"] for m in row["models"]] if current else []

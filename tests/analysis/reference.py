@@ -40,6 +40,10 @@ CHISQ_RTOL = 3e-4  # relative: Wald and likelihood-ratio chi-square
 CHISQ_ATOL = 1e-6
 # lme4's own (default) vcov comes from a finite-difference Hessian with about 1e-3 relative noise.
 LME4_DEFAULT_SE_RTOL = 2e-3
+# How far (deviance rise less the chi-square quantile) R's exact profile may be from the quantile
+# at lme4's confint spline end for that end to be compared with ours at 2e-3 (at agq's upper end
+# the rise grows by 7.4 per unit of SD: 2e-3 off in SD misses by 0.015).
+PROFILE_MISS = 1e-2
 STATISTIC_RTOL = 1e-3  # relative: p-values (they amplify the statistics' error)
 SURVEY_RTOL = 1e-6  # relative: every survey statistic (closed forms, as R computes them)
 # The ordinal mixed model (ordinal::clmm, polished as survey_reference.R says) carries the error

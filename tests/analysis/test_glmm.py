@@ -18,6 +18,7 @@ from tests.analysis.reference import (
     ESTIMATE_TOL,
     FIXTURES,
     LME4_DEFAULT_SE_RTOL,
+    PROFILE_MISS,
     SE_RTOL,
     current,
     python_analysis,
@@ -27,10 +28,6 @@ from tests.analysis.reference import (
 
 #: The cases lme4 fits with one scalar random intercept (nAGQ > 1 allowed).
 SCALAR = [c for c in CASES if reference(c)["nagq5"] is not None]
-#: How far (deviance rise less the chi-square quantile) R's exact profile may be from the quantile
-#: at lme4's confint spline end for that end to be compared with ours at 2e-3 (at agq's upper end
-#: the rise grows by 7.4 per unit of SD: 2e-3 off in SD misses by 0.015).
-PROFILE_MISS = 1e-2
 
 
 @pytest.mark.parametrize("name", ALL_CASES)
