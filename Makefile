@@ -3,11 +3,12 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 DRL    := $(VENV)/.installed-drl
+ROBOT  := $(VENV)/.installed-robot
 # The versions the suite passed with (tools/lock.py); `make lock` rewrites it from .venv.
 LOCK   := requirements.lock
 PYTHON ?= python3
 
-.PHONY: install drl lock serve test bench lint browser postgres clean
+.PHONY: install drl robot lock serve test bench lint browser postgres clean
 
 install: $(STAMP)
 
@@ -28,6 +29,14 @@ drl: $(DRL)
 $(DRL): $(STAMP)
 	$(PY) -m pip install --quiet -c $(LOCK) -e '.[test,drl]'
 	touch $(DRL)
+
+# The in-person robot sessions' ROS bridge and bag reader (roslibpy, rosbags; docs/robot.md):
+# `corridor robot bridge` / `bag` and their tests. Not needed to serve a study.
+robot: $(ROBOT)
+
+$(ROBOT): $(DRL)
+	$(PY) -m pip install --quiet -c $(LOCK) -e '.[test,drl,robot]'
+	touch $(ROBOT)
 
 # After an upgrade (docs/deployment.md, "Upgrading the dependencies") and a green `make test`:
 # write the versions now in .venv to the lock.
@@ -62,7 +71,7 @@ postgres:
 # One pytest process per core (at most 4), each test file whole in one of them: a file's module
 # fixtures are built once, and most tests wait on real clocks, servers and browsers. The files
 # go out in the order tests/conftest.py gives them: those with slow tests first.
-test: drl browser postgres
+test: drl robot browser postgres
 	$(PY) -m pytest -n auto --maxprocesses 4 --dist loadfile --no-loadscope-reorder --durations=30
 
 lint: install

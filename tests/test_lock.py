@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 import lock  # noqa: E402
 
-LOCKED_EXTRAS = ("test", "drl")
+LOCKED_EXTRAS = ("test", "drl", "robot")
 
 
 def _named() -> list[Requirement]:

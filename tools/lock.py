@@ -23,7 +23,7 @@ from packaging.utils import canonicalize_name
 ROOT = Path(__file__).resolve().parents[1]
 LOCK = ROOT / "requirements.lock"
 PROJECT = "corridor"
-EXTRAS = ("test", "drl")  # what `make test` installs; mutation and profile stay unlocked
+EXTRAS = ("test", "drl", "robot")  # what `make test` installs; the other extras stay unlocked
 
 
 def closure(project: str = PROJECT, extras: tuple[str, ...] = EXTRAS) -> dict[str, str]:

@@ -14,7 +14,7 @@ import time
 from datetime import datetime
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Query, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Header, Path, Query, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 
 from server.deps import DatabaseDep, NowDep, PoolDep
@@ -27,6 +27,8 @@ robot = APIRouter(prefix="/api/robot", tags=["robot"])
 runner = APIRouter(prefix="/api/admin/robot", tags=["robot trial runner"])
 
 Authorization = Annotated[str | None, Header()]
+#: A session's or trial's id: a database row id (a larger number was a 500 on SQLite).
+RowId = Annotated[int, Path(ge=1, le=2**63 - 1)]
 
 
 # --- the robot's ------------------------------------------------------------------------------
@@ -34,7 +36,7 @@ Authorization = Annotated[str | None, Header()]
 
 @robot.get("/sessions/{session_id}")
 async def robot_session(
-    session_id: int, db: DatabaseDep, now: NowDep, authorization: Authorization = None
+    session_id: RowId, db: DatabaseDep, now: NowDep, authorization: Authorization = None
 ) -> dict:
     """The trial the robot runs now (its start cell in the frame) and the stream's settings."""
 
@@ -47,7 +49,7 @@ async def robot_session(
 
 @robot.post("/sessions/{session_id}/decisions", response_model=schemas.Decision)
 async def decision(
-    session_id: int,
+    session_id: RowId,
     body: schemas.DecisionRequest,
     db: DatabaseDep,
     pool: PoolDep,
@@ -65,7 +67,7 @@ async def decision(
 
 @robot.post("/sessions/{session_id}/track", response_model=schemas.TrackAccepted)
 async def track(
-    session_id: int,
+    session_id: RowId,
     body: schemas.TrackRequest,
     db: DatabaseDep,
     now: NowDep,
@@ -84,7 +86,7 @@ def _problem(error: ValidationError) -> str:
 
 
 @robot.websocket("/sessions/{session_id}/stream")
-async def stream(websocket: WebSocket, session_id: int, token: str | None = Query(None)):
+async def stream(websocket: WebSocket, session_id: RowId, token: str | None = Query(None)):
     """The position stream: one JSON message per sample, ``{"type": "track", "trial", "frame",
     "unit", "t", "human", "robot"}``, or a decision request ``{"type": "decision", ...}`` (the
     body of POST .../decisions). Each gets an answer: ``{"type": "ack", "t"}``, the decision,
@@ -234,13 +236,13 @@ def sessions(code: str, db: DatabaseDep, now: NowDep) -> list[dict]:
 
 
 @runner.get("/sessions/{session_id}")
-def session_state(session_id: int, db: DatabaseDep, now: NowDep) -> dict:
+def session_state(session_id: RowId, db: DatabaseDep, now: NowDep) -> dict:
     with db() as session:
         return service.state(session, service.by_id(session, session_id), now)
 
 
 @runner.post("/sessions/{session_id}/trials")
-def next_trial(session_id: int, db: DatabaseDep, now: NowDep) -> dict:
+def next_trial(session_id: RowId, db: DatabaseDep, now: NowDep) -> dict:
     """The trial to run now, set up (start position and objective to read out): the open one,
     the repeat of an interrupted one, or the block's next."""
     with db() as session:
@@ -249,7 +251,7 @@ def next_trial(session_id: int, db: DatabaseDep, now: NowDep) -> dict:
 
 
 @runner.post("/sessions/{session_id}/pause/end")
-def end_pause(session_id: int, db: DatabaseDep, now: NowDep) -> dict:
+def end_pause(session_id: RowId, db: DatabaseDep, now: NowDep) -> dict:
     with db() as session:
         ctx = service.by_id(session, session_id)
         service.end_pause(ctx, now)
@@ -258,7 +260,7 @@ def end_pause(session_id: int, db: DatabaseDep, now: NowDep) -> dict:
 
 
 @runner.post("/sessions/{session_id}/survey")
-def survey(session_id: int, body: schemas.Survey, db: DatabaseDep, now: NowDep) -> dict:
+def survey(session_id: RowId, body: schemas.Survey, db: DatabaseDep, now: NowDep) -> dict:
     with db() as session:
         ctx = service.by_id(session, session_id)
         service.record_survey(session, ctx, body, now)
@@ -266,14 +268,16 @@ def survey(session_id: int, body: schemas.Survey, db: DatabaseDep, now: NowDep) 
 
 
 @runner.post("/trials/{trial_id}/start")
-def start(trial_id: int, db: DatabaseDep, now: NowDep) -> dict:
+def start(trial_id: RowId, db: DatabaseDep, now: NowDep) -> dict:
     with db() as session:
         ctx, trial = service.trial_by_id(session, trial_id)
         return service.trial_view(session, ctx, service.start_trial(session, ctx, trial, now))
 
 
 @runner.post("/trials/{trial_id}/end")
-def end(trial_id: int, db: DatabaseDep, now: NowDep, body: schemas.EndTrial | None = None) -> dict:
+def end(
+    trial_id: RowId, db: DatabaseDep, now: NowDep, body: schemas.EndTrial | None = None
+) -> dict:
     """End a trial: the outcome judged from the track (both judged and final kept)."""
     with db() as session:
         ctx, trial = service.trial_by_id(session, trial_id)
@@ -282,7 +286,7 @@ def end(trial_id: int, db: DatabaseDep, now: NowDep, body: schemas.EndTrial | No
 
 
 @runner.post("/trials/{trial_id}/outcome")
-def outcome(trial_id: int, body: schemas.Outcome, db: DatabaseDep, now: NowDep) -> dict:
+def outcome(trial_id: RowId, body: schemas.Outcome, db: DatabaseDep, now: NowDep) -> dict:
     """The one-tap override: the final outcome, with who set it."""
     with db() as session:
         ctx, trial = service.trial_by_id(session, trial_id)
@@ -291,7 +295,7 @@ def outcome(trial_id: int, body: schemas.Outcome, db: DatabaseDep, now: NowDep) 
 
 @runner.post("/trials/{trial_id}/interrupt")
 def interrupt(
-    trial_id: int, db: DatabaseDep, now: NowDep, body: schemas.Interrupt | None = None
+    trial_id: RowId, db: DatabaseDep, now: NowDep, body: schemas.Interrupt | None = None
 ) -> dict:
     """Stop a trial: it counts for nothing, and the next trial repeats it."""
     with db() as session:

@@ -33,6 +33,9 @@ from tests.server.conftest import Player, create_study, protocol_content
 #: Examples per operation: enough to find the edges, few enough for a short suite. PostgreSQL
 #: runs the same routes; fewer examples there catch what its stricter types and limits refuse.
 EXAMPLES = {"sqlite": 30, "postgresql": 15}
+#: How long a request may take: the fuzz asks for no 5xx, not for speed; a report or an export
+#: (made in a child process) took over schemathesis' default 10 s on a machine at load 12.
+ANSWER_SECONDS = 120
 CHECKS = [
     not_a_server_error,
     response_schema_conformance,
@@ -59,6 +62,7 @@ EXPLICIT = [  # (method, path, who: participant / admin / header, path parameter
     ("DELETE", "/api/admin/studies/{code}/participants/{participant_id}", "admin",
      {"participant_id": "pnone"}, {"reason": "a\x00b"}),
     ("POST", "/api/admin/studies", "admin", {}, {"protocol": {"name": "x\x00"}}),
+    ("GET", "/api/robot/sessions/{session_id}", "participant", {"session_id": 2**63}, None),
 ]  # fmt: skip
 
 
@@ -92,7 +96,7 @@ def no_input_breaks_the_api(app, code: str, token: str, examples: int) -> None:
             if real_code and "code" in (case.path_parameters or {}):
                 case.path_parameters["code"] = code  # a study that exists
             case.headers = {**(case.headers or {}), **auth}  # noqa: B023 (run at once)
-            case.call_and_validate(checks=CHECKS)
+            case.call_and_validate(checks=CHECKS, timeout=ANSWER_SECONDS)
 
         try:
             fuzz()
@@ -108,4 +112,4 @@ def no_input_breaks_the_api(app, code: str, token: str, examples: int) -> None:
             headers={"Authorization": authorization},
             **({} if body is None else {"body": body, "media_type": "application/json"}),
         )
-        case.call_and_validate(checks=CHECKS)
+        case.call_and_validate(checks=CHECKS, timeout=ANSWER_SECONDS)
