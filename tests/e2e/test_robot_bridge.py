@@ -25,6 +25,7 @@ from tests.e2e.rosbridge_standin import ROW_M, Rosbridge, World
 pytest.importorskip("roslibpy")
 rosbags = pytest.importorskip("rosbags")
 
+pytestmark = pytest.mark.slow  # a real server (and a bridge) for the module
 ROBOT_JSON = Path(DEFAULT_PROTOCOL).parent / "robot.json"
 
 

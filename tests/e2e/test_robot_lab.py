@@ -15,6 +15,7 @@ import corridor
 from bots.local import LocalServer
 from study_protocol import DEFAULT_PROTOCOL
 
+pytestmark = pytest.mark.slow  # a real server (and a bridge) for the module
 PARTICIPANTS, TRIALS = 4, 6
 
 
