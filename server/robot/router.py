@@ -27,8 +27,9 @@ robot = APIRouter(prefix="/api/robot", tags=["robot"])
 runner = APIRouter(prefix="/api/admin/robot", tags=["robot trial runner"])
 
 Authorization = Annotated[str | None, Header()]
-#: A session's or trial's id: a database row id (a larger number was a 500 on SQLite).
-RowId = Annotated[int, Path(ge=1, le=2**63 - 1)]
+#: A session's or trial's id: a database row id, an INTEGER (at most 2**31 - 1 on PostgreSQL,
+#: 2**63 - 1 on SQLite); a larger number was a 500.
+RowId = Annotated[int, Path(ge=1, le=2**31 - 1)]
 
 
 # --- the robot's ------------------------------------------------------------------------------

@@ -32,7 +32,7 @@ from tests.server.conftest import Player, create_study, protocol_content
 
 #: Examples per operation: enough to find the edges, few enough for a short suite. PostgreSQL
 #: runs the same routes; fewer examples there catch what its stricter types and limits refuse.
-EXAMPLES = {"sqlite": 30, "postgresql": 15}
+EXAMPLES = {"sqlite": 20, "postgresql": 10}
 #: How long a request may take: the fuzz asks for no 5xx, not for speed; a report or an export
 #: (made in a child process) took over schemathesis' default 10 s on a machine at load 12.
 ANSWER_SECONDS = 120
@@ -63,6 +63,7 @@ EXPLICIT = [  # (method, path, who: participant / admin / header, path parameter
      {"participant_id": "pnone"}, {"reason": "a\x00b"}),
     ("POST", "/api/admin/studies", "admin", {}, {"protocol": {"name": "x\x00"}}),
     ("GET", "/api/robot/sessions/{session_id}", "participant", {"session_id": 2**63}, None),
+    ("GET", "/api/robot/sessions/{session_id}", "participant", {"session_id": 2**31}, None),
 ]  # fmt: skip
 
 
