@@ -34,6 +34,7 @@ from server.robot import schemas
 from server.robot.geometry import Grid
 from server.robot.models import RobotSession, Step, Trial
 from server.services.assignment import choose_artefact, choose_block_order, round_setup
+from server.services.participants import arrival_and_seed
 from server.services.studies import protocol_of
 from study_protocol.schema import Protocol
 
@@ -79,13 +80,7 @@ def enrol(session: Session, study: Study, body: schemas.Enrol, now: datetime) ->
         raise ServiceError(f"gender: choose one of {list(demographics.genders)}")
     if study.status != "open":
         raise Conflict(f"study {study.code} is {study.status}: no new sessions")
-    arrival = (
-        session.scalar(
-            select(func.max(Participant.arrival_index)).where(Participant.study_id == study.id)
-        )
-        or 0
-    ) + 1
-    seed = int(np.random.SeedSequence([study.seed, arrival]).generate_state(1)[0] & 0x7FFFFFFF)
+    arrival, seed = arrival_and_seed(session, study)
     order = choose_block_order(session, study, protocol.blocks.opponents, now, body.simulated)
     participant = Participant(
         public_id="p" + secrets.token_hex(4),

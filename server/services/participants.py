@@ -241,9 +241,9 @@ def _withdrawn(
     )
 
 
-def _new_participant(
-    session, keys: ServerKey, study: Study, p, url_params, user_agent, now, simulated=False
-) -> Participant:
+def arrival_and_seed(session, study: Study) -> tuple[int, int]:
+    """The study's next arrival index and the participant's seed drawn from it (web and robot
+    sessions alike)."""
     arrival = (
         session.scalar(
             select(func.max(Participant.arrival_index)).where(Participant.study_id == study.id)
@@ -251,6 +251,13 @@ def _new_participant(
         or 0
     ) + 1
     seed = int(np.random.SeedSequence([study.seed, arrival]).generate_state(1)[0] & 0x7FFFFFFF)
+    return arrival, seed
+
+
+def _new_participant(
+    session, keys: ServerKey, study: Study, p, url_params, user_agent, now, simulated=False
+) -> Participant:
+    arrival, seed = arrival_and_seed(session, study)
     order = choose_block_order(session, study, p.blocks.opponents, now, simulated)
     public_id = "p" + secrets.token_hex(4)
     participant = Participant(
