@@ -84,3 +84,12 @@ def test_the_database_views_hold_the_same_rows_as_the_csv(client, study, clock, 
     surveys = rows("select item, response from survey_export")
     assert view_rows == csv_rows and len(view_rows) == 4
     assert sorted(surveys) == sorted((item, 5) for item in SURVEY_ITEMS)
+
+
+def test_the_synthetic_studies_write_the_servers_round_columns():
+    """analysis.synthetic keeps its own copy of rounds.csv's columns (the analysis package does
+    not import the server): a column added to or renamed in the export fails here."""
+    from analysis.synthetic import EXPORT_ROUND_COLUMNS
+    from server.services.export import ROUND_COLUMNS
+
+    assert EXPORT_ROUND_COLUMNS == ROUND_COLUMNS
