@@ -83,18 +83,21 @@ class LocalServer:
     def _wait_for_study(self, seconds: float = 60.0) -> str:
         headers = {"Authorization": f"Bearer {self.admin_token}"}
         stop = time.monotonic() + seconds
-        while time.monotonic() < stop:
-            if self._process.poll() is not None:
-                raise SimulationError(
-                    f"the server exited ({self._process.returncode}); see {self.log.name}"
-                )
-            try:
-                r = httpx.get(f"{self.base_url}/api/admin/studies", headers=headers, timeout=2)
-                if r.status_code == 200 and r.json():
-                    return r.json()[-1]["code"]
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
+        # One client for the polls: a module-level httpx.get builds an SSL context each time
+        # (~50 ms of CPU), taken from the very start it waits for.
+        with httpx.Client(headers=headers, timeout=2) as client:
+            while time.monotonic() < stop:
+                if self._process.poll() is not None:
+                    raise SimulationError(
+                        f"the server exited ({self._process.returncode}); see {self.log.name}"
+                    )
+                try:
+                    r = client.get(f"{self.base_url}/api/admin/studies")
+                    if r.status_code == 200 and r.json():
+                        return r.json()[-1]["code"]
+                except httpx.HTTPError:
+                    pass
+                time.sleep(0.1)
         raise SimulationError(f"the server did not come up within {seconds:.0f} s")
 
     @property

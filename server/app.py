@@ -147,7 +147,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # A server that ``corridor serve`` started loads its studies' opponents before their first
     # moves; an app in a test loads each on first use (most never play against one).
     app.state.pool = OpponentPool(preloads=settings.start_id is not None)
-    app.state.jobs = Jobs()
+    app.state.jobs = Jobs(niceness=settings.job_niceness)
     app.state.recent = Recent()
     app.state.admin_token = settings.admin_token or secrets.token_urlsafe(18)
     app.state.started_at = datetime.now(UTC)

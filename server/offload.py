@@ -21,7 +21,8 @@ from collections.abc import AsyncIterator, Callable
 
 from starlette.concurrency import run_in_threadpool
 
-#: The jobs' priority below the server's own (``nice`` adds this much).
+#: The jobs' priority below the server's own (``nice`` adds this much; the default of
+#: ``Settings.job_niceness``).
 NICENESS = 10
 CHUNK = 64 * 1024
 
@@ -36,17 +37,18 @@ class JobFailed(Exception):
     """The job's process ended with an error; what it had sent is incomplete."""
 
 
-def _run(job: Callable[..., None], args: tuple, connection: socket.socket) -> None:
-    os.nice(NICENESS)
+def _run(job: Callable[..., None], args: tuple, connection: socket.socket, niceness: int) -> None:
+    os.nice(niceness)
     with connection, connection.makefile("wb", buffering=CHUNK) as out:
         job(out, *args)
 
 
 class Jobs:
-    """The app's child-process jobs: at most ``concurrent`` at once, the others wait."""
+    """The app's child-process jobs: at most ``concurrent`` at once, the others wait, each
+    ``niceness`` below the server."""
 
-    def __init__(self, concurrent: int = 2):
-        self.concurrent = concurrent
+    def __init__(self, concurrent: int = 2, niceness: int = NICENESS):
+        self.concurrent, self.niceness = concurrent, niceness
         self._slots: asyncio.Semaphore | None = None  # made on the app's own event loop
 
     async def stream(self, job: Callable[..., None], *args) -> AsyncIterator[bytes]:
@@ -60,7 +62,9 @@ class Jobs:
             self._slots = asyncio.Semaphore(self.concurrent)
         async with self._slots:
             ours, theirs = socket.socketpair()
-            process = _context.Process(target=_run, args=(job, args, theirs), daemon=True)
+            process = _context.Process(
+                target=_run, args=(job, args, theirs, self.niceness), daemon=True
+            )
             try:
                 await run_in_threadpool(process.start)
             finally:

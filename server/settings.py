@@ -5,7 +5,7 @@ from __future__ import annotations
 from functools import cache
 from pathlib import Path
 
-from pydantic import field_validator
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
@@ -58,6 +58,10 @@ class Settings(BaseSettings):
     #: Wrong experimenter tokens one client address may send per minute before it is answered
     #: 429 for the rest of that minute (per worker process).
     admin_token_failures: int = 20
+    #: How far below the server its exports and reports run (``nice``), so that they never hold
+    #: up a move. The test suite sets 0 (CORRIDOR_JOB_NICENESS): its other tests keep every
+    #: core busy, and a niced export would wait for them, not for a participant.
+    job_niceness: int = Field(10, ge=0, le=19)
     #: Set by ``corridor serve`` for its workers: the first to serve of this start reopens the
     #: turns a stop cut off (``services.restarts``). None (the app in tests): it does not.
     start_id: str | None = None

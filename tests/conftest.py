@@ -25,6 +25,10 @@ os.environ.setdefault(
     "CORRIDOR_SECRET_KEY_FILE",
     str(Path(tempfile.gettempdir()) / f"corridor-tests-{os.getpid()}.key"),
 )
+# Exports and reports run in child processes niced below the server (server.offload): beside
+# the suite's other tests, which keep every core busy, a niced job waits for them, not for a
+# participant (tests/e2e/test_admin_under_load.py runs them niced, as deployed).
+os.environ.setdefault("CORRIDOR_JOB_NICENESS", "0")
 # The artefacts the tests make are in temporary folders: the API may name files there
 # (tests/server/test_bad_input.py checks the folder's protection with one of its own).
 os.environ.setdefault("CORRIDOR_ARTEFACTS_DIR", tempfile.gettempdir())

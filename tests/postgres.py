@@ -76,12 +76,22 @@ class PostgresCluster:
         import psycopg
 
         name = f"t{os.getpid()}_{next(self._names)}"
-        template = f' TEMPLATE "{self._template()}"' if migrated else ""
+        # FILE_COPY: a copy of the files, not PostgreSQL 15's default of every page through the
+        # write-ahead log (a tenth faster for a template this small).
+        template = f' TEMPLATE "{self._template()}" STRATEGY FILE_COPY' if migrated else ""
         with psycopg.connect(self.url(), autocommit=True) as connection:
             connection.execute(f'CREATE DATABASE "{name}"{template}')
             for key, value in settings.items():
                 connection.execute(f'ALTER DATABASE "{name}" SET {key} = {value}')
         return self.url(name)
+
+    def drop_database(self, url: str) -> None:
+        """Drop a database ``new_database`` made, closing whatever connections it still has."""
+        import psycopg
+
+        name = url.rsplit("/", 1)[1]
+        with psycopg.connect(self.url(), autocommit=True) as connection:
+            connection.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
 
     def _template(self) -> str:
         """The session's migrated database (no connection stays open on it: a template must

@@ -17,6 +17,7 @@ import time
 import httpx
 
 from bots.seed import seed_finished_participants
+from server.offload import NICENESS
 from server.services.export import TURN_COLUMNS
 from tests.conftest import consent, write_protocol
 from tests.e2e.test_faults import ADMIN, Server
@@ -67,7 +68,8 @@ class Mover(threading.Thread):
 def test_exports_and_the_monitor_do_not_hold_up_moves(tmp_path):
     protocol = write_protocol(tmp_path / "protocol", "admin-load", **PROTOCOL)
     url = f"sqlite:///{tmp_path / 'study.sqlite'}"
-    server = Server(tmp_path, url, protocol)
+    # Exports as deployed, niced below the server (the suite runs its jobs at 0: conftest).
+    server = Server(tmp_path, url, protocol, CORRIDOR_JOB_NICENESS=str(NICENESS))
     server.start()
     try:
         code = server.study()

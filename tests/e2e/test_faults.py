@@ -56,8 +56,12 @@ RUN_SECONDS = 180
 class Server:
     """``corridor serve`` in a child process that can be killed and started again (same port)."""
 
-    def __init__(self, folder: Path, database_url: str, protocol: Path, workers: int = 1):
+    def __init__(
+        self, folder: Path, database_url: str, protocol: Path, workers: int = 1, **environment: str
+    ):
         self.folder, self.database_url, self.protocol = folder, database_url, protocol
+        #: ``CORRIDOR_*`` variables of its own (beside the tests' environment).
+        self.environment = environment
         #: ``CORRIDOR_TEST_CRASH_AFTER_MOVES`` of the next start (None: no hook).
         self.crash_after_moves: int | None = None
         self.port = free_port()
@@ -67,7 +71,7 @@ class Server:
         self.starts = 0
 
     def start(self) -> None:
-        env = {**os.environ, "CORRIDOR_ADMIN_TOKEN": ADMIN_TOKEN}
+        env = {**os.environ, "CORRIDOR_ADMIN_TOKEN": ADMIN_TOKEN, **self.environment}
         env["CORRIDOR_ENROL_RATE_LIMIT"] = str(10**6)  # every participant comes from loopback
         env["CORRIDOR_MOVE_RATE_LIMIT"] = str(10**6)  # participants here move at machine speed
         env.pop("CORRIDOR_TEST_CRASH_AFTER_MOVES", None)
@@ -86,17 +90,20 @@ class Server:
             start_new_session=True,  # its workers share its process group: killed together
         )
         stop = time.monotonic() + 60
-        while time.monotonic() < stop:
-            if self.process.poll() is not None:
-                # The hook may fire before the server answers this loop (retries flood in).
-                log = self.log(self.starts)
-                assert CRASH.search(log), log
-                return
-            try:
-                if httpx.get(f"{self.base_url}/api/admin/studies", headers=ADMIN, timeout=1):
+        # One client for the polls: each module-level httpx.get builds an SSL context (~50 ms
+        # of CPU), which taken 20 times a second slowed the very start it waited for.
+        with httpx.Client(headers=ADMIN, timeout=1) as client:
+            while time.monotonic() < stop:
+                if self.process.poll() is not None:
+                    # The hook may fire before the server answers this loop (retries flood in).
+                    log = self.log(self.starts)
+                    assert CRASH.search(log), log
                     return
-            except httpx.HTTPError:
-                time.sleep(0.05)
+                try:
+                    if client.get(f"{self.base_url}/api/admin/studies"):
+                        return
+                except httpx.HTTPError:
+                    time.sleep(0.05)
         raise AssertionError("the server did not come up")
 
     def kill(self) -> None:

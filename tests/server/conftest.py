@@ -65,7 +65,11 @@ def db_url(request, tmp_path):
     one migrated for the session, which the app's start brings to head again (a no-op), rather
     than a full Alembic run per test."""
     if request.param == "postgresql":
-        return request.getfixturevalue("postgres").new_database(migrated=True)
+        postgres = request.getfixturevalue("postgres")
+        url = postgres.new_database(migrated=True)
+        yield url
+        postgres.drop_database(url)  # ~280 copies of 10 MB made the session's end wait 13 s
+        return
     path = tmp_path / "study.sqlite"
     source = sqlite3.connect(request.getfixturevalue("migrated_sqlite"))
     target = sqlite3.connect(path)
@@ -74,7 +78,7 @@ def db_url(request, tmp_path):
     finally:
         source.close()
         target.close()
-    return f"sqlite:///{path}"
+    yield f"sqlite:///{path}"
 
 
 @pytest.fixture
