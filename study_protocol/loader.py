@@ -199,10 +199,8 @@ def _resolve_untrusted(kind: str, refs, untrusted: Untrusted) -> tuple[ResolvedA
 
 def _type_problem(kind: str, path: Path) -> str | None:
     """Why the file is not a ``kind`` study opponent (None when it is one)."""
-    from agents.qtable import load_artefact
-
     try:
-        _, meta = load_artefact(path)
+        meta = _artefact_meta(path)
     except Exception as error:  # a broken file is the protocol author's problem, named here
         return f"is not a readable artefact: {error}"
     if meta.get("agent_type") != kind or meta.get("role", "p2") != "p2":
@@ -211,3 +209,20 @@ def _type_problem(kind: str, path: Path) -> str | None:
             "study opponent"
         )
     return None
+
+
+#: Metadata of the artefacts read so far, by the sha256 of their bytes: a protocol names the
+#: same files each time it is checked (uploaded, then loaded by the server), and reading one
+#: inflates its whole table to check it.
+_META: dict[str, dict] = {}
+
+
+def _artefact_meta(path: Path) -> dict:
+    """The artefact's metadata, its whole table read (a broken file raises) once per content."""
+    from agents.qtable import load_artefact
+
+    data = path.read_bytes()
+    digest = hashlib.sha256(data).hexdigest()
+    if digest not in _META:
+        _, _META[digest] = load_artefact(path)
+    return dict(_META[digest])

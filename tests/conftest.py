@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import asyncio
+import atexit
 import json
 import os
+import shutil
 import tempfile
 from concurrent.futures import ThreadPoolExecutor
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -35,9 +38,25 @@ os.environ.setdefault("CORRIDOR_ARTEFACTS_DIR", tempfile.gettempdir())
 
 
 def make_artefacts(folder: Path, seeds: int = 2) -> dict[str, list[str]]:
-    """Real artefacts of the shipped format (random Q-values), ``seeds`` per opponent type."""
+    """Real artefacts of the shipped format (random Q-values), ``seeds`` per opponent type.
+
+    The same files every time (seeded): written once per test process with ``save_artefact``
+    and copied after that (deflating six dense random tables took ~0.6 s of CPU per test)."""
     folder.mkdir(parents=True, exist_ok=True)
+    made = _made_artefacts(seeds)
     files: dict[str, list[str]] = {}
+    for kind, paths in made.items():
+        for path in paths:
+            shutil.copyfile(path, folder / path.name)
+            files.setdefault(kind, []).append(path.name)
+    return files
+
+
+@cache
+def _made_artefacts(seeds: int) -> dict[str, list[Path]]:
+    folder = Path(tempfile.mkdtemp(prefix="corridor-artefacts-"))
+    atexit.register(shutil.rmtree, folder, True)
+    files: dict[str, list[Path]] = {}
     for k, kind in enumerate(OPPONENTS):
         for seed in range(seeds):
             q = np.random.default_rng(10 * k + seed).normal(size=layout(5).q_size)
@@ -51,7 +70,7 @@ def make_artefacts(folder: Path, seeds: int = 2) -> dict[str, list[str]]:
             }
             path = folder / f"{kind}-{seed}.npz"
             save_artefact(path, q, meta)
-            files.setdefault(kind, []).append(path.name)
+            files.setdefault(kind, []).append(path)
     return files
 
 
