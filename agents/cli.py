@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from agents.deep import cli as deep_cli
-from agents.experiments import EXPERIMENTS
+from agents.experiments import NAMES as EXPERIMENT_NAMES
 from agents.selfplay import AGENT_TYPES, AgentSpec, TrainConfig
 from agents.te import TE_MARGINALS
 
@@ -53,7 +53,7 @@ def register(subparsers) -> None:
     train.set_defaults(run=_train)
 
     reproduce = subparsers.add_parser("reproduce", help="reproduce a table or figure of the paper")
-    names = [*EXPERIMENTS, "sim-study", "highway", "all"]
+    names = [*EXPERIMENT_NAMES, "sim-study", "highway", "all"]
     reproduce.add_argument("experiment", choices=names, metavar="EXPERIMENT",
                            help=f"one of: {', '.join(names)}")  # fmt: skip
     reproduce.add_argument("--seeds", type=_positive, help="seeds 0..K-1 (default 6; highway 3)")
@@ -140,6 +140,8 @@ def _reproduce(args) -> int:
         for summary in run_all(seeds, configs, args.out):
             print(index_markdown(summary))
         return 0
+    from agents.experiments import EXPERIMENTS
+
     result = EXPERIMENTS[args.experiment](seeds=seeds, config=configs[0])
     paths = result.write(args.out)
     print(result.to_markdown())
