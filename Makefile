@@ -70,9 +70,11 @@ postgres:
 
 # One pytest process per core (at most 4), each test file whole in one of them: a file's module
 # fixtures are built once, and most tests wait on real clocks, servers and browsers. The files
-# go out in the order tests/conftest.py gives them: those with slow tests first.
+# go out in the order tests/conftest.py gives them: those with slow tests first. Bytecode is
+# cached even where PYTHONDONTWRITEBYTECODE is set: the suite starts a few hundred Python
+# processes (servers, commands), each of which would compile the project's modules again.
 test: drl robot browser postgres
-	$(PY) -m pytest -n auto --maxprocesses 4 --dist loadfile --no-loadscope-reorder --durations=30
+	env -u PYTHONDONTWRITEBYTECODE $(PY) -m pytest -n auto --maxprocesses 4 --dist loadfile --no-loadscope-reorder --durations=30
 
 lint: install
 	$(VENV)/bin/ruff check .
