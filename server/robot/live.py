@@ -1,29 +1,34 @@
-"""The robot's hot path: a decision per grid row and the 10-20 Hz positions, in Core.
+"""The robot's hot path: a decision per grid row and the 10-20 Hz positions.
 
 A decision reads one row of the trial (with the session's link time) and the trial's steps,
-and writes the step, the trial's newest positions and the link time: four statements and a
-commit. What never changes in a session (its token's hash, the participant's seed, the
-protocol, the blocks' artefacts) is read once per process (:func:`info`). The ORM's object
-graph, used by the trial runner's rarer requests, cost three times as much.
+and writes the step, the trial's newest positions and the link time: five statements and one
+commit, in a transaction of its own on the process's kept connection (``Sessions.connection``,
+as a participant's move). What never changes in a session (its token's hash, the participant's
+seed, the protocol, the blocks' artefacts) is read once per process (:func:`info`). Each
+statement is compiled once per dialect and run on the driver's cursor
+(``server.play.store.Statement``): through an ORM session and Core's execution the same
+statements cost four times what SQLite took to run them (benchmarks/profile_robot.py). The
+trial runner's rarer requests use the ORM.
 """
 
 from __future__ import annotations
 
 import hmac
 import threading
+from collections import namedtuple
 from dataclasses import dataclass
 from datetime import datetime
+from functools import cache
 from types import SimpleNamespace
 
 import numpy as np
-from sqlalchemy import Connection, bindparam, insert, select, update
-from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session
+from sqlalchemy import Connection, Dialect, bindparam, insert, select, update
 
 from agents.rules import action_index, next_column
 from server.errors import Conflict, NotFound, Unauthorized
 from server.models import Block, Participant, Study
 from server.opponents import OpponentPool
+from server.play.store import Statement
 from server.robot import schemas
 from server.robot.geometry import Cell, Grid
 from server.robot.models import RobotSession, Step, TrackSample, Trial
@@ -48,25 +53,76 @@ LIVE = (
 )  # fmt: skip
 CHANGED = LIVE[8:]
 
-# Built once: building a statement (and its cache key) cost more than running it.
-_TRIAL = (
-    select(*(TRIALS.c[name] for name in LIVE), RobotSession.link_seen_at)
-    .join(RobotSession, RobotSession.id == TRIALS.c.session_id)
-    .where(TRIALS.c.id == bindparam("trial"), TRIALS.c.session_id == bindparam("session"))
-)
-_STEPS = select(STEPS).where(STEPS.c.trial_id == bindparam("trial")).order_by(STEPS.c.step)
-_SEEN = (
-    update(RobotSession)
-    .where(RobotSession.id == bindparam("session"))
-    .values(link_seen_at=bindparam("now"))
-)
-_SAVE = (
-    update(TRIALS)
-    .where(TRIALS.c.id == bindparam("trial"))
-    .values({name: bindparam(f"new_{name}") for name in CHANGED})
-)
-_INSERT_STEP = insert(STEPS)
-_INSERT_TRACK = insert(TrackSample.__table__)
+#: A step's values, in the order of the insert (the id is the database's).
+STEP_KEYS = tuple(c.name for c in STEPS.c if c.name != "id")
+TRACK = TrackSample.__table__
+TRACK_KEYS = tuple(c.name for c in TRACK.c if c.name != "id")
+StepRow = namedtuple("StepRow", [c.name for c in STEPS.c])
+
+
+@dataclass(frozen=True)
+class Statements:
+    """The hot path's statements, compiled for one dialect."""
+
+    trial: Statement
+    steps: Statement
+    step: Statement
+    seen: Statement
+    save: Statement
+    insert_step: Statement
+    insert_track: Statement
+
+
+@cache
+def statements(dialect: Dialect) -> Statements:
+    """Compiled once per dialect: building a statement (and its cache key) cost more than
+    running it."""
+    trial = (
+        select(*(TRIALS.c[name] for name in LIVE), RobotSession.link_seen_at)
+        .join(RobotSession, RobotSession.id == TRIALS.c.session_id)
+        .where(TRIALS.c.id == bindparam("trial"), TRIALS.c.session_id == bindparam("session"))
+    )
+    steps = select(STEPS).where(STEPS.c.trial_id == bindparam("trial")).order_by(STEPS.c.step)
+    step = select(STEPS).where(
+        STEPS.c.trial_id == bindparam("trial"), STEPS.c.step == bindparam("step")
+    )
+    seen = (
+        update(RobotSession)
+        .where(RobotSession.id == bindparam("session"))
+        .values(link_seen_at=bindparam("now"))
+    )
+    save = (
+        update(TRIALS)
+        .where(TRIALS.c.id == bindparam("trial"))
+        .values({name: bindparam(f"new_{name}") for name in CHANGED})
+    )
+    insert_step = insert(STEPS).values({k: bindparam(k) for k in STEP_KEYS})
+    insert_track = insert(TRACK).values({k: bindparam(k) for k in TRACK_KEYS})
+    return Statements(
+        trial=Statement(trial, dialect, reads=trial.selected_columns),
+        steps=Statement(steps, dialect, reads=steps.selected_columns),
+        step=Statement(step, dialect, reads=step.selected_columns),
+        seen=Statement(seen, dialect, binds={"now": RobotSession.link_seen_at}),
+        save=Statement(save, dialect, binds={f"new_{n}": TRIALS.c[n] for n in CHANGED}),
+        insert_step=Statement(insert_step, dialect, binds={k: STEPS.c[k] for k in STEP_KEYS}),
+        insert_track=Statement(insert_track, dialect, binds={k: TRACK.c[k] for k in TRACK_KEYS}),
+    )
+
+
+class Live:
+    """A live request's transaction: the connection (begun by the caller), its driver's
+    cursor and the compiled statements."""
+
+    def __init__(self, connection: Connection):
+        self.connection = connection
+        self.cursor = connection.connection.cursor()
+        self.sql = statements(connection.dialect)
+
+    def rows(self, statement: Statement, parameters: dict) -> list[tuple]:
+        return statement.rows_of(statement.run(self.cursor, parameters))
+
+    def run(self, statement: Statement, parameters: dict) -> None:
+        statement.run(self.cursor, parameters)
 
 
 @dataclass(frozen=True)
@@ -138,14 +194,17 @@ def authorised(connection: Connection, session_id: int, token: str | None) -> In
     return found
 
 
-def _live_trial(connection: Connection, found: Info, trial_id: int) -> SimpleNamespace:
-    row = connection.execute(_TRIAL, {"trial": trial_id, "session": found.id}).one_or_none()
-    if row is None:
+_TRIAL_NAMES = (*LIVE, "link_seen_at")
+
+
+def _live_trial(live: Live, found: Info, trial_id: int) -> SimpleNamespace:
+    rows = live.rows(live.sql.trial, {"trial": trial_id, "session": found.id})
+    if not rows:
         raise NotFound(f"no trial {trial_id} in robot session {found.id}")
-    return SimpleNamespace(**row._mapping)
+    return SimpleNamespace(**dict(zip(_TRIAL_NAMES, rows[0], strict=True)))
 
 
-def _running(connection: Connection, found: Info, trial: SimpleNamespace, now: datetime) -> None:
+def _running(live: Live, found: Info, trial: SimpleNamespace, now: datetime) -> None:
     """A trial not running is refused; one whose robot was silent past the link timeout is
     interrupted now (and refused): a decision after the gap would count on a stale trial."""
     if trial.status == "running":
@@ -154,12 +213,12 @@ def _running(connection: Connection, found: Info, trial: SimpleNamespace, now: d
         silent = (now - last).total_seconds()
         if silent <= timeout:
             return
-        connection.execute(
+        live.connection.execute(
             update(TRIALS)
             .where(TRIALS.c.id == trial.id, TRIALS.c.status == "running")
             .values(status="interrupted", interrupted_reason="link_lost", ended_at=now)
         )
-        connection.commit()
+        live.connection.commit()
         raise Conflict(
             f"trial {trial.id} was interrupted: the robot link was silent for {silent:.1f} s "
             f"(more than {timeout:g} s); the next trial repeats it"
@@ -167,11 +226,10 @@ def _running(connection: Connection, found: Info, trial: SimpleNamespace, now: d
     raise Conflict(f"trial {trial.id} is {trial.status}, not running")
 
 
-def _save(connection: Connection, trial: SimpleNamespace, session_id: int, now: datetime):
-    connection.execute(
-        _SAVE, {"trial": trial.id, **{f"new_{name}": getattr(trial, name) for name in CHANGED}}
-    )
-    connection.execute(_SEEN, {"session": session_id, "now": now})
+def _save(live: Live, trial: SimpleNamespace, session_id: int, now: datetime):
+    values = {f"new_{name}": getattr(trial, name) for name in CHANGED}
+    live.run(live.sql.save, {"trial": trial.id, **values})
+    live.run(live.sql.seen, {"session": session_id, "now": now})
 
 
 def reachable(previous: int, column: int) -> int:
@@ -183,7 +241,7 @@ def reachable(previous: int, column: int) -> int:
 
 
 def decide(
-    session: Session,
+    connection: Connection,
     pool: OpponentPool,
     session_id: int,
     token: str | None,
@@ -193,16 +251,17 @@ def decide(
     """The policy's action at the robot's step: both positions to cells, the participant's row
     replaced by the ideal one (level with the robot), the opponent artefact asked, the next
     cell's centre answered as the waypoint. A retry of a (trial, step) gets the stored answer;
-    bad data (see ``service``) is refused before anything is decided or kept."""
-    connection = session.connection()
+    bad data (see ``service``) is refused before anything is decided or kept. ``connection``:
+    in a transaction its caller began; committed here."""
+    live = Live(connection)
     found = authorised(connection, session_id, token)
-    trial = _live_trial(connection, found, body.trial)
-    steps = connection.execute(_STEPS, {"trial": trial.id}).all()
+    trial = _live_trial(live, found, body.trial)
+    steps = [StepRow(*row) for row in live.rows(live.sql.steps, {"trial": trial.id})]
     if body.step < len(steps):
-        connection.execute(_SEEN, {"session": session_id, "now": now})
-        session.commit()
+        live.run(live.sql.seen, {"session": session_id, "now": now})
+        connection.commit()
         return _answer(found, steps[body.step], repeated=True)
-    _running(connection, found, trial, now)
+    _running(live, found, trial, now)
     _check_frame(found, body.frame, body.unit, "")
     human, robot = _checked(found, body, "")
     _check_time(found, trial, body.t, "t")
@@ -249,29 +308,29 @@ def decide(
         "te": decision.te, "waypoint_x_m": waypoint[0], "waypoint_y_m": waypoint[1],
     }  # fmt: skip
     try:
-        connection.execute(_INSERT_STEP, values)
-        _save(connection, trial, session_id, now)
-        session.commit()
-    except IntegrityError:  # the same (trial, step) decided at once elsewhere: that answer
-        session.rollback()
-        stored = (
-            session.connection()
-            .execute(select(STEPS).where(STEPS.c.trial_id == trial.id, STEPS.c.step == body.step))
-            .one()
-        )
-        return _answer(found, stored, repeated=True)
+        live.run(live.sql.insert_step, values)
+        _save(live, trial, session_id, now)
+        connection.commit()
+    except connection.dialect.loaded_dbapi.IntegrityError:
+        # the same (trial, step) decided at once elsewhere (another worker): that answer
+        connection.rollback()
+        connection.begin()
+        (stored,) = live.rows(live.sql.step, {"trial": trial.id, "step": body.step})
+        connection.commit()
+        return _answer(found, StepRow(*stored), repeated=True)
     return _answer(found, SimpleNamespace(**values), repeated=False)
 
 
 def track(
-    session: Session, session_id: int, token: str | None, body: schemas.TrackRequest, now
+    connection: Connection, session_id: int, token: str | None, body: schemas.TrackRequest, now
 ) -> schemas.TrackAccepted:
     """Streamed positions, every one checked before any is kept (a bad one refuses the batch);
-    a participant the tracker lost (``human`` null) keeps the last position, flagged."""
-    connection = session.connection()
+    a participant the tracker lost (``human`` null) keeps the last position, flagged.
+    ``connection``: in a transaction its caller began; committed here."""
+    live = Live(connection)
     found = authorised(connection, session_id, token)
-    trial = _live_trial(connection, found, body.trial)
-    _running(connection, found, trial, now)
+    trial = _live_trial(live, found, body.trial)
+    _running(live, found, trial, now)
     _check_frame(found, body.frame, body.unit, "")
     checked = []
     last = trial.last_t
@@ -301,9 +360,10 @@ def track(
                 "held": was_held,
             }
         )
-    connection.execute(_INSERT_TRACK, rows)
-    _save(connection, trial, session_id, now)
-    session.commit()
+    for row in rows:
+        live.run(live.sql.insert_track, row)
+    _save(live, trial, session_id, now)
+    connection.commit()
     return schemas.TrackAccepted(
         trial=trial.id,
         accepted=len(rows),

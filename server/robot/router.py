@@ -59,11 +59,8 @@ async def decision(
 ) -> schemas.Decision:
     """The policy's action at the robot's grid step, the next waypoint in metres, the policy's
     probabilities and TE. Idempotent per (trial, step)."""
-
-    def work(session):
-        return live.decide(session, pool, session_id, bearer(authorization), body, now)
-
-    return await db.run(work)
+    token = bearer(authorization)
+    return await db.offload(lambda: _live(db, live.decide, pool, session_id, token, body, now))
 
 
 @robot.post("/sessions/{session_id}/track", response_model=schemas.TrackAccepted)
@@ -75,11 +72,16 @@ async def track(
     authorization: Authorization = None,
 ) -> schemas.TrackAccepted:
     """Tracked positions (the participant's may be null: a tracker dropout, the last one held)."""
+    token = bearer(authorization)
+    return await db.offload(lambda: _live(db, live.track, session_id, token, body, now))
 
-    def work(session):
-        return live.track(session, session_id, bearer(authorization), body, now)
 
-    return await db.run(work)
+def _live(db, work, *args):
+    """``work(connection, *args)`` in a transaction of its own on the kept connection (the
+    work commits; what it did not is rolled back)."""
+    with db.connection() as connection:
+        connection.begin()
+        return work(connection, *args)
 
 
 def _problem(error: ValidationError) -> str:
@@ -114,10 +116,8 @@ async def stream(websocket: WebSocket, session_id: RowId, token: str | None = Qu
         now = _now(app)
         started = time.perf_counter()
         try:
-            answer = await db.run(
-                lambda session, text=text, now=now: _message(
-                    session, pool, session_id, token, text, now
-                )
+            answer = await db.offload(
+                lambda text=text, now=now: _live(db, _message, pool, session_id, token, text, now)
             )
         except ServiceError as error:
             answer = {"type": "error", "status": error.status_code, "detail": error.message}
@@ -150,13 +150,13 @@ def parse_message(text: str):
     raise service.Invalid(f"type: 'track' or 'decision', not {kind!r}")
 
 
-def _message(session, pool, session_id: int, token: str | None, text: str, now: datetime):
+def _message(connection, pool, session_id: int, token: str | None, text: str, now: datetime):
     kind, body = parse_message(text)
     if kind == "decision":
-        decision = live.decide(session, pool, session_id, token, body, now)
+        decision = live.decide(connection, pool, session_id, token, body, now)
         return {"type": "decision", **decision.model_dump()}
     try:
-        accepted = live.track(session, session_id, token, body, now)
+        accepted = live.track(connection, session_id, token, body, now)
     except service.Invalid as error:  # a stream message is one sample: name its own field
         raise service.Invalid(error.message.removeprefix("samples.0.")) from None
     return {"type": "ack", "t": body.samples[0].t, **accepted.model_dump()}
