@@ -25,7 +25,7 @@ from datetime import datetime, timedelta
 
 import numpy as np
 from sqlalchemy import func, select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, selectinload
 
 from agents.rules import ACTIONS, COLUMNS, TURNS, action_index, condition, next_column, success
 from server.errors import Conflict, NotFound, ServiceError, Unauthorized
@@ -149,11 +149,31 @@ def _context(session: Session, robot: RobotSession) -> Context:
     return Context(robot, participant, study, protocol, Grid(protocol.robot.region))
 
 
+def _with_context(trial: bool = False):
+    """A select of the robot session (after its trial, with ``trial``), its participant (their
+    blocks loaded too) and study: one round of reads where ``session.get`` took one each (the
+    trial runner's requests hold the write lock that every robot's decision waits for)."""
+    query = select(RobotSession)
+    if trial:
+        query = select(Trial, RobotSession).join(RobotSession, RobotSession.id == Trial.session_id)
+    return (
+        query.add_columns(Participant, Study)
+        .join(Participant, Participant.id == RobotSession.participant_id)
+        .join(Study, Study.id == RobotSession.study_id)
+        .options(selectinload(Participant.blocks))
+    )
+
+
+def _made(robot: RobotSession, participant: Participant, study: Study) -> Context:
+    protocol = robot_protocol(study)
+    return Context(robot, participant, study, protocol, Grid(protocol.robot.region))
+
+
 def by_id(session: Session, session_id: int) -> Context:
-    robot = session.get(RobotSession, session_id)
-    if robot is None:
+    row = session.execute(_with_context().where(RobotSession.id == session_id)).one_or_none()
+    if row is None:
         raise NotFound(f"no robot session {session_id}")
-    return _context(session, robot)
+    return _made(*row)
 
 
 def by_robot_token(session: Session, session_id: int, token: str | None) -> Context:
@@ -182,10 +202,11 @@ def _trial(session: Session, ctx: Context, trial_id: int) -> Trial:
 
 
 def trial_by_id(session: Session, trial_id: int) -> tuple[Context, Trial]:
-    trial = session.get(Trial, trial_id)
-    if trial is None:
+    row = session.execute(_with_context(trial=True).where(Trial.id == trial_id)).one_or_none()
+    if row is None:
         raise NotFound(f"no trial {trial_id}")
-    return by_id(session, trial.session_id), trial
+    trial, *context = row
+    return _made(*context), trial
 
 
 def _open_trial(session: Session, ctx: Context) -> Trial | None:
@@ -196,12 +217,19 @@ def _open_trial(session: Session, ctx: Context) -> Trial | None:
     )
 
 
-def _block_trials(session: Session, block: Block) -> list[Trial]:
-    return list(
-        session.scalars(
-            select(Trial).where(Trial.block_id == block.id).order_by(Trial.index, Trial.attempt)
-        )
+def _last_trial(session: Session, block: Block) -> tuple[Trial | None, int]:
+    """The block's newest trial (attempt) and how many of its trials ended: two indexed reads,
+    not every trial of the block (the lock they are read under holds up every robot)."""
+    last = session.scalar(
+        select(Trial)
+        .where(Trial.block_id == block.id)
+        .order_by(Trial.index.desc(), Trial.attempt.desc())
+        .limit(1)
     )
+    ended = session.scalar(
+        select(func.count()).where(Trial.block_id == block.id, Trial.status == "ended")
+    )
+    return last, ended
 
 
 # --- the robot link --------------------------------------------------------------------------
@@ -280,12 +308,11 @@ def next_trial(session: Session, ctx: Context, now: datetime) -> Trial:
     if ctx.participant.stage != "play":
         raise Conflict(_stage_message(ctx))
     block = ctx.block()
-    trials = _block_trials(session, block)
-    last = trials[-1] if trials else None
+    last, ended = _last_trial(session, block)
     if last is not None and last.status == "interrupted":
         index, attempt, repeat_of = last.index, last.attempt + 1, last.id
     else:
-        index = 1 + sum(t.status == "ended" for t in trials)
+        index = 1 + ended
         attempt, repeat_of = 1, None
     if index > block.rounds:
         raise Conflict(f"block {block.position} has all its {block.rounds} trials")
