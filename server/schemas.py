@@ -374,6 +374,54 @@ class Refusals(BaseModel):
     latest: list[Refusal]
 
 
+# --- the monitor of a robot study (issue 28; server/robot/monitor.py) -------------------------
+
+
+class RobotBlockProgress(BaseModel):
+    position: int
+    policy: str = Field(description="the block's opponent type (its policy)")
+    trials: int = Field(description="trials in the block")
+    ended: int = Field(description="trials ended (they count)")
+    interrupted: int = Field(description="attempts interrupted (they count for nothing)")
+
+
+class RobotTrialNow(BaseModel):
+    id: int
+    index: int = Field(description="the trial's number in its block")
+    attempt: int = Field(description="2.. for a repeat of an interrupted attempt")
+    status: Literal["ready", "running"]
+
+
+class RobotSessionProgress(BaseModel):
+    session: int
+    participant_id: str
+    simulated: bool
+    stage: str = Field(description="play, survey, pause, complete")
+    current_block: int
+    policy: str | None = Field(description="the policy of the block running (None: finished)")
+    artefact_sha256: str | None
+    blocks: list[RobotBlockProgress]
+    trials_ended: int
+    trials_interrupted: int
+    trial: RobotTrialNow | None = Field(description="the trial set up or running now")
+    link: Literal["connected", "silent", "never"] = Field(
+        description="the robot link: a message within the protocol's link timeout, or not"
+    )
+    link_seconds_since: float | None
+    last_decision_at: datetime | None
+    last_decision_seconds_since: float | None
+    pause_until: datetime | None
+
+
+class RobotMonitor(BaseModel):
+    """A robot study's sessions live (null in a web study's monitor)."""
+
+    link_timeout_seconds: float
+    links: dict[str, int] = Field(description="unfinished sessions per link state")
+    running: int = Field(description="trials running now")
+    sessions: list[RobotSessionProgress]
+
+
 class Monitor(BaseModel):
     study: str
     now: datetime
@@ -392,6 +440,7 @@ class Monitor(BaseModel):
     balance: Balance
     refusals: Refusals
     simulated: int = Field(description="simulated participants (test data), counted or not")
+    robot: RobotMonitor | None = Field(None, description="a robot study's sessions (issue 28)")
 
 
 class SuccessCell(BaseModel):

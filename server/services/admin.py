@@ -22,6 +22,7 @@ from server.opponents import OpponentPool
 from server.play import machine
 from server.play.store import with_open_turn
 from server.play.unit import participant_work
+from server.robot.monitor import robot_monitor
 from server.services import erasure, ratelimit
 from server.services.assignment import abandoned_before, is_abandoned
 from server.services.studies import protocol_of, target_of
@@ -249,6 +250,7 @@ def monitor(
                 Participant.study_id == study.id, Participant.simulated.is_(True)
             )
         ),
+        robot=robot_monitor(session, study, now, include_simulated),  # issue 28
     )
 
 

@@ -10,6 +10,7 @@ import { balanceRows, funnelRows, successSeries } from "./monitor.js";
 import { escape } from "./pages.js";
 import { OPPONENT_LABELS } from "./protocol.js";
 import { ProtocolForm } from "./protocol-form.js";
+import { robotSessionRows, robotSummary } from "./robot-monitor.js";
 
 const api = new Api();
 const $ = (selector) => document.querySelector(selector);
@@ -308,6 +309,17 @@ async function refreshMonitor(code) {
       ${escape(w.reason)} (${escape(Object.entries(w.rows_deleted).map(([k, v]) => `${v} ${k}`).join(", "))})</li>`)
     .join("") || "<li>None.</li>";
   showRefusals(m.refusals);
+  showRobotSessions(m);
+}
+
+// A robot study's sessions (issue 28): hidden for a web study.
+function showRobotSessions(m) {
+  const section = $("[data-robot-monitor]");
+  section.hidden = !m.robot;
+  if (!m.robot) return;
+  $("[data-robot-summary]").textContent = robotSummary(m.robot);
+  $("[data-robot-sessions] tbody").innerHTML = robotSessionRows(m.robot)
+    || '<tr><td colspan="6" class="muted">No sessions yet.</td></tr>';
 }
 
 function openMonitor(code) {
