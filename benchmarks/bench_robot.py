@@ -4,13 +4,21 @@ positions at 20 Hz over the WebSocket and asking for a decision over HTTP each g
 A real server (``corridor serve``, one worker, SQLite) serves a robot study; each robot runs
 trials back to back at a brisk 1 m/s (a decision every 0.59 s, about three times the paper's
 pace, so that more decisions fall in a run), its tablet's part (set up, start, end) over HTTP.
-Latency is the client's round trip on loopback. Target: decision p99 < 10 ms.
+Latency is the client's round trip on loopback. Target: decision p99 < 10 ms; the criterion
+is the WebSocket decision p99 with several robots at once (4 and 8) at 20 Hz, the robot
+bridge's transport. Before each level it waits (``--quiet-wait`` seconds at most) until others'
+work keeps under ``--busy-limit`` of the cores busy, and records the load beside the figures.
+On a quiet machine, one command::
+
+    .venv/bin/python benchmarks/bench_robot.py            # 1, 4, 8 robots, ws and http, 40 s each
+    .venv/bin/python benchmarks/bench_robot.py --robots 4,8 --transports ws   # the criterion only
 
 Writes results/robot.json and results/robot.md.
 """
 
 from __future__ import annotations
 
+import argparse
 import asyncio
 import itertools
 import json
@@ -26,7 +34,7 @@ import websockets
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE.parent))
 
-from harness import CpuSampler, results_dir, sized, wait_until_quiet  # noqa: E402
+from harness import BUSY_LIMIT, CpuSampler, results_dir, sized, wait_until_quiet  # noqa: E402
 
 from bots.local import LocalServer  # noqa: E402
 from study_protocol import DEFAULT_PROTOCOL  # noqa: E402
@@ -117,13 +125,13 @@ def pct(values, q) -> float:
     return round(float(np.percentile(values, q)), 2) if values else float("nan")
 
 
-async def level(server: LocalServer, robots: int, transport: str) -> dict:
+async def level(server: LocalServer, robots: int, transport: str, seconds: float) -> dict:
     admin = {"Authorization": f"Bearer {server.admin_token}"}
     outs = [
         {"decision": [], "server": [], "stream": [], "errors": [], "trials": 0}
         for _ in range(robots)
     ]
-    stop_at = time.monotonic() + SECONDS
+    stop_at = time.monotonic() + seconds
     await asyncio.gather(
         *(robot(server.base_url, admin, server.study, stop_at, out, transport) for out in outs)
     )
@@ -145,30 +153,64 @@ async def level(server: LocalServer, robots: int, transport: str) -> dict:
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--robots",
+        default=",".join(map(str, ROBOTS)),
+        help="robots at once, per level (default %(default)s)",
+    )
+    parser.add_argument(
+        "--transports",
+        default="ws,http",
+        help="how decisions are asked: ws, http (default %(default)s)",
+    )
+    parser.add_argument("--seconds", type=float, default=SECONDS, help="per level")
+    parser.add_argument(
+        "--quiet-wait",
+        type=float,
+        default=sized(120.0, 0.0),
+        metavar="S",
+        help="wait at most S seconds before a level for a quiet machine",
+    )
+    parser.add_argument(
+        "--busy-limit",
+        type=float,
+        default=BUSY_LIMIT,
+        help="quiet: others keep under this share of the cores busy",
+    )
+    args = parser.parse_args()
+    robots_levels = [int(n) for n in args.robots.split(",")]
+    transports = args.transports.split(",")
+    if not robots_levels or min(robots_levels) < 1 or not set(transports) <= {"ws", "http"}:
+        parser.error("--robots: positive counts; --transports: ws and/or http")
     protocol = json.loads((Path(DEFAULT_PROTOCOL).parent / "robot.json").read_text())
     protocol["blocks"]["rounds"] = 1000  # trials never run out within a run
     protocol["robot"]["pace_mps"] = PACE
     rows = []
     with tempfile.TemporaryDirectory() as folder, LocalServer(Path(folder), protocol) as server:
-        for robots, transport in itertools.product(ROBOTS, ("ws", "http")):
-            machine = wait_until_quiet(at_most=sized(120.0, 0.0))
+        for robots, transport in itertools.product(robots_levels, transports):
+            machine = wait_until_quiet(limit=args.busy_limit, at_most=args.quiet_wait)
             with CpuSampler(server._process.pid) as cpu:
-                result = asyncio.run(level(server, robots, transport))
+                result = asyncio.run(level(server, robots, transport, args.seconds))
             result.update(machine=machine, server_cores=round(cpu.cores, 3),
                           server_busiest_second=round(cpu.busiest, 3))  # fmt: skip
             rows.append(result)
             print(json.dumps(result), flush=True)
     out = results_dir()
-    summary = {"hz": HZ, "pace_mps": PACE, "seconds": SECONDS, "levels": rows}
+    summary = {"hz": HZ, "pace_mps": PACE, "seconds": args.seconds, "levels": rows}
     (out / "robot.json").write_text(json.dumps(summary, indent=2))
     lines = [
         "# Robot policy service: decision latency with several robots at once",
         "",
         f"Each robot streams positions at {HZ:g} Hz over the WebSocket (each message answered) "
         "and asks for a decision each grid row (over the WebSocket, or POST .../decisions), "
-        f"walking at {PACE:g} m/s; one server worker on SQLite; {SECONDS:g} s per level; "
-        "client round trips on loopback "
-        "(`benchmarks/bench_robot.py`). Target: decision p99 < 10 ms.",
+        f"walking at {PACE:g} m/s; one server worker on SQLite; {args.seconds:g} s per level; "
+        "client round trips on loopback, the clients in one process on the same machine "
+        "(`benchmarks/bench_robot.py`). Target: decision p99 < 10 ms. **Criterion: the "
+        "WebSocket rows with several robots (4, 8)**, the robot bridge's transport. Load "
+        "average and the share of the cores others kept busy are measured just before each "
+        f"level (after waiting up to {args.quiet_wait:g} s for it to fall under "
+        f"{args.busy_limit:.0%}).",
         "",
         "| robots | decisions over | decisions | p50 (ms) | p99 (ms) | max (ms) "
         "| server's own p50 / p99 (ms) | stream msgs "
