@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import bindparam, func, select
 from sqlalchemy.orm import Session, selectinload
 
 from agents.rules import ACTIONS, COLUMNS, TURNS, action_index, condition, next_column, success
@@ -164,13 +164,31 @@ def _with_context(trial: bool = False):
     )
 
 
+# Built once (with bound parameters): building a select and its cache key cost as much as
+# running it.
+_BY_ID = _with_context().where(RobotSession.id == bindparam("id"))
+_BY_TRIAL = _with_context(trial=True).where(Trial.id == bindparam("id"))
+_OPEN = select(Trial).where(
+    Trial.session_id == bindparam("session"), Trial.status.in_(("ready", "running"))
+)
+_LAST = (
+    select(Trial)
+    .where(Trial.block_id == bindparam("block"))
+    .order_by(Trial.index.desc(), Trial.attempt.desc())
+    .limit(1)
+)
+_ENDED = select(func.count()).where(Trial.block_id == bindparam("block"), Trial.status == "ended")
+_DECIDED = select(func.count()).where(Step.trial_id == bindparam("trial"))
+_STEPS = select(Step).where(Step.trial_id == bindparam("trial")).order_by(Step.step)
+
+
 def _made(robot: RobotSession, participant: Participant, study: Study) -> Context:
     protocol = robot_protocol(study)
     return Context(robot, participant, study, protocol, Grid(protocol.robot.region))
 
 
 def by_id(session: Session, session_id: int) -> Context:
-    row = session.execute(_with_context().where(RobotSession.id == session_id)).one_or_none()
+    row = session.execute(_BY_ID, {"id": session_id}).one_or_none()
     if row is None:
         raise NotFound(f"no robot session {session_id}")
     return _made(*row)
@@ -202,7 +220,7 @@ def _trial(session: Session, ctx: Context, trial_id: int) -> Trial:
 
 
 def trial_by_id(session: Session, trial_id: int) -> tuple[Context, Trial]:
-    row = session.execute(_with_context(trial=True).where(Trial.id == trial_id)).one_or_none()
+    row = session.execute(_BY_TRIAL, {"id": trial_id}).one_or_none()
     if row is None:
         raise NotFound(f"no trial {trial_id}")
     trial, *context = row
@@ -210,26 +228,13 @@ def trial_by_id(session: Session, trial_id: int) -> tuple[Context, Trial]:
 
 
 def _open_trial(session: Session, ctx: Context) -> Trial | None:
-    return session.scalar(
-        select(Trial).where(
-            Trial.session_id == ctx.robot.id, Trial.status.in_(("ready", "running"))
-        )
-    )
+    return session.scalar(_OPEN, {"session": ctx.robot.id})
 
 
 def _last_trial(session: Session, block: Block) -> tuple[Trial | None, int]:
     """The block's newest trial (attempt) and how many of its trials ended: two indexed reads,
     not every trial of the block (the lock they are read under holds up every robot)."""
-    last = session.scalar(
-        select(Trial)
-        .where(Trial.block_id == block.id)
-        .order_by(Trial.index.desc(), Trial.attempt.desc())
-        .limit(1)
-    )
-    ended = session.scalar(
-        select(func.count()).where(Trial.block_id == block.id, Trial.status == "ended")
-    )
-    return last, ended
+    return session.scalar(_LAST, {"block": block.id}), session.scalar(_ENDED, {"block": block.id})
 
 
 # --- the robot link --------------------------------------------------------------------------
@@ -397,7 +402,7 @@ def end_trial(
         raise Conflict(f"trial {trial.id} was interrupted: the robot link went silent")
     if trial.status != "running":
         raise Conflict(f"trial {trial.id} is {trial.status}; only a running trial ends")
-    decided = session.scalar(select(func.count()).where(Step.trial_id == trial.id))
+    decided = session.scalar(_DECIDED, {"trial": trial.id})
     if decided < TURNS:
         raise Conflict(
             f"trial {trial.id} has {decided} of its {TURNS} decisions: the robot has not "
@@ -601,7 +606,7 @@ def _positions(ctx: Context, trial: Trial) -> dict:
 
 
 def trial_view(session: Session, ctx: Context, trial: Trial) -> dict:
-    steps = session.scalars(select(Step).where(Step.trial_id == trial.id).order_by(Step.step))
+    steps = session.scalars(_STEPS, {"trial": trial.id})
     start = ctx.grid.to_frame(*ctx.grid.centre(trial.opponent_start, 0))
     return {
         "id": trial.id,
@@ -721,7 +726,7 @@ def robot_view(session: Session, ctx: Context, now: datetime) -> dict:
         "trial": None,
     }
     if trial is not None:
-        decided = session.scalar(select(func.count()).where(Step.trial_id == trial.id))
+        decided = session.scalar(_DECIDED, {"trial": trial.id})
         start = ctx.grid.to_frame(*ctx.grid.centre(trial.opponent_start, 0))
         view["trial"] = {
             "id": trial.id,
