@@ -1,6 +1,6 @@
 """The experimenter's monitor of a robot study in Chromium: the robot sessions' section (the
 participant, block and policy, trials ended and interrupted, the trial now, the robot link, the
-last decision) beside the funnel, which counts the robot participants."""
+last decision) beside the funnel, which counts the robot participants; axe finds nothing."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import httpx
 import pytest
 from playwright.sync_api import Page, expect
 
-from tests.browser.conftest import Server, Shots
+from tests.browser.conftest import Server, Shots, assert_accessible
 from tests.browser.test_robot_runner import ADMIN, Robot
 from tests.conftest import ADMIN_TOKEN, write_protocol
 
@@ -76,6 +76,7 @@ def test_the_monitor_shows_robot_sessions_live(page: Page, server: Server, shots
     funnel = page.locator("[data-funnel]")
     expect(funnel.locator("[data-step=enrolled] [data-test=reached]")).to_have_text("2")
     expect(funnel.locator("[data-step=block1] [data-test=reached]")).to_have_text("2")
+    assert_accessible(page, "the monitor of a robot study")
     shots.take(page, "console-robot-monitor")
     section.scroll_into_view_if_needed()
     shots.take(section, "console-robot-sessions")
