@@ -13,7 +13,9 @@ from pydantic import ValidationError
 
 from study_protocol.schema import Protocol
 
-DEFAULT_PROTOCOL = Path(__file__).parent / "default.json"
+#: The shipped protocols (default.json, pairs.json, robot.json).
+STUDY_PROTOCOLS = Path(__file__).parent
+DEFAULT_PROTOCOL = STUDY_PROTOCOLS / "default.json"
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
 
 
@@ -66,11 +68,14 @@ class LoadedProtocol:
 
 
 def canonical_json(protocol: Protocol) -> str:
-    """The protocol as sorted, compact JSON. A web study leaves out ``kind`` and ``robot``
-    (defaults it does not use), so its hash is the one it had before robot studies existed."""
+    """The protocol as sorted, compact JSON. A web study leaves out ``kind`` and ``robot``, and
+    a study with no human block ``human`` (defaults it does not use), so its hash is the one it
+    had before robot studies and human partners existed."""
     data = protocol.model_dump(mode="json")
     if not protocol.is_robot:
         del data["kind"], data["robot"]
+    if not protocol.has_human_block:
+        del data["human"]
     return json.dumps(data, sort_keys=True, separators=(",", ":"))
 
 
@@ -94,7 +99,7 @@ def parse_protocol(
         raise ProtocolError(f"invalid protocol: {lines}", problems) from None
     content = canonical_json(protocol)
     artefacts = {}
-    for kind in protocol.blocks.opponents:
+    for kind in protocol.agent_types:
         try:
             refs = protocol.opponents[kind].artefacts
             artefacts[kind] = (

@@ -29,6 +29,11 @@ OpponentType = Literal["non_te", "pos_te", "neg_te"]
 LANGUAGES: tuple[str, ...] = ("en", "de")
 Language = Literal["en", "de"]
 OPPONENT_TYPES: tuple[str, ...] = ("non_te", "pos_te", "neg_te")
+#: Another participant across the corridor (SPEC §7): a block type beside the agent types.
+HUMAN = "human"
+BlockType = Literal["non_te", "pos_te", "neg_te", "human"]
+#: The types a block may name: the agents and ``human``.
+BLOCK_TYPES: tuple[str, ...] = (*OPPONENT_TYPES, HUMAN)
 #: The most rounds a block may have (practice has fewer); the server bounds round numbers by it.
 MAX_ROUNDS = 1000
 #: The longest answer option a participant can send (a gender option, say): the protocol and
@@ -61,7 +66,8 @@ class Timing(_Strict):
 class Blocks(_Strict):
     rounds: Annotated[int, Field(ge=1, le=MAX_ROUNDS)] = 100
     #: The opponent types, one block each; their order is counterbalanced over all permutations.
-    opponents: tuple[OpponentType, ...] = OPPONENT_TYPES
+    #: ``human``: another participant, paired in a lobby at the block's start (``human``).
+    opponents: tuple[BlockType, ...] = OPPONENT_TYPES
     #: Every this many consecutive rounds hold each (participant, opponent) objective pair once.
     objective_group: Literal[4] = 4
 
@@ -91,6 +97,25 @@ class OpponentSpec(_Strict):
         if value != "shipped" and not value:
             raise ValueError("give at least one artefact, or 'shipped'")
         return value
+
+
+class HumanPartner(_Strict):
+    """A ``human`` block's lobby: participants reaching it are paired by arrival (within the
+    study), never two on one recruitment id or one address; what happens when nobody comes."""
+
+    #: The longest a participant waits in the lobby for another one.
+    max_wait_seconds: Annotated[float, Field(gt=0, le=1800)] = 120.0
+    #: After ``max_wait_seconds``, or when the partner drops out mid-block (the idle rule): an
+    #: agent of this type takes the seat (its rounds flagged ``agent_fallback``), or ``skip``:
+    #: the participant skips the block (mid-block: the block ends there).
+    fallback: Literal["non_te", "pos_te", "neg_te", "skip"] = "non_te"
+    #: Whether the participants are told that the partner is a person (the page says
+    #: "waiting for another participant" and names the partner's kind); if not, the lobby
+    #: says only that the opponent is getting ready.
+    told: bool = True
+    #: A waiting participant with no request for this long has left the lobby (the page asks
+    #: every second or so); their seat is free.
+    lobby_idle_seconds: Annotated[float, Field(ge=2, le=300)] = 10.0
 
 
 class SurveyItem(_Strict):
@@ -372,6 +397,7 @@ class Protocol(_Strict):
     practice: Practice = Practice()
     timing: Timing = Timing()
     opponents: dict[OpponentType, OpponentSpec] = {t: OpponentSpec() for t in OPPONENT_TYPES}
+    human: HumanPartner = HumanPartner()
     survey: Survey = Survey()
     demographics: Demographics = Demographics()
     texts: Texts = Texts()
@@ -406,11 +432,33 @@ class Protocol(_Strict):
             )
         return value
 
+    @property
+    def has_human_block(self) -> bool:
+        return HUMAN in self.blocks.opponents
+
+    @property
+    def fallback_agent(self) -> str | None:
+        """The agent type that takes a human block's seat when nobody does (None: ``skip``)."""
+        fallback = self.human.fallback
+        return None if fallback == "skip" else fallback
+
+    @property
+    def agent_types(self) -> tuple[str, ...]:
+        """The agent types the study serves: its agent blocks', and the human blocks' fallback."""
+        kinds = [t for t in self.blocks.opponents if t != HUMAN]
+        if self.has_human_block and self.fallback_agent and self.fallback_agent not in kinds:
+            kinds.append(self.fallback_agent)
+        return tuple(kinds)
+
     @model_validator(mode="after")
     def _every_block_has_an_opponent(self):
-        missing = [t for t in self.blocks.opponents if t not in self.opponents]
+        missing = [t for t in self.agent_types if t not in self.opponents]
         if missing:
-            raise ValueError(f"blocks use opponent types with no artefacts given: {missing}")
+            raise ValueError(
+                f"blocks (or human.fallback) use opponent types with no artefacts given: {missing}"
+            )
+        if self.has_human_block and self.is_robot:
+            raise ValueError("an in-person robot study has no human blocks (blocks.opponents)")
         if self.demographics.min_age > self.demographics.max_age:
             raise ValueError("demographics.min_age is above max_age")
         return self
