@@ -178,6 +178,9 @@ class Participant(Base):
     #: The recruitment platform's status of the submission, as imported (Prolific: RETURNED,
     #: TIMED-OUT, APPROVED, ...).
     platform_status: Mapped[str | None] = mapped_column(String(32))
+    #: The keyed hash of the enrolment's client address (as the enrolment limit counts it):
+    #: a human block never pairs two participants of one address.
+    address_sha256: Mapped[str | None] = mapped_column(String(64))
 
     study: Mapped[Study] = relationship(back_populates="participants")
     blocks: Mapped[list[Block]] = relationship(
@@ -206,6 +209,11 @@ class Block(Base):
     rounds_played: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     timed_out_turns: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     inactive_rounds: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    #: A human block's (SPEC §7): its pair once paired (a pair row outlives its blocks), and who
+    #: sits across now: ``human``, or ``agent_fallback`` (nobody came, or the partner left);
+    #: None before the lobby paired it, and for agent blocks.
+    pair_id: Mapped[int | None] = mapped_column(ForeignKey("pairs.id"))
+    partner_kind: Mapped[str | None] = mapped_column(String(16))
 
     participant: Mapped[Participant] = relationship(back_populates="blocks")
     round_rows: Mapped[list[Round]] = relationship(
@@ -238,6 +246,13 @@ class Round(Base):
     timed_out_turns: Mapped[int] = mapped_column(Integer, default=0)
     #: One of a run of rounds with every turn timed out that paused the game.
     inactive: Mapped[bool] = mapped_column(Boolean, default=False)
+    #: Who sat across (SPEC §7): ``agent`` (None in rounds stored before human partners),
+    #: ``human`` or ``agent_fallback``; the partner's public id when it was a person. A round
+    #: of two people is a row of each, from their own side (their frame: both at the bottom).
+    partner_kind: Mapped[str | None] = mapped_column(String(16))
+    partner_public_id: Mapped[str | None] = mapped_column(String(16))
+    #: One of the partner's idle rounds that ended the pair (the agent took the seat after it).
+    partner_inactive: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
 
     block: Mapped[Block] = relationship(back_populates="round_rows")
     turns: Mapped[list[Turn]] = relationship(
@@ -289,8 +304,63 @@ class Turn(Base):
     reopened_after_restart: Mapped[bool] = mapped_column(
         Boolean, default=False, server_default=false()
     )
+    #: A human partner's reaction time and whether their move timed out (their own row has
+    #: them as ``client_reaction_ms`` and ``timed_out``).
+    partner_reaction_ms: Mapped[float | None] = mapped_column(Float)
+    partner_timed_out: Mapped[bool | None] = mapped_column(Boolean)
 
     round: Mapped[Round] = relationship(back_populates="turns")
+
+
+class Pair(Base):
+    """Two participants' human blocks played together (SPEC §7): ``first`` arrived first in
+    the lobby. The objectives and starts of the pair's rounds come from ``seed``, drawn for
+    the first seat; the second seat's rows hold them from its own side."""
+
+    __tablename__ = "pairs"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id"), index=True)
+    seed: Mapped[int] = mapped_column(Integer)
+    made_at: Mapped[datetime]
+    #: The two seats (each one's block has ``pair_id``); None once that one was erased.
+    first_id: Mapped[int | None] = mapped_column(ForeignKey("participants.id", ondelete="SET NULL"))
+    second_id: Mapped[int | None] = mapped_column(
+        ForeignKey("participants.id", ondelete="SET NULL")
+    )
+    #: When the pair ended (both finished the block, or one left and the agent took the seat).
+    ended_at: Mapped[datetime | None]
+    #: ``finished``, ``left`` (a partner idle for the idle rule) or ``erased`` (withdrawn).
+    end_reason: Mapped[str | None] = mapped_column(String(16))
+
+
+class LobbyEntry(Base):
+    """A participant's wait at a human block's start: ``outcome`` ``paired``, ``left`` (their
+    explicit leave, or no request for the lobby's idle time), ``fallback`` or ``skip``
+    (nobody came within ``human.max_wait_seconds``); None while waiting."""
+
+    __tablename__ = "lobby_entries"
+    __table_args__ = (
+        # The open entries of a study: the lobby, found at once however long the study ran.
+        Index(
+            "ix_lobby_waiting",
+            "study_id",
+            "entered_at",
+            sqlite_where=text("outcome IS NULL"),
+            postgresql_where=text("outcome IS NULL"),
+        ),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id"))
+    participant_id: Mapped[int] = mapped_column(
+        ForeignKey("participants.id", ondelete="CASCADE"), index=True
+    )
+    block_id: Mapped[int] = mapped_column(ForeignKey("blocks.id", ondelete="CASCADE"))
+    entered_at: Mapped[datetime]
+    left_at: Mapped[datetime | None]
+    outcome: Mapped[str | None] = mapped_column(String(16))
+    pair_id: Mapped[int | None] = mapped_column(ForeignKey("pairs.id", ondelete="SET NULL"))
 
 
 class SurveyResponse(Base):

@@ -22,13 +22,23 @@ from dataclasses import asdict, dataclass
 from datetime import datetime
 from pathlib import Path
 
-from sqlalchemy import delete, select, text
+from sqlalchemy import case, delete, or_, select, text, update
 from sqlalchemy.engine import URL, make_url
 from sqlalchemy.orm import Session
 
 from server.errors import ServiceError
 from server.keys import private_file
-from server.models import Block, Participant, Round, Study, SurveyResponse, Turn, Withdrawal
+from server.models import (
+    Block,
+    LobbyEntry,
+    Pair,
+    Participant,
+    Round,
+    Study,
+    SurveyResponse,
+    Turn,
+    Withdrawal,
+)
 from server.robot.models import RobotSession, Step, TrackSample, Trial
 
 logger = logging.getLogger(__name__)
@@ -90,6 +100,9 @@ def delete_rows(session: Session, participant_id: int) -> dict[str, int]:
             "robot_sessions",
             delete(RobotSession).where(RobotSession.participant_id == participant_id),
         ),
+        # a human block's lobby entries; the pairs keep the partner's side (the seat emptied)
+        ("lobby_entries", delete(LobbyEntry).where(LobbyEntry.participant_id == participant_id)),
+        ("pair_seats", _empty_seat(participant_id)),
         ("turns", delete(Turn).where(Turn.round_id.in_(round_ids))),
         ("rounds", delete(Round).where(Round.block_id.in_(block_ids))),
         (
@@ -103,6 +116,19 @@ def delete_rows(session: Session, participant_id: int) -> dict[str, int]:
         name: session.execute(statement.execution_options(synchronize_session=False)).rowcount
         for name, statement in statements
     }
+
+
+def _empty_seat(participant_id: int):
+    """The participant's seat in their pairs emptied (the partner's rows keep the pair)."""
+    mine = (Pair.first_id == participant_id, Pair.second_id == participant_id)
+    return (
+        update(Pair)
+        .where(or_(*mine))
+        .values(
+            first_id=case((mine[0], None), else_=Pair.first_id),
+            second_id=case((mine[1], None), else_=Pair.second_id),
+        )
+    )
 
 
 def give_back_pages(session: Session) -> None:

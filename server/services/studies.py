@@ -17,7 +17,7 @@ from sqlalchemy import ColumnElement, delete, func, select, update
 from sqlalchemy.orm import Session
 
 from server.errors import Conflict, NotFound
-from server.models import EnrolmentLimit, Participant, Study, Withdrawal
+from server.models import EnrolmentLimit, LobbyEntry, Pair, Participant, Study, Withdrawal
 from server.services import erasure
 from study_protocol import LoadedProtocol, Protocol
 
@@ -102,7 +102,7 @@ def purge_previews(session: Session, now: datetime) -> None:
         session.scalars(select(Participant.id).where(Participant.study_id.in_(old)))
     ):
         erasure.delete_rows(session, participant_id)
-    for table in (EnrolmentLimit, Withdrawal):
+    for table in (EnrolmentLimit, Withdrawal, LobbyEntry, Pair):
         session.execute(
             delete(table)
             .where(table.study_id.in_(old))
