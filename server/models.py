@@ -358,6 +358,8 @@ class LobbyEntry(Base):
     )
     block_id: Mapped[int] = mapped_column(ForeignKey("blocks.id", ondelete="CASCADE"))
     entered_at: Mapped[datetime]
+    #: The participant's last request while waiting (their ``last_seen_at`` is coarser).
+    seen_at: Mapped[datetime]
     left_at: Mapped[datetime | None]
     outcome: Mapped[str | None] = mapped_column(String(16))
     pair_id: Mapped[int | None] = mapped_column(ForeignKey("pairs.id", ondelete="SET NULL"))

@@ -175,10 +175,25 @@ class RoundView(BaseModel):
     opponent_path: list[Position]
 
 
+class LobbyView(BaseModel):
+    """A human block's lobby, while the participant waits for another one (SPEC §7)."""
+
+    waited_seconds: float = Field(description="how long the participant has waited")
+    max_wait_seconds: float = Field(
+        description="after this long the fallback agent takes the seat, or the block is skipped"
+    )
+    told: bool = Field(
+        description="whether the participant is told the partner is a person (the page says "
+        "'waiting for another participant'; else only that the opponent is getting ready)"
+    )
+
+
 class GameView(BaseModel):
-    status: Literal["ready", "turn", "outcome", "paused"] = Field(
-        description="ready: block not started; turn: a turn is open; outcome: a round just "
-        "ended and the next opens in `opens_in` s; paused: waiting for the participant."
+    status: Literal["ready", "lobby", "turn", "outcome", "paused"] = Field(
+        description="ready: block not started; lobby: waiting for another participant (a "
+        "human block; poll the state every second or so, `POST /api/game/leave` to leave); "
+        "turn: a turn is open; outcome: a round just ended and the next opens in `opens_in` "
+        "s; paused: waiting for the participant."
     )
     block: int
     practice: bool
@@ -200,6 +215,17 @@ class GameView(BaseModel):
         default=None,
         description="ready: the text before the block starts; paused: the question whether "
         "the participant is still there",
+    )
+    lobby: LobbyView | None = Field(default=None, description="status lobby: the wait")
+    partner: Literal["human", "agent"] | None = Field(
+        default=None,
+        description="a human block's, if the protocol tells participants (human.told): who "
+        "sits across now (`agent` once the fallback agent took the seat)",
+    )
+    awaiting_partner: bool = Field(
+        default=False,
+        description="the participant's move for this turn is in, the human partner's is "
+        "not: the turn resolves when it comes, or at the deadline (poll the state)",
     )
 
 
@@ -231,7 +257,9 @@ class MoveCreate(BaseModel):
 
 
 class MoveResult(BaseModel):
-    turn: TurnPublic
+    turn: TurnPublic | None = Field(
+        description="the turn resolved; null while a human partner's move is still to come"
+    )
     round_result: RoundResult | None
     state: ParticipantState
 

@@ -16,10 +16,16 @@ still there.
 
 The opponent decides when the turn resolves, from a generator seeded by (participant seed,
 block, round, turn): resolving the same turn again gives the same decision.
+
+A ``human`` block (SPEC §7, the last section below) seats another participant: its start is a
+lobby that pairs by arrival; each side keeps its own rows, in its own frame (both at the
+bottom: the other's board is turned half a turn), and a turn resolves for both at once, in
+the request of whichever side completes it (its move, or a poll past the deadline).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from datetime import datetime, timedelta
 
 import numpy as np
@@ -27,8 +33,8 @@ import numpy as np
 from agents import rules
 from agents.rules import Position
 from server.errors import Conflict, ServiceError, TooManyRequests
-from server.play.store import RoundRow, SurveyResponseRow, TurnRow
-from server.play.unit import Unit
+from server.play.store import LobbyEntryRow, PairRow, RoundRow, SurveyResponseRow, TurnRow
+from server.play.unit import UNREAD, Unit, alongside
 from server.schemas import MoveCreate
 from server.services.assignment import round_setup
 from server.services.studies import artefact_path
@@ -91,13 +97,20 @@ def advance(unit: Unit, now: datetime | None = None) -> None:
     grace = _seconds(unit.protocol.timing.grace_seconds)
     while participant.stage == "play" and not participant.paused:
         block = current_block(participant)
-        if block is None or block.started_at is None:
+        if block is None:
+            break
+        if block.started_at is None:
+            if _is_human(block) and _wait(unit, block, now):
+                continue  # paired, the agent took the seat, or the block was skipped
             break
         round_ = latest_round(unit, block)
         turn = open_turn(round_) if round_ else None
         if turn is None or now < turn.deadline + grace:
             break
-        _resolve(unit, block, round_, turn, "straight", turn.deadline + grace, None)
+        if _paired(block):
+            _pair_timeout(unit, block, round_, turn, turn.deadline + grace)
+        else:
+            _resolve(unit, block, round_, turn, "straight", turn.deadline + grace, None)
 
 
 def start_block(unit: Unit) -> None:
@@ -107,6 +120,9 @@ def start_block(unit: Unit) -> None:
     block = current_block(participant)
     if block.started_at is not None:
         raise Conflict(f"block {block.position} has already started")
+    if _is_human(block):
+        _enter_lobby(unit, block)
+        return
     block.started_at = unit.now
     participant.idle_rounds = 0
     _open_round(unit, block, 1, unit.now)
@@ -120,6 +136,9 @@ def resume(unit: Unit) -> None:
         raise Conflict("the game is not paused")
     block = current_block(participant)
     participant.paused = False
+    if _is_human(block) and unit.protocol.fallback_agent is None:
+        _finish_block(unit, block, unit.now)  # the partner is gone and nobody takes the seat
+        return
     _open_round(unit, block, latest_round(unit, block).index + 1, unit.now)
 
 
@@ -143,12 +162,19 @@ def play_move(unit: Unit, move: MoveCreate, limit: int, window: float):
         if turn.participant_action != move.action:
             raise Conflict(f"{where} was already played as {turn.participant_action}")
         return round_, turn  # the same move again: idempotent
+    if turn.action_received_at is not None:  # sent, the human partner's still to come
+        if turn.participant_action != move.action:
+            raise Conflict(f"{where} was already played as {turn.participant_action}")
+        return round_, turn
     if participant.paused:
         raise Conflict("the game is paused")
     if now < turn.opened_at:
         wait = (turn.opened_at - now).total_seconds()
         raise Conflict(f"{where} opens in {wait:.2f} s")
-    _resolve(unit, block, round_, turn, move.action, now, move)
+    if _paired(block):
+        _pair_move(unit, block, round_, turn, move, now)
+    else:
+        _resolve(unit, block, round_, turn, move.action, now, move)
     return round_, turn
 
 
@@ -184,8 +210,10 @@ def _open_turn(unit: Unit, round_, index: int, at, p1: Position, p2: Position) -
     round_.turns.append(turn)
 
 
-def _open_round(unit: Unit, block, index: int, at) -> None:
-    mine, theirs, x1, x2 = round_setup(
+def _open_round(unit: Unit, block, index: int, at, setup=None, partner: str | None = None):
+    """Round ``index`` of the block, its first turn open at ``at``; ``setup`` (objectives and
+    starts) and ``partner`` (their public id) for a human partner's round."""
+    mine, theirs, x1, x2 = setup or round_setup(
         unit.participant.seed, block.position, index, unit.protocol.blocks.objective_group
     )
     round_ = unit.store.insert(
@@ -200,6 +228,8 @@ def _open_round(unit: Unit, block, index: int, at) -> None:
         started_at=at,
         timed_out_turns=0,
         inactive=False,
+        partner_kind=block.partner_kind or "agent",
+        partner_public_id=partner,
     )
     round_.turns = []
     recent = unit.store.recent_rounds(block)
@@ -213,7 +243,7 @@ def _resolve(unit: Unit, block, round_, turn, action: str, at, move: MoveCreate 
     mine, theirs = paths(round_)
     opponent = unit.pool.get(
         block.artefact_sha256,
-        lambda: artefact_path(unit.study(), block.opponent, block.artefact_sha256),
+        lambda: artefact_path(unit.study(), _agent_type(unit, block), block.artefact_sha256),
     )
     rng = np.random.default_rng([participant.seed, block.position, round_.index, turn.index])
     decision = opponent.decide(round_.opponent_objective, theirs, mine, rng)
@@ -239,6 +269,15 @@ def _resolve(unit: Unit, block, round_, turn, action: str, at, move: MoveCreate 
 
 
 def _end_round(unit: Unit, block, round_, p1: Position, p2: Position, at) -> None:
+    if _score_round(unit, block, round_, p1, p2, at):
+        _open_round(
+            unit, block, round_.index + 1, at + _seconds(unit.protocol.timing.outcome_seconds)
+        )
+
+
+def _score_round(unit: Unit, block, round_, p1: Position, p2: Position, at) -> bool:
+    """The round's outcome, the scores, the idle rule, the block's end; whether the next round
+    is to open (neither paused nor finished)."""
     participant, timing = unit.participant, unit.protocol.timing
     outcome = rules.outcome(p1, p2)
     round_.outcome = outcome
@@ -261,14 +300,330 @@ def _end_round(unit: Unit, block, round_, p1: Position, p2: Position, at) -> Non
         participant.idle_rounds = 0
         participant.paused = True
     if round_.index >= block.rounds:
+        _finish_block(unit, block, at)
+        return False
+    return not participant.paused
+
+
+def _finish_block(unit: Unit, block, at) -> None:
+    participant = unit.participant
+    block.finished_at = at
+    participant.paused = False
+    if block.position == 0:
+        participant.current_block = 1
+    else:
+        participant.stage = "survey"
+
+
+# -- two people in one corridor (SPEC §7) ------------------------------------------------------
+#
+# A human block starts in a lobby (a LobbyEntry row). The participant's polls (advance) keep it
+# alive and try to pair; the earliest other waiter of the study who is still there (seen within
+# ``human.lobby_idle_seconds``), on the same protocol and test flag, with another recruitment id
+# and (unless test data or a preview) another address, becomes the first seat of a Pair. After
+# ``human.max_wait_seconds`` the fallback agent takes the seat, or the block is skipped.
+#
+# Paired, each side keeps its own rounds and turns in its own frame: the partner's positions
+# and actions are turned half a turn (column x <-> 4 - x, row y <-> 10 - y, left <-> right). A
+# move is recorded on the mover's turn (``action_received_at``, unresolved); the request that
+# finds both moves in, or the deadline (plus grace) passed, resolves both sides' turns at once.
+# When the idle rule pauses one side, the pair ends: the other plays the rest of the block
+# against the fallback agent (its rounds of the partner's idle run flagged ``partner_inactive``),
+# or ends the block there (``skip``).
+
+HUMAN = "human"
+#: An action as the other side of the corridor sees it.
+MIRRORED = {"left": "right", "straight": "straight", "right": "left"}
+
+
+def mirrored(position: Position) -> Position:
+    """A position as the other side of the corridor sees it (the board turned half a turn)."""
+    return Position(rules.COLUMNS - 1 - position.x, rules.ROWS - 1 - position.y)
+
+
+def _is_human(block) -> bool:
+    return block.opponent == HUMAN
+
+
+def _paired(block) -> bool:
+    return block.partner_kind == HUMAN
+
+
+def _agent_type(unit: Unit, block) -> str:
+    """The agent type that plays the block: its own, or a human block's fallback."""
+    return unit.protocol.fallback_agent if _is_human(block) else block.opponent
+
+
+def lobby_entry(unit: Unit):
+    """The participant's open lobby entry (read once per request), or None."""
+    if unit.entry is UNREAD:
+        unit.entry = unit.store.open_entry(unit.participant.id)
+    return unit.entry
+
+
+def _enter_lobby(unit: Unit, block) -> None:
+    entry = lobby_entry(unit)
+    if entry is None:
+        entry = unit.entry = unit.store.insert(
+            LobbyEntryRow,
+            study_id=unit.participant.study_id,
+            participant_id=unit.participant.id,
+            block_id=block.id,
+            entered_at=unit.now,
+            seen_at=unit.now,
+        )
+    _wait(unit, block, unit.now)
+
+
+def leave_lobby(unit: Unit) -> None:
+    """The participant leaves the lobby (their seat is free); Start enters it again."""
+    entry = lobby_entry(unit)
+    if entry is None:
+        raise Conflict("the participant is not waiting in the lobby")
+    _close_entry(entry, "left", unit.now)
+    unit.entry = None
+
+
+def _close_entry(entry, outcome: str, at, pair_id: int | None = None) -> None:
+    entry.outcome, entry.left_at, entry.pair_id = outcome, at, pair_id
+
+
+def _wait(unit: Unit, block, now) -> bool:
+    """A waiting participant's turn in the lobby at ``now``: paired, the fallback after the
+    longest wait, or still waiting; whether the block started (or was skipped)."""
+    entry = lobby_entry(unit)
+    if entry is None:
+        return False
+    if now > entry.seen_at:
+        entry.seen_at = now
+    human = unit.protocol.human
+    expired = entry.entered_at + _seconds(human.max_wait_seconds)
+    if now >= expired:
+        _close_entry(entry, "fallback" if unit.protocol.fallback_agent else "skip", expired)
+        unit.entry = None
+        _without_partner(unit, block, expired)
+        return True
+    return _match(unit, block, entry, now)
+
+
+def _without_partner(unit: Unit, block, at) -> None:
+    """Nobody came: the fallback agent takes the seat from ``at``, or the block is skipped
+    (no rounds, no survey)."""
+    participant = unit.participant
+    block.started_at = at
+    if unit.protocol.fallback_agent is None:
         block.finished_at = at
-        participant.paused = False
-        if block.position == 0:
-            participant.current_block = 1
+        last = max(b.position for b in participant.blocks)
+        if block.position < last:
+            participant.current_block = block.position + 1
         else:
-            participant.stage = "survey"
-    elif not participant.paused:
-        _open_round(unit, block, round_.index + 1, at + _seconds(timing.outcome_seconds))
+            participant.stage = "debrief"
+        return
+    block.partner_kind = "agent_fallback"
+    participant.idle_rounds = 0
+    _open_round(unit, block, 1, at)
+
+
+def _match(unit: Unit, block, entry, now) -> bool:
+    """Pair with the earliest other waiter who may be; whether it did."""
+    me = unit.participant
+    fresh = now - _seconds(unit.protocol.human.lobby_idle_seconds)
+    lenient = me.simulated or unit.study().preview  # test data and previews share an address
+    for other, (recruitment_id, address, simulated, protocol) in unit.store.lobby(me.study_id):
+        if other.participant_id == me.id:
+            continue
+        if other.seen_at < fresh:  # left without a word: their seat is free
+            _close_entry(other, "left", other.seen_at)
+            continue
+        if simulated != me.simulated or protocol != me.protocol_sha256:
+            continue
+        if recruitment_id is not None and recruitment_id == me.recruitment_id:
+            continue
+        if not lenient and address is not None and address == me.address_sha256:
+            continue
+        partner = alongside(unit, other.participant_id)
+        theirs = current_block(partner.participant) if partner is not None else None
+        if theirs is None or theirs.id != other.block_id or theirs.started_at is not None:
+            _close_entry(other, "left", now)  # stale: they are no longer at this block
+            continue
+        _pair((partner, theirs, other), (unit, block, entry), now)
+        return True
+    return False
+
+
+@dataclass(slots=True)
+class Seat:
+    """The partner's side of a paired block in this request: their unit, block, round, turn."""
+
+    pair: object
+    unit: Unit
+    block: object
+    round: object
+    turn: object
+
+
+def _pair(first: tuple, second: tuple, now) -> None:
+    """Seat two waiters together: both blocks start now, their first round a moment later
+    (``outcome_seconds``: the one who is polling sees it in time)."""
+    (u1, b1, _), (u2, b2, _) = first, second
+    seed = np.random.SeedSequence([u1.participant.seed, u2.participant.seed]).generate_state(1)
+    pair = u2.store.insert(
+        PairRow,
+        study_id=u2.participant.study_id,
+        seed=int(seed[0] & 0x7FFFFFFF),
+        made_at=now,
+        first_id=u1.participant.id,
+        second_id=u2.participant.id,
+    )
+    for u, b, e in (first, second):
+        b.pair_id, b.partner_kind, b.started_at = pair.id, HUMAN, now
+        u.participant.idle_rounds = 0
+        _close_entry(e, "paired", now, pair.id)
+        u.entry = None
+    u2.partner, u1.partner = u1, u2
+    at = now + _seconds(u2.protocol.timing.outcome_seconds)
+    _open_pair_round(pair, (u1, b1), (u2, b2), 1, at)
+
+
+def _open_pair_round(pair, first: tuple, second: tuple, index: int, at) -> None:
+    """Round ``index`` for both seats: the objectives and starts drawn for the first seat,
+    the second's the same from its side."""
+    (u1, b1), (u2, b2) = first, second
+    mine, theirs, x1, x2 = round_setup(pair.seed, 0, index, u1.protocol.blocks.objective_group)
+    last = rules.COLUMNS - 1
+    _open_round(u1, b1, index, at, (mine, theirs, x1, x2), u2.participant.public_id)
+    _open_round(u2, b2, index, at, (theirs, mine, last - x2, last - x1), u1.participant.public_id)
+
+
+def _seat(unit: Unit, block) -> Seat | None:
+    """The partner's side of the participant's paired block, or None if it is gone (erased,
+    or no longer in this pair). Only a seat of the block's own pair is ever read: a request
+    reaches no other participant's rows."""
+    pair = unit.store.pair(block.pair_id) if block.pair_id is not None else None
+    me = unit.participant.id
+    if pair is None or pair.ended_at is not None:
+        return None
+    if me not in (pair.first_id, pair.second_id):
+        raise Conflict(f"pair {pair.id} is not the participant's")
+    other = pair.second_id if pair.first_id == me else pair.first_id
+    if other is None:
+        return None
+    if unit.partner is None or unit.partner.participant.id != other:
+        unit.partner = alongside(unit, other)
+    partner = unit.partner
+    theirs = current_block(partner.participant) if partner is not None else None
+    if theirs is None or theirs.pair_id != pair.id or not _paired(theirs):
+        return None
+    round_ = latest_round(partner, theirs)
+    turn = open_turn(round_) if round_ is not None else None
+    return Seat(pair, partner, theirs, round_, turn)
+
+
+def _in_step(seat: Seat | None, round_, turn) -> bool:
+    """Whether the partner's open turn is this one (the same round, turn and deadline)."""
+    return (
+        seat is not None
+        and seat.turn is not None
+        and seat.round.index == round_.index
+        and seat.turn.index == turn.index
+        and seat.turn.deadline == turn.deadline
+    )
+
+
+def _pair_move(unit: Unit, block, round_, turn, move: MoveCreate, now) -> None:
+    """A move in a paired block: recorded; the turn resolves if the partner's is in too."""
+    turn.participant_action, turn.action_received_at = move.action, now
+    turn.client_reaction_ms = move.client_reaction_ms
+    seat = _seat(unit, block)
+    if not _in_step(seat, round_, turn):
+        _lose_partner(unit, block, round_, now)
+        _resolve(unit, block, round_, turn, move.action, now, move)
+    elif seat.turn.action_received_at is not None:
+        _resolve_pair(unit, block, round_, turn, seat, now)
+
+
+def _pair_timeout(unit: Unit, block, round_, turn, at) -> None:
+    """A paired turn past its deadline: resolved for both, whoever did not move going straight."""
+    seat = _seat(unit, block)
+    if _in_step(seat, round_, turn):
+        _resolve_pair(unit, block, round_, turn, seat, at)
+        return
+    _lose_partner(unit, block, round_, at)
+    if turn.action_received_at is None:
+        _resolve(unit, block, round_, turn, "straight", at, None)
+    else:
+        sent = MoveCreate(
+            block=block.position, round=round_.index, turn=turn.index,
+            action=turn.participant_action, client_reaction_ms=turn.client_reaction_ms,
+        )  # fmt: skip
+        _resolve(unit, block, round_, turn, sent.action, turn.action_received_at, sent)
+
+
+def _lose_partner(unit: Unit, block, round_, at) -> None:
+    """The partner is gone (withdrawn, or their side no longer in step): the fallback agent
+    plays on from this turn (the round marked), or the block ends with this round."""
+    block.partner_kind = "agent_fallback"
+    round_.partner_kind = "agent_fallback"
+    if unit.protocol.fallback_agent is None:
+        block.rounds = round_.index  # skip: the block ends with this round
+
+
+def _settle(unit: Unit, round_, turn, other_turn, at) -> tuple[Position, Position]:
+    """One side's turn resolved at ``at`` with both moves (the partner's from their side)."""
+    mine = turn.participant_action if turn.action_received_at is not None else "straight"
+    theirs = "straight"
+    if other_turn.action_received_at is not None:
+        theirs = MIRRORED[other_turn.participant_action]
+    p1 = rules.move("p1", Position(turn.participant_x_before, turn.participant_y_before), mine)
+    p2 = rules.move("p2", Position(turn.opponent_x_before, turn.opponent_y_before), theirs)
+    turn.resolved_at = at
+    turn.participant_action, turn.opponent_action = mine, theirs
+    turn.participant_x_after, turn.participant_y_after = p1.x, p1.y
+    turn.opponent_x_after, turn.opponent_y_after = p2.x, p2.y
+    turn.timed_out = turn.action_received_at is None
+    if turn.timed_out:
+        round_.timed_out_turns += 1
+    turn.partner_reaction_ms = other_turn.client_reaction_ms
+    turn.partner_timed_out = other_turn.action_received_at is None
+    return p1, p2
+
+
+def _resolve_pair(unit: Unit, block, round_, turn, seat: Seat, at) -> None:
+    """Both sides' turn resolved at ``at``; the next turn, or the round's end, for both."""
+    sides = (
+        (unit, block, round_, turn, seat.turn),
+        (seat.unit, seat.block, seat.round, seat.turn, turn),
+    )
+    moved = [(u, b, r, t, *_settle(u, r, t, other, at)) for u, b, r, t, other in sides]
+    if turn.index < rules.TURNS:
+        for u, _, r, t, p1, p2 in moved:
+            _open_turn(u, r, t.index + 1, at, p1, p2)
+        return
+    going_on = [_score_round(u, b, r, p1, p2, at) for u, b, r, _, p1, p2 in moved]
+    pair, index = seat.pair, round_.index
+    first, second = ((u, b) for u, b, *_ in moved)
+    if seat.pair.first_id == seat.unit.participant.id:
+        first, second = second, first
+    if all(going_on):
+        _open_pair_round(
+            pair, first, second, index + 1, at + _seconds(unit.protocol.timing.outcome_seconds)
+        )
+        return
+    pair.ended_at = at
+    if all(b.finished_at is not None for _, b, *_ in moved):
+        pair.end_reason = "finished"
+        return
+    pair.end_reason = "left"  # the idle rule paused one side (or both)
+    idle = unit.protocol.timing.idle_rounds_before_pause
+    for (u, b, *_), on in zip(moved, going_on, strict=True):
+        b.partner_kind = "agent_fallback"
+        if not on:
+            continue  # paused (the fallback plays them when they are back), or finished
+        u.store.flag_inactive(b, index - idle, index, column="partner_inactive")
+        if u.protocol.fallback_agent is None:
+            _finish_block(u, b, at)
+        else:
+            _open_round(u, b, index + 1, at + _seconds(u.protocol.timing.outcome_seconds))
 
 
 # -- the pages ---------------------------------------------------------------------------------

@@ -101,6 +101,24 @@ async def start_block(request: Request) -> Response:
 
 
 @router.post(
+    "/game/leave",
+    tags=["game"],
+    response_model=schemas.ParticipantState,
+    responses={409: {"model": schemas.Message, "description": "not waiting in the lobby"}},
+    openapi_extra=documented(),
+)
+async def leave_lobby(request: Request) -> Response:
+    """Leave a human block's lobby (the seat is free for others); Start enters it again."""
+
+    def work(u: unit.Unit):
+        machine.advance(u)
+        machine.leave_lobby(u)
+        return views.participant_state(u)
+
+    return await answer(request, work)
+
+
+@router.post(
     "/game/resume",
     tags=["game"],
     response_model=schemas.ParticipantState,
@@ -131,7 +149,7 @@ async def move(request: Request) -> Response:
         )
         ended = turn.index == TURNS and round_.ended_at is not None
         return schemas.MoveResult(
-            turn=views.turn_public(turn),
+            turn=views.turn_public(turn) if turn.resolved_at is not None else None,
             round_result=views.round_result(u, round_) if ended else None,
             state=views.participant_state(u),
         )

@@ -179,11 +179,11 @@ class Statement:
 
 # -- the rows ----------------------------------------------------------------------------------
 
-PARTICIPANTS, BLOCKS, ROUNDS, TURNS, SURVEY_RESPONSES, STUDIES = (
+PARTICIPANTS, BLOCKS, ROUNDS, TURNS, SURVEY_RESPONSES, STUDIES, PAIRS, LOBBY = (
     m.__table__
     for m in (
         models.Participant, models.Block, models.Round, models.Turn, models.SurveyResponse,
-        models.Study,
+        models.Study, models.Pair, models.LobbyEntry,
     )
 )  # fmt: skip
 
@@ -194,9 +194,11 @@ PARTICIPANT_COLUMNS = tuple(
     for name in (
         "id", "public_id", "study_id", "seed", "stage", "current_block", "paused",
         "idle_rounds", "last_seen_at", "protocol_sha256", "move_window_start", "move_count",
-        "age", "gender", "completed_at",
+        "age", "gender", "completed_at", "recruitment_id", "address_sha256", "simulated",
     )
 )  # fmt: skip
+#: What matching reads of a waiting participant (never paired: one recruitment id, one address).
+LOBBY_PARTICIPANT = ("recruitment_id", "address_sha256", "simulated", "protocol_sha256")
 #: The study's columns a participant's request may need (rarely: see ``unit.Unit.study``).
 STUDY_COLUMNS = tuple(STUDIES.c[n] for n in ("id", "protocol_json", "artefacts", "preview"))
 
@@ -221,7 +223,12 @@ RoundRow = _row_class("RoundRow", ROUNDS, tuple(ROUNDS.c), {"turns": list})
 TurnRow = _row_class("TurnRow", TURNS, tuple(TURNS.c))
 SurveyResponseRow = _row_class("SurveyResponseRow", SURVEY_RESPONSES, tuple(SURVEY_RESPONSES.c))
 StudyRow = _row_class("StudyRow", STUDIES, STUDY_COLUMNS)
-ROW_CLASSES = (ParticipantRow, BlockRow, RoundRow, TurnRow, SurveyResponseRow, StudyRow)
+PairRow = _row_class("PairRow", PAIRS, tuple(PAIRS.c))
+LobbyEntryRow = _row_class("LobbyEntryRow", LOBBY, tuple(LOBBY.c))
+ROW_CLASSES = (
+    ParticipantRow, BlockRow, RoundRow, TurnRow, SurveyResponseRow, StudyRow, PairRow,
+    LobbyEntryRow,
+)  # fmt: skip
 
 
 def _make(cls, values: tuple):
@@ -291,14 +298,33 @@ def _rounds_query(latest: bool) -> Select:
 
 
 _STUDY_QUERY = select(*STUDY_COLUMNS).where(STUDIES.c.id == bindparam("key"))
-_FLAG_INACTIVE = (
-    update(ROUNDS)
-    .where(
-        ROUNDS.c.block_id == bindparam("block"),
-        ROUNDS.c.index > bindparam("after"),
-        ROUNDS.c.index <= bindparam("last"),
+
+
+@cache
+def _flag_rounds(column: str):
+    """Rounds ``after`` < index <= ``last`` of a block: ``column`` set true."""
+    return (
+        update(ROUNDS)
+        .where(
+            ROUNDS.c.block_id == bindparam("block"),
+            ROUNDS.c.index > bindparam("after"),
+            ROUNDS.c.index <= bindparam("last"),
+        )
+        .values({column: bindparam("v_flag")})
     )
-    .values(inactive=bindparam("v_inactive"))
+
+
+# A human block's (SPEC §7): the pair, the participant's open lobby entry, and the study's
+# lobby (the open entries, oldest first, with what matching needs of their participants).
+_PAIR_QUERY = select(*PAIRS.c).where(PAIRS.c.id == bindparam("key"))
+_OPEN_ENTRY_QUERY = select(*LOBBY.c).where(
+    LOBBY.c.participant_id == bindparam("key"), LOBBY.c.outcome.is_(None)
+)
+_LOBBY_QUERY = (
+    select(*LOBBY.c, *(PARTICIPANTS.c[n] for n in LOBBY_PARTICIPANT))
+    .join_from(LOBBY, PARTICIPANTS, PARTICIPANTS.c.id == LOBBY.c.participant_id)
+    .where(LOBBY.c.study_id == bindparam("key"), LOBBY.c.outcome.is_(None))
+    .order_by(LOBBY.c.entered_at, LOBBY.c.id)
 )
 
 
@@ -454,15 +480,37 @@ class Store:
         values["id"] = row_id
         return self._keep(_make(cls, tuple(values.get(k) for k in cls.keys)))
 
-    def flag_inactive(self, block, after: int, last: int) -> None:
-        """Rounds ``after`` < index <= ``last`` of the block: flagged ``inactive`` now, and so
-        are those of them read here (written again with their other changes)."""
-        compiled = self._statement(_FLAG_INACTIVE, lambda: (_FLAG_INACTIVE, None, ()))
-        parameters = {"block": block.id, "after": after, "last": last, "v_inactive": True}
+    def flag_inactive(self, block, after: int, last: int, column: str = "inactive") -> None:
+        """Rounds ``after`` < index <= ``last`` of the block: flagged ``inactive`` (or another
+        flag ``column``) now, and so are those of them read here (written again with their
+        other changes)."""
+        statement = _flag_rounds(column)
+        compiled = self._statement(statement, lambda: (statement, None, ()))
+        parameters = {"block": block.id, "after": after, "last": last, "v_flag": True}
         compiled.run(self._cursor, parameters)
         for round_ in self.recent_rounds(block):
             if after < round_.index <= last:
-                round_.inactive = True
+                setattr(round_, column, True)
+
+    # a human block's
+    def pair(self, pair_id: int):
+        """The pair's row (kept: its end is written with the rest)."""
+        found = self._fetch(_PAIR_QUERY, {"key": pair_id})
+        return self._keep(_make(PairRow, found[0])) if found else None
+
+    def open_entry(self, participant_id: int):
+        """The participant's lobby entry still waiting, or None."""
+        found = self._fetch(_OPEN_ENTRY_QUERY, {"key": participant_id})
+        return self._keep(_make(LobbyEntryRow, found[0])) if found else None
+
+    def lobby(self, study_id: int) -> list[tuple[Any, tuple]]:
+        """The study's waiting entries, oldest first, each with its participant's
+        :data:`LOBBY_PARTICIPANT` values."""
+        cut = len(LOBBY.c)
+        return [
+            (self._keep(_make(LobbyEntryRow, values[:cut])), values[cut:])
+            for values in self._fetch(_LOBBY_QUERY, {"key": study_id})
+        ]
 
     def write(self) -> None:
         """One ``UPDATE`` per changed row, of the columns changed (on PostgreSQL all in one

@@ -32,6 +32,8 @@ from study_protocol import Protocol
 
 T = TypeVar("T")
 
+#: Not read yet (a unit's lobby entry: None is "there is none").
+UNREAD = object()
 #: ``last_seen_at`` is written at most this often by requests that change nothing else.
 SEEN_RESOLUTION = timedelta(seconds=30)
 
@@ -48,6 +50,9 @@ class Unit:
     pool: OpponentPool
     now: datetime
     _study: Any = field(default=None, repr=False)
+    #: A human block's (``machine``): the partner's unit once read, the open lobby entry.
+    partner: Any = field(default=None, repr=False)
+    entry: Any = field(default=UNREAD, repr=False)
 
     def study(self):
         """The participant's study (read the first time it is asked for; seldom needed)."""
@@ -68,12 +73,26 @@ def begin(connection: Connection, pool: OpponentPool, now: datetime, **key) -> U
     participant = store.participant(**key)
     if participant is None:
         return None
+    return _unit(store, participant, pool, now)
+
+
+def _unit(store: Store, participant, pool: OpponentPool, now: datetime) -> Unit:
     unit = Unit(store, participant, None, pool, now)
     protocol = _PROTOCOLS.get(participant.protocol_sha256)
     if protocol is None:
         protocol = _PROTOCOLS.setdefault(participant.protocol_sha256, protocol_of(unit.study()))
     unit.protocol = protocol
     return unit
+
+
+def alongside(unit: Unit, participant_id: int) -> Unit | None:
+    """Another participant's unit in the same transaction and store (a human partner: both
+    sides change together and are written by the one ``store.write()``); None if there is
+    none. Their row is locked too (``FOR UPDATE`` on PostgreSQL); their activity is not noted."""
+    participant = unit.store.participant(id=participant_id)
+    if participant is None:
+        return None
+    return _unit(unit.store, participant, unit.pool, unit.now)
 
 
 def seen(participant, now: datetime) -> None:

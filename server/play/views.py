@@ -6,7 +6,14 @@ from __future__ import annotations
 import re
 
 from server import schemas
-from server.play.machine import current_block, latest_ended_round, latest_round, open_turn
+from server.play.machine import (
+    HUMAN,
+    current_block,
+    latest_ended_round,
+    latest_round,
+    lobby_entry,
+    open_turn,
+)
 from server.play.unit import Unit
 from server.services.studies import protocol_of
 
@@ -76,7 +83,11 @@ def game_view(unit: Unit) -> schemas.GameView:
     ended = latest_ended_round(unit, block) if block.started_at else None
     turn = open_turn(current) if current else None
     shown, status, seconds_left, opens_in = current, "turn", None, None
-    if block.started_at is None:
+    human = block.opponent == HUMAN
+    entry = lobby_entry(unit) if human and block.started_at is None else None
+    if entry is not None:
+        status = "lobby"
+    elif block.started_at is None:
         status = "ready"
     elif participant.paused:
         status, shown = "paused", ended
@@ -107,7 +118,26 @@ def game_view(unit: Unit) -> schemas.GameView:
         last_turn=turn_public(last_turn) if last_turn else None,
         last_round=round_result(unit, ended) if ended else None,
         prompt=prompt,
+        lobby=_lobby(unit, entry) if entry is not None else None,
+        partner=_partner(block) if human and p.human.told else None,
+        awaiting_partner=status == "turn" and turn.action_received_at is not None,
     )
+
+
+def _lobby(unit: Unit, entry) -> schemas.LobbyView:
+    human = unit.protocol.human
+    return schemas.LobbyView(
+        waited_seconds=max(0.0, (unit.now - entry.entered_at).total_seconds()),
+        max_wait_seconds=human.max_wait_seconds,
+        told=human.told,
+    )
+
+
+def _partner(block) -> str | None:
+    """Who sits across a human block now (None before the lobby seated anybody)."""
+    if block.partner_kind is None:
+        return None
+    return HUMAN if block.partner_kind == HUMAN else "agent"
 
 
 def _start_prompt(p, position: int) -> str:

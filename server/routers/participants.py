@@ -68,6 +68,7 @@ async def enroll(
             lambda study: participants.enroll(
                 session, keys, study, body.url_params, body.request_id, user_agent, now,
                 simulated=body.simulated,
+                address_sha256=keys.keyed_hash(study, "address", network),
             ),
         )  # fmt: skip
         return enrolment

@@ -28,6 +28,7 @@ from server.opponents import PRACTICE
 from server.play.unit import seen
 from server.services.assignment import choose_artefact, choose_block_order
 from server.services.studies import protocol_of, refusal
+from study_protocol.schema import HUMAN
 
 
 def normalise_id(value: str) -> str:
@@ -119,6 +120,7 @@ def enroll(
     user_agent: str | None,
     now: datetime,
     simulated: bool = False,
+    address_sha256: str | None = None,
 ) -> Enrolment:
     """The participant of this consent: a new one, or the one these ids already name.
 
@@ -126,7 +128,8 @@ def enroll(
     handed back to a request with their id only when it also carries what their first enrolment
     did — the same request id (a retry of it) or the same session id of the platform (a
     returner through the platform's link); see :func:`admit`. Call with the study locked
-    (:func:`lock_study`). ``simulated``: test data (``corridor simulate``).
+    (:func:`lock_study`). ``simulated``: test data (``corridor simulate``); ``address_sha256``:
+    the keyed hash of the client's address (a human block never pairs one address with itself).
     """
     returning = admit(session, keys, study, url_params, request_id, now)
     if returning is not None:
@@ -136,6 +139,7 @@ def enroll(
     participant = _new_participant(session, keys, study, p, url_params, user_agent, now, simulated)
     participant.recruitment_id = _recruitment_id(p, url_params)
     participant.request_id = request_id
+    participant.address_sha256 = address_sha256
     session.commit()
     return _enrolment(session, keys, study, participant, new=True)
 
@@ -282,11 +286,16 @@ def _new_participant(
             Block(position=0, opponent=PRACTICE, artefact_sha256=PRACTICE, rounds=p.practice.rounds)
         )
     for position, opponent in enumerate(order, start=1):
+        # a human block holds its fallback agent's artefact (HUMAN if it has none: skip)
+        agent = p.fallback_agent if opponent == HUMAN else opponent
+        artefact = (
+            HUMAN if agent is None else choose_artefact(session, study, agent, now, simulated)
+        )
         participant.blocks.append(
             Block(
                 position=position,
                 opponent=opponent,
-                artefact_sha256=choose_artefact(session, study, opponent, now, simulated),
+                artefact_sha256=artefact,
                 rounds=p.blocks.rounds,
             )
         )
