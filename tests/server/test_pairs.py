@@ -143,3 +143,130 @@ def test_at_the_deadline_the_one_who_did_not_move_goes_straight(client, tmp_path
     assert sorted(found, key=str) == sorted(
         [(False, True, 420.0, None), (True, False, None, 420.0)], key=str
     )
+
+
+def test_nobody_comes_the_fallback_agent_takes_the_seat(client, tmp_path, clock, rows):
+    code = pair_study(client, tmp_path)
+    (a,) = waiting(client, code, "10.0.0.1")
+    a.start()
+    clock.advance(29)
+    assert a.refresh()["game"]["status"] == "lobby"
+    clock.advance(1)
+    game = a.refresh()["game"]
+    assert game["status"] == "turn" and game["partner"] == "agent"
+    a.move("left")  # an agent answers at once
+    assert a.state["game"]["turn"] == 2
+    assert rows(select(Round.partner_kind, Round.partner_public_id)) == [("agent_fallback", None)]
+    assert rows(select(LobbyEntry.outcome)) == [("fallback",)]
+
+
+def test_nobody_comes_and_skip_skips_the_block(client, tmp_path, clock, rows):
+    code = pair_study(client, tmp_path, max_wait_seconds=5, fallback="skip")
+    (a,) = waiting(client, code, "10.0.0.1")
+    a.start()
+    clock.advance(5)
+    assert a.refresh()["stage"] == "debrief"  # the only block: no rounds, no survey
+    assert rows(select(Round.id)) == [] and rows(select(LobbyEntry.outcome)) == [("skip",)]
+
+
+def test_one_address_is_never_paired(client, tmp_path, clock):
+    """(One recruitment id is one participant of a study: the unique index sees to it.)"""
+    code = pair_study(client, tmp_path)
+    a = Person(client, code, "10.0.0.1")
+    same_address = Person(client, code, "10.0.0.1")
+    for p in (a, same_address):
+        p.to_play()
+        assert p.start()["status"] == "lobby"
+    other = Person(client, code, "10.0.0.9")
+    other.to_play()
+    assert other.start()["status"] == "outcome"  # paired with the first
+    assert a.refresh()["game"]["status"] == "outcome"
+    assert same_address.refresh()["game"]["status"] == "lobby"
+
+
+def test_who_stops_asking_or_leaves_frees_the_seat(client, tmp_path, clock, rows):
+    code = pair_study(client, tmp_path)
+    gone, left, c = waiting(client, code, "10.0.0.1", "10.0.0.2", "10.0.0.3")
+    gone.start()
+    clock.advance(11)  # no request for longer than lobby_idle_seconds
+    left.start()
+    assert left.post("/api/game/leave")["game"]["status"] == "ready"
+    left.post("/api/game/leave", expect=409)
+    assert c.start()["status"] == "lobby"  # neither of them
+    assert sorted(rows(select(LobbyEntry.outcome)), key=str) == [("left",), ("left",), (None,)]
+    left.start()
+    assert left.state["game"]["status"] == "outcome"  # back, and paired with c
+
+
+def test_a_partner_who_drops_out_is_replaced_by_the_agent_after_the_idle_rule(
+    client, tmp_path, clock, rows
+):
+    code = pair_study(client, tmp_path)
+    sections = {**PAIRS, "blocks": {"rounds": 6, "opponents": ["human"]},
+                "timing": {"idle_rounds_before_pause": 2, "outcome_seconds": 1.0}}  # fmt: skip
+    code = create_study(client, protocol_content(tmp_path / "p2", **sections))
+    a, b = waiting(client, code, "10.0.0.1", "10.0.0.2")
+    a.start()
+    b.start()
+    clock.advance(1)
+    # round 1 together; then b closes the tab: a plays on alone, b's turns time out
+    for _ in range(5):
+        a.refresh()
+        b.refresh()
+        a.move("left")
+        b.move("left")
+    clock.advance(1)
+    a.refresh()
+    rounds_seen = []
+    while a.state["stage"] == "play":
+        game = a.state["game"]
+        if game["status"] == "outcome":
+            clock.advance(game["opens_in"])
+            a.refresh()
+            continue
+        rounds_seen.append((game["round"]["index"], game["partner"]))
+        a.move("straight")
+        if not a.state["game"] or not a.state["game"]["awaiting_partner"]:
+            continue
+        clock.advance(5.4)  # b never moves
+        a.refresh()
+    assert a.state["stage"] == "survey"
+    kinds = rows(
+        select(Round.index, Round.partner_kind, Round.partner_inactive)
+        .join(Block).join(Participant)
+        .where(Participant.public_id == a.state["participant_id"]).order_by(Round.index)
+    )  # fmt: skip
+    assert kinds == [
+        (1, "human", False), (2, "human", True), (3, "human", True),
+        (4, "agent_fallback", False), (5, "agent_fallback", False), (6, "agent_fallback", False),
+    ]  # fmt: skip
+    assert b.refresh()["game"]["status"] == "paused"
+    assert rows(select(Pair.end_reason)) == [("left",)]
+    b.post("/api/game/resume")  # b comes back: the agent plays them too
+    assert b.state["game"]["partner"] == "agent"
+
+
+def test_one_sides_token_never_reaches_another_pair(client, tmp_path, clock, rows, app):
+    """A block pointing at a pair it is not a seat of is refused: without the seat check, a's
+    move would resolve c's and d's turn."""
+    _, a, b = started_pair(client, tmp_path, clock)
+    code2 = pair_study(client, tmp_path / "other")
+    c, d = waiting(client, code2, "10.0.1.1", "10.0.1.2")
+    c.start()
+    d.start()
+    clock.advance(1)
+    c.refresh()
+    d.refresh()
+    d.move("left")
+    (theirs,) = rows(select(Pair.id).where(Pair.first_id != rows(select(Pair.first_id))[0][0]))
+    ids = dict(rows(select(Participant.public_id, Participant.id)))
+    with app.state.engine.begin() as connection:
+        connection.execute(
+            update(Block).where(Block.participant_id == ids[a.state["participant_id"]])
+            .values(pair_id=theirs[0])
+        )  # fmt: skip
+    before = rows(select(Turn.id, Turn.resolved_at, Turn.participant_action).order_by(Turn.id))
+    a.move("left", expect=409)
+    after = rows(select(Turn.id, Turn.resolved_at, Turn.participant_action).order_by(Turn.id))
+    assert [t for t in after if t[0] != before[0][0]] == [t for t in before if t[0] != before[0][0]]
+    assert c.refresh()["game"]["turn"] == 1 and not c.state["game"]["awaiting_partner"]
