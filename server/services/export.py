@@ -51,6 +51,12 @@ ROUND_COLUMNS = (
     "ended_at",
     "participant_status",
 )
+#: A web study's rounds also say who sat across (SPEC §7; analysis.data.PARTNER_COLUMNS):
+#: ``partner_id`` the partner's participant id (blank for an agent), ``partner_kind`` agent,
+#: human or agent_fallback, ``partner_inactive`` one of the partner's idle rounds that ended
+#: the pair. Each person's row is from their own side. (After ROUND_COLUMNS, which a robot
+#: study's trials share.)
+PARTNER_ROUND_COLUMNS = ("partner_id", "partner_kind", "partner_inactive")
 TURN_COLUMNS = (
     "participant_id",
     "opponent",
@@ -78,6 +84,9 @@ TURN_COLUMNS = (
     "opponent_p_right",
     "opponent_te",
     "reopened_after_restart",
+    # a human partner's side of the turn (blank against an agent)
+    "partner_reaction_ms",
+    "partner_timed_out",
 )
 SURVEY_COLUMNS = (
     "participant_id",
@@ -156,7 +165,7 @@ _ROUNDS = (
     Round.participant_objective, Round.participant_success, Round.opponent_objective,
     Round.outcome, Round.opponent_success, Round.participant_score, Round.opponent_score,
     Round.timed_out_turns, Round.inactive, Block.artefact_sha256, _stored(Round.started_at),
-    _stored(Round.ended_at),
+    _stored(Round.ended_at), Round.partner_public_id, Round.partner_kind, Round.partner_inactive,
 )  # fmt: skip
 _TURNS = (
     Participant.public_id, Block.opponent, Block.position, Round.index, Turn.index,
@@ -169,6 +178,7 @@ _TURNS = (
     _stored(Turn.resolved_at),
     Turn.client_reaction_ms, Turn.opponent_p_left, Turn.opponent_p_straight,
     Turn.opponent_p_right, Turn.opponent_te, Turn.reopened_after_restart,
+    Turn.partner_reaction_ms, Turn.partner_timed_out,
 )  # fmt: skip
 _SURVEYS = (
     Participant.public_id, Block.opponent, Block.position, SurveyResponse.item,
@@ -202,10 +212,12 @@ def round_rows(connection: Connection, study: Study, now: datetime) -> Iterator[
     )
     for row in _batched(connection, query):
         (*first, success, theirs, outcome, their_success, p_score, o_score, timeouts,
-         inactive, artefact, started, ended, status) = row  # fmt: skip
+         inactive, artefact, started, ended, partner, kind, dropped, status) = row  # fmt: skip
+        kind = kind or "agent"  # rounds stored before human partners
         yield (
             *first, _b(success), theirs, outcome, _b(their_success), p_score, o_score,
-            timeouts, _b(inactive), artefact, _iso(started), _iso(ended), status,
+            timeouts, _b(inactive), "" if kind == "human" else artefact, _iso(started),
+            _iso(ended), status, partner or "", kind, _b(dropped),
         )  # fmt: skip
 
 
@@ -221,7 +233,8 @@ def turn_rows(connection: Connection, study: Study, now: datetime) -> Iterator[t
     for row in _batched(connection, query):
         yield (
             *row[:15], _b(row[15]), _iso(row[16]), _iso(row[17]), _iso(row[18]),
-            _iso(row[19]), _none(row[20]), *row[21:25], _b(row[25]),
+            _iso(row[19]), _none(row[20]), *row[21:25], _b(row[25]), _none(row[26]),
+            _b(row[27]),
         )  # fmt: skip
 
 
@@ -272,7 +285,7 @@ def participant_rows(connection: Connection, study: Study, now: datetime) -> Ite
 
 #: kind: (columns, rows, whether text from outside may be in it)
 _SOURCES = {
-    "rounds": (ROUND_COLUMNS, round_rows, False),
+    "rounds": (ROUND_COLUMNS + PARTNER_ROUND_COLUMNS, round_rows, False),
     "turns": (TURN_COLUMNS, turn_rows, False),
     "surveys": (SURVEY_COLUMNS, survey_rows, True),
     "participants": (PARTICIPANT_COLUMNS, participant_rows, True),

@@ -12,6 +12,7 @@ from sqlalchemy import select, update
 from agents import rules
 from server.models import Block, LobbyEntry, Pair, Participant, Round, Turn
 from tests.server.conftest import Player, create_study, protocol_content
+from tests.server.test_export import table
 
 pytestmark = pytest.mark.parametrize("db_url", ["sqlite"], indirect=True)
 
@@ -249,7 +250,7 @@ def test_a_partner_who_drops_out_is_replaced_by_the_agent_after_the_idle_rule(
 def test_one_sides_token_never_reaches_another_pair(client, tmp_path, clock, rows, app):
     """A block pointing at a pair it is not a seat of is refused: without the seat check, a's
     move would resolve c's and d's turn."""
-    _, a, b = started_pair(client, tmp_path, clock)
+    _, a, _ = started_pair(client, tmp_path, clock)
     code2 = pair_study(client, tmp_path / "other")
     c, d = waiting(client, code2, "10.0.1.1", "10.0.1.2")
     c.start()
@@ -270,3 +271,45 @@ def test_one_sides_token_never_reaches_another_pair(client, tmp_path, clock, row
     after = rows(select(Turn.id, Turn.resolved_at, Turn.participant_action).order_by(Turn.id))
     assert [t for t in after if t[0] != before[0][0]] == [t for t in before if t[0] != before[0][0]]
     assert c.refresh()["game"]["turn"] == 1 and not c.state["game"]["awaiting_partner"]
+
+
+def play_together(clock, a, b, action_a="left", action_b="right"):
+    """Both play every turn of the block to its end."""
+    while a.state["stage"] == "play":
+        a.refresh()
+        b.refresh()
+        if a.state["stage"] != "play":
+            break
+        game = a.state["game"]
+        if game["status"] == "outcome":
+            clock.advance(game["opens_in"])
+            continue
+        a.move(action_a, client_reaction_ms=300.0)
+        b.move(action_b, client_reaction_ms=700.0)
+
+
+def test_the_export_holds_each_persons_rows_from_their_own_side(client, tmp_path, clock):
+    code, a, b = started_pair(client, tmp_path, clock)
+    play_together(clock, a, b)
+    assert a.state["stage"] == b.state["stage"] == "survey"
+    rounds = table(client, code, "rounds")
+    ids = a.state["participant_id"], b.state["participant_id"]
+    assert {(r["participant_id"], r["partner_id"]) for r in rounds} == {ids, ids[::-1]}
+    assert {r["partner_kind"] for r in rounds} == {"human"} and len(rounds) == 8
+    assert {r["opponent"] for r in rounds} == {"human"} and {
+        r["artefact_sha256"] for r in rounds
+    } == {""}
+    by = {(r["participant_id"], r["round_index"]): r for r in rounds}
+    for index in "1234":
+        mine, theirs = by[ids[0], index], by[ids[1], index]
+        assert mine["own_objective"] == theirs["opponent_objective"]
+        assert (
+            mine["success"] == theirs["opponent_success"] and mine["outcome"] == theirs["outcome"]
+        )
+    turns = table(client, code, "turns")
+    assert len(turns) == 40
+    for t in turns:
+        own, partner = ("300.0", "700.0") if t["participant_id"] == ids[0] else ("700.0", "300.0")
+        assert (t["client_reaction_ms"], t["partner_reaction_ms"]) == (own, partner)
+        assert t["partner_timed_out"] == "0"
+        assert t["opponent_action"] == ("left" if t["participant_id"] == ids[0] else "right")
