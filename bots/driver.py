@@ -326,6 +326,11 @@ class _Participant:
         if status == "outcome":
             await self.sleep(game["opens_in"])
             return (await self.api.call("GET", "/api/participant")).json()
+        if status == "lobby" or game.get("awaiting_partner"):
+            # a human block: waiting for another bot to arrive, or for its move (the server's
+            # clock runs as it does: these waits are not scaled)
+            await asyncio.sleep(LOBBY_POLL if status == "lobby" else PARTNER_POLL)
+            return (await self.api.call("GET", "/api/participant")).json()
         return await self.take_turn(game)
 
     async def take_turn(self, game: dict) -> dict:
@@ -387,6 +392,9 @@ class _Participant:
 
 #: Polls (every 50 ms) for the server to time out a turn after its deadline.
 MAX_POLLS = 200
+#: Seconds between a bot's polls in a human block's lobby, and while its partner's move is to
+#: come (as the page polls).
+LOBBY_POLL, PARTNER_POLL = 0.25, 0.02
 
 
 def new_person(recruitment_id: str | None = None) -> dict[str, str]:

@@ -11,7 +11,7 @@ from typing import Annotated, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
-from study_protocol.schema import BLOCK_TYPES, MAX_OPTION_LENGTH, MAX_ROUNDS
+from study_protocol.schema import MAX_BLOCKS, MAX_OPTION_LENGTH, MAX_ROUNDS
 
 Action = Literal["left", "straight", "right"]
 Objective = Literal["pass", "meet"]
@@ -124,13 +124,15 @@ class Demographics(BaseModel):
 
 #: Block and round numbers as far as any valid protocol goes (0 is practice; a block has
 #: 1..MAX_ROUNDS rounds); larger ones are a 422, not a query that overflows the database.
-StudyBlock = Annotated[int, Field(ge=1, le=len(BLOCK_TYPES))]
-AnyBlock = Annotated[int, Field(ge=0, le=len(BLOCK_TYPES))]
+StudyBlock = Annotated[int, Field(ge=1, le=MAX_BLOCKS)]
+AnyBlock = Annotated[int, Field(ge=0, le=MAX_BLOCKS)]
 RoundNumber = Annotated[int, Field(ge=1, le=MAX_ROUNDS)]
 
 
 class SurveySubmit(BaseModel):
-    block: StudyBlock = Field(description="Position of the block the answers are about (1..4).")
+    block: StudyBlock = Field(
+        description="Position of the block the answers are about (1, 2, ...)."
+    )
     responses: dict[str, Annotated[int, Field(ge=1, le=5)]]
 
 

@@ -32,8 +32,11 @@ OPPONENT_TYPES: tuple[str, ...] = ("non_te", "pos_te", "neg_te")
 #: Another participant across the corridor (SPEC §7): a block type beside the agent types.
 HUMAN = "human"
 BlockType = Literal["non_te", "pos_te", "neg_te", "human"]
-#: The types a block may name: the agents and ``human``.
+#: The types a block may name: the agents and ``human`` (which may come more than once: a study
+#: of human blocks only has its participants paired anew in each).
 BLOCK_TYPES: tuple[str, ...] = (*OPPONENT_TYPES, HUMAN)
+#: The most blocks a study may have.
+MAX_BLOCKS = 6
 #: The most rounds a block may have (practice has fewer); the server bounds round numbers by it.
 MAX_ROUNDS = 1000
 #: The longest answer option a participant can send (a gender option, say): the protocol and
@@ -74,8 +77,14 @@ class Blocks(_Strict):
     @field_validator("opponents")
     @classmethod
     def _distinct(cls, value):
-        if len(set(value)) != len(value) or not value:
-            raise ValueError("each opponent type may appear once, and at least one is needed")
+        agents = [t for t in value if t != HUMAN]
+        if len(set(agents)) != len(agents) or not value:
+            raise ValueError(
+                "each agent type may appear once (human as often as wanted), and at least one "
+                "block is needed"
+            )
+        if len(value) > MAX_BLOCKS:
+            raise ValueError(f"at most {MAX_BLOCKS} blocks")
         return value
 
 

@@ -318,7 +318,8 @@ def _finish_block(unit: Unit, block, at) -> None:
 # -- two people in one corridor (SPEC §7) ------------------------------------------------------
 #
 # A human block starts in a lobby (a LobbyEntry row). The participant's polls (advance) keep it
-# alive and try to pair; the earliest other waiter of the study who is still there (seen within
+# alive and try to pair; the earliest other waiter of the study at the same block position (a
+# study may hold several human blocks, paired anew in each) who is still there (seen within
 # ``human.lobby_idle_seconds``), on the same protocol and test flag, with another recruitment id
 # and (unless test data or a preview) another address, becomes the first seat of a Pair. After
 # ``human.max_wait_seconds`` the fallback agent takes the seat, or the block is skipped.
@@ -429,8 +430,9 @@ def _match(unit: Unit, block, entry, now) -> bool:
     me = unit.participant
     fresh = now - _seconds(unit.protocol.human.lobby_idle_seconds)
     lenient = me.simulated or unit.study().preview  # test data and previews share an address
-    for other, (recruitment_id, address, simulated, protocol) in unit.store.lobby(me.study_id):
-        if other.participant_id == me.id:
+    for other, found in unit.store.lobby(me.study_id):
+        recruitment_id, address, simulated, protocol, position = found
+        if other.participant_id == me.id or position != block.position:
             continue
         if other.seen_at < fresh:  # left without a word: their seat is free
             _close_entry(other, "left", other.seen_at)

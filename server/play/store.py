@@ -199,6 +199,8 @@ PARTICIPANT_COLUMNS = tuple(
 )  # fmt: skip
 #: What matching reads of a waiting participant (never paired: one recruitment id, one address).
 LOBBY_PARTICIPANT = ("recruitment_id", "address_sha256", "simulated", "protocol_sha256")
+#: ... and of the block they wait at (pairs are made within a block position).
+LOBBY_BLOCK = ("position",)
 #: The study's columns a participant's request may need (rarely: see ``unit.Unit.study``).
 STUDY_COLUMNS = tuple(STUDIES.c[n] for n in ("id", "protocol_json", "artefacts", "preview"))
 
@@ -321,8 +323,13 @@ _OPEN_ENTRY_QUERY = select(*LOBBY.c).where(
     LOBBY.c.participant_id == bindparam("key"), LOBBY.c.outcome.is_(None)
 )
 _LOBBY_QUERY = (
-    select(*LOBBY.c, *(PARTICIPANTS.c[n] for n in LOBBY_PARTICIPANT))
+    select(
+        *LOBBY.c,
+        *(PARTICIPANTS.c[n] for n in LOBBY_PARTICIPANT),
+        *(BLOCKS.c[n] for n in LOBBY_BLOCK),
+    )
     .join_from(LOBBY, PARTICIPANTS, PARTICIPANTS.c.id == LOBBY.c.participant_id)
+    .join(BLOCKS, BLOCKS.c.id == LOBBY.c.block_id)
     .where(LOBBY.c.study_id == bindparam("key"), LOBBY.c.outcome.is_(None))
     .order_by(LOBBY.c.entered_at, LOBBY.c.id)
 )
@@ -505,7 +512,7 @@ class Store:
 
     def lobby(self, study_id: int) -> list[tuple[Any, tuple]]:
         """The study's waiting entries, oldest first, each with its participant's
-        :data:`LOBBY_PARTICIPANT` values."""
+        :data:`LOBBY_PARTICIPANT` and its block's :data:`LOBBY_BLOCK` values."""
         cut = len(LOBBY.c)
         return [
             (self._keep(_make(LobbyEntryRow, values[:cut])), values[cut:])

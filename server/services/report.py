@@ -45,12 +45,34 @@ def title(study: Study) -> str:
     return f"{study.name} (study {study.code})"
 
 
+#: The report's GLMM of a study whose every block is human (the protocol leaving the paper's
+#: model as it is): the pair's crossed random intercepts, as lme4 fits them (SPEC §7).
+PAIRED_FORMULA = "success ~ condition + block_order + (1 | participant_id) + (1 | partner_id)"
+
+
 def formula(study: Study) -> str:
     """The GLMM of the study's protocol (``analysis.formula``; a study stored before protocols
-    had the section gets the paper's model)."""
+    had the section gets the paper's model); for a study of human blocks only, left at the
+    paper's model, the crossed model :data:`PAIRED_FORMULA`."""
     from analysis.formula import DEFAULT_FORMULA
 
-    return json.loads(study.protocol_json).get("analysis", {}).get("formula", DEFAULT_FORMULA)
+    data = json.loads(study.protocol_json)
+    given = data.get("analysis", {}).get("formula", DEFAULT_FORMULA)
+    if given == DEFAULT_FORMULA and data.get("blocks", {}).get("opponents") == ["human"]:
+        return PAIRED_FORMULA
+    return given
+
+
+def _people_only(rounds: bytes, study: Study) -> bytes:
+    """For a model with ``partner_id``: the rounds that had a person across (a fallback
+    agent's have no partner id, which the model would refuse)."""
+    if "partner_id" not in formula(study):
+        return rounds
+    lines = rounds.decode().splitlines(keepends=True)
+    header = next(csv.reader(lines[:1]))
+    kind = header.index("partner_kind")
+    kept = [line for line in lines[1:] if next(csv.reader([line]))[kind] == "human"]
+    return "".join([lines[0], *kept]).encode()
 
 
 def command(study: Study, surveys: bool) -> str:
@@ -94,7 +116,7 @@ def analysis_inputs(
         out = io.BytesIO()
         rows = write_csv(connection, study, kind, now, out, participants=keep)
         files.append(out.getvalue() if rows or kind == "rounds" else None)
-    return files[0], files[1]
+    return _people_only(files[0], study), files[1]
 
 
 def funnel_csv(connection: Connection, study: Study, now: datetime) -> bytes:

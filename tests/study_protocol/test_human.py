@@ -35,7 +35,8 @@ def test_human_only_study_resolves_the_fallback_agent():
         ({"human": {"fallback": "robot"}}, "human.fallback", "skip"),
         ({"human": {"max_wait_seconds": 0}}, "human.max_wait_seconds", "greater than 0"),
         ({"human": {"told": "perhaps"}}, "human.told", "boolean"),
-        ({"blocks": {"opponents": ["human", "human"]}}, "blocks.opponents", "once"),
+        ({"blocks": {"opponents": ["non_te", "non_te"]}}, "blocks.opponents", "once"),
+        ({"blocks": {"opponents": ["human"] * 7}}, "blocks.opponents", "at most 6"),
         ({"human": {"wait": 3}}, "human.wait", "Extra inputs"),
         (
             {"blocks": {"opponents": ["human"]}, "human": {"fallback": "pos_te"},
@@ -63,3 +64,8 @@ def test_a_study_without_human_blocks_keeps_its_hash():
     assert "human" not in json.loads(canonical_json(plain))
     paired = Protocol.model_validate({"name": "x", "blocks": {"opponents": ["human", "non_te"]}})
     assert json.loads(canonical_json(paired))["human"]["fallback"] == "non_te"
+
+
+def test_a_study_may_have_several_human_blocks():
+    p = Protocol.model_validate({"name": "x", "blocks": {"opponents": ["human"] * 3}})
+    assert p.blocks.opponents == ("human",) * 3 and p.agent_types == ("non_te",)
