@@ -413,7 +413,7 @@ def _without_partner(unit: Unit, block, at) -> None:
     participant = unit.participant
     block.started_at = at
     if unit.protocol.fallback_agent is None:
-        block.finished_at = at
+        block.finished_at, block.rounds = at, 0  # skipped: a block of no rounds
         last = max(b.position for b in participant.blocks)
         if block.position < last:
             participant.current_block = block.position + 1
