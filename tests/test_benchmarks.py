@@ -16,6 +16,7 @@ BENCHMARKS = ROOT / "benchmarks"
 #: script: the result files it writes.
 SMOKED = {
     "bench_opponent.py": ["opponent.json", "opponent.md"],
+    "bench_pairs_study.py": ["pairs_study.json", "pairs_study.md"],
     "bench_report.py": ["report.json", "report.md"],
     "bench_robot.py": ["robot.json", "robot.md"],
     "bench_types_populations.py": ["types_populations.json", "types_populations.md"],

@@ -15,6 +15,8 @@ from tests.server.conftest import ADMIN, Player
 ERASED = ("turns", "rounds", "survey_responses", "blocks", "participants")
 #: ... and those of an in-person robot session (none for a web participant).
 ROBOT_ERASED = ("robot_track", "robot_steps", "robot_trials", "robot_sessions")
+#: ... and a human block's lobby entries and seats in pairs (none without a human block).
+PAIR_ERASED = ("lobby_entries", "pair_seats")
 
 
 @contextmanager
@@ -183,7 +185,7 @@ def test_withdrawal_deletes_every_row_and_logs_it(client, study, clock, rows):
     )
     assert r.status_code == 200, r.text
     assert r.json()["rows_deleted"] == {
-        **dict.fromkeys(ROBOT_ERASED, 0),
+        **dict.fromkeys(ROBOT_ERASED + PAIR_ERASED, 0),
         **{t: counts[t] for t in ERASED},
     }
     after = _tables(rows)
