@@ -158,7 +158,19 @@ async def run(
     the event loop for SQLite, in the thread pool for PostgreSQL: ``Sessions.offload``)."""
 
     def in_unit():
-        with participant_request(sessions, pool, token, now) as unit:
-            return work(unit)
+        for attempt in range(DEADLOCK_RETRIES + 1):
+            try:
+                with participant_request(sessions, pool, token, now) as unit:
+                    return work(unit)
+            except Exception as error:
+                # PostgreSQL: the two sides of a pair, each request holding its own participant
+                # and asking for the other's (``alongside``), deadlock; the one chosen to fail
+                # was rolled back whole, so it runs again (and then finds the turn resolved).
+                if getattr(error, "sqlstate", None) != DEADLOCK or attempt == DEADLOCK_RETRIES:
+                    raise
 
     return await sessions.offload(in_unit)
+
+
+#: PostgreSQL's SQLSTATE for a deadlock, and how often a request it rolled back runs again.
+DEADLOCK, DEADLOCK_RETRIES = "40P01", 3

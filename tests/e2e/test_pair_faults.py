@@ -60,10 +60,15 @@ class Person:
 
 
 @pytest.fixture
-def paired(tmp_path):
+def paired(request, tmp_path):
+    """A served study of one human block and two players paired in it, turn 1 open; on
+    SQLite with one worker, or as ``request.param`` says (backend, workers)."""
+    backend, workers = getattr(request, "param", ("sqlite", 1))
     path = write_protocol(tmp_path, "pairs", **PROTOCOL)
     url = f"sqlite:///{tmp_path / 'pairs.sqlite'}"
-    server = Server(tmp_path, url, path)
+    if backend == "postgresql":
+        url = request.getfixturevalue("postgres").new_database()
+    server = Server(tmp_path, url, path, workers)
     server.start()
     try:
         code = server.study()
@@ -140,7 +145,13 @@ def test_a_kill_mid_turn_loses_and_doubles_no_move(paired, sent):
     assert after[a.id, 1, 2][2] == after[b.id, 1, 2][2] == 0
 
 
+@pytest.mark.parametrize(
+    "paired", [("sqlite", 1), ("sqlite", 2), ("postgresql", 2)], indirect=True,
+    ids=["sqlite-1", "sqlite-2", "postgresql-2"],
+)  # fmt: skip
 def test_both_moves_at_once_resolve_the_turn_once_for_both(paired):
+    """On two workers each move can land on its own process; on PostgreSQL the two requests,
+    each holding its own side and asking for the other's, deadlock and one runs again."""
     _, url, a, b = paired
     for turn in range(1, 6):
         barrier, answers = threading.Barrier(2), {}

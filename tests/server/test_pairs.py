@@ -1,7 +1,6 @@
 """Two people in one corridor (SPEC §7): the lobby, the paired turn, the partner who leaves.
 
-On SQLite (the paired request locks both participants: docs/server.md says why PostgreSQL is
-not covered yet)."""
+On SQLite and PostgreSQL, one request at a time (two at once: tests/e2e/test_pair_faults.py)."""
 
 from __future__ import annotations
 
@@ -14,7 +13,7 @@ from server.models import Block, LobbyEntry, Pair, Participant, Round, Turn
 from tests.server.conftest import Player, create_study, protocol_content
 from tests.server.test_export import table
 
-pytestmark = pytest.mark.parametrize("db_url", ["sqlite"], indirect=True)
+pytestmark = pytest.mark.parametrize("db_url", ["sqlite", "postgresql"], indirect=True)
 
 #: One human block of 4 rounds, no practice; the lobby waits 30 s, then the Non-TE agent.
 PAIRS = {
