@@ -312,3 +312,24 @@ def test_the_export_holds_each_persons_rows_from_their_own_side(client, tmp_path
         assert (t["client_reaction_ms"], t["partner_reaction_ms"]) == (own, partner)
         assert t["partner_timed_out"] == "0"
         assert t["opponent_action"] == ("left" if t["participant_id"] == ids[0] else "right")
+
+
+def test_the_monitor_and_report_of_a_study_with_a_human_block_answer(client, tmp_path, clock):
+    """The shipped example (a human block among agent blocks): the console's monitor reads it
+    with participants waiting and paired (its lobby view is still to come)."""
+    import json
+
+    from study_protocol.loader import STUDY_PROTOCOLS
+    from tests.server.conftest import ADMIN
+
+    sections = json.loads((STUDY_PROTOCOLS / "pairs.json").read_text())
+    sections = {k: v for k, v in sections.items() if k in ("blocks", "human", "texts")}
+    sections["blocks"] = {**sections["blocks"], "rounds": 2}
+    sections["practice"] = {"rounds": 0}
+    code = create_study(client, protocol_content(tmp_path / "protocol", **sections))
+    people = waiting(client, code, "10.0.0.1", "10.0.0.2", "10.0.0.3")
+    for person in people:
+        person.start()
+    r = client.get(f"/api/admin/studies/{code}/monitor", headers=ADMIN)
+    assert r.status_code == 200, r.text
+    assert r.json()["opponents"] == ["non_te", "human", "pos_te"]
