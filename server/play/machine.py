@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import datetime, timedelta
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -109,6 +110,8 @@ def advance(unit: Unit, now: datetime | None = None) -> None:
             break
         if _paired(block):
             _pair_timeout(unit, block, round_, turn, turn.deadline + grace)
+        elif _alone(unit, block):
+            _resolve_without_partner(unit, block, round_, turn, turn.deadline + grace)
         else:
             _resolve(unit, block, round_, turn, "straight", turn.deadline + grace, None)
 
@@ -173,6 +176,9 @@ def play_move(unit: Unit, move: MoveCreate, limit: int, window: float):
         raise Conflict(f"{where} opens in {wait:.2f} s")
     if _paired(block):
         _pair_move(unit, block, round_, turn, move, now)
+    elif _alone(unit, block):
+        _record(turn, move, now)
+        _resolve_without_partner(unit, block, round_, turn, now)
     else:
         _resolve(unit, block, round_, turn, move.action, now, move)
     return round_, turn
@@ -348,6 +354,17 @@ def _is_human(block) -> bool:
 
 def _paired(block) -> bool:
     return block.partner_kind == HUMAN
+
+
+def _alone(unit: Unit, block) -> bool:
+    """A human block whose partner is gone mid-round with nobody to take the seat (``skip``):
+    the partner goes straight to the round's end, the block's last."""
+    return _is_human(block) and not _paired(block) and unit.protocol.fallback_agent is None
+
+
+def _record(turn, move: MoveCreate, now) -> None:
+    turn.participant_action, turn.action_received_at = move.action, now
+    turn.client_reaction_ms = move.client_reaction_ms
 
 
 def _agent_type(unit: Unit, block) -> str:
@@ -534,12 +551,11 @@ def _in_step(seat: Seat | None, round_, turn) -> bool:
 
 def _pair_move(unit: Unit, block, round_, turn, move: MoveCreate, now) -> None:
     """A move in a paired block: recorded; the turn resolves if the partner's is in too."""
-    turn.participant_action, turn.action_received_at = move.action, now
-    turn.client_reaction_ms = move.client_reaction_ms
+    _record(turn, move, now)
     seat = _seat(unit, block)
     if not _in_step(seat, round_, turn):
         _lose_partner(unit, block, round_, now)
-        _resolve(unit, block, round_, turn, move.action, now, move)
+        _resolve_without_partner(unit, block, round_, turn, now)
     elif seat.turn.action_received_at is not None:
         _resolve_pair(unit, block, round_, turn, seat, now)
 
@@ -551,14 +567,32 @@ def _pair_timeout(unit: Unit, block, round_, turn, at) -> None:
         _resolve_pair(unit, block, round_, turn, seat, at)
         return
     _lose_partner(unit, block, round_, at)
-    if turn.action_received_at is None:
+    _resolve_without_partner(unit, block, round_, turn, at)
+
+
+#: The partner's side of a turn they are gone from: no move (they go straight).
+_NO_MOVE = SimpleNamespace(action_received_at=None, client_reaction_ms=None)
+
+
+def _resolve_without_partner(unit: Unit, block, round_, turn, at) -> None:
+    """The turn of a partner who is gone: the fallback agent decides it, or (``skip``) they go
+    straight for the rest of this round, the block's last. A move already sent counts as sent."""
+    if unit.protocol.fallback_agent is None:
+        p1, p2 = _settle(unit, round_, turn, _NO_MOVE, at)
+        if turn.index < rules.TURNS:
+            _open_turn(unit, round_, turn.index + 1, at, p1, p2)
+        else:
+            _end_round(unit, block, round_, p1, p2, at)
+    elif turn.action_received_at is None:
         _resolve(unit, block, round_, turn, "straight", at, None)
     else:
         sent = MoveCreate(
             block=block.position, round=round_.index, turn=turn.index,
             action=turn.participant_action, client_reaction_ms=turn.client_reaction_ms,
         )  # fmt: skip
-        _resolve(unit, block, round_, turn, sent.action, turn.action_received_at, sent)
+        received = turn.action_received_at
+        _resolve(unit, block, round_, turn, sent.action, at, sent)
+        turn.action_received_at = received
 
 
 def _lose_partner(unit: Unit, block, round_, at) -> None:

@@ -333,3 +333,38 @@ def test_the_monitor_and_report_of_a_study_with_a_human_block_answer(client, tmp
     r = client.get(f"/api/admin/studies/{code}/monitor", headers=ADMIN)
     assert r.status_code == 200, r.text
     assert r.json()["opponents"] == ["non_te", "human", "pos_te"]
+
+
+@pytest.mark.parametrize("fallback", ["non_te", "skip"])
+def test_a_partner_withdrawn_mid_round_leaves_the_other_to_finish(
+    client, tmp_path, clock, rows, fallback
+):
+    """Withdrawn (their rows erased, their seat emptied): the other's next move finds no
+    partner; the agent plays on, or with ``skip`` the partner goes straight to the round's end
+    and the block ends there."""
+    from tests.server.conftest import ADMIN
+
+    code, a, b = started_pair(client, tmp_path, clock, fallback=fallback)
+    a.move("left")
+    r = client.request(
+        "DELETE", f"/api/admin/studies/{code}/participants/{b.state['participant_id']}",
+        json={"reason": "asked"}, headers=ADMIN,
+    )  # fmt: skip
+    assert r.status_code == 200, r.text
+    assert rows(select(Pair.first_id, Pair.second_id))[0][1] is None
+    clock.advance(5.4)
+    game = a.refresh()["game"]
+    assert game["turn"] == 2 and game["last_turn"]["opponent_action"] in (
+        "left",
+        "straight",
+        "right",
+    )
+    while a.state["stage"] == "play":
+        if a.state["game"]["status"] == "outcome":
+            clock.advance(a.state["game"]["opens_in"])
+            a.refresh()
+            continue
+        a.move("straight")
+    assert a.state["stage"] == "survey"
+    kinds = [k for (k,) in rows(select(Round.partner_kind).order_by(Round.index))]
+    assert kinds == (["agent_fallback"] * 4 if fallback == "non_te" else ["agent_fallback"])
