@@ -76,11 +76,15 @@ def main() -> int:
             rounds_csv, turns_csv = server.export("rounds"), server.export("turns")
         rounds, turns = read_csv(rounds_csv), read_csv(turns_csv)
         check = check_export(records, rounds, turns)
+        # the crossed model on the rounds with a person across (as the report fits it)
         path, out = folder / "rounds.csv", folder / "glmm.json"
-        path.write_text(rounds_csv)
+        rounds[rounds["partner_kind"] == "human"].to_csv(path, index=False)
         fit_start = time.perf_counter()
         words = ["analyze", "glmm", "--rounds", str(path), "--formula", CROSSED, "--json", str(out)]
-        status = corridor.main(words)
+        try:
+            status = corridor.main(words)
+        except SystemExit as stop:  # the CLI's one-line error, printed
+            status = stop.code
         fit_seconds = time.perf_counter() - fit_start
         fit = json.loads(out.read_text()) if status == 0 else None
     summary = tally.summary()
@@ -96,6 +100,7 @@ def main() -> int:
         "wall_seconds": wall,
         "finished": sum(r.finished for r in records),
         "errors": summary["errors"],
+        "error_samples": [e for r in records for e in r.errors][:10],
         "turns": summary["turns"],
         "moves_per_second": summary["turns_per_second"],
         "move_latency_ms": summary["turn_latency_ms"],
@@ -129,7 +134,7 @@ def main() -> int:
         f"{kinds.get('agent_fallback', 0)} | {fit_seconds:.1f} |",
         "",
         "A paired move is answered at once (the partner's move, or the deadline, resolves the "
-        "turn), so the latency is a move's own; the bots poll every 20 ms while their partner's "
+        "turn), so the latency is a move's own; the bots poll every 50 ms while their partner's "
         "move is to come, and those polls are part of the server's load.",
     ]
     if fit:
@@ -137,6 +142,8 @@ def main() -> int:
         lines += [json.dumps({k: fit[k] for k in fit if k != "fitted"}, indent=1)[:2000], "```"]
     write_markdown("pairs_study", "\n".join(lines) + "\n")
     print("\n".join(lines))
+    if result["error_samples"]:
+        print("errors:", *result["error_samples"], sep="\n  ")
     return 0 if check.ok and status == 0 and result["finished"] == args.participants else 1
 
 

@@ -394,7 +394,7 @@ class _Participant:
 MAX_POLLS = 200
 #: Seconds between a bot's polls in a human block's lobby, and while its partner's move is to
 #: come (as the page polls).
-LOBBY_POLL, PARTNER_POLL = 0.25, 0.02
+LOBBY_POLL, PARTNER_POLL = 0.25, 0.05
 
 
 def new_person(recruitment_id: str | None = None) -> dict[str, str]:

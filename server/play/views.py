@@ -120,7 +120,9 @@ def game_view(unit: Unit) -> schemas.GameView:
         prompt=prompt,
         lobby=_lobby(unit, entry) if entry is not None else None,
         partner=_partner(block) if human and p.human.told else None,
-        awaiting_partner=status == "turn" and turn.action_received_at is not None,
+        awaiting_partner=status == "turn"
+        and turn is not None
+        and turn.action_received_at is not None,
     )
 
 
