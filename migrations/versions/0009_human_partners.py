@@ -6,6 +6,9 @@
 - rounds.partner_kind, partner_public_id, partner_inactive: who sat across in the round.
 - turns.partner_reaction_ms, partner_timed_out: the human partner's side of the turn.
 - participants.address_sha256: the enrolment's keyed address hash (never paired with itself).
+- the view round_export gains partner_id and partner_kind (``corridor analyze --db`` can fit
+  the crossed model; partner_id NULL where an agent sat across, partner_kind agent for rounds
+  stored before).
 
 Columns are only added (``ALTER TABLE ... ADD COLUMN``, the foreign key inline on SQLite): no
 table is copied, so a large study migrates at once and the export views keep their tables.
@@ -24,6 +27,28 @@ revision: str = "0009"
 down_revision: str | None = "0008"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
+
+
+#: round_export as migration 0005 left it, and with the partner's columns.
+ROUND_EXPORT = """
+    CREATE VIEW round_export AS
+    SELECT p.public_id AS participant_id,
+           b.opponent AS opponent,
+           r.condition AS condition,
+           b.position AS block_order,
+           r."index" AS round_index,
+           r.participant_objective AS own_objective,
+           CASE WHEN r.participant_success THEN 1 ELSE 0 END AS success,
+           s.code AS study{partner}
+    FROM rounds r
+    JOIN blocks b ON r.block_id = b.id
+    JOIN participants p ON b.participant_id = p.id
+    JOIN studies s ON p.study_id = s.id
+    WHERE b.position > 0 AND r.ended_at IS NOT NULL AND NOT s.preview
+"""
+PARTNER = """,
+           r.partner_public_id AS partner_id,
+           COALESCE(r.partner_kind, 'agent') AS partner_kind"""
 
 
 def upgrade() -> None:
@@ -88,9 +113,13 @@ def upgrade() -> None:
     )
     op.add_column("turns", sa.Column("partner_reaction_ms", sa.Float(), nullable=True))
     op.add_column("turns", sa.Column("partner_timed_out", sa.Boolean(), nullable=True))
+    op.execute("DROP VIEW round_export")
+    op.execute(ROUND_EXPORT.format(partner=PARTNER))
 
 
 def downgrade() -> None:
+    op.execute("DROP VIEW round_export")
+    op.execute(ROUND_EXPORT.format(partner=""))
     op.drop_column("turns", "partner_timed_out")
     op.drop_column("turns", "partner_reaction_ms")
     op.drop_column("rounds", "partner_inactive")

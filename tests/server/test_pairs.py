@@ -368,3 +368,13 @@ def test_a_partner_withdrawn_mid_round_leaves_the_other_to_finish(
     assert a.state["stage"] == "survey"
     kinds = [k for (k,) in rows(select(Round.partner_kind).order_by(Round.index))]
     assert kinds == (["agent_fallback"] * 4 if fallback == "non_te" else ["agent_fallback"])
+
+
+def test_the_database_view_has_the_partner_for_analysis(client, tmp_path, clock, rows):
+    """round_export (``corridor analyze --db``) holds partner_id and partner_kind as the CSV."""
+    code, a, b = started_pair(client, tmp_path, clock)
+    play_together(clock, a, b)
+    csv_rows = {(r["participant_id"], r["partner_id"], r["partner_kind"])
+                for r in table(client, code, "rounds")}  # fmt: skip
+    view = set(rows("select participant_id, partner_id, partner_kind from round_export"))
+    assert view == csv_rows and len(view) == 2
