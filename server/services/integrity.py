@@ -160,6 +160,12 @@ def check(session: Session) -> Report:
         for b in p.blocks:
             report.blocks += 1
             _check_block(who, p, b, report)
-            if p.stage == "complete" and b.position > 0 and (p.id, b.id) not in surveyed:
+            skipped = b.rounds == 0  # a human block nobody came to (human.fallback skip)
+            if (
+                p.stage == "complete"
+                and b.position > 0
+                and not skipped
+                and (p.id, b.id) not in surveyed
+            ):
                 report.errors.append(f"{who} block {b.position}: completed without its survey")
     return report

@@ -37,6 +37,18 @@ class Person(Player):
         self.client = client
 
 
+def sound(app) -> None:
+    """``corridor check`` finds nothing wrong in the database (positions chain, scores add up,
+    every finished block has its rounds)."""
+    from sqlalchemy.orm import Session
+
+    from server.services.integrity import check
+
+    with Session(app.state.engine) as session:
+        report = check(session)
+    assert report.errors == [], report.errors
+
+
 def waiting(client, code, *addresses):
     people = [Person(client, code, address) for address in addresses]
     for person in people:
@@ -160,13 +172,15 @@ def test_nobody_comes_the_fallback_agent_takes_the_seat(client, tmp_path, clock,
     assert rows(select(LobbyEntry.outcome)) == [("fallback",)]
 
 
-def test_nobody_comes_and_skip_skips_the_block(client, tmp_path, clock, rows):
+def test_nobody_comes_and_skip_skips_the_block(client, tmp_path, clock, rows, app):
     code = pair_study(client, tmp_path, max_wait_seconds=5, fallback="skip")
     (a,) = waiting(client, code, "10.0.0.1")
     a.start()
     clock.advance(5)
     assert a.refresh()["stage"] == "debrief"  # the only block: no rounds, no survey
     assert rows(select(Round.id)) == [] and rows(select(LobbyEntry.outcome)) == [("skip",)]
+    assert a.post("/api/participant/debrief")["stage"] == "complete"
+    sound(app)
 
 
 def test_one_address_is_never_paired(client, tmp_path, clock):
@@ -199,7 +213,7 @@ def test_who_stops_asking_or_leaves_frees_the_seat(client, tmp_path, clock, rows
 
 
 def test_a_partner_who_drops_out_is_replaced_by_the_agent_after_the_idle_rule(
-    client, tmp_path, clock, rows
+    client, tmp_path, clock, rows, app
 ):
     code = pair_study(client, tmp_path)
     sections = {**PAIRS, "blocks": {"rounds": 6, "opponents": ["human"]},
@@ -244,6 +258,7 @@ def test_a_partner_who_drops_out_is_replaced_by_the_agent_after_the_idle_rule(
     assert rows(select(Pair.end_reason)) == [("left",)]
     b.post("/api/game/resume")  # b comes back: the agent plays them too
     assert b.state["game"]["partner"] == "agent"
+    sound(app)
 
 
 def test_one_sides_token_never_reaches_another_pair(client, tmp_path, clock, rows, app):
@@ -312,6 +327,7 @@ def test_the_export_holds_each_persons_rows_from_their_own_side(client, tmp_path
         assert (t["client_reaction_ms"], t["partner_reaction_ms"]) == (own, partner)
         assert t["partner_timed_out"] == "0"
         assert t["opponent_action"] == ("left" if t["participant_id"] == ids[0] else "right")
+    sound(client.app)
 
 
 def test_the_monitor_and_report_of_a_study_with_a_human_block_answer(client, tmp_path, clock):
@@ -337,7 +353,7 @@ def test_the_monitor_and_report_of_a_study_with_a_human_block_answer(client, tmp
 
 @pytest.mark.parametrize("fallback", ["non_te", "skip"])
 def test_a_partner_withdrawn_mid_round_leaves_the_other_to_finish(
-    client, tmp_path, clock, rows, fallback
+    client, tmp_path, clock, rows, fallback, app
 ):
     """Withdrawn (their rows erased, their seat emptied): the other's next move finds no
     partner; the agent plays on, or with ``skip`` the partner goes straight to the round's end
@@ -368,6 +384,7 @@ def test_a_partner_withdrawn_mid_round_leaves_the_other_to_finish(
     assert a.state["stage"] == "survey"
     kinds = [k for (k,) in rows(select(Round.partner_kind).order_by(Round.index))]
     assert kinds == (["agent_fallback"] * 4 if fallback == "non_te" else ["agent_fallback"])
+    sound(app)
 
 
 def test_the_database_view_has_the_partner_for_analysis(client, tmp_path, clock, rows):
