@@ -54,10 +54,14 @@ def protocol(rounds: int, turn_seconds: float) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--participants", type=int, default=sized(100, 6))
-    parser.add_argument("--rounds", type=int, default=sized(20, 8))
+    parser.add_argument("--rounds", type=int, default=sized(10, 8))
+    parser.add_argument("--arrival-seconds", type=float, default=sized(30.0, 0.0))
     parser.add_argument("--turn-seconds", type=float, default=5.0)
     parser.add_argument(
-        "--time-scale", type=float, default=0.0, help="reaction times slept at this share"
+        "--time-scale",
+        type=float,
+        default=sized(1.0, 0.0),
+        help="reaction times slept at this share",
     )
     args = parser.parse_args()
     busy = others_busy()
@@ -67,7 +71,7 @@ def main() -> int:
             sim = Simulation(
                 server.base_url, server.study, args.participants, policy_named("non_te"),
                 concurrency=args.participants, seed=1, time_scale=args.time_scale,
-                admin_token=server.admin_token,
+                admin_token=server.admin_token, arrival_seconds=args.arrival_seconds,
             )  # fmt: skip
             cpu0, start = tree_cpu_seconds(server.pid), time.perf_counter()
             records, tally = simulate(sim)
@@ -97,6 +101,7 @@ def main() -> int:
         "rounds_per_block": args.rounds,
         "blocks": 2,
         "time_scale": args.time_scale,
+        "arrival_seconds": args.arrival_seconds,
         "wall_seconds": wall,
         "finished": sum(r.finished for r in records),
         "errors": summary["errors"],
@@ -119,7 +124,8 @@ def main() -> int:
         "",
         f"Measured {result['measured_at']} on {result['machine']}, Python "
         f"{platform.python_version()}; one uvicorn worker, a fresh SQLite file; "
-        f"{args.participants} bots at once (reaction times × {args.time_scale:g}), two human "
+        f"{args.participants} bots arriving over {args.arrival_seconds:g} s (reaction times × "
+        f"{args.time_scale:g}), two human "
         f"blocks of {args.rounds} rounds (paired anew in each), {args.turn_seconds:g} s turns. "
         f"Others' CPU before: {busy:.0%} (the machine is shared).",
         "",
