@@ -140,7 +140,8 @@ def resume(unit: Unit) -> None:
     block = current_block(participant)
     participant.paused = False
     if _is_human(block) and unit.protocol.fallback_agent is None:
-        _finish_block(unit, block, unit.now)  # the partner is gone and nobody takes the seat
+        block.rounds = block.rounds_played  # the partner is gone, nobody takes the seat: skip
+        _finish_block(unit, block, unit.now)
         return
     _open_round(unit, block, latest_round(unit, block).index + 1, unit.now)
 
@@ -657,6 +658,7 @@ def _resolve_pair(unit: Unit, block, round_, turn, seat: Seat, at) -> None:
             continue  # paused (the fallback plays them when they are back), or finished
         u.store.flag_inactive(b, index - idle, index, column="partner_inactive")
         if u.protocol.fallback_agent is None:
+            b.rounds = index  # skip: the block ends with this round
             _finish_block(u, b, at)
         else:
             _open_round(u, b, index + 1, at + _seconds(u.protocol.timing.outcome_seconds))

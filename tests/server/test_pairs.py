@@ -212,11 +212,13 @@ def test_who_stops_asking_or_leaves_frees_the_seat(client, tmp_path, clock, rows
     assert left.state["game"]["status"] == "outcome"  # back, and paired with c
 
 
+@pytest.mark.parametrize("fallback", ["non_te", "skip"])
 def test_a_partner_who_drops_out_is_replaced_by_the_agent_after_the_idle_rule(
-    client, tmp_path, clock, rows, app
+    client, tmp_path, clock, rows, app, fallback
 ):
-    code = pair_study(client, tmp_path)
+    """... or, with ``skip``, the block ends with the round that paused them."""
     sections = {**PAIRS, "blocks": {"rounds": 6, "opponents": ["human"]},
+                "human": {**PAIRS["human"], "fallback": fallback},
                 "timing": {"idle_rounds_before_pause": 2, "outcome_seconds": 1.0}}  # fmt: skip
     code = create_study(client, protocol_content(tmp_path / "p2", **sections))
     a, b = waiting(client, code, "10.0.0.1", "10.0.0.2")
@@ -250,14 +252,16 @@ def test_a_partner_who_drops_out_is_replaced_by_the_agent_after_the_idle_rule(
         .join(Block).join(Participant)
         .where(Participant.public_id == a.state["participant_id"]).order_by(Round.index)
     )  # fmt: skip
-    assert kinds == [
-        (1, "human", False), (2, "human", True), (3, "human", True),
-        (4, "agent_fallback", False), (5, "agent_fallback", False), (6, "agent_fallback", False),
-    ]  # fmt: skip
+    together = [(1, "human", False), (2, "human", True), (3, "human", True)]
+    after = [(i, "agent_fallback", False) for i in (4, 5, 6)] if fallback == "non_te" else []
+    assert kinds == together + after
     assert b.refresh()["game"]["status"] == "paused"
     assert rows(select(Pair.end_reason)) == [("left",)]
-    b.post("/api/game/resume")  # b comes back: the agent plays them too
-    assert b.state["game"]["partner"] == "agent"
+    b.state = b.post("/api/game/resume")  # b comes back: the agent plays them (skip: over)
+    if fallback == "non_te":
+        assert b.state["game"]["partner"] == "agent" and b.state["game"]["round"]["index"] == 4
+    else:
+        assert b.state["stage"] == "survey"
     sound(app)
 
 
