@@ -58,7 +58,7 @@ def formula(study: Study) -> str:
 
     data = json.loads(study.protocol_json)
     given = data.get("analysis", {}).get("formula", DEFAULT_FORMULA)
-    if given == DEFAULT_FORMULA and data.get("blocks", {}).get("opponents") == ["human"]:
+    if given == DEFAULT_FORMULA and set(data.get("blocks", {}).get("opponents", ())) == {"human"}:
         return PAIRED_FORMULA
     return given
 

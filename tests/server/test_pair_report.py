@@ -1,0 +1,41 @@
+"""The report of a study with human blocks: the crossed GLMM for a study of human blocks only,
+fitted on the rounds with a person across."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+from analysis.formula import DEFAULT_FORMULA
+from server.services.report import PAIRED_FORMULA, _people_only, formula
+from study_protocol.loader import STUDY_PROTOCOLS
+
+
+def study(**protocol):
+    return SimpleNamespace(protocol_json=json.dumps(protocol))
+
+
+def test_a_study_of_human_blocks_only_gets_the_crossed_model():
+    only_people = {
+        "blocks": {"opponents": ["human", "human"]},
+        "analysis": {"formula": DEFAULT_FORMULA},
+    }
+    assert formula(study(**only_people)) == PAIRED_FORMULA
+    assert "(1 | partner_id)" in PAIRED_FORMULA
+    mixed = json.loads((STUDY_PROTOCOLS / "pairs.json").read_text())
+    assert formula(study(**mixed)) == DEFAULT_FORMULA  # agent rounds have no partner_id
+    own = {**only_people, "analysis": {"formula": "success ~ condition + (1 | participant_id)"}}
+    assert formula(study(**own)) == own["analysis"]["formula"]  # the experimenter's own
+
+
+def test_the_crossed_model_reads_only_the_rounds_with_a_person_across():
+    rounds = (
+        b"participant_id,opponent,partner_id,partner_kind\n"
+        b"p1,human,p2,human\np2,human,p1,human\np3,human,,agent_fallback\n"
+    )
+    only_people = study(blocks={"opponents": ["human"]}, analysis={"formula": DEFAULT_FORMULA})
+    kept = _people_only(rounds, only_people).decode().splitlines()
+    assert kept == ["participant_id,opponent,partner_id,partner_kind", "p1,human,p2,human",
+                    "p2,human,p1,human"]  # fmt: skip
+    mixed = study(blocks={"opponents": ["human", "non_te"]}, analysis={"formula": DEFAULT_FORMULA})
+    assert _people_only(rounds, mixed) == rounds
