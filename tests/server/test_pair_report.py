@@ -39,3 +39,12 @@ def test_the_crossed_model_reads_only_the_rounds_with_a_person_across():
                     "p2,human,p1,human"]  # fmt: skip
     mixed = study(blocks={"opponents": ["human", "non_te"]}, analysis={"formula": DEFAULT_FORMULA})
     assert _people_only(rounds, mixed) == rounds
+
+
+def test_the_report_renders_the_crossed_model():
+    from analysis.report import render_report
+    from analysis.synthetic import paired_rounds
+
+    html = render_report(paired_rounds(20, 12, seed=1), None, formula=PAIRED_FORMULA).html
+    assert PAIRED_FORMULA in html  # the methods paragraph names the model it fitted
+    assert DEFAULT_FORMULA not in html
