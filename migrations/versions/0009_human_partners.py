@@ -97,9 +97,7 @@ def upgrade() -> None:
         postgresql_where=sa.text("outcome IS NULL"),
     )
     if op.get_bind().dialect.name == "sqlite":  # Alembic would copy the table for the key
-        op.execute(
-            "ALTER TABLE blocks ADD COLUMN pair_id INTEGER REFERENCES pairs (id)"
-        )
+        op.execute("ALTER TABLE blocks ADD COLUMN pair_id INTEGER REFERENCES pairs (id)")
     else:
         op.add_column("blocks", sa.Column("pair_id", sa.Integer(), nullable=True))
         op.create_foreign_key(None, "blocks", "pairs", ["pair_id"], ["id"])
