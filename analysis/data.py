@@ -16,6 +16,12 @@ OPPONENTS = ("neg_te", "non_te", "pos_te")
 #: A block against another participant (two people in one corridor): an opponent level of the
 #: rounds beside the agent types, first in R's order.
 HUMAN = "human"
+#: An adaptive block (issue 32; docs/types.md): its opponent followed the participant's inferred
+#: type after a warm-up. A level of ``opponent`` only in a study that has adaptive blocks (then
+#: R's reference level, so each agent type's coefficient reads against the adaptive block).
+ADAPTIVE = "adaptive"
+#: The most blocks a study has (three opponent types and an adaptive block).
+MAX_BLOCKS = 4
 PARTNER_KINDS = ("agent", "agent_fallback", "human")
 CONDITIONS = ("collaboration", "competition")
 OBJECTIVES = ("meet", "pass")
@@ -113,11 +119,11 @@ def validate_rounds(frame: pd.DataFrame, source: str = "rounds") -> pd.DataFrame
     rounds = frame.loc[:, list(ROUND_COLUMNS)].copy()
     _require_complete(rounds, source)
     rounds["participant_id"] = rounds["participant_id"].astype(str)
-    opponent = _categorical(rounds["opponent"], (HUMAN, *OPPONENTS), "opponent", source)
-    # "human" is a level only in a study that has human blocks (it would be R's reference level)
-    rounds["opponent"] = (
-        opponent if (opponent == HUMAN).any() else opponent.remove_categories(HUMAN)
-    )
+    opponent = _categorical(rounds["opponent"], (ADAPTIVE, HUMAN, *OPPONENTS), "opponent", source)
+    # "adaptive" and "human" are levels only in a study that has such blocks (each would be
+    # R's reference level)
+    absent = [level for level in (ADAPTIVE, HUMAN) if not (opponent == level).any()]
+    rounds["opponent"] = opponent.remove_categories(absent) if absent else opponent
     if "partner_id" in frame.columns:
         partner = frame["partner_id"]
         rounds["partner_id"] = partner.where(partner.isna(), partner.astype(str)).to_numpy()
@@ -153,7 +159,7 @@ def validate_rounds(frame: pd.DataFrame, source: str = "rounds") -> pd.DataFrame
     rounds["own_objective"] = _categorical(
         rounds["own_objective"], OBJECTIVES, "own_objective", source
     )
-    rounds["block_order"] = _integers(rounds["block_order"], "block_order", source, 1, 3)
+    rounds["block_order"] = _integers(rounds["block_order"], "block_order", source, 1, MAX_BLOCKS)
     rounds["round_index"] = _integers(rounds["round_index"], "round_index", source, 0, None)
     rounds["success"] = _integers(rounds["success"], "success", source, 0, 1)
     return rounds.reset_index(drop=True)
@@ -173,12 +179,14 @@ def validate_surveys(frame: pd.DataFrame, source: str = "surveys") -> pd.DataFra
         raise DataError(f"{source} holds no answers: every response is blank")
     _require_complete(surveys, source)
     surveys["participant_id"] = surveys["participant_id"].astype(str)
-    surveys["opponent"] = _categorical(surveys["opponent"], OPPONENTS, "opponent", source)
+    opponent = _categorical(surveys["opponent"], (ADAPTIVE, *OPPONENTS), "opponent", source)
+    adaptive = (opponent == ADAPTIVE).any()
+    surveys["opponent"] = opponent if adaptive else opponent.remove_categories(ADAPTIVE)
     items = surveys["item"].astype(str).str.strip()
     if (items == "").any():
         raise DataError(f"{source} has an empty item key")
     surveys["item"] = pd.Categorical(items, categories=item_order(items))
-    surveys["block_order"] = _integers(surveys["block_order"], "block_order", source, 1, 3)
+    surveys["block_order"] = _integers(surveys["block_order"], "block_order", source, 1, MAX_BLOCKS)
     surveys["response"] = _integers(surveys["response"], "response", source, 1, 5)
     repeated = surveys.duplicated(["participant_id", "opponent", "item"])
     if repeated.any():

@@ -305,6 +305,7 @@ EXPORT_ROUND_COLUMNS = (
     "started_at",
     "ended_at",
     "participant_status",
+    "opponent_played",
 )
 #: Seconds a trial of the in-person study takes (a 6.5 m walk), and the pause between blocks.
 _TRIAL_SECONDS, _BLOCK_PAUSE_SECONDS = 24, 600
@@ -374,6 +375,7 @@ def robot_rounds(
                         started.isoformat(timespec="microseconds"),
                         ended.isoformat(timespec="microseconds"),
                         "finished",
+                        opponent,
                     )
                 )
             clock += pd.Timedelta(seconds=trials_per_block * _TRIAL_SECONDS + _BLOCK_PAUSE_SECONDS)

@@ -32,6 +32,7 @@ from agents.p1_types import TYPES, p1_policy
 from agents.rules import ACTIONS, OBJECTIVES, TURNS
 from agents.te import entropy_bits
 from analysis.data import DataError
+from analysis.likelihood import LAPSE, logmeanexp, moves_log_likelihood, posterior
 
 TURN_COLUMNS = (
     "participant_id",
@@ -46,7 +47,6 @@ TURN_COLUMNS = (
     "timed_out",
 )
 PROBABILITY_COLUMNS = ("opponent_p_left", "opponent_p_straight", "opponent_p_right")
-LAPSE = 0.05
 PERMUTATIONS = 200
 BOOTSTRAP = 200
 
@@ -213,28 +213,13 @@ def round_log_likelihood(policy, r: RoundMoves, lapse: float = LAPSE) -> float:
     ``policy`` is None for uniform play. The state of turn t is P1's: the objective, the
     participant's columns before turns 1..t+1 (own path), the opponent's (other path).
     """
-    objectives = [r.objective] if r.objective else list(OBJECTIVES)
-    totals = []
-    for objective in objectives:
-        total = 0.0
-        for t in range(TURNS):
-            if r.timed_out[t]:
-                continue
-            if policy is None:
-                p = 1.0 / 3.0
-            else:
-                probabilities = policy.probabilities(
-                    objective, r.participant_x[: t + 1], r.opponent_x[: t + 1]
-                )
-                p = probabilities[ACTIONS.index(r.participant_actions[t])]
-            total += math.log((1.0 - lapse) * p + lapse / 3.0)
-        totals.append(total)
-    return _logmeanexp(totals)
+    return moves_log_likelihood(
+        policy, r.objective, r.participant_x, r.opponent_x, r.participant_actions, r.timed_out,
+        lapse,
+    )  # fmt: skip
 
 
-def _logmeanexp(values: Sequence[float]) -> float:
-    top = max(values)
-    return top + math.log(sum(math.exp(v - top) for v in values) / len(values))
+_logmeanexp = logmeanexp
 
 
 def hypotheses(block: Block, extra: dict | None = None) -> dict:
@@ -260,20 +245,23 @@ def hypotheses(block: Block, extra: dict | None = None) -> dict:
 
 
 def block_log_likelihoods(block: Block, lapse: float = LAPSE, extra=None) -> pd.DataFrame:
-    """Rounds x hypotheses: each round's log-likelihood under each hypothesis."""
-    policies = hypotheses(block, extra)
-    rows = [
-        {name: round_log_likelihood(policy, r, lapse) for name, policy in policies.items()}
-        for r in block.rounds
-    ]
-    return pd.DataFrame(rows, columns=list(policies))
+    """Rounds x hypotheses: each round's log-likelihood under each hypothesis, against the
+    opponent of that round (an adaptive block's changes at its switch: rounds.csv's
+    ``artefact_sha256`` per round)."""
+    by_opponent: dict = {}
 
+    def policies_of(r: RoundMoves) -> dict:
+        sha = r.artefact_sha256 or block.artefact_sha256
+        if sha not in by_opponent:
+            own = Block(block.participant_id, block.block_order, block.opponent, sha)
+            by_opponent[sha] = hypotheses(own, extra)
+        return by_opponent[sha]
 
-def posterior(log_likelihood: np.ndarray) -> np.ndarray:
-    """Posterior over hypotheses from summed log-likelihoods, uniform prior."""
-    z = np.asarray(log_likelihood, float)
-    w = np.exp(z - z.max(axis=-1, keepdims=True))
-    return w / w.sum(axis=-1, keepdims=True)
+    rows = []
+    for r in block.rounds:
+        policies = policies_of(r)
+        rows.append({n: round_log_likelihood(p, r, lapse) for n, p in policies.items()})
+    return pd.DataFrame(rows, columns=list(policies_of(block.rounds[0])))
 
 
 def bootstrap(per_round: np.ndarray, draws: int, rng: np.random.Generator) -> dict:

@@ -27,6 +27,7 @@ from server.routers import admin, exports, participants
 from server.schemas import Message
 from server.security import AdminGate, SecurityMiddleware
 from server.services import studies
+from server.services.live_types import TypeCache
 from server.services.progress import Recent
 from server.services.restarts import HEARTBEAT_SECONDS, beat, reopen_interrupted_turns
 from server.settings import Settings, get_settings
@@ -149,6 +150,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.pool = OpponentPool(preloads=settings.start_id is not None)
     app.state.jobs = Jobs()
     app.state.recent = Recent()
+    app.state.type_cache = TypeCache()  # the monitor's live types (services.live_types)
     app.state.admin_token = settings.admin_token or secrets.token_urlsafe(18)
     app.state.started_at = datetime.now(UTC)
     app.state.keys = keys

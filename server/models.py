@@ -293,6 +293,30 @@ class Turn(Base):
     round: Mapped[Round] = relationship(back_populates="turns")
 
 
+class OpponentSwitch(Base):
+    """An adaptive block's decision after its warm-up (issue 32): the posterior over the
+    participant's type from the warm-up rounds, the type the protocol's rule maps the closest
+    to, and the opponent before and after (the same when the rule keeps it: ``switched``
+    false). At most one per block; the block's ``artefact_sha256`` is the opponent played now."""
+
+    __tablename__ = "opponent_switches"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    block_id: Mapped[int] = mapped_column(ForeignKey("blocks.id", ondelete="CASCADE"), unique=True)
+    #: The first round played against ``to_sha256`` (the warm-up's rounds are those before it).
+    round_index: Mapped[int] = mapped_column(Integer)
+    warmup_rounds: Mapped[int] = mapped_column(Integer)
+    closest: Mapped[str | None] = mapped_column(String(16))  # null: no hypotheses
+    #: {type: posterior probability} from the warm-up's rounds.
+    posterior: Mapped[dict | None]
+    from_opponent: Mapped[str] = mapped_column(String(16))
+    from_sha256: Mapped[str] = mapped_column(String(64))
+    to_opponent: Mapped[str] = mapped_column(String(16))
+    to_sha256: Mapped[str] = mapped_column(String(64))
+    switched: Mapped[bool] = mapped_column(Boolean)
+    decided_at: Mapped[datetime]
+
+
 class SurveyResponse(Base):
     __tablename__ = "survey_responses"
     __table_args__ = (UniqueConstraint("block_id", "item"),)

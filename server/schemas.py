@@ -11,7 +11,7 @@ from typing import Annotated, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
-from study_protocol.schema import MAX_OPTION_LENGTH, MAX_ROUNDS, OPPONENT_TYPES
+from study_protocol.schema import BLOCK_TYPES, MAX_OPTION_LENGTH, MAX_ROUNDS
 
 Action = Literal["left", "straight", "right"]
 Objective = Literal["pass", "meet"]
@@ -124,13 +124,13 @@ class Demographics(BaseModel):
 
 #: Block and round numbers as far as any valid protocol goes (0 is practice; a block has
 #: 1..MAX_ROUNDS rounds); larger ones are a 422, not a query that overflows the database.
-StudyBlock = Annotated[int, Field(ge=1, le=len(OPPONENT_TYPES))]
-AnyBlock = Annotated[int, Field(ge=0, le=len(OPPONENT_TYPES))]
+StudyBlock = Annotated[int, Field(ge=1, le=len(BLOCK_TYPES))]
+AnyBlock = Annotated[int, Field(ge=0, le=len(BLOCK_TYPES))]
 RoundNumber = Annotated[int, Field(ge=1, le=MAX_ROUNDS)]
 
 
 class SurveySubmit(BaseModel):
-    block: StudyBlock = Field(description="Position of the block the answers are about (1..3).")
+    block: StudyBlock = Field(description="Position of the block the answers are about (1..4).")
     responses: dict[str, Annotated[int, Field(ge=1, le=5)]]
 
 
@@ -411,6 +411,43 @@ class SuccessOverRounds(BaseModel):
     rounds: int = Field(description="rounds per block")
     opponents: list[str]
     cells: list[SuccessCell]
+
+
+class TypeSummary(BaseModel):
+    rounds: int = Field(description="rounds scored (ended, with hypotheses)")
+    moves: int = Field(description="moves scored (timed-out turns are not)")
+    posterior: dict[str, float] | None = Field(description="over the hypotheses; null: no rounds")
+    closest: str | None
+    gain_per_move: float | None = Field(
+        description="log-likelihood per move of the closest type minus random keys' (nats; 0: "
+        "no better than random)"
+    )
+
+
+class BlockTypes(TypeSummary):
+    position: int
+    opponent: str
+    missing: str | None = Field(description="why the block has no hypotheses, if it has none")
+
+
+class ParticipantTypes(TypeSummary):
+    participant_id: str
+    simulated: bool
+    blocks: list[BlockTypes]
+
+
+class StudyTypes(BaseModel):
+    """The monitor's live types (``services.live_types``): which agent type each participant
+    plays like, as of the rounds ended by ``as_of``."""
+
+    study: str
+    as_of: datetime
+    hypotheses: list[str]
+    lapse: float
+    participants: list[ParticipantTypes]
+    scored_rounds: int = Field(description="rounds this request scored")
+    pending_rounds: int = Field(description="ended rounds left for the next request (budget)")
+    seconds: float = Field(description="this request's scoring time")
 
 
 class WithdrawalPublic(BaseModel):

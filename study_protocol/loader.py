@@ -11,7 +11,7 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from study_protocol.schema import Protocol
+from study_protocol.schema import ADAPTIVE, OPPONENT_TYPES, Protocol
 
 DEFAULT_PROTOCOL = Path(__file__).parent / "default.json"
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
@@ -94,7 +94,7 @@ def parse_protocol(
         raise ProtocolError(f"invalid protocol: {lines}", problems) from None
     content = canonical_json(protocol)
     artefacts = {}
-    for kind in protocol.blocks.opponents:
+    for kind in played_types(protocol):
         try:
             refs = protocol.opponents[kind].artefacts
             artefacts[kind] = (
@@ -107,6 +107,15 @@ def parse_protocol(
                 str(error), (Problem(f"opponents.{kind}.artefacts", str(error)),)
             ) from None
     return LoadedProtocol(protocol, hashlib.sha256(content.encode()).hexdigest(), artefacts)
+
+
+def played_types(protocol: Protocol) -> list[str]:
+    """The opponent types the study's blocks may play: the blocks' own, and an adaptive block's
+    start and rule's targets (its artefacts are theirs)."""
+    kinds = [k for k in protocol.blocks.opponents if k != ADAPTIVE]
+    if ADAPTIVE in protocol.blocks.opponents:
+        kinds += [k for k in OPPONENT_TYPES if k in protocol.adaptive.targets() and k not in kinds]
+    return kinds
 
 
 def load_protocol(path: Path | str | None = None) -> LoadedProtocol:

@@ -29,6 +29,11 @@ OpponentType = Literal["non_te", "pos_te", "neg_te"]
 LANGUAGES: tuple[str, ...] = ("en", "de")
 Language = Literal["en", "de"]
 OPPONENT_TYPES: tuple[str, ...] = ("non_te", "pos_te", "neg_te")
+#: A block whose opponent adapts to the participant's inferred type (the ``adaptive`` section).
+ADAPTIVE = "adaptive"
+BlockType = OpponentType | Literal["adaptive"]
+#: What a block may be: an opponent type, or adaptive (so a study has at most four blocks).
+BLOCK_TYPES: tuple[str, ...] = (*OPPONENT_TYPES, ADAPTIVE)
 #: The most rounds a block may have (practice has fewer); the server bounds round numbers by it.
 MAX_ROUNDS = 1000
 #: The longest answer option a participant can send (a gender option, say): the protocol and
@@ -61,7 +66,8 @@ class Timing(_Strict):
 class Blocks(_Strict):
     rounds: Annotated[int, Field(ge=1, le=MAX_ROUNDS)] = 100
     #: The opponent types, one block each; their order is counterbalanced over all permutations.
-    opponents: tuple[OpponentType, ...] = OPPONENT_TYPES
+    #: ``adaptive``: a block whose opponent follows the ``adaptive`` section (exploratory).
+    opponents: tuple[BlockType, ...] = OPPONENT_TYPES
     #: Every this many consecutive rounds hold each (participant, opponent) objective pair once.
     objective_group: Literal[4] = 4
 
@@ -91,6 +97,32 @@ class OpponentSpec(_Strict):
         if value != "shipped" and not value:
             raise ValueError("give at least one artefact, or 'shipped'")
         return value
+
+
+class AdaptiveRule(_Strict):
+    """The opponent an adaptive block plays after its warm-up, by the participant's closest
+    type (docs/types.md): by default Pos-TE (legible) for everybody but a Neg-TE player."""
+
+    non_te: OpponentType = "pos_te"
+    pos_te: OpponentType = "pos_te"
+    neg_te: OpponentType = "neg_te"
+    random: OpponentType = "pos_te"
+
+
+class Adaptive(_Strict):
+    """The ``adaptive`` block (exploratory, off unless ``blocks.opponents`` holds it): it starts
+    against ``start``; when round ``warmup_rounds`` ends, the posterior over the participant's
+    type from those rounds (the inference of ``corridor analyze types``) picks the opponent of
+    the rest of the block by ``rule``: at most one switch, logged with its posterior. Needs
+    shipped opponents (their P1 agents of each type are the hypotheses)."""
+
+    warmup_rounds: Annotated[int, Field(ge=1, le=MAX_ROUNDS)] = 10
+    start: OpponentType = "non_te"
+    rule: AdaptiveRule = AdaptiveRule()
+
+    def targets(self) -> set[str]:
+        """Every opponent type the block may play."""
+        return {self.start, *self.rule.model_dump().values()}
 
 
 class SurveyItem(_Strict):
@@ -372,6 +404,7 @@ class Protocol(_Strict):
     practice: Practice = Practice()
     timing: Timing = Timing()
     opponents: dict[OpponentType, OpponentSpec] = {t: OpponentSpec() for t in OPPONENT_TYPES}
+    adaptive: Adaptive = Adaptive()
     survey: Survey = Survey()
     demographics: Demographics = Demographics()
     texts: Texts = Texts()
@@ -408,9 +441,20 @@ class Protocol(_Strict):
 
     @model_validator(mode="after")
     def _every_block_has_an_opponent(self):
-        missing = [t for t in self.blocks.opponents if t not in self.opponents]
+        missing = [t for t in self.blocks.opponents if t != ADAPTIVE and t not in self.opponents]
         if missing:
             raise ValueError(f"blocks use opponent types with no artefacts given: {missing}")
+        if ADAPTIVE in self.blocks.opponents:
+            lacking = sorted(t for t in self.adaptive.targets() if t not in self.opponents)
+            if lacking:
+                raise ValueError(f"the adaptive block may play types with no artefacts: {lacking}")
+            if self.adaptive.warmup_rounds >= self.blocks.rounds:
+                raise ValueError(
+                    f"adaptive.warmup_rounds ({self.adaptive.warmup_rounds}) must be fewer than "
+                    f"blocks.rounds ({self.blocks.rounds}): the switch comes after the warm-up"
+                )
+            if self.is_robot:
+                raise ValueError("an adaptive block is for web studies (not in_person_robot)")
         if self.demographics.min_age > self.demographics.max_age:
             raise ValueError("demographics.min_age is above max_age")
         return self

@@ -27,6 +27,7 @@ import numpy as np
 from agents import rules
 from agents.rules import Position
 from server.errors import Conflict, ServiceError, TooManyRequests
+from server.play import adaptive
 from server.play.store import RoundRow, SurveyResponseRow, TurnRow
 from server.play.unit import Unit
 from server.schemas import MoveCreate
@@ -251,6 +252,7 @@ def _end_round(unit: Unit, block, round_, p1: Position, p2: Position, at) -> Non
     round_.participant_score = block.participant_score
     round_.opponent_score = block.opponent_score
     round_.ended_at = at
+    adaptive.after_round(unit, block, round_)  # an adaptive block's one decision
     if round_.timed_out_turns == rules.TURNS:
         participant.idle_rounds += 1
     else:

@@ -130,6 +130,7 @@ def round_rows(connection: Connection, study: Study, now: datetime) -> Iterator[
             _iso(started),
             _iso(ended),
             status.get(public_id, ""),
+            opponent,  # opponent_played: a robot block plays its one policy
             start,
             robot_start,
             judged,

@@ -13,7 +13,7 @@ from server import schemas
 from server.deps import AdminDep, DatabaseDep, JobsDep, NowDep, PoolDep, RecentDep, SettingsDep
 from server.errors import Conflict
 from server.models import Study
-from server.services import admin, export, progress, report, studies
+from server.services import admin, export, live_types, progress, report, studies
 
 router = APIRouter(prefix="/api/admin/studies", tags=["export"], dependencies=[AdminDep])
 public = APIRouter(prefix="/api", tags=["export"])
@@ -40,7 +40,7 @@ async def _current(code: str, db, pool, now) -> Study:
 )
 async def export_csv(
     code: str,
-    kind: Literal["rounds", "turns", "surveys", "participants", "track"],
+    kind: Literal["rounds", "turns", "surveys", "participants", "switches", "track"],
     db: DatabaseDep,
     pool: PoolDep,
     now: NowDep,
@@ -151,6 +151,24 @@ async def success_over_rounds(code: str, db: DatabaseDep, now: NowDep, recent: R
             return progress.success_over_rounds(session, studies.study_by_code(session, code), now)
 
     return await recent.get(code, now, lambda: run_in_threadpool(read))
+
+
+@router.get("/{code}/types", response_model=schemas.StudyTypes)
+async def types(
+    code: str, request: Request, db: DatabaseDep, now: NowDep, include_simulated: bool = False
+):
+    """The monitor's live types: per participant and block, the posterior over the agent types
+    they play like, from the rounds ended so far (each poll scores only the rounds that ended
+    since the last, within a time budget; see ``services.live_types``). Simulated participants
+    only with ``include_simulated``."""
+    cache = request.app.state.type_cache
+
+    def read():
+        with db.read() as session:
+            study = studies.study_by_code(session, code)
+            return live_types.study_types(session, study, cache, now, include_simulated)
+
+    return await run_in_threadpool(read)
 
 
 @public.get(

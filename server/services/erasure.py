@@ -28,7 +28,16 @@ from sqlalchemy.orm import Session
 
 from server.errors import ServiceError
 from server.keys import private_file
-from server.models import Block, Participant, Round, Study, SurveyResponse, Turn, Withdrawal
+from server.models import (
+    Block,
+    OpponentSwitch,
+    Participant,
+    Round,
+    Study,
+    SurveyResponse,
+    Turn,
+    Withdrawal,
+)
 from server.robot.models import RobotSession, Step, TrackSample, Trial
 
 logger = logging.getLogger(__name__)
@@ -95,6 +104,10 @@ def delete_rows(session: Session, participant_id: int) -> dict[str, int]:
         (
             "survey_responses",
             delete(SurveyResponse).where(SurveyResponse.participant_id == participant_id),
+        ),
+        (
+            "opponent_switches",
+            delete(OpponentSwitch).where(OpponentSwitch.block_id.in_(block_ids)),
         ),
         ("blocks", delete(Block).where(Block.participant_id == participant_id)),
         ("participants", delete(Participant).where(Participant.id == participant_id)),

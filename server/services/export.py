@@ -28,7 +28,15 @@ from sqlalchemy import Connection, String, case, select, type_coerce
 from sqlalchemy.orm import Session
 
 from server.db import make_engine
-from server.models import Block, Participant, Round, Study, SurveyResponse, Turn
+from server.models import (
+    Block,
+    OpponentSwitch,
+    Participant,
+    Round,
+    Study,
+    SurveyResponse,
+    Turn,
+)
 from server.services.studies import protocol_of
 
 ROUND_COLUMNS = (
@@ -50,6 +58,27 @@ ROUND_COLUMNS = (
     "started_at",
     "ended_at",
     "participant_status",
+    #: The opponent type played in the round: the block's, or an adaptive block's before or
+    #: after its switch (``artefact_sha256`` is then that round's too).
+    "opponent_played",
+)
+#: An adaptive block's decision after its warm-up (issue 32): one row per adaptive block past it.
+SWITCH_COLUMNS = (
+    "participant_id",
+    "block_order",
+    "round_index",
+    "warmup_rounds",
+    "closest",
+    "posterior_non_te",
+    "posterior_pos_te",
+    "posterior_neg_te",
+    "posterior_random",
+    "from_opponent",
+    "to_opponent",
+    "switched",
+    "from_sha256",
+    "to_sha256",
+    "decided_at",
 )
 TURN_COLUMNS = (
     "participant_id",
@@ -110,7 +139,7 @@ PARTICIPANT_COLUMNS = (
     "simulated",
     "platform_status",
 )
-EXPORTS = ("rounds", "turns", "surveys", "participants")
+EXPORTS = ("rounds", "turns", "surveys", "participants", "switches")
 #: A robot study's exports: also the streamed positions.
 ROBOT_EXPORTS = (*EXPORTS, "track")
 #: The participants export's columns that identify a person outside the study (the
@@ -192,20 +221,68 @@ def _batched(connection: Connection, query):
     return connection.execution_options(yield_per=BATCH).execute(query)
 
 
+def _type_of_artefact(study: Study) -> dict[str, str]:
+    return {e["sha256"]: kind for kind, entries in study.artefacts.items() for e in entries}
+
+
 def round_rows(connection: Connection, study: Study, now: datetime) -> Iterator[tuple]:
     query = (
-        select(*_ROUNDS, status_column(study, now))
+        select(
+            *_ROUNDS,
+            status_column(study, now),
+            OpponentSwitch.round_index,
+            OpponentSwitch.from_sha256,
+        )
         .join(Block, Block.participant_id == Participant.id)
         .join(Round, Round.block_id == Block.id)
+        .outerjoin(
+            OpponentSwitch,
+            (OpponentSwitch.block_id == Block.id) & OpponentSwitch.switched.is_(True),
+        )
         .where(Participant.study_id == study.id, Block.position > 0, Round.ended_at.is_not(None))
         .order_by(Participant.arrival_index, Block.position, Round.index)
     )
+    type_of = _type_of_artefact(study)
     for row in _batched(connection, query):
         (*first, success, theirs, outcome, their_success, p_score, o_score, timeouts,
-         inactive, artefact, started, ended, status) = row  # fmt: skip
+         inactive, artefact, started, ended, status, switch_round, before) = row  # fmt: skip
+        if switch_round is not None and first[4] < switch_round:
+            artefact = before  # an adaptive block's round before its switch
         yield (
             *first, _b(success), theirs, outcome, _b(their_success), p_score, o_score,
             timeouts, _b(inactive), artefact, _iso(started), _iso(ended), status,
+            type_of.get(artefact, first[1]),
+        )  # fmt: skip
+
+
+def switch_rows(connection: Connection, study: Study, now: datetime) -> Iterator[tuple]:
+    query = (
+        select(
+            Participant.public_id,
+            Block.position,
+            OpponentSwitch.round_index,
+            OpponentSwitch.warmup_rounds,
+            OpponentSwitch.closest,
+            OpponentSwitch.posterior,
+            OpponentSwitch.from_opponent,
+            OpponentSwitch.to_opponent,
+            OpponentSwitch.switched,
+            OpponentSwitch.from_sha256,
+            OpponentSwitch.to_sha256,
+            _stored(OpponentSwitch.decided_at),
+        )
+        .join(Block, Block.participant_id == Participant.id)
+        .join(OpponentSwitch, OpponentSwitch.block_id == Block.id)
+        .where(Participant.study_id == study.id)
+        .order_by(Participant.arrival_index, Block.position)
+    )
+    for (public_id, position, first, warmup, closest, posterior, before, after, switched,
+         from_sha, to_sha, decided) in connection.execute(query):  # fmt: skip
+        posterior = posterior or {}
+        yield (
+            public_id, position, first, warmup, closest or "",
+            *(_none(posterior.get(t)) for t in ("non_te", "pos_te", "neg_te", "random")),
+            before, after, _b(switched), from_sha, to_sha, _iso(decided),
         )  # fmt: skip
 
 
@@ -276,6 +353,7 @@ _SOURCES = {
     "turns": (TURN_COLUMNS, turn_rows, False),
     "surveys": (SURVEY_COLUMNS, survey_rows, True),
     "participants": (PARTICIPANT_COLUMNS, participant_rows, True),
+    "switches": (SWITCH_COLUMNS, switch_rows, False),
 }
 
 

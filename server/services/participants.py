@@ -28,6 +28,7 @@ from server.opponents import PRACTICE
 from server.play.unit import seen
 from server.services.assignment import choose_artefact, choose_block_order
 from server.services.studies import protocol_of, refusal
+from study_protocol.schema import ADAPTIVE
 
 
 def normalise_id(value: str) -> str:
@@ -286,7 +287,14 @@ def _new_participant(
             Block(
                 position=position,
                 opponent=opponent,
-                artefact_sha256=choose_artefact(session, study, opponent, now, simulated),
+                # an adaptive block starts against an opponent of its start type
+                artefact_sha256=choose_artefact(
+                    session,
+                    study,
+                    p.adaptive.start if opponent == ADAPTIVE else opponent,
+                    now,
+                    simulated,
+                ),
                 rounds=p.blocks.rounds,
             )
         )

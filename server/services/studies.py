@@ -217,7 +217,13 @@ def protocol_of(study: Study) -> Protocol:
 
 
 def artefact_path(study: Study, opponent: str, sha256: str) -> str | None:
+    """The file of artefact ``sha256`` of the study's ``opponent`` type (an adaptive block's:
+    of any type)."""
     for entry in study.artefacts.get(opponent, []):
         if entry["sha256"] == sha256:
             return entry["path"]
+    for entries in study.artefacts.values():
+        for entry in entries:
+            if entry["sha256"] == sha256:
+                return entry["path"]
     return None

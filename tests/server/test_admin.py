@@ -183,7 +183,7 @@ def test_withdrawal_deletes_every_row_and_logs_it(client, study, clock, rows):
     )
     assert r.status_code == 200, r.text
     assert r.json()["rows_deleted"] == {
-        **dict.fromkeys(ROBOT_ERASED, 0),
+        **dict.fromkeys((*ROBOT_ERASED, "opponent_switches"), 0),
         **{t: counts[t] for t in ERASED},
     }
     after = _tables(rows)
