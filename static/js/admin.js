@@ -6,7 +6,7 @@
 
 import { Api } from "./api.js";
 import { funnelChart, successChart } from "./charts.js";
-import { balanceRows, funnelRows, successSeries } from "./monitor.js";
+import { balanceRows, funnelRows, successSeries, typeSummary } from "./monitor.js";
 import { escape } from "./pages.js";
 import { OPPONENT_LABELS } from "./protocol.js";
 import { ProtocolForm } from "./protocol-form.js";
@@ -245,6 +245,29 @@ function matching(participants) {
 }
 
 let shownMonitor = null;
+let shownTypes = {};
+
+// Which agent type the participant plays like (the monitor's live types): the closest type and
+// its posterior over all blocks, a bar of the whole posterior, and each block's closest.
+function typesCell(t) {
+  if (!t) return '<span class="muted">no round yet</span>';
+  let x = 0; // the posterior as a stacked bar (SVG: the page's policy allows no inline style)
+  const bar = t.parts.map((part) => {
+    const rect = `<rect class="type-${escape(part.type)}" x="${x.toFixed(2)}" y="0"
+      width="${(100 * part.p).toFixed(2)}" height="8"></rect>`;
+    x += 100 * part.p;
+    return rect;
+  }).join("");
+  const blocks = t.blocks.map((b) => `<span title="${escape(b.missing ?? `${b.rounds} rounds`)}">B${escape(b.position)}
+    ${escape(label(b.opponent))}: ${b.label ? `${escape(b.label)} ${escape(b.percent)} %` : "–"}</span>`).join("");
+  return `<div class="types"><strong data-test="closest">${escape(t.label)}</strong> ${escape(t.percent)} %
+    <span class="muted">(${escape(t.rounds)} rounds${t.gain !== null ? `, ${t.gain >= 0 ? "+" : ""}${escape(t.gain.toFixed(2))}
+      nats/move vs random` : ""})</span>
+    <svg class="type-bar" viewBox="0 0 100 8" preserveAspectRatio="none" role="img"
+      aria-label="posterior: ${escape(t.parts.map((part) =>
+        `${part.type} ${Math.round(100 * part.p)} %`).join(", "))}">${bar}</svg>
+    <div class="block-progress">${blocks}</div></div>`;
+}
 
 function participantRows(m) {
   $("[data-monitor] tbody").innerHTML = matching(m.participants).map((p) => `<tr>
@@ -256,6 +279,7 @@ function participantRows(m) {
         ${p.status === "abandoned" ? '<span class="paused">abandoned</span>' : ""}</td>
       <td>${escape(p.block_order.map(label).join(" → "))}</td>
       <td>${progress(p)}</td>
+      <td data-types="${escape(p.participant_id)}">${typesCell(typeSummary(shownTypes[p.participant_id]))}</td>
       <td>${new Date(p.last_activity).toLocaleTimeString()}</td>
       <td><button type="button" class="secondary" data-withdraw="${escape(p.participant_id)}"
         aria-label="Withdraw ${escape(p.participant_id)}">Withdraw</button></td>
@@ -285,10 +309,11 @@ async function showRecruitment(code, m) {
 
 async function refreshMonitor(code) {
   const simulated = $("[data-include-simulated]").checked ? "?include_simulated=true" : "";
-  const [m, withdrawals, plot] = await Promise.all([
+  const [m, withdrawals, plot, types] = await Promise.all([
     api.request("GET", `/api/admin/studies/${code}/monitor${simulated}`),
     api.request("GET", `/api/admin/studies/${code}/withdrawals`),
     api.request("GET", `/api/admin/studies/${code}/success-over-rounds`),
+    api.request("GET", `/api/admin/studies/${code}/types${simulated}`),
   ]);
   if ($("#monitor").dataset.code !== code) return;
   showStatus(m);
@@ -301,6 +326,7 @@ async function refreshMonitor(code) {
   showBalance(m);
   $("[data-plot]").innerHTML = successChart(successSeries(plot));
   shownMonitor = m;
+  shownTypes = Object.fromEntries(types.participants.map((t) => [t.participant_id, t]));
   participantRows(m);
   await showRecruitment(code, m);
   $("[data-withdrawals]").innerHTML = withdrawals.map((w) =>
@@ -316,7 +342,7 @@ function openMonitor(code) {
   $("[data-status-actions]").dataset.shown = "";
   $("[data-monitor-title]").textContent = code;
   $("[data-report-note]").textContent = "";
-  $("[data-exports]").innerHTML = ["rounds", "turns", "surveys", "participants"]
+  $("[data-exports]").innerHTML = ["rounds", "turns", "surveys", "participants", "switches"]
     .map((k) => `<button type="button" class="secondary" data-export="${k}">Export ${k}.csv</button>`).join("");
   clearInterval(monitorTimer);
   const refresh = () => refreshMonitor(code).catch((error) => {

@@ -70,3 +70,29 @@ export function successSeries(plot, bins = 20) {
   }
   return { width, rounds: plot.rounds, series };
 }
+
+export const TYPE_LABELS = { non_te: "Non-TE", pos_te: "Pos-TE", neg_te: "Neg-TE", random: "Random" };
+
+// A participant's live types (GET .../types, one entry): the closest type with its posterior,
+// for all blocks and per block; null before any round is scored.
+export function typeSummary(entry) {
+  if (!entry || !entry.posterior) return null;
+  const share = (t) => Math.round(100 * t.posterior[t.closest]);
+  return {
+    closest: entry.closest,
+    label: TYPE_LABELS[entry.closest] ?? entry.closest,
+    percent: share(entry),
+    rounds: entry.rounds,
+    gain: entry.gain_per_move,
+    parts: Object.entries(entry.posterior).map(([type, p]) => ({ type, p })),
+    blocks: entry.blocks.map((b) => ({
+      position: b.position,
+      opponent: b.opponent,
+      rounds: b.rounds,
+      closest: b.closest,
+      label: b.closest ? (TYPE_LABELS[b.closest] ?? b.closest) : null,
+      percent: b.posterior ? share(b) : null,
+      missing: b.missing,
+    })),
+  };
+}
