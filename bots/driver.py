@@ -241,6 +241,7 @@ class _Participant:
         self.record = ParticipantRecord(index)
         self.leaning = float(self.rng.normal(0.0, 0.5))  # this participant's survey leaning
         self.artefacts: dict[int, str] = {}
+        self.warmup: int | None = None  # an adaptive study's warm-up rounds
 
     async def sleep(self, seconds: float) -> None:
         if seconds > 0:
@@ -261,6 +262,7 @@ class _Participant:
             self.artefacts = await _block_artefacts(
                 self.admin, self.sim.study, self.record.participant_id
             )
+            self.warmup = info.get("adaptive_warmup")
         while state["stage"] != "complete":
             try:
                 state = await self.step(state, info)
@@ -335,6 +337,11 @@ class _Participant:
             key[:2], RoundRecord(block, round_view["index"], round_view["objective"])
         )
         mind = self.sim.policy
+        if self.warmup is not None and key[1] == self.warmup + 1 and turn == 1:
+            # the first round after an adaptive block's warm-up: its opponent may have switched
+            self.artefacts = await _block_artefacts(
+                self.admin, self.sim.study, self.record.participant_id
+            )
         seen = Turn(
             objective=round_view["objective"],
             own_path=[p["x"] for p in round_view["participant_path"]],
@@ -425,6 +432,11 @@ async def _check_server(client: aiohttp.ClientSession, sim: Simulation, tally: T
             )
         api.token = sim.admin_token
         await api.call("GET", f"/api/admin/studies/{sim.study}")
+        protocol = (await api.call("GET", f"/api/admin/studies/{sim.study}/protocol.json")).json()
+        if "adaptive" in protocol["blocks"]["opponents"]:
+            # an adaptive block's opponent changes after its warm-up: asked for again then
+            return {**r.json(), "run": secrets.token_hex(3),
+                    "adaptive_warmup": protocol["adaptive"]["warmup_rounds"]}  # fmt: skip
     return {**r.json(), "run": secrets.token_hex(3)}
 
 

@@ -213,3 +213,53 @@ def test_corridor_simulate_plays_a_p1_artefact_in_the_participants_seat(server, 
         )  # fmt: skip
     assert stop.value.code == 2
     assert "cannot play the P1 artefact" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def adaptive_server(tmp_path_factory):
+    """Three agent blocks and an adaptive one (warm-up 3 of 8 rounds), on SQLite."""
+    protocol = sim_study.sim_protocol(ROUNDS, practice=0, turn_seconds=2.0)
+    protocol["blocks"]["opponents"] = ["non_te", "pos_te", "neg_te", "adaptive"]
+    protocol["adaptive"] = {"warmup_rounds": 3, "start": "non_te"}
+    with LocalServer(tmp_path_factory.mktemp("adaptive"), protocol) as running:
+        yield running
+
+
+@pytest.mark.parametrize(("plays", "switches_to"), [("pos_te", "pos_te"), ("neg_te", "neg_te")])
+def test_corridor_simulate_plays_an_adaptive_study(adaptive_server, capsys, plays, switches_to):
+    """`corridor simulate` through an adaptive block: each participant's one switch after the
+    warm-up is in switches.csv with the type they played, rounds.csv names the opponent played
+    per round, and the analysis reads the block against the opponents it had (both before and
+    after the switch: the type they played), with ``adaptive`` an opponent level."""
+    from analysis.types import blocks_from_frames, infer_types
+
+    server = adaptive_server
+    before = set(read_csv(server.export("participants"))["participant_id"])
+    code = corridor.main(
+        ["simulate", "--url", server.participant_link, "--participants", "2",
+         "--participant-policy", plays, "--time-scale", "0", "--admin-token", server.admin_token]
+    )  # fmt: skip
+    assert code == 0 and "2 of 2 participants finished" in capsys.readouterr().out
+    ids = set(read_csv(server.export("participants"))["participant_id"]) - before
+    switches = read_csv(server.export("switches"))
+    switches = switches[switches["participant_id"].isin(ids)]
+    assert len(switches) == 2 and set(switches["closest"]) == {plays}
+    assert set(switches["to_opponent"]) == {switches_to} and set(switches["switched"]) == {1}
+    rounds = read_csv(server.export("rounds"))
+    rounds = rounds[rounds["participant_id"].isin(ids)]
+    adaptive = rounds[rounds["opponent"] == "adaptive"].sort_values(
+        ["participant_id", "round_index"]
+    )
+    assert list(adaptive["opponent_played"]) == (["non_te"] * 3 + [switches_to] * (ROUNDS - 3)) * 2
+    others = rounds[rounds["opponent"] != "adaptive"]
+    assert (others["opponent_played"] == others["opponent"]).all()
+    assert validate_rounds(rounds)["opponent"].cat.categories[0] == "adaptive"  # R's reference
+
+    turns = read_csv(server.export("turns"))
+    result = infer_types(
+        blocks_from_frames(turns[turns["participant_id"].isin(ids)], rounds), permutations=0,
+        draws=5,
+    )  # fmt: skip
+    for person in result["participants"]:
+        assert person["closest"] == plays
+        assert [b["closest"] for b in person["blocks"]] == [plays] * 4
