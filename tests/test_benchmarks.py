@@ -19,6 +19,7 @@ SMOKED = {
     "bench_report.py": ["report.json", "report.md"],
     "bench_robot.py": ["robot.json", "robot.md"],
     "bench_types_populations.py": ["types_populations.json", "types_populations.md"],
+    "bench_types_live.py": ["types_live.json", "types_live.md"],
 }
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
 PENDING = {
