@@ -17,9 +17,15 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from analysis.data import CONDITIONS, HUMAN, OPPONENTS
+from analysis.data import ADAPTIVE, CONDITIONS, HUMAN, OPPONENTS
 
-OPPONENT_LABELS = {"neg_te": "Neg-TE", "non_te": "Non-TE", "pos_te": "Pos-TE", HUMAN: "Human"}
+OPPONENT_LABELS = {
+    "neg_te": "Neg-TE",
+    "non_te": "Non-TE",
+    "pos_te": "Pos-TE",
+    HUMAN: "Human",
+    ADAPTIVE: "Adaptive",
+}
 ITEM_LABELS = {
     "intent_clarity": "Intent clarity",
     "predictability": "Predictability",
@@ -33,9 +39,10 @@ OPPONENT_COLOURS = {
     "non_te": "tab:grey",
     "pos_te": "tab:blue",
     HUMAN: "tab:green",
+    ADAPTIVE: "tab:purple",
 }
 #: Every opponent level a figure may show, in R's order.
-_LEVELS = (HUMAN, *OPPONENTS)
+_LEVELS = (ADAPTIVE, HUMAN, *OPPONENTS)
 #: The survey's scale.
 SCALE = (1, 5)
 _LIKERT = {1: "Strongly disagree", 2: "Disagree", 3: "Neutral", 4: "Agree", 5: "Strongly agree"}

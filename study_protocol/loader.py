@@ -67,10 +67,13 @@ class LoadedProtocol:
 
 def canonical_json(protocol: Protocol) -> str:
     """The protocol as sorted, compact JSON. A web study leaves out ``kind`` and ``robot``
-    (defaults it does not use), so its hash is the one it had before robot studies existed."""
+    (defaults it does not use), so its hash is the one it had before robot studies existed; a
+    study without an adaptive block leaves out ``adaptive`` likewise."""
     data = protocol.model_dump(mode="json")
     if not protocol.is_robot:
         del data["kind"], data["robot"]
+    if ADAPTIVE not in protocol.blocks.opponents:
+        del data["adaptive"]
     return json.dumps(data, sort_keys=True, separators=(",", ":"))
 
 

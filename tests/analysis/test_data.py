@@ -38,7 +38,7 @@ def test_valid_export_keeps_the_spec_columns_in_r_level_order(rounds, tmp_path):
         (lambda f: f.drop(columns=["success", "condition"]), "lacks the column"),
         (lambda f: f.assign(opponent="robot"), "unknown opponent level"),
         (lambda f: f.assign(condition="coop"), "unknown condition level"),
-        (lambda f: f.assign(block_order=4), "block_order must hold 1..3"),
+        (lambda f: f.assign(block_order=5), "block_order must hold 1..4"),
         (lambda f: f.assign(success=2), "success must hold 0..1"),
         (lambda f: f.assign(success=f["success"].where(f.index > 0)), "empty value"),
         (lambda f: f.iloc[:0], "holds no rows"),

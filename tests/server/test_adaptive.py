@@ -206,3 +206,24 @@ def test_a_bad_adaptive_protocol_is_refused_naming_the_problem(client, change, n
     r = client.post("/api/admin/studies", json={"protocol": protocol}, headers=ADMIN)
     assert r.status_code == 400, r.text
     assert named in r.json()["detail"]
+
+
+def test_a_withdrawal_deletes_the_adaptive_blocks_decision(client, clock, rows):
+    study = _study(
+        client,
+        blocks={"rounds": 3, "opponents": ["adaptive"]},
+        adaptive={"warmup_rounds": 2},
+    )
+    player = _player(client, study)
+    play_as(player, client, study, clock, "pos_te", rounds=2)
+    assert rows("SELECT count(*) FROM opponent_switches") == [(1,)]
+    r = client.request(
+        "DELETE",
+        f"/api/admin/studies/{study}/participants/{player.public_id}",
+        json={"reason": "asked"},
+        headers=ADMIN,
+    )
+    assert r.status_code == 200, r.text
+    assert r.json()["rows_deleted"]["opponent_switches"] == 1
+    assert rows("SELECT count(*) FROM opponent_switches") == [(0,)]
+    assert _csv(client, study, "switches") == []
