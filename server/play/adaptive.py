@@ -87,9 +87,12 @@ def decide(unit: Unit, block, last) -> SwitchRow:
         policies = None  # not a shipped opponent: no hypotheses, the block keeps its opponent
     closest = chance = None
     to_type, after = from_type, before
+    warmup = _warmup_rounds(unit, block, last) if policies is not None else []
+    if not any(not t.timed_out for r in warmup for t in r.turns):
+        policies = None  # no move of the participant's to go by (every turn timed out): keep
     if policies is not None:
         names = list(policies)
-        totals = log_likelihoods(_warmup_rounds(unit, block, last), policies)
+        totals = log_likelihoods(warmup, policies)
         post = posterior(np.array([totals[n] for n in names]))
         chance = dict(zip(names, post.round(6).tolist(), strict=True))
         closest = names[int(post.argmax())]

@@ -227,3 +227,20 @@ def test_a_withdrawal_deletes_the_adaptive_blocks_decision(client, clock, rows):
     assert r.json()["rows_deleted"]["opponent_switches"] == 1
     assert rows("SELECT count(*) FROM opponent_switches") == [(0,)]
     assert _csv(client, study, "switches") == []
+
+
+def test_a_warmup_without_a_move_keeps_the_opponent_and_logs_no_posterior(client, clock, rows):
+    study = _study(
+        client, blocks={"rounds": 3, "opponents": ["adaptive"]}, adaptive={"warmup_rounds": 2}
+    )
+    player = _player(client, study)
+    start = _artefact(client, study, player, 1)
+    player.start()
+    for _ in range(2 * 5):  # every turn of the warm-up times out
+        clock.advance(6.0)
+        player.refresh()
+    (switch,) = _csv(client, study, "switches")
+    assert (switch["closest"], switch["posterior_random"], switch["switched"]) == ("", "", "0")
+    assert (
+        switch["to_sha256"] == switch["from_sha256"] == start == _artefact(client, study, player, 1)
+    )
