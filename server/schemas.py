@@ -422,6 +422,9 @@ class TypeSummary(BaseModel):
         description="log-likelihood per move of the closest type minus random keys' (nats; 0: "
         "no better than random)"
     )
+    pending_rounds: int = Field(
+        0, description="ended rounds not scored yet (the poll's time budget ran out): next poll"
+    )
 
 
 class BlockTypes(TypeSummary):

@@ -161,6 +161,7 @@ def study_types(
         for block_id, public_id, simulated, position, opponent, sha256, played in blocks:
             # keyed with the participant: SQLite may give a withdrawn participant's block id again
             tally = cache.blocks.setdefault((block_id, public_id), BlockTally())
+            left = 0
             if played > tally.last_index:
                 if time.perf_counter() - start < budget:
                     switch = switches.get(block_id)
@@ -173,28 +174,32 @@ def study_types(
 
                     scored += _score_block(session, block_id, tally, artefact_of, known)
                 else:
-                    pending += played - tally.last_index
+                    left = played - tally.last_index
+                    pending += left
             person = people.setdefault(
                 public_id,
                 {"participant_id": public_id, "simulated": bool(simulated), "blocks": [],
-                 "ll": np.zeros(len(HYPOTHESES)), "rounds": 0, "moves": 0},
+                 "ll": np.zeros(len(HYPOTHESES)), "rounds": 0, "moves": 0, "pending": 0},
             )  # fmt: skip
             person["blocks"].append(
                 schemas.BlockTypes(
                     position=position,
                     opponent=opponent,
                     missing=tally.missing,
+                    pending_rounds=left,
                     **_summary(tally.log_likelihood, tally.rounds, tally.moves),
                 )
             )
             person["ll"] = person["ll"] + tally.log_likelihood
             person["rounds"] += tally.rounds
             person["moves"] += tally.moves
+            person["pending"] += left
     participants = [
         schemas.ParticipantTypes(
             participant_id=p["participant_id"],
             simulated=p["simulated"],
             blocks=p["blocks"],
+            pending_rounds=p["pending"],
             **_summary(p["ll"], p["rounds"], p["moves"]),
         )
         for p in people.values()

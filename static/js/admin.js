@@ -251,6 +251,7 @@ let shownTypes = {};
 // its posterior over all blocks, a bar of the whole posterior, and each block's closest.
 function typesCell(t) {
   if (!t) return '<span class="muted">no round yet</span>';
+  if (!t.parts) return `<span class="muted">scoring… (${escape(t.pending)} rounds to go)</span>`;
   let x = 0; // the posterior as a stacked bar (SVG: the page's policy allows no inline style)
   const bar = t.parts.map((part) => {
     const rect = `<rect class="type-${escape(part.type)}" x="${x.toFixed(2)}" y="0"
@@ -262,7 +263,7 @@ function typesCell(t) {
     ${escape(label(b.opponent))}: ${b.label ? `${escape(b.label)} ${escape(b.percent)} %` : "–"}</span>`).join("");
   return `<div class="types"><strong data-test="closest">${escape(t.label)}</strong> ${escape(t.percent)} %
     <span class="muted">(${escape(t.rounds)} rounds${t.gain !== null ? `, ${t.gain >= 0 ? "+" : ""}${escape(t.gain.toFixed(2))}
-      nats/move vs random` : ""})</span>
+      nats/move vs random` : ""}${t.pending ? `; ${escape(t.pending)} more to score` : ""})</span>
     <svg class="type-bar" viewBox="0 0 100 8" preserveAspectRatio="none" role="img"
       aria-label="posterior: ${escape(t.parts.map((part) =>
         `${part.type} ${Math.round(100 * part.p)} %`).join(", "))}">${bar}</svg>

@@ -76,7 +76,8 @@ export const TYPE_LABELS = { non_te: "Non-TE", pos_te: "Pos-TE", neg_te: "Neg-TE
 // A participant's live types (GET .../types, one entry): the closest type with its posterior,
 // for all blocks and per block; null before any round is scored.
 export function typeSummary(entry) {
-  if (!entry || !entry.posterior) return null;
+  if (!entry) return null;
+  if (!entry.posterior) return entry.pending_rounds ? { pending: entry.pending_rounds } : null;
   const share = (t) => Math.round(100 * t.posterior[t.closest]);
   return {
     closest: entry.closest,
@@ -84,6 +85,7 @@ export function typeSummary(entry) {
     percent: share(entry),
     rounds: entry.rounds,
     gain: entry.gain_per_move,
+    pending: entry.pending_rounds,
     parts: Object.entries(entry.posterior).map(([type, p]) => ({ type, p })),
     blocks: entry.blocks.map((b) => ({
       position: b.position,

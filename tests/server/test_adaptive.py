@@ -91,11 +91,13 @@ def test_live_types_score_each_round_once_and_agree_with_analyze_types(
     assert first["pending_rounds"] == 3 and first["scored_rounds"] == 0
     (me,) = first["participants"]
     assert me["rounds"] == 0 and me["posterior"] is None and me["closest"] is None
+    assert me["pending_rounds"] == me["blocks"][0]["pending_rounds"] == 3
     monkeypatch.undo()
 
     second = _types(client, study)
     assert (second["scored_rounds"], second["pending_rounds"]) == (3, 0)
     assert second["participants"][0]["rounds"] == 3
+    assert second["participants"][0]["pending_rounds"] == 0
     again = _types(client, study)
     assert again["scored_rounds"] == 0, "a round is scored once"
     assert again["participants"] == second["participants"]
