@@ -158,9 +158,12 @@ export function chooseArtefacts(draft, type, options, checkedRefs) {
   return setPath(draft, `opponents.${type}.artefacts`, everyShipped ? "shipped" : refs);
 }
 
-// The draft with the opponent types of its blocks set to the checked ones, in the usual order.
+// The draft with the opponent types of its blocks set to the checked ones, in the usual order;
+// an adaptive block (set in the JSON, docs/types.md) is kept.
 export function chooseOpponentTypes(draft, checkedTypes) {
-  let next = setPath(draft, "blocks.opponents", OPPONENT_TYPES.filter((t) => checkedTypes.includes(t)));
+  const adaptive = (getPath(draft, "blocks.opponents") ?? []).includes("adaptive") ? ["adaptive"] : [];
+  let next = setPath(draft, "blocks.opponents",
+    [...OPPONENT_TYPES.filter((t) => checkedTypes.includes(t)), ...adaptive]);
   for (const type of checkedTypes) {
     if (getPath(next, `opponents.${type}`) === undefined) {
       next = setPath(next, `opponents.${type}`, { artefacts: "shipped" });

@@ -407,7 +407,9 @@ def test_the_form_logic_keeps_the_protocols_spelling(page: Page, server):
                    both.opponents.non_te.artefacts, fileOptions.map((o) => [o.ref, o.checked]),
                    m.chooseArtefacts(file, "pos_te", fileOptions, ["pos_te-0", "pos_te-1",
                                      "pos.npz"]).opponents.pos_te.artefacts,
-                   m.chooseOpponentTypes({blocks: {}}, ["neg_te", "non_te"]).blocks.opponents];""",
+                   m.chooseOpponentTypes({blocks: {}}, ["neg_te", "non_te"]).blocks.opponents,
+                   m.chooseOpponentTypes({blocks: {opponents: ["adaptive", "pos_te"]}},
+                                         ["pos_te", "non_te"]).blocks.opponents];""",
         SHIPPED,
     )
     assert chosen == [
@@ -417,6 +419,7 @@ def test_the_form_logic_keeps_the_protocols_spelling(page: Page, server):
         [["pos_te-0", False], ["pos_te-1", False], ["pos.npz", True]],
         ["pos_te-0", "pos_te-1", "pos.npz"],  # a file besides: a list
         ["non_te", "neg_te"],  # the usual order
+        ["non_te", "pos_te", "adaptive"],  # an adaptive block (set in the JSON) is kept
     ]
     items = run(
         page,
