@@ -63,8 +63,11 @@ def _policies(sha256: str, known: dict) -> dict | None:
     return known[sha256]
 
 
-def _score_block(session: Session, block_id: int, tally: BlockTally, artefact_of, known) -> int:
-    """Score the block's rounds ended after ``tally.last_index``; returns how many."""
+def _score_block(
+    session: Session, block_id: int, tally: BlockTally, artefact_of, known, deadline: float
+) -> int:
+    """Score the block's rounds ended after ``tally.last_index``, in order, until
+    ``time.perf_counter()`` passes ``deadline``; returns how many."""
     rows = session.execute(
         select(
             Round.index,
@@ -85,7 +88,10 @@ def _score_block(session: Session, block_id: int, tally: BlockTally, artefact_of
     rounds: dict[int, list] = {}
     for row in rows:
         rounds.setdefault(row[0], []).append(row)
+    scored = 0
     for index, turns in rounds.items():
+        if time.perf_counter() > deadline:
+            break
         policies = _policies(artefact_of(index), known)
         if policies is None:
             tally.missing = "the opponent has no P1 agents of each type (not a shipped one)"
@@ -100,7 +106,8 @@ def _score_block(session: Session, block_id: int, tally: BlockTally, artefact_of
             tally.moves += sum(not t for t in timed_out)
             tally.rounds += 1
         tally.last_index = index
-    return len(rounds)
+        scored += 1
+    return scored
 
 
 def _summary(log_likelihood: np.ndarray, rounds: int, moves: int) -> dict:
@@ -172,10 +179,10 @@ def study_types(
                         first, before, after = switch
                         return after if index >= first else before
 
-                    scored += _score_block(session, block_id, tally, artefact_of, known)
-                else:
-                    left = played - tally.last_index
-                    pending += left
+                    deadline = start + budget
+                    scored += _score_block(session, block_id, tally, artefact_of, known, deadline)
+                left = played - tally.last_index
+                pending += left
             person = people.setdefault(
                 public_id,
                 {"participant_id": public_id, "simulated": bool(simulated), "blocks": [],
