@@ -317,7 +317,7 @@ def run_export(args: argparse.Namespace) -> int:
     from server.models import Study
     from server.services import report
     from server.services.backup import display, sqlite_path
-    from server.services.export import EXPORTS, real_participants, write_csv
+    from server.services.export import exports_of, real_participants, write_csv
 
     url = _database_url(args)
     now = datetime.now(UTC)
@@ -336,7 +336,7 @@ def run_export(args: argparse.Namespace) -> int:
                     keep = None if args.include_simulated else real_participants(connection, study)
                     args.out.mkdir(parents=True, exist_ok=True)
                     counts = {}
-                    for kind in EXPORTS:
+                    for kind in exports_of(study):
                         with open(args.out / f"{kind}.csv", "wb") as out:
                             counts[kind] = write_csv(connection, study, kind, now, out, keep)
         finally:

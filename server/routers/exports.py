@@ -53,6 +53,8 @@ async def export_csv(
     participants.csv's ``simulated`` column."""
     study = await _current(code, db, pool, now)
     if kind not in export.sources_of(study):
+        if kind == "switches":
+            raise Conflict(f"study {code} has no adaptive block: it has no switches export")
         raise Conflict(f"study {code} is a web study: it has no {kind} export (a robot study's)")
     rows = jobs.stream(
         export.write_export,

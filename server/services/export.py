@@ -38,6 +38,7 @@ from server.models import (
     Turn,
 )
 from server.services.studies import protocol_of
+from study_protocol.schema import ADAPTIVE
 
 ROUND_COLUMNS = (
     "participant_id",
@@ -139,7 +140,9 @@ PARTICIPANT_COLUMNS = (
     "simulated",
     "platform_status",
 )
-EXPORTS = ("rounds", "turns", "surveys", "participants", "switches")
+EXPORTS = ("rounds", "turns", "surveys", "participants")
+#: A study with an adaptive block's exports: also its blocks' decisions (docs/types.md).
+ADAPTIVE_EXPORTS = (*EXPORTS, "switches")
 #: A robot study's exports: also the streamed positions.
 ROBOT_EXPORTS = (*EXPORTS, "track")
 #: The participants export's columns that identify a person outside the study (the
@@ -353,14 +356,21 @@ _SOURCES = {
     "turns": (TURN_COLUMNS, turn_rows, False),
     "surveys": (SURVEY_COLUMNS, survey_rows, True),
     "participants": (PARTICIPANT_COLUMNS, participant_rows, True),
-    "switches": (SWITCH_COLUMNS, switch_rows, False),
 }
+
+
+def exports_of(study: Study) -> tuple[str, ...]:
+    """The CSV exports a study's export folder and archive hold."""
+    return ADAPTIVE_EXPORTS if ADAPTIVE in protocol_of(study).blocks.opponents else EXPORTS
 
 
 def sources_of(study: Study) -> dict:
     """The exports of a study: a robot study's trials, decisions and track in place of rounds
     and turns (server/robot/export.py), in the round columns where they mean the same."""
-    if not protocol_of(study).is_robot:
+    protocol = protocol_of(study)
+    if ADAPTIVE in protocol.blocks.opponents:
+        return {**_SOURCES, "switches": (SWITCH_COLUMNS, switch_rows, False)}
+    if not protocol.is_robot:
         return _SOURCES
     from server.robot.export import sources
 

@@ -33,7 +33,7 @@ from sqlalchemy.orm import Session
 
 from server.db import make_engine
 from server.models import Participant, Study, Withdrawal
-from server.services.export import EXPORTS, neutralise, status_column, write_csv
+from server.services.export import exports_of, neutralise, status_column, write_csv
 
 #: The analysis inputs as the archive names them (and the report's footer does).
 ROUNDS, SURVEYS = "analysis/rounds.csv", "analysis/surveys.csv"
@@ -342,7 +342,7 @@ def write_archive(
                 add(name, lambda f: f.write(content.encode()))
 
             keep = chosen(connection, study, include_unfinished)
-            for kind in EXPORTS:
+            for kind in exports_of(study):
                 add(
                     f"{kind}.csv",
                     lambda f, kind=kind: write_csv(

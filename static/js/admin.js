@@ -318,6 +318,10 @@ async function refreshMonitor(code) {
   ]);
   if ($("#monitor").dataset.code !== code) return;
   showStatus(m);
+  if (m.opponents.includes("adaptive") && !$("[data-export=switches]")) { // its decisions' export
+    $("[data-exports]").insertAdjacentHTML("beforeend",
+      '<button type="button" class="secondary" data-export="switches">Export switches.csv</button>');
+  }
   const s = m.statuses;
   const tests = m.simulated && !simulated ? ` (${m.simulated} simulated left out)` : "";
   $("[data-monitor-summary]").textContent = `${m.participants.length} participants${tests}: ${s.active} active,
@@ -343,7 +347,7 @@ function openMonitor(code) {
   $("[data-status-actions]").dataset.shown = "";
   $("[data-monitor-title]").textContent = code;
   $("[data-report-note]").textContent = "";
-  $("[data-exports]").innerHTML = ["rounds", "turns", "surveys", "participants", "switches"]
+  $("[data-exports]").innerHTML = ["rounds", "turns", "surveys", "participants"]
     .map((k) => `<button type="button" class="secondary" data-export="${k}">Export ${k}.csv</button>`).join("");
   clearInterval(monitorTimer);
   const refresh = () => refreshMonitor(code).catch((error) => {

@@ -72,5 +72,6 @@ def test_an_adaptive_block_plays_in_chromium_and_its_switch_is_exported(
     expect(cell).to_contain_text(f"{round(100 * me['posterior'][me['closest']])} %")
     expect(cell).to_contain_text(f"({ROUNDS} rounds")
     expect(cell).to_contain_text("B1 Adaptive:")
+    expect(page.locator("[data-export=switches]")).to_be_visible()
     cell.scroll_into_view_if_needed()
     shots.take(page.locator("[data-monitor]"), "monitor-live-types")

@@ -15,6 +15,7 @@ from agents.p1_types import p1_policy
 from server.services import live_types
 from tests.server.conftest import ADMIN, Player, create_study
 
+WARMUP = 8
 #: Shipped opponents (their P1 agents of each type are the hypotheses), no practice.
 SHIPPED = {
     "name": "types",
@@ -139,17 +140,18 @@ def test_the_live_types_of_an_unknown_study_are_a_404(client):
 def test_an_adaptive_block_switches_once_after_its_warmup_and_the_exports_say_so(
     client, clock, rows, plays, rule, expected
 ):
+    # 8 warm-up rounds: enough for a Non-TE player (the softest policy) not to read as random
     study = _study(
         client,
-        blocks={"rounds": 6, "opponents": ["adaptive"]},
-        adaptive={"warmup_rounds": 3, "start": "non_te", "rule": rule},
+        blocks={"rounds": WARMUP + 2, "opponents": ["adaptive"]},
+        adaptive={"warmup_rounds": WARMUP, "start": "non_te", "rule": rule},
     )
     player = _player(client, study)
     start = _artefact(client, study, player, 1)
-    play_as(player, client, study, clock, plays, rounds=3)
+    play_as(player, client, study, clock, plays, rounds=WARMUP)
     assert rows("SELECT count(*) FROM opponent_switches") == [(1,)]
     after = _artefact(client, study, player, 1)
-    play_as(player, client, study, clock, plays, rounds=3)
+    play_as(player, client, study, clock, plays, rounds=2)
     assert player.state["stage"] == "survey"
     assert rows("SELECT count(*) FROM opponent_switches") == [(1,)], "at most one per block"
 
@@ -162,13 +164,13 @@ def test_an_adaptive_block_switches_once_after_its_warmup_and_the_exports_say_so
         after,
     )
     assert switch["switched"] == str(int(switched)) and (after != start) == switched
-    assert (switch["round_index"], switch["warmup_rounds"]) == ("4", "3")
+    assert (switch["round_index"], switch["warmup_rounds"]) == (str(WARMUP + 1), str(WARMUP))
     assert float(switch[f"posterior_{plays}"]) > 0.5
 
     rounds = _csv(client, study, "rounds")
-    assert [r["opponent"] for r in rounds] == ["adaptive"] * 6
-    assert [r["opponent_played"] for r in rounds] == ["non_te"] * 3 + [expected] * 3
-    assert [r["artefact_sha256"] for r in rounds] == [start] * 3 + [after] * 3
+    assert [r["opponent"] for r in rounds] == ["adaptive"] * (WARMUP + 2)
+    assert [r["opponent_played"] for r in rounds] == ["non_te"] * WARMUP + [expected] * 2
+    assert [r["artefact_sha256"] for r in rounds] == [start] * WARMUP + [after] * 2
 
     # The opponent's recorded probabilities are those of the opponent the export names.
     turns = _csv(client, study, "turns")
@@ -246,3 +248,9 @@ def test_a_warmup_without_a_move_keeps_the_opponent_and_logs_no_posterior(client
     assert (
         switch["to_sha256"] == switch["from_sha256"] == start == _artefact(client, study, player, 1)
     )
+
+
+def test_a_study_without_an_adaptive_block_has_no_switches_export(client):
+    study = _study(client, blocks={"rounds": 2, "opponents": ["non_te"]})
+    r = client.get(f"/api/admin/studies/{study}/export/switches.csv", headers=ADMIN)
+    assert r.status_code == 409 and "no adaptive block" in r.json()["detail"]

@@ -173,10 +173,7 @@ def test_withdrawal_deletes_every_row_and_logs_it(client, study, clock, rows):
     before, exported = _tables(rows), _exports(client, study)
     counts = {t: sum(map(theirs[t], before[t])) for t in theirs}
     assert min(counts.values()) > 0 and counts["turns"] == 5 * (2 + 4) + 2
-    # (switches.csv: only an adaptive block's, there is none here)
-    assert all(
-        any(pid in line for line in lines) for k, lines in exported.items() if k != "switches"
-    )
+    assert all(any(pid in line for line in lines) for lines in exported.values())
 
     r = client.request(
         "DELETE",
