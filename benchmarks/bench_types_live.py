@@ -236,8 +236,10 @@ def markdown(data: dict) -> str:
         f"with a cold cache without pause ({a['cold_polls_meanwhile']} polls) median "
         f"{beside['median']:.1f}, p95 {beside['p95']:.1f}, p99 {beside['p99']:.1f}. The move "
         "path itself does no type inference: what a poll costs a move is the GIL it holds "
-        "while scoring, at most the budget per poll, and only while catching up (the monitor "
-        "polls every 3 s; a poll with nothing new takes the time above).",
+        "while scoring (handed over after every round, `time.sleep(0)`), at most the budget "
+        "per poll, and only while catching up (the monitor polls every 3 s; a poll with "
+        "nothing new takes the time above). The polls here ran back to back, a worse case "
+        "than the monitor's one every 3 s.",
         "",
         "## The adaptive decision (once per adaptive block, in the move that ends the warm-up)",
         "",

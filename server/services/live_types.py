@@ -107,6 +107,7 @@ def _score_block(
             tally.rounds += 1
         tally.last_index = index
         scored += 1
+        time.sleep(0)  # hand the GIL over between rounds: a move waiting for it goes first
     return scored
 
 
