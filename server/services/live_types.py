@@ -4,7 +4,7 @@ end (issue 32; the inference of :mod:`analysis.types`, without its bootstrap and
 Off the move path: computed when the monitor asks (``GET /api/admin/studies/{code}/types``), from
 a snapshot of the read-only engine, in the thread pool. Each block's summed log-likelihoods are
 kept per server process with the index of the last round they hold (:class:`TypeCache`), so a
-poll scores only the rounds that ended since the previous one (about 0.2 ms a round); a poll
+poll scores only the rounds that ended since the previous one (about 0.3 ms a round); a poll
 stops scoring after ``budget`` seconds and says how many rounds are left for the next
 (``pending_rounds``), so the first poll of a large study never holds the GIL for long.
 
