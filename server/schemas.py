@@ -492,6 +492,46 @@ class SuccessOverRounds(BaseModel):
     cells: list[SuccessCell]
 
 
+class TypeSummary(BaseModel):
+    rounds: int = Field(description="rounds scored (ended, with hypotheses)")
+    moves: int = Field(description="moves scored (timed-out turns are not)")
+    posterior: dict[str, float] | None = Field(description="over the hypotheses; null: no rounds")
+    closest: str | None
+    gain_per_move: float | None = Field(
+        description="log-likelihood per move of the closest type minus random keys' (nats; 0: "
+        "no better than random)"
+    )
+    pending_rounds: int = Field(
+        0, description="ended rounds not scored yet (the poll's time budget ran out): next poll"
+    )
+
+
+class BlockTypes(TypeSummary):
+    position: int
+    opponent: str
+    missing: str | None = Field(description="why the block has no hypotheses, if it has none")
+
+
+class ParticipantTypes(TypeSummary):
+    participant_id: str
+    simulated: bool
+    blocks: list[BlockTypes]
+
+
+class StudyTypes(BaseModel):
+    """The monitor's live types (``services.live_types``): which agent type each participant
+    plays like, as of the rounds ended by ``as_of``."""
+
+    study: str
+    as_of: datetime
+    hypotheses: list[str]
+    lapse: float
+    participants: list[ParticipantTypes]
+    scored_rounds: int = Field(description="rounds this request scored")
+    pending_rounds: int = Field(description="ended rounds left for the next request (budget)")
+    seconds: float = Field(description="this request's scoring time")
+
+
 class WithdrawalPublic(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from study_protocol.schema import Protocol
+from study_protocol.schema import ADAPTIVE, Protocol
 
 #: The shipped protocols (default.json, pairs.json, robot.json).
 STUDY_PROTOCOLS = Path(__file__).parent
@@ -68,14 +68,17 @@ class LoadedProtocol:
 
 
 def canonical_json(protocol: Protocol) -> str:
-    """The protocol as sorted, compact JSON. A web study leaves out ``kind`` and ``robot``, and
-    a study with no human block ``human`` (defaults it does not use), so its hash is the one it
-    had before robot studies and human partners existed."""
+    """The protocol as sorted, compact JSON. A web study leaves out ``kind`` and ``robot``, a
+    study with no human block ``human``, and one without an adaptive block ``adaptive``
+    (defaults it does not use), so its hash is the one it had before robot studies, human
+    partners and adaptive opponents existed."""
     data = protocol.model_dump(mode="json")
     if not protocol.is_robot:
         del data["kind"], data["robot"]
     if not protocol.has_human_block:
         del data["human"]
+    if ADAPTIVE not in protocol.blocks.opponents:
+        del data["adaptive"]
     return json.dumps(data, sort_keys=True, separators=(",", ":"))
 
 

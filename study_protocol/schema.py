@@ -31,10 +31,12 @@ Language = Literal["en", "de"]
 OPPONENT_TYPES: tuple[str, ...] = ("non_te", "pos_te", "neg_te")
 #: Another participant across the corridor (SPEC §7): a block type beside the agent types.
 HUMAN = "human"
-BlockType = Literal["non_te", "pos_te", "neg_te", "human"]
-#: The types a block may name: the agents and ``human`` (which may come more than once: a study
-#: of human blocks only has its participants paired anew in each).
-BLOCK_TYPES: tuple[str, ...] = (*OPPONENT_TYPES, HUMAN)
+#: A block whose opponent adapts to the participant's inferred type (the ``adaptive`` section).
+ADAPTIVE = "adaptive"
+BlockType = Literal["non_te", "pos_te", "neg_te", "human", "adaptive"]
+#: The types a block may name: the agents, ``human`` (which may come more than once: a study
+#: of human blocks only has its participants paired anew in each) and ``adaptive``.
+BLOCK_TYPES: tuple[str, ...] = (*OPPONENT_TYPES, HUMAN, ADAPTIVE)
 #: The most blocks a study may have.
 MAX_BLOCKS = 6
 #: The most rounds a block may have (practice has fewer); the server bounds round numbers by it.
@@ -70,6 +72,7 @@ class Blocks(_Strict):
     rounds: Annotated[int, Field(ge=1, le=MAX_ROUNDS)] = 100
     #: The opponent types, one block each; their order is counterbalanced over all permutations.
     #: ``human``: another participant, paired in a lobby at the block's start (``human``).
+    #: ``adaptive``: a block whose opponent follows the ``adaptive`` section (exploratory).
     opponents: tuple[BlockType, ...] = OPPONENT_TYPES
     #: Every this many consecutive rounds hold each (participant, opponent) objective pair once.
     objective_group: Literal[4] = 4
@@ -77,7 +80,7 @@ class Blocks(_Strict):
     @field_validator("opponents")
     @classmethod
     def _distinct(cls, value):
-        agents = [t for t in value if t != HUMAN]
+        agents = [t for t in value if t != HUMAN]  # adaptive too: at most once
         if len(set(agents)) != len(agents) or not value:
             raise ValueError(
                 "each agent type may appear once (human as often as wanted), and at least one "
@@ -125,6 +128,32 @@ class HumanPartner(_Strict):
     #: A waiting participant with no request for this long has left the lobby (the page asks
     #: every second or so); their seat is free.
     lobby_idle_seconds: Annotated[float, Field(ge=2, le=300)] = 10.0
+
+
+class AdaptiveRule(_Strict):
+    """The opponent an adaptive block plays after its warm-up, by the participant's closest
+    type (docs/types.md): by default Pos-TE (legible) for everybody but a Neg-TE player."""
+
+    non_te: OpponentType = "pos_te"
+    pos_te: OpponentType = "pos_te"
+    neg_te: OpponentType = "neg_te"
+    random: OpponentType = "pos_te"
+
+
+class Adaptive(_Strict):
+    """The ``adaptive`` block (exploratory, off unless ``blocks.opponents`` holds it): it starts
+    against ``start``; when round ``warmup_rounds`` ends, the posterior over the participant's
+    type from those rounds (the inference of ``corridor analyze types``) picks the opponent of
+    the rest of the block by ``rule``: at most one switch, logged with its posterior. Needs
+    shipped opponents (their P1 agents of each type are the hypotheses)."""
+
+    warmup_rounds: Annotated[int, Field(ge=1, le=MAX_ROUNDS)] = 10
+    start: OpponentType = "non_te"
+    rule: AdaptiveRule = AdaptiveRule()
+
+    def targets(self) -> set[str]:
+        """Every opponent type the block may play."""
+        return {self.start, *self.rule.model_dump().values()}
 
 
 class SurveyItem(_Strict):
@@ -407,6 +436,7 @@ class Protocol(_Strict):
     timing: Timing = Timing()
     opponents: dict[OpponentType, OpponentSpec] = {t: OpponentSpec() for t in OPPONENT_TYPES}
     human: HumanPartner = HumanPartner()
+    adaptive: Adaptive = Adaptive()
     survey: Survey = Survey()
     demographics: Demographics = Demographics()
     texts: Texts = Texts()
@@ -453,14 +483,22 @@ class Protocol(_Strict):
 
     @property
     def agent_types(self) -> tuple[str, ...]:
-        """The agent types the study serves: its agent blocks', and the human blocks' fallback."""
-        kinds = [t for t in self.blocks.opponents if t != HUMAN]
+        """The agent types the study serves: its agent blocks', the human blocks' fallback, and
+        an adaptive block's start and rule's targets (its artefacts are theirs)."""
+        kinds = [t for t in self.blocks.opponents if t not in (HUMAN, ADAPTIVE)]
         if self.has_human_block and self.fallback_agent and self.fallback_agent not in kinds:
             kinds.append(self.fallback_agent)
+        if ADAPTIVE in self.blocks.opponents:
+            targets = self.adaptive.targets()
+            kinds += [t for t in OPPONENT_TYPES if t in targets and t not in kinds]
         return tuple(kinds)
 
     @model_validator(mode="after")
     def _every_block_has_an_opponent(self):
+        if ADAPTIVE in self.blocks.opponents:
+            lacking = sorted(t for t in self.adaptive.targets() if t not in self.opponents)
+            if lacking:
+                raise ValueError(f"the adaptive block may play types with no artefacts: {lacking}")
         missing = [t for t in self.agent_types if t not in self.opponents]
         if missing:
             raise ValueError(
@@ -468,6 +506,14 @@ class Protocol(_Strict):
             )
         if self.has_human_block and self.is_robot:
             raise ValueError("an in-person robot study has no human blocks (blocks.opponents)")
+        if ADAPTIVE in self.blocks.opponents:
+            if self.adaptive.warmup_rounds >= self.blocks.rounds:
+                raise ValueError(
+                    f"adaptive.warmup_rounds ({self.adaptive.warmup_rounds}) must be fewer than "
+                    f"blocks.rounds ({self.blocks.rounds}): the switch comes after the warm-up"
+                )
+            if self.is_robot:
+                raise ValueError("an adaptive block is for web studies (not in_person_robot)")
         if self.demographics.min_age > self.demographics.max_age:
             raise ValueError("demographics.min_age is above max_age")
         return self

@@ -34,6 +34,7 @@ import numpy as np
 from agents import rules
 from agents.rules import Position
 from server.errors import Conflict, ServiceError, TooManyRequests
+from server.play import adaptive
 from server.play.store import LobbyEntryRow, PairRow, RoundRow, SurveyResponseRow, TurnRow
 from server.play.unit import UNREAD, Unit, alongside
 from server.schemas import MoveCreate
@@ -297,6 +298,7 @@ def _score_round(unit: Unit, block, round_, p1: Position, p2: Position, at) -> b
     round_.participant_score = block.participant_score
     round_.opponent_score = block.opponent_score
     round_.ended_at = at
+    adaptive.after_round(unit, block, round_)  # an adaptive block's one decision
     if round_.timed_out_turns == rules.TURNS:
         participant.idle_rounds += 1
     else:

@@ -31,6 +31,7 @@ from server.keys import private_file
 from server.models import (
     Block,
     LobbyEntry,
+    OpponentSwitch,
     Pair,
     Participant,
     Round,
@@ -108,6 +109,10 @@ def delete_rows(session: Session, participant_id: int) -> dict[str, int]:
         (
             "survey_responses",
             delete(SurveyResponse).where(SurveyResponse.participant_id == participant_id),
+        ),
+        (
+            "opponent_switches",
+            delete(OpponentSwitch).where(OpponentSwitch.block_id.in_(block_ids)),
         ),
         ("blocks", delete(Block).where(Block.participant_id == participant_id)),
         ("participants", delete(Participant).where(Participant.id == participant_id)),

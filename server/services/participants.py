@@ -28,7 +28,7 @@ from server.opponents import PRACTICE
 from server.play.unit import seen
 from server.services.assignment import choose_artefact, choose_block_order
 from server.services.studies import protocol_of, refusal
-from study_protocol.schema import HUMAN
+from study_protocol.schema import ADAPTIVE, HUMAN
 
 
 def normalise_id(value: str) -> str:
@@ -286,8 +286,11 @@ def _new_participant(
             Block(position=0, opponent=PRACTICE, artefact_sha256=PRACTICE, rounds=p.practice.rounds)
         )
     for position, opponent in enumerate(order, start=1):
-        # a human block holds its fallback agent's artefact (HUMAN if it has none: skip)
+        # a human block holds its fallback agent's artefact (HUMAN if it has none: skip); an
+        # adaptive block starts against an opponent of its start type
         agent = p.fallback_agent if opponent == HUMAN else opponent
+        if opponent == ADAPTIVE:
+            agent = p.adaptive.start
         artefact = (
             HUMAN if agent is None else choose_artefact(session, study, agent, now, simulated)
         )

@@ -4,7 +4,7 @@
 // (POST /api/admin/protocols/check) is the only judge of what is valid.
 
 export const OPPONENT_TYPES = ["non_te", "pos_te", "neg_te"];
-export const OPPONENT_LABELS = { non_te: "Non-TE", pos_te: "Pos-TE", neg_te: "Neg-TE", random: "practice" };
+export const OPPONENT_LABELS = { non_te: "Non-TE", pos_te: "Pos-TE", neg_te: "Neg-TE", random: "practice", adaptive: "Adaptive" };
 
 // Every plain field the form edits, in groups. kind: text, textarea, integer, number, boolean,
 // lines (a list, one entry per line); nullable: an empty box means null (the schema's "none");
@@ -158,9 +158,12 @@ export function chooseArtefacts(draft, type, options, checkedRefs) {
   return setPath(draft, `opponents.${type}.artefacts`, everyShipped ? "shipped" : refs);
 }
 
-// The draft with the opponent types of its blocks set to the checked ones, in the usual order.
+// The draft with the opponent types of its blocks set to the checked ones, in the usual order;
+// an adaptive block (set in the JSON, docs/types.md) is kept.
 export function chooseOpponentTypes(draft, checkedTypes) {
-  let next = setPath(draft, "blocks.opponents", OPPONENT_TYPES.filter((t) => checkedTypes.includes(t)));
+  const adaptive = (getPath(draft, "blocks.opponents") ?? []).includes("adaptive") ? ["adaptive"] : [];
+  let next = setPath(draft, "blocks.opponents",
+    [...OPPONENT_TYPES.filter((t) => checkedTypes.includes(t)), ...adaptive]);
   for (const type of checkedTypes) {
     if (getPath(next, `opponents.${type}`) === undefined) {
       next = setPath(next, `opponents.${type}`, { artefacts: "shipped" });
