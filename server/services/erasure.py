@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import secrets
 import time
 from dataclasses import asdict, dataclass
 from datetime import datetime
@@ -104,6 +105,7 @@ def delete_rows(session: Session, participant_id: int) -> dict[str, int]:
         # a human block's lobby entries; the pairs keep the partner's side (the seat emptied)
         ("lobby_entries", delete(LobbyEntry).where(LobbyEntry.participant_id == participant_id)),
         ("pair_seats", _empty_seat(participant_id)),
+        ("partner_ids", _new_partner_id(participant_id)),
         ("turns", delete(Turn).where(Turn.round_id.in_(round_ids))),
         ("rounds", delete(Round).where(Round.block_id.in_(block_ids))),
         (
@@ -121,6 +123,18 @@ def delete_rows(session: Session, participant_id: int) -> dict[str, int]:
         name: session.execute(statement.execution_options(synchronize_session=False)).rowcount
         for name, statement in statements
     }
+
+
+def _new_partner_id(participant_id: int):
+    """The partner's rounds name a new pseudonym for the withdrawn person instead of their
+    participant code (which the debrief tells them to quote): still one partner in the crossed
+    model, no longer theirs."""
+    gone = select(Participant.public_id).where(Participant.id == participant_id)
+    return (
+        update(Round)
+        .where(Round.partner_public_id == gone.scalar_subquery())
+        .values(partner_public_id=f"w{secrets.token_hex(4)}")
+    )
 
 
 def _empty_seat(participant_id: int):

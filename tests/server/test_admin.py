@@ -16,7 +16,7 @@ ERASED = ("turns", "rounds", "survey_responses", "blocks", "participants")
 #: ... and those of an in-person robot session (none for a web participant).
 ROBOT_ERASED = ("robot_track", "robot_steps", "robot_trials", "robot_sessions")
 #: ... and a human block's lobby entries and seats in pairs (none without a human block).
-PAIR_ERASED = ("lobby_entries", "pair_seats")
+PAIR_ERASED = ("lobby_entries", "pair_seats", "partner_ids")
 
 
 @contextmanager

@@ -399,3 +399,21 @@ def test_the_database_view_has_the_partner_for_analysis(client, tmp_path, clock,
                 for r in table(client, code, "rounds")}  # fmt: skip
     view = set(rows("select participant_id, partner_id, partner_kind from round_export"))
     assert view == csv_rows and len(view) == 2
+
+
+def test_a_withdrawn_partner_is_no_longer_named_in_the_others_rounds(client, tmp_path, clock, rows):
+    """Erasure: the partner's rounds stop naming the withdrawn person's code (the one the debrief
+    tells them to quote) and name one new pseudonym, so they still share one partner."""
+    from tests.server.conftest import ADMIN
+
+    code, a, b = started_pair(client, tmp_path, clock)
+    play_together(clock, a, b)
+    gone = b.state["participant_id"]
+    r = client.request(
+        "DELETE", f"/api/admin/studies/{code}/participants/{gone}",
+        json={"reason": "asked"}, headers=ADMIN,
+    )  # fmt: skip
+    assert r.status_code == 200, r.text
+    named = {p for (p,) in rows(select(Round.partner_public_id))}
+    assert len(named) == 1 and gone not in named and None not in named
+    assert {row["partner_id"] for row in table(client, code, "rounds")} == named
