@@ -1,6 +1,8 @@
 // What the live region says as the game goes, for screen readers: each round's start with the
 // objective; each turn with both positions and the time; the seconds left at fixed points (not
-// every tick); both moves once a turn resolves; the round's outcome and the score; a problem.
+// every tick); both moves once a turn resolves; the round's outcome and the score; a problem;
+// in a human block, who sits across when it changes (the other participant, the fallback agent
+// in their place) and that one's move is in while the partner's is awaited.
 // No DOM here: `next(view)` takes game.js's view each frame and returns the words to say when
 // there is something new, else null (renderer.js puts them in the live region).
 
@@ -38,12 +40,21 @@ export class Announcer {
     this.moves = null; // the resolved turn whose moves were said
     this.round = null; // the round whose outcome was said
     this.problem = null;
+    this.partner = null; // "block/partner" last said
+    this.awaited = null; // the turn whose wait for the partner's move was said
   }
 
   next(view) {
     const said = [];
     if (view.problem && view.problem !== this.problem) said.push(view.problem);
     this.problem = view.problem;
+    if (view.partner) {
+      const key = `${view.block}/${view.partner}`;
+      if (key !== this.partner) {
+        this.partner = key;
+        said.push(t(`say.partner_${view.partner}`));
+      }
+    }
     const last = view.lastTurn;
     if (last && last.key !== this.moves) {
       this.moves = last.key;
@@ -75,6 +86,13 @@ export class Announcer {
           for (const s of due) this.spoken.add(s);
           said.push(tn("say.seconds", Math.min(...due)));
         }
+      }
+    }
+    if (view.awaitingPartner) {
+      const key = `${view.block}/${view.roundIndex}/${view.turn}`;
+      if (key !== this.awaited) {
+        this.awaited = key;
+        said.push(view.partner ? t("game.awaiting_partner") : t("game.awaiting_opponent"));
       }
     }
     return said.length ? said.join(" ") : null;

@@ -106,6 +106,7 @@ export class Api {
   debrief() { return this.request("POST", "/api/participant/debrief"); }
   game() { return this.request("GET", "/api/game"); }
   start() { return this.request("POST", "/api/game/start"); }
+  leave() { return this.request("POST", "/api/game/leave"); }
   resume() { return this.request("POST", "/api/game/resume"); }
   move(move) { return this.request("POST", "/api/game/moves", move); }
 }

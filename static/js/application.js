@@ -12,10 +12,10 @@
 
 import { Api, ApiError, newRequestId } from "./api.js";
 import { Game } from "./game.js";
-import { setLanguage, t } from "./i18n.js";
+import { setLanguage, t, tHtml } from "./i18n.js";
 import { bindInput } from "./input.js";
 import * as pages from "./pages.js";
-import { GameRenderer } from "./renderer.js";
+import { clock, GameRenderer } from "./renderer.js";
 import { TokenStore } from "./storage.js";
 
 const page = document.querySelector("#page");
@@ -177,6 +177,17 @@ function showOverlay(text, buttonLabel, note) {
   });
 }
 
+// Why a human block ended before its rounds, as the protocol lets the participant be told
+// (`partner` and `lobby.told`), from the last view of it: nobody came to the lobby in time, or
+// the partner left mid-block (the fallback `skip`). Null when it ended as blocks do.
+function departure(last) {
+  if (last?.status === "lobby") return last.lobby?.told ? t("lobby.skipped") : t("lobby.skipped_untold");
+  if (last?.partner === "human" && last.round && last.round.index < last.rounds) {
+    return t("game.partner_left");
+  }
+  return null;
+}
+
 // Plays the current block until the stage or block changes; returns the new participant state.
 // Rejects with the ApiError of a 401 (the caller says the participation has ended).
 async function play(state, note) {
@@ -188,6 +199,7 @@ async function play(state, note) {
   let timer = null;
   let frame = null;
   let over = false;
+  let epoch = 0; // counts the participant's leaving the lobby
   let finish;
   let fail;
   const finished = new Promise((resolve, reject) => {
@@ -209,8 +221,17 @@ async function play(state, note) {
   // `problem`: what went wrong with the last request, shown until the next state arrives.
   const accept = async (next, problem = null) => {
     if (over) return undefined;
-    if (next.stage !== "play" || next.block !== block) return finish(next);
+    if (next.stage !== "play" || next.block !== block) {
+      const gone = departure(game.server);
+      if (gone) {
+        game.server = null; // no key moves now; the board stays as it was
+        await showOverlay(gone, t("page.continue"));
+      }
+      return finish(next);
+    }
     game.load(next.game, now(), problem);
+    if (next.game.status === "lobby") return lobby(next.game, problem);
+    if (overlay.querySelector("[data-lobby]")) overlay.replaceChildren(); // paired, or left
     if (next.game.status === "ready") {
       const label = block === 0 ? t("game.start_practice") : t("game.start");
       return ask(next.game.prompt, label, problem, () => api.start());
@@ -220,6 +241,43 @@ async function play(state, note) {
     }
     overlay.hidden = true;
     return schedule();
+  };
+  // A human block's lobby: the wait, its limit, and a way to leave (back to Start). Drawn once
+  // and then only its time changes (renderer.js), so the focus stays on the button; the page
+  // asks again every second (game.refreshIn), which keeps the seat.
+  const lobby = (view, problem) => {
+    if (!overlay.querySelector("[data-lobby]")) {
+      const { told } = view.lobby;
+      const max = clock(view.lobby.max_wait_seconds);
+      overlay.hidden = false;
+      overlay.innerHTML = `<div class="card" data-lobby data-test="lobby">
+        <h2 id="lobby-heading">${told ? t("lobby.heading") : t("lobby.heading_untold")}</h2>
+        <p id="lobby-wait">${tHtml("lobby.waited", { time: '<span data-field="lobby-waited"'
+          + ` data-test="lobby-waited">${clock(view.lobby.waited_seconds)}</span>` })}
+          ${told ? t("lobby.limit", { max }) : t("lobby.limit_untold", { max })}</p>
+        <p class="note" role="alert" data-field="lobby-problem" hidden></p>
+        <button type="button" class="secondary" data-test="leave"
+          aria-describedby="lobby-heading lobby-wait">${t("lobby.leave")}</button></div>`;
+      const button = overlay.querySelector("button");
+      button.addEventListener("click", () => {
+        button.disabled = true;
+        leave();
+      }, { once: true });
+      button.focus();
+    }
+    const note = overlay.querySelector("[data-field=lobby-problem]");
+    note.hidden = !problem;
+    note.textContent = problem ?? "";
+    return schedule();
+  };
+  const leave = async () => {
+    epoch += 1; // a look at the lobby still on its way is not shown after this
+    clearTimeout(timer);
+    try {
+      await accept(await api.leave());
+    } catch (error) {
+      await recover(error);
+    }
   };
   const ask = async (text, label, problem, request) => {
     await showOverlay(text, label, problem);
@@ -236,10 +294,13 @@ async function play(state, note) {
   const refresh = async (problem = null) => {
     clearTimeout(timer);
     if (over) return undefined;
+    const asked = epoch;
     let next;
     try {
       next = await api.state();
+      if (asked !== epoch) return undefined;
     } catch (error) {
+      if (asked !== epoch) return undefined;
       if (!(error instanceof ApiError) || error.status === 401) return fail(error);
       game.problem = t("problem.retrying", { problem: explain(error) }); // the server's clock runs on
       timer = setTimeout(() => refresh(problem), 2000);

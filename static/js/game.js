@@ -1,7 +1,8 @@
 // Game state and logic for the game screen. No DOM here: it takes the server's GameView and the
 // time, and gives the renderer a plain view object. The server is the authority; this module
 // only keeps the countdown display, refuses a second move for the same turn, and says when to
-// ask the server again (a turn's deadline or the next round's opening).
+// ask the server again (a turn's deadline, the next round's opening, a human partner's move, the
+// lobby's next look for a partner).
 
 import { t, tn } from "./i18n.js";
 
@@ -14,6 +15,11 @@ export const KEY_ACTIONS = { ArrowLeft: "left", ArrowUp: "straight", ArrowRight:
 // How long after the server's grace for a late move (GameView.grace_seconds, the protocol's
 // timing.grace_seconds) the page asks for the decided turn: a margin for the network's jitter.
 export const REFRESH_MARGIN_SECONDS = 0.05;
+// In a human block's lobby the page asks about every second (each ask keeps the seat, and the
+// server pairs or seats the fallback agent then); after one's move, while the human partner's
+// is still to come, a little more often (the turn resolves in the partner's request).
+export const LOBBY_POLL_MS = 1000;
+export const PARTNER_POLL_MS = 250;
 
 export class Game {
   constructor() {
@@ -52,7 +58,8 @@ export class Game {
 
   canMove(now) {
     const key = this.turnKey();
-    return key !== null && this.pending === null && this.sentTurn !== key && this.secondsLeft(now) > 0;
+    return key !== null && this.pending === null && this.sentTurn !== key
+      && !this.server.awaiting_partner && this.secondsLeft(now) > 0;
   }
 
   // The move to send for the open turn, or null when no move may be sent now.
@@ -81,8 +88,10 @@ export class Game {
   refreshIn(now) {
     const v = this.server;
     if (!v || this.pending) return null;
+    if (v.status === "lobby") return LOBBY_POLL_MS;
     if (v.status === "turn") {
-      return (this.secondsLeft(now) + v.grace_seconds + REFRESH_MARGIN_SECONDS) * 1000;
+      const deadline = (this.secondsLeft(now) + v.grace_seconds + REFRESH_MARGIN_SECONDS) * 1000;
+      return v.awaiting_partner ? Math.min(PARTNER_POLL_MS, deadline) : deadline;
     }
     if (v.status === "outcome") return Math.max(0, v.opens_in * 1000 - (now - this.receivedAt));
     return null;
@@ -99,6 +108,11 @@ export class Game {
     const left = this.secondsLeft(now);
     const ended = v.status === "outcome" || v.status === "paused";
     const result = ended ? v.last_round : null;
+    const lobby = v.status === "lobby" && v.lobby ? {
+      waited: v.lobby.waited_seconds + (now - this.receivedAt) / 1000,
+      max: v.lobby.max_wait_seconds,
+      told: v.lobby.told,
+    } : null;
     return {
       status: v.status,
       practice: v.practice,
@@ -116,7 +130,13 @@ export class Game {
       secondsLeft: left,
       fractionLeft: left === null ? null : left / v.turn_seconds,
       turn: v.turn,
-      waiting: this.pending !== null,
+      // A move of this turn is on its way or in (then the human partner's is awaited).
+      waiting: this.pending !== null || Boolean(v.awaiting_partner && v.status === "turn"),
+      awaitingPartner: Boolean(v.awaiting_partner && v.status === "turn"),
+      // Who sits across a human block, when the protocol tells ("human", "agent": the
+      // fallback agent in a person's place); null for an agent block or when not told.
+      partner: v.partner ?? null,
+      lobby,
       timedOut: Boolean(v.last_turn?.timed_out),
       // The last resolved turn of the round shown: both moves, for the live region.
       lastTurn: v.last_turn && round ? {

@@ -4,6 +4,12 @@ import { Announcer, positions } from "./announcer.js";
 import { COLUMNS, MIDDLE_ROW, ROWS } from "./game.js";
 import { t } from "./i18n.js";
 
+// Seconds as minutes and seconds, "1:05".
+export function clock(seconds) {
+  const s = Math.max(0, Math.floor(seconds));
+  return `${Math.floor(s / 60)}:${String(s % 60).padStart(2, "0")}`;
+}
+
 export class GameRenderer {
   constructor(root) {
     this.root = root;
@@ -34,6 +40,8 @@ export class GameRenderer {
     this.root.dataset.status = view.status;
     this.root.dataset.turn = view.status === "turn" ? `${view.block}/${view.roundIndex}/${view.turn}` : "";
     this.root.dataset.waiting = String(view.waiting);
+    this.root.dataset.awaiting = String(view.awaitingPartner);
+    this.root.dataset.partner = view.partner ?? "";
     for (const cell of this.cells) {
       cell.className = "cell" + (Number(cell.dataset.y) === MIDDLE_ROW ? " middle" : "");
       cell.textContent = "";
@@ -69,7 +77,9 @@ export class GameRenderer {
       countdown.textContent = view.status === "outcome" ? t("game.next_round") : "";
       bar.style.width = "0%";
     } else {
-      countdown.textContent = view.waiting ? "…" : t("game.seconds", { n: Math.ceil(view.secondsLeft) });
+      // One's own move on its way: "…"; in, the partner's awaited: their time runs on.
+      countdown.textContent = view.waiting && !view.awaitingPartner ? "…"
+        : t("game.seconds", { n: Math.ceil(view.secondsLeft) });
       bar.style.width = `${Math.round(100 * view.fractionLeft)}%`;
       bar.classList.toggle("low", view.secondsLeft <= 2);
     }
@@ -78,6 +88,17 @@ export class GameRenderer {
     note.textContent = view.problem
       ? view.problem
       : view.timedOut ? t("game.timed_out") : "";
+
+    this.field("awaiting").textContent = !view.awaitingPartner ? ""
+      : view.partner ? t("game.awaiting_partner") : t("game.awaiting_opponent");
+    // A human block's opponent, when the protocol tells: the other participant, or the
+    // fallback agent in their place.
+    this.field("partner").textContent = view.partner ? t(`game.partner_${view.partner}`) : "";
+    const waited = this.field("lobby-waited");
+    if (waited && view.lobby) {
+      const text = clock(Math.min(view.lobby.waited, view.lobby.max));
+      if (waited.textContent !== text) waited.textContent = text;
+    }
 
     const outcome = this.field("outcome");
     if (view.result) {

@@ -125,3 +125,54 @@ def test_between_rounds_it_waits_for_the_next_round_to_open(page_on_server):
     )
     assert refresh == pytest.approx(1500) and can is False
     assert view["result"]["success"] is True and view["reaction"] == "ok"
+
+
+def test_in_the_lobby_it_asks_every_second_and_counts_the_wait(page_on_server):
+    lobby = {
+        **VIEW,
+        "status": "lobby",
+        "round": None,
+        "turn": None,
+        "seconds_left": None,
+        "lobby": {"waited_seconds": 4.0, "max_wait_seconds": 120.0, "told": True},
+        "partner": None,
+        "awaiting_partner": False,
+    }
+    refresh, can, view, poll = run(
+        page_on_server,
+        """game.load(view, 1000);
+           const { LOBBY_POLL_MS } = await import('/js/game.js');
+           return [game.refreshIn(1500), game.canMove(1500), game.view(3500), LOBBY_POLL_MS];""",
+        lobby,
+    )
+    assert refresh == poll and 500 <= poll <= 2000 and can is False
+    # the wait runs on between the server's answers
+    assert view["lobby"] == {"waited": pytest.approx(6.5), "max": 120.0, "told": True}
+    assert view["status"] == "lobby" and view["partner"] is None
+
+
+def test_after_ones_move_it_asks_often_until_the_partners_move_comes(page_on_server):
+    """awaiting_partner: no second move (even after a reload, with no move of its own sent),
+    the page waits, and asks again soon rather than at the deadline."""
+    awaiting = {**VIEW, "awaiting_partner": True, "partner": "human"}
+    refresh, can, move, view, poll = run(
+        page_on_server,
+        """game.load(view, 1000);
+           const { PARTNER_POLL_MS } = await import('/js/game.js');
+           return [game.refreshIn(1500), game.canMove(1500), game.beginMove('left', 1500),
+                   game.view(1500), PARTNER_POLL_MS];""",
+        awaiting,
+    )
+    assert refresh == poll and poll < 1000 and can is False and move is None
+    assert view["waiting"] is True and view["awaitingPartner"] is True
+    assert view["partner"] == "human" and view["secondsLeft"] == pytest.approx(3.5)
+    # with no grace, near the deadline it asks at the deadline, not later
+    late = run(
+        page_on_server,
+        "game.load(view, 0); return game.refreshIn(3900);",
+        {**awaiting, "grace_seconds": 0},
+    )
+    assert late == pytest.approx((0.1 + 0.05) * 1000)
+    # the partner's move in, the turn resolved: the next turn may be played
+    free = run(page_on_server, "game.load(view, 0); return game.canMove(100);", VIEW)
+    assert free is True
