@@ -40,11 +40,13 @@ def free_port() -> int:
 
 
 class Server:
-    def __init__(self, folder: Path, protocol: Path):
+    """``env``: more of the server's settings (``CORRIDOR_...``)."""
+
+    def __init__(self, folder: Path, protocol: Path, env: dict[str, str] | None = None):
         self.port = free_port()
         self.db = folder / "study.sqlite"
         self.base = f"http://127.0.0.1:{self.port}"
-        env = {**os.environ, "CORRIDOR_ADMIN_TOKEN": ADMIN_TOKEN}
+        env = {**os.environ, "CORRIDOR_ADMIN_TOKEN": ADMIN_TOKEN, **(env or {})}
         self.log = open(folder / "server.log", "w")  # noqa: SIM115 - closed in stop()
         self.process = subprocess.Popen(
             [
@@ -78,9 +80,9 @@ class Server:
         self.log.close()
 
 
-def start_server(folder: Path, **sections) -> Server:
+def start_server(folder: Path, env: dict[str, str] | None = None, **sections) -> Server:
     folder.mkdir(parents=True, exist_ok=True)
-    return Server(folder, write_protocol(folder, "browser", **sections))
+    return Server(folder, write_protocol(folder, "browser", **sections), env)
 
 
 @pytest.fixture
