@@ -2,8 +2,8 @@
 
 Writes benchmarks/results/load.json and load.md. Run from the repository root:
 ``.venv/bin/python benchmarks/bench_load.py [--seconds 90] [--arrival-seconds 30]
-[--concurrency 25,100,250,500] [--workers 1] [--processes 2] [--db URL] [--before REF]
-[--repeats 1]``.
+[--concurrency 25,100,250,500] [--across agents,pairs] [--workers 1] [--processes 2] [--db URL]
+[--before REF] [--repeats 1] [--quiet-wait 300]``.
 The participants of a level arrive evenly over the first ``--arrival-seconds`` (as a
 recruitment wave does, not all in one second), then all play. Each level gets a fresh server
 (SQLite file, or a new PostgreSQL database on the cluster ``--db`` names) with the default
@@ -14,6 +14,12 @@ against the bots' record: lost and duplicated turns must be 0. ``--before REF``:
 run first with the server of commit REF, so that before and after come from one run.
 ``--repeats N`` runs every level N times over (each a fresh server), for the spread that a
 shared machine gives one figure: the table then ends with each level's median and range.
+``--across``: who sits across the corridor, each level run for each: ``agents`` (the default
+protocol: practice, then three agent blocks) and ``pairs`` (SPEC §7: one human block and no
+practice, so that every move is a paired one: the bots meet in the lobby by arrival and play
+each other; a pair's turn is two participants' moves and one resolution, and the side that
+moved first polls the state every 50 ms until the other's move comes). Paired bots enrol as test
+data (they share the loopback address, which the lobby pairs only for test data).
 """
 
 from __future__ import annotations
@@ -47,6 +53,16 @@ from bots.local import LocalServer
 ROOT = Path(__file__).resolve().parents[1]
 #: The issue's goals: move p99 under these many ms at these many participants.
 GOALS_P99_MS = {100: 50.0, 250: 100.0, 500: 250.0}
+#: The protocol of each kind of level (``--across``).
+PROTOCOLS = {
+    "agents": {"name": "load"},
+    "pairs": {
+        "name": "load-pairs",
+        "practice": {"rounds": 0},
+        "blocks": {"opponents": ["human"]},
+        "human": {"max_wait_seconds": 120.0, "fallback": "non_te"},
+    },
+}
 
 
 def new_database(url: str | None, name: str) -> str | None:
@@ -61,11 +77,14 @@ def new_database(url: str | None, name: str) -> str | None:
     return url.rsplit("/", 1)[0] + "/" + name
 
 
-def run_level(args, concurrency: int, version: str, source: Path | None) -> dict:
-    machine = wait_until_quiet()
+def run_level(
+    args, concurrency: int, version: str, source: Path | None, across: str = "agents"
+) -> dict:
+    machine = wait_until_quiet(at_most=args.quiet_wait)
     with tempfile.TemporaryDirectory(prefix="corridor-load-") as tmp:
-        url = new_database(args.db, f"load_{version}_{concurrency}")
-        with LocalServer(Path(tmp), {"name": "load"}, url, args.workers, source) as server:
+        url = new_database(args.db, f"load_{version}_{across}_{concurrency}")
+        protocol = PROTOCOLS[across]
+        with LocalServer(Path(tmp), protocol, url, args.workers, source) as server:
             sim = Simulation(
                 server.base_url,
                 server.study,
@@ -77,17 +96,19 @@ def run_level(args, concurrency: int, version: str, source: Path | None) -> dict
                 max_seconds=args.seconds,
                 arrival_seconds=args.arrival_seconds,
                 processes=args.processes,
-                simulated=False,
+                simulated=across == "pairs",
             )
             with CpuSampler(server.pid) as server_cpu:
                 records, tally = simulate(sim)
-            check = check_export(
-                records, read_csv(server.export("rounds")), read_csv(server.export("turns"))
-            )
+            rounds = read_csv(server.export("rounds"))
+            check = check_export(records, rounds, read_csv(server.export("turns")))
     summary = tally.summary()
+    kinds = rounds["partner_kind"].value_counts().to_dict() if "partner_kind" in rounds else {}
     return {
         "version": version,
         "concurrency": concurrency,
+        "across": across,
+        "rounds_by_partner": {k: int(v) for k, v in kinds.items()},
         **{f"machine_{k}": v for k, v in machine.items()},
         "moves": len(tally.latencies),
         "moves_per_second": len(tally.latencies) / summary["wall_seconds"],
@@ -115,21 +136,26 @@ def markdown(result: dict) -> str:
         f"Measured {result['measured_at']} on {result['machine']}; each level "
         f"{result['seconds']:.0f} s on loopback (arrivals spread over the first "
         f"{result['arrival_seconds']:.0f} s), a fresh {backend} database, "
-        f"{result['workers']} uvicorn worker(s), default protocol, real-time reaction times; "
+        f"{result['workers']} uvicorn worker(s), real-time reaction times; "
         f"the bots run in {result['processes']} process(es) on the same cores. Goals: move p99 "
         + ", ".join(f"< {ms:.0f} ms at {c}" for c, ms in GOALS_P99_MS.items())
-        + " participants, no errors, no timeouts but the bots' own.",
+        + " participants, no errors, no timeouts but the bots' own. Across: `agents`, the "
+        "default protocol (4 practice rounds, then agent blocks); `pairs`, one human block and "
+        "no practice, the bots paired by arrival (rounds: with a person across / the fallback "
+        "agent's).",
         "",
-        "| version | participants | moves/s | requests/s | p50 (ms) | p95 (ms) | p99 (ms) "
+        "| version | participants | across | rounds (human / fallback) | moves/s | requests/s "
+        "| p50 (ms) | p95 (ms) | p99 (ms) "
         "| server p50 | server p95 | server p99 | timeouts (refused late) | errors "
         "| lost / duplicated turns | turns checked | server's CPU (cores) "
         "| busiest worker-second | bots' CPU | load avg before | others' CPU before |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result["levels"]:
         q, server = r["turn_latency_ms"], r["server_time_ms"]
         lines.append(
-            f"| {r['version']} | {r['concurrency']} | {r['moves_per_second']:.1f} | "
+            f"| {r['version']} | {r['concurrency']} | {r.get('across', 'agents')} | "
+            f"{_partners(r)} | {r['moves_per_second']:.1f} | "
             f"{r['requests_per_second']:.1f} | {q['p50']:.1f} | {q['p95']:.1f} | "
             f"{q['p99']:.1f} | {server['p50']:.2f} | {server['p95']:.2f} | "
             f"{server['p99']:.2f} | {r['timeouts']} ({r['refused_late']}) | {r['errors']} | "
@@ -163,20 +189,29 @@ def markdown(result: dict) -> str:
 
 def _spread(levels: list[dict]) -> list[str]:
     """Each (version, level) run more than once: the median move p99 and its range."""
-    runs: dict[tuple[str, int], list[float]] = {}
+    runs: dict[tuple[str, int, str], list[float]] = {}
     for r in levels:
-        runs.setdefault((r["version"], r["concurrency"]), []).append(r["turn_latency_ms"]["p99"])
+        key = (r["version"], r["concurrency"], r.get("across", "agents"))
+        runs.setdefault(key, []).append(r["turn_latency_ms"]["p99"])
     repeated = {key: p99s for key, p99s in runs.items() if len(p99s) > 1}
     if not repeated:
         return []
-    lines = ["", "| version | participants | runs | p99, median (ms) | p99, range (ms) |",
-             "|---|---|---|---|---|"]  # fmt: skip
-    for (version, concurrency), p99s in repeated.items():
+    lines = ["", "| version | participants | across | runs | p99, median (ms) | p99, range (ms) |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
+    for (version, concurrency, across), p99s in repeated.items():
         lines.append(
-            f"| {version} | {concurrency} | {len(p99s)} | {statistics.median(p99s):.1f} | "
+            f"| {version} | {concurrency} | {across} | {len(p99s)} | "
+            f"{statistics.median(p99s):.1f} | "
             f"{min(p99s):.1f}–{max(p99s):.1f} |"
         )
     return lines
+
+
+def _partners(level: dict) -> str:
+    kinds = level.get("rounds_by_partner", {})
+    if level.get("across", "agents") != "pairs":
+        return "–"
+    return f"{kinds.get('human', 0)} / {kinds.get('agent_fallback', 0)}"
 
 
 def _cores(level: dict, key: str) -> str:
@@ -199,8 +234,19 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=1,
                         help="run every level this many times (default 1)")  # fmt: skip
     parser.add_argument("--out", default="load", help="results file name (default load)")
+    parser.add_argument("--across", default="agents,pairs",
+                        help="who sits across: agents, pairs, or both (default)")  # fmt: skip
+    parser.add_argument("--quiet-wait", type=float, default=300.0,
+                        help="the longest wait for a quiet machine (default 300)")  # fmt: skip
     args = parser.parse_args()
     levels = [int(c) for c in args.concurrency.split(",")]
+    kinds = [k.strip() for k in args.across.split(",") if k.strip()]
+    if not kinds or any(k not in PROTOCOLS for k in kinds):
+        parser.error(
+            f"--across takes {', '.join(PROTOCOLS)} (comma separated), not {args.across!r}"
+        )
+    if not 0 <= args.quiet_wait <= 3600:
+        parser.error("--quiet-wait must be in 0..3600 s")
     if args.seconds <= 0 or args.seconds > 600 or any(not 1 <= c <= 1000 for c in levels):
         parser.error("--seconds must be in (0, 600] and each level in 1..1000")
     if not 1 <= args.repeats <= 20:
@@ -216,10 +262,10 @@ def main() -> None:
         "arrival_seconds": args.arrival_seconds,
         "levels": [],
     }
-    for c, _ in itertools.product(levels, range(args.repeats)):
+    for c, _, across in itertools.product(levels, range(args.repeats), kinds):
         for version, source in versions:
-            print(f"== {version}: {c} participants for {args.seconds:.0f} s", flush=True)
-            level = run_level(args, c, version.split()[0], source)
+            print(f"== {version}: {c} participants, {across}, for {args.seconds:.0f} s", flush=True)
+            level = run_level(args, c, version.split()[0], source, across)
             level["version"] = version
             print(json.dumps(level, default=float), flush=True)
             result["levels"].append(level)
