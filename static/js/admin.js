@@ -6,7 +6,7 @@
 
 import { Api } from "./api.js";
 import { funnelChart, successChart } from "./charts.js";
-import { balanceRows, funnelRows, successSeries } from "./monitor.js";
+import { atHumanBlockStart, balanceRows, funnelRows, successSeries } from "./monitor.js";
 import { escape } from "./pages.js";
 import { OPPONENT_LABELS } from "./protocol.js";
 import { ProtocolForm } from "./protocol-form.js";
@@ -144,7 +144,8 @@ async function preview() {
     $("[data-preview-link]").hidden = false;
     $("[data-preview-link]").innerHTML = `Preview: <a href="${escape(link)}" target="_blank"
       data-test="preview-link">${escape(link)}</a> (a throwaway study; nothing you do there is
-      recorded in any study, and it is deleted after a day).`;
+      recorded in any study, and it is deleted after a day). Each tab opened on the link is a
+      participant of its own: with a human block, open it in a second tab to play the other side.`;
     if (tab) tab.location.href = link;
   } catch (error) {
     tab?.close();
@@ -296,7 +297,9 @@ async function refreshMonitor(code) {
   const tests = m.simulated && !simulated ? ` (${m.simulated} simulated left out)` : "";
   $("[data-monitor-summary]").textContent = `${m.participants.length} participants${tests}: ${s.active} active,
     ${s.finished} finished, ${s.abandoned} abandoned, ${s.withdrawn} withdrawn. Success so far: `
-    + Object.entries(m.success_by_opponent).map(([k, v]) => `${label(k)} ${percent(v)}`).join(", ");
+    + Object.entries(m.success_by_opponent).map(([k, v]) => `${label(k)} ${percent(v)}`).join(", ")
+    + (m.opponents.includes("human") ? `. At a human block's start (its lobby, or before Start): ${
+      atHumanBlockStart(m.participants).length}` : "");
   $("[data-funnel]").innerHTML = funnelChart(funnelRows(m.funnel));
   showBalance(m);
   $("[data-plot]").innerHTML = successChart(successSeries(plot));

@@ -32,7 +32,10 @@ const api = new Api({
       : t("connection.lost");
   },
 });
-const tokens = new TokenStore(window.localStorage, code);
+// A participant's token: in the browser's storage, so that a refresh or a new tab resumes; a
+// preview's in the tab's own, so that each tab is a participant of its own (an experimenter
+// plays both sides of a human block in two tabs).
+let tokens = null;
 const now = () => performance.now();
 
 // The link's parameters the server keeps (a recruitment platform's ids); names and values
@@ -75,6 +78,7 @@ async function main() {
   setLanguage(study.language);
   document.title = study.title;
   document.querySelector("[data-preview]").hidden = !study.preview;
+  tokens = new TokenStore(study.preview ? window.sessionStorage : window.localStorage, code);
   api.token = tokens.get();
   let state = null;
   if (!api.token) {

@@ -34,8 +34,11 @@ export function permutations(items) {
 
 // Every block order of the protocol's opponents with its number of finishers (0 included), and
 // how far the least and most used are apart.
+// A protocol naming `human` more than once has fewer distinct orders than permutations: each
+// is one row.
 export function balanceRows(opponents, blockOrders) {
-  const rows = permutations(opponents).map((order) => ({
+  const distinct = [...new Map(permutations(opponents).map((o) => [o.join("|"), o])).values()];
+  const rows = distinct.map((order) => ({
     order,
     label: order.map((o) => OPPONENT_LABELS[o] ?? o).join(" → "),
     finished: blockOrders[order.join("|")] ?? 0,
@@ -69,4 +72,14 @@ export function successSeries(plot, bins = 20) {
     });
   }
   return { width, rounds: plot.rounds, series };
+}
+
+// Who is at the start of a human block now (SPEC §7), as far as the monitor's participants
+// tell: playing, at a human block with no round of it played yet (waiting in its lobby, or
+// before pressing Start; the server's monitor does not yet say which, nor the pairs made or
+// the fallbacks seated). Their codes, in arrival order.
+export function atHumanBlockStart(participants) {
+  return participants.filter((p) => p.status === "active" && p.stage === "play" && p.blocks
+    .some((b) => b.position === p.current_block && b.opponent === "human" && b.rounds_played === 0))
+    .sort((a, b) => a.arrival_index - b.arrival_index).map((p) => p.participant_id);
 }

@@ -4,7 +4,9 @@
 // (POST /api/admin/protocols/check) is the only judge of what is valid.
 
 export const OPPONENT_TYPES = ["non_te", "pos_te", "neg_te"];
-export const OPPONENT_LABELS = { non_te: "Non-TE", pos_te: "Pos-TE", neg_te: "Neg-TE", random: "practice" };
+export const OPPONENT_LABELS = {
+  non_te: "Non-TE", pos_te: "Pos-TE", neg_te: "Neg-TE", random: "practice", human: "Human",
+};
 
 // Every plain field the form edits, in groups. kind: text, textarea, integer, number, boolean,
 // lines (a list, one entry per line); nullable: an empty box means null (the schema's "none");

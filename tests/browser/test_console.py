@@ -514,3 +514,38 @@ def test_the_monitor_logic_pools_rounds_into_stretches(page: Page, server):
         ],
         "spread": 3,
     }
+
+
+def test_the_monitor_logic_of_human_blocks(page: Page, server):
+    """A protocol naming `human` twice has three block orders, not six; who is at a human
+    block's start (playing, none of its rounds played) in arrival order."""
+    page.goto(f"{server.base}/admin.html")
+    rows = run(
+        page,
+        "monitor.js",
+        "return m.balanceRows(['human', 'human', 'non_te'], {'human|non_te|human': 2});",
+    )
+    assert [r["label"] for r in rows["rows"]] == [
+        "Human → Human → Non-TE",
+        "Human → Non-TE → Human",
+        "Non-TE → Human → Human",
+    ]
+    assert [r["finished"] for r in rows["rows"]] == [0, 2, 0] and rows["spread"] == 2
+
+    def person(pid, arrival, block, played, opponent="human", status="active", stage="play"):
+        blocks = [{"position": block, "opponent": opponent, "rounds_played": played}]
+        return {"participant_id": pid, "arrival_index": arrival, "status": status,
+                "stage": stage, "current_block": block, "blocks": blocks}  # fmt: skip
+
+    people = [
+        person("late", 3, 2, 0),
+        person("early", 1, 1, 0),
+        person("paired", 2, 1, 1),  # a round of it played
+        person("agent", 4, 1, 0, opponent="non_te"),
+        person("gone", 5, 1, 0, status="abandoned"),
+        person("survey", 6, 1, 0, stage="survey"),
+    ]
+    assert run(page, "monitor.js", "return m.atHumanBlockStart(arg);", people) == [
+        "early",
+        "late",
+    ]

@@ -240,3 +240,32 @@ def test_two_people_play_a_block_then_one_leaves_and_the_agent_takes_the_seat(
     ]
     finished = {r["participant_id"]: r["participant_status"] for r in rows}
     assert finished == {mine: "finished", theirs: "active"}
+
+
+def test_an_experimenter_plays_both_sides_of_a_preview_in_two_tabs(browser: Browser, server):
+    """Two tabs of one browser (one storage, one address) on a preview's link are two
+    participants, paired with each other."""
+    protocol = {
+        "name": "two tabs",
+        "practice": {"rounds": 0},
+        "blocks": {"rounds": 1, "opponents": ["human"]},
+        "human": {"max_wait_seconds": 60.0},
+    }
+    r = server.admin.post("/api/admin/previews", json={"protocol": protocol})
+    assert r.status_code == 201, r.text
+    code = r.json()["code"]
+    context = browser.new_context()
+    tabs = [context.new_page(), context.new_page()]
+    for tab in tabs:
+        enter_study(tab, server.base, code, "50", "Female", query="")
+        expect(tab.locator("[data-preview]")).to_be_visible()
+        expect(tab.locator("[data-test=overlay-button]")).to_be_visible()
+        tab.keyboard.press("Enter")
+    for tab in tabs:
+        wait_open_turn(tab, "1/1/1")
+        expect(tab.locator("[data-test=partner]")).to_have_text("Opponent: another participant")
+    assert game(tabs[0])["them"] == mirrored(game(tabs[1])["you"])
+    tabs[1].reload()  # a refresh keeps the tab's own participant
+    wait_open_turn(tabs[1], "1/1/1")
+    assert game(tabs[0])["them"] == mirrored(game(tabs[1])["you"])
+    context.close()
