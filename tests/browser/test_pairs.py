@@ -269,3 +269,33 @@ def test_an_experimenter_plays_both_sides_of_a_preview_in_two_tabs(browser: Brow
     wait_open_turn(tabs[1], "1/1/1")
     assert game(tabs[0])["them"] == mirrored(game(tabs[1])["you"])
     context.close()
+
+
+def test_untold_nobody_comes_and_the_block_is_skipped(page: Page, tmp_path):
+    """`told: false`: the lobby says only that the opponent is getting ready and never names a
+    person; after the longest wait, with `skip`, the page says the part is skipped, then goes
+    on (here to the debrief: a skipped block has no survey)."""
+    s = start_server(
+        tmp_path / "skip",
+        practice={"rounds": 0},
+        blocks={"rounds": 2, "opponents": ["human"]},
+        human={"max_wait_seconds": 3.0, "fallback": "skip", "told": False},
+    )
+    try:
+        enter_study(page, s.base, s.study, "38", "Male")
+        expect(page.locator("[data-test=overlay-button]")).to_be_visible()
+        page.keyboard.press("Enter")
+        lobby = page.locator("[data-test=lobby]")
+        expect(lobby.locator("h2")).to_have_text("Your opponent is getting ready")
+        expect(lobby).to_contain_text("This takes at most 0:03.")
+        expect(lobby).not_to_contain_text("participant")
+        overlay = page.locator("[data-overlay]")
+        expect(overlay).to_contain_text(
+            "Your opponent could not get ready in time, so this part of the study is skipped.",
+            timeout=10000,
+        )
+        expect(page.locator("[data-test=overlay-button]")).to_be_focused()
+        page.keyboard.press("Enter")
+        expect(page.locator("h2")).to_have_text("Debrief")
+    finally:
+        s.stop()
