@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 from scipy import optimize, special
 
-from analysis.data import OPPONENTS
+from analysis.data import opponent_levels
 
 _MODE_TOLERANCE = 1e-12
 _GRADIENT_TOLERANCE = 1e-6
@@ -191,7 +191,9 @@ def fit_clmm(answers: pd.DataFrame) -> OrdinalFit | None:
     be fitted: fewer than two response levels, two opponents or two participants."""
     answers = answers.dropna(subset=["response"])
     levels = np.sort(answers["response"].unique())
-    opponents = [o for o in OPPONENTS if (answers["opponent"] == o).any()]
+    opponents = [
+        o for o in opponent_levels(answers["opponent"]) if (answers["opponent"] == o).any()
+    ]
     participants = pd.Categorical(answers["participant_id"].astype(str))
     if len(levels) < 2 or len(opponents) < 2 or len(participants.categories) < 2:
         return None

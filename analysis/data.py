@@ -21,7 +21,7 @@ HUMAN = "human"
 #: R's reference level, so each agent type's coefficient reads against the adaptive block).
 ADAPTIVE = "adaptive"
 #: The most blocks a study has (three opponent types and an adaptive block).
-MAX_BLOCKS = 4
+MAX_BLOCKS = 6  # study_protocol.schema.MAX_BLOCKS (a test holds them equal)
 PARTNER_KINDS = ("agent", "agent_fallback", "human")
 CONDITIONS = ("collaboration", "competition")
 OBJECTIVES = ("meet", "pass")
@@ -179,22 +179,23 @@ def validate_surveys(frame: pd.DataFrame, source: str = "surveys") -> pd.DataFra
         raise DataError(f"{source} holds no answers: every response is blank")
     _require_complete(surveys, source)
     surveys["participant_id"] = surveys["participant_id"].astype(str)
-    opponent = _categorical(surveys["opponent"], (ADAPTIVE, *OPPONENTS), "opponent", source)
-    adaptive = (opponent == ADAPTIVE).any()
-    surveys["opponent"] = opponent if adaptive else opponent.remove_categories(ADAPTIVE)
+    opponent = _categorical(surveys["opponent"], (ADAPTIVE, HUMAN, *OPPONENTS), "opponent", source)
+    absent = [level for level in (ADAPTIVE, HUMAN) if not (opponent == level).any()]
+    surveys["opponent"] = opponent.remove_categories(absent) if absent else opponent
     items = surveys["item"].astype(str).str.strip()
     if (items == "").any():
         raise DataError(f"{source} has an empty item key")
     surveys["item"] = pd.Categorical(items, categories=item_order(items))
     surveys["block_order"] = _integers(surveys["block_order"], "block_order", source, 1, MAX_BLOCKS)
     surveys["response"] = _integers(surveys["response"], "response", source, 1, 5)
-    repeated = surveys.duplicated(["participant_id", "opponent", "item"])
+    # a study may have several human blocks (paired anew in each): one answer per block
+    repeated = surveys.duplicated(["participant_id", "opponent", "block_order", "item"])
     if repeated.any():
         first = surveys[repeated].iloc[0]
         raise DataError(
             f"{source} holds {int(repeated.sum())} repeated answer(s), e.g. participant "
             f"{first['participant_id']} answered {first['item']} twice for {first['opponent']}; "
-            "each participant rates each opponent once per item"
+            "each participant rates each block's opponent once per item"
         )
     return surveys.reset_index(drop=True)
 
@@ -250,3 +251,11 @@ def _integers(values: pd.Series, name: str, source: str, low: int, high: int | N
         example = example.item() if hasattr(example, "item") else example  # 2, not np.int64(2)
         raise DataError(f"{source} column {name} must hold {allowed}; found {example!r}")
     return numbers.astype(np.int64)
+
+
+def opponent_levels(column: pd.Series) -> list[str]:
+    """The opponent levels of a validated frame's column (agents, and ``adaptive`` or ``human``
+    where the study has such blocks), in its order; the agents for a plain column."""
+    if isinstance(column.dtype, pd.CategoricalDtype):
+        return [str(level) for level in column.cat.categories]
+    return list(OPPONENTS)

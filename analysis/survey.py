@@ -28,7 +28,7 @@ import pandas as pd
 from scipy import linalg, stats
 
 from analysis.clmm import OrdinalFit, fit_clmm
-from analysis.data import OPPONENTS
+from analysis.data import opponent_levels
 
 #: The omnibus p that Holm's adjustment across items is applied to.
 ITEMS_ADJUSTED = "rm_anova.p_gg"
@@ -118,9 +118,17 @@ def survey_tests(surveys: pd.DataFrame, model: str | None = None) -> list[ItemTe
     if model not in (None, *MODELS):
         raise ValueError(f"unknown survey model {model!r}")
     items = []
+    levels = opponent_levels(surveys["opponent"])
     for item, answers in surveys.groupby("item", observed=True, sort=True):
+        if answers.duplicated(["participant_id", "opponent"]).any():
+            # several blocks of one opponent (human blocks, paired anew): their mean answer
+            answers = (
+                answers.groupby(["participant_id", "opponent"], observed=True)["response"]
+                .mean()
+                .reset_index()
+            )
         wide = answers.pivot(index="participant_id", columns="opponent", values="response")
-        opponents = [o for o in OPPONENTS if o in wide.columns and wide[o].notna().any()]
+        opponents = [o for o in levels if o in wide.columns and wide[o].notna().any()]
         wide = wide[opponents]
         complete = wide.dropna()
         ratings = complete.to_numpy(float)

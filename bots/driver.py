@@ -16,6 +16,7 @@ import re
 import secrets
 import time
 from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from urllib.parse import parse_qs, urlsplit
 
@@ -511,7 +512,18 @@ async def simulate_async(
 
 def run_loop(main):
     """``asyncio.run``, on uvloop's event loop where it is installed (uvicorn's standard extra
-    brings it): the bots' own loop costs less of the cores they share with the server."""
+    brings it): the bots' own loop costs less of the cores they share with the server. Called
+    where an event loop already runs in this thread (a notebook, Playwright's sync API), the
+    bots' loop runs in a thread of its own."""
+    try:
+        asyncio.get_running_loop()
+    except RuntimeError:
+        return _run_here(main)
+    with ThreadPoolExecutor(1) as pool:
+        return pool.submit(_run_here, main).result()
+
+
+def _run_here(main):
     try:
         import uvloop
     except ImportError:

@@ -38,7 +38,7 @@ def test_valid_export_keeps_the_spec_columns_in_r_level_order(rounds, tmp_path):
         (lambda f: f.drop(columns=["success", "condition"]), "lacks the column"),
         (lambda f: f.assign(opponent="robot"), "unknown opponent level"),
         (lambda f: f.assign(condition="coop"), "unknown condition level"),
-        (lambda f: f.assign(block_order=5), "block_order must hold 1..4"),
+        (lambda f: f.assign(block_order=7), "block_order must hold 1..6"),
         (lambda f: f.assign(success=2), "success must hold 0..1"),
         (lambda f: f.assign(success=f["success"].where(f.index > 0)), "empty value"),
         (lambda f: f.iloc[:0], "holds no rows"),
@@ -140,3 +140,10 @@ def test_the_server_exports_every_round_column_the_analysis_reads():
     from server.services.export import ROUND_COLUMNS as WRITTEN
 
     assert WRITTEN[: len(READ)] == READ
+
+
+def test_the_analysis_takes_as_many_blocks_as_a_protocol_may_have():
+    from analysis.data import MAX_BLOCKS
+    from study_protocol.schema import MAX_BLOCKS as PROTOCOL_MAX_BLOCKS
+
+    assert MAX_BLOCKS == PROTOCOL_MAX_BLOCKS

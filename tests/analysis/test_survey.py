@@ -244,3 +244,32 @@ def test_the_command_names_a_bad_survey_file(tmp_path, capsys):
         main(["analyze", "survey", "--surveys", str(path)])
     assert stop.value.code == 2
     assert "response must hold 1..5" in capsys.readouterr().err
+
+
+def test_human_blocks_are_a_level_and_two_of_them_one_mean_answer():
+    """A study of two human blocks (paired anew in each) and an agent block: 'human' is an
+    opponent level (it was refused as unknown, so the report of such a study was a 409), and a
+    participant's two human-block answers to an item are one rating, their mean."""
+    from analysis.data import validate_surveys
+    from analysis.survey import survey_tests
+
+    rng = np.random.default_rng(5)
+    rows = [
+        (f"p{k}", opponent, order, item, int(rng.integers(1, 6)))
+        for k in range(8)
+        for order, opponent in enumerate(("human", "human", "non_te"), start=1)
+        for item in ("intent_clarity", "predictability")
+    ]
+    frame = pd.DataFrame(
+        rows, columns=["participant_id", "opponent", "block_order", "item", "response"]
+    )
+    surveys = validate_surveys(frame)
+    assert list(surveys["opponent"].cat.categories) == ["human", "neg_te", "non_te", "pos_te"]
+    (first, _) = survey_tests(surveys)
+    assert first.n_participants == 8
+    assert {(t.a, t.b) for t in first.pairwise} == {("human", "non_te")}
+    item = frame[frame.item == "intent_clarity"]
+    human = item[item.opponent == "human"].groupby("participant_id")["response"].mean()
+    agent = item[item.opponent == "non_te"].set_index("participant_id")["response"]
+    (t,) = first.paired_t
+    assert t.mean_difference == pytest.approx((human - agent).mean())

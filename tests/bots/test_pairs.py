@@ -65,3 +65,20 @@ def test_the_crossed_glmm_runs_on_the_export(played, tmp_path):
     fit = json.loads(out.read_text())
     assert set(fit["fixef"]) >= {"(Intercept)", "block_order"} and "loglik" in fit
     assert json.dumps(fit).count("partner_id") >= 1
+
+
+def test_the_bots_loop_runs_where_an_event_loop_already_runs():
+    """Playwright's sync API (a browser test earlier in the process) or a notebook leaves a
+    loop running in the thread: ``simulate`` then ran into 'asyncio.run() cannot be called
+    from a running event loop' (this module's fixture failed so in a full run)."""
+    import asyncio
+
+    from bots.driver import run_loop
+
+    async def answer():
+        return 42
+
+    async def inside_a_loop():
+        return run_loop(answer())
+
+    assert asyncio.run(inside_a_loop()) == 42

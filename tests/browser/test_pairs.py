@@ -240,6 +240,11 @@ def test_two_people_play_a_block_then_one_leaves_and_the_agent_takes_the_seat(
     ]
     finished = {r["participant_id"]: r["participant_status"] for r in rows}
     assert finished == {mine: "finished", theirs: "active"}
+    # The report takes the human blocks (their surveys were refused as an unknown opponent).
+    report = s.admin.get(
+        f"/api/admin/studies/{s.study}/report.html", params={"include_unfinished": "true"}
+    )
+    assert report.status_code == 200, report.text[:300]
 
 
 def test_an_experimenter_plays_both_sides_of_a_preview_in_two_tabs(browser: Browser, server):
