@@ -263,7 +263,11 @@ def analyse(
     analysis.judged = judged_outcomes(rounds, formula, nagq=nagq, fit=analysis.results is not None)
     if surveys is not None:
         analysis.surveys = surveys
-        analysis.survey = survey_tests(surveys)
-        if not is_paired(analysis.survey):
-            analysis.survey_oneway = survey_oneway(surveys)
+        if surveys["opponent"].nunique() < 2:
+            # one opponent rated (a study of human blocks only): answers, nothing to compare
+            analysis.survey = []
+        else:
+            analysis.survey = survey_tests(surveys)
+            if not is_paired(analysis.survey):
+                analysis.survey_oneway = survey_oneway(surveys)
     return analysis

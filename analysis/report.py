@@ -1041,6 +1041,8 @@ def _survey_tables(analysis: StudyAnalysis) -> list[Table]:
         "answers; the mean's t interval is cut at the ends of the scale.",
         labels=2,
     )
+    if not analysis.survey:  # one opponent rated: nothing to compare
+        return [summary_table]
     if is_paired(analysis.survey):
         return [survey_paired_table(analysis.survey), summary_table]
     oneway = analysis.survey_oneway

@@ -71,9 +71,8 @@ def test_the_bots_loop_runs_where_an_event_loop_already_runs():
     """Playwright's sync API (a browser test earlier in the process) or a notebook leaves a
     loop running in the thread: ``simulate`` then ran into 'asyncio.run() cannot be called
     from a running event loop' (this module's fixture failed so in a full run)."""
-    import asyncio
-
     from bots.driver import run_loop
+    from tests.conftest import run_on_own_loop
 
     async def answer():
         return 42
@@ -81,4 +80,4 @@ def test_the_bots_loop_runs_where_an_event_loop_already_runs():
     async def inside_a_loop():
         return run_loop(answer())
 
-    assert asyncio.run(inside_a_loop()) == 42
+    assert run_on_own_loop(inside_a_loop()) == 42  # (the test's own thread may hold one too)

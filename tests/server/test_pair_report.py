@@ -48,3 +48,26 @@ def test_the_report_renders_the_crossed_model():
     html = render_report(paired_rounds(20, 12, seed=1), None, formula=PAIRED_FORMULA).html
     assert PAIRED_FORMULA in html  # the methods paragraph names the model it fitted
     assert DEFAULT_FORMULA not in html
+
+
+def test_a_report_of_human_blocks_only_has_their_survey_answers():
+    """Surveys that rate one opponent (human, in two blocks): the report shows the answers and
+    compares nothing (its one-way ANOVA of one group was a 500)."""
+    import numpy as np
+    import pandas as pd
+
+    from analysis.data import validate_surveys
+    from analysis.report import render_report
+    from analysis.synthetic import paired_rounds
+
+    rounds = paired_rounds(20, 12, seed=1)
+    rng = np.random.default_rng(2)
+    people = sorted(rounds["participant_id"].astype(str).unique())
+    surveys = validate_surveys(pd.DataFrame(
+        [(p, "human", order, "intent_clarity", int(rng.integers(1, 6)))
+         for p in people for order in (1, 2)],
+        columns=["participant_id", "opponent", "block_order", "item", "response"],
+    ))  # fmt: skip
+    html = render_report(rounds, surveys, formula=PAIRED_FORMULA).html
+    assert "Survey: answers per item and opponent" in html
+    assert "survey_oneway" not in html
