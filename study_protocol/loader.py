@@ -167,22 +167,22 @@ def _resolve(kind: str, refs, base: Path) -> tuple[ResolvedArtefact, ...]:
             path = _shipped_path(kind, ref)
             if path is None:
                 raise ProtocolError(f"no shipped {kind} opponent has sha256 {ref}")
+            digest = sha256_of(path)
         else:
             path = (base / ref).resolve() if "\x00" not in ref else None
             if path is None or not path.is_file():
                 raise ProtocolError(f"{kind} artefact file {path or repr(ref)} does not exist")
-            problem = _type_problem(kind, path)
-            if problem:
-                raise ProtocolError(f"{path} {problem}")
-        resolved.append(ResolvedArtefact(kind, sha256_of(path), path))
+            try:
+                digest = _checked(kind, path)
+            except _NotAnOpponent as problem:
+                raise ProtocolError(f"{path} {problem}") from None
+        resolved.append(ResolvedArtefact(kind, digest, path))
     return tuple(resolved)
 
 
 def _resolve_untrusted(kind: str, refs, untrusted: Untrusted) -> tuple[ResolvedArtefact, ...]:
     """A protocol from outside: known hashes and files of the artefacts folder only, each
     refusal in words that say nothing of the server's files."""
-    from agents.qtable import sha256_of
-
     if refs == "shipped":
         return _shipped(kind)
     folder = untrusted.folder.resolve()
@@ -195,28 +195,37 @@ def _resolve_untrusted(kind: str, refs, untrusted: Untrusted) -> tuple[ResolvedA
             candidate = (folder / ref).resolve()
             if candidate.is_relative_to(folder) and candidate.is_file():
                 path = candidate
-        if path is None or _type_problem(kind, path):
+        try:
+            if path is None:
+                raise _NotAnOpponent("not found")
+            digest = _checked(kind, path)
+        except _NotAnOpponent:
             raise ProtocolError(
                 f"{kind} artefact {number} is not one this server can serve as a {kind} "
                 "opponent: give a shipped opponent's sha256, the sha256 of an artefact a study "
                 "here already serves, or the name of a file in the server's artefacts folder"
-            )
-        resolved.append(ResolvedArtefact(kind, sha256_of(path), path))
+            ) from None
+        resolved.append(ResolvedArtefact(kind, digest, path))
     return tuple(resolved)
 
 
-def _type_problem(kind: str, path: Path) -> str | None:
-    """Why the file is not a ``kind`` study opponent (None when it is one)."""
+class _NotAnOpponent(Exception):
+    """Why a file is not a study opponent of the kind asked for."""
+
+
+def _checked(kind: str, path: Path) -> str:
+    """The sha256 of a ``kind`` study opponent's file (read once); raises
+    :class:`_NotAnOpponent` saying why it is not one."""
     try:
-        meta = _artefact_meta(path)
+        digest, meta = _artefact_meta(path)
     except Exception as error:  # a broken file is the protocol author's problem, named here
-        return f"is not a readable artefact: {error}"
+        raise _NotAnOpponent(f"is not a readable artefact: {error}") from None
     if meta.get("agent_type") != kind or meta.get("role", "p2") != "p2":
-        return (
+        raise _NotAnOpponent(
             f"holds a {meta.get('agent_type')} agent ({meta.get('role')}), not a {kind} "
             "study opponent"
         )
-    return None
+    return digest
 
 
 #: Metadata of the artefacts read so far, by the sha256 of their bytes: a protocol names the
@@ -225,12 +234,13 @@ def _type_problem(kind: str, path: Path) -> str | None:
 _META: dict[str, dict] = {}
 
 
-def _artefact_meta(path: Path) -> dict:
-    """The artefact's metadata, its whole table read (a broken file raises) once per content."""
+def _artefact_meta(path: Path) -> tuple[str, dict]:
+    """The file's sha256 and the artefact's metadata, its whole table read (a broken file
+    raises) once per content."""
     from agents.qtable import load_artefact
 
     data = path.read_bytes()
     digest = hashlib.sha256(data).hexdigest()
     if digest not in _META:
         _, _META[digest] = load_artefact(path)
-    return dict(_META[digest])
+    return digest, dict(_META[digest])
