@@ -129,9 +129,10 @@ def validate_rounds(frame: pd.DataFrame, source: str = "rounds") -> pd.DataFrame
         rounds["partner_id"] = partner.where(partner.isna(), partner.astype(str)).to_numpy()
     if "partner_kind" in frame.columns:
         kind = frame["partner_kind"]
-        known = kind.isna().to_numpy()
-        rounds["partner_kind"] = pd.Categorical(kind.astype(str).str.strip(), PARTNER_KINDS)
-        unknown = rounds["partner_kind"].isna().to_numpy() & ~known
+        text = kind.astype(str).str.strip()
+        listed = text.isin(PARTNER_KINDS)
+        rounds["partner_kind"] = pd.Categorical(text.where(listed), PARTNER_KINDS)
+        unknown = (~listed & kind.notna()).to_numpy()
         if unknown.any():
             raise DataError(
                 f"{source} has unknown partner_kind level(s) "
