@@ -5,7 +5,7 @@ Writes benchmarks/results/clmm.json and clmm.md. Run from the repository root:
 ``nice -n 19 .venv/bin/python benchmarks/bench_clmm.py``. Cases: the paper-sized fixture (26
 participants, 5 items) and 300 simulated participants (every item). Each side times the fits
 alone (answers in memory), median of repeats; without Rscript (with ordinal) the R side is
-skipped and the results say so.
+skipped and the results say so. A smoke run (harness.smoke) leaves R out.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from harness import wait_until_quiet, write_json, write_markdown
+from harness import sized, smoke, wait_until_quiet, write_json, write_markdown
 
 from analysis.clmm import fit_clmm
 from analysis.data import load_surveys, validate_surveys
@@ -31,7 +31,9 @@ from analysis.synthetic import synthetic_rounds, synthetic_surveys
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "tests" / "analysis" / "fixtures"
-REPEATS = 5
+REPEATS = sized(5, 1)
+#: The simulated case's participants.
+SIMULATED = sized(300, 12)
 R_CODE = """
 suppressPackageStartupMessages(library(ordinal))
 d <- read.csv(commandArgs(TRUE)[1])
@@ -51,9 +53,9 @@ cat(median(times), "\\n")
 
 
 def cases() -> dict:
-    large = synthetic_surveys(synthetic_rounds(300, 4, seed=11), seed=11)
+    large = synthetic_surveys(synthetic_rounds(SIMULATED, 4, seed=11), seed=11)
     return {"26 participants": load_surveys(FIXTURES / "paper_surveys.csv.gz"),
-            "300 participants": validate_surveys(large, source="simulated")}  # fmt: skip
+            f"{SIMULATED} participants": validate_surveys(large, source="simulated")}  # fmt: skip
 
 
 def ours(answers) -> float:
@@ -67,7 +69,7 @@ def ours(answers) -> float:
 
 
 def theirs(answers) -> float | None:
-    if not shutil.which("Rscript"):
+    if smoke() or not shutil.which("Rscript"):  # a smoke run leaves R out
         return None
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "answers.csv"
@@ -108,7 +110,8 @@ if __name__ == "__main__":
         "|---|---|---|---|---|",
     ]
     for r in rows:
-        shown = "no Rscript" if r["r_seconds"] is None else f"{r['r_seconds']:.3f}"
+        shown = "smoke run" if smoke() else "no Rscript"
+        shown = shown if r["r_seconds"] is None else f"{r['r_seconds']:.3f}"
         lines.append(f"| {r['case']} | {r['items']} | {r['answers']} | {r['ours_seconds']:.3f} "
                      f"| {shown} |")  # fmt: skip
     write_markdown("clmm", "\n".join(lines) + "\n")

@@ -18,12 +18,16 @@ HERE = Path(__file__).parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
 
-from harness import write_json, write_markdown  # noqa: E402
+from harness import sized, smoke, write_json, write_markdown  # noqa: E402
 
 from agents.selfplay import AgentSpec, TrainConfig, _stream_seed, train_runs  # noqa: E402
 from tests.agents.reference import self_play  # noqa: E402
 
-EPISODES = 30_000
+EPISODES = sized(30_000, 200)
+BATCH_RUNS = sized(36, 2)
+REPEATS = sized(3, 1)
+#: A smoke run's Table I: one seed of few episodes (and no compile from an empty cache).
+TABLE1_SMOKE = ["--seeds", "1", "--episodes", "200", "--eval-episodes", "20"]
 PAIR = (AgentSpec("non_te"), AgentSpec("pos_te"))
 
 
@@ -33,12 +37,15 @@ def _timed(fn) -> float:
     return time.perf_counter() - start
 
 
-def plain_python_seconds_per_episode(episodes: int = 300) -> float:
+def plain_python_seconds_per_episode(episodes: int = sized(300, 20)) -> float:
     """The plain dict-based reading of the method (tests/agents/reference.py)."""
     kinds = [s.kind for s in PAIR]
     bonuses = [s.bonus for s in PAIR]
     phis = [s.effective_phi for s in PAIR]
-    seconds = _timed(lambda: self_play(kinds, bonuses, phis, _stream_seed(0), episodes, EPISODES))
+    # training only (no evaluation), on the ε schedule of an EPISODES-long run
+    seconds = _timed(
+        lambda: self_play(kinds, bonuses, phis, _stream_seed(0), episodes, 0, horizon=EPISODES)
+    )
     return seconds / episodes
 
 
@@ -46,7 +53,7 @@ def kernel_episodes_per_second(runs: int) -> float:
     config = TrainConfig(episodes=EPISODES, eval_episodes=1)
     seats, seeds = [PAIR] * runs, list(range(runs))
     train_runs(seats[:1], seeds[:1], TrainConfig(episodes=10, eval_episodes=1))  # compile/load
-    seconds = min(_timed(lambda: train_runs(seats, seeds, config)) for _ in range(3))
+    seconds = min(_timed(lambda: train_runs(seats, seeds, config)) for _ in range(REPEATS))
     return runs * EPISODES / seconds
 
 
@@ -57,7 +64,8 @@ def table1_wall_seconds(cold: bool) -> float:
         if cold:
             env["NUMBA_CACHE_DIR"] = tmp
         command = [sys.executable, "-c", "import corridor, sys; sys.exit(corridor.main())",
-                   "reproduce", "table1", "--seeds", "6", "--out", tmp]  # fmt: skip
+                   "reproduce", "table1", "--seeds", "6", "--out", tmp,
+                   *sized([], TABLE1_SMOKE)]  # fmt: skip
         start = time.perf_counter()
         subprocess.run(command, check=True, env=env, cwd=ROOT, capture_output=True)
         return time.perf_counter() - start
@@ -66,9 +74,10 @@ def table1_wall_seconds(cold: bool) -> float:
 def main() -> None:
     plain = plain_python_seconds_per_episode()
     one = kernel_episodes_per_second(1)
-    batch = kernel_episodes_per_second(36)
-    warm = min(table1_wall_seconds(cold=False) for _ in range(3))
-    cold = table1_wall_seconds(cold=True)
+    batch = kernel_episodes_per_second(BATCH_RUNS)
+    warm = min(table1_wall_seconds(cold=False) for _ in range(REPEATS))
+    # A smoke run does not compile from an empty cache (a minute): the warm figure stands in.
+    cold = warm if smoke() else table1_wall_seconds(cold=True)
     results = {
         "machine": {"cores": os.cpu_count(), "python": platform.python_version()},
         "plain_python_seconds_per_30000_episode_run": round(plain * EPISODES, 1),

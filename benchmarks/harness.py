@@ -79,8 +79,15 @@ def others_busy(seconds: float = 5.0) -> float:
 
 def wait_until_quiet(limit: float = BUSY_LIMIT, at_most: float = 300.0) -> dict:
     """Wait (up to ``at_most`` s) until others' normal-priority work takes under ``limit`` of
-    the cores; what the machine was like then, to be recorded with the level."""
+    the cores; what the machine was like then, to be recorded with the level. A smoke run
+    waits for nothing: it records the machine over a tenth of a second."""
     start = time.monotonic()
+    if smoke():
+        return {
+            "load_average": os.getloadavg()[0],
+            "others_busy": others_busy(0.1),
+            "waited_seconds": 0.0,
+        }
     while True:
         busy = others_busy()
         if busy < limit or time.monotonic() - start > at_most:

@@ -15,12 +15,14 @@ BENCHMARKS = ROOT / "benchmarks"
 
 #: script: the result files it writes.
 SMOKED = {
+    "bench_clmm.py": ["clmm.json", "clmm.md"],
     "bench_opponent.py": ["opponent.json", "opponent.md"],
     "bench_pairs_study.py": ["pairs_study.json", "pairs_study.md"],
     "bench_report.py": ["report.json", "report.md"],
     "bench_robot.py": ["robot.json", "robot.md"],
     "bench_types_populations.py": ["types_populations.json", "types_populations.md"],
     "bench_types_live.py": ["types_live.json", "types_live.md"],
+    "bench_training.py": ["training.json", "training.md"],
 }
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
 PENDING = {
@@ -28,10 +30,9 @@ PENDING = {
     "bench_highway_parts.py",  # Highway's steps/s per part: a deep-RL run (issue 33)
     "bench_glmm.py",  # issue 29's cases (slopes, pairs of 100) take minutes even without R
     "bench_power.py",  # its searches: a minute of fits even at their smallest (issue 29)
-    "bench_clmm.py",  # the CLMM fits at paper and 300-participant size, with R beside
     "bench_admin_under_load.py", "bench_console.py", "bench_driver.py", "bench_first_moves.py",
     "bench_highway.py", "bench_load.py", "bench_move_in_process.py", "bench_reproduce_all.py",
-    "bench_scaleout.py", "bench_training.py", "bench_turn_latency.py", "bench_withdrawal.py",
+    "bench_scaleout.py", "bench_turn_latency.py", "bench_withdrawal.py",
 }  # fmt: skip
 
 
