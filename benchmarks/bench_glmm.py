@@ -3,7 +3,8 @@ run: the paper's model, random slopes, and crossed random intercepts (a study of
 
 Writes benchmarks/results/glmm.json and glmm.md. Run from the repository root:
 ``.venv/bin/python benchmarks/bench_glmm.py [--before REF]``. Without Rscript (with lme4) the R
-side is skipped and the results say so. Each side times the model fit alone (data already in
+side is skipped and the results say so (and in a smoke run, harness.smoke, which fits one small
+case of each formula once). Each side times the model fit alone (data already in
 memory), median of repeats. ``--before REF`` also times the paper's model with the code of
 commit REF (checked out, in a child process), for a before/after of the same run.
 """
@@ -27,7 +28,15 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import checkout, results_dir, wait_until_quiet, write_json, write_markdown  # noqa: E402
+from harness import (  # noqa: E402
+    checkout,
+    results_dir,
+    sized,
+    smoke,
+    wait_until_quiet,
+    write_json,
+    write_markdown,
+)
 
 from analysis.data import load_rounds  # noqa: E402
 from analysis.formula import DEFAULT_FORMULA  # noqa: E402
@@ -39,17 +48,20 @@ RESULTS = results_dir()
 FIXTURES = ROOT / "tests" / "analysis" / "fixtures"
 SLOPES = "success ~ opponent * condition + block_order + (1 + opponent | participant_id)"
 CROSSED = "success ~ condition + block_order + (1 | participant_id) + (1 | partner_id)"
-# label: (rounds file, formula); the pairs study of 100 is written by the benchmark (issue 30's
-# size: 100 participants in pairs, 300 rounds each)
+#: The pairs study the benchmark writes: participants, rounds per block (issue 30's size).
+PAIRS_STUDY = sized((100, 100), (10, 10))
+# label: (rounds file, formula); the pairs study (None) is written by the benchmark
 CASES = {
     "26 x 300, paper's model": (FIXTURES / "paper.csv.gz", DEFAULT_FORMULA),
     "200 x 300, paper's model": (FIXTURES / "large.csv.gz", DEFAULT_FORMULA),
     "30 x 180, random opponent slopes": (FIXTURES / "slopes.csv.gz", SLOPES),
     "200 x 300, random opponent slopes": (FIXTURES / "large.csv.gz", SLOPES),
     "40 x 180 in pairs, crossed intercepts": (FIXTURES / "pairs.csv.gz", CROSSED),
-    "100 x 300 in pairs, crossed intercepts": (None, CROSSED),
+    f"{PAIRS_STUDY[0]} x {3 * PAIRS_STUDY[1]} in pairs, crossed intercepts": (None, CROSSED),
 }
-PYTHON_REPEATS = 5
+if smoke():  # one case of each formula, the smallest
+    CASES = {k: v for k, v in CASES.items() if k.startswith(("26 ", "30 ")) or v[0] is None}
+PYTHON_REPEATS = sized(5, 1)
 R_REPEATS = 3
 _BEFORE = """
 import statistics, sys, time
@@ -90,7 +102,7 @@ def time_before(source: Path, path: Path) -> float:
 
 def r_version() -> str | None:
     """R and lme4 versions, or None where Rscript or lme4 is missing (the R side is skipped)."""
-    if shutil.which("Rscript") is None:
+    if smoke() or shutil.which("Rscript") is None:  # a smoke run leaves R out
         return None
     check = subprocess.run(
         ["Rscript", "-e", 'cat(R.version.string, "lme4", format(packageVersion("lme4")))'],
@@ -123,7 +135,7 @@ def main() -> None:
         for label, (path, formula) in CASES.items():
             if path is None:
                 path = Path(scratch) / "pairs100.csv.gz"
-                paired_rounds(100, 100, seed=30).to_csv(path, index=False)
+                paired_rounds(*PAIRS_STUDY, seed=30).to_csv(path, index=False)
             machine = wait_until_quiet()
             ours = time_python(path, formula)
             theirs = time_r(path, formula) if r else None
@@ -153,7 +165,9 @@ def main() -> None:
         # Other work on the machine slows both sides; the load says how quiet the run was.
         "load_average_1min_at_end": round(os.getloadavg()[0], 2),
         "what": "one GLMM fit (Laplace), data in memory; median of repeats; both in this one run",
-        "r_note": None if r else "Rscript with lme4 not found: R skipped",
+        "r_note": None
+        if r
+        else ("a smoke run: R skipped" if smoke() else "Rscript with lme4 not found: R skipped"),
         "cases": rows,
     }
     write_json("glmm", meta)

@@ -11,6 +11,8 @@ other designs were simulated); its size searches fit their curve through the tab
 
 Writes benchmarks/results/power.json, power.md and power.png. Run from the repository root:
 ``nice -n 19 .venv/bin/python benchmarks/bench_power.py`` (a few minutes).
+A smoke run (harness.smoke): 2 studies per design of 10 rounds a block, searched up to 12
+participants, 20 resamples per interval, in one process.
 
 ``--timing [--repeat N]``: only the docs' "under a minute" claim, measured as a user meets it: the
 command ``corridor analyze power`` with its defaults, run N times (default 2) in a child process;
@@ -38,17 +40,23 @@ from harness import (  # benchmarks/, the script's folder
     _cpu_times,
     others_busy,
     results_dir,
+    sized,
     wait_until_quiet,
     write_json,
     write_markdown,
 )
 from tqdm import tqdm
 
+from analysis import power
 from analysis.power import paper_caveat, power_analysis
 
 RESULTS = results_dir()
-SIZES = (12, 18, 30, 36, 48)
-JOBS = os.cpu_count() or 1
+SIZES = sized((12, 18, 30, 36, 48), (6,))
+JOBS = sized(os.cpu_count() or 1, 1)
+#: A smoke run's searches: a few small studies per design, in this process.
+SEARCH = sized({}, {"sims": 2, "rounds_per_block": 10, "detect_at": 6, "max_participants": 12})
+# and 20 resamples behind each interval, not 400 (the 400 refits of each curve were 30 s of it)
+power.BOOTSTRAP = sized(power.BOOTSTRAP, 20)
 
 
 def _effect(e):
@@ -62,7 +70,9 @@ def _size(s):
 def _run(sizes, label):
     cpu = os.times()
     with tqdm(desc=label, unit="fit") as bar:
-        result = power_analysis(sizes, jobs=JOBS, caveat=paper_caveat(), on_fits=bar.update)
+        result = power_analysis(
+            sizes, jobs=JOBS, caveat=paper_caveat(), on_fits=bar.update, **SEARCH
+        )
     after = os.times()  # the workers have been joined: their CPU time is the children's
     used = sum(after[i] - cpu[i] for i in range(4))
     return result, used

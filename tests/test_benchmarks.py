@@ -16,7 +16,9 @@ BENCHMARKS = ROOT / "benchmarks"
 #: script: the result files it writes.
 SMOKED = {
     "bench_clmm.py": ["clmm.json", "clmm.md"],
+    "bench_glmm.py": ["glmm.json", "glmm.md"],
     "bench_opponent.py": ["opponent.json", "opponent.md"],
+    "bench_power.py": ["power.json", "power.md", "power.png"],
     "bench_pairs_study.py": ["pairs_study.json", "pairs_study.md"],
     "bench_report.py": ["report.json", "report.md"],
     "bench_robot.py": ["robot.json", "robot.md"],
@@ -28,8 +30,6 @@ SMOKED = {
 PENDING = {
     "bench_types.py",  # a real server and HTTP bots: 47 s even at its smoke size (issue 32)
     "bench_highway_parts.py",  # Highway's steps/s per part: a deep-RL run (issue 33)
-    "bench_glmm.py",  # issue 29's cases (slopes, pairs of 100) take minutes even without R
-    "bench_power.py",  # its searches: a minute of fits even at their smallest (issue 29)
     "bench_admin_under_load.py", "bench_console.py", "bench_driver.py", "bench_first_moves.py",
     "bench_highway.py", "bench_load.py", "bench_move_in_process.py", "bench_reproduce_all.py",
     "bench_scaleout.py", "bench_turn_latency.py", "bench_withdrawal.py",
