@@ -23,18 +23,21 @@ import tempfile
 import time
 from pathlib import Path
 
-from harness import wait_until_quiet, write_json, write_markdown
+from harness import sized, wait_until_quiet, write_json, write_markdown
 
 HERE = Path(__file__).parent
 ROOT = HERE.parent
-READINGS = ("reachable", "all", "flat")
+READINGS = sized(("reachable", "all", "flat"), ("reachable",))
+SEEDS = sized(6, 1)
+#: The command's size: its defaults, or a smoke run's few episodes.
+SIZE = ["--seeds", str(SEEDS), *sized([], ["--episodes", "100", "--eval-episodes", "10"])]
 GOAL_SECONDS = 60  # per reading, on the 2 shared cores
 
 
 def reproduce_all(out: Path) -> tuple[float, float, list[dict]]:
     """Wall and CPU seconds of the whole command, and each reading's all.json."""
     command = [sys.executable, "-c", "import corridor, sys; sys.exit(corridor.main())",
-               "reproduce", "all", "--seeds", "6", "--te-marginal", *READINGS,
+               "reproduce", "all", *SIZE, "--te-marginal", *READINGS,
                "--out", str(out)]  # fmt: skip
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
@@ -56,7 +59,8 @@ def main() -> None:
         wall, cpu, summaries = reproduce_all(out)
     results = {
         "machine": {"cores": os.cpu_count(), "python": platform.python_version()},
-        "command": f"corridor reproduce all --seeds 6 --te-marginal {' '.join(READINGS)} --out DIR",
+        "command": f"corridor reproduce all {' '.join(SIZE)} --te-marginal {' '.join(READINGS)} "
+        "--out DIR",
         "niceness": os.nice(0),
         "episodes": summaries[0]["config"]["episodes"],
         "eval_episodes": summaries[0]["config"]["eval_episodes"],
@@ -82,10 +86,10 @@ def main() -> None:
     lines = [
         "# `corridor reproduce all`",
         "",
-        f"6 seeds x {results['episodes']} episodes, every experiment of the paper's simulation "
-        f"section, for each reading of TE's P− in one fresh process (`{results['command']}`), "
-        f"on {results['machine']['cores']} cores, numba cache warm, at niceness "
-        f"{results['niceness']}. The machine is shared: before the run others kept "
+        f"{SEEDS} seeds x {results['episodes']} episodes, every experiment of the paper's "
+        "simulation section, for each reading of TE's P− in one fresh process "
+        f"(`{results['command']}`), on {results['machine']['cores']} cores, numba cache warm, "
+        f"at niceness {results['niceness']}. The machine is shared: before the run others kept "
         f"{machine_before['others_busy']:.0%} of the cores busy (1-min load average "
         f"{machine_before['load_average']:.2f}), after it the load average was "
         f"{results['load_average_after']:.2f}.",

@@ -21,6 +21,7 @@ SMOKED = {
     "bench_power.py": ["power.json", "power.md", "power.png"],
     "bench_pairs_study.py": ["pairs_study.json", "pairs_study.md"],
     "bench_report.py": ["report.json", "report.md"],
+    "bench_reproduce_all.py": ["reproduce_all.json", "reproduce_all.md"],
     "bench_robot.py": ["robot.json", "robot.md"],
     "bench_types_populations.py": ["types_populations.json", "types_populations.md"],
     "bench_types_live.py": ["types_live.json", "types_live.md"],
@@ -31,7 +32,7 @@ PENDING = {
     "bench_types.py",  # a real server and HTTP bots: 47 s even at its smoke size (issue 32)
     "bench_highway_parts.py",  # Highway's steps/s per part: a deep-RL run (issue 33)
     "bench_admin_under_load.py", "bench_console.py", "bench_driver.py", "bench_first_moves.py",
-    "bench_highway.py", "bench_load.py", "bench_move_in_process.py", "bench_reproduce_all.py",
+    "bench_highway.py", "bench_load.py", "bench_move_in_process.py",
     "bench_scaleout.py", "bench_turn_latency.py", "bench_withdrawal.py",
 }  # fmt: skip
 
