@@ -44,15 +44,16 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import tree_cpu_seconds, wait_until_quiet, write_json, write_markdown  # noqa: E402
+from harness import sized, tree_cpu_seconds, wait_until_quiet, write_json, write_markdown  # noqa: E402
 
 from server.db import GAME_THREADS  # noqa: E402
 from tests.postgres import PostgresCluster, binaries  # noqa: E402
 
-TRANSACTIONS = 3000
-IDLE_TRANSACTIONS = 600  # a run of the latency part (with 50 ms gaps: half a minute)
+TRANSACTIONS = sized(3000, 40)
 WARM_UP = 20  # transactions of a latency run left out (the first statements, caches)
-PARTICIPANTS = 1000
+#: A run of the latency part (with 50 ms gaps: half a minute).
+IDLE_TRANSACTIONS = sized(600, WARM_UP + 10)
+PARTICIPANTS = sized(1000, 100)
 SCHEMA = [
     "CREATE TABLE participants (id INTEGER PRIMARY KEY, moves INTEGER NOT NULL)",
     "CREATE TABLE turns (id {serial}, participant_id INTEGER NOT NULL, opened_at TEXT, "
@@ -316,8 +317,10 @@ CONFIGURATIONS = {
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--transactions", type=int, default=TRANSACTIONS)
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--idle-ms", default="0,50", help="gaps for the latency part (ms)")
+    parser.add_argument("--repeats", type=int, default=sized(3, 1))
+    parser.add_argument(
+        "--idle-ms", default=sized("0,50", "0,1"), help="gaps for the latency part (ms)"
+    )
     parser.add_argument("--idle-transactions", type=int, default=IDLE_TRANSACTIONS)
     args = parser.parse_args()
     if args.repeats < 1 or args.transactions < 1:

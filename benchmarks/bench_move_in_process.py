@@ -28,11 +28,20 @@ from pathlib import Path
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
-from harness import served_versions, tree_cpu_seconds, wait_until_quiet, write_json, write_markdown  # noqa: E402
+from harness import (  # noqa: E402
+    served_versions,
+    sized,
+    tree_cpu_seconds,
+    wait_until_quiet,
+    write_json,
+    write_markdown,
+)
 
-MOVES = 3000
-IDLE_MOVES = 600  # moves of a run with idle gaps (50 ms each: half a minute)
-WARM_UP = 50  # moves left out of the percentiles (first queries, numba, caches)
+WARM_UP = sized(50, 5)  # moves left out of the percentiles (first queries, numba, caches)
+MOVES = sized(3000, WARM_UP + 20)
+IDLE_MOVES = sized(600, WARM_UP + 20)  # moves of a run with idle gaps (50 ms each: half a minute)
+#: Plain Python work timed back to back and after idle, each of these many times.
+IDLE_REPEATS = sized(200, 5)
 PROTOCOL = {
     "name": "bench",
     "blocks": {"rounds": 100},
@@ -119,7 +128,7 @@ async def _measure(database_url: str, moves: int, idle: float) -> list[float]:
     return times
 
 
-def machine_after_idle(idle: float = 0.05, repeats: int = 200) -> dict[str, list[float]]:
+def machine_after_idle(idle: float = 0.05, repeats: int = IDLE_REPEATS) -> dict[str, list[float]]:
     """How much slower plain Python work runs after the process slept ``idle`` seconds:
     {"compute": [p50 ms back to back, p50 ms after idle], "memory": [...]}. Compute: a loop
     on one integer; memory: reads spread over ~20 MB of lists, as a request's objects are."""
@@ -173,9 +182,12 @@ def _one(database_url: str | None, cluster_pid: int | None, moves: int, idle_ms:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--before", metavar="REF", help="also run commit REF's app, in this run")
-    parser.add_argument("--backends", default="sqlite,postgresql")
+    # a smoke run: the child of one version on PostgreSQL, with a gap
+    parser.add_argument("--backends", default=sized("sqlite,postgresql", "postgresql"))
     parser.add_argument("--moves", type=int, default=MOVES)
-    parser.add_argument("--idle-ms", default="0,50", help="idle gaps to run with (default 0,50)")
+    parser.add_argument(
+        "--idle-ms", default=sized("0,50", "1"), help="idle gaps to run with (default 0,50)"
+    )
     parser.add_argument("--idle-moves", type=int, default=IDLE_MOVES)
     parser.add_argument(
         "--child", nargs=4, metavar=("BACKEND", "URL", "PID", "IDLE"), help=argparse.SUPPRESS

@@ -11,11 +11,13 @@ comparison: one move on the same database, and a full VACUUM (what erasing every
 at once would cost). PostgreSQL (a throwaway cluster of Debian's binaries) deletes only.
 
 Writes results/withdrawal.json and results/withdrawal.md.
+A smoke run (harness.smoke): 12 participants of 4-round blocks, 2 withdrawn.
 """
 
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import platform
 import sqlite3
@@ -29,7 +31,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE.parent))
 
 from fastapi.testclient import TestClient  # noqa: E402
-from harness import write_json, write_markdown  # noqa: E402
+from harness import sized, smoke, write_json, write_markdown  # noqa: E402
 from sqlalchemy import insert, select  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
@@ -38,13 +40,16 @@ from server.cli import ensure_study  # noqa: E402
 from server.models import Block, Participant, Round, SurveyResponse, Turn  # noqa: E402
 from server.services import erasure  # noqa: E402
 from server.settings import Settings  # noqa: E402
-from study_protocol import load_protocol  # noqa: E402
+from study_protocol.loader import DEFAULT_PROTOCOL, load_protocol, parse_protocol  # noqa: E402
 from tests.postgres import PostgresCluster, binaries  # noqa: E402
 from tests.server.conftest import Clock, Player  # noqa: E402
 
-PARTICIPANTS = 100
-WITHDRAWN = 10
-MOVES_BETWEEN = 100  # moves before each withdrawal
+PARTICIPANTS = sized(100, 12)
+WITHDRAWN = sized(10, 3)  # a smoke run: 2 (every 4th from the 5th, the last one the template)
+MOVES_BETWEEN = sized(100, 5)  # moves before each withdrawal
+#: Rounds per block, practice rounds: the default protocol's, or a smoke run's few.
+ROUNDS, PRACTICE = sized((100, 4), (4, 1))
+TURNS = (3 * ROUNDS + PRACTICE) * 5  # a participant's: 1520 in the default protocol
 TOKEN = "bench-admin-token"
 ADMIN = {"Authorization": f"Bearer {TOKEN}"}
 
@@ -124,15 +129,24 @@ def copy_participant(session, copies: int) -> None:
     session.commit()
 
 
+def protocol():
+    """The default protocol (in a smoke run with few rounds)."""
+    if not smoke():
+        return load_protocol(None)
+    data = json.loads(DEFAULT_PROTOCOL.read_text())
+    data["blocks"]["rounds"], data["practice"]["rounds"] = ROUNDS, PRACTICE
+    return parse_protocol(data, base=DEFAULT_PROTOCOL.parent)
+
+
 def measure(url: str, folder: Path) -> dict:
     clock = Clock()
     app = create_app(Settings(database_url=url, admin_token=TOKEN))
     app.state.clock = clock
-    study = ensure_study(app.state.sessions, load_protocol(None))
+    study = ensure_study(app.state.sessions, protocol())
     result: dict = {}
     with TestClient(app) as client:
         template = new_player(client, study.code, "5f0c7e2a9b1d3e4f6a7b8c9d")
-        for _ in tqdm(moves(template, clock), total=1520, desc="template participant"):
+        for _ in tqdm(moves(template, clock), total=TURNS, desc="template participant"):
             pass
         with app.state.sessions() as session:
             copy_participant(session, PARTICIPANTS - 1)
@@ -154,7 +168,7 @@ def measure(url: str, folder: Path) -> dict:
             r = client.delete(f"/api/admin/studies/{study.code}/participants/{pid}", headers=ADMIN)
             took.append(time.perf_counter() - started)
             assert r.status_code == 200, r.text
-            assert r.json()["rows_deleted"]["turns"] == 1520, r.json()
+            assert r.json()["rows_deleted"]["turns"] == TURNS, r.json()
     app.state.engine.dispose()
     result["withdrawal_ms"] = summary(took)
     result["move_ms"] = summary(moved)
@@ -180,7 +194,7 @@ def main() -> None:
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, "
         f"Python {platform.python_version()}, SQLite {sqlite3.sqlite_version}",
         "participants": PARTICIPANTS,
-        "turns_per_participant": 1520,
+        "turns_per_participant": TURNS,
         "load_average_1min_before": round(os.getloadavg()[0], 2),
     }
     cluster = PostgresCluster(bin_dir).start()

@@ -16,7 +16,9 @@ BENCHMARKS = ROOT / "benchmarks"
 #: script: the result files it writes.
 SMOKED = {
     "bench_clmm.py": ["clmm.json", "clmm.md"],
+    "bench_driver.py": ["driver.json", "driver.md"],
     "bench_glmm.py": ["glmm.json", "glmm.md"],
+    "bench_move_in_process.py": ["move_in_process.json", "move_in_process.md"],
     "bench_opponent.py": ["opponent.json", "opponent.md"],
     "bench_power.py": ["power.json", "power.md", "power.png"],
     "bench_pairs_study.py": ["pairs_study.json", "pairs_study.md"],
@@ -26,14 +28,15 @@ SMOKED = {
     "bench_types_populations.py": ["types_populations.json", "types_populations.md"],
     "bench_types_live.py": ["types_live.json", "types_live.md"],
     "bench_training.py": ["training.json", "training.md"],
+    "bench_withdrawal.py": ["withdrawal.json", "withdrawal.md"],
 }
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
 PENDING = {
     "bench_types.py",  # a real server and HTTP bots: 47 s even at its smoke size (issue 32)
     "bench_highway_parts.py",  # Highway's steps/s per part: a deep-RL run (issue 33)
-    "bench_admin_under_load.py", "bench_console.py", "bench_driver.py", "bench_first_moves.py",
-    "bench_highway.py", "bench_load.py", "bench_move_in_process.py",
-    "bench_scaleout.py", "bench_turn_latency.py", "bench_withdrawal.py",
+    "bench_admin_under_load.py", "bench_console.py", "bench_first_moves.py",
+    "bench_highway.py", "bench_load.py",
+    "bench_scaleout.py", "bench_turn_latency.py",
 }  # fmt: skip
 
 
