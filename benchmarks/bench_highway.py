@@ -22,18 +22,24 @@ import tempfile
 import time
 from pathlib import Path
 
-from harness import write_json, write_markdown
+from harness import sized, write_json, write_markdown
 
 HERE = Path(__file__).parent
 ROOT = HERE.parent
 PAPER_D = "-10,-8,-6,-4,-2,0,2,4,6,8,10"
 PAPER_SEEDS = 30
+#: A smoke run's sweep: one run of a few dozen steps (SweepConfig's fields; {}: its defaults).
+SWEEP = sized({}, {"d_values": (2.0,), "seeds": 1, "steps": 60, "eval_episodes": 1,
+                   "curve_every": 60})  # fmt: skip
+#: The command's options for SWEEP.
+SWEEP_OPTIONS = sized([], ["--d", "2", "--seeds", "1", "--steps", "60", "--eval-episodes", "1",
+                           "--curve-every", "60", "--workers", "1"])  # fmt: skip
 
 
 def measure(out: Path) -> float:
     """Wall seconds of the whole default command."""
     command = [sys.executable, "-c", "import corridor, sys; sys.exit(corridor.main())",
-               "reproduce", "highway", "--out", str(out)]  # fmt: skip
+               "reproduce", "highway", "--out", str(out), *SWEEP_OPTIONS]  # fmt: skip
     start = time.perf_counter()
     subprocess.run(command, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
     return time.perf_counter() - start
@@ -52,7 +58,7 @@ def main() -> None:
         return
     from agents.experiments.highway import SweepConfig
 
-    config = SweepConfig()
+    config = SweepConfig(**SWEEP)
     if args.from_runs:
         wall = None
         paths = sorted((args.from_runs / "highway-runs").glob("d*-seed*.json"))

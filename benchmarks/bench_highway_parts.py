@@ -25,9 +25,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-from harness import write_json, write_markdown
+from harness import sized, write_json, write_markdown
 
 HERE = Path(__file__).parent
+#: Random environment steps timed, and calls of each DQN part.
+STEPS, CALLS = sized(1500, 40), sized(300, 3)
 os.environ.setdefault(
     "XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 )
@@ -128,8 +130,8 @@ def main() -> None:
     if importlib.util.find_spec("jax") is None:
         print("bench_highway_parts: skipped, the deep-RL extra is not installed (make drl)")
         return
-    env = environment_parts(1500)
-    net = dqn_parts(env["mean_episode_steps"], 300)
+    env = environment_parts(STEPS)
+    net = dqn_parts(env["mean_episode_steps"], CALLS)
     common = env["simulation"] + env["highway_env_rest"] + env["ours"]
     before = common + env["observation_pandas"] + net["read_one_step"] + net["update_stored_reward"]
     acting = net["q_one_row"] + net["read_episode"] / env["mean_episode_steps"]
@@ -165,7 +167,7 @@ def main() -> None:
         "",
         f"One core, CPU time per part (`time.process_time`), highway-fast-v0 with random actions "
         f"({env['steps']} steps, {env['mean_episode_steps']:.1f} per episode); the DQN parts at "
-        f"highway-fast's sizes (256-256 MLP, batch 32, N = 32), {300} calls each. "
+        f"highway-fast's sizes (256-256 MLP, batch 32, N = 32), {CALLS} calls each. "
         f"1-min load average at the end: {results['machine']['load_average_1min']:.1f} on "
         f"{os.cpu_count()} cores shared with other work. Every number is from this one run.",
         "",

@@ -18,6 +18,8 @@ SMOKED = {
     "bench_clmm.py": ["clmm.json", "clmm.md"],
     "bench_driver.py": ["driver.json", "driver.md"],
     "bench_glmm.py": ["glmm.json", "glmm.md"],
+    "bench_highway.py": ["highway.json", "highway.md"],
+    "bench_highway_parts.py": ["highway_parts.json", "highway_parts.md"],
     "bench_move_in_process.py": ["move_in_process.json", "move_in_process.md"],
     "bench_opponent.py": ["opponent.json", "opponent.md"],
     "bench_power.py": ["power.json", "power.md", "power.png"],
@@ -33,9 +35,8 @@ SMOKED = {
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
 PENDING = {
     "bench_types.py",  # a real server and HTTP bots: 47 s even at its smoke size (issue 32)
-    "bench_highway_parts.py",  # Highway's steps/s per part: a deep-RL run (issue 33)
     "bench_admin_under_load.py", "bench_console.py", "bench_first_moves.py",
-    "bench_highway.py", "bench_load.py",
+    "bench_load.py",
     "bench_scaleout.py", "bench_turn_latency.py",
 }  # fmt: skip
 
