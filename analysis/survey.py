@@ -196,12 +196,13 @@ def _sphericity(ratings: np.ndarray) -> tuple[float, float, float, float]:
     with np.errstate(divide="ignore", invalid="ignore"):
         gg = float(eigenvalues.sum() ** 2 / (p * np.sum(eigenvalues**2)))
         error_df = n - 1
-        hf = float((n * p * gg - 2) / (p * (error_df - p * gg)))
+        # undefined (0 / 0) for two participants, whose contrasts leave GG at 1 / p
+        hf = float(np.divide(n * p * gg - 2, p * (error_df - p * gg)))
         log_w = np.sum(np.log(eigenvalues)) - p * np.log(eigenvalues.sum() / p)
         rho = 1 - (2 * p**2 + p + 2) / (6 * p * error_df)
         # car's mauchly (from stats:::mauchly.test.SSD): a second-order term, 0 for 3 opponents
         w2 = (p + 2) * (p - 1) * (p - 2) * (2 * p**3 + 6 * p**2 + 3 * k + 2)
-        w2 /= 288 * (error_df * p * rho) ** 2
+        w2 = float(np.divide(w2, 288 * (error_df * p * rho) ** 2)) if w2 else 0.0  # rho 0: n 2
         z = -error_df * rho * log_w
     df = p * (p + 1) / 2 - 1
     below = stats.chi2.sf(z, df)

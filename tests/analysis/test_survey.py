@@ -237,6 +237,16 @@ def test_an_item_too_few_participants_completed_gives_null_statistics_not_an_err
     assert effort["item"] == "effort" and effort["rm_anova"]["F"] is None
 
 
+def test_two_participants_have_no_huynh_feldt_epsilon_and_still_a_test():
+    """Two participants' contrasts span one dimension: GG is 1 / p, Huynh-Feldt's epsilon 0 / 0
+    (undefined, not a ZeroDivisionError: the report of a study of two was a 500)."""
+    frame = _surveys(["trust"])
+    frame = frame[frame["participant_id"].isin(sorted(frame["participant_id"].unique())[:2])]
+    (test,) = survey_tests(validate_surveys(frame))
+    assert test.n_participants == 2 and np.isfinite(test.rm_anova.F)
+    assert test.rm_anova.epsilon_gg == pytest.approx(0.5) and np.isnan(test.rm_anova.epsilon_hf)
+
+
 def test_the_command_names_a_bad_survey_file(tmp_path, capsys):
     path = tmp_path / "s.csv"
     path.write_text("participant_id,opponent,block_order,item,response\nP1,neg_te,1,x,9\n")
