@@ -30,7 +30,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import httpx
-from harness import write_json, write_markdown
+from harness import sized, write_json, write_markdown
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -41,6 +41,7 @@ from server.models import Study
 from server.services.progress import success_over_rounds
 
 ROOT = Path(__file__).resolve().parents[1]
+REPORTS = sized(3, 1)  # report.html after the first, for the median
 
 
 class Ticker(threading.Thread):
@@ -106,7 +107,7 @@ def plot_query(database_url: str, code: str) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeded", type=int, default=300)
+    parser.add_argument("--seeded", type=int, default=sized(300, 2))
     args = parser.parse_args()
     with (
         tempfile.TemporaryDirectory(prefix="corridor-console-") as tmp,
@@ -124,7 +125,7 @@ def main() -> None:
             plot_cached, _ = timed(client, f"{base}/success-over-rounds")
             monitor = statistics.median(timed(client, f"{base}/monitor")[0] for _ in range(3))
             first_report, page = timed(client, f"{base}/report.html")
-            reports = [timed(client, f"{base}/report.html")[0] for _ in range(3)]
+            reports = [timed(client, f"{base}/report.html")[0] for _ in range(REPORTS)]
             archive_s, archive = timed(client, f"{base}/archive.zip")
         machine = f"{platform.machine()} x{os.cpu_count()}, Python {platform.python_version()}"
         data = {
@@ -163,7 +164,7 @@ Measured {data["measured"]} on {data["machine"]}; `corridor serve` on SQLite, de
 | success over rounds over HTTP, cached (kept 5 s) | {plot_cached:.3f} |
 | monitor over HTTP (median of 3) | {monitor:.3f} |
 | report.html, first (the fork server starts, imports the analysis) | {first_report:.2f} |
-| report.html, median of 3 | {data["report_median_s"]:.2f} |
+| report.html, median of {REPORTS} | {data["report_median_s"]:.2f} |
 | archive.zip ({data["archive_bytes"] / 1e6:.1f} MB) | {archive_s:.2f} |
 
 While the aggregate runs, another Python thread of the same process waits at most

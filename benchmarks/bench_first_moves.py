@@ -26,18 +26,18 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import served_versions, wait_until_quiet, write_json, write_markdown  # noqa: E402
+from harness import served_versions, sized, wait_until_quiet, write_json, write_markdown  # noqa: E402
 
 from agents.participants import Timing  # noqa: E402
 from bots import sim_study  # noqa: E402
 from bots.driver import Simulation, policy_named, simulate  # noqa: E402
 from bots.local import LocalServer  # noqa: E402
 
-PARTICIPANTS = 12
+PARTICIPANTS = sized(12, 1)
 ROUNDS = 2  # per block, 3 blocks, no practice: 30 moves a participant
 MOVES = 3 * ROUNDS * 5
 #: After the server is up: a study's first participant rarely arrives in its first second.
-SETTLE_SECONDS = 3.0
+SETTLE_SECONDS = sized(3.0, 0.0)
 EAGER = replace(policy_named("non_te_one"), timing=Timing(timeout_share=0.0))
 
 

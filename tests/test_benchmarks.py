@@ -16,7 +16,9 @@ BENCHMARKS = ROOT / "benchmarks"
 #: script: the result files it writes.
 SMOKED = {
     "bench_clmm.py": ["clmm.json", "clmm.md"],
+    "bench_console.py": ["console.json", "console.md"],
     "bench_driver.py": ["driver.json", "driver.md"],
+    "bench_first_moves.py": ["first_moves.json", "first_moves.md"],
     "bench_glmm.py": ["glmm.json", "glmm.md"],
     "bench_highway.py": ["highway.json", "highway.md"],
     "bench_highway_parts.py": ["highway_parts.json", "highway_parts.md"],
@@ -35,7 +37,7 @@ SMOKED = {
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
 PENDING = {
     "bench_types.py",  # a real server and HTTP bots: 47 s even at its smoke size (issue 32)
-    "bench_admin_under_load.py", "bench_console.py", "bench_first_moves.py",
+    "bench_admin_under_load.py",
     "bench_load.py",
     "bench_scaleout.py", "bench_turn_latency.py",
 }  # fmt: skip
