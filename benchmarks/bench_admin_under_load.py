@@ -32,7 +32,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-from harness import write_json, write_markdown
+from harness import sized, write_json, write_markdown
 
 from bots.driver import Simulation, policy_named, simulate
 from bots.local import LocalServer
@@ -40,8 +40,11 @@ from bots.seed import seed_finished_participants
 
 ROOT = Path(__file__).resolve().parents[1]
 GOAL_P99_MS = 50.0
-EXPORT_AFTER_SECONDS = 20.0
-MONITOR_EVERY_SECONDS = 3.0
+EXPORT_AFTER_SECONDS = sized(20.0, 0.0)
+MONITOR_EVERY_SECONDS = sized(3.0, 0.5)
+ARRIVAL_SECONDS = sized(30.0, 0.0)
+#: A smoke run: only the phase with the admin work (it runs everything the other does).
+PHASES = sized((False, True), (True,))
 
 
 class Experimenter(multiprocessing.Process):
@@ -112,7 +115,7 @@ def run_phase(args, with_admin: bool) -> dict:
             seed=1,
             time_scale=1.0,
             max_seconds=args.seconds,
-            arrival_seconds=30.0,
+            arrival_seconds=ARRIVAL_SECONDS,
             processes=args.processes,
             simulated=False,
         )
@@ -160,10 +163,11 @@ def markdown(result: dict) -> str:
         "# Admin work under load",
         "",
         f"Measured {result['measured_at']} on {result['machine']}. {result['participants']} live "
-        f"participants (arrivals over 30 s, real-time reaction times, {result['seconds']:.0f} s "
-        f"per phase) against a study already holding {result['seeded']} finished participants' "
-        f"data; fresh SQLite server per phase; the bots ({result['processes']} processes), the "
-        f"experimenter (a process of its own, nice {result['experimenter_nice']}: a remote "
+        f"participants (arrivals over {ARRIVAL_SECONDS:.0f} s, real-time reaction times, "
+        f"{result['seconds']:.0f} s per phase) against a study already holding "
+        f"{result['seeded']} finished participants' data; fresh SQLite server per phase; the "
+        f"bots ({result['processes']} processes), the experimenter (a process of its own, nice "
+        f"{result['experimenter_nice']}: a remote "
         "browser's download) and the server share the cores. Goal: move p99 < "
         f"{GOAL_P99_MS:.0f} ms with the admin work, and no move sent in time refused as late.",
         "",
@@ -201,10 +205,12 @@ def markdown(result: dict) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--participants", type=int, default=100)
-    parser.add_argument("--seeded", type=int, default=300)
-    parser.add_argument("--seconds", type=float, default=90.0)
-    parser.add_argument("--processes", type=int, default=2, help="bot processes (default 2)")
+    parser.add_argument("--participants", type=int, default=sized(100, 2))
+    parser.add_argument("--seeded", type=int, default=sized(300, 2))
+    parser.add_argument("--seconds", type=float, default=sized(90.0, 6.0))
+    parser.add_argument(
+        "--processes", type=int, default=sized(2, 1), help="bot processes (default 2)"
+    )
     parser.add_argument(
         "--experimenter-nice", type=int, default=19,
         help="niceness of the experimenter's process (default 19; 0: as the bots)",
@@ -220,7 +226,7 @@ def main() -> None:
         "experimenter_nice": args.experimenter_nice,
         "phases": [],
     }
-    for with_admin in (False, True):
+    for with_admin in PHASES:
         print(f"== {'with' if with_admin else 'without'} the export and monitor", flush=True)
         phase = run_phase(args, with_admin)
         print(json.dumps(phase, default=float), flush=True)

@@ -15,6 +15,7 @@ BENCHMARKS = ROOT / "benchmarks"
 
 #: script: the result files it writes.
 SMOKED = {
+    "bench_admin_under_load.py": ["admin_under_load.json", "admin_under_load.md"],
     "bench_clmm.py": ["clmm.json", "clmm.md"],
     "bench_console.py": ["console.json", "console.md"],
     "bench_driver.py": ["driver.json", "driver.md"],
@@ -37,7 +38,6 @@ SMOKED = {
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
 PENDING = {
     "bench_types.py",  # a real server and HTTP bots: 47 s even at its smoke size (issue 32)
-    "bench_admin_under_load.py",
     "bench_load.py",
     "bench_scaleout.py", "bench_turn_latency.py",
 }  # fmt: skip
