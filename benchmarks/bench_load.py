@@ -41,6 +41,7 @@ from harness import (
     BUSY_LIMIT,
     CpuSampler,
     served_versions,
+    sized,
     wait_until_quiet,
     write_json,
     write_markdown,
@@ -220,21 +221,22 @@ def _cores(level: dict, key: str) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=90.0)
-    parser.add_argument("--concurrency", default="25,100,250,500")
+    # A smoke run: one level of one pair for a few seconds.
+    parser.add_argument("--seconds", type=float, default=sized(90.0, 4.0))
+    parser.add_argument("--concurrency", default=sized("25,100,250,500", "2"))
     parser.add_argument("--db", help="a PostgreSQL server's URL (default: a SQLite file per "
                         "level); each level gets a new database on it")  # fmt: skip
     parser.add_argument("--workers", type=int, default=1, help="uvicorn workers (default 1)")
-    parser.add_argument("--processes", type=int, default=2,
+    parser.add_argument("--processes", type=int, default=sized(2, 1),
                         help="processes the bots are spread over (default 2)")  # fmt: skip
-    parser.add_argument("--arrival-seconds", type=float, default=30.0,
+    parser.add_argument("--arrival-seconds", type=float, default=sized(30.0, 0.0),
                         help="arrivals spread evenly over this long (default 30)")  # fmt: skip
     parser.add_argument("--before", metavar="REF",
                         help="run each level with the server of this commit too")  # fmt: skip
     parser.add_argument("--repeats", type=int, default=1,
                         help="run every level this many times (default 1)")  # fmt: skip
     parser.add_argument("--out", default="load", help="results file name (default load)")
-    parser.add_argument("--across", default="agents,pairs",
+    parser.add_argument("--across", default=sized("agents,pairs", "pairs"),
                         help="who sits across: agents, pairs, or both (default)")  # fmt: skip
     parser.add_argument("--quiet-wait", type=float, default=300.0,
                         help="the longest wait for a quiet machine (default 300)")  # fmt: skip

@@ -23,6 +23,7 @@ SMOKED = {
     "bench_glmm.py": ["glmm.json", "glmm.md"],
     "bench_highway.py": ["highway.json", "highway.md"],
     "bench_highway_parts.py": ["highway_parts.json", "highway_parts.md"],
+    "bench_load.py": ["load.json", "load.md"],
     "bench_move_in_process.py": ["move_in_process.json", "move_in_process.md"],
     "bench_opponent.py": ["opponent.json", "opponent.md"],
     "bench_power.py": ["power.json", "power.md", "power.png"],
@@ -38,7 +39,6 @@ SMOKED = {
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
 PENDING = {
     "bench_types.py",  # a real server and HTTP bots: 47 s even at its smoke size (issue 32)
-    "bench_load.py",
     "bench_scaleout.py", "bench_turn_latency.py",
 }  # fmt: skip
 
