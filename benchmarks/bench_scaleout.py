@@ -31,6 +31,7 @@ sys.path.insert(0, str(HERE.parent))
 from harness import (  # noqa: E402
     BUSY_LIMIT,
     served_versions,
+    sized,
     tree_cpu_seconds,
     wait_until_quiet,
     write_json,
@@ -43,12 +44,16 @@ from bots.driver import Simulation, policy_named, simulate  # noqa: E402
 from bots.local import LocalServer  # noqa: E402
 from tests.postgres import PostgresCluster, binaries  # noqa: E402
 
-PARTICIPANTS = 24
-ROUNDS = 10  # per block; 3 blocks, no practice: 150 moves per participant
+PARTICIPANTS = sized(24, 2)
+ROUNDS = sized(10, 2)  # per block; 3 blocks, no practice: 150 moves per participant
+BOT_PROCESSES = sized(2, 1)
 #: Leaves no turn to time out: a deliberate timeout waits out the 30 s turn and measured the
 #: wait, not the server (the first runs' few turns/s).
 EAGER = replace(policy_named("non_te_one"), timing=Timing(timeout_share=0.0))
-CONFIGS = (("sqlite", 1), ("sqlite", 2), ("postgresql", 1), ("postgresql", 2))
+CONFIGS = sized(
+    (("sqlite", 1), ("sqlite", 2), ("postgresql", 1), ("postgresql", 2)),
+    (("sqlite", 1), ("postgresql", 1)),  # a smoke run: each back end once
+)
 
 
 def run_one(folder: Path, url: str | None, workers: int, source, cluster) -> dict:
@@ -56,7 +61,8 @@ def run_one(folder: Path, url: str | None, workers: int, source, cluster) -> dic
     with LocalServer(folder, protocol, url, workers, source) as server:
         sim = Simulation(
             server.base_url, server.study, PARTICIPANTS, EAGER, concurrency=PARTICIPANTS,
-            seed=1, time_scale=0.0, admin_token=server.admin_token, processes=2, simulated=False
+            seed=1, time_scale=0.0, admin_token=server.admin_token, processes=BOT_PROCESSES,
+            simulated=False
         )  # fmt: skip
         app0 = tree_cpu_seconds(server.pid)
         db0 = tree_cpu_seconds(cluster.pid) if url else 0.0
@@ -121,7 +127,8 @@ def markdown(out: dict) -> str:
     lines = [
         "# Scale-out: SQLite and PostgreSQL, one worker and two, and the CPU a move costs",
         "",
-        f"{PARTICIPANTS} simulated participants at once (bots in 2 processes), each playing 3 "
+        f"{PARTICIPANTS} simulated participants at once (bots in {BOT_PROCESSES} processes), "
+        "each playing 3 "
         f"blocks of {ROUNDS} rounds as fast as the server answers (benchmarks/bench_scaleout.py, "
         f"one run). Machine: {out['machine']['cpus']} CPUs shared by the server, PostgreSQL and "
         "the bots. PostgreSQL: a local cluster with its durable defaults (each commit waits "

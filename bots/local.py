@@ -59,6 +59,9 @@ class LocalServer:
         # Bots may play at machine speed, far past a person's one move a turn.
         env.setdefault("CORRIDOR_MOVE_RATE_LIMIT", str(10**9))
         env.setdefault("CORRIDOR_ENROL_RATE_LIMIT", str(10**9))  # all arrive from loopback
+        # The server's secret in the folder: with PostgreSQL it went to corridor.key in the
+        # caller's working folder (a benchmark run from the repository root left one there).
+        env.setdefault("CORRIDOR_SECRET_KEY_FILE", str(self.folder.resolve() / "corridor.key"))
         if self.source is not None:
             env["PYTHONPATH"] = str(self.source)  # ahead of the editable install
         command = [sys.executable, "-c", "import corridor, sys; sys.exit(corridor.main())"]

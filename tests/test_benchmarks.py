@@ -31,6 +31,7 @@ SMOKED = {
     "bench_report.py": ["report.json", "report.md"],
     "bench_reproduce_all.py": ["reproduce_all.json", "reproduce_all.md"],
     "bench_robot.py": ["robot.json", "robot.md"],
+    "bench_scaleout.py": ["scaleout.json", "scaleout.md"],
     "bench_types_populations.py": ["types_populations.json", "types_populations.md"],
     "bench_types_live.py": ["types_live.json", "types_live.md"],
     "bench_training.py": ["training.json", "training.md"],
@@ -39,7 +40,7 @@ SMOKED = {
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
 PENDING = {
     "bench_types.py",  # a real server and HTTP bots: 47 s even at its smoke size (issue 32)
-    "bench_scaleout.py", "bench_turn_latency.py",
+    "bench_turn_latency.py",
 }  # fmt: skip
 
 
@@ -57,12 +58,15 @@ def _results_state() -> dict[str, int]:
 @pytest.mark.parametrize("script", sorted(SMOKED))
 def test_the_benchmark_runs_at_a_tiny_size(script, tmp_path):
     before = _results_state()
-    env = {**os.environ, "CORRIDOR_BENCH_SMOKE": str(tmp_path), "PYTHONPATH": str(ROOT)}
+    results, cwd = tmp_path / "results", tmp_path / "cwd"
+    cwd.mkdir()
+    env = {**os.environ, "CORRIDOR_BENCH_SMOKE": str(results), "PYTHONPATH": str(ROOT)}
     run = subprocess.run(
         [sys.executable, str(BENCHMARKS / script)],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300,
+        cwd=cwd, env=env, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     for name in SMOKED[script]:
-        assert (tmp_path / name).stat().st_size > 0, name
+        assert (results / name).stat().st_size > 0, name
     assert _results_state() == before  # benchmarks/results/ untouched
+    assert not list(cwd.iterdir())  # nothing left in the folder it ran in
