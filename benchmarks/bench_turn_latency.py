@@ -31,16 +31,26 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import BUSY_LIMIT, served_versions, wait_until_quiet, write_json, write_markdown  # noqa: E402
+from harness import (  # noqa: E402
+    BUSY_LIMIT,
+    served_versions,
+    sized,
+    wait_until_quiet,
+    write_json,
+    write_markdown,
+)
 
 from bots.driver import Api, Tally, client_session, consent, run_loop  # noqa: E402
 from bots.local import LocalServer  # noqa: E402
 from tests.postgres import PostgresCluster, binaries  # noqa: E402
 
-SCENARIOS = {
-    "saturation": {"participants": 32, "think_s": (0.0, 0.0), "moves": 100},
-    "paced": {"participants": 50, "think_s": (0.5, 2.0), "moves": 40},
-}
+SCENARIOS = sized(
+    {
+        "saturation": {"participants": 32, "think_s": (0.0, 0.0), "moves": 100},
+        "paced": {"participants": 50, "think_s": (0.5, 2.0), "moves": 40},
+    },
+    {"paced": {"participants": 2, "think_s": (0.0, 0.01), "moves": 5}},  # a smoke run
+)
 #: The issue's goals for the server's time per move (Server-Timing p50), ms.
 GOALS_MS = {"sqlite": 1.5, "postgresql": 2.5}
 PROTOCOL = {
@@ -109,7 +119,9 @@ async def run(base: str, code: str, scenario: dict) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--before", metavar="REF", help="also serve commit REF, in this run")
-    parser.add_argument("--backends", default="sqlite,postgresql,postgresql-async")
+    parser.add_argument(
+        "--backends", default=sized("sqlite,postgresql,postgresql-async", "postgresql")
+    )
     args = parser.parse_args()
     versions = served_versions(args.before)
     backends = args.backends.split(",")

@@ -35,12 +35,12 @@ SMOKED = {
     "bench_types_populations.py": ["types_populations.json", "types_populations.md"],
     "bench_types_live.py": ["types_live.json", "types_live.md"],
     "bench_training.py": ["training.json", "training.md"],
+    "bench_turn_latency.py": ["turn_latency.json", "turn_latency.md"],
     "bench_withdrawal.py": ["withdrawal.json", "withdrawal.md"],
 }
 #: The server and training benchmarks, not yet given a smoke size (issue 27).
 PENDING = {
     "bench_types.py",  # a real server and HTTP bots: 47 s even at its smoke size (issue 32)
-    "bench_turn_latency.py",
 }  # fmt: skip
 
 
