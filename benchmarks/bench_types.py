@@ -31,28 +31,52 @@ CHECKPOINTS = (10, 25, 50, 100)
 CURVE = (1, 2, 3, 5, 10, 15, 20, 25, 35, 50, 75, 100)
 #: In process, each type also with this share of keys pressed at random (a person's slips).
 SLIPS = (0.0, 0.1, 0.3)
+#: Rounds per block of the participants played in process (and of the held-out agents).
+IN_PROCESS_ROUNDS = sized(100, 10)
 
 
-def play(truth: str, participants: int, rounds: int, folder: Path, seed: int) -> None:
-    """One server per truth; the participants' exports written to ``folder``."""
-    from bots.driver import Simulation, policy_named, simulate
-    from bots.local import LocalServer
-    from bots.sim_study import sim_protocol
+class Players:
+    """``with Players(folder, rounds) as players:`` one server (bots/local.py) for every policy
+    played over HTTP, each policy a study of its own; started by the first that is played."""
 
-    if (folder / "turns.csv").exists():
-        return
-    with LocalServer(folder / "server", sim_protocol(rounds, practice=2)) as server:
+    def __init__(self, folder: Path, rounds: int):
+        from bots.sim_study import sim_protocol
+
+        self.folder, self.protocol = folder, sim_protocol(rounds, practice=2)
+        self.server = None
+
+    def __enter__(self) -> Players:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.server is not None:
+            self.server.__exit__(*exc)
+
+    def play(self, truth: str, participants: int, folder: Path, seed: int) -> None:
+        """``participants`` of policy ``truth`` in a new study; its exports written to
+        ``folder`` (kept: a folder that holds them is not played again)."""
+        from bots.driver import Simulation, policy_named, simulate
+        from bots.local import LocalServer
+
+        if (folder / "turns.csv").exists():
+            return
+        if self.server is None:
+            self.server = LocalServer(self.folder / "server", self.protocol).__enter__()
+            study = self.server.study
+        else:
+            study = self.server.new_study(self.protocol)
+        server = self.server
         sim = Simulation(
-            server.base_url, server.study, participants, policy_named(truth),
+            server.base_url, study, participants, policy_named(truth),
             concurrency=min(participants, 8), seed=seed, time_scale=0.0,
             admin_token=server.admin_token,
         )  # fmt: skip
         _, tally = simulate(sim, None)
         if tally.finished < participants:
             raise SystemExit(f"{truth}: {tally.finished} of {participants} finished")
-        rounds_csv, turns_csv = server.export("rounds"), server.export("turns")
-    (folder / "rounds.csv").write_text(rounds_csv)
-    (folder / "turns.csv").write_text(turns_csv)
+        rounds_csv, turns_csv = server.export("rounds", study), server.export("turns", study)
+        (folder / "rounds.csv").write_text(rounds_csv)
+        (folder / "turns.csv").write_text(turns_csv)
 
 
 def play_in_process(truth: str, participants: int, rounds: int, seed: int, slip: float = 0.0):
@@ -238,34 +262,38 @@ def main() -> int:
         args.work = out / "types_work"
     start = time.perf_counter()
     tables, play_seconds, local, te = {}, {}, {}, {}
-    for k, truth in enumerate(TRUTHS):
-        t0 = time.perf_counter()
-        folder = args.work / f"{truth}-{args.participants}x{args.rounds}"
-        folder.mkdir(parents=True, exist_ok=True)
-        play(truth, args.participants, args.rounds, folder, args.seed + 1000 * k)
-        play_seconds[truth] = round(time.perf_counter() - t0, 1)
-        tables[truth] = per_round_tables(folder)
-        te[truth] = measured_te(folder)
-        print(f"{truth}: {len(tables[truth])} blocks over HTTP ({play_seconds[truth]} s)")
-        for slip in SLIPS if args.in_process else ():
-            local.setdefault(slip, {})[truth] = play_in_process(
-                truth, args.in_process, 100, args.seed + 7 + k, slip
-            )
-    unseen = held_out(args.in_process or 30, 100, args.seed + 5, args.work / "held_out")
-    print(f"held-out agents: {unseen}")
-    others = {}
-    for k, policy in enumerate(p for p in args.others.split(",") if p):
-        folder = args.work / f"{policy}-{args.participants}x{args.rounds}"
-        folder.mkdir(parents=True, exist_ok=True)
-        play(policy, args.participants, args.rounds, folder, args.seed + 100 + k)
-        names = list(next(iter(tables.values()))[0][2].columns)
-        blocks, people = classify(per_round_tables(folder), args.rounds, names)
-        others[policy] = {
-            "block": {n: blocks.count(n) for n in names},
-            "participant": {n: people.count(n) for n in names},
-            "measured_te": measured_te(folder),
-        }
-        print(f"{policy}: closest per block {others[policy]['block']}")
+    # one server for every policy played over HTTP, a study each
+    with Players(args.work, args.rounds) as players:
+        for k, truth in enumerate(TRUTHS):
+            t0 = time.perf_counter()
+            folder = args.work / f"{truth}-{args.participants}x{args.rounds}"
+            folder.mkdir(parents=True, exist_ok=True)
+            players.play(truth, args.participants, folder, args.seed + 1000 * k)
+            play_seconds[truth] = round(time.perf_counter() - t0, 1)
+            tables[truth] = per_round_tables(folder)
+            te[truth] = measured_te(folder)
+            print(f"{truth}: {len(tables[truth])} blocks over HTTP ({play_seconds[truth]} s)")
+            for slip in SLIPS if args.in_process else ():
+                local.setdefault(slip, {})[truth] = play_in_process(
+                    truth, args.in_process, IN_PROCESS_ROUNDS, args.seed + 7 + k, slip
+                )
+        unseen = held_out(
+            args.in_process or 30, IN_PROCESS_ROUNDS, args.seed + 5, args.work / "held_out"
+        )
+        print(f"held-out agents: {unseen}")
+        others = {}
+        for k, policy in enumerate(p for p in args.others.split(",") if p):
+            folder = args.work / f"{policy}-{args.participants}x{args.rounds}"
+            folder.mkdir(parents=True, exist_ok=True)
+            players.play(policy, args.participants, folder, args.seed + 100 + k)
+            names = list(next(iter(tables.values()))[0][2].columns)
+            blocks, people = classify(per_round_tables(folder), args.rounds, names)
+            others[policy] = {
+                "block": {n: blocks.count(n) for n in names},
+                "participant": {n: people.count(n) for n in names},
+                "measured_te": measured_te(folder),
+            }
+            print(f"{policy}: closest per block {others[policy]['block']}")
     result = {
         "machine": {
             "cores": 2,
@@ -284,9 +312,9 @@ def main() -> int:
         **{
             f"in_process_slip_{slip:g}": {
                 "participants_per_truth": args.in_process,
-                "rounds_per_block": 100,
+                "rounds_per_block": IN_PROCESS_ROUNDS,
                 "slip": slip,
-                **evaluate(local[slip], 100),
+                **evaluate(local[slip], IN_PROCESS_ROUNDS),
             }
             for slip in local
         },
@@ -307,9 +335,10 @@ def markdown(result: dict) -> str:
         "Pos-/Neg-TE: P1 agents trained against each opponent (agents/p1_types.py); random: "
         "uniform keys — play 3 blocks against the shipped opponents; `analysis/types.py` "
         "(lapse 0.05, uniform prior) infers the type from the first k rounds of each block. "
-        "**Over HTTP**: a real server (SQLite, bots/local.py), the exports read with "
-        "include_simulated. **In process**: the same policies and analysis without the server "
-        "(more participants, 100 rounds; each type also with 10 % and 30 % of its keys pressed at "
+        "**Over HTTP**: a real server (SQLite, bots/local.py; a study for each type), the "
+        "exports read with include_simulated. **In process**: the same policies and analysis "
+        f"without the server (more participants, {IN_PROCESS_ROUNDS} rounds; each type also "
+        "with 10 % and 30 % of its keys pressed at "
         "random, which the hypotheses do not know beyond their 5 % lapse). "
         "`benchmarks/bench_types.py` at nice 19, "
         f"{result['wall_seconds']:.0f} s on 2 shared cores (load average at the end "
@@ -383,7 +412,8 @@ def markdown(result: dict) -> str:
             "## Agents the hypotheses have not seen",
             "",
             "P1 agents of each type trained against each shipped opponent from another seed, "
-            "100 rounds per block, in process: the closest type (all four hypotheses; among the "
+            f"{IN_PROCESS_ROUNDS} rounds per block, in process: the closest type (all four "
+            "hypotheses; among the "
             "three TE types only) and the mean log-likelihood per move minus random keys'.",
             "",
             "| played | closest: "

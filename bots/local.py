@@ -112,9 +112,21 @@ class LocalServer:
     def participant_link(self) -> str:
         return f"{self.base_url}/?study={self.study}"
 
-    def export(self, kind: str) -> str:
+    def new_study(self, protocol: dict) -> str:
+        """The code of a further study on this server, of ``protocol`` (the admin API's)."""
+        r = httpx.post(
+            f"{self.base_url}/api/admin/studies",
+            json={"protocol": protocol},
+            headers={"Authorization": f"Bearer {self.admin_token}"},
+            timeout=60,
+        )
+        r.raise_for_status()
+        return r.json()["code"]
+
+    def export(self, kind: str, study: str | None = None) -> str:
+        """The ``kind`` export (rounds, turns, ...) of ``study`` (default: the served one)."""
         r = httpx.get(
-            f"{self.base_url}/api/admin/studies/{self.study}/export/{kind}.csv",
+            f"{self.base_url}/api/admin/studies/{study or self.study}/export/{kind}.csv",
             params={"include_simulated": "true"},  # every row the bots made
             headers={"Authorization": f"Bearer {self.admin_token}"},
             timeout=120,

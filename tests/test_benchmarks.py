@@ -26,28 +26,23 @@ SMOKED = {
     "bench_load.py": ["load.json", "load.md"],
     "bench_move_in_process.py": ["move_in_process.json", "move_in_process.md"],
     "bench_opponent.py": ["opponent.json", "opponent.md"],
-    "bench_power.py": ["power.json", "power.md", "power.png"],
     "bench_pairs_study.py": ["pairs_study.json", "pairs_study.md"],
+    "bench_power.py": ["power.json", "power.md", "power.png"],
     "bench_report.py": ["report.json", "report.md"],
     "bench_reproduce_all.py": ["reproduce_all.json", "reproduce_all.md"],
     "bench_robot.py": ["robot.json", "robot.md"],
     "bench_scaleout.py": ["scaleout.json", "scaleout.md"],
-    "bench_types_populations.py": ["types_populations.json", "types_populations.md"],
-    "bench_types_live.py": ["types_live.json", "types_live.md"],
     "bench_training.py": ["training.json", "training.md"],
     "bench_turn_latency.py": ["turn_latency.json", "turn_latency.md"],
+    "bench_types.py": ["types.json", "types.md"],
+    "bench_types_live.py": ["types_live.json", "types_live.md"],
+    "bench_types_populations.py": ["types_populations.json", "types_populations.md"],
     "bench_withdrawal.py": ["withdrawal.json", "withdrawal.md"],
 }
-#: The server and training benchmarks, not yet given a smoke size (issue 27).
-PENDING = {
-    "bench_types.py",  # a real server and HTTP bots: 47 s even at its smoke size (issue 32)
-}  # fmt: skip
 
 
-def test_every_benchmark_script_is_smoked_or_named_as_pending():
-    scripts = {path.name for path in BENCHMARKS.glob("bench_*.py")}
-    assert scripts == set(SMOKED) | PENDING
-    assert not set(SMOKED) & PENDING
+def test_every_benchmark_script_is_smoked():
+    assert {path.name for path in BENCHMARKS.glob("bench_*.py")} == set(SMOKED)
 
 
 def _results_state() -> dict[str, int]:
