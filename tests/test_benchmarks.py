@@ -15,6 +15,7 @@ BENCHMARKS = ROOT / "benchmarks"
 
 #: script: the result files it writes.
 SMOKED = {
+    "bench_make_test.py": ["make_test.json", "make_test.md"],
     "bench_opponent.py": ["opponent.json", "opponent.md"],
     "bench_pairs_study.py": ["pairs_study.json", "pairs_study.md"],
     "bench_report.py": ["report.json", "report.md"],
