@@ -25,6 +25,7 @@ SMOKED = {
     "bench_highway_parts.py": ["highway_parts.json", "highway_parts.md"],
     "bench_load.py": ["load.json", "load.md"],
     "bench_move_in_process.py": ["move_in_process.json", "move_in_process.md"],
+    "bench_make_test.py": ["make_test.json", "make_test.md"],
     "bench_opponent.py": ["opponent.json", "opponent.md"],
     "bench_pairs_study.py": ["pairs_study.json", "pairs_study.md"],
     "bench_power.py": ["power.json", "power.md", "power.png"],
