@@ -44,10 +44,17 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from harness import sized, tree_cpu_seconds, wait_until_quiet, write_json, write_markdown  # noqa: E402
+from harness import (  # noqa: E402
+    postgres,
+    sized,
+    tree_cpu_seconds,
+    wait_until_quiet,
+    write_json,
+    write_markdown,
+)
 
 from server.db import GAME_THREADS  # noqa: E402
-from tests.postgres import PostgresCluster, binaries  # noqa: E402
+from tests.postgres import PostgresCluster  # noqa: E402
 
 TRANSACTIONS = sized(3000, 40)
 WARM_UP = 20  # transactions of a latency run left out (the first statements, caches)
@@ -334,9 +341,7 @@ def main() -> None:
     if not gaps or min(gaps) < 0:
         parser.error(f"--idle-ms takes milliseconds (0 or more) separated by commas, not "
                      f"{args.idle_ms!r}")  # fmt: skip
-    if binaries() is None:
-        sys.exit("PostgreSQL is not installed (make postgres)")
-    cluster = PostgresCluster(binaries(), durable=True).start()
+    cluster = postgres()
     found: dict[str, list[dict]] = {name: [] for name in CONFIGURATIONS}
     latency: dict[tuple[str, float], list[dict]] = {
         (name, gap): [] for gap in gaps for name in LATENCY_CONFIGURATIONS

@@ -29,6 +29,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
 from harness import (  # noqa: E402
+    postgres,
     served_versions,
     sized,
     tree_cpu_seconds,
@@ -199,16 +200,12 @@ def main() -> None:
         print(json.dumps(row))
         return
     sys.path.insert(0, str(HERE.parent))
-    from tests.postgres import PostgresCluster, binaries
-
     versions = served_versions(args.before, HERE.parent)
     backends = args.backends.split(",")
     idles = [float(ms) for ms in args.idle_ms.split(",")]
     cluster = None
     if "postgresql" in backends:
-        if binaries() is None:
-            sys.exit("PostgreSQL is not installed (make postgres)")
-        cluster = PostgresCluster(binaries(), durable=True).start()
+        cluster = postgres()
     runs = []
     wait_until_quiet()
     after_idle = machine_after_idle()

@@ -30,6 +30,7 @@ sys.path.insert(0, str(HERE.parent))
 
 from harness import (  # noqa: E402
     BUSY_LIMIT,
+    postgres,
     served_versions,
     sized,
     tree_cpu_seconds,
@@ -42,7 +43,6 @@ from agents.participants import Timing  # noqa: E402
 from bots import sim_study  # noqa: E402
 from bots.driver import Simulation, policy_named, simulate  # noqa: E402
 from bots.local import LocalServer  # noqa: E402
-from tests.postgres import PostgresCluster, binaries  # noqa: E402
 
 PARTICIPANTS = sized(24, 2)
 ROUNDS = sized(10, 2)  # per block; 3 blocks, no practice: 150 moves per participant
@@ -84,11 +84,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--before", metavar="REF", help="also serve commit REF, in this run")
     args = parser.parse_args()
-    bin_dir = binaries()
-    if bin_dir is None:
-        sys.exit("PostgreSQL is not installed (make postgres)")
     versions = served_versions(args.before)
-    cluster = PostgresCluster(bin_dir, durable=True).start()
+    cluster = postgres()
     results = []
     try:
         with tempfile.TemporaryDirectory() as tmp:

@@ -33,6 +33,7 @@ sys.path.insert(0, str(HERE.parent))
 
 from harness import (  # noqa: E402
     BUSY_LIMIT,
+    postgres,
     served_versions,
     sized,
     wait_until_quiet,
@@ -42,7 +43,6 @@ from harness import (  # noqa: E402
 
 from bots.driver import Api, Tally, client_session, consent, run_loop  # noqa: E402
 from bots.local import LocalServer  # noqa: E402
-from tests.postgres import PostgresCluster, binaries  # noqa: E402
 
 SCENARIOS = sized(
     {
@@ -127,9 +127,7 @@ def main() -> None:
     backends = args.backends.split(",")
     cluster = None
     if any(b.startswith("postgresql") for b in backends):
-        if binaries() is None:
-            sys.exit("PostgreSQL is not installed (make postgres)")
-        cluster = PostgresCluster(binaries(), durable=True).start()
+        cluster = postgres()
     results = {
         "what": "POST /api/game/moves: latency seen by the client, and the server's own time "
         "(Server-Timing), HTTP on 127.0.0.1, each participant a connection of its own (aiohttp, "

@@ -31,7 +31,7 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE.parent))
 
 from fastapi.testclient import TestClient  # noqa: E402
-from harness import sized, smoke, write_json, write_markdown  # noqa: E402
+from harness import postgres, sized, smoke, write_json, write_markdown  # noqa: E402
 from sqlalchemy import insert, select  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
@@ -41,7 +41,6 @@ from server.models import Block, Participant, Round, SurveyResponse, Turn  # noq
 from server.services import erasure  # noqa: E402
 from server.settings import Settings  # noqa: E402
 from study_protocol.loader import DEFAULT_PROTOCOL, load_protocol, parse_protocol  # noqa: E402
-from tests.postgres import PostgresCluster, binaries  # noqa: E402
 from tests.server.conftest import Clock, Player  # noqa: E402
 
 PARTICIPANTS = sized(100, 12)
@@ -187,9 +186,6 @@ def summary(seconds: list[float]) -> dict:
 
 
 def main() -> None:
-    bin_dir = binaries()
-    if bin_dir is None:
-        sys.exit("PostgreSQL is not installed (make postgres)")
     results = {
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, "
         f"Python {platform.python_version()}, SQLite {sqlite3.sqlite_version}",
@@ -197,7 +193,7 @@ def main() -> None:
         "turns_per_participant": TURNS,
         "load_average_1min_before": round(os.getloadavg()[0], 2),
     }
-    cluster = PostgresCluster(bin_dir).start()
+    cluster = postgres(durable=False)
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for backend in ("sqlite", "postgresql"):

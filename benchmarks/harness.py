@@ -36,6 +36,24 @@ def sized(full, tiny):
     return tiny if smoke() else full
 
 
+#: ``CORRIDOR_BENCH_POSTGRES=FOLDER``: in a smoke run, the PostgreSQL cluster (tests/postgres.py)
+#: running in FOLDER, which the scripts share instead of each starting one (seconds each).
+POSTGRES_ENV = "CORRIDOR_BENCH_POSTGRES"
+
+
+def postgres(durable: bool = True):
+    """A throwaway PostgreSQL cluster, started (tests/postgres.py; ``durable``: PostgreSQL's own
+    defaults, each commit waiting for its log); in a smoke run given one, that one. Without
+    PostgreSQL the script exits saying so."""
+    from tests.postgres import PostgresCluster, binaries
+
+    if smoke() and os.environ.get(POSTGRES_ENV):
+        return PostgresCluster.running(Path(os.environ[POSTGRES_ENV]))
+    if binaries() is None:
+        raise SystemExit("PostgreSQL is not installed (make postgres)")
+    return PostgresCluster(binaries(), durable=durable).start()
+
+
 def results_dir() -> Path:
     """Where a benchmark writes its results: benchmarks/results/, or a smoke run's folder."""
     folder = Path(os.environ[SMOKE_ENV]) if smoke() else ROOT / "benchmarks" / "results"

@@ -45,6 +45,19 @@ class PostgresCluster:
             self.as_user = ["runuser", "-u", "postgres", "--"]
         self._names = count(1)
         self._migrated: str | None = None
+        self._shared = False
+
+    @classmethod
+    def running(cls, folder: Path) -> PostgresCluster:
+        """The cluster another process started in ``folder`` (its ``folder``), to share: its
+        databases are made as in one's own, and ``stop`` leaves it running."""
+        cluster = cls.__new__(cls)
+        cluster.folder, cluster.data = Path(folder), Path(folder) / "data"
+        cluster.durable, cluster.bin, cluster.as_user = False, None, []
+        # postmaster.pid: the pid, the data folder, the start time, the port, ...
+        cluster.port = int((cluster.data / "postmaster.pid").read_text().split("\n")[3])
+        cluster._names, cluster._migrated, cluster._shared = count(1), None, True
+        return cluster
 
     def _run(self, *args: str) -> None:
         done = subprocess.run(
@@ -110,6 +123,8 @@ class PostgresCluster:
         return int((self.data / "postmaster.pid").read_text().split()[0])
 
     def stop(self) -> None:
+        if self._shared:
+            return
         try:
             self._run(str(self.bin / "pg_ctl"), "-D", str(self.data), "-m", "immediate", "stop")
         finally:

@@ -41,6 +41,11 @@ SMOKED = {
     "bench_withdrawal.py": ["withdrawal.json", "withdrawal.md"],
 }
 
+#: The scripts on PostgreSQL: they share the session's cluster (harness.postgres), instead of
+#: each starting one (initdb and start: seconds each).
+POSTGRES = {"bench_driver.py", "bench_move_in_process.py", "bench_scaleout.py",
+            "bench_turn_latency.py", "bench_withdrawal.py"}  # fmt: skip
+
 
 def test_every_benchmark_script_is_smoked():
     assert {path.name for path in BENCHMARKS.glob("bench_*.py")} == set(SMOKED)
@@ -52,11 +57,13 @@ def _results_state() -> dict[str, int]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("script", sorted(SMOKED))
-def test_the_benchmark_runs_at_a_tiny_size(script, tmp_path):
+def test_the_benchmark_runs_at_a_tiny_size(script, tmp_path, request):
     before = _results_state()
     results, cwd = tmp_path / "results", tmp_path / "cwd"
     cwd.mkdir()
     env = {**os.environ, "CORRIDOR_BENCH_SMOKE": str(results), "PYTHONPATH": str(ROOT)}
+    if script in POSTGRES:
+        env["CORRIDOR_BENCH_POSTGRES"] = str(request.getfixturevalue("postgres").folder)
     run = subprocess.run(
         [sys.executable, str(BENCHMARKS / script)],
         cwd=cwd, env=env, capture_output=True, text=True, timeout=300,
