@@ -42,7 +42,9 @@ class Players:
     def __init__(self, folder: Path, rounds: int):
         from bots.sim_study import sim_protocol
 
-        self.folder, self.protocol = folder, sim_protocol(rounds, practice=2)
+        # a smoke run's turns last 1 s: a bot's deliberate timeout (1 % of turns) waits it out
+        turn = sized(5.0, 1.0)
+        self.folder, self.protocol = folder, sim_protocol(rounds, practice=2, turn_seconds=turn)
         self.server = None
 
     def __enter__(self) -> Players:
