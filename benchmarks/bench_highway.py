@@ -29,11 +29,11 @@ ROOT = HERE.parent
 PAPER_D = "-10,-8,-6,-4,-2,0,2,4,6,8,10"
 PAPER_SEEDS = 30
 #: A smoke run's sweep: one run of a few dozen steps (SweepConfig's fields; {}: its defaults).
-SWEEP = sized({}, {"d_values": (2.0,), "seeds": 1, "steps": 60, "eval_episodes": 1,
-                   "curve_every": 60})  # fmt: skip
+SWEEP = sized({}, {"d_values": (2.0,), "seeds": 1, "steps": 30, "eval_episodes": 1,
+                   "curve_every": 30})  # fmt: skip
 #: The command's options for SWEEP.
-SWEEP_OPTIONS = sized([], ["--d", "2", "--seeds", "1", "--steps", "60", "--eval-episodes", "1",
-                           "--curve-every", "60", "--workers", "1"])  # fmt: skip
+SWEEP_OPTIONS = sized([], ["--d", "2", "--seeds", "1", "--steps", "30", "--eval-episodes", "1",
+                           "--curve-every", "30", "--workers", "1"])  # fmt: skip
 
 
 def measure(out: Path) -> float:
