@@ -336,8 +336,9 @@ class Pair(Base):
 
 class LobbyEntry(Base):
     """A participant's wait at a human block's start: ``outcome`` ``paired``, ``left`` (their
-    explicit leave, or no request for the lobby's idle time), ``fallback`` or ``skip``
-    (nobody came within ``human.max_wait_seconds``); None while waiting."""
+    explicit leave, or no longer at that block), ``idle`` (no request for the lobby's idle
+    time: closed by the next arrival), ``fallback`` or ``skip`` (nobody came within
+    ``human.max_wait_seconds``); None while waiting."""
 
     __tablename__ = "lobby_entries"
     __table_args__ = (

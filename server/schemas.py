@@ -452,6 +452,63 @@ class RobotMonitor(BaseModel):
     sessions: list[RobotSessionProgress]
 
 
+class LobbyWaiter(BaseModel):
+    participant_id: str
+    block: int = Field(description="the position of the human block they wait at")
+    waited_seconds: float = Field(description="since they entered the lobby")
+    seen_seconds_ago: float = Field(description="since their last request while waiting")
+    silent: bool = Field(
+        description="no request for the protocol's lobby_idle_seconds: their seat is free to "
+        "others, and the next one to arrive closes it"
+    )
+
+
+class LobbyPair(BaseModel):
+    block: int = Field(description="the position of the human block the pair plays")
+    made_at: datetime
+    participant_ids: list[str | None] = Field(
+        description="the first and second seat (the first arrived first); null: withdrawn"
+    )
+    state: Literal["playing", "finished", "left", "withdrawn"] = Field(
+        description="left: the idle rule paused one side, the agent (or skip) took over; "
+        "withdrawn: a seat was erased, the other played on without them"
+    )
+
+
+class LobbyFallbacks(BaseModel):
+    agent: int = Field(description="waits that reached max_wait_seconds: the agent was seated")
+    skipped: int = Field(description="waits that reached max_wait_seconds: the block skipped")
+    partner_lost: int = Field(
+        description="paired blocks whose partner left or was withdrawn: the fallback agent "
+        "took the seat (with skip: the block ended there)"
+    )
+    left: int = Field(description="waits ended by the participant's Leave (Start waits anew)")
+    idle: int = Field(
+        description="lobby time-outs: waits ended by no request for lobby_idle_seconds"
+    )
+
+
+class LobbyBlock(BaseModel):
+    block: int = Field(description="the human block's position (pairs are made within one)")
+    waiting: list[LobbyWaiter] = Field(description="who waits now, longest first")
+    pairs_made: int
+    pairs: list[LobbyPair]
+    fallbacks: LobbyFallbacks
+    waits: int = Field(description="waits that ended in a seat (paired, agent or skipped)")
+    mean_wait_seconds: float | None = Field(description="of those waits")
+    max_wait_seconds: float | None = Field(description="of those waits")
+
+
+class Lobby(BaseModel):
+    """A study's human blocks (SPEC §7), as of the monitor's request: who waits, the pairs
+    made, the seats handed to the fallback agent; null for a study without human blocks."""
+
+    max_wait_seconds: float = Field(description="the protocol's longest wait")
+    lobby_idle_seconds: float
+    fallback: str = Field(description="the protocol's fallback agent type, or skip")
+    blocks: list[LobbyBlock]
+
+
 class Monitor(BaseModel):
     study: str
     now: datetime
@@ -471,6 +528,7 @@ class Monitor(BaseModel):
     refusals: Refusals
     simulated: int = Field(description="simulated participants (test data), counted or not")
     robot: RobotMonitor | None = Field(None, description="a robot study's sessions (issue 28)")
+    lobby: Lobby | None = Field(None, description="a study's human blocks' lobby (SPEC §7)")
 
 
 class SuccessCell(BaseModel):

@@ -455,7 +455,7 @@ def _match(unit: Unit, block, entry, now) -> bool:
         if other.participant_id == me.id or position != block.position:
             continue
         if other.seen_at < fresh:  # left without a word: their seat is free
-            _close_entry(other, "left", other.seen_at)
+            _close_entry(other, "idle", other.seen_at)
             continue
         if simulated != me.simulated or protocol != me.protocol_sha256:
             continue

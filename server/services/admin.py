@@ -8,7 +8,7 @@ successes, timeouts, inactive rounds), kept by the turn state machine as rounds 
 from __future__ import annotations
 
 from collections import Counter
-from datetime import datetime
+from datetime import datetime, timedelta
 from types import SimpleNamespace
 
 from sqlalchemy import func, select
@@ -17,7 +17,16 @@ from sqlalchemy.orm import Session
 from server import schemas
 from server.db import Sessions
 from server.keys import ServerKey
-from server.models import Block, EnrolmentRefusal, Participant, Study, Turn, Withdrawal
+from server.models import (
+    Block,
+    EnrolmentRefusal,
+    LobbyEntry,
+    Pair,
+    Participant,
+    Study,
+    Turn,
+    Withdrawal,
+)
 from server.opponents import OpponentPool
 from server.play import machine
 from server.play.store import with_open_turn
@@ -132,7 +141,7 @@ _MONITORED = (
 )  # fmt: skip
 _BLOCK_COLUMNS = (
     "participant_id", "position", "opponent", "artefact_sha256", "rounds", "rounds_played",
-    "participant_score", "timed_out_turns", "inactive_rounds",
+    "participant_score", "timed_out_turns", "inactive_rounds", "pair_id", "partner_kind",
 )  # fmt: skip
 
 
@@ -175,7 +184,8 @@ def monitor(
     statuses: Counter[str] = Counter()
     stopped: dict[str, Counter[str]] = {k: Counter() for k in ("active", "abandoned", "finished")}
     people = []
-    for p in _participants_with_blocks(session, study, include_simulated):
+    read = _participants_with_blocks(session, study, include_simulated)
+    for p in read:
         state = status(p, cutoff)
         statuses[state] += 1
         stopped[state][funnel_step(p)] += 1
@@ -251,6 +261,117 @@ def monitor(
             )
         ),
         robot=robot_monitor(session, study, now, include_simulated),  # issue 28
+        lobby=lobby(session, study, now, read, include_simulated),
+    )
+
+
+def _seconds(later: datetime, earlier: datetime) -> float:
+    return round(max(0.0, (later - earlier).total_seconds()), 1)
+
+
+def lobby(
+    session: Session, study: Study, now: datetime, people: list, include_simulated: bool
+) -> schemas.Lobby | None:
+    """The lobby of the study's human blocks as of ``now`` (SPEC §7), per block position: who
+    waits, the pairs made and their state, the waits that ended without a partner, and the
+    waits' mean and longest. Read on the monitor's request from the lobby entries and pairs
+    (one query each) and the blocks the monitor read (``people``); None without human blocks."""
+    p = protocol_of(study)
+    if not p.has_human_block:
+        return None
+    whom = [] if include_simulated else [Participant.simulated.is_(False)]
+    entries = session.execute(
+        select(
+            Participant.public_id,
+            Block.position,
+            LobbyEntry.entered_at,
+            LobbyEntry.seen_at,
+            LobbyEntry.left_at,
+            LobbyEntry.outcome,
+        )
+        .join_from(LobbyEntry, Participant, Participant.id == LobbyEntry.participant_id)
+        .join(Block, Block.id == LobbyEntry.block_id)
+        .where(LobbyEntry.study_id == study.id, *whom)
+        .order_by(LobbyEntry.entered_at, LobbyEntry.id)
+    ).all()
+    codes = {person.id: person.public_id for person in people}
+    seat_of: dict[int, int] = {}  # pair -> block position, from either seat's block
+    lost: Counter[int] = Counter()  # block position -> paired blocks now with the agent
+    positions: set[int] = set()
+    for person in people:
+        for b in person.blocks:
+            if b.opponent != machine.HUMAN:
+                continue
+            positions.add(b.position)
+            if b.pair_id is not None:
+                seat_of[b.pair_id] = b.position
+                lost[b.position] += b.partner_kind == "agent_fallback"
+    pairs = session.execute(
+        select(Pair.id, Pair.made_at, Pair.first_id, Pair.second_id, Pair.ended_at, Pair.end_reason)
+        .where(Pair.study_id == study.id)
+        .order_by(Pair.made_at, Pair.id)
+    ).all()
+    blocks = {
+        k: schemas.LobbyBlock(
+            block=k,
+            waiting=[],
+            pairs_made=0,
+            pairs=[],
+            fallbacks=schemas.LobbyFallbacks(
+                agent=0, skipped=0, partner_lost=lost[k], left=0, idle=0
+            ),
+            waits=0,
+            mean_wait_seconds=None,
+            max_wait_seconds=None,
+        )
+        for k in sorted(positions | {e.position for e in entries})
+    }
+    waits: dict[int, list[float]] = {k: [] for k in blocks}
+    fresh = now - timedelta(seconds=p.human.lobby_idle_seconds)
+    for e in entries:
+        block = blocks[e.position]
+        if e.outcome is None:
+            block.waiting.append(
+                schemas.LobbyWaiter(
+                    participant_id=e.public_id,
+                    block=e.position,
+                    waited_seconds=_seconds(now, e.entered_at),
+                    seen_seconds_ago=_seconds(now, e.seen_at),
+                    silent=e.seen_at < fresh,
+                )
+            )
+            continue
+        if e.outcome in ("paired", "fallback", "skip"):
+            waits[e.position].append((e.left_at - e.entered_at).total_seconds())
+        field = {"fallback": "agent", "skip": "skipped"}.get(e.outcome, e.outcome)
+        if field in ("agent", "skipped", "left", "idle"):
+            setattr(block.fallbacks, field, getattr(block.fallbacks, field) + 1)
+    for pair in pairs:
+        if pair.id not in seat_of:
+            continue  # both seats withdrawn, or test data left out
+        seats = [codes.get(pair.first_id), codes.get(pair.second_id)]
+        if None in (pair.first_id, pair.second_id) and pair.end_reason != "finished":
+            state = "withdrawn"
+        else:
+            state = "playing" if pair.ended_at is None else pair.end_reason
+        block = blocks[seat_of[pair.id]]
+        block.pairs.append(
+            schemas.LobbyPair(
+                block=block.block, made_at=pair.made_at, participant_ids=seats, state=state
+            )
+        )
+        block.pairs_made += 1
+    for k, block in blocks.items():
+        block.waiting.sort(key=lambda w: -w.waited_seconds)
+        if waits[k]:
+            block.waits = len(waits[k])
+            block.mean_wait_seconds = round(sum(waits[k]) / len(waits[k]), 1)
+            block.max_wait_seconds = round(max(waits[k]), 1)
+    return schemas.Lobby(
+        max_wait_seconds=p.human.max_wait_seconds,
+        lobby_idle_seconds=p.human.lobby_idle_seconds,
+        fallback=p.human.fallback,
+        blocks=list(blocks.values()),
     )
 
 

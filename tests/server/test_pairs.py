@@ -207,7 +207,7 @@ def test_who_stops_asking_or_leaves_frees_the_seat(client, tmp_path, clock, rows
     assert left.post("/api/game/leave")["game"]["status"] == "ready"
     left.post("/api/game/leave", expect=409)
     assert c.start()["status"] == "lobby"  # neither of them
-    assert sorted(rows(select(LobbyEntry.outcome)), key=str) == [("left",), ("left",), (None,)]
+    assert sorted(rows(select(LobbyEntry.outcome)), key=str) == [("idle",), ("left",), (None,)]
     left.start()
     assert left.state["game"]["status"] == "outcome"  # back, and paired with c
 
@@ -417,3 +417,84 @@ def test_a_withdrawn_partner_is_no_longer_named_in_the_others_rounds(client, tmp
     named = {p for (p,) in rows(select(Round.partner_public_id))}
     assert len(named) == 1 and gone not in named and None not in named
     assert {row["partner_id"] for row in table(client, code, "rounds")} == named
+
+
+def lobby_of(client, code, **params):
+    from tests.server.conftest import ADMIN
+
+    r = client.get(f"/api/admin/studies/{code}/monitor", headers=ADMIN, params=params)
+    assert r.status_code == 200, r.text
+    return r.json()["lobby"]
+
+
+def test_the_monitor_shows_the_lobby_waits_pairs_and_fallbacks(client, tmp_path, clock):
+    """One seated by the agent after the longest wait (30 s), a pair (waits 2 and 0 s), one
+    who left, one silent for the idle time (closed by the next arrival), one waiting now."""
+    code = pair_study(client, tmp_path)
+    f, a, b, g, i, w = waiting(client, code, *(f"10.0.0.{n}" for n in range(1, 7)))
+    ids = {name: p.state["participant_id"] for name, p in zip("fabgiw", (f, a, b, g, i, w))}
+    assert lobby_of(client, code)["blocks"][0]["waiting"] == []
+    f.start()
+    for _ in range(3):
+        clock.advance(10)
+        f.refresh()  # polled within the idle time: still waiting, until the longest wait
+    assert f.state["game"]["partner"] == "agent"
+    clock.advance(1)
+    a.start()
+    clock.advance(2)
+    b.start()
+    clock.advance(1)
+    g.start()
+    clock.advance(6)
+    g.post("/api/game/leave")
+    clock.advance(1)
+    i.start()
+    clock.advance(11)  # i is silent for longer than lobby_idle_seconds
+    assert w.start()["status"] == "lobby"
+    clock.advance(4)
+    lobby = lobby_of(client, code)
+    assert (lobby["max_wait_seconds"], lobby["lobby_idle_seconds"], lobby["fallback"]) == (
+        30.0, 10.0, "non_te",
+    )  # fmt: skip
+    (block,) = lobby["blocks"]
+    assert block["waiting"] == [
+        {"participant_id": ids["w"], "block": block["block"], "waited_seconds": 4.0,
+         "seen_seconds_ago": 4.0, "silent": False},
+    ]  # fmt: skip
+    assert block["pairs_made"] == 1
+    (pair,) = block["pairs"]
+    assert pair["participant_ids"] == [ids["a"], ids["b"]] and pair["state"] == "playing"
+    assert block["fallbacks"] == {"agent": 1, "skipped": 0, "partner_lost": 0, "left": 1, "idle": 1}
+    assert block["waits"] == 3  # f (30 s), a (2 s), b (0 s)
+    assert (block["mean_wait_seconds"], block["max_wait_seconds"]) == (round(32 / 3, 1), 30.0)
+    clock.advance(7)  # w silent too: still listed, their seat marked free
+    (silent,) = lobby_of(client, code)["blocks"][0]["waiting"]
+    assert silent["silent"] and silent["waited_seconds"] == 11.0
+
+
+def test_the_monitors_lobby_counts_a_skip_and_a_partner_lost(client, tmp_path, clock):
+    """With ``skip``: a wait that skips the block, and a pair whose second seat is withdrawn."""
+    from tests.server.conftest import ADMIN
+
+    code, a, b = started_pair(client, tmp_path, clock, fallback="skip", max_wait_seconds=5)
+    (c,) = waiting(client, code, "10.0.0.3")
+    c.start()
+    clock.advance(5)
+    assert c.refresh()["stage"] == "debrief"
+    a.move("left")
+    r = client.request(
+        "DELETE", f"/api/admin/studies/{code}/participants/{b.state['participant_id']}",
+        json={"reason": "asked"}, headers=ADMIN,
+    )  # fmt: skip
+    assert r.status_code == 200, r.text
+    clock.advance(5.4)
+    a.refresh()  # a's turn finds no partner: the block ends with this round
+    (block,) = lobby_of(client, code)["blocks"]
+    assert block["fallbacks"] == {"agent": 0, "skipped": 1, "partner_lost": 1, "left": 0, "idle": 0}
+    (pair,) = block["pairs"]
+    assert pair["participant_ids"] == [a.state["participant_id"], None]
+    assert pair["state"] == "withdrawn" and block["waits"] == 2  # a's and c's (b's erased)
+
+
+def test_a_study_without_human_blocks_has_no_lobby(client, study):
+    assert lobby_of(client, study) is None
