@@ -479,8 +479,8 @@ class LobbyFallbacks(BaseModel):
     agent: int = Field(description="waits that reached max_wait_seconds: the agent was seated")
     skipped: int = Field(description="waits that reached max_wait_seconds: the block skipped")
     partner_lost: int = Field(
-        description="paired blocks whose partner left or was withdrawn: the fallback agent "
-        "took the seat (with skip: the block ended there)"
+        description="seats of pairs that ended mid-block (the idle rule paused a side, or a "
+        "partner was withdrawn), handed to the fallback agent (with skip: the block ended)"
     )
     left: int = Field(description="waits ended by the participant's Leave (Start waits anew)")
     idle: int = Field(

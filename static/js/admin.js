@@ -6,7 +6,7 @@
 
 import { Api } from "./api.js";
 import { funnelChart, successChart } from "./charts.js";
-import { atHumanBlockStart, balanceRows, funnelRows, successSeries, typeSummary } from "./monitor.js";
+import { balanceRows, funnelRows, lobbyView, successSeries, typeSummary } from "./monitor.js";
 import { escape } from "./pages.js";
 import { OPPONENT_LABELS } from "./protocol.js";
 import { ProtocolForm } from "./protocol-form.js";
@@ -329,8 +329,7 @@ async function refreshMonitor(code) {
   $("[data-monitor-summary]").textContent = `${m.participants.length} participants${tests}: ${s.active} active,
     ${s.finished} finished, ${s.abandoned} abandoned, ${s.withdrawn} withdrawn. Success so far: `
     + Object.entries(m.success_by_opponent).map(([k, v]) => `${label(k)} ${percent(v)}`).join(", ")
-    + (m.opponents.includes("human") ? `. At a human block's start (its lobby, or before Start): ${
-      atHumanBlockStart(m.participants).length}` : "");
+    + (m.lobby ? `. In the lobby: ${lobbyView(m.lobby).waiting} waiting` : "");
   $("[data-funnel]").innerHTML = funnelChart(funnelRows(m.funnel));
   showBalance(m);
   $("[data-plot]").innerHTML = successChart(successSeries(plot));
@@ -344,6 +343,32 @@ async function refreshMonitor(code) {
     .join("") || "<li>None.</li>";
   showRefusals(m.refusals);
   showRobotSessions(m);
+  showLobby(m);
+}
+
+// The lobby of the human blocks (SPEC §7): hidden for a study without them.
+function showLobby(m) {
+  const section = $("[data-lobby]");
+  const view = lobbyView(m.lobby);
+  section.hidden = !view;
+  if (!view) return;
+  $("[data-lobby-rule]").textContent = view.rule;
+  $("[data-lobby-blocks] tbody").innerHTML = view.rows.map((r) => `<tr data-block="${escape(r.block)}">
+      <td class="nowrap">Block ${escape(r.block)}</td>
+      <td data-test="lobby-waiting">${r.waiting.map((w) => `<span class="nowrap"><code>${escape(w.code)}</code> ${escape(w.waited)}</span>${
+        w.silent ? ' <span class="tag" title="no request for the idle time: the seat is free">silent</span>' : ""}`)
+        .join(", ") || '<span class="muted">nobody</span>'}</td>
+      <td class="count" data-test="lobby-pairs">${escape(r.pairs)}</td>
+      <td data-test="lobby-fallbacks">${escape(r.agent)} agent seated, ${escape(r.skipped)} skipped;
+        ${escape(r.lost)} handed over mid-block</td>
+      <td data-test="lobby-left">${escape(r.left)} left, ${escape(r.idle)} silent</td>
+      <td data-test="lobby-wait">${escape(r.mean)} / ${escape(r.longest)}
+        <span class="muted">(${escape(r.waits)} waits)</span></td></tr>`).join("");
+  $("[data-lobby-pairs] tbody").innerHTML = view.pairs.map((p) => `<tr>
+      <td>${p.codes.map((c) => `<code>${escape(c)}</code>`).join(" + ")}</td>
+      <td>Block ${escape(p.block)}</td><td>${new Date(p.made_at).toLocaleTimeString()}</td>
+      <td data-test="pair-state">${escape(p.state)}</td></tr>`).join("")
+    || '<tr><td colspan="4" class="muted">No pairs yet.</td></tr>';
 }
 
 // A robot study's sessions (issue 28): hidden for a web study.

@@ -102,12 +102,41 @@ export function typeSummary(entry) {
   };
 }
 
-// Who is at the start of a human block now (SPEC §7), as far as the monitor's participants
-// tell: playing, at a human block with no round of it played yet (waiting in its lobby, or
-// before pressing Start; the server's monitor does not yet say which, nor the pairs made or
-// the fallbacks seated). Their codes, in arrival order.
-export function atHumanBlockStart(participants) {
-  return participants.filter((p) => p.status === "active" && p.stage === "play" && p.blocks
-    .some((b) => b.position === p.current_block && b.opponent === "human" && b.rounds_played === 0))
-    .sort((a, b) => a.arrival_index - b.arrival_index).map((p) => p.participant_id);
+// The lobby of a study's human blocks (SPEC §7; the monitor's `lobby`, null without them): a
+// row per block position (who waits now, longest first; the pairs made; the waits that ended
+// without a partner; the waits' mean and longest), the pairs latest first (at most `most`), and
+// a line saying the protocol's rule.
+export function lobbyView(lobby, most = 20) {
+  if (!lobby) return null;
+  const seconds = (s) => (s === null ? "–" : `${Math.round(s)} s`);
+  const fallback = lobby.fallback === "skip" ? "the block is skipped"
+    : `the ${OPPONENT_LABELS[lobby.fallback] ?? lobby.fallback} agent takes the seat`;
+  const rows = lobby.blocks.map((b) => ({
+    block: b.block,
+    waiting: b.waiting.map((w) => ({ code: w.participant_id, waited: seconds(w.waited_seconds),
+      silent: w.silent })),
+    pairs: b.pairs_made,
+    agent: b.fallbacks.agent,
+    skipped: b.fallbacks.skipped,
+    lost: b.fallbacks.partner_lost,
+    left: b.fallbacks.left,
+    idle: b.fallbacks.idle,
+    waits: b.waits,
+    mean: seconds(b.mean_wait_seconds),
+    longest: seconds(b.max_wait_seconds),
+  }));
+  const pairs = lobby.blocks.flatMap((b) => b.pairs)
+    .sort((x, y) => (x.made_at < y.made_at ? 1 : x.made_at > y.made_at ? -1 : 0)).slice(0, most)
+    .map((p) => ({ block: p.block, made_at: p.made_at, state: p.state,
+      codes: p.participant_ids.map((c) => c ?? "(withdrawn)") }));
+  const waiting = rows.reduce((n, r) => n + r.waiting.filter((w) => !w.silent).length, 0);
+  const made = rows.reduce((n, r) => n + r.pairs, 0);
+  return {
+    rows,
+    pairs,
+    waiting,
+    made,
+    rule: `A participant waits up to ${seconds(lobby.max_wait_seconds)} for another; then ${fallback}. `
+      + `A waiting page silent for ${seconds(lobby.lobby_idle_seconds)} loses its seat.`,
+  };
 }

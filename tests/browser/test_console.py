@@ -520,8 +520,8 @@ def test_the_monitor_logic_pools_rounds_into_stretches(page: Page, server):
 
 
 def test_the_monitor_logic_of_human_blocks(page: Page, server):
-    """A protocol naming `human` twice has three block orders, not six; who is at a human
-    block's start (playing, none of its rounds played) in arrival order."""
+    """A protocol naming `human` twice has three block orders, not six; the lobby's rows (who
+    waits, longest first, the pairs latest first, the rule said)."""
     page.goto(f"{server.base}/admin.html")
     rows = run(
         page,
@@ -535,20 +535,42 @@ def test_the_monitor_logic_of_human_blocks(page: Page, server):
     ]
     assert [r["finished"] for r in rows["rows"]] == [0, 2, 0] and rows["spread"] == 2
 
-    def person(pid, arrival, block, played, opponent="human", status="active", stage="play"):
-        blocks = [{"position": block, "opponent": opponent, "rounds_played": played}]
-        return {"participant_id": pid, "arrival_index": arrival, "status": status,
-                "stage": stage, "current_block": block, "blocks": blocks}  # fmt: skip
+    def block(k, waiting, pairs, agent=0, waits=0, mean=None, longest=None):
+        return {"block": k, "waiting": waiting, "pairs_made": len(pairs), "pairs": pairs,
+                "fallbacks": {"agent": agent, "skipped": 0, "partner_lost": 1, "left": 2,
+                              "idle": 0}, "waits": waits, "mean_wait_seconds": mean,
+                "max_wait_seconds": longest}  # fmt: skip
 
-    people = [
-        person("late", 3, 2, 0),
-        person("early", 1, 1, 0),
-        person("paired", 2, 1, 1),  # a round of it played
-        person("agent", 4, 1, 0, opponent="non_te"),
-        person("gone", 5, 1, 0, status="abandoned"),
-        person("survey", 6, 1, 0, stage="survey"),
+    def pair(k, made, codes, state="playing"):
+        return {"block": k, "made_at": made, "participant_ids": codes, "state": state}
+
+    lobby = {
+        "max_wait_seconds": 120.0, "lobby_idle_seconds": 10.0, "fallback": "pos_te",
+        "blocks": [
+            block(1, [{"participant_id": "w1", "waited_seconds": 64.4, "silent": False},
+                      {"participant_id": "w2", "waited_seconds": 3.0, "silent": True}],
+                  [pair(1, "2026-01-01T10:00:00Z", ["a", "b"], "finished")],
+                  agent=1, waits=3, mean=20.46, longest=59.6),
+            block(2, [], [pair(2, "2026-01-01T10:05:00Z", ["a", None], "withdrawn")]),
+        ],
+    }  # fmt: skip
+    view = run(page, "monitor.js", "return m.lobbyView(arg);", lobby)
+    first, second = view["rows"]
+    assert first["waiting"] == [
+        {"code": "w1", "waited": "64 s", "silent": False},
+        {"code": "w2", "waited": "3 s", "silent": True},
     ]
-    assert run(page, "monitor.js", "return m.atHumanBlockStart(arg);", people) == [
-        "early",
-        "late",
+    assert (first["pairs"], first["agent"], first["lost"], first["left"]) == (1, 1, 1, 2)
+    assert (first["mean"], first["longest"], second["mean"]) == ("20 s", "60 s", "–")
+    assert [(p["block"], p["codes"], p["state"]) for p in view["pairs"]] == [
+        (2, ["a", "(withdrawn)"], "withdrawn"),  # the latest first
+        (1, ["a", "b"], "finished"),
     ]
+    assert (view["waiting"], view["made"]) == (1, 2)  # the silent one is not counted
+    assert view["rule"] == (
+        "A participant waits up to 120 s for another; then the Pos-TE agent takes the seat. "
+        "A waiting page silent for 10 s loses its seat."
+    )
+    assert run(page, "monitor.js", "return m.lobbyView(arg);", None) is None
+    skip = run(page, "monitor.js", "return m.lobbyView(arg).rule;", {**lobby, "fallback": "skip"})
+    assert "then the block is skipped." in skip

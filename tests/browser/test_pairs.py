@@ -11,10 +11,12 @@ import io
 import re
 import time
 
+import httpx
 import pytest
 from playwright.sync_api import Browser, Page, expect
 
 from tests.browser.conftest import KEYS, assert_accessible, enter_study, start_server
+from tests.conftest import ADMIN_TOKEN, new_person
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -46,6 +48,15 @@ def person(browser: Browser, address: str) -> Page:
     page = context.new_page()
     page.set_viewport_size({"width": 1100, "height": 850})
     return page
+
+
+def monitor(browser: Browser, base: str) -> Page:
+    """The experimenter's console on the study's monitor, in a browser of its own."""
+    console = browser.new_context().new_page()
+    console.set_viewport_size({"width": 1200, "height": 900})
+    console.goto(f"{base}/admin.html#token={ADMIN_TOKEN}")
+    expect(console.locator("[data-lobby]")).to_be_visible()
+    return console
 
 
 def game(page: Page) -> dict:
@@ -152,8 +163,18 @@ def test_two_people_play_a_block_then_one_leaves_and_the_agent_takes_the_seat(
     expect(a.locator("[data-test=lobby-waited]")).not_to_have_text("0:00", timeout=5000)
     assert_accessible(a, "the lobby")
     shots.take(a, "pairs-lobby")
+    # The experimenter's monitor has A in the lobby of block 1 (its rows: blocks 1 and 2).
+    console = monitor(browser, s.base)
+    lobby_row = console.locator("[data-lobby-blocks] tbody tr").first
+    waiting_a = s.admin.get(f"/api/admin/studies/{s.study}/monitor").json()["lobby"]
+    (code_a,) = [w["participant_id"] for w in waiting_a["blocks"][0]["waiting"]]
+    expect(lobby_row.locator("[data-test=lobby-waiting]")).to_contain_text(code_a)
     leave.click()
     expect(lobby).to_be_hidden()
+    # ... and, live, nobody waiting any more: a wait that ended in Leave.
+    expect(lobby_row.locator("[data-test=lobby-left]")).to_have_text("1 left, 0 silent")
+    expect(lobby_row.locator("[data-test=lobby-waiting]")).to_have_text("nobody")
+    console.context.close()  # its polls stay out of the timed turns
     expect(a.locator("[data-test=overlay-button]")).to_be_visible()  # Start again
     a.keyboard.press("Enter")
     expect(a.locator("[data-test=lobby-waited]")).to_have_text("0:00")  # a new wait
@@ -245,6 +266,30 @@ def test_two_people_play_a_block_then_one_leaves_and_the_agent_takes_the_seat(
         f"/api/admin/studies/{s.study}/report.html", params={"include_unfinished": "true"}
     )
     assert report.status_code == 200, report.text[:300]
+
+    # A third person waits at block 1 (by the API): the lobby as the experimenter sees it.
+    with httpx.Client(base_url=s.base, headers={"X-Forwarded-For": "192.0.2.44"}) as c:
+        r = c.post(f"/api/studies/{s.study}/participants",
+                   json={"consent": True, "url_params": new_person()})  # fmt: skip
+        c.headers["Authorization"] = f"Bearer {r.json()['token']}"
+        c.post("/api/participant/demographics", json={"age": 40, "gender": "Female"})
+        c.post("/api/participant/instructions")
+        assert c.post("/api/game/start").json()["game"]["status"] == "lobby"
+    console = monitor(browser, s.base)
+    section = console.locator("[data-lobby]")
+    rows_shown = section.locator("[data-lobby-blocks] tbody tr")
+    expect(rows_shown.first.locator("[data-test=lobby-waiting] code")).to_have_count(1)
+    expect(rows_shown.first.locator("[data-test=lobby-pairs]")).to_have_text("1")
+    expect(rows_shown.nth(1).locator("[data-test=lobby-pairs]")).to_have_text("1")
+    # both seats of the pair that ended (B idle) were handed to the agent
+    expect(rows_shown.nth(1).locator("[data-test=lobby-fallbacks]")).to_contain_text(
+        "0 agent seated, 0 skipped; 2 handed over mid-block"
+    )
+    states = section.locator("[data-lobby-pairs] [data-test=pair-state]")
+    expect(states).to_have_text(["left", "finished"])  # the latest first
+    assert_accessible(console, "the monitor's lobby")
+    shots.take(section, "monitor-lobby")
+    console.context.close()
 
 
 def test_an_experimenter_plays_both_sides_of_a_preview_in_two_tabs(browser: Browser, server):

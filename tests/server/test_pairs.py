@@ -432,7 +432,7 @@ def test_the_monitor_shows_the_lobby_waits_pairs_and_fallbacks(client, tmp_path,
     who left, one silent for the idle time (closed by the next arrival), one waiting now."""
     code = pair_study(client, tmp_path)
     f, a, b, g, i, w = waiting(client, code, *(f"10.0.0.{n}" for n in range(1, 7)))
-    ids = {name: p.state["participant_id"] for name, p in zip("fabgiw", (f, a, b, g, i, w))}
+    ids = {n: p.state["participant_id"] for n, p in zip("fabgiw", (f, a, b, g, i, w), strict=True)}
     assert lobby_of(client, code)["blocks"][0]["waiting"] == []
     f.start()
     for _ in range(3):
