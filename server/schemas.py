@@ -370,7 +370,14 @@ class Balance(BaseModel):
 
     block_orders: dict[str, int] = Field(description="finished participants per block order")
     artefacts: dict[str, dict[str, int]] = Field(
-        description="per opponent type, finished participants per artefact (sha256)"
+        description="per opponent type, finished participants per artefact (sha256); a human "
+        "block's: its fallback agent's (none with skip)"
+    )
+    partners: dict[str, int] = Field(
+        default_factory=dict,
+        description="finished participants' human blocks by who sat across at their end: "
+        "human, agent_fallback (nobody came, or the pair ended mid-block), ended_early (the "
+        "pair ended mid-block with skip), skipped (nobody came, skip); empty without them",
     )
 
 
@@ -381,6 +388,11 @@ class FunnelStep(BaseModel):
     abandoned: int = Field(description="stopped here: no request for the abandonment time")
     withdrawn: int = Field(description="withdrawn while here")
     finished: int = Field(description="finished (the last step only)")
+    skipped: int = Field(
+        0,
+        description="of those who reached it, how many skipped its block: a human block nobody "
+        "came to, with fallback skip (no rounds)",
+    )
 
 
 REFUSAL_REASONS = ("unproven_resume", "finished", "withdrawn", "missing_id")

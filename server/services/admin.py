@@ -108,10 +108,14 @@ def funnel_steps(study: Study) -> list[str]:
 
 
 def funnel(
-    study: Study, stopped: dict[str, Counter[str]], withdrawn: dict[str | None, int]
+    study: Study,
+    stopped: dict[str, Counter[str]],
+    withdrawn: dict[str | None, int],
+    skipped: Counter[str] | None = None,
 ) -> list[schemas.FunnelStep]:
     """Per step, how many reached it and, of those who went no further, how many are still
-    there (active), abandoned it or withdrew there. ``stopped``: status -> step -> count."""
+    there (active), abandoned it or withdrew there. ``stopped``: status -> step -> count;
+    ``skipped``: step -> participants who skipped its block (a human block nobody came to)."""
     steps = funnel_steps(study)
     here = {
         step: {
@@ -125,7 +129,11 @@ def funnel(
     rows, beyond = [], 0
     for step in reversed(steps):
         beyond += sum(here[step].values())
-        rows.append(schemas.FunnelStep(step=step, reached=beyond, **here[step]))
+        rows.append(
+            schemas.FunnelStep(
+                step=step, reached=beyond, skipped=(skipped or {}).get(step, 0), **here[step]
+            )
+        )
     return rows[::-1]
 
 
@@ -182,6 +190,9 @@ def monitor(
     orders: Counter[str] = Counter()
     artefacts: dict[str, Counter[str]] = {}
     statuses: Counter[str] = Counter()
+    skipped: Counter[str] = Counter()  # funnel step -> human blocks skipped there
+    partners: Counter[str] = Counter()
+    fallback = protocol_of(study).fallback_agent
     stopped: dict[str, Counter[str]] = {k: Counter() for k in ("active", "abandoned", "finished")}
     people = []
     read = _participants_with_blocks(session, study, include_simulated)
@@ -193,12 +204,17 @@ def monitor(
             orders["|".join(p.block_order)] += 1
         blocks = []
         for b in p.blocks:
+            human = b.opponent == machine.HUMAN
+            if human and b.rounds == 0:
+                skipped[f"block{b.position}"] += 1
             if b.position > 0:
                 t = totals.setdefault(b.opponent, [0, 0])
                 t[0] += b.rounds_played
                 t[1] += b.participant_score
-                if state == "finished":
+                if state == "finished" and b.artefact_sha256 != machine.HUMAN:
                     artefacts.setdefault(b.opponent, Counter())[b.artefact_sha256] += 1
+                if state == "finished" and human:
+                    partners[_partner_at_end(b, fallback)] += 1
             blocks.append(
                 schemas.BlockProgress(
                     position=b.position,
@@ -246,13 +262,14 @@ def monitor(
         target_finished=target_of(study),
         closed_at_target=study.closed_at_target,
         opponents=list(protocol_of(study).blocks.opponents),
-        funnel=funnel(study, stopped, withdrawn),
+        funnel=funnel(study, stopped, withdrawn, skipped),
         participants=people,
         success_by_opponent={k: (w / n if n else None) for k, (n, w) in sorted(totals.items())},
         statuses={k: statuses[k] for k in ("active", "finished", "abandoned", "withdrawn")},
         balance=schemas.Balance(
             block_orders=dict(sorted(orders.items())),
             artefacts={k: dict(sorted(v.items())) for k, v in sorted(artefacts.items())},
+            partners=dict(sorted(partners.items())),
         ),
         refusals=refusals(session, study),
         simulated=session.scalar(
@@ -263,6 +280,15 @@ def monitor(
         robot=robot_monitor(session, study, now, include_simulated),  # issue 28
         lobby=lobby(session, study, now, read, include_simulated),
     )
+
+
+def _partner_at_end(block, fallback: str | None) -> str:
+    """Who sat across a finished human block at its end (see ``schemas.Balance.partners``)."""
+    if block.rounds == 0:
+        return "skipped"
+    if block.partner_kind == machine.HUMAN:
+        return "human"
+    return "ended_early" if fallback is None else "agent_fallback"
 
 
 def _seconds(later: datetime, earlier: datetime) -> float:

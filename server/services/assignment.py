@@ -77,13 +77,21 @@ def choose_block_order(
 
 
 def choose_artefact(
-    session: Session, study: Study, opponent: str, now: datetime, simulated: bool = False
+    session: Session,
+    study: Study,
+    opponent: str,
+    now: datetime,
+    simulated: bool = False,
+    block: str | None = None,
 ) -> str:
+    """The least used of the ``opponent`` type's artefacts among the study's blocks of type
+    ``block`` (default: ``opponent``): a human block's fallback agent, or an adaptive block's
+    start, is balanced over the human (adaptive) blocks, not over the blocks of its type."""
     hashes = [a["sha256"] for a in study.artefacts[opponent]]
     rows = session.execute(
         select(Block.artefact_sha256, func.count())
         .join(Participant)
-        .where(counted(study, now, simulated), Block.opponent == opponent)
+        .where(counted(study, now, simulated), Block.opponent == (block or opponent))
         .group_by(Block.artefact_sha256)
     )
     used = Counter(dict(rows.all()))

@@ -292,7 +292,9 @@ def _new_participant(
         if opponent == ADAPTIVE:
             agent = p.adaptive.start
         artefact = (
-            HUMAN if agent is None else choose_artefact(session, study, agent, now, simulated)
+            HUMAN
+            if agent is None
+            else choose_artefact(session, study, agent, now, simulated, block=opponent)
         )
         participant.blocks.append(
             Block(

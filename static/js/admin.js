@@ -235,7 +235,19 @@ function showBalance(m) {
       <th>Finished</th></tr></thead><tbody>${orders}</tbody></table>
     <p class="muted">Most and least used order differ by ${escape(spread)}.</p>
     ${artefacts ? `<table class="table compact"><thead><tr><th>Opponent</th><th>Finished per artefact</th></tr></thead>
-      <tbody>${artefacts}</tbody></table>` : ""}`;
+      <tbody>${artefacts}</tbody></table>` : ""}
+    ${partnerLine(m.balance.partners)}`;
+}
+
+// The finishers' human blocks by who sat across at their end (SPEC §7).
+const PARTNER_TEXT = { human: "another participant", agent_fallback: "the fallback agent",
+  ended_early: "nobody (the pair ended early)", skipped: "nobody (skipped)" };
+
+function partnerLine(partners) {
+  const parts = Object.entries(partners ?? {});
+  if (!parts.length) return "";
+  return `<p data-test="partners">Human blocks of the finishers, across at the end: ${parts.map(([k, n]) =>
+    `${escape(PARTNER_TEXT[k] ?? k)} ${escape(n)}`).join(", ")}.</p>`;
 }
 
 // The participants' rows the search box leaves: its text in their code or recruitment id.

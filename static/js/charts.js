@@ -21,6 +21,7 @@ export function funnelChart(rows) {
       r.active && `${r.active} here now`,
       r.abandoned && `${r.abandoned} abandoned`,
       r.withdrawn && `${r.withdrawn} withdrawn`,
+      r.skipped && `${r.skipped} skipped it (nobody came)`,
     ].filter(Boolean).join(" · ");
     return `<tr data-step="${escape(r.step)}"><th>${escape(r.label)}</th>
       <td class="count" data-test="reached">${escape(r.reached)}</td>

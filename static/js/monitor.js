@@ -15,6 +15,7 @@ export function stepLabel(step) {
 
 // The funnel's rows: who reached each step, split into those who went on, those still there,
 // and those who stopped there (abandoned, withdrawn); widths are shares of the enrolled.
+// `skipped`: of those who reached it, who skipped its block (a human block nobody came to).
 export function funnelRows(funnel) {
   const total = Math.max(1, funnel[0]?.reached ?? 0);
   return funnel.map((s, n) => {
@@ -22,7 +23,8 @@ export function funnelRows(funnel) {
     const parts = { further, active: s.active, abandoned: s.abandoned, withdrawn: s.withdrawn,
       finished: s.finished };
     const share = Object.fromEntries(Object.entries(parts).map(([k, v]) => [k, v / total]));
-    return { step: s.step, label: stepLabel(s.step), reached: s.reached, ...parts, share };
+    return { step: s.step, label: stepLabel(s.step), reached: s.reached, skipped: s.skipped ?? 0,
+      ...parts, share };
   });
 }
 

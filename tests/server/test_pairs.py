@@ -498,3 +498,69 @@ def test_the_monitors_lobby_counts_a_skip_and_a_partner_lost(client, tmp_path, c
 
 def test_a_study_without_human_blocks_has_no_lobby(client, study):
     assert lobby_of(client, study) is None
+
+
+def alone_to_the_end(person, clock):
+    """Play the study through with nobody else there: each lobby waits out the longest wait."""
+    while person.state["stage"] != "complete":
+        stage, game = person.state["stage"], person.state["game"]
+        if stage == "survey":
+            person.survey(3)
+        elif stage != "play":
+            person.state = person.post("/api/participant/debrief")
+        elif game["status"] == "ready":
+            person.start()
+        elif game["status"] == "lobby":
+            clock.advance(game["lobby"]["max_wait_seconds"])
+            person.refresh()
+        elif game["status"] == "outcome":
+            clock.advance(game["opens_in"])
+            person.refresh()
+        else:
+            person.move("left")
+
+
+@pytest.mark.parametrize("fallback", ["non_te", "skip"])
+def test_the_funnel_and_balance_count_human_blocks(client, tmp_path, clock, fallback):
+    """A finisher whose human block nobody came to: with ``skip`` the funnel says they skipped
+    it and the balance lists no artefact for it (it had the placeholder ``human``); with the
+    agent, the fallback's artefact; both say who sat across at the block's end."""
+    human = {**PAIRS["human"], "fallback": fallback, "max_wait_seconds": 5}
+    sections = {**PAIRS, "blocks": {"rounds": 2, "opponents": ["human", "non_te"]}, "human": human}
+    code = create_study(client, protocol_content(tmp_path / "p", **sections))
+    (a,) = waiting(client, code, "10.0.0.1")
+    alone_to_the_end(a, clock)
+    waiting(client, code, "10.0.0.2")  # b: at block 1, not yet started
+    from tests.server.conftest import ADMIN
+
+    m = client.get(f"/api/admin/studies/{code}/monitor", headers=ADMIN).json()
+    (person,) = [p for p in m["participants"] if p["participant_id"] == a.state["participant_id"]]
+    (human,) = [blk for blk in person["blocks"] if blk["opponent"] == "human"]
+    skipped = {s["step"]: s["skipped"] for s in m["funnel"]}
+    assert skipped == {
+        "enrolled": 0, "block1": 0, "block2": 0, "finished": 0,
+        **({f"block{human['position']}": 1} if fallback == "skip" else {}),
+    }  # fmt: skip
+    assert [s["reached"] for s in m["funnel"]] == [2, 2, 1, 1]
+    artefacts = m["balance"]["artefacts"]
+    if fallback == "skip":
+        assert "human" not in artefacts and m["balance"]["partners"] == {"skipped": 1}
+    else:
+        assert artefacts["human"] == {human["artefact_sha256"]: 1}
+        assert m["balance"]["partners"] == {"agent_fallback": 1}
+    assert sorted(artefacts) == (["human", "non_te"] if fallback != "skip" else ["non_te"])
+
+
+def test_the_fallback_agents_artefacts_are_balanced_over_the_human_blocks(client, tmp_path, rows):
+    """Each human block holds its fallback agent's artefact, the least used among the human
+    blocks (they were counted among the agent's own blocks: every human block had one)."""
+    from collections import Counter
+
+    sections = {**PAIRS, "blocks": {"rounds": 2, "opponents": ["human", "non_te"]}}
+    code = create_study(client, protocol_content(tmp_path / "p", **sections))
+    for k in range(8):
+        Person(client, code, f"10.0.0.{k}")
+    found = rows(select(Block.opponent, Block.artefact_sha256))
+    for kind in ("human", "non_te"):
+        counts = Counter(sha for opponent, sha in found if opponent == kind)
+        assert sorted(counts.values()) == [4, 4], (kind, counts)
