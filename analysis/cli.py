@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 from pathlib import Path
 
 
@@ -201,10 +202,13 @@ def _load(loader, path):
 
 def run_glmm(args) -> int:
     from analysis.data import load_rounds
+    from analysis.pipeline import dropped_warning
     from analysis.report import glmm_text
 
     rounds = _load(load_rounds, args.rounds)
     analysis = _analyse(rounds, None, args.nagq, args.strict, args.formula)
+    if analysis.n_dropped:
+        print(f"corridor analyze glmm: {dropped_warning(analysis)}", file=sys.stderr)
     print(glmm_text(analysis))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -374,6 +374,31 @@ class _Optimum:
     message: str
 
 
+def without_blank_groups(rounds: pd.DataFrame, spec: Formula) -> tuple[pd.DataFrame, dict]:
+    """The rounds without those whose grouping factor is blank (a round against an agent has
+    no ``partner_id``), as lme4's ``na.action = na.omit`` leaves them out; and how many were
+    left out for each grouping factor blank in them. A blank anywhere else is still refused
+    (:func:`analysis.design.check_complete`): the export never leaves one."""
+    blank = np.zeros(len(rounds), dtype=bool)
+    dropped = {}
+    for group in dict.fromkeys(term.group for term in spec.random):
+        if group not in rounds.columns:
+            continue  # check_complete names the missing column
+        missing = rounds[group].isna().to_numpy()
+        if missing.any():
+            dropped[group] = int(missing.sum())
+            blank |= missing
+    if not blank.any():
+        return rounds, {}
+    if blank.all():
+        names = " and ".join(dropped)
+        raise DataError(
+            f"every one of the {len(rounds)} rounds has a blank {names}: the model has no rounds "
+            "to fit (rounds against an agent have no partner_id)"
+        )
+    return rounds.loc[~blank].reset_index(drop=True), dropped
+
+
 class Model:
     """A GLMM of a validated round-level frame (see :func:`analysis.data.load_rounds`).
 
@@ -382,9 +407,10 @@ class Model:
     """
 
     def __init__(self, rounds: pd.DataFrame, formula: str | Formula = DEFAULT_FORMULA):
-        self.rounds = rounds
         self.formula_spec = parse(formula) if isinstance(formula, str) else formula
         spec = self.formula_spec
+        rounds, self.dropped = without_blank_groups(rounds, spec)
+        self.rounds = rounds
         check_complete(rounds, spec.columns)
         self.design = Design.learn(spec.fixed, rounds)
         self.terms = spec.fixed.labels

@@ -172,6 +172,12 @@ def methods_paragraph(analysis) -> str:
         f"The data were {_count(len(rounds), 'round')} from "
         f"{_count(len(per_participant), 'participant')} ({each})."
     )
+    if analysis.n_dropped:
+        blank = " or ".join(analysis.dropped)
+        data_text += (
+            f" The model left out the {_count(analysis.n_dropped, 'round')} with a blank {blank} "
+            "(against an agent), as lme4 does (na.omit)."
+        )
     r = analysis.results
     if r is None:
         paragraphs = [

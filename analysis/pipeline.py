@@ -49,6 +49,13 @@ class StudyAnalysis:
     #: an in-person study's outcomes as judged from the track, beside the final ones
     judged: JudgedOutcomes | None = None
     warnings: list[str] = field(default_factory=list)
+    #: rounds the model left out, per grouping factor blank in them (lme4's na.omit)
+    dropped: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def n_dropped(self) -> int:
+        """Rounds the model left out: their grouping factor is blank (na.omit, as lme4)."""
+        return len(self.rounds) - self.results.model.n_obs if self.results is not None else 0
 
     def to_json(self) -> dict:
         """The machine-readable form `corridor analyze glmm --json` writes: lme4's names for the
@@ -59,7 +66,9 @@ class StudyAnalysis:
 
         data = {
             "formula": self.formula,
-            "n_obs": len(self.rounds),
+            "n_obs": len(self.rounds) - self.n_dropped,
+            "n_dropped": self.n_dropped,
+            "dropped": dict(self.dropped),
             "n_participants": int(self.rounds["participant_id"].nunique()),
             "opponents": list(opponents_in(self.rounds)),
             "warnings": list(self.warnings),
@@ -192,6 +201,16 @@ def _records(table: pd.DataFrame | None) -> list[dict]:
     ]
 
 
+def dropped_warning(analysis: StudyAnalysis) -> str:
+    """What the model left out, in words (the JSON's ``n_dropped``; the CLI says it on stderr)."""
+    blank = " or ".join(analysis.dropped)
+    return (
+        f"{analysis.n_dropped} of the {len(analysis.rounds)} rounds have a blank {blank} (rounds "
+        "against an agent, such as the fallback agent of a human block, have no partner) and were "
+        "left out of the GLMM, as lme4 leaves them out (na.action = na.omit)"
+    )
+
+
 def fit_warnings(results: Results, lrt: pd.DataFrame) -> list[str]:
     """lme4's warnings, in words: a fit that did not converge, a singular fit, failed refits."""
     warnings = []
@@ -260,6 +279,9 @@ def analyse(
         analysis.marginal_means = estimated_marginal_means(results)
         analysis.profile = results.profile_intervals()
         analysis.warnings = fit_warnings(results, analysis.lrt)
+        analysis.dropped = dict(results.model.dropped)
+        if analysis.n_dropped:
+            analysis.warnings.insert(0, dropped_warning(analysis))
     analysis.judged = judged_outcomes(rounds, formula, nagq=nagq, fit=analysis.results is not None)
     if surveys is not None:
         analysis.surveys = surveys

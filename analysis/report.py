@@ -1150,11 +1150,17 @@ def report_tables(analysis: StudyAnalysis) -> list[Table]:
             ),
             replace(_generic("model_glance", "The fit", model_glance(analysis)), on_page=False),
         ]
-    if analysis.judged is not None:
-        tables += judged_tables(analysis)
-    tables.append(_success_rates_table(rounds))
+    model_sample = dict(sample)
+    if analysis.n_dropped:  # the model's tables: the rounds it kept (na.omit)
+        kept = analysis.results.model.rounds
+        model_sample = {"n_participants": kept["participant_id"].nunique(), "n_rounds": len(kept)}
     for table in tables:
+        table.sample = dict(model_sample)
+    described = judged_tables(analysis) if analysis.judged is not None else []
+    described.append(_success_rates_table(rounds))
+    for table in described:
         table.sample = dict(sample)
+    tables += described
     if analysis.survey is not None:
         surveys = analysis.surveys
         answers = {"n_participants": surveys["participant_id"].nunique(), "n_answers": len(surveys)}

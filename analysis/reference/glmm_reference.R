@@ -59,7 +59,9 @@ read_rounds <- function(path) {
   d$condition <- factor(d$condition)          # collaboration, competition
   d$own_objective <- factor(d$own_objective)
   d$block_order <- as.numeric(d$block_order)  # one degree of freedom unless factor(block_order)
-  if (!is.null(d$partner_id)) d$partner_id <- factor(d$partner_id)
+  # a blank partner_id (a round against the fallback agent) is NA: glmer's na.action (na.omit)
+  # leaves the round out, and nobs() says how many it kept
+  if (!is.null(d$partner_id)) d$partner_id <- factor(ifelse(d$partner_id == "", NA, d$partner_id))
   d
 }
 

@@ -58,6 +58,9 @@ EXTRA_DATASETS = {
         30, 60, replace(StudyEffects(), block_order=0.2), seed=22
     ),
     "pairs": lambda: paired_rounds(40, 60, seed=23),
+    # a raw export of pairs some of whose partners left mid-block (see with_fallbacks): the fallback
+    # agent's rounds have a blank partner_id, which lme4 (na.omit) and the model leave out
+    "pairs_fallback": lambda: with_fallbacks(paired_rounds(30, 40, seed=31), seed=31),
     # the paper's in-person study: 21 participants, 80 trials against each of two robot policies,
     # in the study server's rounds.csv columns (its survey: robot_surveys)
     "robot": lambda: robot_rounds(21, 80, seed=28),
@@ -91,12 +94,40 @@ MODELS = {
         "pairs",
         "success ~ condition + block_order + (1 | participant_id) + (1 | partner_id)",
     ),
+    "crossed_fallback": (
+        "pairs_fallback",
+        "success ~ condition + block_order + (1 | participant_id) + (1 | partner_id)",
+    ),
     "crossed_objective": (
         "pairs",
         "success ~ condition * own_objective + factor(block_order) + (1 | participant_id) + "
         "(1 | partner_id)",
     ),
 }
+
+
+def with_fallbacks(rounds: pd.DataFrame, seed: int, pairs: int = 5) -> pd.DataFrame:
+    """``pairs`` pairs (a random block each) whose second seat leaves after a random round: the
+    leaver's later rounds are gone, the other's are played against the fallback agent (blank
+    ``partner_id``, ``partner_kind`` ``agent_fallback``, success drawn anew at 0.55), as the
+    study server exports them."""
+    rng = np.random.default_rng(seed)
+    rounds = rounds.copy()
+    keep = np.ones(len(rounds), dtype=bool)
+    blocks = rng.choice(sorted(rounds["block_order"].unique()), size=pairs)
+    for block in blocks:
+        here = rounds[(rounds["block_order"] == block) & rounds["partner_id"].notna()]
+        stayer = rng.choice(sorted(here["participant_id"].unique()))
+        leaver = here.loc[here["participant_id"] == stayer, "partner_id"].iloc[0]
+        after = int(rng.integers(5, rounds["round_index"].max() - 5))
+        late = (rounds["block_order"] == block) & (rounds["round_index"] > after)
+        keep &= ~(late & (rounds["participant_id"] == leaver)).to_numpy()
+        alone = (late & (rounds["participant_id"] == stayer)).to_numpy()
+        rounds.loc[alone, "partner_id"] = np.nan
+        rounds.loc[alone, "partner_kind"] = "agent_fallback"
+        rounds.loc[alone, "success"] = (rng.random(alone.sum()) < 0.55).astype(int)
+    return rounds[keep].reset_index(drop=True)
+
 
 # dropouts: participant -> (the block they left in, rounds they played in it); 0 rounds means they
 # left after the block before it. A block left midway gets no survey.

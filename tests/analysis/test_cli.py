@@ -288,3 +288,25 @@ def test_report_reads_the_study_database_export_tables(tmp_path, capsys):
     assert "rounds (database)" in (tmp_path / "r" / "report.md").read_text()
     assert contrasts["estimate"].to_numpy() == pytest.approx(expected, abs=ESTIMATE_TOL)
     assert not (tmp_path / "r" / "fig_survey.png").exists()  # no survey table, no survey figure
+
+
+def test_glmm_leaves_out_the_rounds_without_a_partner_and_says_so(tmp_path, capsys):
+    """A raw export of pairs with fallback-agent rounds: the crossed model leaves them out (as
+    lme4's na.omit) and says how many, on stderr and in the JSON."""
+    from analysis.reference.make_datasets import with_fallbacks
+    from analysis.synthetic import paired_rounds
+
+    raw = with_fallbacks(paired_rounds(12, 16, seed=5), seed=5, pairs=3)
+    blank = int(raw["partner_id"].isna().sum())
+    path, out = tmp_path / "rounds.csv", tmp_path / "glmm.json"
+    raw.to_csv(path, index=False)
+    formula = "success ~ condition + block_order + (1 | participant_id) + (1 | partner_id)"
+    argv = ["analyze", "glmm", "--rounds", str(path), "--formula", formula, "--json", str(out)]
+    assert main(argv) == 0
+    said = capsys.readouterr()
+    assert f"{blank} of the {len(raw)} rounds have a blank partner_id" in said.err
+    assert "na.omit" in said.err and "Traceback" not in said.err
+    written = json.loads(out.read_text())
+    assert (written["n_obs"], written["n_dropped"]) == (len(raw) - blank, blank)
+    assert written["dropped"] == {"partner_id": blank}
+    assert any("left out of the GLMM" in w for w in written["warnings"])

@@ -344,11 +344,32 @@ def test_a_formula_the_data_cannot_support_is_a_data_error():
     with pytest.raises(DataError, match="partner_id, which the rounds lack"):
         Model(rounds, "success ~ condition + (1 | participant_id) + (1 | partner_id)")
     blank = validate_rounds(synthetic_rounds(6, 12, seed=4).assign(partner_id=None))
-    with pytest.raises(DataError, match="blank in 216 of the 216"):
+    with pytest.raises(DataError, match="every one of the 216 rounds has a blank partner_id"):
         Model(blank, "success ~ condition + (1 | participant_id) + (1 | partner_id)")
+    # a blank outside the grouping factors is still refused (lme4 would drop it silently)
+    with pytest.raises(DataError, match="partner_id, which is blank in 216 of the 216"):
+        Model(blank, "success ~ partner_id + (1 | participant_id)")
     # two participants play 5 of the 9 opponent x block order pairs
     two = validate_rounds(synthetic_rounds(2, 12, seed=4))
     with pytest.raises(DataError, match="rank deficient"):
         Model(two, "success ~ opponent * factor(block_order) + (1 | participant_id)")
     with pytest.raises(DataError, match="nAGQ > 1"):
         Model(rounds, "success ~ condition + (1 + condition | participant_id)").fit(nagq=3)
+
+
+def test_rounds_with_a_blank_partner_are_left_out_as_lme4_leaves_them():
+    """na.omit on the grouping factors: the fit of a raw export with fallback rounds is the fit
+    of its rounds with a partner, and says how many it left out (the parity with lme4 itself:
+    the crossed_fallback case)."""
+    from analysis.reference.make_datasets import with_fallbacks
+    from analysis.synthetic import paired_rounds
+
+    raw = validate_rounds(with_fallbacks(paired_rounds(12, 16, seed=5), seed=5, pairs=3))
+    blank = int(raw["partner_id"].isna().sum())
+    assert 0 < blank < len(raw)
+    crossed = "success ~ condition + (1 | participant_id) + (1 | partner_id)"
+    model = Model(raw, crossed)
+    assert model.dropped == {"partner_id": blank} and model.n_obs == len(raw) - blank
+    kept = Model(raw[raw["partner_id"].notna()].reset_index(drop=True), crossed)
+    assert kept.dropped == {}
+    assert model.fit().llf == pytest.approx(kept.fit().llf, abs=1e-9)
