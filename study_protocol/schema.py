@@ -125,8 +125,8 @@ class HumanPartner(_Strict):
     #: "waiting for another participant" and names the partner's kind); if not, the lobby
     #: says only that the opponent is getting ready.
     told: bool = True
-    #: A waiting participant with no request for this long has left the lobby (the page asks
-    #: every second or so); their seat is free.
+    #: A waiting participant with no request for this long has left the lobby (the page holds
+    #: a lobby request open, the server looking every second); their seat is free.
     lobby_idle_seconds: Annotated[float, Field(ge=2, le=300)] = 10.0
 
 

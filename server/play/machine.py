@@ -503,6 +503,7 @@ def _pair(first: tuple, second: tuple, now) -> None:
         _close_entry(e, "paired", now, pair.id)
         u.entry = None
     u2.partner, u1.partner = u1, u2
+    u2.woken.append(u1.participant.id)  # the waiter, if their lobby request is held
     at = now + _seconds(u2.protocol.timing.outcome_seconds)
     _open_pair_round(pair, (u1, b1), (u2, b2), 1, at)
 

@@ -12,10 +12,12 @@ a move's server time. The OpenAPI schema still names the body, the token and the
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import asyncio
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, suppress
 from typing import TypeVar
 
-from fastapi import APIRouter, Request, Response
+from fastapi import APIRouter, Query, Request, Response
 from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, ValidationError
 
@@ -51,6 +53,7 @@ def documented(body: type[BaseModel] | None = None) -> dict:
 
 
 M = TypeVar("M", bound=BaseModel)
+T = TypeVar("T")
 
 
 def parsed(model: type[M], body: bytes) -> M:
@@ -66,10 +69,64 @@ def parsed(model: type[M], body: bytes) -> M:
 async def answer(request: Request, work: Callable[[unit.Unit], BaseModel]) -> Response:
     """``work`` in the unit of work of the request's participant at the app's time
     (``app.state.clock``), its answer encoded."""
+    result = await _in_unit(request, work)
+    return Response(result.model_dump_json(), media_type="application/json")
+
+
+async def _in_unit(request: Request, work: Callable[[unit.Unit], T]) -> T:
+    """``work`` in the participant's unit of work; once committed, the held lobby waits of
+    those it paired are woken."""
     state = request.app.state
     token = bearer(request.headers.get("authorization"))
-    result = await unit.run(state.sessions, state.pool, token, state.clock(), work)
-    return Response(result.model_dump_json(), media_type="application/json")
+    woken: list[int] = []
+
+    def noting(u: unit.Unit):
+        result = work(u)
+        woken.extend(u.woken)
+        return result
+
+    result = await unit.run(state.sessions, state.pool, token, state.clock(), noting)
+    if woken:
+        lobby_waits(request.app).wake(woken)
+    return result
+
+
+class LobbyWaits:
+    """The lobby waits held by this process's requests, by participant id: a request of this
+    process that pairs one wakes it at once (another worker's pairing is seen at the held
+    request's next look, within :data:`LOBBY_STEP_SECONDS`)."""
+
+    def __init__(self):
+        self._events: dict[int, set[asyncio.Event]] = {}
+
+    @contextmanager
+    def holding(self, participant_id: int) -> Iterator[asyncio.Event]:
+        event = asyncio.Event()
+        held = self._events.setdefault(participant_id, set())
+        held.add(event)
+        try:
+            yield event
+        finally:
+            held.discard(event)
+            if not held:
+                del self._events[participant_id]
+
+    def wake(self, participant_ids) -> None:
+        for participant_id in participant_ids:
+            for event in self._events.get(participant_id, ()):
+                event.set()
+
+
+def lobby_waits(app) -> LobbyWaits:
+    waits = getattr(app.state, "lobby_waits", None)
+    if waits is None:
+        waits = app.state.lobby_waits = LobbyWaits()
+    return waits
+
+
+#: The longest a lobby request is held, and how often meanwhile it looks (keeping the seat).
+LOBBY_HOLD_MAX_SECONDS = 25.0
+LOBBY_STEP_SECONDS = 1.0
 
 
 # -- the game ----------------------------------------------------------------------------------
@@ -98,6 +155,54 @@ async def start_block(request: Request) -> Response:
         return views.participant_state(u)
 
     return await answer(request, work)
+
+
+@router.get(
+    "/game/lobby",
+    tags=["game"],
+    response_model=schemas.ParticipantState,
+    openapi_extra=documented(),
+)
+async def wait_in_lobby(
+    request: Request,
+    wait: float = Query(
+        20.0,
+        ge=0,
+        le=LOBBY_HOLD_MAX_SECONDS,
+        description="hold the answer up to this many seconds while the participant waits",
+    ),
+) -> Response:
+    """Wait in a human block's lobby: the participant's state as soon as the wait ends (paired,
+    the fallback agent seated, the block skipped, or left), else after ``wait`` seconds with
+    the lobby as it is. Meanwhile, every second, the request keeps the seat and looks for a
+    partner, as a poll of the state does. Outside the lobby it answers at once. The page asks
+    again from each answer, not from a timer: a hidden tab's timers are throttled (to once a
+    minute in Chrome), its requests' answers are not."""
+    loop = asyncio.get_running_loop()
+    until = loop.time() + wait
+    me: list[int] = []
+
+    def look(u: unit.Unit):
+        machine.advance(u)
+        me[:] = [u.participant.id]
+        return views.participant_state(u)
+
+    result = await _in_unit(request, look)
+    if not _in_lobby(result) or wait == 0:
+        return Response(result.model_dump_json(), media_type="application/json")
+    with lobby_waits(request.app).holding(me[0]) as woken:
+        while _in_lobby(result) and (left := until - loop.time()) > 0:
+            with suppress(TimeoutError):
+                await asyncio.wait_for(woken.wait(), min(LOBBY_STEP_SECONDS, left))
+            woken.clear()
+            if await request.is_disconnected():
+                break  # the page is gone: the seat lapses after the lobby's idle time
+            result = await _in_unit(request, look)
+    return Response(result.model_dump_json(), media_type="application/json")
+
+
+def _in_lobby(state: schemas.ParticipantState) -> bool:
+    return state.game is not None and state.game.status == "lobby"
 
 
 @router.post(

@@ -53,6 +53,9 @@ class Unit:
     #: A human block's (``machine``): the partner's unit once read, the open lobby entry.
     partner: Any = field(default=None, repr=False)
     entry: Any = field(default=UNREAD, repr=False)
+    #: Participants whose lobby wait this request ended (paired with them): their held lobby
+    #: requests (``GET /api/game/lobby``) are woken once it commits.
+    woken: list = field(default_factory=list, repr=False)
 
     def study(self):
         """The participant's study (read the first time it is asked for; seldom needed)."""

@@ -107,6 +107,8 @@ export class Api {
   game() { return this.request("GET", "/api/game"); }
   start() { return this.request("POST", "/api/game/start"); }
   leave() { return this.request("POST", "/api/game/leave"); }
+  // Held by the server up to `seconds` while the participant waits in a human block's lobby.
+  waitInLobby(seconds) { return this.request("GET", `/api/game/lobby?wait=${seconds}`); }
   resume() { return this.request("POST", "/api/game/resume"); }
   move(move) { return this.request("POST", "/api/game/moves", move); }
 }

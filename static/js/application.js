@@ -11,7 +11,7 @@
 //   game a note while the state is read again; the game's clock runs on at the server.
 
 import { Api, ApiError, newRequestId } from "./api.js";
-import { Game } from "./game.js";
+import { Game, LOBBY_HOLD_SECONDS } from "./game.js";
 import { setLanguage, t, tHtml } from "./i18n.js";
 import { bindInput } from "./input.js";
 import * as pages from "./pages.js";
@@ -204,6 +204,7 @@ async function play(state, note) {
   let frame = null;
   let over = false;
   let epoch = 0; // counts the participant's leaving the lobby
+  let held = -1; // the epoch whose lobby request is held by the server now
   let finish;
   let fail;
   const finished = new Promise((resolve, reject) => {
@@ -247,8 +248,8 @@ async function play(state, note) {
     return schedule();
   };
   // A human block's lobby: the wait, its limit, and a way to leave (back to Start). Drawn once
-  // and then only its time changes (renderer.js), so the focus stays on the button; the page
-  // asks again every second (game.refreshIn), which keeps the seat.
+  // and then only its time changes (renderer.js), so the focus stays on the button; a lobby
+  // request held by the server keeps the seat (waitInLobby).
   const lobby = (view, problem) => {
     if (!overlay.querySelector("[data-lobby]")) {
       const { told } = view.lobby;
@@ -272,7 +273,26 @@ async function play(state, note) {
     const note = overlay.querySelector("[data-field=lobby-problem]");
     note.hidden = !problem;
     note.textContent = problem ?? "";
-    return schedule();
+    waitInLobby(); // not awaited: its answer comes when the wait ends, or in 20 s
+    return undefined;
+  };
+  // One held lobby request at a time (per wait: Leave starts a new epoch), the next sent from
+  // its answer, never from a timer (game.js, LOBBY_HOLD_SECONDS).
+  const waitInLobby = async () => {
+    clearTimeout(timer);
+    if (over || held === epoch) return;
+    const asked = epoch;
+    held = asked;
+    let next;
+    try {
+      next = await api.waitInLobby(LOBBY_HOLD_SECONDS);
+    } catch (error) {
+      if (held === asked) held = -1;
+      if (asked === epoch) await recover(error);
+      return;
+    }
+    if (held === asked) held = -1;
+    if (asked === epoch) await accept(next).catch(recover);
   };
   const leave = async () => {
     epoch += 1; // a look at the lobby still on its way is not shown after this

@@ -1,8 +1,7 @@
 // Game state and logic for the game screen. No DOM here: it takes the server's GameView and the
 // time, and gives the renderer a plain view object. The server is the authority; this module
 // only keeps the countdown display, refuses a second move for the same turn, and says when to
-// ask the server again (a turn's deadline, the next round's opening, a human partner's move, the
-// lobby's next look for a partner).
+// ask the server again (a turn's deadline, the next round's opening, a human partner's move).
 
 import { t, tn } from "./i18n.js";
 
@@ -15,10 +14,13 @@ export const KEY_ACTIONS = { ArrowLeft: "left", ArrowUp: "straight", ArrowRight:
 // How long after the server's grace for a late move (GameView.grace_seconds, the protocol's
 // timing.grace_seconds) the page asks for the decided turn: a margin for the network's jitter.
 export const REFRESH_MARGIN_SECONDS = 0.05;
-// In a human block's lobby the page asks about every second (each ask keeps the seat, and the
-// server pairs or seats the fallback agent then); after one's move, while the human partner's
-// is still to come, a little more often (the turn resolves in the partner's request).
-export const LOBBY_POLL_MS = 1000;
+// In a human block's lobby the page holds a request open (GET /api/game/lobby: the server keeps
+// the seat meanwhile and answers as soon as the wait ends, else after LOBBY_HOLD_SECONDS) and
+// asks again from its answer, not from a timer: a hidden tab's timers are throttled (Chrome: once
+// a minute after 5 min), which lost the seat after the lobby's idle time. After one's move, while
+// the human partner's is still to come, the page asks often (the turn resolves in the partner's
+// request).
+export const LOBBY_HOLD_SECONDS = 20;
 export const PARTNER_POLL_MS = 250;
 
 export class Game {
@@ -88,7 +90,7 @@ export class Game {
   refreshIn(now) {
     const v = this.server;
     if (!v || this.pending) return null;
-    if (v.status === "lobby") return LOBBY_POLL_MS;
+    if (v.status === "lobby") return null; // the held lobby request asks (application.js)
     if (v.status === "turn") {
       const deadline = (this.secondsLeft(now) + v.grace_seconds + REFRESH_MARGIN_SECONDS) * 1000;
       return v.awaiting_partner ? Math.min(PARTNER_POLL_MS, deadline) : deadline;

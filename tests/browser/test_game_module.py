@@ -127,7 +127,9 @@ def test_between_rounds_it_waits_for_the_next_round_to_open(page_on_server):
     assert view["result"]["success"] is True and view["reaction"] == "ok"
 
 
-def test_in_the_lobby_it_asks_every_second_and_counts_the_wait(page_on_server):
+def test_in_the_lobby_no_timer_asks_the_held_request_does_and_the_wait_counts(page_on_server):
+    """A hidden tab's timers are throttled: in the lobby the page asks from the held lobby
+    request's answers (application.js), so the game schedules nothing."""
     lobby = {
         **VIEW,
         "status": "lobby",
@@ -138,14 +140,15 @@ def test_in_the_lobby_it_asks_every_second_and_counts_the_wait(page_on_server):
         "partner": None,
         "awaiting_partner": False,
     }
-    refresh, can, view, poll = run(
+    refresh, can, view, hold = run(
         page_on_server,
         """game.load(view, 1000);
-           const { LOBBY_POLL_MS } = await import('/js/game.js');
-           return [game.refreshIn(1500), game.canMove(1500), game.view(3500), LOBBY_POLL_MS];""",
+           const { LOBBY_HOLD_SECONDS: hold } = await import('/js/game.js');
+           return [game.refreshIn(1500), game.canMove(1500), game.view(3500), hold];""",
         lobby,
     )
-    assert refresh == poll and 500 <= poll <= 2000 and can is False
+    assert refresh is None and can is False
+    assert 5 <= hold <= 25  # the server holds a lobby request at most 25 s
     # the wait runs on between the server's answers
     assert view["lobby"] == {"waited": pytest.approx(6.5), "max": 120.0, "told": True}
     assert view["status"] == "lobby" and view["partner"] is None
