@@ -193,7 +193,8 @@ class LobbyView(BaseModel):
 class GameView(BaseModel):
     status: Literal["ready", "lobby", "turn", "outcome", "paused"] = Field(
         description="ready: block not started; lobby: waiting for another participant (a "
-        "human block; poll the state every second or so, `POST /api/game/leave` to leave); "
+        "human block; hold `GET /api/game/lobby?wait=20` open, or poll the state every few "
+        "seconds, `POST /api/game/leave` to leave); "
         "turn: a turn is open; outcome: a round just ended and the next opens in `opens_in` "
         "s; paused: waiting for the participant."
     )
