@@ -32,6 +32,7 @@ import platform
 import statistics
 import sys
 import tempfile
+import time
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -49,6 +50,7 @@ from harness import (
 from bots.check import check_export, read_csv
 from bots.driver import Simulation, policy_named, simulate
 from bots.local import LocalServer
+from study_protocol.schema import Timing
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The issue's goals: move p99 under these many ms at these many participants.
@@ -63,6 +65,27 @@ PROTOCOLS = {
         "human": {"max_wait_seconds": 120.0, "fallback": "non_te"},
     },
 }
+
+
+#: After a level's cutoff a paired bot's acknowledged move may still wait for its partner's
+#: (its turn open, the deadline to come), and the turn export lists resolved turns only: such
+#: a turn was counted lost (12 at 100 pairs in one run, 0 in others: whether the rounds export
+#: before it outlasted the deadline). So the check waits until every turn open at the cutoff is
+#: past its deadline and grace (the protocol's 5 s + 0.3 s, and a margin): the export's own sweep
+#: then resolves it by the server's rules (the move kept, the silent side timed out).
+SETTLE_SECONDS = Timing().turn_seconds + Timing().grace_seconds + 0.7
+
+
+#: What the lost / duplicated column counts (the table's note).
+LOST_NOTE = (
+    "Lost / duplicated turns: each turn a bot played (its move acknowledged, or left to time "
+    "out) looked up in the turn export, which lists resolved turns only. With pairs the export "
+    "waits until the turns open at the cutoff are past their deadline: a move acknowledged "
+    "while the partner's was still to come is resolved then, the move kept. Without the wait "
+    "such turns counted as lost: 12 at 100 pairs in one run (a probe of 40 paired bots for 20 s: "
+    "9 turns open with a move at the cutoff, 9 lost in an export at once, none in one 6 s later, "
+    "none duplicated or changed), none where the rounds export before it outlasted the deadline."
+)
 
 
 def new_database(url: str | None, name: str) -> str | None:
@@ -100,6 +123,8 @@ def run_level(
             )
             with CpuSampler(server.pid) as server_cpu:
                 records, tally = simulate(sim)
+            if across == "pairs":
+                time.sleep(SETTLE_SECONDS)  # the turns open at the cutoff fall due
             rounds = read_csv(server.export("rounds"))
             check = check_export(records, rounds, read_csv(server.export("turns")))
     summary = tally.summary()
@@ -177,6 +202,8 @@ def markdown(result: dict) -> str:
         "(a worker's event loop runs on one core, so near 1.00 it had more to do than a core "
         "gives, and the moves waited in front of it). Bots' CPU: the share of the machine's "
         "cores the simulated participants used.",
+        "",
+        LOST_NOTE,
         "",
         "The machine is shared. Others' CPU: the share of the cores that other work took in "
         "the 5 s before the level, niced work included (with the kernel's autogroups, niced "
