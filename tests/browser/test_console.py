@@ -574,3 +574,20 @@ def test_the_monitor_logic_of_human_blocks(page: Page, server):
     assert run(page, "monitor.js", "return m.lobbyView(arg);", None) is None
     skip = run(page, "monitor.js", "return m.lobbyView(arg).rule;", {**lobby, "fallback": "skip"})
     assert "then the block is skipped." in skip
+    # the funnel says who skipped a human block (nobody came, fallback skip)
+    funnel = [
+        {"step": "enrolled", "reached": 2, "active": 0, "abandoned": 0, "withdrawn": 0,
+         "finished": 0, "skipped": 0},
+        {"step": "block1", "reached": 2, "active": 1, "abandoned": 0, "withdrawn": 0,
+         "finished": 0, "skipped": 1},
+        {"step": "finished", "reached": 1, "active": 0, "abandoned": 0, "withdrawn": 0,
+         "finished": 1, "skipped": 0},
+    ]  # fmt: skip
+    shown = run(
+        page,
+        "monitor.js",
+        """const { funnelChart } = await import('/js/charts.js');
+           return funnelChart(m.funnelRows(arg));""",
+        funnel,
+    )
+    assert "1 here now · 1 skipped it (nobody came)" in shown
