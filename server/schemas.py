@@ -193,7 +193,8 @@ class LobbyView(BaseModel):
 class GameView(BaseModel):
     status: Literal["ready", "lobby", "turn", "outcome", "paused"] = Field(
         description="ready: block not started; lobby: waiting for another participant (a "
-        "human block; poll the state every second or so, `POST /api/game/leave` to leave); "
+        "human block; hold `GET /api/game/lobby?wait=20` open, or poll the state every few "
+        "seconds, `POST /api/game/leave` to leave); "
         "turn: a turn is open; outcome: a round just ended and the next opens in `opens_in` "
         "s; paused: waiting for the participant."
     )
@@ -370,7 +371,14 @@ class Balance(BaseModel):
 
     block_orders: dict[str, int] = Field(description="finished participants per block order")
     artefacts: dict[str, dict[str, int]] = Field(
-        description="per opponent type, finished participants per artefact (sha256)"
+        description="per opponent type, finished participants per artefact (sha256); a human "
+        "block's: its fallback agent's (none with skip)"
+    )
+    partners: dict[str, int] = Field(
+        default_factory=dict,
+        description="finished participants' human blocks by who sat across at their end: "
+        "human, agent_fallback (nobody came, or the pair ended mid-block), ended_early (the "
+        "pair ended mid-block with skip), skipped (nobody came, skip); empty without them",
     )
 
 
@@ -381,6 +389,11 @@ class FunnelStep(BaseModel):
     abandoned: int = Field(description="stopped here: no request for the abandonment time")
     withdrawn: int = Field(description="withdrawn while here")
     finished: int = Field(description="finished (the last step only)")
+    skipped: int = Field(
+        0,
+        description="of those who reached it, how many skipped its block: a human block nobody "
+        "came to, with fallback skip (no rounds)",
+    )
 
 
 REFUSAL_REASONS = ("unproven_resume", "finished", "withdrawn", "missing_id")
@@ -452,6 +465,63 @@ class RobotMonitor(BaseModel):
     sessions: list[RobotSessionProgress]
 
 
+class LobbyWaiter(BaseModel):
+    participant_id: str
+    block: int = Field(description="the position of the human block they wait at")
+    waited_seconds: float = Field(description="since they entered the lobby")
+    seen_seconds_ago: float = Field(description="since their last request while waiting")
+    silent: bool = Field(
+        description="no request for the protocol's lobby_idle_seconds: their seat is free to "
+        "others, and the next one to arrive closes it"
+    )
+
+
+class LobbyPair(BaseModel):
+    block: int = Field(description="the position of the human block the pair plays")
+    made_at: datetime
+    participant_ids: list[str | None] = Field(
+        description="the first and second seat (the first arrived first); null: withdrawn"
+    )
+    state: Literal["playing", "finished", "left", "withdrawn"] = Field(
+        description="left: the idle rule paused one side, the agent (or skip) took over; "
+        "withdrawn: a seat was erased, the other played on without them"
+    )
+
+
+class LobbyFallbacks(BaseModel):
+    agent: int = Field(description="waits that reached max_wait_seconds: the agent was seated")
+    skipped: int = Field(description="waits that reached max_wait_seconds: the block skipped")
+    partner_lost: int = Field(
+        description="seats of pairs that ended mid-block (the idle rule paused a side, or a "
+        "partner was withdrawn), handed to the fallback agent (with skip: the block ended)"
+    )
+    left: int = Field(description="waits ended by the participant's Leave (Start waits anew)")
+    idle: int = Field(
+        description="lobby time-outs: waits ended by no request for lobby_idle_seconds"
+    )
+
+
+class LobbyBlock(BaseModel):
+    block: int = Field(description="the human block's position (pairs are made within one)")
+    waiting: list[LobbyWaiter] = Field(description="who waits now, longest first")
+    pairs_made: int
+    pairs: list[LobbyPair]
+    fallbacks: LobbyFallbacks
+    waits: int = Field(description="waits that ended in a seat (paired, agent or skipped)")
+    mean_wait_seconds: float | None = Field(description="of those waits")
+    max_wait_seconds: float | None = Field(description="of those waits")
+
+
+class Lobby(BaseModel):
+    """A study's human blocks (SPEC §7), as of the monitor's request: who waits, the pairs
+    made, the seats handed to the fallback agent; null for a study without human blocks."""
+
+    max_wait_seconds: float = Field(description="the protocol's longest wait")
+    lobby_idle_seconds: float
+    fallback: str = Field(description="the protocol's fallback agent type, or skip")
+    blocks: list[LobbyBlock]
+
+
 class Monitor(BaseModel):
     study: str
     now: datetime
@@ -471,6 +541,7 @@ class Monitor(BaseModel):
     refusals: Refusals
     simulated: int = Field(description="simulated participants (test data), counted or not")
     robot: RobotMonitor | None = Field(None, description="a robot study's sessions (issue 28)")
+    lobby: Lobby | None = Field(None, description="a study's human blocks' lobby (SPEC §7)")
 
 
 class SuccessCell(BaseModel):
