@@ -2,9 +2,11 @@
 
 One robot session of a robot study on a SQLite file runs trials back to back through raw ASGI
 calls to ``create_app()`` (the middleware stack and the routes, as uvicorn calls them): the
-tablet's set-up, start and end over HTTP, and the robot's five decisions per trial over the
-WebSocket (``/stream``, an ASGI websocket) and, in a second run, over POST .../decisions.
-Per request: the wall time and the event loop thread's CPU time (SQLite's work runs there).
+tablet's set-up, start, end and one poll of the session's state over HTTP, and the robot's
+five decisions per trial over the WebSocket (``/stream``, an ASGI websocket) and, in a second
+run, over POST .../decisions. Per request: the wall time, the event loop thread's CPU time
+(SQLite's work runs there), and how long it held the writers' turn (SQLite's write lock,
+which every robot's decision waits for).
 The WebSocket decisions are also profiled (cProfile) and their time put in parts: SQLite's
 statements and commit, SQLAlchemy, pydantic, JSON, the policy (agents/, numpy), our code, the
 rest. ``--before REF`` measures commit REF's app too, in a child process of its own.
@@ -24,6 +26,7 @@ import pstats
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -110,17 +113,50 @@ class Stream:
         await self.task
 
 
+_TURNS: list[tuple[float, float]] | None = None
+
+
+def watch_writer_turns() -> list[tuple[float, float]]:
+    """Every writer's turn taken from now on, as (wait, held) seconds: how long a request
+    waited for SQLite's write lock (``server.db.WriterTurns``) and then held it (the list is
+    emptied on each call)."""
+    global _TURNS
+    from server.db import WriterTurns
+
+    if _TURNS is not None:
+        _TURNS.clear()
+        return _TURNS
+    turns = _TURNS = []
+    enter, exit_ = WriterTurns.__enter__, WriterTurns.__exit__
+    local = threading.local()
+
+    def timed_enter(self):
+        asked = time.perf_counter()
+        enter(self)
+        local.got = time.perf_counter()
+        local.waited = local.got - asked
+
+    def timed_exit(self, *exc):
+        turns.append((local.waited, time.perf_counter() - local.got))
+        return exit_(self, *exc)
+
+    WriterTurns.__enter__, WriterTurns.__exit__ = timed_enter, timed_exit
+    return turns
+
+
 async def measure(trials: int, transport: str, profile: cProfile.Profile | None) -> dict:
     from server.app import create_app
     from server.settings import Settings
+
+    turns = watch_writer_turns()
 
     folder = Path(tempfile.mkdtemp())
     app = create_app(Settings(database_url=f"sqlite:///{folder / 'study.sqlite'}",
                               admin_token=TOKEN))  # fmt: skip
     protocol = json.loads((HERE.parent / "study_protocol" / "robot.json").read_text())
     protocol["blocks"]["rounds"] = trials + 1
-    times: dict[str, list[tuple[float, float]]] = {
-        "decision": [], "set up a trial": [], "start": [], "end": []
+    times: dict[str, list[tuple[float, ...]]] = {
+        "decision": [], "set up a trial": [], "start": [], "end": [], "state (its poll)": []
     }  # fmt: skip
     async with app.router.lifespan_context(app):
         status, study = await http(app, "POST", "/api/admin/studies", {"protocol": protocol})
@@ -136,10 +172,11 @@ async def measure(trials: int, transport: str, profile: cProfile.Profile | None)
         t = 0.0
 
         async def timed(name, call, k):
-            wall, cpu = time.perf_counter(), time.thread_time()
+            wall, cpu, before = time.perf_counter(), time.thread_time(), len(turns)
             answer = await call()
             if k >= WARM_UP:
-                times[name].append((time.perf_counter() - wall, time.thread_time() - cpu))
+                held = sum(h for _, h in turns[before:])
+                times[name].append((time.perf_counter() - wall, time.thread_time() - cpu, held))
             return answer
 
         for k in range(trials):
@@ -170,6 +207,9 @@ async def measure(trials: int, transport: str, profile: cProfile.Profile | None)
                 if profile is not None:
                     profile.disable()
                 column = answer["waypoint_cell"]["column"]
+                if step == 2:  # the tablet polls the session's state (twice a second)
+                    path = f"/api/admin/robot/sessions/{session}"
+                    await timed("state (its poll)", lambda path=path: http(app, "GET", path), k)
             t += 0.5
             finish = {"t": t, "robot": centre(column, 5), "human": centre(human, 5)}
             end = {"frame": "corridor", "positions": finish}
@@ -185,13 +225,14 @@ def summary(times: dict) -> dict:
 
     out = {}
     for name, values in times.items():
-        wall = np.array([w for w, _ in values]) * 1e3
-        cpu = np.array([c for _, c in values]) * 1e3
+        wall, cpu, held = (np.array(column) * 1e3 for column in zip(*values, strict=True))
         out[name] = {
             "n": len(values),
             "p50_ms": round(float(np.percentile(wall, 50)), 3),
             "p99_ms": round(float(np.percentile(wall, 99)), 3),
             "loop_cpu_ms": round(float(cpu.mean()), 3),
+            "lock_held_p50_ms": round(float(np.percentile(held, 50)), 3),
+            "lock_held_p99_ms": round(float(np.percentile(held, 99)), 3),
         }
     return out
 
@@ -257,11 +298,15 @@ def markdown(results: dict) -> str:
         "out), raw ASGI calls to `create_app()` on a SQLite file: the tablet's requests over "
         "HTTP, the robot's 5 decisions a trial over the WebSocket (`/stream`) or POST "
         ".../decisions; no network, no other robot (benchmarks/profile_robot.py). Wall time "
-        "p50 / p99, and the event loop thread's CPU per request (a SQLite robot request runs "
-        f"there; the tablet's run in the thread pool). {results['machine']}.",
+        "p50 / p99, the event loop thread's CPU per request (SQLite's robot requests run "
+        "there, and since `server.robot.tablet` the tablet's frequent ones; before, those ran "
+        "in the thread pool), and how long each request held the "
+        "writers' turn (SQLite's write lock, `server.db.WriterTurns`): every robot's decision "
+        f"waits for the turn a tablet's request holds. {results['machine']}.",
         "",
-        "| version | request | p50 (ms) | p99 (ms) | loop CPU (ms) | load avg | others busy |",
-        "|---|---|---:|---:|---:|---:|---:|",
+        "| version | request | p50 (ms) | p99 (ms) | loop CPU (ms) | lock held p50 / p99 (ms) "
+        "| load avg | others busy |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     for r in results["runs"]:
         for transport in ("ws", "http"):
@@ -272,7 +317,8 @@ def markdown(results: dict) -> str:
                 what = what if name == "decision" else f"tablet: {name}"
                 lines.append(
                     f"| {r['version']} | {what} | {v['p50_ms']} | {v['p99_ms']} | "
-                    f"{v['loop_cpu_ms']} | {r['load_average']:.2f} | {r['others_busy']:.0%} |"
+                    f"{v['loop_cpu_ms']} | {v['lock_held_p50_ms']} / {v['lock_held_p99_ms']} | "
+                    f"{r['load_average']:.2f} | {r['others_busy']:.0%} |"
                 )
     lines += ["", "A WebSocket decision's time by part (cProfile's own time per decision, ms; "
               "the profiler's overhead inflates every part):", "",

@@ -408,6 +408,15 @@ class Store:
         self.rows.append(row)
         return row
 
+    def fetch(self, query: Select, parameters: dict) -> list[tuple]:
+        """The rows of ``query`` (compiled once per dialect; every bound parameter named in
+        ``parameters``), converted."""
+        return self._fetch(query, parameters)
+
+    def keep(self, cls, values: tuple):
+        """A row of ``cls`` made from ``values`` (as read), whose changes :meth:`write` writes."""
+        return self._keep(_make(cls, values))
+
     # reads
     def participant(self, **key) -> Any | None:
         """The participant of ``key`` (``id=...`` or ``token_sha256=...``) with their blocks,

@@ -19,7 +19,7 @@ from pydantic import ValidationError
 
 from server.deps import DatabaseDep, NowDep, PoolDep
 from server.errors import ServiceError
-from server.robot import live, schemas, service
+from server.robot import live, schemas, service, tablet
 from server.security import bearer
 from server.services.studies import protocol_of, study_by_code
 
@@ -236,19 +236,22 @@ def sessions(code: str, db: DatabaseDep, now: NowDep) -> list[dict]:
         return out
 
 
+# The tablet's frequent requests (its poll, set up, start, end) run as the robot's do, on the
+# kept connection with compiled statements (server.robot.tablet): through the ORM each held
+# the write lock every robot's decision waits for for 3-9 ms.
+
+
 @runner.get("/sessions/{session_id}")
-def session_state(session_id: RowId, db: DatabaseDep, now: NowDep) -> dict:
-    with db() as session:
-        return service.state(session, service.by_id(session, session_id), now)
+async def session_state(session_id: RowId, db: DatabaseDep, now: NowDep) -> dict:
+    """The session as the tablet shows it (polled twice a second)."""
+    return await db.offload(lambda: _live(db, tablet.state, session_id, now))
 
 
 @runner.post("/sessions/{session_id}/trials")
-def next_trial(session_id: RowId, db: DatabaseDep, now: NowDep) -> dict:
+async def next_trial(session_id: RowId, db: DatabaseDep, now: NowDep) -> dict:
     """The trial to run now, set up (start position and objective to read out): the open one,
     the repeat of an interrupted one, or the block's next."""
-    with db() as session:
-        ctx = service.by_id(session, session_id)
-        return service.trial_view(session, ctx, service.next_trial(session, ctx, now))
+    return await db.offload(lambda: _live(db, tablet.next_trial, session_id, now))
 
 
 @runner.post("/sessions/{session_id}/pause/end")
@@ -269,21 +272,17 @@ def survey(session_id: RowId, body: schemas.Survey, db: DatabaseDep, now: NowDep
 
 
 @runner.post("/trials/{trial_id}/start")
-def start(trial_id: RowId, db: DatabaseDep, now: NowDep) -> dict:
-    with db() as session:
-        ctx, trial = service.trial_by_id(session, trial_id)
-        return service.trial_view(session, ctx, service.start_trial(session, ctx, trial, now))
+async def start(trial_id: RowId, db: DatabaseDep, now: NowDep) -> dict:
+    return await db.offload(lambda: _live(db, tablet.start, trial_id, now))
 
 
 @runner.post("/trials/{trial_id}/end")
-def end(
+async def end(
     trial_id: RowId, db: DatabaseDep, now: NowDep, body: schemas.EndTrial | None = None
 ) -> dict:
     """End a trial: the outcome judged from the track (both judged and final kept)."""
-    with db() as session:
-        ctx, trial = service.trial_by_id(session, trial_id)
-        trial = service.end_trial(session, ctx, trial, body or schemas.EndTrial(), now)
-        return service.trial_view(session, ctx, trial)
+    body = body or schemas.EndTrial()
+    return await db.offload(lambda: _live(db, tablet.end, trial_id, body, now))
 
 
 @runner.post("/trials/{trial_id}/outcome")

@@ -607,10 +607,15 @@ def _positions(ctx: Context, trial: Trial) -> dict:
 
 def trial_view(session: Session, ctx: Context, trial: Trial) -> dict:
     steps = session.scalars(_STEPS, {"trial": trial.id})
+    return view_of(ctx, trial, session.get(Block, trial.block_id).position, steps)
+
+
+def view_of(ctx: Context, trial, block_position: int, steps) -> dict:
+    """The trial as the tablet shows it (``trial`` and ``steps``: ORM objects or rows)."""
     start = ctx.grid.to_frame(*ctx.grid.centre(trial.opponent_start, 0))
     return {
         "id": trial.id,
-        "block": session.get(Block, trial.block_id).position,
+        "block": block_position,
         "index": trial.index,
         "attempt": trial.attempt,
         "repeat_of": trial.repeat_of_id,
@@ -656,22 +661,37 @@ def state(session: Session, ctx: Context, now: datetime) -> dict:
         .order_by(Trial.id.desc())
         .limit(1)
     )
-    link, ago = link_state(ctx, now)
-    blocks = []
-    for block in ctx.participant.blocks:
-        interrupted = session.scalar(
+    interrupted = {
+        block.id: session.scalar(
             select(func.count()).where(Trial.block_id == block.id, Trial.status == "interrupted")
         )
-        blocks.append(
-            {
-                "position": block.position,
-                "opponent": block.opponent,
-                "trials": block.rounds,
-                "ended": block.rounds_played,
-                "interrupted": interrupted,
-                "score": block.participant_score,
-            }
-        )
+        for block in ctx.participant.blocks
+    }
+    return state_of(
+        ctx,
+        now,
+        trial_view(session, ctx, trial) if trial is not None else None,
+        trial_view(session, ctx, last) if last is not None else None,
+        interrupted,
+    )
+
+
+def state_of(ctx: Context, now: datetime, trial: dict | None, last: dict | None,
+             interrupted: dict[int, int]) -> dict:  # fmt: skip
+    """The tablet's view of the session: the trial set up or running and the last one ended
+    or interrupted (their views), and each block's interrupted trials (by block id)."""
+    link, ago = link_state(ctx, now)
+    blocks = [
+        {
+            "position": block.position,
+            "opponent": block.opponent,
+            "trials": block.rounds,
+            "ended": block.rounds_played,
+            "interrupted": interrupted.get(block.id, 0),
+            "score": block.participant_score,
+        }
+        for block in sorted(ctx.participant.blocks, key=lambda b: b.position)
+    ]
     p = ctx.participant
     region = ctx.protocol.robot.region
     return {
@@ -681,8 +701,8 @@ def state(session: Session, ctx: Context, now: datetime) -> dict:
         "stage": p.stage,
         "current_block": p.current_block,
         "blocks": blocks,
-        "trial": trial_view(session, ctx, trial) if trial is not None else None,
-        "last_trial": trial_view(session, ctx, last) if last is not None else None,
+        "trial": trial,
+        "last_trial": last,
         "link": {"state": link, "seconds_since": None if ago is None else round(ago, 1)},
         "pause_until": ctx.robot.pause_until.isoformat() if ctx.robot.pause_until else None,
         "survey": (

@@ -341,3 +341,29 @@ def test_a_column_jump_is_given_to_the_policy_as_the_nearest_reachable_column(cl
     far = 4 if last <= 1 else 0
     third = lab.decide(lab.decision_body(trial, 2, centre(far, 2), centre(1, 8)))
     assert third["robot_cell"]["column"] == last + (1 if far > last else -1)
+
+
+def test_the_tablets_frequent_requests_run_on_compiled_statements(client, code):
+    """Set-up, start, end and the state's poll hold the write lock that every robot's decision
+    waits for: each is a few compiled statements on the kept connection (server.robot.tablet),
+    not an ORM session's unit of work (which held it 3-9 ms)."""
+    from server.play import store
+
+    lab = Lab(client, code)
+    counts = {}
+    with store.watching() as seen:
+        trial = lab.next_trial()
+    counts["set up"] = len(seen)
+    with store.watching() as seen:
+        lab.start(trial)
+    counts["start"] = len(seen)
+    lab.walk(trial)
+    with store.watching() as seen:
+        ended = lab.end(trial)
+    counts["end"] = len(seen)
+    with store.watching() as seen:
+        state = lab.admin("GET", f"/sessions/{lab.session}")
+    counts["state"] = len(seen)
+    assert ended["status"] == "ended" and state["last_trial"]["id"] == trial["id"]
+    assert state["blocks"][0]["ended"] == 1 and len(state["last_trial"]["steps"]) == 5
+    assert all(3 <= n <= 10 for n in counts.values()), counts
