@@ -1,11 +1,14 @@
 """Decision latency of the robot's policy service with several robots at once, each streaming
-positions at 20 Hz over the WebSocket and asking for a decision over HTTP each grid row.
+positions at 20 Hz over the WebSocket and asking for a decision each grid row (over the
+WebSocket, or over HTTP), its tablet setting up, starting and ending trials and polling the
+session's state twice a second.
 
 A real server (``corridor serve``, one worker, SQLite) serves a robot study; each robot runs
 trials back to back at a brisk 1 m/s (a decision every 0.59 s, about three times the paper's
-pace, so that more decisions fall in a run), its tablet's part (set up, start, end) over HTTP.
-Latency is the client's round trip on loopback. Target: decision p99 < 10 ms; the criterion
-is the WebSocket decision p99 with several robots at once (4 and 8) at 20 Hz, the robot
+pace, so that more decisions fall in a run). The simulated robots are one process with one
+event loop and cheap clients (a bare HTTP/1.1 keep-alive client, preformatted JSON), and the
+server's own time is recorded beside each round trip. Target: decision p99 < 10 ms; the
+criterion is the WebSocket decision p99 with several robots at once (4 and 8), the robot
 bridge's transport. Before each level it waits (``--quiet-wait`` seconds at most) until others'
 work keeps under ``--busy-limit`` of the cores busy, and records the load beside the figures.
 On a quiet machine, one command::
@@ -27,7 +30,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import httpx
 import numpy as np
 import websockets
 
@@ -45,80 +47,142 @@ HZ = 20.0
 PACE = 1.0
 ROW_M, COLUMN_M = 6.5 / 11, 2.5 / 5
 TARGET_P99_MS = 10.0
+POLL_S = 0.5  # the tablet page's poll (static/js/robot.js, POLL_MS)
+NAN = float("nan")
 
 
-def centre(column: int, row: int) -> dict:
-    return {"x": (column + 0.5) * COLUMN_M, "y": (row + 0.5) * ROW_M}
+class Http:
+    """A keep-alive HTTP/1.1 connection on asyncio's streams: a request's cost on the client is
+    a write and two reads, so the round trip is the server's and the network's (httpx spent
+    about a millisecond of the client's CPU a request, on the cores the server shares)."""
+
+    def __init__(self, base: str, headers: dict[str, str]):
+        self.host, port = base.removeprefix("http://").split(":")
+        self.port = int(port)
+        self.head = "".join(f"{k}: {v}\r\n" for k, v in headers.items())
+        self.reader = self.writer = None
+
+    async def request(self, method: str, path: str, body: str = "") -> tuple[int, str, bytes]:
+        """(status, the Server-Timing header or "", the body)."""
+        if self.writer is None:
+            self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+        raw = body.encode()
+        self.writer.write(
+            f"{method} {path} HTTP/1.1\r\nhost: {self.host}\r\n{self.head}"
+            f"content-type: application/json\r\ncontent-length: {len(raw)}\r\n\r\n".encode()
+            + raw
+        )
+        head = (await self.reader.readuntil(b"\r\n\r\n")).decode("latin-1").lower()
+        status = int(head[9:12])
+        length = int(head.split("content-length:", 1)[1].split("\r\n", 1)[0])
+        timing = (
+            head.split("server-timing:", 1)[1].split("\r\n", 1)[0]
+            if "server-timing:" in head
+            else ""
+        )
+        return status, timing, await self.reader.readexactly(length)
+
+    async def json(self, method: str, path: str, body: str = ""):
+        status, _, raw = await self.request(method, path, body)
+        if status >= 300:
+            raise RuntimeError(f"{method} {path}: {status} {raw[:200]!r}")
+        return json.loads(raw)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+def _point(column: float, long: float) -> str:
+    return f'{{"x": {(column + 0.5) * COLUMN_M:.4f}, "y": {long:.4f}}}'
+
+
+async def tablet_poll(base: str, admin: dict, sid: int, stop_at: float, out: dict) -> None:
+    """The tablet page's poll of the session's state, twice a second as the page does."""
+    http = Http(base, admin)
+    try:
+        while time.monotonic() < stop_at:
+            start = time.perf_counter()
+            status, _, _ = await http.request("GET", f"/api/admin/robot/sessions/{sid}")
+            out["poll"].append(1e3 * (time.perf_counter() - start))
+            if status != 200:
+                out["errors"].append(f"poll: {status}")
+            await asyncio.sleep(POLL_S)
+    finally:
+        http.close()
 
 
 async def robot(
-    base: str, admin: dict, code: str, stop_at: float, out: dict, transport: str
+    base: str, admin: dict, code: str, stop_at: float, out: dict, transport: str, phase: float
 ) -> None:
-    async with httpx.AsyncClient(base_url=base, timeout=30) as client:
-        r = await client.post(
-            f"/api/admin/robot/studies/{code}/sessions",
-            json={"consent": True, "age": 30, "gender": "Male", "simulated": True},
-            headers=admin,
-        )
-        session = r.raise_for_status().json()
-        sid, token = session["session"], session["robot_token"]
-        headers = {"Authorization": f"Bearer {token}"}
-        ws_url = base.replace("http://", "ws://") + f"/api/robot/sessions/{sid}/stream"
-        async with websockets.connect(ws_url, additional_headers=headers) as ws:
+    """One robot and its tablet: trials back to back, positions at HZ over the WebSocket (each
+    message answered), a decision each grid row; the robot's clock starts ``phase`` seconds
+    into the tick (independent robots' ticks do not line up)."""
+    tablet = Http(base, admin)
+    enrol = '{"consent": true, "age": 30, "gender": "Male", "simulated": true}'
+    session = await tablet.json("POST", f"/api/admin/robot/studies/{code}/sessions", enrol)
+    sid, token = session["session"], session["robot_token"]
+    robot_http = Http(base, {"authorization": f"Bearer {token}"})
+    ws_url = base.replace("http://", "ws://") + f"/api/robot/sessions/{sid}/stream"
+    poll = asyncio.create_task(tablet_poll(base, admin, sid, stop_at, out))
+    decisions = f"/api/robot/sessions/{sid}/decisions"
+    decision, server, stream, errors = out["decision"], out["server"], out["stream"], out["errors"]
+    await asyncio.sleep(phase)
+    try:
+        async with websockets.connect(
+            ws_url, additional_headers={"Authorization": f"Bearer {token}"}, compression=None
+        ) as ws:
             t = 0.0
             while time.monotonic() < stop_at:
-                trial = (
-                    await client.post(f"/api/admin/robot/sessions/{sid}/trials", headers=admin)
-                ).json()
-                await client.post(f"/api/admin/robot/trials/{trial['id']}/start", headers=admin)
+                trial = await tablet.json("POST", f"/api/admin/robot/sessions/{sid}/trials")
+                tid = trial["id"]
+                await tablet.json("POST", f"/api/admin/robot/trials/{tid}/start")
                 column, human = trial["robot_start"]["column"], trial["start_position"]
                 long, step = ROW_M / 2, 0
                 next_tick = time.monotonic()
                 while step <= 5 and time.monotonic() < stop_at + 5:
                     t += 1 / HZ
-                    robot_at = {"x": (column + 0.5) * COLUMN_M, "y": long}
-                    human_at = {"x": (human + 0.5) * COLUMN_M, "y": 6.5 - long}
+                    where = (
+                        f'"trial": {tid}, "frame": "corridor", "t": {t:.4f}, '
+                        f'"robot": {_point(column, long)}, "human": {_point(human, 6.5 - long)}'
+                    )
                     if step < 5 and long >= (step + 0.5) * ROW_M - 1e-9:
-                        body = {
-                            "trial": trial["id"], "step": step, "t": round(t, 4),
-                            "frame": "corridor", "robot": robot_at, "human": human_at,
-                        }  # fmt: skip
                         start = time.perf_counter()
                         if transport == "http":
-                            r = await client.post(
-                                f"/api/robot/sessions/{sid}/decisions", json=body, headers=headers
+                            status, timing, raw = await robot_http.request(
+                                "POST", decisions, f'{{"step": {step}, {where}}}'
                             )
-                            answer = r.json() if r.status_code == 200 else {"error": r.text}
-                            timing = r.headers.get("server-timing", "app;dur=nan")
-                            answer["server_ms"] = float(timing.rsplit("=", 1)[1])
+                            decision.append(1e3 * (time.perf_counter() - start))
+                            answer = json.loads(raw) if status == 200 else {"error": raw[:200]}
+                            server.append(float(timing.rsplit("=", 1)[1]) if timing else NAN)
                         else:
-                            await ws.send(json.dumps({"type": "decision", **body}))
+                            await ws.send(f'{{"type": "decision", "step": {step}, {where}}}')
                             answer = json.loads(await ws.recv())
-                        out["decision"].append(1e3 * (time.perf_counter() - start))
-                        out["server"].append(answer.get("server_ms", float("nan")))
+                            decision.append(1e3 * (time.perf_counter() - start))
+                            server.append(answer.get("server_ms", NAN))
                         if "waypoint_cell" not in answer:
-                            out["errors"].append(str(answer)[:200])
+                            errors.append(str(answer)[:200])
                             break
                         column = answer["waypoint_cell"]["column"]
                         step += 1
                     else:
-                        message = {
-                            "type": "track", "trial": trial["id"], "frame": "corridor",
-                            "t": round(t, 4), "robot": robot_at, "human": human_at,
-                        }  # fmt: skip
                         start = time.perf_counter()
-                        await ws.send(json.dumps(message))
-                        answer = json.loads(await ws.recv())
-                        out["stream"].append(1e3 * (time.perf_counter() - start))
-                        if answer["type"] != "ack":
-                            out["errors"].append(str(answer)[:200])
+                        await ws.send(f'{{"type": "track", {where}}}')
+                        answer = await ws.recv()
+                        stream.append(1e3 * (time.perf_counter() - start))
+                        if not answer.startswith('{"type": "ack"'):
+                            errors.append(answer[:200])
                     if step == 5 and long >= 5.5 * ROW_M - 1e-9:
                         break
                     long = min(long + PACE / HZ, 5.5 * ROW_M)
                     next_tick += 1 / HZ
                     await asyncio.sleep(max(0.0, next_tick - time.monotonic()))
-                r = await client.post(f"/api/admin/robot/trials/{trial['id']}/end", headers=admin)
-                out["trials"] += r.status_code == 200
+                status, _, _ = await tablet.request("POST", f"/api/admin/robot/trials/{tid}/end")
+                out["trials"] += status == 200
+    finally:
+        await poll
+        tablet.close()
+        robot_http.close()
 
 
 def pct(values, q) -> float:
@@ -128,15 +192,22 @@ def pct(values, q) -> float:
 async def level(server: LocalServer, robots: int, transport: str, seconds: float) -> dict:
     admin = {"Authorization": f"Bearer {server.admin_token}"}
     outs = [
-        {"decision": [], "server": [], "stream": [], "errors": [], "trials": 0}
+        {"decision": [], "server": [], "stream": [], "poll": [], "errors": [], "trials": 0}
         for _ in range(robots)
     ]
+    phases = np.random.default_rng(robots).uniform(0, 1 / HZ, robots)
     stop_at = time.monotonic() + seconds
+    cpu = time.process_time()
     await asyncio.gather(
-        *(robot(server.base_url, admin, server.study, stop_at, out, transport) for out in outs)
+        *(
+            robot(server.base_url, admin, server.study, stop_at, out, transport, phase)
+            for out, phase in zip(outs, phases, strict=True)
+        )
     )
+    client_cores = (time.process_time() - cpu) / seconds
     decision = [v for o in outs for v in o["decision"]]
     stream = [v for o in outs for v in o["stream"]]
+    poll = [v for o in outs for v in o["poll"]]
     server = [v for o in outs for v in o["server"] if v == v]
     return {
         "robots": robots,
@@ -147,6 +218,9 @@ async def level(server: LocalServer, robots: int, transport: str, seconds: float
         "server_decision_ms": {"p50": pct(server, 50), "p99": pct(server, 99)},
         "stream_messages": len(stream),
         "stream_ms": {"p50": pct(stream, 50), "p99": pct(stream, 99)},
+        "tablet_polls": len(poll),
+        "tablet_poll_ms": {"p50": pct(poll, 50), "p99": pct(poll, 99)},
+        "client_cores": round(client_cores, 3),
         "trials": sum(o["trials"] for o in outs),
         "errors": [e for o in outs for e in o["errors"]][:5],
     }  # fmt: skip
@@ -204,19 +278,33 @@ def main() -> None:
         "",
         f"Each robot streams positions at {HZ:g} Hz over the WebSocket (each message answered) "
         "and asks for a decision each grid row (over the WebSocket, or POST .../decisions), "
-        f"walking at {PACE:g} m/s; one server worker on SQLite; {args.seconds:g} s per level; "
-        "client round trips on loopback, the clients in one process on the same machine "
-        "(`benchmarks/bench_robot.py`). Target: decision p99 < 10 ms. **Criterion: the "
-        "WebSocket rows with several robots (4, 8)**, the robot bridge's transport. Load "
-        "average and the share of the cores others kept busy are measured just before each "
-        f"level (after waiting up to {args.quiet_wait:g} s for it to fall under "
-        f"{args.busy_limit:.0%}).",
+        f"walking at {PACE:g} m/s, trials back to back; its tablet sets up, starts and ends "
+        f"each trial and polls the session's state every {POLL_S:g} s, as the page does. One "
+        f"server worker on SQLite; {args.seconds:g} s per level; the robots' clocks start at "
+        "random phases of the tick (independent robots' ticks do not line up). "
+        "`benchmarks/bench_robot.py`.",
         "",
-        "| robots | decisions over | decisions | p50 (ms) | p99 (ms) | max (ms) "
-        "| server's own p50 / p99 (ms) | stream msgs "
-        "| stream p50 (ms) | stream p99 (ms) | server cores | load avg | others busy "
+        "What is measured: **round trip** is the client's, on loopback, from the request's "
+        "send to its answer read; **server's own** is the time the server's route took "
+        "(the WebSocket answer's `server_ms`, from the message read to the answer built, "
+        "including the wait for the write lock; for HTTP the `Server-Timing` header); the "
+        "difference is loopback, the server's event loop queue, and the client's own "
+        "scheduling. The clients are made cheap (one process, one event loop, a bare "
+        "keep-alive HTTP/1.1 client on asyncio streams instead of httpx, messages as "
+        "preformatted JSON text, acks not parsed); their CPU is the **client cores** "
+        "column, on the same two cores as the server.",
+        "",
+        "Target: decision p99 < 10 ms. **Criterion: the WebSocket rows with several robots "
+        "(4, 8)**, the robot bridge's transport, on a quiet machine. Load average and the "
+        "share of the cores others kept busy are measured just before each level (after "
+        f"waiting up to {args.quiet_wait:g} s for it to fall under {args.busy_limit:.0%}); "
+        "a row taken with others busy is not the criterion.",
+        "",
+        "| robots | decisions over | decisions | round trip p50 (ms) | round trip p99 (ms) "
+        "| max (ms) | server's own p50 / p99 (ms) | stream msgs | stream p50 / p99 (ms) "
+        "| tablet poll p50 / p99 (ms) | server cores | client cores | load avg | others busy "
         "| p99 < 10 ms |",
-        "|---:|:--|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:--|",
+        "|---:|:--|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:--|",
     ]
     for r in rows:
         ok = r["decision_ms"]["p99"] < TARGET_P99_MS
@@ -224,8 +312,9 @@ def main() -> None:
             f"| {r['robots']} | {r['transport']} | {r['decisions']} | {r['decision_ms']['p50']} | "
             f"{r['decision_ms']['p99']} | {r['decision_ms']['max']} | "
             f"{r['server_decision_ms']['p50']} / {r['server_decision_ms']['p99']} | "
-            f"{r['stream_messages']} | "
-            f"{r['stream_ms']['p50']} | {r['stream_ms']['p99']} | {r['server_cores']} | "
+            f"{r['stream_messages']} | {r['stream_ms']['p50']} / {r['stream_ms']['p99']} | "
+            f"{r['tablet_poll_ms']['p50']} / {r['tablet_poll_ms']['p99']} | "
+            f"{r['server_cores']} | {r['client_cores']} | "
             f"{r['machine']['load_average']:.2f} | {r['machine']['others_busy']:.0%} | "
             f"{'yes' if ok else 'no'} |"
         )
