@@ -477,7 +477,9 @@ class SuccessCell(BaseModel):
     opponent: str
     condition: Literal["collaboration", "competition"]
     round_index: int
-    rounds: int = Field(description="rounds ended at this index (participants who played it)")
+    rounds: int = Field(
+        description="rounds (trials) ended at this index (participants who played it)"
+    )
     successes: int = Field(description="of them, rounds the participant succeeded in")
 
 
@@ -487,7 +489,10 @@ class SuccessOverRounds(BaseModel):
 
     study: str
     as_of: datetime
-    rounds: int = Field(description="rounds per block")
+    unit: Literal["round", "trial"] = Field(
+        "round", description="what round_index counts: rounds, or an in-person robot study's trials"
+    )
+    rounds: int = Field(description="rounds (trials) per block")
     opponents: list[str]
     cells: list[SuccessCell]
 

@@ -22,6 +22,7 @@ from sqlalchemy.orm import Session
 
 from server import schemas
 from server.models import Block, Participant, Round, Study
+from server.robot.models import Trial
 from server.services.studies import protocol_of
 
 T = TypeVar("T")
@@ -30,24 +31,29 @@ KEEP_SECONDS = 5.0
 
 
 def success_over_rounds(session: Session, study: Study, now: datetime) -> schemas.SuccessOverRounds:
+    """Per opponent, condition and round index; for an in-person robot study per trial index,
+    of the trials ended (their final outcome; interrupted attempts count for nothing)."""
     p = protocol_of(study)
+    played = Trial if p.is_robot else Round
+    ended = Trial.status == "ended" if p.is_robot else Round.ended_at.is_not(None)
     rows = session.execute(
         select(
             Block.opponent,
-            Round.condition,
-            Round.index,
+            played.condition,
+            played.index,
             func.count(),
-            func.sum(case((Round.participant_success, 1), else_=0)),
+            func.sum(case((played.participant_success, 1), else_=0)),
         )
-        .join(Block, Round.block_id == Block.id)
+        .join(Block, played.block_id == Block.id)
         .join(Participant, Block.participant_id == Participant.id)
-        .where(Participant.study_id == study.id, Block.position > 0, Round.ended_at.is_not(None))
-        .group_by(Block.opponent, Round.condition, Round.index)
-        .order_by(Block.opponent, Round.condition, Round.index)
+        .where(Participant.study_id == study.id, Block.position > 0, ended)
+        .group_by(Block.opponent, played.condition, played.index)
+        .order_by(Block.opponent, played.condition, played.index)
     )
     return schemas.SuccessOverRounds(
         study=study.code,
         as_of=now,
+        unit="trial" if p.is_robot else "round",
         rounds=p.blocks.rounds,
         opponents=list(p.blocks.opponents),
         cells=[

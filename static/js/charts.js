@@ -35,7 +35,7 @@ const W = 380; // one panel
 const H = 230;
 const M = { left: 58, right: 12, top: 26, bottom: 36 };
 
-function panel(title, lines, rounds, offset) {
+function panel(title, lines, rounds, offset, unit = "round") {
   const x = (round) => offset + M.left + ((round - 1) / Math.max(1, rounds - 1)) * (W - M.left - M.right);
   const y = (rate) => M.top + (1 - rate) * (H - M.top - M.bottom);
   const grid = [0, 0.25, 0.5, 0.75, 1].map((g) => `<line class="grid" x1="${offset + M.left}"
@@ -48,14 +48,14 @@ function panel(title, lines, rounds, offset) {
     const path = line.points.map((p) => `${x(p.middle).toFixed(1)},${y(p.rate).toFixed(1)}`).join(" ");
     const dots = line.points.map((p) => `<circle class="series-${escape(line.opponent)}"
         cx="${x(p.middle).toFixed(1)}" cy="${y(p.rate).toFixed(1)}" r="3"><title>${escape(line.label)},
-        rounds ${p.first === p.last ? p.first : `${p.first}–${p.last}`}: ${p.successes} of ${p.rounds}
+        ${unit}s ${p.first === p.last ? p.first : `${p.first}–${p.last}`}: ${p.successes} of ${p.rounds}
         (${percent(p.rate)})</title></circle>`).join("");
     return `<polyline class="series-${escape(line.opponent)}" points="${path}"/>${dots}`;
   }).join("");
   return `<g data-condition="${escape(title)}">
     <text class="panel-title" x="${offset + M.left}" y="16">${escape(title[0].toUpperCase() + title.slice(1))}</text>
     ${grid}${ticks}
-    <text class="axis" x="${offset + (M.left + W - M.right) / 2}" y="${H - 4}" text-anchor="middle">Round within block</text>
+    <text class="axis" x="${offset + (M.left + W - M.right) / 2}" y="${H - 4}" text-anchor="middle">${unit === "trial" ? "Trial" : "Round"} within block</text>
     ${drawn}</g>`;
 }
 
@@ -67,12 +67,13 @@ export function successChart(s) {
   const legend = (s.series[conditions[0]] ?? []).map((l) => `<span><svg width="22" height="10"
       aria-hidden="true"><line class="series-${escape(l.opponent)}" x1="1" x2="21" y1="5" y2="5"/></svg>
       ${escape(l.label)}</span>`).join("");
-  const stretch = s.width > 1 ? `, in stretches of ${s.width} rounds` : "";
-  return `<svg class="success-chart" viewBox="0 0 ${W * 2} ${H}" role="img"
-      aria-label="Success rate per opponent over the rounds of a block">
-    ${conditions.map((c, i) => panel(c, s.series[c], s.rounds, i * W)).join("")}
+  const unit = s.unit ?? "round";
+  const stretch = s.width > 1 ? `, in stretches of ${s.width} ${unit}s` : "";
+  return `<svg class="success-chart" viewBox="0 0 ${W * 2} ${H}" role="img" data-unit="${escape(unit)}"
+      aria-label="Success rate per opponent over the ${unit}s of a block">
+    ${conditions.map((c, i) => panel(c, s.series[c], s.rounds, i * W, unit)).join("")}
     ${empty ? conditions.map((c, i) => `<text class="empty" x="${i * W + (M.left + W - M.right) / 2}"
-      y="${(M.top + H - M.bottom) / 2 - 8}" text-anchor="middle">No rounds yet</text>`).join("") : ""}
+      y="${(M.top + H - M.bottom) / 2 - 8}" text-anchor="middle">No ${unit}s yet</text>`).join("") : ""}
     <text class="axis" transform="translate(12,${H / 2}) rotate(-90)" text-anchor="middle">Success</text>
   </svg>
   <p class="chart-legend">${legend} <span class="muted">Pooled over participants${stretch}.</span></p>`;

@@ -47,8 +47,9 @@ export function balanceRows(opponents, blockOrders) {
   return { rows, spread: rows.length ? Math.max(...counts) - Math.min(...counts) : 0 };
 }
 
-// Success per opponent and condition over the rounds of a block, pooled over participants, in
-// stretches of `width` rounds (about `bins` of them) so that each point rests on a few rounds.
+// Success per opponent and condition over the rounds of a block (an in-person robot study's
+// trials: `unit`), pooled over participants, in stretches of `width` rounds (about `bins` of
+// them) so that each point rests on a few rounds.
 export function successSeries(plot, bins = 20) {
   const width = Math.max(1, Math.ceil(plot.rounds / bins));
   const series = {};
@@ -71,7 +72,7 @@ export function successSeries(plot, bins = 20) {
       return { opponent, label: OPPONENT_LABELS[opponent] ?? opponent, points };
     });
   }
-  return { width, rounds: plot.rounds, series };
+  return { width, rounds: plot.rounds, unit: plot.unit ?? "round", series };
 }
 
 export const TYPE_LABELS = { non_te: "Non-TE", pos_te: "Pos-TE", neg_te: "Neg-TE", random: "Random" };

@@ -1,6 +1,7 @@
 """The experimenter's monitor of a robot study in Chromium: the robot sessions' section (the
 participant, block and policy, trials ended and interrupted, the trial now, the robot link, the
-last decision) beside the funnel, which counts the robot participants; axe finds nothing."""
+last decision) beside the funnel, which counts the robot participants, and the success plot per
+trial; axe finds nothing."""
 
 from __future__ import annotations
 
@@ -76,6 +77,13 @@ def test_the_monitor_shows_robot_sessions_live(page: Page, server: Server, shots
     funnel = page.locator("[data-funnel]")
     expect(funnel.locator("[data-step=enrolled] [data-test=reached]")).to_have_text("2")
     expect(funnel.locator("[data-step=block1] [data-test=reached]")).to_have_text("2")
+    # the success plot per trial: the one ended trial (trial 1 of block 1's policy) is a point
+    plot = page.locator("[data-plot] svg.success-chart")
+    expect(plot).to_have_attribute("data-unit", "trial")
+    expect(plot).to_contain_text("Trial within block")
+    opponent = running["blocks"][0]["opponent"]
+    expect(plot.locator(f"circle.series-{opponent}")).to_have_count(1)
+    expect(plot.locator(f"circle.series-{opponent} title")).to_contain_text("1 of 1")
     assert_accessible(page, "the monitor of a robot study")
     shots.take(page, "console-robot-monitor")
     section.scroll_into_view_if_needed()

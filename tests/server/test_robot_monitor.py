@@ -108,3 +108,37 @@ def test_a_web_study_has_no_robot_section(client, tmp_path):
 
     web = create_study(client, protocol_content(tmp_path / "web"))
     assert _monitor(client, web)["robot"] is None
+
+
+def test_the_success_plot_of_a_robot_study_is_per_trial(client, code, clock):
+    """success-over-rounds of a robot study: per policy, condition and trial index, the trials
+    ended by their final outcome (an interrupted attempt counts for nothing, an override does)."""
+    from collections import Counter
+
+    first, second = Lab(client, code), Lab(client, code)
+    ended = [(first, first.run_trial()) for _ in range(3)]
+    ended.append((second, second.run_trial()))
+    broken = second.next_trial()
+    second.start(broken)
+    second.walk(broken, stop=2)
+    second.admin("POST", f"/trials/{broken['id']}/interrupt", {"reason": "stopped"})
+    ended.append((second, second.run_trial()))  # its repeat
+    lab, flipped = ended[0]
+    outcome = {"meet": "pass", "pass": "meet"}[flipped["final_outcome"]]
+    ended[0] = (lab, lab.admin("POST", f"/trials/{flipped['id']}/outcome", {"outcome": outcome}))
+    cells = Counter()
+    for lab, trial in ended:
+        opponent = lab.state["blocks"][trial["block"] - 1]["opponent"]
+        cells[opponent, trial["condition"], trial["index"]] += 1 + 1j * trial["success"]
+    clock.advance(10.0)  # past the answer the server keeps a few seconds
+    r = client.get(f"/api/admin/studies/{code}/success-over-rounds", headers=ADMIN)
+    assert r.status_code == 200, r.text
+    plot = r.json()
+    assert plot["unit"] == "trial" and plot["rounds"] == 3
+    assert sorted(plot["opponents"]) == ["neg_te", "pos_te"]
+    found = {
+        (c["opponent"], c["condition"], c["round_index"]): c["rounds"] + 1j * c["successes"]
+        for c in plot["cells"]
+    }
+    assert found == dict(cells)
+    assert sum(c["rounds"] for c in plot["cells"]) == 5  # not the interrupted attempt
