@@ -270,9 +270,18 @@ def main() -> None:
                           server_busiest_second=round(cpu.busiest, 3))  # fmt: skip
             rows.append(result)
             print(json.dumps(result), flush=True)
+    summary = {"hz": HZ, "pace_mps": PACE, "seconds": args.seconds, "quiet_wait": args.quiet_wait,
+               "busy_limit": args.busy_limit, "levels": rows}  # fmt: skip
     out = results_dir()
-    summary = {"hz": HZ, "pace_mps": PACE, "seconds": args.seconds, "levels": rows}
     (out / "robot.json").write_text(json.dumps(summary, indent=2))
+    (out / "robot.md").write_text(markdown(summary))
+
+
+def markdown(summary: dict) -> str:
+    """results/robot.md from the run's summary (robot.json)."""
+    seconds, quiet_wait = summary["seconds"], summary.get("quiet_wait", 120.0)
+    busy_limit, rows = summary.get("busy_limit", BUSY_LIMIT), summary["levels"]
+
     lines = [
         "# Robot policy service: decision latency with several robots at once",
         "",
@@ -280,7 +289,7 @@ def main() -> None:
         "and asks for a decision each grid row (over the WebSocket, or POST .../decisions), "
         f"walking at {PACE:g} m/s, trials back to back; its tablet sets up, starts and ends "
         f"each trial and polls the session's state every {POLL_S:g} s, as the page does. One "
-        f"server worker on SQLite; {args.seconds:g} s per level; the robots' clocks start at "
+        f"server worker on SQLite; {seconds:g} s per level; the robots' clocks start at "
         "random phases of the tick (independent robots' ticks do not line up). "
         "`benchmarks/bench_robot.py`.",
         "",
@@ -297,7 +306,7 @@ def main() -> None:
         "Target: decision p99 < 10 ms. **Criterion: the WebSocket rows with several robots "
         "(4, 8)**, the robot bridge's transport, on a quiet machine. Load average and the "
         "share of the cores others kept busy are measured just before each level (after "
-        f"waiting up to {args.quiet_wait:g} s for it to fall under {args.busy_limit:.0%}); "
+        f"waiting up to {quiet_wait:g} s for it to fall under {busy_limit:.0%}); "
         "a row taken with others busy is not the criterion.",
         "",
         "| robots | decisions over | decisions | round trip p50 (ms) | round trip p99 (ms) "
@@ -307,7 +316,9 @@ def main() -> None:
         "|---:|:--|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:--|",
     ]
     for r in rows:
-        ok = r["decision_ms"]["p99"] < TARGET_P99_MS
+        ok = "yes" if r["decision_ms"]["p99"] < TARGET_P99_MS else "no"
+        if r["machine"]["others_busy"] > busy_limit:
+            ok += " (busy machine: not the criterion)"
         lines.append(
             f"| {r['robots']} | {r['transport']} | {r['decisions']} | {r['decision_ms']['p50']} | "
             f"{r['decision_ms']['p99']} | {r['decision_ms']['max']} | "
@@ -316,11 +327,11 @@ def main() -> None:
             f"{r['tablet_poll_ms']['p50']} / {r['tablet_poll_ms']['p99']} | "
             f"{r['server_cores']} | {r['client_cores']} | "
             f"{r['machine']['load_average']:.2f} | {r['machine']['others_busy']:.0%} | "
-            f"{'yes' if ok else 'no'} |"
+            f"{ok} |"
         )
     errors = [e for r in rows for e in r["errors"]]
     lines += ["", f"Errors: {len(errors)}" + (f" (first: {errors[0]})" if errors else "")]
-    (out / "robot.md").write_text("\n".join(lines) + "\n")
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":

@@ -8,7 +8,8 @@ seed, the protocol, the blocks' artefacts) is read once per process (:func:`info
 statement is compiled once per dialect and run on the driver's cursor
 (``server.play.store.Statement``): through an ORM session and Core's execution the same
 statements cost four times what SQLite took to run them (benchmarks/profile_robot.py). The
-trial runner's rarer requests use the ORM.
+trial runner's frequent requests work the same way (``server.robot.tablet``); its rarer ones
+use the ORM.
 """
 
 from __future__ import annotations
