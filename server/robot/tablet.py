@@ -6,9 +6,10 @@ Through an ORM session each of them held the writers' turn (SQLite's write lock)
 the process's kept connection (as the robot's own requests, ``live``), in a transaction their
 caller began: the robot session, its participant and their blocks are read once into the rows
 of ``server.play.store`` (statements compiled once per dialect), the service's own rules
-(``service.start_trial``, ``end_trial``, ``interrupt``, the pause and the next block) change
-those rows as they would change ORM objects, and :meth:`Rows.commit` writes the columns that
-changed. The rarer requests (enrolment, the survey, an override) keep the ORM.
+(``service.start_trial``, ``end_trial``, a silent link's interruption, the pause and the next
+block) change those rows as they would change ORM objects, and :meth:`Rows.commit` writes the
+columns that changed. The rarer requests (enrolment, the survey, an override, an interruption)
+keep the ORM.
 """
 
 from __future__ import annotations
