@@ -15,6 +15,8 @@ On a quiet machine, one command::
 
     .venv/bin/python benchmarks/bench_robot.py            # 1, 4, 8 robots, ws and http, 40 s each
     .venv/bin/python benchmarks/bench_robot.py --robots 4,8 --transports ws   # the criterion only
+    .venv/bin/python benchmarks/bench_robot.py --robots 4,8 --transports ws --monitor-every 3
+                                           # ... with an experimenter's monitor page open too
 
 Writes results/robot.json and results/robot.md.
 """
@@ -25,6 +27,7 @@ import argparse
 import asyncio
 import itertools
 import json
+import os
 import sys
 import tempfile
 import time
@@ -36,7 +39,14 @@ import websockets
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE.parent))
 
-from harness import BUSY_LIMIT, CpuSampler, results_dir, sized, wait_until_quiet  # noqa: E402
+from harness import (  # noqa: E402
+    BUSY_LIMIT,
+    CpuSampler,
+    _cpu_times,
+    results_dir,
+    sized,
+    wait_until_quiet,
+)
 
 from bots.local import LocalServer  # noqa: E402
 from study_protocol import DEFAULT_PROTOCOL  # noqa: E402
@@ -189,7 +199,34 @@ def pct(values, q) -> float:
     return round(float(np.percentile(values, q)), 2) if values else float("nan")
 
 
-async def level(server: LocalServer, robots: int, transport: str, seconds: float) -> dict:
+MONITOR = ("monitor", "withdrawals", "success-over-rounds", "types")  # the console's poll
+
+
+async def console_monitor(base: str, admin: dict, code: str, every: float, stop_at: float,
+                          out: list) -> None:  # fmt: skip
+    """The experimenter's monitor page: its four requests at once every ``every`` seconds
+    (static/js/admin.js), until ``stop_at`` (once at least); ``out`` gets each poll's time
+    (ms) to the last answer."""
+    clients = [Http(base, admin) for _ in MONITOR]
+    try:
+        while True:
+            start = time.perf_counter()
+            await asyncio.gather(
+                *(c.json("GET", f"/api/admin/studies/{code}/{path}")
+                  for c, path in zip(clients, MONITOR, strict=True))
+            )  # fmt: skip
+            out.append(1e3 * (time.perf_counter() - start))
+            if time.monotonic() + every >= stop_at:
+                return
+            await asyncio.sleep(every)
+    finally:
+        for c in clients:
+            c.close()
+
+
+async def level(
+    server: LocalServer, robots: int, transport: str, seconds: float, monitor_every: float = 0.0
+) -> dict:
     admin = {"Authorization": f"Bearer {server.admin_token}"}
     outs = [
         {"decision": [], "server": [], "stream": [], "poll": [], "errors": [], "trials": 0}
@@ -197,12 +234,21 @@ async def level(server: LocalServer, robots: int, transport: str, seconds: float
     ]
     phases = np.random.default_rng(robots).uniform(0, 1 / HZ, robots)
     stop_at = time.monotonic() + seconds
+    monitor: list[float] = []
+    if monitor_every > 0:  # a first poll, unmeasured: the server's first one compiles its queries
+        await console_monitor(server.base_url, admin, server.study, 0, 0, [])
     cpu = time.process_time()
+    watching = (
+        [console_monitor(server.base_url, admin, server.study, monitor_every, stop_at, monitor)]
+        if monitor_every > 0
+        else []
+    )
     await asyncio.gather(
         *(
             robot(server.base_url, admin, server.study, stop_at, out, transport, phase)
             for out, phase in zip(outs, phases, strict=True)
-        )
+        ),
+        *watching,
     )
     client_cores = (time.process_time() - cpu) / seconds
     decision = [v for o in outs for v in o["decision"]]
@@ -220,6 +266,9 @@ async def level(server: LocalServer, robots: int, transport: str, seconds: float
         "stream_ms": {"p50": pct(stream, 50), "p99": pct(stream, 99)},
         "tablet_polls": len(poll),
         "tablet_poll_ms": {"p50": pct(poll, 50), "p99": pct(poll, 99)},
+        "monitor_every_s": monitor_every,
+        "monitor_polls": len(monitor),
+        "monitor_poll_ms": {"p50": pct(monitor, 50), "p99": pct(monitor, 99)},
         "client_cores": round(client_cores, 3),
         "trials": sum(o["trials"] for o in outs),
         "errors": [e for o in outs for e in o["errors"]][:5],
@@ -252,6 +301,14 @@ def main() -> None:
         default=BUSY_LIMIT,
         help="quiet: others keep under this share of the cores busy",
     )
+    parser.add_argument(
+        "--monitor-every",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="an experimenter's monitor page open too, polling every S s (the console: 3); "
+        "default: none",
+    )
     args = parser.parse_args()
     robots_levels = [int(n) for n in args.robots.split(",")]
     transports = args.transports.split(",")
@@ -264,8 +321,17 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder, LocalServer(Path(folder), protocol) as server:
         for robots, transport in itertools.product(robots_levels, transports):
             machine = wait_until_quiet(limit=args.busy_limit, at_most=args.quiet_wait)
+            busy0, total0 = _cpu_times()
             with CpuSampler(server._process.pid) as cpu:
-                result = asyncio.run(level(server, robots, transport, args.seconds))
+                result = asyncio.run(
+                    level(server, robots, transport, args.seconds, args.monitor_every)
+                )
+            busy1, total1 = _cpu_times()
+            # others' share of the cores during the level: all busy less the server and clients
+            cores = os.cpu_count() or 1
+            during = (busy1 - busy0) / max(1, total1 - total0) * cores
+            machine["others_busy_during"] = max(0.0, during - cpu.cores - result["client_cores"])
+            machine["others_busy_during"] /= cores
             result.update(machine=machine, server_cores=round(cpu.cores, 3),
                           server_busiest_second=round(cpu.busiest, 3))  # fmt: skip
             rows.append(result)
@@ -304,20 +370,24 @@ def markdown(summary: dict) -> str:
         "column, on the same two cores as the server.",
         "",
         "Target: decision p99 < 10 ms. **Criterion: the WebSocket rows with several robots "
-        "(4, 8)**, the robot bridge's transport, on a quiet machine. Load average and the "
-        "share of the cores others kept busy are measured just before each level (after "
-        f"waiting up to {quiet_wait:g} s for it to fall under {busy_limit:.0%}); "
-        "a row taken with others busy is not the criterion.",
+        "(4, 8)**, the robot bridge's transport, on a quiet machine. The load average and "
+        "the share of the cores others kept busy are measured just before each level (after "
+        f"waiting up to {quiet_wait:g} s for it to fall under {busy_limit:.0%}), and others' "
+        "share during it (all the cores' busy time less the server's and the clients'); a "
+        f"row with others over {busy_limit:.0%} before or during it is not the criterion.",
         "",
         "| robots | decisions over | decisions | round trip p50 (ms) | round trip p99 (ms) "
         "| max (ms) | server's own p50 / p99 (ms) | stream msgs | stream p50 / p99 (ms) "
-        "| tablet poll p50 / p99 (ms) | server cores | client cores | load avg | others busy "
+        "| tablet poll p50 / p99 (ms) | server cores | client cores | load avg "
+        "| others busy before / during "
         "| p99 < 10 ms |",
         "|---:|:--|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:--|",
     ]
     for r in rows:
         ok = "yes" if r["decision_ms"]["p99"] < TARGET_P99_MS else "no"
-        if r["machine"]["others_busy"] > busy_limit:
+        after = r["machine"].get("others_busy_during")
+        during = "?" if after is None else f"{after:.0%}"
+        if max(r["machine"]["others_busy"], after or 0.0) > busy_limit:
             ok += " (busy machine: not the criterion)"
         lines.append(
             f"| {r['robots']} | {r['transport']} | {r['decisions']} | {r['decision_ms']['p50']} | "
@@ -326,9 +396,18 @@ def markdown(summary: dict) -> str:
             f"{r['stream_messages']} | {r['stream_ms']['p50']} / {r['stream_ms']['p99']} | "
             f"{r['tablet_poll_ms']['p50']} / {r['tablet_poll_ms']['p99']} | "
             f"{r['server_cores']} | {r['client_cores']} | "
-            f"{r['machine']['load_average']:.2f} | {r['machine']['others_busy']:.0%} | "
+            f"{r['machine']['load_average']:.2f} | {r['machine']['others_busy']:.0%} / "
+            f"{during} | "
             f"{ok} |"
         )
+    watched = [
+        f"With {r['robots']} robots ({r['transport']}), an experimenter's monitor page open "
+        f"too, polling every {r['monitor_every_s']:g} s ({r['monitor_polls']} polls, "
+        f"p50 / p99 {r['monitor_poll_ms']['p50']} / {r['monitor_poll_ms']['p99']} ms)."
+        for r in rows
+        if r.get("monitor_polls")
+    ]
+    lines += ["", *watched] if watched else ["", "No monitor page open (`--monitor-every S`)."]
     errors = [e for r in rows for e in r["errors"]]
     lines += ["", f"Errors: {len(errors)}" + (f" (first: {errors[0]})" if errors else "")]
     return "\n".join(lines) + "\n"
