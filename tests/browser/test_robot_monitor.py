@@ -5,6 +5,8 @@ trial; axe finds nothing."""
 
 from __future__ import annotations
 
+import re
+
 import httpx
 import pytest
 from playwright.sync_api import Page, expect
@@ -83,7 +85,10 @@ def test_the_monitor_shows_robot_sessions_live(page: Page, server: Server, shots
     expect(plot).to_contain_text("Trial within block")
     opponent = running["blocks"][0]["opponent"]
     expect(plot.locator(f"circle.series-{opponent}")).to_have_count(1)
-    expect(plot.locator(f"circle.series-{opponent} title")).to_contain_text("1 of 1")
+    # its outcome is the walk's against the policy: a success or not, of the one ended trial
+    expect(plot.locator(f"circle.series-{opponent} title")).to_contain_text(
+        re.compile(r": [01] of 1\s")
+    )
     assert_accessible(page, "the monitor of a robot study")
     shots.take(page, "console-robot-monitor")
     section.scroll_into_view_if_needed()
