@@ -69,10 +69,11 @@ def _cpu_times() -> tuple[int, int]:
     return user + nice + system + irq + softirq + steal, sum(fields[:8])
 
 
-def others_busy(seconds: float = 5.0) -> float:
-    """The share of all cores that work kept busy over ``seconds`` (niced work included)."""
+def others_busy(seconds: float | None = None) -> float:
+    """The share of all cores that work kept busy over ``seconds`` (niced work included; 5 s, or
+    0.2 s in a smoke run, whose figures are not kept)."""
     busy0, total0 = _cpu_times()
-    time.sleep(seconds)
+    time.sleep(sized(5.0, 0.2) if seconds is None else seconds)
     busy1, total1 = _cpu_times()
     return (busy1 - busy0) / max(1, total1 - total0)
 
