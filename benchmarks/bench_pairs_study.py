@@ -54,9 +54,10 @@ def protocol(rounds: int, turn_seconds: float) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--participants", type=int, default=sized(100, 6))
-    parser.add_argument("--rounds", type=int, default=sized(10, 8))
+    parser.add_argument("--rounds", type=int, default=sized(10, 4))
     parser.add_argument("--arrival-seconds", type=float, default=sized(30.0, 0.0))
-    parser.add_argument("--turn-seconds", type=float, default=5.0)
+    # a smoke run's bots move at once: its 1-s turns keep only the timed-out turns' waits short
+    parser.add_argument("--turn-seconds", type=float, default=sized(5.0, 1.0))
     parser.add_argument(
         "--time-scale",
         type=float,
@@ -107,6 +108,7 @@ def main() -> int:
         "errors": summary["errors"],
         "error_samples": [e for r in records for e in r.errors][:10],
         "turns": summary["turns"],
+        "timeouts": summary["timeouts"],
         "moves_per_second": summary["turns_per_second"],
         "move_latency_ms": summary["turn_latency_ms"],
         "server_cpu_cores": cpu / wall,
