@@ -59,11 +59,13 @@ class Variant:
         )
 
 
-def run_variant(name, policy, participants, rounds, folder, seed, concurrency, progress):
+def run_variant(
+    name, policy, participants, rounds, folder, seed, concurrency, progress, turn_seconds=5.0
+):
     from analysis.data import validate_rounds
     from analysis.pipeline import analyse
 
-    with LocalServer(folder, sim_protocol(rounds)) as server:
+    with LocalServer(folder, sim_protocol(rounds, turn_seconds=turn_seconds)) as server:
         sim = Simulation(
             server.base_url,
             server.study,
@@ -192,8 +194,11 @@ def run(
     concurrency: int | None = None,
     workdir: Path | None = None,
     progress=None,
+    turn_seconds: float = 5.0,
 ) -> SimStudy:
-    """Both variants, each on a fresh server and database under ``workdir`` (a temp folder)."""
+    """Both variants, each on a fresh server and database under ``workdir`` (a temp folder).
+
+    The bots move at once: ``turn_seconds`` is what a timed-out turn (1 % of them) waits."""
     start = time.perf_counter()
     study = SimStudy(participants, rounds, 0.0)
     with tempfile.TemporaryDirectory(prefix="corridor-sim-") as tmp:
@@ -201,7 +206,9 @@ def run(
         for name, policy in VARIANTS.items():
             folder = base / name.replace(" ", "-")
             size = concurrency or min(participants, CONCURRENCY)
-            variant = run_variant(name, policy, participants, rounds, folder, seed, size, progress)
+            variant = run_variant(
+                name, policy, participants, rounds, folder, seed, size, progress, turn_seconds
+            )
             study.variants.append(variant)
     study.wall_seconds = time.perf_counter() - start
     return study

@@ -161,7 +161,8 @@ def test_unknown_study_is_named(server, capsys):
 
 @pytest.mark.slow
 def test_sim_study_small_runs_both_variants_beside_the_paper(tmp_path):
-    result = sim_study.run(participants=6, rounds=8, workdir=tmp_path)
+    # 1-s turns: the bots move at once, and their timed-out turns (1 %) wait out the turn
+    result = sim_study.run(participants=6, rounds=8, workdir=tmp_path, turn_seconds=1.0)
     assert [v.name for v in result.variants] == ["matched", "one agent"]
     for variant in result.variants:
         assert variant.check["ok"], variant.check
