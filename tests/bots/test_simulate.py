@@ -18,11 +18,14 @@ from bots.driver import Simulation, policy_named, simulate
 from bots.local import LocalServer
 
 PARTICIPANTS, ROUNDS, PRACTICE = 6, 8, 2
+#: The bots move at once (time scale 0): a turn's length is what each timed-out turn waits
+#: (1 % of turns, 4 % for the human policy), and a move the server takes past it is a timeout too.
+TURN_SECONDS = 1.0
 
 
 @pytest.fixture(scope="module", params=["sqlite", "postgresql"])
 def server(request, tmp_path_factory):
-    protocol = sim_study.sim_protocol(ROUNDS, practice=PRACTICE, turn_seconds=2.0)
+    protocol = sim_study.sim_protocol(ROUNDS, practice=PRACTICE, turn_seconds=TURN_SECONDS)
     url = None  # LocalServer's own SQLite file
     if request.param == "postgresql":
         url = request.getfixturevalue("postgres").new_database()
@@ -219,7 +222,7 @@ def test_corridor_simulate_plays_a_p1_artefact_in_the_participants_seat(server, 
 @pytest.fixture(scope="module")
 def adaptive_server(tmp_path_factory):
     """Three agent blocks and an adaptive one (warm-up 3 of 8 rounds), on SQLite."""
-    protocol = sim_study.sim_protocol(ROUNDS, practice=0, turn_seconds=2.0)
+    protocol = sim_study.sim_protocol(ROUNDS, practice=0, turn_seconds=TURN_SECONDS)
     protocol["blocks"]["opponents"] = ["non_te", "pos_te", "neg_te", "adaptive"]
     protocol["adaptive"] = {"warmup_rounds": 3, "start": "non_te"}
     with LocalServer(tmp_path_factory.mktemp("adaptive"), protocol) as running:
