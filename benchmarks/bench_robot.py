@@ -40,9 +40,9 @@ from bots.local import LocalServer  # noqa: E402
 from study_protocol import DEFAULT_PROTOCOL  # noqa: E402
 
 ROBOTS = sized((1, 4, 8), (2,))
-SECONDS = sized(40.0, 3.0)
+SECONDS = sized(40.0, 1.0)  # a level starts trials for this long, and ends the last one
 HZ = 20.0
-PACE = 1.0
+PACE = sized(1.0, 2.0)  # m/s (the protocol's most): a smoke run's trial takes 1.5 s, not 3
 ROW_M, COLUMN_M = 6.5 / 11, 2.5 / 5
 TARGET_P99_MS = 10.0
 
