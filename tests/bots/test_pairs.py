@@ -17,9 +17,9 @@ PARTICIPANTS, ROUNDS = 6, 8
 CROSSED = "success ~ condition + block_order + (1 | participant_id) + (1 | partner_id)"
 
 
-def pairs_protocol(rounds: int, turn_seconds: float = 2.0) -> dict:
+def pairs_protocol(rounds: int, turn_seconds: float = 1.0) -> dict:
     """Two human blocks (paired anew in each), no practice; the lobby waits long enough for
-    a bot to come."""
+    a bot to come. The bots move at once: a turn's length is what a timed-out turn waits."""
     return {
         "name": "sim-pairs",
         "blocks": {"rounds": rounds, "opponents": ["human", "human"]},
