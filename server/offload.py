@@ -27,9 +27,17 @@ NICENESS = 10
 CHUNK = 64 * 1024
 
 _context = multiprocessing.get_context("forkserver")
-# The jobs' modules, and the analysis the report job renders with (a second to import).
+# The jobs' modules, the analysis the report job renders with (a second to import), and the
+# monitor the report and the archive count the funnel with (through the opponents, numba: 0.3 s
+# of each such job when it was imported in the child).
 _context.set_forkserver_preload(
-    ["server.offload", "server.services.export", "server.services.report", "analysis.report"]
+    [
+        "server.offload",
+        "server.services.export",
+        "server.services.report",
+        "server.services.admin",
+        "analysis.report",
+    ]
 )
 
 
