@@ -74,7 +74,7 @@ def run_at(ref: str, command: list[str], work: Path) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     env["PYTEST_ADDOPTS"] = f"{env.get('PYTEST_ADDOPTS', '')} --junitxml={junit}".strip()
     env.pop("CORRIDOR_BENCH_SMOKE", None)  # the clone's suite is a suite, not a smoke run
-    machine = wait_until_quiet(at_most=0 if smoke() else 300)
+    machine = wait_until_quiet()
     start = time.perf_counter()
     done = subprocess.run(command, cwd=clone, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - start
