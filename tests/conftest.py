@@ -35,6 +35,14 @@ os.environ.setdefault("CORRIDOR_JOB_NICENESS", "0")
 # The artefacts the tests make are in temporary folders: the API may name files there
 # (tests/server/test_bad_input.py checks the folder's protection with one of its own).
 os.environ.setdefault("CORRIDOR_ARTEFACTS_DIR", tempfile.gettempdir())
+# The deep-RL tests and the Highway benchmarks' smoke runs compile the same JAX programs, each
+# in a process of its own: XLA's persistent cache (in .pytest_cache, kept between runs) lets
+# all but the first read them back (bench_highway_parts' smoke run: 11.0 -> 5.8 s).
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax")
+)
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 
 def make_artefacts(folder: Path, seeds: int = 2) -> dict[str, list[str]]:
