@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import threading
 import time
 from dataclasses import dataclass
@@ -258,6 +259,10 @@ def run(
     period = 1.0 / view["stream_hz"]
     stop_at = None if seconds is None else time.monotonic() + seconds
     next_poll = 0.0
+    if threading.current_thread() is threading.main_thread():
+        # SIGTERM (a service manager's stop) stops it as Ctrl-C does: a shell's background job
+        # starts with SIGINT ignored, and then only SIGTERM reaches it.
+        signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         while stop_at is None or time.monotonic() < stop_at:
             now = time.monotonic()
@@ -270,7 +275,7 @@ def run(
             with events:
                 core.tick()
             time.sleep(max(0.0, period - (time.monotonic() - now)))
-    except KeyboardInterrupt:  # Ctrl-C (or SIGINT): a normal stop
+    except KeyboardInterrupt:  # Ctrl-C, SIGINT or SIGTERM: a normal stop
         pass
     finally:
         people.unsubscribe()

@@ -249,7 +249,7 @@ def link_state(ctx: Context, now: datetime) -> tuple[str, float | None]:
     return ("connected" if ago <= ctx.protocol.robot.link_timeout_seconds else "silent"), ago
 
 
-def _expire(session: Session, ctx: Context, trial: Trial | None, now: datetime) -> bool:
+def interrupt_if_silent(session: Session, ctx: Context, trial: Trial | None, now: datetime) -> bool:
     """A running trial whose robot has been silent past the protocol's link timeout is
     interrupted (its steps and track stay, marked; it counts for nothing). True if it was."""
     if trial is None or trial.status != "running":
@@ -268,7 +268,7 @@ def _expire(session: Session, ctx: Context, trial: Trial | None, now: datetime) 
 # --- the trial runner ------------------------------------------------------------------------
 
 
-def _setup(ctx: Context, block: Block, index: int) -> dict:
+def trial_setup(ctx: Context, block: Block, index: int) -> dict:
     """A trial's objectives and start columns, drawn from the participant's seed (the same for
     every attempt at it)."""
     mine, theirs, _, _ = round_setup(
@@ -288,7 +288,7 @@ def _setup(ctx: Context, block: Block, index: int) -> dict:
     }
 
 
-def _end_pause_if_over(ctx: Context, now: datetime) -> None:
+def end_pause_if_over(ctx: Context, now: datetime) -> None:
     until = ctx.robot.pause_until
     if ctx.participant.stage == "pause" and until is not None and until <= now:
         end_pause(ctx, now)
@@ -306,12 +306,12 @@ def end_pause(ctx: Context, now: datetime) -> None:
 def next_trial(session: Session, ctx: Context, now: datetime) -> Trial:
     """The trial to run now: the one set up or running, else the repeat of an interrupted one,
     else the block's next trial."""
-    _end_pause_if_over(ctx, now)
+    end_pause_if_over(ctx, now)
     trial = _open_trial(session, ctx)
-    if trial is not None and not _expire(session, ctx, trial, now):
+    if trial is not None and not interrupt_if_silent(session, ctx, trial, now):
         return trial
     if ctx.participant.stage != "play":
-        raise Conflict(_stage_message(ctx))
+        raise Conflict(stage_message(ctx))
     block = ctx.block()
     last, ended = _last_trial(session, block)
     if last is not None and last.status == "interrupted":
@@ -328,7 +328,7 @@ def next_trial(session: Session, ctx: Context, now: datetime) -> Trial:
         attempt=attempt,
         repeat_of_id=repeat_of,
         status="ready",
-        **_setup(ctx, block, index),
+        **trial_setup(ctx, block, index),
     )
     session.add(trial)
     ctx.participant.last_seen_at = now
@@ -336,7 +336,7 @@ def next_trial(session: Session, ctx: Context, now: datetime) -> Trial:
     return trial
 
 
-def _stage_message(ctx: Context) -> str:
+def stage_message(ctx: Context) -> str:
     stage = ctx.participant.stage
     if stage == "survey":
         return f"block {ctx.participant.current_block} is over: its survey comes first"
@@ -398,7 +398,7 @@ def end_trial(
     """Judge the outcome from the track (the final positions given, or the newest streamed)."""
     if trial.status == "ended":
         return trial  # a retried end
-    if _expire(session, ctx, trial, now):
+    if interrupt_if_silent(session, ctx, trial, now):
         raise Conflict(f"trial {trial.id} was interrupted: the robot link went silent")
     if trial.status != "running":
         raise Conflict(f"trial {trial.id} is {trial.status}; only a running trial ends")
@@ -469,7 +469,7 @@ def _next_block(ctx: Context, now: datetime) -> None:
 
 def record_survey(session: Session, ctx: Context, body: schemas.Survey, now: datetime) -> None:
     if ctx.participant.stage != "survey":
-        raise Conflict(f"no survey is open: {_stage_message(ctx)}")
+        raise Conflict(f"no survey is open: {stage_message(ctx)}")
     if body.block != ctx.participant.current_block:
         raise Conflict(
             f"the survey open is about block {ctx.participant.current_block}, not {body.block}"
@@ -650,9 +650,9 @@ def view_of(ctx: Context, trial, block_position: int, steps) -> dict:
 
 def state(session: Session, ctx: Context, now: datetime) -> dict:
     """The session as the tablet shows it (an overdue running trial is interrupted first)."""
-    _end_pause_if_over(ctx, now)
+    end_pause_if_over(ctx, now)
     trial = _open_trial(session, ctx)
-    _expire(session, ctx, trial, now)
+    interrupt_if_silent(session, ctx, trial, now)
     session.commit()
     trial = _open_trial(session, ctx)
     last = session.scalar(
@@ -731,7 +731,7 @@ def robot_view(session: Session, ctx: Context, now: datetime) -> dict:
     ctx.robot.link_seen_at = now
     trial = _open_trial(session, ctx)
     if trial is not None:
-        _expire(session, ctx, trial, now)
+        interrupt_if_silent(session, ctx, trial, now)
     session.commit()
     trial = _open_trial(session, ctx)
     region = ctx.protocol.robot.region

@@ -140,14 +140,14 @@ def next_trial(connection: Connection, session_id: int, now: datetime) -> dict:
     else the block's next (its view)."""
     rows = Rows(connection, session_id)
     ctx = rows.ctx
-    service._end_pause_if_over(ctx, now)
+    service.end_pause_if_over(ctx, now)
     trial = rows.open_trial()
-    if trial is not None and not service._expire(rows, ctx, trial, now):
+    if trial is not None and not service.interrupt_if_silent(rows, ctx, trial, now):
         view = rows.view(trial)
         rows.finish()
         return view
     if ctx.participant.stage != "play":
-        raise Conflict(service._stage_message(ctx))
+        raise Conflict(service.stage_message(ctx))
     block = ctx.block()
     last = rows.trial(_LAST_OF_BLOCK, key=block.id)
     if last is not None and last.status == "interrupted":
@@ -165,7 +165,7 @@ def next_trial(connection: Connection, session_id: int, now: datetime) -> dict:
         attempt=attempt,
         repeat_of_id=repeat_of,
         status="ready",
-        **service._setup(ctx, block, index),
+        **service.trial_setup(ctx, block, index),
     )
     ctx.participant.last_seen_at = now
     view = rows.view(trial)
@@ -194,9 +194,9 @@ def state(connection: Connection, session_id: int, now: datetime) -> dict:
     interrupted, then the session as the tablet shows it."""
     rows = Rows(connection, session_id)
     ctx = rows.ctx
-    service._end_pause_if_over(ctx, now)
+    service.end_pause_if_over(ctx, now)
     trial = rows.open_trial()
-    if service._expire(rows, ctx, trial, now):
+    if service.interrupt_if_silent(rows, ctx, trial, now):
         trial = None  # interrupted: no trial is open
     last = rows.trial(_LAST_DONE, key=ctx.robot.id, ended="ended", interrupted="interrupted")
     found = rows.store.fetch(_INTERRUPTED, {"key": ctx.robot.id, "interrupted": "interrupted"})

@@ -90,7 +90,7 @@ def session(tmp_path_factory):
             time.sleep(0.3)  # the last positions streamed
             ended.append(api.post(f"/api/admin/robot/trials/{trial['id']}/end").json())
         time.sleep(0.5)
-        bridge.send_signal(signal.SIGINT)
+        bridge.send_signal(signal.SIGTERM)  # a service manager's stop
         bridge.wait(20)
         log.close()
         rounds = api.get(f"/api/admin/studies/{server.study}/export/turns.csv").text
