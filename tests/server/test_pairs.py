@@ -10,7 +10,7 @@ from sqlalchemy import select, update
 
 from agents import rules
 from server.models import Block, LobbyEntry, Pair, Participant, Round, Turn
-from tests.server.conftest import Player, create_study, protocol_content
+from tests.server.conftest import ADMIN, Player, create_study, protocol_content
 from tests.server.test_export import table
 
 pytestmark = pytest.mark.parametrize("db_url", ["sqlite", "postgresql"], indirect=True)
@@ -340,7 +340,6 @@ def test_the_monitor_and_report_of_a_study_with_a_human_block_answer(client, tmp
     import json
 
     from study_protocol.loader import STUDY_PROTOCOLS
-    from tests.server.conftest import ADMIN
 
     sections = json.loads((STUDY_PROTOCOLS / "pairs.json").read_text())
     sections = {k: v for k, v in sections.items() if k in ("blocks", "human", "texts")}
@@ -355,6 +354,15 @@ def test_the_monitor_and_report_of_a_study_with_a_human_block_answer(client, tmp
     assert r.json()["opponents"] == ["non_te", "human", "pos_te"]
 
 
+def withdraw(client, code, person_id: str) -> None:
+    """The experimenter withdraws the participant (their rows erased, their seat emptied)."""
+    r = client.request(
+        "DELETE", f"/api/admin/studies/{code}/participants/{person_id}",
+        json={"reason": "asked"}, headers=ADMIN,
+    )  # fmt: skip
+    assert r.status_code == 200, r.text
+
+
 @pytest.mark.parametrize("fallback", ["non_te", "skip"])
 def test_a_partner_withdrawn_mid_round_leaves_the_other_to_finish(
     client, tmp_path, clock, rows, fallback, app
@@ -362,15 +370,9 @@ def test_a_partner_withdrawn_mid_round_leaves_the_other_to_finish(
     """Withdrawn (their rows erased, their seat emptied): the other's next move finds no
     partner; the agent plays on, or with ``skip`` the partner goes straight to the round's end
     and the block ends there."""
-    from tests.server.conftest import ADMIN
-
     code, a, b = started_pair(client, tmp_path, clock, fallback=fallback)
     a.move("left")
-    r = client.request(
-        "DELETE", f"/api/admin/studies/{code}/participants/{b.state['participant_id']}",
-        json={"reason": "asked"}, headers=ADMIN,
-    )  # fmt: skip
-    assert r.status_code == 200, r.text
+    withdraw(client, code, b.state["participant_id"])
     assert rows(select(Pair.first_id, Pair.second_id))[0][1] is None
     clock.advance(5.4)
     game = a.refresh()["game"]
@@ -404,24 +406,16 @@ def test_the_database_view_has_the_partner_for_analysis(client, tmp_path, clock,
 def test_a_withdrawn_partner_is_no_longer_named_in_the_others_rounds(client, tmp_path, clock, rows):
     """Erasure: the partner's rounds stop naming the withdrawn person's code (the one the debrief
     tells them to quote) and name one new pseudonym, so they still share one partner."""
-    from tests.server.conftest import ADMIN
-
     code, a, b = started_pair(client, tmp_path, clock)
     play_together(clock, a, b)
     gone = b.state["participant_id"]
-    r = client.request(
-        "DELETE", f"/api/admin/studies/{code}/participants/{gone}",
-        json={"reason": "asked"}, headers=ADMIN,
-    )  # fmt: skip
-    assert r.status_code == 200, r.text
+    withdraw(client, code, gone)
     named = {p for (p,) in rows(select(Round.partner_public_id))}
     assert len(named) == 1 and gone not in named and None not in named
     assert {row["partner_id"] for row in table(client, code, "rounds")} == named
 
 
 def lobby_of(client, code, **params):
-    from tests.server.conftest import ADMIN
-
     r = client.get(f"/api/admin/studies/{code}/monitor", headers=ADMIN, params=params)
     assert r.status_code == 200, r.text
     return r.json()["lobby"]
@@ -474,19 +468,13 @@ def test_the_monitor_shows_the_lobby_waits_pairs_and_fallbacks(client, tmp_path,
 
 def test_the_monitors_lobby_counts_a_skip_and_a_partner_lost(client, tmp_path, clock):
     """With ``skip``: a wait that skips the block, and a pair whose second seat is withdrawn."""
-    from tests.server.conftest import ADMIN
-
     code, a, b = started_pair(client, tmp_path, clock, fallback="skip", max_wait_seconds=5)
     (c,) = waiting(client, code, "10.0.0.3")
     c.start()
     clock.advance(5)
     assert c.refresh()["stage"] == "debrief"
     a.move("left")
-    r = client.request(
-        "DELETE", f"/api/admin/studies/{code}/participants/{b.state['participant_id']}",
-        json={"reason": "asked"}, headers=ADMIN,
-    )  # fmt: skip
-    assert r.status_code == 200, r.text
+    withdraw(client, code, b.state["participant_id"])
     clock.advance(5.4)
     a.refresh()  # a's turn finds no partner: the block ends with this round
     (block,) = lobby_of(client, code)["blocks"]
@@ -531,8 +519,6 @@ def test_the_funnel_and_balance_count_human_blocks(client, tmp_path, clock, fall
     (a,) = waiting(client, code, "10.0.0.1")
     alone_to_the_end(a, clock)
     waiting(client, code, "10.0.0.2")  # b: at block 1, not yet started
-    from tests.server.conftest import ADMIN
-
     m = client.get(f"/api/admin/studies/{code}/monitor", headers=ADMIN).json()
     (person,) = [p for p in m["participants"] if p["participant_id"] == a.state["participant_id"]]
     (human,) = [blk for blk in person["blocks"] if blk["opponent"] == "human"]
