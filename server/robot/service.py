@@ -171,13 +171,6 @@ _BY_TRIAL = _with_context(trial=True).where(Trial.id == bindparam("id"))
 _OPEN = select(Trial).where(
     Trial.session_id == bindparam("session"), Trial.status.in_(("ready", "running"))
 )
-_LAST = (
-    select(Trial)
-    .where(Trial.block_id == bindparam("block"))
-    .order_by(Trial.index.desc(), Trial.attempt.desc())
-    .limit(1)
-)
-_ENDED = select(func.count()).where(Trial.block_id == bindparam("block"), Trial.status == "ended")
 _DECIDED = select(func.count()).where(Step.trial_id == bindparam("trial"))
 _STEPS = select(Step).where(Step.trial_id == bindparam("trial")).order_by(Step.step)
 
@@ -229,12 +222,6 @@ def trial_by_id(session: Session, trial_id: int) -> tuple[Context, Trial]:
 
 def _open_trial(session: Session, ctx: Context) -> Trial | None:
     return session.scalar(_OPEN, {"session": ctx.robot.id})
-
-
-def _last_trial(session: Session, block: Block) -> tuple[Trial | None, int]:
-    """The block's newest trial (attempt) and how many of its trials ended: two indexed reads,
-    not every trial of the block (the lock they are read under holds up every robot)."""
-    return session.scalar(_LAST, {"block": block.id}), session.scalar(_ENDED, {"block": block.id})
 
 
 # --- the robot link --------------------------------------------------------------------------
@@ -301,39 +288,6 @@ def end_pause(ctx: Context, now: datetime) -> None:
     ctx.participant.stage = "play"
     ctx.robot.pause_until = None
     ctx.block().started_at = now
-
-
-def next_trial(session: Session, ctx: Context, now: datetime) -> Trial:
-    """The trial to run now: the one set up or running, else the repeat of an interrupted one,
-    else the block's next trial."""
-    end_pause_if_over(ctx, now)
-    trial = _open_trial(session, ctx)
-    if trial is not None and not interrupt_if_silent(session, ctx, trial, now):
-        return trial
-    if ctx.participant.stage != "play":
-        raise Conflict(stage_message(ctx))
-    block = ctx.block()
-    last, ended = _last_trial(session, block)
-    if last is not None and last.status == "interrupted":
-        index, attempt, repeat_of = last.index, last.attempt + 1, last.id
-    else:
-        index = 1 + ended
-        attempt, repeat_of = 1, None
-    if index > block.rounds:
-        raise Conflict(f"block {block.position} has all its {block.rounds} trials")
-    trial = Trial(
-        session_id=ctx.robot.id,
-        block_id=block.id,
-        index=index,
-        attempt=attempt,
-        repeat_of_id=repeat_of,
-        status="ready",
-        **trial_setup(ctx, block, index),
-    )
-    session.add(trial)
-    ctx.participant.last_seen_at = now
-    session.commit()
-    return trial
 
 
 def stage_message(ctx: Context) -> str:

@@ -136,8 +136,8 @@ def _with_trial(connection: Connection, trial_id: int) -> tuple[Rows, TrialRow]:
 
 
 def next_trial(connection: Connection, session_id: int, now: datetime) -> dict:
-    """``service.next_trial`` on rows: the open trial, else the repeat of an interrupted one,
-    else the block's next (its view)."""
+    """The trial to run now (its view): the one set up or running, else the repeat of an
+    interrupted one, else the block's next."""
     rows = Rows(connection, session_id)
     ctx = rows.ctx
     service.end_pause_if_over(ctx, now)
