@@ -19,12 +19,12 @@ from sqlalchemy.orm import Session
 
 from analysis.likelihood import LAPSE, moves_log_likelihood, posterior, type_policies
 from server.models import Block, OpponentSwitch, Participant, Study
-from server.play.store import _row_class
+from server.play.store import row_class
 from server.play.unit import Unit
 from study_protocol.schema import ADAPTIVE
 
 SWITCHES = OpponentSwitch.__table__
-SwitchRow = _row_class("SwitchRow", SWITCHES, tuple(SWITCHES.c))
+SwitchRow = row_class("SwitchRow", SWITCHES, tuple(SWITCHES.c))
 
 
 def after_round(unit: Unit, block, round_) -> None:

@@ -205,7 +205,7 @@ LOBBY_BLOCK = ("position",)
 STUDY_COLUMNS = tuple(STUDIES.c[n] for n in ("id", "protocol_json", "artefacts", "preview"))
 
 
-def _row_class(name: str, table: Table, columns, related: dict[str, type] | None = None):
+def row_class(name: str, table: Table, columns, related: dict[str, type] | None = None):
     """A slotted dataclass with a field per column (typed as the model's), the ``related``
     rows read with it (never written), and ``saved``: the column values as last read or
     written."""
@@ -219,14 +219,14 @@ def _row_class(name: str, table: Table, columns, related: dict[str, type] | None
     return cls
 
 
-ParticipantRow = _row_class("ParticipantRow", PARTICIPANTS, PARTICIPANT_COLUMNS, {"blocks": list})
-BlockRow = _row_class("BlockRow", BLOCKS, tuple(BLOCKS.c), {"recent": list})
-RoundRow = _row_class("RoundRow", ROUNDS, tuple(ROUNDS.c), {"turns": list})
-TurnRow = _row_class("TurnRow", TURNS, tuple(TURNS.c))
-SurveyResponseRow = _row_class("SurveyResponseRow", SURVEY_RESPONSES, tuple(SURVEY_RESPONSES.c))
-StudyRow = _row_class("StudyRow", STUDIES, STUDY_COLUMNS)
-PairRow = _row_class("PairRow", PAIRS, tuple(PAIRS.c))
-LobbyEntryRow = _row_class("LobbyEntryRow", LOBBY, tuple(LOBBY.c))
+ParticipantRow = row_class("ParticipantRow", PARTICIPANTS, PARTICIPANT_COLUMNS, {"blocks": list})
+BlockRow = row_class("BlockRow", BLOCKS, tuple(BLOCKS.c), {"recent": list})
+RoundRow = row_class("RoundRow", ROUNDS, tuple(ROUNDS.c), {"turns": list})
+TurnRow = row_class("TurnRow", TURNS, tuple(TURNS.c))
+SurveyResponseRow = row_class("SurveyResponseRow", SURVEY_RESPONSES, tuple(SURVEY_RESPONSES.c))
+StudyRow = row_class("StudyRow", STUDIES, STUDY_COLUMNS)
+PairRow = row_class("PairRow", PAIRS, tuple(PAIRS.c))
+LobbyEntryRow = row_class("LobbyEntryRow", LOBBY, tuple(LOBBY.c))
 ROW_CLASSES = (
     ParticipantRow, BlockRow, RoundRow, TurnRow, SurveyResponseRow, StudyRow, PairRow,
     LobbyEntryRow,

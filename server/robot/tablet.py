@@ -22,13 +22,13 @@ from sqlalchemy import Connection, bindparam, func, select
 
 from server.errors import Conflict, NotFound
 from server.models import Block, Study
-from server.play.store import Store, _row_class
+from server.play.store import Store, row_class
 from server.robot import live, schemas, service
 from server.robot.models import RobotSession, Step, Trial
 
 ROBOTS, TRIALS, STEPS = RobotSession.__table__, Trial.__table__, Step.__table__
-RobotRow = _row_class("RobotRow", ROBOTS, tuple(ROBOTS.c))
-TrialRow = _row_class("TrialRow", TRIALS, tuple(TRIALS.c))
+RobotRow = row_class("RobotRow", ROBOTS, tuple(ROBOTS.c))
+TrialRow = row_class("TrialRow", TRIALS, tuple(TRIALS.c))
 StepRow = namedtuple("StepRow", [c.name for c in STEPS.c])
 STUDIES = Study.__table__
 
