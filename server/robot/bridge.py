@@ -215,7 +215,10 @@ def run(
 
     headers = {"Authorization": f"Bearer {token}"}
     base = server_url.rstrip("/")
-    view = httpx.get(f"{base}/api/robot/sessions/{session}", headers=headers, timeout=10)
+    # one client for the session's polls: each module-level httpx.get builds an SSL context
+    api = httpx.Client(headers=headers, timeout=10)
+    state_url = f"{base}/api/robot/sessions/{session}"
+    view = api.get(state_url)
     view.raise_for_status()
     view = view.json()
     stream = connect(
@@ -259,16 +262,16 @@ def run(
     period = 1.0 / view["stream_hz"]
     stop_at = None if seconds is None else time.monotonic() + seconds
     next_poll = 0.0
+    on_term = None
     if threading.current_thread() is threading.main_thread():
         # SIGTERM (a service manager's stop) stops it as Ctrl-C does: a shell's background job
         # starts with SIGINT ignored, and then only SIGTERM reaches it.
-        signal.signal(signal.SIGTERM, signal.default_int_handler)
+        on_term = signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         while stop_at is None or time.monotonic() < stop_at:
             now = time.monotonic()
             if now >= next_poll:
-                polled = httpx.get(f"{base}/api/robot/sessions/{session}", headers=headers,
-                                   timeout=10).json()  # fmt: skip
+                polled = api.get(state_url).json()
                 with events:
                     core.follow(polled["trial"])
                 next_poll = now + poll_seconds
@@ -284,4 +287,7 @@ def run(
             publisher.unadvertise()
         stream.close()
         ros.close()
+        api.close()
+        if on_term is not None:
+            signal.signal(signal.SIGTERM, on_term)
     return core
